@@ -1,0 +1,38 @@
+# Two commands for a fresh machine:  `make run`  (set up, then the main job)  and  `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN     = $(VENV)/bin
+SCENE  ?= spheres
+OUT    ?= out/$(SCENE)
+
+.PHONY: setup run test test-all llvm clean
+
+setup: $(VENV)/.installed
+
+# libLLVM >= 16 for Dr.Jit's LLVM backend (Debian's 15 aborts inside Dr.Jit, 14 is refused)
+llvm:
+	@if ls /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* >/dev/null 2>&1; then \
+	  echo "libLLVM >= 16 found"; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19; \
+	else \
+	  echo "Dr.Jit needs libLLVM >= 16: run 'sudo apt-get install -y libllvm19' (or set DRJIT_LIBLLVM_PATH)"; exit 1; \
+	fi
+
+$(VENV)/.installed: pyproject.toml | llvm
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $@
+
+run: setup
+	$(BIN)/ssct run $(SCENE) -o $(OUT)
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+test-all: setup
+	$(BIN)/python -m pytest -q -m ''
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,251 @@
+"""The GBuffer: what SSCT reads, exported from Mitsuba through its AOV machinery.
+
+All arrays are HxW (scalars) or HxWx3, float32, row 0 at the top of the image.
+Geometry is in view space (Mitsuba camera space: x left, y up, z forward, see camera.py).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .errors import SSCTError
+from .exr import read_exr, write_exr
+
+RGB = ("R", "G", "B")
+XYZ = ("X", "Y", "Z")
+
+# channel layer -> component suffixes ('' for a single channel), in file order
+LAYERS: dict[str, tuple[str, ...]] = {
+    "depth": ("",),
+    "normal": XYZ,
+    "emission": RGB,
+    "direct": RGB,
+    "glossy_albedo": RGB,
+    "roughness": ("",),
+    "f0": RGB,
+    "albedo": RGB,
+}
+
+NORMAL_TOLERANCE = 1e-3   # | |n| - 1 | allowed on surface pixels
+
+
+def channel_names(layer: str) -> list[str]:
+    return [layer if not c else f"{layer}.{c}" for c in LAYERS[layer]]
+
+
+@dataclass
+class GBuffer:
+    """One frame's GBuffer (view space, linear radiance)."""
+    depth: np.ndarray          # HxW view-space z (scene units), inf where no surface
+    normal: np.ndarray         # HxWx3 unit shading normal, view space; 0 where no surface
+    emission: np.ndarray       # HxWx3 emitted radiance toward the camera
+    direct: np.ndarray         # HxWx3 direct illumination reflected toward the camera (no emission)
+    glossy_albedo: np.ndarray  # HxWx3 directional albedo of the glossy+delta reflection lobe
+    roughness: np.ndarray      # HxW GGX alpha of the glossy lobe, 0 where none
+    f0: np.ndarray             # HxWx3 specular reflectance at normal incidence, 0 where no lobe
+    albedo: np.ndarray         # HxWx3 directional albedo of the diffuse lobe
+    camera: Camera
+    scene: dict = field(default_factory=dict)   # {'hash':..., 'name':..., 'overrides':{...}}
+    meta: dict = field(default_factory=dict)    # sample counts, seed, timings
+
+    @property
+    def height(self) -> int:
+        return self.depth.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.depth.shape[1]
+
+    @property
+    def surface_mask(self) -> np.ndarray:
+        return np.isfinite(self.depth) & (self.depth > 0)
+
+    @property
+    def glossy_mask(self) -> np.ndarray:
+        """Pixels with a glossy (or mirror) reflection lobe toward the camera."""
+        return self.surface_mask & (self.glossy_albedo.max(axis=-1) > 0)
+
+    def layer(self, name: str) -> np.ndarray:
+        return getattr(self, name)
+
+    def channels(self) -> dict[str, np.ndarray]:
+        out = {}
+        for layer, comps in LAYERS.items():
+            a = self.layer(layer)
+            if comps == ("",):
+                out[layer] = a
+            else:
+                for i, c in enumerate(comps):
+                    out[f"{layer}.{c}"] = a[..., i]
+        return out
+
+    def view_positions(self) -> np.ndarray:
+        """HxWx3 view-space surface points (inf where no surface)."""
+        px, py = self.camera.pixel_grid()
+        return self.camera.pixel_to_view(px, py, self.depth)
+
+
+def save_gbuffer(g: GBuffer, path: str | Path) -> Path:
+    """Write `g` as one multi-channel EXR (atomic: temporary file, then rename)."""
+    attrs = {
+        "ssct.camera": g.camera.to_json(),
+        "ssct.scene": json.dumps(g.scene),
+        "ssct.meta": json.dumps(g.meta),
+    }
+    return write_exr(path, g.channels(), attrs)
+
+
+def load_gbuffer(path: str | Path) -> GBuffer:
+    """Read a GBuffer EXR and validate it; errors name the file and the channel."""
+    path = Path(path)
+    channels, header = read_exr(path)
+    if "ssct.camera" not in header:
+        raise SSCTError(f"{path}: header attribute 'ssct.camera' is missing (not an ssct GBuffer?)")
+    camera = Camera.from_json(str(header["ssct.camera"]), where=f"{path}: ssct.camera")
+    shape = (camera.height, camera.width)
+    layers = {}
+    for layer in LAYERS:
+        arrays = []
+        for name in channel_names(layer):
+            if name not in channels:
+                raise SSCTError(f"{path}: channel '{name}' is missing")
+            a = channels[name]
+            if a.shape != shape:
+                raise SSCTError(f"{path}: channel '{name}' has shape {a.shape}, "
+                                f"camera says {shape}")
+            if a.dtype not in (np.float32, np.float16) or (layer == "depth" and a.dtype != np.float32):
+                want = "float32" if layer == "depth" else "float32 or float16"
+                raise SSCTError(f"{path}: channel '{name}' is {a.dtype}, expected {want}")
+            nan = int(np.isnan(a).sum())
+            if nan:
+                raise SSCTError(f"{path}: channel '{name}' has {nan} NaN pixel(s)")
+            arrays.append(a.astype(np.float32))
+        layers[layer] = arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
+    depth = layers["depth"]
+    bad = int(((depth <= 0) | (np.isinf(depth) & (depth < 0))).sum())
+    if bad:
+        raise SSCTError(f"{path}: channel 'depth' has {bad} pixel(s) <= 0 (expected > 0 or +inf)")
+    surface = np.isfinite(depth)
+    norm = np.linalg.norm(layers["normal"], axis=-1)
+    bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[surface].sum())
+    if bad:
+        raise SSCTError(f"{path}: channel 'normal' has {bad} non-unit normal(s) on surface pixels")
+    for layer in LAYERS:
+        if layer != "depth" and np.isinf(layers[layer]).any():
+            raise SSCTError(f"{path}: channel '{layer}' has Inf values")
+    try:
+        scene = json.loads(str(header.get("ssct.scene", "{}")))
+        meta = json.loads(str(header.get("ssct.meta", "{}")))
+    except ValueError as e:
+        raise SSCTError(f"{path}: header attribute 'ssct.scene'/'ssct.meta' is not JSON ({e})") from None
+    return GBuffer(camera=camera, scene=scene, meta=meta, **layers)
+
+
+# --------------------------------------------------------------------------- rendering
+DEFAULT_DIRECT_SPP = 64     # emitter+BSDF (MIS) sample pairs per pixel for `direct`
+DEFAULT_ALBEDO_SPP = 64     # bsdf.sample draws per pixel for each albedo
+GEOMETRY_AOVS = "dd:depth,nn:sh_normal,pp:position"
+
+
+def scene_camera(loaded, width: int, height: int) -> Camera:
+    """The scene's first sensor as a `Camera` at the requested resolution."""
+    import mitsuba as mi
+    sensor = loaded.sensor()
+    if "Perspective" not in type(sensor).__name__ and "Perspective" not in str(sensor).split("[")[0]:
+        raise SSCTError(f"scene {loaded.name}: sensor is {str(sensor).split('[')[0]}, "
+                        "only a perspective camera is supported")
+    p = mi.traverse(sensor)
+    for k in ("principal_point_offset_x", "principal_point_offset_y"):
+        if k in p and abs(float(p[k][0] if hasattr(p[k], "__len__") else p[k])) > 0:
+            raise SSCTError(f"scene {loaded.name}: sensor has a {k}; only centred cameras are supported")
+    to_world = np.array(p["to_world"].matrix, dtype=np.float64).reshape(4, 4)
+    if to_world.ndim == 3:
+        to_world = to_world[0]
+    fov_x = float(np.ravel(np.array(p["x_fov"]))[0])
+    return Camera(to_world=to_world, fov_x=fov_x, near_clip=float(p["near_clip"]),
+                  far_clip=float(p["far_clip"]), width=int(width), height=int(height))
+
+
+def pixel_centre_sensor(camera: Camera):
+    """A Mitsuba sensor whose single stratified, non-jittered sample is each pixel's centre."""
+    import mitsuba as mi
+    return mi.load_dict({
+        "type": "perspective", "fov": camera.fov_x, "fov_axis": "x",
+        "near_clip": camera.near_clip, "far_clip": camera.far_clip,
+        "to_world": mi.ScalarTransform4f(camera.to_world.tolist()),
+        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb", "sample_border": False},
+        "sampler": {"type": "stratified", "sample_count": 1, "jitter": False},
+    })
+
+
+def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DIRECT_SPP,
+                   albedo_spp: int = DEFAULT_ALBEDO_SPP, seed: int = 0) -> GBuffer:
+    """Render the GBuffer of a loaded scene: one camera ray through each pixel centre.
+
+    Mitsuba's `aov` integrator gives depth (ray distance t), shading normal and position;
+    the nested `ssct_gbuffer` integrator gives the rest. t is converted to view z here.
+    """
+    import time
+
+    import drjit as dr
+    import mitsuba as mi
+    if width < 1 or height < 1:
+        raise SSCTError(f"--res {width}x{height}: width and height must be >= 1")
+    if direct_spp < 1 or albedo_spp < 1:
+        raise SSCTError("--spp must be >= 1")
+    camera = scene_camera(loaded, width, height)
+    sensor = pixel_centre_sensor(camera)
+    integrator = mi.load_dict({
+        "type": "aov", "aovs": GEOMETRY_AOVS,
+        "ssct": {"type": "ssct_gbuffer", "direct_samples": int(direct_spp),
+                 "albedo_samples": int(albedo_spp), "seed": int(seed)},
+    })
+    t0 = time.perf_counter()
+    mi.render(loaded.scene, sensor=sensor, integrator=integrator, spp=1, seed=seed)
+    # Read the film's bitmap, whose struct names each channel. (The tensor mi.render
+    # returns has a different channel count when a Python integrator is nested in `aov`.)
+    bitmap = sensor.film().bitmap()
+    data = np.array(bitmap, dtype=np.float32)
+    names = [f.name for f in bitmap.struct_()]
+    if len(names) != data.shape[-1]:
+        raise SSCTError("internal: film channel names do not match the rendered image")
+    ch = {n: data[..., i] for i, n in enumerate(names)}
+    render_s = time.perf_counter() - t0
+
+    def rgb(layer):
+        return np.stack([ch[f"ssct.{layer}.{c}"] for c in RGB], axis=-1)
+
+    position = np.stack([ch[f"pp.{c}"] for c in XYZ], axis=-1).astype(np.float64)
+    normal_world = np.stack([ch[f"nn.{c}"] for c in XYZ], axis=-1).astype(np.float64)
+    t = ch["dd.T"].astype(np.float64)
+    surface = np.isfinite(t) & (t > 0) & (np.linalg.norm(normal_world, axis=-1) > 0.5)
+    p_view = camera.world_to_view_points(position)
+    depth = np.where(surface, p_view[..., 2], np.inf).astype(np.float32)
+    n_view = camera.world_to_view_normals(normal_world)
+    n_len = np.linalg.norm(n_view, axis=-1, keepdims=True)
+    normal = np.where(surface[..., None], n_view / np.maximum(n_len, 1e-30), 0.0).astype(np.float32)
+    surf3 = surface[..., None]
+    g = GBuffer(
+        depth=depth, normal=normal,
+        emission=rgb("emission"),
+        direct=np.where(surf3, rgb("direct"), 0.0).astype(np.float32),
+        glossy_albedo=np.where(surf3, rgb("glossy_albedo"), 0.0).astype(np.float32),
+        roughness=np.where(surface, ch["ssct.roughness"], 0.0).astype(np.float32),
+        f0=np.where(surf3, rgb("f0"), 0.0).astype(np.float32),
+        albedo=np.where(surf3, rgb("albedo"), 0.0).astype(np.float32),
+        camera=camera,
+        scene={"name": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides},
+        meta={"direct_spp": int(direct_spp), "albedo_spp": int(albedo_spp), "seed": int(seed),
+              "variant": mi.variant(), "mitsuba": mi.__version__, "drjit": dr.__version__,
+              "render_s": round(render_s, 4)},
+    )
+    for layer in LAYERS:
+        a = g.layer(layer)
+        if layer != "depth" and not np.isfinite(a).all():
+            raise SSCTError(f"scene {loaded.name}: Mitsuba produced non-finite '{layer}' values")
+    return g

@@ -1,0 +1,22 @@
+import os
+from pathlib import Path
+
+import pytest
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+if not SHARED.is_dir():   # CI lays shared/ beside the clone
+    SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+SCENES = SHARED / "scenes"
+
+
+@pytest.fixture(scope="session")
+def mi():
+    import ssct_drjit
+    return ssct_drjit.use_variant(os.environ.get("SSCT_TEST_VARIANT"))
+
+
+@pytest.fixture(scope="session")
+def shared_scenes():
+    if not SCENES.is_dir():
+        pytest.fail(f"shared scenes not found at {SCENES} (expected ../shared/scenes beside the repo)")
+    return SCENES
