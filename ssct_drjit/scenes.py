@@ -48,14 +48,12 @@ def _metal(alpha, rgb=(0.8, 0.8, 0.8)):
             "specular_reflectance": {"type": "rgb", "value": list(rgb)}}
 
 
-def _checker(c0, c1, scale):
+def _checker(mi, c0, c1, scale_u, scale_v=None):
+    """Diffuse checkerboard with scale_u x scale_v cells over the shape's uv square."""
     return {"type": "diffuse", "reflectance": {
         "type": "checkerboard", "color0": {"type": "rgb", "value": list(c0)},
         "color1": {"type": "rgb", "value": list(c1)},
-        "to_uv": _TRANSFORM().scale([scale, scale, 1])}}
-
-
-_TRANSFORM: Callable = None  # set to mi.ScalarTransform4f when a scene is built
+        "to_uv": mi.ScalarTransform4f().scale([scale_u, scale_v or scale_u, 1])}}
 
 
 def _rect(mi, center, scale, rotate_axis=None, angle=0.0, bsdf=None, emitter=None):
@@ -128,9 +126,9 @@ def scene_corridor(mi, alpha=0.05):
         "floor": _rect(mi, (0, 0, -18), (1.2, 22, 1), (1, 0, 0), -90.0,
                        bsdf={"type": "ref", "id": "floor-bsdf"}),
         "wall-left": _rect(mi, (1.2, 1.5, -18), (22, 1.5, 1), (0, 1, 0), -90.0,
-                           bsdf=_checker((0.7, 0.2, 0.1), (0.9, 0.85, 0.7), 12)),
+                           bsdf=_checker(mi, (0.7, 0.2, 0.1), (0.9, 0.85, 0.7), 22, 3)),
         "wall-right": _rect(mi, (-1.2, 1.5, -18), (22, 1.5, 1), (0, 1, 0), 90.0,
-                            bsdf=_checker((0.1, 0.3, 0.7), (0.85, 0.85, 0.9), 12)),
+                            bsdf=_checker(mi, (0.1, 0.3, 0.7), (0.85, 0.85, 0.9), 22, 3)),
         "end-wall": _rect(mi, (0, 1.5, -40), (1.2, 1.5, 1), bsdf=_diffuse((0.9, 0.9, 0.9))),
         "sun": {"type": "directional", "direction": [0.3, -1.0, -0.4],
                 "irradiance": {"type": "rgb", "value": [3.0, 3.0, 2.8]}},
@@ -157,7 +155,7 @@ def scene_mirror_wall(mi, alpha=0.0):
         "floor-bsdf": _metal(alpha, (0.9, 0.9, 0.9)),
         "floor": _floor(mi, 6, "floor-bsdf", center=(0, 0)),
         "wall": _rect(mi, (0, 1.0, -3.0), (1.6, 1.0, 1),
-                      bsdf=_checker((0.9, 0.2, 0.1), (0.1, 0.4, 0.9), 4)),
+                      bsdf=_checker(mi, (0.9, 0.2, 0.1), (0.1, 0.4, 0.9), 4)),
         "sun": {"type": "directional", "direction": [0.0, -0.3, -1.0],
                 "irradiance": {"type": "rgb", "value": [3.0, 3.0, 3.0]}},
     }
@@ -402,8 +400,6 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     """
     from .variant import use_variant
     mi = use_variant(variant)
-    global _TRANSFORM
-    _TRANSFORM = mi.ScalarTransform4f
     overrides = dict(overrides or {})
     if source in BUILTIN:
         spec = BUILTIN[source]

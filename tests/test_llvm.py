@@ -55,4 +55,6 @@ def test_version_parsing(name, major):
 def test_this_machine_is_configured():
     import os
     path = os.environ.get(_llvm.ENV_VAR)
-    assert path and _llvm.llvm_major(path) in (None,) + tuple(range(16, 40)), path
+    assert path and os.path.isfile(path), path
+    major = _llvm.llvm_major(path)
+    assert major is None or major >= _llvm.MIN_MAJOR, path
