@@ -1,0 +1,328 @@
+"""A plain numpy reference of the SSCT tracer (tests and bench only; slow, obviously correct).
+
+It re-implements, without Dr.Jit, exactly the algorithm documented in
+`ssct_drjit.trace` and `ssct_drjit.prefilter`: the same sanitisation, the same
+pre-filters (written differently: separable pair averages for the MIP
+pyramid, an edge-padded shifted sum for the Gaussian stack), the same
+trilinear lookup and footprint rule, the same march / refinement / hit tests
+and edge fade. All rays advance in lock-step (one numpy array lane per
+traced pixel; lanes that stopped keep their state), in float32 wherever the
+Dr.Jit code computes in float32.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+F32 = np.float32
+SKY_COVERAGE = 0.5
+MIN_NORMAL_LENGTH = 1e-6
+MISS_UV = -1.0
+GGX_ENERGY_SHARE = 0.5
+
+
+# --------------------------------------------------------------------------- sanitisation
+
+
+def np_sanitize(name: str, a) -> np.ndarray:
+    """depth: NaN / <= 0 -> +inf; others: non-finite -> 0, colours clamped >= 0."""
+    a = np.asarray(a, dtype=F32)
+    if name == "depth":
+        return np.where(a > 0, a, np.inf).astype(F32)
+    a = np.where(np.isfinite(a), a, 0).astype(F32)
+    return a if name == "normal" else np.maximum(a, 0).astype(F32)
+
+
+def np_traced_mask(g) -> np.ndarray:
+    depth = np_sanitize("depth", g.depth)
+    normal = np_sanitize("normal", g.normal)
+    ga = np_sanitize("glossy_albedo", g.glossy_albedo)
+    length = np.sqrt((normal.astype(np.float64) ** 2).sum(-1))
+    return (np.isfinite(depth) & (ga.max(-1) > 0) & np.isfinite(np.asarray(g.roughness, F32))
+            & (length > MIN_NORMAL_LENGTH))
+
+
+# --------------------------------------------------------------------------- pre-filters
+
+
+def np_num_levels(h: int, w: int) -> int:
+    n, levels = max(h, w), 1
+    while n > 1:
+        n = (n + 1) // 2
+        levels += 1
+    return levels
+
+
+def np_planes(name: str, a) -> np.ndarray:
+    """float64 HxWxC planes; depth -> (depth * coverage, coverage)."""
+    a = np_sanitize(name, a)
+    if name == "depth":
+        cov = np.isfinite(a)
+        return np.stack([np.where(cov, a, 0), cov], -1).astype(np.float64)
+    return (a[..., None] if a.ndim == 2 else a).astype(np.float64)
+
+
+def _pair_mean(x: np.ndarray, axis: int) -> np.ndarray:
+    """Average texel 2i with texel min(2i+1, n-1) along `axis` (one texel on an odd edge)."""
+    n = x.shape[axis]
+    i = np.arange((n + 1) // 2)
+    return 0.5 * (np.take(x, 2 * i, axis) + np.take(x, np.minimum(2 * i + 1, n - 1), axis))
+
+
+def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    out = [planes]
+    for _ in range(levels - 1):
+        out.append(_pair_mean(_pair_mean(out[-1], 0), 1))
+    return out
+
+
+def _blur_axis(x: np.ndarray, sigma: float, axis: int) -> np.ndarray:
+    r = int(math.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (r, r)
+    xp = np.pad(x, pad, mode="edge")
+    n = x.shape[axis]
+    out = np.zeros_like(x)
+    for j, wj in enumerate(k):
+        out += wj * np.take(xp, np.arange(j, j + n), axis)
+    return out
+
+
+def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    out = [planes]
+    for k in range(1, levels):
+        s = 2.0 ** (k - 1)
+        out.append(_blur_axis(_blur_axis(planes, s, 0), s, 1))
+    return out
+
+
+NP_PREFILTERS = {
+    "mip": (np_mip, lambda k: 2.0 ** k),
+    "gaussian": (np_gaussian, lambda k: 1.0),
+}
+
+
+class NpPrefiltered:
+    """Pre-filtered channels: `data[name][k]` is level k (h_k x w_k x C float32)."""
+
+    def __init__(self, arrays: dict, method: str, levels: int | None):
+        build, texel = NP_PREFILTERS[method]
+        h, w = np.shape(next(iter(arrays.values())))[:2]
+        top = np_num_levels(h, w)
+        self.levels = top if levels is None else min(int(levels), top)
+        self.method = method
+        self.texel = [texel(k) for k in range(self.levels)]
+        self.data = {n: [x.astype(F32) for x in build(np_planes(n, a), self.levels)]
+                     for n, a in arrays.items()}
+
+    def _bilinear(self, name, k, u, v):
+        """Bilinear sample of level k (scalar int) at float32 level-0 pixel coords; (N, C)."""
+        img = self.data[name][k]
+        h, w = img.shape[:2]
+        inv = F32(1.0 / self.texel[k])
+        x = u * inv - F32(0.5)
+        y = v * inv - F32(0.5)
+        x0f, y0f = np.floor(x), np.floor(y)
+        fx, fy = (x - x0f)[:, None], (y - y0f)[:, None]
+        x0 = np.clip(x0f, 0, w - 1).astype(int)
+        x1 = np.clip(x0f + 1, 0, w - 1).astype(int)
+        y0 = np.clip(y0f, 0, h - 1).astype(int)
+        y1 = np.clip(y0f + 1, 0, h - 1).astype(int)
+        c00, c10, c01, c11 = img[y0, x0], img[y0, x1], img[y1, x0], img[y1, x1]
+        top = c00 + (c10 - c00) * fx
+        bot = c01 + (c11 - c01) * fx
+        return top + (bot - top) * fy
+
+    def sample(self, name, u, v, lod, active=None):
+        """Trilinear lookup; depth -> (N,) view z with +inf for sky / inactive, others (N, C)."""
+        u = np.asarray(u, F32).ravel()
+        v = np.asarray(v, F32).ravel()
+        n = u.size
+        active = np.ones(n, bool) if active is None else np.asarray(active, bool).ravel()
+        ok = active & np.isfinite(u) & np.isfinite(v)
+        u, v = np.where(ok, u, 0).astype(F32), np.where(ok, v, 0).astype(F32)
+        lod = np.clip(np.where(ok, np.asarray(lod, F32).ravel(), 0), 0, self.levels - 1).astype(F32)
+        k0 = np.floor(lod).astype(int)
+        blend = (lod - k0.astype(F32))[:, None]
+        k1 = np.minimum(k0 + 1, self.levels - 1)
+        c = self.data[name][0].shape[2]
+        s0 = np.zeros((n, c), F32)
+        s1 = np.zeros((n, c), F32)
+        for k in np.unique(np.concatenate([k0, k1])):
+            m0, m1 = k0 == k, k1 == k
+            if m0.any():
+                s0[m0] = self._bilinear(name, k, u[m0], v[m0])
+            if m1.any():
+                s1[m1] = self._bilinear(name, k, u[m1], v[m1])
+        s = s0 + (s1 - s0) * blend
+        if name == "depth":
+            pre, cov = s[:, 0], s[:, 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z = pre / np.maximum(cov, F32(SKY_COVERAGE))
+            return np.where(ok & (cov >= SKY_COVERAGE), z, np.inf).astype(F32)
+        return np.where(ok[:, None], s, 0).astype(F32)
+
+
+def np_footprint_level(radius_px, levels: int):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lvl = np.log2(np.maximum(F32(2.0) * radius_px, F32(1.0)))
+    return np.clip(lvl, 0, levels - 1).astype(F32)
+
+
+# --------------------------------------------------------------------------- cone mappings
+
+
+def np_cone_angle(mapping: str, alpha, max_angle: float):
+    alpha = np.asarray(alpha, F32)
+    if mapping == "roughness":
+        return np.clip(alpha, 0, max_angle).astype(F32)
+    if mapping == "ggx-energy":
+        p = GGX_ENERGY_SHARE
+        return np.clip(F32(2.0) * np.arctan(alpha * F32(math.sqrt(p / (1 - p)))), 0, max_angle).astype(F32)
+    raise ValueError(mapping)
+
+
+# --------------------------------------------------------------------------- tracer
+
+
+def np_trace(g, params=None):
+    """Reference SSCT of GBuffer `g` with `trace.TraceParams` `params`; returns a `trace.TraceResult`."""
+    from .trace import TraceParams, TraceResult
+    p = (params or TraceParams()).validate()
+    cam = g.camera
+    H, W = g.height, g.width
+    tx, ty = float(cam.tan_half_fov_x), float(cam.tan_half_fov_y)
+    near, far = float(cam.near_clip), float(cam.far_clip)
+    focal = float(W / (2.0 * cam.tan_half_fov_x))
+    max_t = float(p.max_distance) if p.max_distance is not None else far
+
+    depth_img = np_sanitize("depth", g.depth)
+    normal_img = np_sanitize("normal", g.normal)
+    albedo_img = np_sanitize("glossy_albedo", g.glossy_albedo)
+    rough = np.asarray(g.roughness, F32)
+    rough = np.clip(np.where(np.isfinite(rough), rough, 0), 0, 1).astype(F32)
+    mask = np_traced_mask(g)
+    idx = np.flatnonzero(mask)
+
+    cone_angle = np_cone_angle(p.cone_mapping, rough.ravel()[idx], p.max_cone_angle)
+    levels = 1 if (cone_angle.size == 0 or cone_angle.max() <= 0) else p.levels
+    pref = NpPrefiltered({"depth": g.depth, "normal": g.normal, "direct": g.direct}, p.filter, levels)
+
+    refl = np.zeros((H * W, 3), F32)
+    conf = np.zeros(H * W, F32)
+    hu = np.full(H * W, MISS_UV, F32)
+    hv = np.full(H * W, MISS_UV, F32)
+    steps_out = np.zeros(H * W, np.uint32)
+    if idx.size:
+        err = np.seterr(all="ignore")
+        try:
+            res = _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t,
+                           depth_img.ravel()[idx], normal_img.reshape(-1, 3)[idx],
+                           albedo_img.reshape(-1, 3)[idx], cone_angle)
+        finally:
+            np.seterr(**err)
+        refl[idx], conf[idx], hu[idx], hv[idx], steps_out[idx] = res
+    return TraceResult(reflection=refl.reshape(H, W, 3), confidence=conf.reshape(H, W),
+                       hit_u=hu.reshape(H, W), hit_v=hv.reshape(H, W),
+                       steps=steps_out.reshape(H, W), traced=mask,
+                       params={**p.to_dict(), "mode": "numpy", "max_distance_used": max_t},
+                       timings={}, levels=pref.levels)
+
+
+def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle):
+    n = idx.size
+    px = (idx % W).astype(F32) + F32(0.5)
+    py = (idx // W).astype(F32) + F32(0.5)
+    P = np.stack([(F32(1.0) - F32(2.0) * px / F32(W)) * F32(tx) * depth,
+                  (F32(1.0) - F32(2.0) * py / F32(H)) * F32(ty) * depth,
+                  depth], -1).astype(F32)
+
+    def normalize(x):
+        return (x / np.sqrt((x * x).sum(-1, keepdims=True))).astype(F32)
+
+    def dot(a, b):
+        return (a * b).sum(-1).astype(F32)
+
+    V = normalize(P)
+    N = normalize(normal)
+    N = np.where((dot(N, -V) < 0)[:, None], -N, N)
+    R = (V - F32(2.0) * dot(V, N)[:, None] * N).astype(F32)
+    tan_cone = np.tan(cone_angle).astype(F32)
+
+    dxy = np.stack([R[:, 0] * P[:, 2] - P[:, 0] * R[:, 2], R[:, 1] * P[:, 2] - P[:, 1] * R[:, 2]], -1)
+    px_per_unit = F32(focal) * np.sqrt((dxy * dxy).sum(-1)) / (P[:, 2] * P[:, 2])
+    step0 = (F32(p.initial_step_px) / np.maximum(px_per_unit, F32(1e-8))).astype(F32)
+    valid = (P[:, 2] < far) & np.isfinite(step0)
+
+    def project(Q):
+        u = F32(W * 0.5) * (F32(1.0) - Q[:, 0] / (Q[:, 2] * F32(tx)))
+        v = F32(H * 0.5) * (F32(1.0) - Q[:, 1] / (Q[:, 2] * F32(ty)))
+        return u.astype(F32), v.astype(F32)
+
+    def inside(Q, u, v):
+        return (Q[:, 2] > near) & (Q[:, 2] <= far) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+
+    def level_at(t, Q):
+        return np_footprint_level(t * tan_cone * F32(focal) / Q[:, 2], pref.levels)
+
+    # march: lanes advance in lock-step, stopped lanes keep their state
+    t = np.zeros(n, F32)
+    t_prev = np.zeros(n, F32)
+    step = step0.copy()
+    steps = np.zeros(n, np.uint32)
+    hit = np.zeros(n, bool)
+    active = valid.copy()
+    while active.any():
+        a = active
+        t_prev = np.where(a, t, t_prev)
+        t = np.where(a, t + step, t).astype(F32)
+        step = np.where(a, step * F32(p.growth), step).astype(F32)
+        steps = np.where(a, steps + 1, steps).astype(np.uint32)
+        Q = (P + t[:, None] * R).astype(F32)
+        u, v = project(Q)
+        on = inside(Q, u, v) & (t <= max_t)
+        z_scene = pref.sample("depth", u, v, level_at(t, Q), on & a)
+        z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F32)
+        crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F32(1.0 + p.thickness))
+        hit = np.where(a, crossing, hit)
+        active = a & on & ~crossing & (steps < p.max_steps)
+
+    # binary search between Q_{N-1} and Q_N
+    dt = (F32(0.5) * (t - t_prev)).astype(F32)
+    t_hit = (t_prev + dt).astype(F32)
+    if p.refine_steps > 0:
+        for _ in range(p.refine_steps):
+            Q = (P + t_hit[:, None] * R).astype(F32)
+            u, v = project(Q)
+            z_scene = pref.sample("depth", u, v, level_at(t_hit, Q), hit)
+            dt = np.where(hit, dt * F32(0.5), dt).astype(F32)
+            behind = Q[:, 2] > z_scene
+            t_hit = np.where(hit, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F32)
+
+    # validation and shading
+    Q = (P + t_hit[:, None] * R).astype(F32)
+    u, v = project(Q)
+    lvl = level_at(t_hit, Q)
+    ok = hit & inside(Q, u, v)
+    z_scene = pref.sample("depth", u, v, lvl, ok)
+    ok &= np.isfinite(z_scene) & (np.abs(Q[:, 2] - z_scene) < F32(p.epsilon) * z_scene)
+    n_hit = pref.sample("normal", u, v, lvl, ok)
+    ok &= dot(n_hit, R) <= 0
+    direct = pref.sample("direct", u, v, lvl, ok)
+
+    def fade(s):
+        if p.edge_fade <= 0:
+            return np.ones_like(s)
+        x = np.clip(np.minimum(s, F32(1.0) - s) / F32(p.edge_fade), 0, 1).astype(F32)
+        return x * x * (F32(3.0) - F32(2.0) * x)
+
+    confidence = np.where(ok, fade(u / F32(W)) * fade(v / F32(H)), 0).astype(F32)
+    reflection = (confidence[:, None] * direct * albedo).astype(F32)
+    reflection = np.where(np.isfinite(reflection), reflection, 0)
+    confidence = np.clip(np.where(np.isfinite(confidence), confidence, 0), 0, 1)
+    hu = np.where(ok & np.isfinite(u), u, MISS_UV).astype(F32)
+    hv = np.where(ok & np.isfinite(v), v, MISS_UV).astype(F32)
+    return reflection, confidence, hu, hv, steps

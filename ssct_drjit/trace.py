@@ -1,0 +1,464 @@
+"""The `trace` stage: Screen Space Cone Tracing (Hermanns & Franke) on Dr.Jit.
+
+Spaces and units: view space is Mitsuba camera space (x left, y up, z
+forward, scene units); pixel coordinates are continuous level-0 pixels with
+(0, 0) the top-left corner and pixel centres at i + 0.5; angles are radians.
+
+Per glossy pixel (glossy_albedo max > 0, finite depth > 0, finite roughness,
+non-zero normal) the tracer
+
+1. reconstructs P = view position of the pixel centre at its depth, N (flipped
+   toward the viewer when dot(N, -V) < 0, normalised), V = normalize(P) and
+   the mirror direction R = V - 2 dot(V, N) N;
+2. marches Q_n = P + t_n R with t_0 = 0 and t_{n+1} = t_n + step_0 growth^n.
+   step_0 = initial_step_px / |d(pixel)/dt| at t = 0, so the first step
+   moves the projection by `initial_step_px` pixels. The march stops with a
+   miss when Q leaves the screen, z <= near_clip, z > far_clip,
+   t > max_distance or after max_steps steps;
+3. samples the pre-filtered depth at the cone footprint: cone radius
+   t tan(cone_angle) (view units) -> radius_px = t tan(cone_angle) focal_px / z
+   with focal_px = W / (2 tan_half_fov_x) -> mip_level = log2(max(2 radius_px, 1))
+   (see `prefilter.footprint_level`);
+4. detects a hit candidate when the cone position is behind the sampled depth
+   (z_ray > z_scene) and the depth range of the last step overlaps the slab
+   [z_scene, z_scene (1 + thickness)], i.e. min(z_prev, z_ray) < z_scene (1 + thickness):
+   surfaces are `thickness` * depth thick (relative), and a step that jumps
+   across the slab still counts;
+5. refines with a binary search: start at the midpoint of Q_{n-1} and Q_n,
+   then `refine_steps` times halve the step and move backward if behind,
+   forward otherwise; the final point is accepted when
+   |z_ray - z_scene| < epsilon z_scene (relative), the sampled depth is
+   finite (not sky), the point is on screen with z > near_clip and the
+   filtered normal there does not face along the ray (dot(N_hit, R) <= 0).
+   A rejected candidate is a miss (the march does not resume);
+6. shades: confidence = fade(u / W) fade(v / H) with
+   fade(s) = smoothstep(clamp(min(s, 1 - s) / edge_fade, 0, 1)) (1 when
+   edge_fade = 0), reflection = confidence * direct(hit, mip_level at the hit)
+   * glossy_albedo(pixel).
+
+Sanitisation (nothing non-finite leaves the tracer): channels go through
+`prefilter.sanitize_channel` (depth NaN / <= 0 -> sky; colours non-finite ->
+0 and clamped >= 0; normals non-finite -> 0); roughness NaN/inf -> pixel not
+traced, else clamped to [0, 1]; zero-length normals -> not traced; every
+output passes `select(isfinite(x), x, 0)`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import drjit as dr  # the package __init__ has pointed Dr.Jit at libLLVM already
+import numpy as np
+
+from .errors import SSCTError
+from . import prefilter as pf
+
+MODES = ("symbolic", "evaluated")
+MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
+GGX_ENERGY_SHARE = 0.5           # share of the GGX NDF's projected energy inside the "ggx-energy" cone
+MIN_NORMAL_LENGTH = 1e-6         # shorter normals mark a pixel as not traced
+MISS_UV = -1.0                   # hit_u / hit_v of pixels without a hit
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass
+class TraceParams:
+    """Parameters of one SSCT run (defaults from the seed: 100 steps, growth 1.5, 30 refinements)."""
+    max_steps: int = 100              # march steps per ray
+    growth: float = 1.5               # step length factor per march step
+    refine_steps: int = 30            # binary-search iterations after a crossing
+    thickness: float = 0.1            # surface thickness, relative to the sampled depth
+    epsilon: float = 0.01             # accept |z_ray - z_scene| < epsilon * z_scene at the refined hit
+    edge_fade: float = 0.1            # fade-out border width, fraction of the screen width/height
+    cone_mapping: str = "ggx-energy"  # name in CONE_MAPPINGS
+    max_distance: float | None = None  # bound on the ray parameter t (view units); None = camera far clip
+    initial_step_px: float = 1.0      # the first march step moves the projection by this many pixels
+    filter: str = "mip"               # name in prefilter.PREFILTERS
+    max_cone_angle: float = MAX_CONE_ANGLE  # clamp of the cone half-angle (radians)
+    levels: int | None = None         # pre-filter levels to build (None = down to 1x1)
+
+    def validate(self) -> "TraceParams":
+        """Raise SSCTError naming the first bad parameter."""
+        if int(self.max_steps) < 1:
+            raise SSCTError(f"max_steps: must be >= 1, got {self.max_steps}")
+        if not (self.growth >= 1.0 and math.isfinite(self.growth)):
+            raise SSCTError(f"growth: must be a finite number >= 1, got {self.growth}")
+        if int(self.refine_steps) < 0:
+            raise SSCTError(f"refine_steps: must be >= 0, got {self.refine_steps}")
+        if not (self.thickness >= 0 and math.isfinite(self.thickness)):
+            raise SSCTError(f"thickness: must be a finite number >= 0, got {self.thickness}")
+        if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
+            raise SSCTError(f"epsilon: must be a finite number > 0, got {self.epsilon}")
+        if not (0 <= self.edge_fade <= 0.5):
+            raise SSCTError(f"edge_fade: must lie in [0, 0.5], got {self.edge_fade}")
+        if self.cone_mapping not in CONE_MAPPINGS:
+            raise SSCTError(f"cone_mapping: unknown mapping '{self.cone_mapping}', "
+                            f"choose one of {', '.join(CONE_MAPPINGS)}")
+        if self.max_distance is not None and not (self.max_distance > 0):
+            raise SSCTError(f"max_distance: must be > 0, got {self.max_distance}")
+        if not (self.initial_step_px > 0 and math.isfinite(self.initial_step_px)):
+            raise SSCTError(f"initial_step_px: must be a finite number > 0, got {self.initial_step_px}")
+        if self.filter not in pf.PREFILTERS:
+            raise SSCTError(f"filter: unknown pre-filter '{self.filter}', "
+                            f"choose one of {', '.join(pf.PREFILTERS)}")
+        if not (0 <= self.max_cone_angle < math.pi / 2):
+            raise SSCTError(f"max_cone_angle: must lie in [0, pi/2), got {self.max_cone_angle}")
+        if self.levels is not None and int(self.levels) < 1:
+            raise SSCTError(f"levels: must be >= 1, got {self.levels}")
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- cone mappings
+
+
+def cone_roughness(alpha, max_angle=MAX_CONE_ANGLE):
+    """Cone half-angle (radians) = GGX alpha, clamped to [0, max_angle] (Dr.Jit Float)."""
+    return dr.clip(alpha, 0.0, max_angle)
+
+
+def cone_ggx_energy(alpha, max_angle=MAX_CONE_ANGLE):
+    """Half-angle (radians) of the reflected lobe holding GGX_ENERGY_SHARE of the NDF's projected energy.
+
+    For GGX the share of microfacet normals within theta_h of n is
+    P(theta_h) = tan^2 theta_h / (alpha^2 + tan^2 theta_h), so
+    theta_h = atan(alpha sqrt(p / (1 - p))); reflecting about such normals
+    spreads the mirror direction by ~2 theta_h. Clamped to [0, max_angle].
+    """
+    p = GGX_ENERGY_SHARE
+    theta_h = dr.atan(alpha * math.sqrt(p / (1.0 - p)))
+    return dr.clip(2.0 * theta_h, 0.0, max_angle)
+
+
+CONE_MAPPINGS = {
+    "ggx-energy": cone_ggx_energy,
+    "roughness": cone_roughness,
+}
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class TraceResult:
+    """Full-frame outputs of `trace` (numpy, row 0 = top) and how they were made."""
+    reflection: np.ndarray    # HxWx3 reflected radiance added to the pixel (linear)
+    confidence: np.ndarray    # HxW in [0, 1]; 0 = miss or not traced
+    hit_u: np.ndarray         # HxW hit position, level-0 pixels (x right), MISS_UV where no hit
+    hit_v: np.ndarray         # HxW hit position, level-0 pixels (y down), MISS_UV where no hit
+    steps: np.ndarray         # HxW march steps taken (refinement not counted), 0 = not traced
+    traced: np.ndarray        # HxW bool: pixel was traced
+    params: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)   # seconds, see `trace`
+    levels: int = 1           # pre-filter levels used
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.confidence > 0
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+class _Screen:
+    """Projection of view-space points to level-0 pixels (not a Dr.Jit PyTree on purpose)."""
+
+    def __init__(self, camera):
+        self.width = float(camera.width)
+        self.height = float(camera.height)
+        self.tx = float(camera.tan_half_fov_x)
+        self.ty = float(camera.tan_half_fov_y)
+        self.near = float(camera.near_clip)
+        self.far = float(camera.far_clip)
+        self.focal_px = float(camera.width / (2.0 * camera.tan_half_fov_x))
+
+    def project(self, q):
+        """View point -> (u, v) pixels."""
+        u = self.width * 0.5 * (1.0 - q.x / (q.z * self.tx))
+        v = self.height * 0.5 * (1.0 - q.y / (q.z * self.ty))
+        return u, v
+
+    def inside(self, q, u, v):
+        """Point in front of the near plane, before the far plane, projecting inside the image."""
+        return ((q.z > self.near) & (q.z <= self.far) & (u >= 0.0) & (u < self.width)
+                & (v >= 0.0) & (v < self.height))
+
+
+def _edge_fade(s, width):
+    if width <= 0:
+        return dr.full(type(s), 1.0, dr.width(s))
+    x = dr.clip(dr.minimum(s, 1.0 - s) / width, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+@dr.syntax
+def _march(P, R, step_0, tan_cone, valid, depth_at, screen, p, max_t, mode):
+    """March loop: one symbolic (or evaluated) loop over all compacted rays."""
+    Float = type(step_0)
+    UInt32 = dr.uint32_array_t(Float)
+    Bool = dr.mask_t(Float)
+    n = dr.width(valid)
+    # --- loop state ----------------------------------------------------------
+    t = dr.zeros(Float, n)                    # ray parameter of the current cone position Q_N
+    t_prev = dr.zeros(Float, n)               # ray parameter of the previous position Q_{N-1}
+    step = Float(step_0)                      # length of the next step (view units), grows by `growth`
+    steps = dr.zeros(UInt32, n)               # march steps taken
+    hit = dr.zeros(Bool, n)                   # stepped through the depth buffer between Q_{N-1} and Q_N
+    active = Bool(valid)                      # still marching
+    # -------------------------------------------------------------------------
+    while dr.hint(active, max_iterations=p.max_steps, label="march", mode=mode):
+        t_prev = t
+        t = t + step
+        step = step * p.growth
+        steps += 1
+        Q = P + t * R
+        u, v = screen.project(Q)
+        on_screen = screen.inside(Q, u, v) & (t <= max_t)
+        cone_radius_px = t * tan_cone * screen.focal_px / Q.z
+        mip_level = pf.footprint_level(cone_radius_px, depth_at.levels)
+        z_scene = depth_at(u, v, mip_level, on_screen)
+        z_prev = P.z + t_prev * R.z
+        hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + p.thickness))
+        active = on_screen & ~hit & (steps < p.max_steps)
+    return t, t_prev, steps, hit
+
+
+@dr.syntax
+def _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, p, mode):
+    """Binary search between Q_{N-1} and Q_N: `refine_steps` halvings of the step."""
+    UInt32 = dr.uint32_array_t(type(t))
+    n = dr.width(hit)
+    # --- loop state ----------------------------------------------------------
+    dt = 0.5 * (t - t_prev)                   # current binary-search step (view units)
+    t_hit = t_prev + dt                       # refined ray parameter, starts at the midpoint of Q_{N-1}, Q_N
+    i = dr.zeros(UInt32, n)                   # refinement iterations done
+    refining = hit & (p.refine_steps > 0)     # lanes still searching
+    # -------------------------------------------------------------------------
+    while dr.hint(refining, max_iterations=p.refine_steps, label="refine", mode=mode):
+        Q = P + t_hit * R
+        u, v = screen.project(Q)
+        cone_radius_px = t_hit * tan_cone * screen.focal_px / Q.z
+        mip_level = pf.footprint_level(cone_radius_px, depth_at.levels)
+        z_scene = depth_at(u, v, mip_level, refining)
+        dt = dt * 0.5
+        behind = Q.z > z_scene
+        t_hit = dr.select(behind, t_hit - dt, t_hit + dt)
+        i += 1
+        refining = i < p.refine_steps
+    return t_hit
+
+
+class _Lookup:
+    """A channel of a Prefiltered as a callable (u, v, mip_level, active) -> value."""
+
+    def __init__(self, pref, name):
+        self.pref, self.name, self.levels = pref, name, pref.levels
+
+    def __call__(self, u, v, mip_level, active):
+        return pf.sample(self.pref, self.name, u, v, mip_level, active)
+
+
+def _sanitized(gbuffer) -> dict[str, np.ndarray]:
+    out = {c: pf.sanitize_channel(c, getattr(gbuffer, c))
+           for c in ("depth", "normal", "direct", "glossy_albedo")}
+    rough = np.array(gbuffer.roughness, dtype=np.float32)
+    out["rough_ok"] = np.isfinite(rough)
+    out["roughness"] = np.clip(np.where(out["rough_ok"], rough, 0.0), 0.0, 1.0).astype(np.float32)
+    return out
+
+
+def traced_mask(gbuffer) -> np.ndarray:
+    """HxW bool: pixels the tracer traces (after sanitisation, see module doc)."""
+    s = _sanitized(gbuffer)
+    norm = np.linalg.norm(s["normal"].astype(np.float64), axis=-1)
+    return (np.isfinite(s["depth"]) & (s["glossy_albedo"].max(axis=-1) > 0) & s["rough_ok"]
+            & (norm > MIN_NORMAL_LENGTH))
+
+
+def _jit_times(history) -> dict:
+    jit = [h for h in history if h.get("type") == _kernel_type_jit()]
+    return {
+        "kernels": len(jit),
+        "kernel_exec_s": sum(h.get("execution_time", 0.0) for h in history) / 1e3,
+        "jit_compile_s": sum(h.get("backend_time", 0.0) for h in jit) / 1e3,
+        "jit_codegen_s": sum(h.get("codegen_time", 0.0) for h in jit) / 1e3,
+    }
+
+
+def _kernel_type_jit():
+    return dr.KernelType.JIT
+
+
+def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") -> TraceResult:
+    """Trace glossy reflections of one GBuffer frame (see the module doc for the algorithm).
+
+    `mode` ('symbolic' | 'evaluated') is forwarded to both loops' `dr.hint`.
+    Timings (seconds): prefilter_s (host build + upload, wall clock),
+    trace_s (wall clock of the Dr.Jit stage: tracing + compile + run),
+    kernel_exec_s / jit_compile_s / jit_codegen_s / kernels from
+    `dr.kernel_history()` (sums over the stage's kernels).
+    """
+    params = (params or TraceParams()).validate()
+    if mode not in MODES:
+        raise SSCTError(f"mode: unknown loop mode '{mode}', choose one of {', '.join(MODES)}")
+    from . import use_variant
+    mi = use_variant()
+
+    cam = gbuffer.camera
+    H, W = gbuffer.height, gbuffer.width
+    if (cam.height, cam.width) != (H, W):
+        raise SSCTError(f"gbuffer: camera size {cam.width}x{cam.height} differs from depth {W}x{H}")
+    screen = _Screen(cam)
+    max_t = float(params.max_distance) if params.max_distance is not None else screen.far
+    mapping = CONE_MAPPINGS[params.cone_mapping]
+
+    s = _sanitized(gbuffer)
+    mask = traced_mask(gbuffer)
+    # levels: only level 0 is ever read when every traced cone is a ray
+    if mask.any():
+        a = s["roughness"][mask].astype(np.float32)
+        widest = float(np.max(np.array(mapping(mi.Float(a), params.max_cone_angle))))
+    else:
+        widest = 0.0
+    levels = 1 if widest <= 0 else params.levels
+
+    t0 = time.perf_counter()
+    pref = pf.build_prefilter(s, params.filter, levels, channels=("depth", "normal", "direct"))
+    prefilter_s = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    N_PIX = H * W
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
+        dr.kernel_history_clear()
+        idx = dr.compress(mi.Bool(mask.ravel()))
+        n = dr.width(idx)
+        out_refl = dr.zeros(mi.Float, 3 * N_PIX)
+        out_conf = dr.zeros(mi.Float, N_PIX)
+        out_u = dr.full(mi.Float, MISS_UV, N_PIX)
+        out_v = dr.full(mi.Float, MISS_UV, N_PIX)
+        out_steps = dr.zeros(mi.UInt32, N_PIX)
+        if n > 0:
+            depth = dr.gather(mi.Float, mi.Float(s["depth"].ravel()), idx)
+            normal = dr.gather(mi.Vector3f, mi.Float(s["normal"].ravel()), idx)
+            albedo = dr.gather(mi.Vector3f, mi.Float(s["glossy_albedo"].ravel()), idx)
+            alpha = dr.gather(mi.Float, mi.Float(s["roughness"].ravel()), idx)
+            px = mi.Float(idx % W) + 0.5
+            py = mi.Float(idx // W) + 0.5
+
+            # view-space position of the pixel centre, view and mirror directions
+            P = mi.Vector3f((1.0 - 2.0 * px / W) * screen.tx * depth,
+                            (1.0 - 2.0 * py / H) * screen.ty * depth,
+                            depth)
+            V = dr.normalize(P)
+            N = dr.normalize(normal)
+            N = dr.select(dr.dot(N, -V) < 0, -N, N)
+            R = V - 2.0 * dr.dot(V, N) * N
+            cone_angle = mapping(alpha, params.max_cone_angle)
+            tan_cone = dr.tan(cone_angle)
+
+            # step_0: the first step moves the projection by initial_step_px pixels
+            dxy = mi.Vector2f(R.x * P.z - P.x * R.z, R.y * P.z - P.y * R.z)
+            px_per_unit = screen.focal_px * dr.norm(dxy) / (P.z * P.z)
+            step_0 = params.initial_step_px / dr.maximum(px_per_unit, 1e-8)
+            valid = (P.z < screen.far) & dr.isfinite(step_0)
+
+            depth_at = _Lookup(pref, "depth")
+            t, t_prev, steps, hit = _march(P, R, step_0, tan_cone, valid, depth_at, screen,
+                                           params, max_t, mode)
+            t_hit = _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, params, mode)
+
+            # validate and shade the hit
+            Q = P + t_hit * R
+            u, v = screen.project(Q)
+            mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref.levels)
+            ok = hit & screen.inside(Q, u, v)
+            z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
+            ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < params.epsilon * z_scene)
+            n_hit = pf.sample(pref, "normal", u, v, mip_level, ok)
+            ok &= dr.dot(n_hit, R) <= 0
+            direct = pf.sample(pref, "direct", u, v, mip_level, ok)
+            confidence = dr.select(ok, _edge_fade(u / W, params.edge_fade)
+                                   * _edge_fade(v / H, params.edge_fade), 0.0)
+            reflection = confidence * direct * albedo
+
+            def finite(x):
+                return dr.select(dr.isfinite(x), x, 0.0)
+
+            dr.scatter(out_refl, mi.Vector3f(finite(reflection.x), finite(reflection.y),
+                                             finite(reflection.z)), idx)
+            dr.scatter(out_conf, dr.clip(finite(confidence), 0.0, 1.0), idx)
+            dr.scatter(out_u, dr.select(ok & dr.isfinite(u), u, MISS_UV), idx)
+            dr.scatter(out_v, dr.select(ok & dr.isfinite(v), v, MISS_UV), idx)
+            dr.scatter(out_steps, steps, idx)
+        dr.eval(out_refl, out_conf, out_u, out_v, out_steps)
+        history = dr.kernel_history()
+    trace_s = time.perf_counter() - t1
+
+    timings = {"prefilter_s": prefilter_s, "trace_s": trace_s, **_jit_times(history)}
+    return TraceResult(
+        reflection=np.array(out_refl, dtype=np.float32).reshape(H, W, 3),
+        confidence=np.array(out_conf, dtype=np.float32).reshape(H, W),
+        hit_u=np.array(out_u, dtype=np.float32).reshape(H, W),
+        hit_v=np.array(out_v, dtype=np.float32).reshape(H, W),
+        steps=np.array(out_steps, dtype=np.uint32).reshape(H, W),
+        traced=mask,
+        params={**params.to_dict(), "mode": mode, "max_distance_used": max_t},
+        timings=timings,
+        levels=pref.levels,
+    )
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def composite(gbuffer, result: TraceResult) -> np.ndarray:
+    """HxWx3 final radiance: emission + direct + reflection (non-finite inputs count as 0)."""
+    e = pf.sanitize_channel("emission", gbuffer.emission)
+    d = pf.sanitize_channel("direct", gbuffer.direct)
+    return (e + d + result.reflection).astype(np.float32)
+
+
+def to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """Linear HxWx3 -> 8-bit sRGB (clipped to [0, 1], sRGB transfer curve)."""
+    x = np.clip(np.nan_to_num(rgb, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(s * 255.0).astype(np.uint8)
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    plt.imsave(path, to_srgb8(rgb))
+    return path
+
+
+def write_trace_outputs(gbuffer, result: TraceResult, outdir) -> dict[str, Path]:
+    """Write reflection.exr (R, G, B, confidence, hit.u, hit.v, steps), composite.exr (R, G, B)
+    and sRGB previews reflection.png / composite.png into `outdir`. Returns name -> path."""
+    import json
+    from .exr import write_exr
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    attrs = {"ssct.trace.params": json.dumps(result.params),
+             "ssct.trace.timings": json.dumps(result.timings),
+             "ssct.scene": json.dumps(getattr(gbuffer, "scene", {}) or {}),
+             "ssct.camera": gbuffer.camera.to_json()}
+    r = result.reflection
+    refl = write_exr(outdir / "reflection.exr", {
+        "R": r[..., 0], "G": r[..., 1], "B": r[..., 2],
+        "confidence": result.confidence, "hit.u": result.hit_u, "hit.v": result.hit_v,
+        "steps": result.steps.astype(np.float32)}, attrs)
+    comp = composite(gbuffer, result)
+    compo = write_exr(outdir / "composite.exr",
+                      {"R": comp[..., 0], "G": comp[..., 1], "B": comp[..., 2]}, attrs)
+    return {"reflection.exr": refl, "composite.exr": compo,
+            "reflection.png": _write_png(outdir / "reflection.png", r),
+            "composite.png": _write_png(outdir / "composite.png", comp)}
