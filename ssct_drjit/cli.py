@@ -107,10 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extend(sub) -> None:
     """Subcommands of later stages register here (trace, run)."""
-    try:
-        from . import cli_stages
-    except ImportError:
-        return
+    from . import cli_stages
     cli_stages.add_commands(sub)
 
 

@@ -149,9 +149,87 @@ class SSCTGBufferIntegrator(mi.SamplingIntegrator):
         return emission + direct, mi.Bool(True), aovs
 
 
+class SSCTGlossyIntegrator(mi.SamplingIntegrator):
+    """Path-traced reference of what SSCT approximates: one glossy bounce of direct light.
+
+        L_glossy(x, wo) = integral of f_glossy(x, wi, wo) L_direct(x', -wi) cos over the glossy
+                          (+ delta) reflection lobe,
+
+    where x' is the surface hit from x along wi and L_direct(x') is Mitsuba's `direct`
+    estimate there (emitter + BSDF sampling, MIS) minus x''s emission: no emission, no
+    further bounces, the GBuffer's `direct` seen from another direction. One lobe sample
+    per call; rays that leave the scene contribute 0 (the GBuffer's `direct` is 0 on sky).
+
+    Properties: `furnace` (bool, False): test-only switch, L_direct := 1 for every secondary
+    ray, so the estimate is the lobe's directional albedo.
+    AOVs: `onscreen` (1 when x' projects inside the frame and is the surface the GBuffer
+    sees there, within `depth_tolerance` relative; needs `set_screen`), `valid`.
+    """
+
+    def __init__(self, props):
+        super().__init__(props)
+        self.furnace = bool(props.get("furnace", False))
+        self.depth_tolerance = float(props.get("depth_tolerance", 0.01))
+        self.direct = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1})
+        self.screen = None
+
+    def set_screen(self, camera, depth):
+        """Give the camera (camera.Camera) and GBuffer depth (HxW view z) for `onscreen`."""
+        import numpy as np
+        self.screen = dict(
+            world_to_view=mi.Transform4f(np.linalg.inv(camera.to_world).tolist()),
+            tan_x=float(camera.tan_half_fov_x), tan_y=float(camera.tan_half_fov_y),
+            width=int(camera.width), height=int(camera.height),
+            depth=mi.Float(np.where(np.isfinite(depth), depth, -1.0).astype(np.float32).ravel()))
+
+    def aov_names(self):
+        return ["onscreen"]
+
+    def to_string(self):
+        return f"SSCTGlossyIntegrator[furnace={self.furnace}]"
+
+    def _onscreen(self, si2, hit):
+        if self.screen is None:
+            return mi.Float(0.0)
+        s = self.screen
+        p = s["world_to_view"] @ si2.p
+        z = p.z
+        u = 0.5 * (1.0 - p.x / (z * s["tan_x"])) * s["width"]
+        v = 0.5 * (1.0 - p.y / (z * s["tan_y"])) * s["height"]
+        inside = hit & (z > 0) & (u >= 0) & (u < s["width"]) & (v >= 0) & (v < s["height"])
+        col = mi.UInt32(dr.clip(mi.Int32(dr.floor(u)), 0, s["width"] - 1))
+        row = mi.UInt32(dr.clip(mi.Int32(dr.floor(v)), 0, s["height"] - 1))
+        seen = dr.gather(mi.Float, s["depth"], row * s["width"] + col, inside)
+        same = inside & (seen > 0) & (dr.abs(seen - z) <= self.depth_tolerance * z)
+        return dr.select(same, 1.0, 0.0)
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        ray = mi.Ray3f(ray)
+        active = mi.Bool(active)
+        si = scene.ray_intersect(ray, active)
+        surface = active & si.is_valid()
+        bsdf = si.bsdf(ray)
+        bs, weight = bsdf.sample(glossy_context(), si, sampler.next_1d(surface),
+                                 sampler.next_2d(surface), surface)
+        lobe = surface & (bs.pdf > 0) & dr.any(weight > 0)
+        ray2 = si.spawn_ray(si.to_world(bs.wo))
+        si2 = scene.ray_intersect(ray2, lobe)
+        hit = lobe & si2.is_valid()
+        if self.furnace:
+            L_direct = mi.Spectrum(1.0)
+        else:
+            L, _, _ = self.direct.sample(scene, sampler, ray2, medium, hit)
+            emission2 = mi.Spectrum(si2.emitter(scene, hit).eval(si2, hit))
+            L_direct = dr.select(hit, dr.maximum(mi.Spectrum(L) - emission2, 0.0), 0.0)
+        result = dr.select(lobe, weight * L_direct, 0.0)
+        onscreen = self._onscreen(si2, hit)
+        return result, surface, [onscreen]
+
+
 _registered = False
 
 
 def register():
     """Register the package's integrators with Mitsuba (idempotent per variant)."""
     mi.register_integrator("ssct_gbuffer", lambda props: SSCTGBufferIntegrator(props))
+    mi.register_integrator("ssct_glossy", lambda props: SSCTGlossyIntegrator(props))

@@ -1,0 +1,238 @@
+"""CLI subcommands of the stages after the GBuffer: `trace` and `run`."""
+from __future__ import annotations
+
+import argparse
+import html
+import json
+import os
+import time
+from pathlib import Path
+
+from .errors import SSCTError
+
+
+def _add_trace_args(p: argparse.ArgumentParser, with_filter: bool = True) -> None:
+    from .prefilter import PREFILTERS
+    from .trace import CONE_MAPPINGS, TraceParams
+    d = TraceParams()
+    if with_filter:
+        p.add_argument("--filter", choices=list(PREFILTERS), default=d.filter,
+                       help=f"pre-filter ({d.filter})")
+    p.add_argument("--cone-mapping", choices=list(CONE_MAPPINGS), default=d.cone_mapping,
+                   help=f"roughness -> cone half-angle ({d.cone_mapping})")
+    p.add_argument("--max-steps", type=int, default=d.max_steps, help=f"march steps ({d.max_steps})")
+    p.add_argument("--growth", type=float, default=d.growth, help=f"step growth per step ({d.growth})")
+    p.add_argument("--refine-steps", type=int, default=d.refine_steps,
+                   help=f"binary-search steps ({d.refine_steps})")
+    p.add_argument("--thickness", type=float, default=d.thickness,
+                   help=f"surface thickness, relative to depth ({d.thickness})")
+    p.add_argument("--epsilon", type=float, default=d.epsilon,
+                   help=f"hit tolerance, relative to depth ({d.epsilon})")
+    p.add_argument("--edge-fade", type=float, default=d.edge_fade,
+                   help=f"screen-edge fade border, fraction of the screen ({d.edge_fade})")
+    p.add_argument("--max-distance", type=float, default=None,
+                   help="longest view-space ray length (default: the camera's far clip)")
+    p.add_argument("--mode", choices=("symbolic", "evaluated"), default="symbolic",
+                   help="Dr.Jit loop mode (symbolic: one kernel per frame)")
+
+
+def _params(args, filter_name: str | None = None):
+    from .trace import TraceParams
+    return TraceParams(max_steps=args.max_steps, growth=args.growth, refine_steps=args.refine_steps,
+                       thickness=args.thickness, epsilon=args.epsilon, edge_fade=args.edge_fade,
+                       cone_mapping=args.cone_mapping, max_distance=args.max_distance,
+                       filter=filter_name or args.filter).validate()
+
+
+def _timing_line(result) -> str:
+    t = result.timings
+    parts = [f"{k.replace('_s', '')} {v:.3f} s" for k, v in t.items() if k.endswith("_s")]
+    return ", ".join(parts)
+
+
+def cmd_trace(args) -> int:
+    from .gbuffer import load_gbuffer
+    from .trace import trace, write_trace_outputs
+    from .variant import use_variant
+    use_variant(args.variant)
+    g = load_gbuffer(args.gbuffer)
+    result = trace(g, _params(args), mode=args.mode)
+    paths = write_trace_outputs(g, result, args.output)
+    print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with "
+          f"{args.filter}, {int(result.hit.sum())} hits; {_timing_line(result)}")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def cmd_run(args) -> int:
+    """GBuffer -> SSCT with both filters -> outputs and an HTML page for the scene."""
+    from .gbuffer import render_gbuffer, save_gbuffer
+    from .prefilter import PREFILTERS
+    from .scenes import load_scene, parse_overrides
+    from .trace import trace, write_trace_outputs
+    from tqdm import tqdm
+    out = Path(args.output)
+    stages = tqdm(total=1 + len(PREFILTERS), desc="ssct run", unit="stage",
+                  disable=None if not os.environ.get("CI") else True)
+    stages.set_postfix_str("gbuffer")
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    g = render_gbuffer(loaded, *args.res, direct_spp=args.spp, albedo_spp=args.spp)
+    save_gbuffer(g, out / "gbuffer.exr")
+    stages.update()
+    rows = []
+    for name in PREFILTERS:
+        stages.set_postfix_str(f"trace {name}")
+        t0 = time.perf_counter()
+        result = trace(g, _params(args, name), mode=args.mode)
+        paths = write_trace_outputs(g, result, out / name)
+        rows.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
+                     "wall_s": round(time.perf_counter() - t0, 3), **{k: round(v, 4) for k, v in
+                     result.timings.items() if isinstance(v, (int, float))},
+                     "paths": {k: str(Path(v).relative_to(out)) for k, v in paths.items()}})
+        stages.update()
+    stages.close()
+    summary = {"scene": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides,
+               "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": rows}
+    tmp = out / ".summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, out / "summary.json")
+    _write_html(out, summary)
+    for r in rows:
+        print(f"{r['filter']:9s} traced {r['traced']} px, {r['hits']} hits, {r['wall_s']:.2f} s wall")
+    print(f"wrote {out / 'index.html'}")
+    return 0
+
+
+def _write_html(out: Path, summary: dict) -> None:
+    cells = []
+    for r in summary["runs"]:
+        imgs = "".join(f'<figure><img src="{html.escape(p)}"><figcaption>{html.escape(k)}</figcaption></figure>'
+                       for k, p in r["paths"].items() if p.endswith(".png"))
+        cells.append(f"<h2>{html.escape(r['filter'])}</h2><p>traced {r['traced']} px, {r['hits']} hits, "
+                     f"{r['wall_s']} s</p>{imgs}")
+    page = (f"<!doctype html><meta charset=utf-8><title>ssct run {html.escape(summary['scene'])}</title>"
+            "<style>body{font-family:sans-serif;margin:2em}img{image-rendering:pixelated;width:320px}"
+            "figure{display:inline-block;margin:0 1em 1em 0}</style>"
+            f"<h1>{html.escape(summary['scene'])}</h1><p>{summary['res'][0]}x{summary['res'][1]}, "
+            f"{summary['glossy_pixels']} glossy pixels, overrides {html.escape(json.dumps(summary['overrides']))}</p>"
+            + "".join(cells))
+    tmp = out / ".index.html.tmp"
+    tmp.write_text(page)
+    os.replace(tmp, out / "index.html")
+
+
+def add_commands(sub) -> None:
+    from .cli import _add_scene_args, _res
+    tr = sub.add_parser("trace", help="SSCT glossy reflections of a GBuffer EXR")
+    tr.add_argument("gbuffer", help="GBuffer .exr written by `ssct gbuffer`")
+    _add_trace_args(tr)
+    tr.add_argument("-o", "--output", required=True, help="output folder")
+    tr.set_defaults(func=cmd_trace)
+
+    run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
+    _add_scene_args(run)
+    run.add_argument("--res", type=_res, default=(96, 72), metavar="WxH", help="resolution (96x72)")
+    run.add_argument("--spp", type=int, default=32, help="samples for direct and albedos (32)")
+    _add_trace_args(run, with_filter=False)
+    run.add_argument("-o", "--output", required=True, help="output folder")
+    run.set_defaults(func=cmd_run)
+    add_reference_commands(sub)
+
+
+def cmd_reference(args) -> int:
+    from .gbuffer import render_gbuffer
+    from .reference import ReferenceParams, get_reference, save_reference
+    from .scenes import load_scene, parse_overrides
+    from tqdm import tqdm
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    g = render_gbuffer(loaded, *args.res, direct_spp=1, albedo_spp=1)
+    params = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=args.spp_max,
+                             spp_batch=args.spp_batch, seed=args.seed, full_spp=args.full_spp)
+    params.validate()
+    bar = tqdm(total=params.spp_max, desc="reference", unit="spp",
+               disable=True if os.environ.get("CI") else None)
+
+    def progress(spp, rel):
+        bar.n = spp
+        bar.set_postfix_str(f"rel. std. error {rel:.4f} (target {params.target_rel_error})")
+        bar.refresh()
+
+    t0 = time.perf_counter()
+    ref, cached = get_reference(loaded, g, params, cache_dir=args.cache_dir, progress=progress)
+    bar.close()
+    paths = save_reference(ref, args.output)
+    i = ref.info
+    print(f"{'cached' if cached else 'rendered'} reference: {i['glossy_pixels']} glossy px, "
+          f"{i['spp']} spp, mean rel. std. error {i['mean_rel_std_error']}, "
+          f"{time.perf_counter() - t0:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def cmd_metrics(args) -> int:
+    import numpy as np
+    from .exr import read_exr
+    from .metrics import METRICS, evaluate, standard_masks
+
+    def rgb(path):
+        ch, _ = read_exr(path)
+        for c in "RGB":
+            if c not in ch:
+                raise SSCTError(f"{path}: channel '{c}' is missing")
+        return np.stack([ch[c] for c in "RGB"], -1).astype(np.float64), ch
+
+    test, _ = rgb(args.test)
+    ref, rch = rgb(args.reference)
+    if test.shape != ref.shape:
+        raise SSCTError(f"{args.test} is {test.shape[1]}x{test.shape[0]} but {args.reference} is "
+                        f"{ref.shape[1]}x{ref.shape[0]}")
+    variance = None
+    if all(f"variance.{c}" in rch for c in "RGB"):
+        variance = np.stack([rch[f"variance.{c}"] for c in "RGB"], -1)
+    glossy = rch["glossy"] > 0.5 if "glossy" in rch else np.ones(ref.shape[:2], bool)
+    masks = standard_masks(glossy, rch.get("onscreen"))
+    if args.mask:
+        if args.mask not in masks:
+            raise SSCTError(f"--mask {args.mask}: this reference has masks {', '.join(masks)}")
+        masks = {args.mask: masks[args.mask]}
+    names = args.metric or list(METRICS)
+    rows = evaluate(test, ref, masks, names, variance=variance, exposure=args.exposure)
+    if args.json:
+        print(json.dumps([r.to_dict() for r in rows], indent=2, default=str))
+        return 0
+    print(f"{'metric':10s} {'mask':10s} {'value':>12s} {'noise floor':>12s} {'pixels':>7s}")
+    for r in rows:
+        floor = "" if r.noise_floor is None else f"{r.noise_floor:12.4g}"
+        flag = "  (below reference noise)" if r.below_noise else ""
+        arrow = "higher better" if r.higher_is_better else ""
+        print(f"{r.metric:10s} {r.mask:10s} {r.value:12.5g} {floor:>12s} {r.pixels:7d} {arrow}{flag}")
+    return 0
+
+
+def add_reference_commands(sub) -> None:
+    from .cli import _add_scene_args, _res
+    from .metrics import METRICS
+    from .reference import ReferenceParams
+    d = ReferenceParams()
+    rf = sub.add_parser("reference", help="path-traced glossy reference (cached by content hash)")
+    _add_scene_args(rf)
+    rf.add_argument("--res", type=_res, default=(128, 128), metavar="WxH", help="resolution (128x128)")
+    rf.add_argument("--target-rel-error", type=float, default=d.target_rel_error,
+                    help=f"stop at this mean relative standard error over glossy pixels ({d.target_rel_error})")
+    rf.add_argument("--spp-max", type=int, default=d.spp_max, help=f"sample cap per pixel ({d.spp_max})")
+    rf.add_argument("--spp-batch", type=int, default=d.spp_batch, help=f"samples per batch ({d.spp_batch})")
+    rf.add_argument("--full-spp", type=int, default=d.full_spp,
+                    help=f"spp of the context `path` image full.exr, 0 = skip ({d.full_spp})")
+    rf.add_argument("--seed", type=int, default=0)
+    rf.add_argument("--cache-dir", default=None,
+                    help="cache folder (default $SSCT_CACHE_DIR or ~/.cache/ssct-eval/references)")
+    rf.add_argument("-o", "--output", required=True, help="output folder")
+    rf.set_defaults(func=cmd_reference)
+
+    me = sub.add_parser("metrics", help="error metrics of a test EXR against a reference EXR")
+    me.add_argument("test", help="test image (.exr with R,G,B), e.g. reflection.exr")
+    me.add_argument("reference", help="reference.exr (its glossy/onscreen/variance channels give masks and noise)")
+    me.add_argument("--mask", default=None, help="all, glossy, onscreen or offscreen (default: every mask)")
+    me.add_argument("--metric", action="append", choices=list(METRICS), help="repeatable (default: all)")
+    me.add_argument("--exposure", type=float, default=0.0, help="exposure (stops) for tonemapped metrics")
+    me.add_argument("--json", action="store_true", help="print JSON rows")
+    me.set_defaults(func=cmd_metrics)

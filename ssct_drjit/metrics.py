@@ -1,0 +1,211 @@
+"""Error metrics: one registry, one dispatcher, tidy rows.
+
+Every metric takes linear HDR RGB images (HxWx3, test and reference) and a boolean mask
+(HxW) and returns a `MetricRow`. Metrics that need a display image tonemap both images the
+same way (`tonemap`: exposure, clip to [0,1], sRGB transfer). Lower is better for all but
+PSNR and SSIM (`higher_is_better`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import SSCTError
+
+RELMSE_EPS = 1e-2          # relMSE = mean((t - r)^2 / (r^2 + eps)), eps in radiance^2 units
+SMAPE_EPS = 1e-3           # SMAPE = mean(|t - r| / (|t| + |r| + eps))
+PSNR_PEAK = 1.0            # PSNR on the tonemapped image, peak 1
+
+
+@dataclass
+class MetricRow:
+    metric: str
+    mask: str
+    value: float
+    pixels: int
+    noise_floor: float | None = None      # the reference's own expected error for this metric
+    parameters: dict = field(default_factory=dict)
+    higher_is_better: bool = False
+
+    @property
+    def below_noise(self) -> bool:
+        """True when the error cannot be told from the reference's noise."""
+        if self.noise_floor is None or self.higher_is_better:
+            return False
+        return self.value <= self.noise_floor
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["below_noise"] = self.below_noise
+        return d
+
+
+def tonemap(rgb: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """Linear RGB -> display sRGB in [0,1]: scale by 2^exposure, clip, sRGB OETF."""
+    x = np.clip(np.asarray(rgb, dtype=np.float64) * 2.0 ** exposure, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def _check(test, ref, mask, name):
+    test = np.asarray(test, dtype=np.float64)
+    ref = np.asarray(ref, dtype=np.float64)
+    if test.shape != ref.shape or test.ndim != 3 or test.shape[-1] != 3:
+        raise SSCTError(f"{name}: test {test.shape} and reference {ref.shape} must both be HxWx3")
+    mask = np.ones(test.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    if mask.shape != test.shape[:2]:
+        raise SSCTError(f"{name}: mask {mask.shape} does not match the images {test.shape[:2]}")
+    for label, a in (("test", test), ("reference", ref)):
+        bad = int((~np.isfinite(a)).any(-1).sum())
+        if bad:
+            raise SSCTError(f"{name}: the {label} image has {bad} NaN/Inf pixel(s)")
+    return test, ref, mask
+
+
+def _masked_mean(per_pixel: np.ndarray, mask: np.ndarray) -> float:
+    return float(per_pixel[mask].mean()) if mask.any() else float("nan")
+
+
+# per-pixel error maps (HxW) of the pointwise metrics; also used for noise floors
+def _se(t, r):
+    return ((t - r) ** 2).mean(-1)
+
+
+def _rel_se(t, r):
+    return ((t - r) ** 2 / (r ** 2 + RELMSE_EPS)).mean(-1)
+
+
+def rmse(test, ref, mask=None, variance=None, **_):
+    t, r, m = _check(test, ref, mask, "rmse")
+    floor = None if variance is None else math.sqrt(_masked_mean(np.asarray(variance).mean(-1), m))
+    return math.sqrt(_masked_mean(_se(t, r), m)), floor, {}
+
+
+def relmse(test, ref, mask=None, variance=None, **_):
+    t, r, m = _check(test, ref, mask, "relmse")
+    floor = None
+    if variance is not None:
+        floor = _masked_mean((np.asarray(variance) / (r ** 2 + RELMSE_EPS)).mean(-1), m)
+    return _masked_mean(_rel_se(t, r), m), floor, {"eps": RELMSE_EPS}
+
+
+def smape(test, ref, mask=None, **_):
+    t, r, m = _check(test, ref, mask, "smape")
+    per = (np.abs(t - r) / (np.abs(t) + np.abs(r) + SMAPE_EPS)).mean(-1)
+    return _masked_mean(per, m), None, {"eps": SMAPE_EPS}
+
+
+def psnr(test, ref, mask=None, exposure=0.0, **_):
+    t, r, m = _check(test, ref, mask, "psnr")
+    mse = _masked_mean(_se(tonemap(t, exposure), tonemap(r, exposure)), m)
+    value = float("inf") if mse == 0 else 10 * math.log10(PSNR_PEAK ** 2 / mse)
+    return value, None, {"exposure": exposure, "peak": PSNR_PEAK, "on": "tonemapped sRGB"}
+
+
+def ssim(test, ref, mask=None, exposure=0.0, **_):
+    """Mean SSIM (scikit-image, 7x7 window, per channel) of the tonemapped images over the mask."""
+    from skimage.metrics import structural_similarity
+    t, r, m = _check(test, ref, mask, "ssim")
+    tt, rr = tonemap(t, exposure), tonemap(r, exposure)
+    win = min(7, *[s if s % 2 else s - 1 for s in t.shape[:2]])
+    if win < 3:
+        raise SSCTError(f"ssim: image {t.shape[1]}x{t.shape[0]} is smaller than a 3x3 window")
+    _, smap = structural_similarity(rr, tt, data_range=1.0, channel_axis=-1, full=True, win_size=win)
+    return _masked_mean(smap.mean(-1), m), None, {"exposure": exposure, "win_size": win,
+                                                  "on": "tonemapped sRGB"}
+
+
+def _flip(test, ref, mask, mode, exposure, ppd):
+    import flip_evaluator
+    name = f"flip-{mode.lower()}"
+    t, r, m = _check(test, ref, mask, name)
+    if mode == "HDR":
+        t, r = np.maximum(t, 0), np.maximum(r, 0)   # FLIP requires nonnegative HDR input
+        a, b = r.astype(np.float32), t.astype(np.float32)
+    else:
+        a, b = tonemap(r, exposure).astype(np.float32), tonemap(t, exposure).astype(np.float32)
+    if min(t.shape[:2]) < 1:
+        raise SSCTError(f"{name}: empty image")
+    # flip_evaluator calls sys.exit on bad arguments: everything was validated above
+    fmap, _, params = flip_evaluator.evaluate(np.ascontiguousarray(a), np.ascontiguousarray(b), mode,
+                                              inputsRGB=mode == "LDR", applyMagma=False,
+                                              computeMeanError=False, parameters={"ppd": ppd})
+    fmap = np.asarray(fmap, dtype=np.float64)
+    fmap = fmap[..., 0] if fmap.ndim == 3 else fmap
+    params = {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in params.items()}
+    if mode == "LDR":   # exposure range and tonemapper are HDR-FLIP's; LDR-FLIP only uses ppd
+        params = {"ppd": params.get("ppd", ppd), "exposure": exposure, "tonemapper": "sRGB clip"}
+    return _masked_mean(fmap, m), None, params, fmap
+
+
+def flip_hdr(test, ref, mask=None, ppd=67.0, **_):
+    v, f, p, _ = _flip(test, ref, mask, "HDR", 0.0, ppd)
+    return v, f, p
+
+
+def flip_ldr(test, ref, mask=None, exposure=0.0, ppd=67.0, **_):
+    v, f, p, _ = _flip(test, ref, mask, "LDR", exposure, ppd)
+    return v, f, p
+
+
+def flip_map(test, ref, mode="HDR", exposure=0.0, ppd=67.0) -> np.ndarray:
+    """The HxW FLIP error map (for reports and failure artifacts)."""
+    return _flip(test, ref, None, mode, exposure, ppd)[3]
+
+
+def ciede2000(test, ref, mask=None, exposure=0.0, **_):
+    """Mean CIEDE2000 (colour-science) between the tonemapped sRGB images."""
+    import colour
+    t, r, m = _check(test, ref, mask, "ciede2000")
+    lab = [colour.XYZ_to_Lab(colour.sRGB_to_XYZ(tonemap(x, exposure))) for x in (t, r)]
+    de = colour.delta_E(lab[0], lab[1], method="CIE 2000")
+    return _masked_mean(np.asarray(de), m), None, {"exposure": exposure, "on": "tonemapped sRGB",
+                                                    "illuminant": "D65"}
+
+
+METRICS: dict[str, Callable] = {
+    "rmse": rmse, "relmse": relmse, "smape": smape, "psnr": psnr, "ssim": ssim,
+    "flip-hdr": flip_hdr, "flip-ldr": flip_ldr, "ciede2000": ciede2000,
+}
+HIGHER_IS_BETTER = {"psnr", "ssim"}
+
+
+def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=None, **kwargs) -> MetricRow:
+    """Compute one registered metric over a mask; `variance` (HxWx3, the reference's) gives
+    the noise floor where the metric has one."""
+    if name not in METRICS:
+        raise SSCTError(f"unknown metric '{name}': choose from {', '.join(METRICS)}")
+    m = np.ones(np.shape(test)[:2], bool) if mask is None else np.asarray(mask, bool)
+    value, floor, params = METRICS[name](test, ref, mask=m, variance=variance, **kwargs)
+    return MetricRow(metric=name, mask=mask_name, value=float(value), pixels=int(m.sum()),
+                     noise_floor=None if floor is None else float(floor), parameters=params,
+                     higher_is_better=name in HIGHER_IS_BETTER)
+
+
+def standard_masks(glossy: np.ndarray, onscreen: np.ndarray | None = None,
+                   threshold: float = 0.5) -> dict[str, np.ndarray]:
+    """all / glossy / onscreen (glossy, >= threshold of the reference's secondary hits on
+    screen) / offscreen (glossy, below it)."""
+    glossy = np.asarray(glossy, bool)
+    masks = {"all": np.ones_like(glossy), "glossy": glossy}
+    if onscreen is not None:
+        on = np.asarray(onscreen) >= threshold
+        masks["onscreen"] = glossy & on
+        masks["offscreen"] = glossy & ~on
+    return masks
+
+
+def evaluate(test, ref, masks: dict[str, np.ndarray] | None = None, metrics=None, variance=None,
+             **kwargs) -> list[MetricRow]:
+    """Every metric over every mask (tidy rows). Empty masks give NaN values with 0 pixels."""
+    masks = masks or {"all": None}
+    rows = []
+    for mname, mask in masks.items():
+        for name in metrics or METRICS:
+            if mask is not None and not np.asarray(mask).any():
+                rows.append(MetricRow(name, mname, float("nan"), 0, higher_is_better=name in HIGHER_IS_BETTER))
+                continue
+            rows.append(metric(name, test, ref, mask, mname, variance=variance, **kwargs))
+    return rows

@@ -1,0 +1,250 @@
+"""Path-traced glossy references (Mitsuba), converged to a stated noise level and cached.
+
+The quantity is `integrators.SSCTGlossyIntegrator`'s: one glossy bounce of direct light,
+evaluated for the camera ray through each pixel centre (the GBuffer's ray), only at pixels
+with a glossy lobe. Samples are drawn in independent batches; the per-pixel variance of the
+mean is estimated from the spread of the batch means (as Mitsuba's render tests keep
+variance images), and rendering stops when the relative standard error reaches the target
+or the sample cap.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SSCTError
+from .exr import read_exr, write_exr
+from .gbuffer import GBuffer, pixel_centre_sensor
+
+REFERENCE_VERSION = 1        # bump when the reference's definition or storage changes
+REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    target_rel_error: float = 0.02   # stop when the glossy pixels' mean relative std error <= this
+    spp_max: int = 4096              # sample cap per pixel
+    spp_batch: int = 64              # samples per pixel per batch (>= 4 batches are always drawn)
+    min_batches: int = 4
+    seed: int = 0
+    full_spp: int = 64               # samples per pixel of the context image (Mitsuba `path`)
+    full_max_depth: int = 8
+    furnace: bool = False            # test-only: L_direct := 1
+
+    def validate(self) -> "ReferenceParams":
+        if not (self.target_rel_error > 0):
+            raise SSCTError(f"--target-rel-error must be > 0, got {self.target_rel_error}")
+        if self.spp_max < self.spp_batch * self.min_batches:
+            raise SSCTError(f"--spp-max must be >= {self.spp_batch * self.min_batches} "
+                            f"({self.min_batches} batches of {self.spp_batch}), got {self.spp_max}")
+        if self.spp_batch < 1 or self.full_spp < 0:
+            raise SSCTError("spp_batch must be >= 1 and full_spp >= 0")
+        return self
+
+
+@dataclass
+class Reference:
+    """A glossy reference image with its noise estimate (HxWx3 linear radiance)."""
+    radiance: np.ndarray          # HxWx3 estimate of L_glossy (0 where no glossy lobe)
+    variance: np.ndarray          # HxWx3 variance of that estimate (of the mean, not per sample)
+    onscreen: np.ndarray          # HxW share of samples whose secondary hit is on screen and visible
+    glossy: np.ndarray            # HxW bool, pixels that were rendered
+    full: np.ndarray | None       # HxWx3 Mitsuba `path` image for context (None if not rendered)
+    info: dict = field(default_factory=dict)   # spp, seed, time, versions, noise level, key
+
+    @property
+    def rel_std_error(self) -> np.ndarray:
+        """HxW relative standard error of the luminance-averaged estimate."""
+        return _rel_std_error(self.radiance, self.variance)
+
+
+def _rel_std_error(mean, var):
+    return np.sqrt(var.mean(-1)) / np.maximum(mean.mean(-1), REL_ERROR_EPS)
+
+
+def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
+    """Hash of everything that changes the reference image."""
+    import mitsuba as mi
+    cam = json.loads(gbuffer.camera.to_json())
+    payload = {"version": REFERENCE_VERSION, "scene": gbuffer.scene.get("hash"),
+               "overrides": gbuffer.scene.get("overrides", {}), "camera": cam,
+               "params": asdict(params), "mitsuba": mi.__version__, "variant": mi.variant()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("SSCT_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "ssct-eval" / "references"
+
+
+def _pixel_rays(mi, camera, pixels, spp):
+    """Camera rays through the centres of `pixels` (flat indices), each repeated spp times."""
+    import drjit as dr
+    sensor = pixel_centre_sensor(camera)
+    idx = dr.repeat(mi.UInt32(pixels.astype(np.uint32)), spp)
+    px = mi.Float(idx % camera.width) + 0.5
+    py = mi.Float(idx // camera.width) + 0.5
+    pos = mi.Point2f(px / camera.width, py / camera.height)
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    return ray
+
+
+def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = None,
+                     progress=None) -> Reference:
+    """Render the glossy reference of `loaded` at `gbuffer`'s camera (no cache)."""
+    import drjit as dr
+    import mitsuba as mi
+    from .integrators import SSCTGlossyIntegrator
+    params = (params or ReferenceParams()).validate()
+    cam = gbuffer.camera
+    H, W = gbuffer.height, gbuffer.width
+    glossy = gbuffer.glossy_mask
+    pixels = np.flatnonzero(glossy.ravel())
+    n = len(pixels)
+    props = mi.Properties()
+    props["furnace"] = params.furnace
+    integ = SSCTGlossyIntegrator(props)
+    integ.set_screen(cam, gbuffer.depth)
+    sampler = mi.load_dict({"type": "independent", "sample_count": params.spp_batch})
+    t0 = time.perf_counter()
+    batch_means, onscreen_sum, spp = [], np.zeros(n), 0
+    max_batches = params.spp_max // params.spp_batch
+    rel = np.inf
+    if n:
+        ray = _pixel_rays(mi, cam, pixels, params.spp_batch)
+        for b in range(max_batches):
+            sampler.seed(params.seed * 1_000_003 + b, n * params.spp_batch)
+            L, _, aovs = integ.sample(loaded.scene, sampler, ray)
+            L = _to_numpy3(L, n, params.spp_batch)
+            batch_means.append(L.mean(axis=1))
+            onscreen_sum += np.array(aovs[0], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
+            spp += params.spp_batch
+            if len(batch_means) >= params.min_batches:
+                m = np.mean(batch_means, axis=0)
+                v = np.var(batch_means, axis=0, ddof=1) / len(batch_means)
+                rel = float(np.mean(_rel_std_error(m, v)))
+                if progress:
+                    progress(spp, rel)
+                if rel <= params.target_rel_error:
+                    break
+    radiance = np.zeros((H * W, 3))
+    variance = np.zeros((H * W, 3))
+    onscreen = np.zeros(H * W)
+    if n:
+        radiance[pixels] = np.mean(batch_means, axis=0)
+        variance[pixels] = np.var(batch_means, axis=0, ddof=1) / len(batch_means)
+        onscreen[pixels] = onscreen_sum / spp
+    render_s = time.perf_counter() - t0
+    full = None
+    if params.full_spp > 0:
+        t1 = time.perf_counter()
+        full = render_full(loaded, cam, params)
+        full_s = time.perf_counter() - t1
+    else:
+        full_s = 0.0
+    ref = Reference(radiance=radiance.reshape(H, W, 3).astype(np.float32),
+                    variance=variance.reshape(H, W, 3).astype(np.float32),
+                    onscreen=onscreen.reshape(H, W).astype(np.float32), glossy=glossy, full=full)
+    ref.info = {"spp": spp, "batches": len(batch_means), "spp_batch": params.spp_batch,
+                "seed": params.seed, "glossy_pixels": int(n), "pixels": int(H * W),
+                "mean_rel_std_error": None if not np.isfinite(rel) else rel,
+                "target_rel_error": params.target_rel_error, "converged": bool(rel <= params.target_rel_error),
+                "render_s": round(render_s, 3), "full_s": round(full_s, 3),
+                "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),
+                "scene": gbuffer.scene, "params": asdict(params), "version": REFERENCE_VERSION}
+    return ref
+
+
+def _to_numpy3(L, n, spp):
+    import mitsuba as mi
+    a = np.stack([np.array(mi.Float(L[i]), dtype=np.float64) for i in range(3)], axis=-1)
+    return a.reshape(n, spp, 3)
+
+
+def render_full(loaded, camera, params: ReferenceParams) -> np.ndarray:
+    """Mitsuba's `path` image of the scene at the camera, for context (box filter)."""
+    import mitsuba as mi
+    sensor = mi.load_dict({
+        "type": "perspective", "fov": camera.fov_x, "fov_axis": "x",
+        "near_clip": camera.near_clip, "far_clip": camera.far_clip,
+        "to_world": mi.ScalarTransform4f(camera.to_world.tolist()),
+        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "sampler": {"type": "independent", "sample_count": params.full_spp}})
+    integ = mi.load_dict({"type": "path", "max_depth": params.full_max_depth})
+    img = mi.render(loaded.scene, sensor=sensor, integrator=integ, spp=params.full_spp,
+                    seed=params.seed)
+    return np.array(img, dtype=np.float32)[..., :3]
+
+
+# --------------------------------------------------------------------------- storage + cache
+def save_reference(ref: Reference, outdir: str | Path) -> dict[str, Path]:
+    """reference.exr (R,G,B, variance.R/G/B, onscreen, glossy), full.exr, reference.json."""
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    ch = {c: ref.radiance[..., i] for i, c in enumerate("RGB")}
+    ch.update({f"variance.{c}": ref.variance[..., i] for i, c in enumerate("RGB")})
+    ch["onscreen"] = ref.onscreen
+    ch["glossy"] = ref.glossy.astype(np.float32)
+    attrs = {"ssct.reference": json.dumps(ref.info)}
+    paths = {"reference.exr": write_exr(out / "reference.exr", ch, attrs)}
+    if ref.full is not None:
+        paths["full.exr"] = write_exr(out / "full.exr", {c: ref.full[..., i] for i, c in enumerate("RGB")})
+    tmp = out / ".reference.json.tmp"
+    tmp.write_text(json.dumps(ref.info, indent=2))
+    os.replace(tmp, out / "reference.json")
+    paths["reference.json"] = out / "reference.json"
+    return paths
+
+
+def load_reference(path: str | Path) -> Reference:
+    """Read a reference folder (or its reference.exr), validating channels."""
+    path = Path(path)
+    folder = path if path.is_dir() else path.parent
+    exr = folder / "reference.exr" if path.is_dir() else path
+    ch, header = read_exr(exr)
+    need = ["R", "G", "B", "variance.R", "variance.G", "variance.B", "onscreen", "glossy"]
+    for name in need:
+        if name not in ch:
+            raise SSCTError(f"{exr}: channel '{name}' is missing (not an ssct reference?)")
+    rgb = np.stack([ch[c] for c in "RGB"], -1).astype(np.float32)
+    var = np.stack([ch[f"variance.{c}"] for c in "RGB"], -1).astype(np.float32)
+    full = None
+    if (folder / "full.exr").is_file():
+        fch, _ = read_exr(folder / "full.exr")
+        full = np.stack([fch[c] for c in "RGB"], -1).astype(np.float32)
+    info = json.loads(str(header.get("ssct.reference", "{}")))
+    return Reference(radiance=rgb, variance=var, onscreen=ch["onscreen"].astype(np.float32),
+                     glossy=ch["glossy"] > 0.5, full=full, info=info)
+
+
+def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = None,
+                  cache_dir: str | Path | None = None, progress=None) -> tuple[Reference, bool]:
+    """The cached reference for (scene, overrides, camera, params, Mitsuba), rendering it if
+    missing. Returns (reference, from_cache)."""
+    params = (params or ReferenceParams()).validate()
+    key = cache_key(gbuffer, params)
+    folder = Path(cache_dir or default_cache_dir()) / key[:2] / key
+    if (folder / "reference.json").is_file() and (folder / "reference.exr").is_file():
+        ref = load_reference(folder)
+        if ref.radiance.shape[:2] == (gbuffer.height, gbuffer.width):
+            ref.info["cache_key"] = key
+            return ref, True
+    ref = render_reference(loaded, gbuffer, params, progress=progress)
+    ref.info["cache_key"] = key
+    tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    save_reference(ref, tmp)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
+    return ref, False
