@@ -144,11 +144,11 @@ def cmd_reference(args) -> int:
     from .reference import ReferenceParams, get_reference, save_reference
     from .scenes import load_scene, parse_overrides
     from tqdm import tqdm
-    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
-    g = render_gbuffer(loaded, *args.res, direct_spp=1, albedo_spp=1)
     params = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=args.spp_max,
                              spp_batch=args.spp_batch, seed=args.seed, full_spp=args.full_spp)
     params.validate()
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    g = render_gbuffer(loaded, *args.res, direct_spp=1, albedo_spp=1)
     bar = tqdm(total=params.spp_max, desc="reference", unit="spp",
                disable=True if os.environ.get("CI") else None)
 

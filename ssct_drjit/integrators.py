@@ -203,6 +203,15 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         same = inside & (seen > 0) & (dr.abs(seen - z) <= self.depth_tolerance * z)
         return dr.select(same, 1.0, 0.0)
 
+    def l_direct(self, scene, sampler, ray, medium=None, active=True):
+        """L_direct at the surface x' that `ray` hits, toward the ray's origin: one emitter and
+        one BSDF sample (MIS) of Mitsuba's `direct`, minus x''s emission. Returns (L, si, hit)."""
+        si = scene.ray_intersect(ray, active)
+        hit = mi.Bool(active) & si.is_valid()
+        L, _, _ = self.direct.sample(scene, sampler, ray, medium, hit)
+        emission = mi.Spectrum(si.emitter(scene, hit).eval(si, hit))
+        return dr.select(hit, dr.maximum(mi.Spectrum(L) - emission, 0.0), 0.0), si, hit
+
     def sample(self, scene, sampler, ray, medium=None, active=True):
         ray = mi.Ray3f(ray)
         active = mi.Bool(active)
@@ -213,14 +222,12 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
                                  sampler.next_2d(surface), surface)
         lobe = surface & (bs.pdf > 0) & dr.any(weight > 0)
         ray2 = si.spawn_ray(si.to_world(bs.wo))
-        si2 = scene.ray_intersect(ray2, lobe)
-        hit = lobe & si2.is_valid()
         if self.furnace:
+            si2 = scene.ray_intersect(ray2, lobe)
+            hit = lobe & si2.is_valid()
             L_direct = mi.Spectrum(1.0)
         else:
-            L, _, _ = self.direct.sample(scene, sampler, ray2, medium, hit)
-            emission2 = mi.Spectrum(si2.emitter(scene, hit).eval(si2, hit))
-            L_direct = dr.select(hit, dr.maximum(mi.Spectrum(L) - emission2, 0.0), 0.0)
+            L_direct, si2, hit = self.l_direct(scene, sampler, ray2, medium, lobe)
         result = dr.select(lobe, weight * L_direct, 0.0)
         onscreen = self._onscreen(si2, hit)
         return result, surface, [onscreen]
