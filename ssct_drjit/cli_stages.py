@@ -148,7 +148,7 @@ def cmd_reference(args) -> int:
                              spp_batch=args.spp_batch, seed=args.seed, full_spp=args.full_spp)
     params.validate()
     loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
-    g = render_gbuffer(loaded, *args.res, direct_spp=1, albedo_spp=1)
+    g = render_gbuffer(loaded, *args.res, direct_spp=1, albedo_spp=16)   # geometry + glossy mask only
     bar = tqdm(total=params.spp_max, desc="reference", unit="spp",
                disable=True if os.environ.get("CI") else None)
 
@@ -208,6 +208,20 @@ def cmd_metrics(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import load_config, run_sweep, status
+    from .variant import use_variant
+    use_variant(args.variant)
+    sweep = load_config(args.config)
+    before, total = status(sweep, args.output)
+    print(f"sweep {sweep.name}: {total} configurations, {before} already done in {args.output}")
+    path = run_sweep(sweep, args.output, cache_dir=args.cache_dir,
+                     progress=not os.environ.get("CI"), limit=args.limit)
+    after, _ = status(sweep, args.output)
+    print(f"{after}/{total} configurations done; table: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
 def add_reference_commands(sub) -> None:
     from .cli import _add_scene_args, _res
     from .metrics import METRICS
@@ -236,3 +250,10 @@ def add_reference_commands(sub) -> None:
     me.add_argument("--exposure", type=float, default=0.0, help="exposure (stops) for tonemapped metrics")
     me.add_argument("--json", action="store_true", help="print JSON rows")
     me.set_defaults(func=cmd_metrics)
+
+    sw = sub.add_parser("sweep", help="run a TOML experiment config into one tidy table (resumable)")
+    sw.add_argument("config", help="sweep config, e.g. bench/configs/filters.toml")
+    sw.add_argument("-o", "--output", required=True, help="results folder (rows/, results.parquet, results.csv)")
+    sw.add_argument("--cache-dir", default=None, help="reference cache (default $SSCT_CACHE_DIR or ~/.cache/ssct-eval/references)")
+    sw.add_argument("--limit", type=int, default=None, help="stop after this many new configurations")
+    sw.set_defaults(func=cmd_sweep)

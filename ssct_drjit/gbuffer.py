@@ -66,8 +66,11 @@ class GBuffer:
 
     @property
     def glossy_mask(self) -> np.ndarray:
-        """Pixels with a glossy (or mirror) reflection lobe toward the camera."""
-        return self.surface_mask & (self.glossy_albedo.max(axis=-1) > 0)
+        """Pixels with a glossy (or mirror) reflection lobe.
+
+        Decided by F0 (deterministic) as well as the sampled albedo: with few albedo samples a
+        GGX lobe can draw only below-horizon directions (weight 0) at a glossy pixel."""
+        return self.surface_mask & ((self.glossy_albedo.max(axis=-1) > 0) | (self.f0.max(axis=-1) > 0))
 
     def layer(self, name: str) -> np.ndarray:
         return getattr(self, name)
@@ -107,8 +110,14 @@ def load_gbuffer(path: str | Path) -> GBuffer:
         raise SSCTError(f"{path}: header attribute 'ssct.camera' is missing (not an ssct GBuffer?)")
     camera = Camera.from_json(str(header["ssct.camera"]), where=f"{path}: ssct.camera")
     shape = (camera.height, camera.width)
+    # An external GBuffer may lack glossy_albedo: it is then looked up in the GGX albedo
+    # table (brdf_table) from roughness, f0 and the view angle, if those are present.
+    albedo_from_table = (not any(n in channels for n in channel_names("glossy_albedo"))
+                         and all(n in channels for n in channel_names("roughness") + channel_names("f0")))
     layers = {}
     for layer in LAYERS:
+        if layer == "glossy_albedo" and albedo_from_table:
+            continue
         arrays = []
         for name in channel_names(layer):
             if name not in channels:
@@ -134,6 +143,9 @@ def load_gbuffer(path: str | Path) -> GBuffer:
     bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[surface].sum())
     if bad:
         raise SSCTError(f"{path}: channel 'normal' has {bad} non-unit normal(s) on surface pixels")
+    if albedo_from_table:
+        layers["glossy_albedo"] = table_glossy_albedo(camera, depth, layers["normal"],
+                                                      layers["roughness"], layers["f0"])
     for layer in LAYERS:
         if layer != "depth" and np.isinf(layers[layer]).any():
             raise SSCTError(f"{path}: channel '{layer}' has Inf values")
@@ -142,7 +154,25 @@ def load_gbuffer(path: str | Path) -> GBuffer:
         meta = json.loads(str(header.get("ssct.meta", "{}")))
     except ValueError as e:
         raise SSCTError(f"{path}: header attribute 'ssct.scene'/'ssct.meta' is not JSON ({e})") from None
+    if albedo_from_table:
+        meta["glossy_albedo_source"] = "table"
     return GBuffer(camera=camera, scene=scene, meta=meta, **layers)
+
+
+def table_glossy_albedo(camera: Camera, depth: np.ndarray, normal: np.ndarray,
+                        roughness: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """HxWx3 glossy albedo from the GGX table (`brdf_table.directional_albedo`) at the view
+    cosine |dot(N, -V)| (V from the pixel centre through its depth); 0 where there is no
+    surface or no glossy lobe (f0 = 0)."""
+    from .brdf_table import directional_albedo
+    surface = np.isfinite(depth) & (depth > 0)
+    px, py = camera.pixel_grid()
+    p = camera.pixel_to_view(px, py, np.where(surface, depth, 1.0))
+    v = p / np.linalg.norm(p, axis=-1, keepdims=True)
+    cos = np.abs(np.sum(normal.astype(np.float64) * -v, axis=-1))
+    lobe = surface & (f0.max(axis=-1) > 0)
+    a = directional_albedo(np.where(lobe, roughness, 0.0), np.where(lobe, cos, 1.0), f0)
+    return np.where(lobe[..., None], a, 0.0).astype(np.float32)
 
 
 # --------------------------------------------------------------------------- rendering

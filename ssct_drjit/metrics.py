@@ -33,9 +33,9 @@ class MetricRow:
     @property
     def below_noise(self) -> bool:
         """True when the error cannot be told from the reference's noise."""
-        if self.noise_floor is None or self.higher_is_better:
+        if self.noise_floor is None or not math.isfinite(self.value):
             return False
-        return self.value <= self.noise_floor
+        return self.value >= self.noise_floor if self.higher_is_better else self.value <= self.noise_floor
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -179,9 +179,21 @@ def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=Non
         raise SSCTError(f"unknown metric '{name}': choose from {', '.join(METRICS)}")
     m = np.ones(np.shape(test)[:2], bool) if mask is None else np.asarray(mask, bool)
     value, floor, params = METRICS[name](test, ref, mask=m, variance=variance, **kwargs)
+    if floor is None and variance is not None:
+        floor = noise_floor(name, ref, variance, m, **kwargs)
     return MetricRow(metric=name, mask=mask_name, value=float(value), pixels=int(m.sum()),
                      noise_floor=None if floor is None else float(floor), parameters=params,
                      higher_is_better=name in HIGHER_IS_BETTER)
+
+
+def noise_floor(name: str, ref, variance, mask=None, seed: int = 0, **kwargs) -> float:
+    """The metric between the reference and a copy with its own noise added again (Gaussian,
+    the reference's per-pixel variance, clamped at 0): what the reference's noise alone scores.
+    Metrics with a closed form (rmse, relmse) use it instead."""
+    ref = np.asarray(ref, dtype=np.float64)
+    var = np.nan_to_num(np.maximum(np.asarray(variance, dtype=np.float64), 0.0))
+    noisy = np.maximum(ref + np.random.default_rng(seed).standard_normal(ref.shape) * np.sqrt(var), 0.0)
+    return float(METRICS[name](noisy, ref, mask=mask, variance=None, **kwargs)[0])
 
 
 def standard_masks(glossy: np.ndarray, onscreen: np.ndarray | None = None,

@@ -1,0 +1,88 @@
+"""Sweeps: config validation, shared GBuffers/references, and a killed sweep resumes exactly."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ssct_drjit import SSCTError
+from ssct_drjit.sweep import load_config, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "bench" / "configs" / "tiny.toml"
+
+
+def test_shipped_configs_parse():
+    tiny = load_config(TINY)
+    assert len(tiny.configs) == 8 and len({c.config_id for c in tiny.configs}) == 8
+    full = load_config(ROOT / "bench" / "configs" / "filters.toml")
+    scenes = {Path(c.scene).name for c in full.configs}
+    assert {"spheres", "cbox-glossy", "corridor", "mirror-wall", "look-down", "roughness-map",
+            "veach_mis.xml"} <= scenes
+    assert {c.filter for c in full.configs} == {"mip", "gaussian"}
+
+
+@pytest.mark.parametrize("text,match", [
+    ("version = 2\n[grid]\nscenes=['spheres']\nfilters=['mip']\n", "'version' must be 1"),
+    ("version = 1\n[grid]\nscenes=['nope']\nfilters=['mip']\n", "scene 'nope'"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['box']\n", "unknown filter 'box'"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\ngrowth=0.5\n", "growth"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[reference]\nspp=4\n", "unknown \\[reference\\] key 'spp'"),
+    ("version = 1\n[grid\n", "not valid TOML"),
+])
+def test_bad_configs(tmp_path, text, match):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(SSCTError, match=match):
+        load_config(p)
+
+
+def _key(df):
+    return list(zip(df.config_id, df.metric, df["mask"]))
+
+
+def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path):
+    out = tmp_path / "results"
+    env = {**os.environ, "SSCT_CACHE_DIR": str(tmp_path / "cache"), "CI": "1"}
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    rows = out / "rows"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if rows.is_dir() and len(list(rows.glob("*.json"))) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "sweep finished before it could be killed: " + proc.stderr.read().decode()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    partial = len(list(rows.glob("*.json")))
+    assert 2 <= partial < 8
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert f"{partial} already done" in r.stdout
+    df = pd.read_parquet(out / "results.parquet")
+    sweep = load_config(TINY)
+    expected = {(c.config_id, m, k) for c in sweep.configs for m in sweep.metrics for k in sweep.masks}
+    assert len(df) == len(expected) and set(_key(df)) == expected        # no loss, no duplicate
+    assert df.value.notna().any() and (df.reference_spp > 0).all()
+    csv = pd.read_csv(out / "results.csv")
+    assert len(csv) == len(df)
+    # a third run computes nothing
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert "8 already done" in r.stdout
+
+
+def test_groups_share_gbuffer_and_reference(tmp_path, mi):
+    sweep = load_config(TINY)
+    sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall" and c.roughness == 0.05]
+    run_sweep(sweep, tmp_path / "r", cache_dir=tmp_path / "cache", progress=False)
+    df = pd.read_parquet(tmp_path / "r" / "results.parquet")
+    per_config = df.groupby("config_id").first()
+    assert len(per_config) == 2
+    # the GBuffer and reference are made (and charged) once for the group
+    assert (per_config.gbuffer_s > 0).sum() == 1 and (per_config.reference_s > 0).sum() == 1
+    assert len(list((tmp_path / "cache").rglob("reference.exr"))) == 1
