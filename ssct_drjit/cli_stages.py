@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import html
 import json
 import os
 import time
@@ -65,60 +64,91 @@ def cmd_trace(args) -> int:
 
 
 def cmd_run(args) -> int:
-    """GBuffer -> SSCT with both filters -> outputs and an HTML page for the scene."""
-    from .gbuffer import render_gbuffer, save_gbuffer
-    from .prefilter import PREFILTERS
-    from .scenes import load_scene, parse_overrides
-    from .trace import trace, write_trace_outputs
+    """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
+    import numpy as np
     from tqdm import tqdm
+    from .exr import write_exr
+    from .gbuffer import render_gbuffer, save_gbuffer
+    from .metrics import evaluate, flip_map, standard_masks
+    from .prefilter import PREFILTERS
+    from .reference import ReferenceParams, get_reference, save_reference
+    from .report import scene_page
+    from .scenes import load_scene, parse_overrides
+    from .trace import _write_png, trace, write_trace_outputs
     out = Path(args.output)
-    stages = tqdm(total=1 + len(PREFILTERS), desc="ssct run", unit="stage",
-                  disable=None if not os.environ.get("CI") else True)
+    rparams = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=args.spp_max,
+                              full_spp=args.full_spp).validate()
+    quiet = bool(os.environ.get("CI"))
+    stages = tqdm(total=3 + len(PREFILTERS), desc=f"ssct run {args.scene}", unit="stage", disable=quiet)
+    timings = {}
+
     stages.set_postfix_str("gbuffer")
+    t0 = time.perf_counter()
     loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
     g = render_gbuffer(loaded, *args.res, direct_spp=args.spp, albedo_spp=args.spp)
     save_gbuffer(g, out / "gbuffer.exr")
+    timings["gbuffer"] = round(time.perf_counter() - t0, 3)
     stages.update()
-    rows = []
+
+    stages.set_postfix_str("reference")
+    t0 = time.perf_counter()
+    ref_bar = tqdm(total=rparams.spp_max, desc="  reference", unit="spp", leave=False, disable=quiet)
+
+    def progress(spp, rel):
+        ref_bar.n = spp
+        ref_bar.set_postfix_str(f"rel. std. error {rel:.3f} -> {rparams.target_rel_error}")
+        ref_bar.refresh()
+
+    ref, cached = get_reference(loaded, g, rparams, cache_dir=args.cache_dir, progress=progress)
+    ref_bar.close()
+    save_reference(ref, out / "reference")
+    _write_png(out / "reference" / "reference.png", ref.radiance)
+    if ref.full is not None:
+        _write_png(out / "reference" / "full.png", ref.full)
+    timings["reference" + (" (cached)" if cached else "")] = round(time.perf_counter() - t0, 3)
+    stages.update()
+
+    masks = standard_masks(ref.glossy, ref.onscreen)
+    masks = {k: masks[k] for k in ("glossy", "onscreen", "offscreen")}
+    images = {"composite (mip)": "mip/composite.png"}
+    if ref.full is not None:
+        images["Mitsuba path (context)"] = "reference/full.png"
+    images["reference glossy"] = "reference/reference.png"
+    metric_rows, runs = [], []
     for name in PREFILTERS:
         stages.set_postfix_str(f"trace {name}")
         t0 = time.perf_counter()
         result = trace(g, _params(args, name), mode=args.mode)
-        paths = write_trace_outputs(g, result, out / name)
-        rows.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
-                     "wall_s": round(time.perf_counter() - t0, 3), **{k: round(v, 4) for k, v in
-                     result.timings.items() if isinstance(v, (int, float))},
-                     "paths": {k: str(Path(v).relative_to(out)) for k, v in paths.items()}})
+        write_trace_outputs(g, result, out / name)
+        timings[f"trace {name}"] = round(time.perf_counter() - t0, 3)
+        fmap = flip_map(result.reflection, ref.radiance)
+        write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
+        _write_png(out / name / "flip.png", np.repeat(fmap[..., None], 3, -1))
+        images[f"SSCT {name}"] = f"{name}/reflection.png"
+        images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
+        for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance):
+            metric_rows.append({"filter": name, **r.to_dict()})
+        runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
+                     **{k: round(v, 4) for k, v in result.timings.items() if isinstance(v, (int, float))}})
         stages.update()
-    stages.close()
+    stages.set_postfix_str("report")
     summary = {"scene": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides,
-               "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": rows}
+               "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
+               "reference": {k: ref.info.get(k) for k in ("spp", "mean_rel_std_error", "cache_key")},
+               "timings": timings, "metrics": metric_rows}
     tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.write_text(json.dumps(summary, indent=2, default=str))
     os.replace(tmp, out / "summary.json")
-    _write_html(out, summary)
-    for r in rows:
-        print(f"{r['filter']:9s} traced {r['traced']} px, {r['hits']} hits, {r['wall_s']:.2f} s wall")
-    print(f"wrote {out / 'index.html'}")
+    page = scene_page(out, summary, images, metric_rows)
+    stages.update()
+    stages.close()
+    for r in metric_rows:
+        if r["mask"] == "glossy" and r["metric"] in ("relmse", "flip-hdr"):
+            print(f"{r['filter']:9s} {r['metric']:9s} glossy {r['value']:.4g}  "
+                  f"(reference noise {r['noise_floor']:.2g})")
+    print(f"timings (s): {json.dumps(timings)}")
+    print(f"wrote {page}")
     return 0
-
-
-def _write_html(out: Path, summary: dict) -> None:
-    cells = []
-    for r in summary["runs"]:
-        imgs = "".join(f'<figure><img src="{html.escape(p)}"><figcaption>{html.escape(k)}</figcaption></figure>'
-                       for k, p in r["paths"].items() if p.endswith(".png"))
-        cells.append(f"<h2>{html.escape(r['filter'])}</h2><p>traced {r['traced']} px, {r['hits']} hits, "
-                     f"{r['wall_s']} s</p>{imgs}")
-    page = (f"<!doctype html><meta charset=utf-8><title>ssct run {html.escape(summary['scene'])}</title>"
-            "<style>body{font-family:sans-serif;margin:2em}img{image-rendering:pixelated;width:320px}"
-            "figure{display:inline-block;margin:0 1em 1em 0}</style>"
-            f"<h1>{html.escape(summary['scene'])}</h1><p>{summary['res'][0]}x{summary['res'][1]}, "
-            f"{summary['glossy_pixels']} glossy pixels, overrides {html.escape(json.dumps(summary['overrides']))}</p>"
-            + "".join(cells))
-    tmp = out / ".index.html.tmp"
-    tmp.write_text(page)
-    os.replace(tmp, out / "index.html")
 
 
 def add_commands(sub) -> None:
@@ -133,6 +163,11 @@ def add_commands(sub) -> None:
     _add_scene_args(run)
     run.add_argument("--res", type=_res, default=(96, 72), metavar="WxH", help="resolution (96x72)")
     run.add_argument("--spp", type=int, default=32, help="samples for direct and albedos (32)")
+    run.add_argument("--target-rel-error", type=float, default=0.05,
+                     help="reference: mean relative standard error to reach (0.05)")
+    run.add_argument("--spp-max", type=int, default=1024, help="reference: sample cap (1024)")
+    run.add_argument("--full-spp", type=int, default=32, help="spp of Mitsuba's `path` context image (32)")
+    run.add_argument("--cache-dir", default=None, help="reference cache folder")
     _add_trace_args(run, with_filter=False)
     run.add_argument("-o", "--output", required=True, help="output folder")
     run.set_defaults(func=cmd_run)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import SSCTError
 
-SCENE_FORMAT_VERSION = 1   # bump when a built-in scene changes
+SCENE_FORMAT_VERSION = 2   # bump when a built-in scene changes
 
 
 # --------------------------------------------------------------------------- built-in scenes
@@ -143,11 +143,28 @@ def scene_corridor(mi, alpha=0.05):
     return d
 
 
+def _smooth_wall_texture(mi, n=128):
+    """Smoothly varying RGB reflectance over the uv square: one sinusoidal period in u and in v,
+    phase-shifted per channel (values 0.15 .. 0.85). Bilinear, so screen-space bilinear lookups
+    of the lit wall agree with its exact radiance to well below 1e-3 relative MSE."""
+    u = (np.arange(n) + 0.5) / n
+    uu, vv = np.meshgrid(u, u)
+    two_pi = 2.0 * math.pi
+    rgb = np.stack([0.5 + 0.35 * np.sin(two_pi * uu) * np.cos(0.5 * two_pi * vv),
+                    0.5 + 0.35 * np.cos(two_pi * (uu + 0.5 * vv)),
+                    0.5 + 0.35 * np.sin(two_pi * (vv + 0.25 * uu) + 1.0)], axis=-1)
+    return {"type": "bitmap", "bitmap": mi.Bitmap(rgb.astype(np.float32)), "raw": False,
+            "filter_type": "bilinear", "wrap_mode": "clamp"}
+
+
 def scene_mirror_wall(mi, alpha=0.0):
-    """Analytic check: a flat glossy floor (y=0) facing a checker wall (z=-3) lit by a sun.
+    """Analytic check: a flat glossy floor (y=0) facing a smoothly textured wall (z=-3) lit by a sun.
 
     The wall is fully on screen; with alpha -> 0 the floor's reflection at a pixel is the
     wall's radiance at the mirror point times the floor's Fresnel (F0 = 0.9, 'none').
+    The wall's diffuse reflectance varies smoothly (sinusoids, no hard edges), so a
+    screen-space bilinear lookup can reproduce the exact mirror image away from the
+    wall's silhouette and the floor/wall seam.
     """
     return {
         "type": "scene",
@@ -155,7 +172,7 @@ def scene_mirror_wall(mi, alpha=0.0):
         "floor-bsdf": _metal(alpha, (0.9, 0.9, 0.9)),
         "floor": _floor(mi, 6, "floor-bsdf", center=(0, 0)),
         "wall": _rect(mi, (0, 1.0, -3.0), (1.6, 1.0, 1),
-                      bsdf=_checker(mi, (0.9, 0.2, 0.1), (0.1, 0.4, 0.9), 4)),
+                      bsdf={"type": "diffuse", "reflectance": _smooth_wall_texture(mi)}),
         "sun": {"type": "directional", "direction": [0.0, -0.3, -1.0],
                 "irradiance": {"type": "rgb", "value": [3.0, 3.0, 3.0]}},
     }
@@ -202,7 +219,7 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
     BuiltinScene("corridor", scene_corridor, ("floor-bsdf.alpha",),
                  "long corridor, glossy floor, thin columns, far depth range"),
     BuiltinScene("mirror-wall", scene_mirror_wall, ("floor-bsdf.alpha",),
-                 "glossy floor facing a checker wall: exact mirror reflection at alpha -> 0"),
+                 "glossy floor facing a smoothly textured wall: exact mirror reflection at alpha -> 0"),
     BuiltinScene("look-down", scene_look_down, ("floor-bsdf.alpha",),
                  "camera looks down at a glossy floor: reflections mostly off screen"),
     BuiltinScene("roughness-map", scene_roughness_map, (),

@@ -9,6 +9,13 @@ if not SHARED.is_dir():   # CI lays shared/ beside the clone
 SCENES = SHARED / "scenes"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _private_reference_cache(tmp_path_factory):
+    """Tests never read or fill the user's reference cache (subprocesses inherit this)."""
+    os.environ["SSCT_CACHE_DIR"] = str(tmp_path_factory.mktemp("reference-cache"))
+    yield
+
+
 @pytest.fixture(scope="session")
 def mi():
     import ssct_drjit

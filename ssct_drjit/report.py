@@ -1,0 +1,155 @@
+"""Reports: plots and a self-contained HTML page (opens from disk, no server).
+
+`sweep_report` turns a sweep's tidy table into error-vs-roughness plots per scene and a
+summary table (direction of better marked); `scene_page` is the one-scene page of `ssct run`.
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+LOWER_BETTER = "&darr; lower is better"
+HIGHER_BETTER = "&uarr; higher is better"
+
+
+def _write_atomic(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _savefig(fig, path: Path) -> Path:
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+    return path
+
+
+def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
+    """One panel per mask: metric against roughness, a line per (filter, cone mapping)."""
+    plt = _plt()
+    d = df[(df.scene == scene) & (df.metric == metric)]
+    d = d[np.isfinite(d.roughness)]
+    if d.empty:
+        return None
+    masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.2), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        dm = d[d["mask"] == mask]
+        for (flt, cone), g in dm.groupby(["filter", "cone_mapping"]):
+            g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"), floor=("noise_floor", "mean"))
+            ax.plot(g.roughness, g.value, marker="o", label=f"{flt} / {cone}")
+        floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
+        if floor.noise_floor.notna().any():
+            ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
+        ax.set_title(f"{scene}: {mask}")
+        ax.set_xlabel("GGX alpha")
+        ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+        if metric in ("relmse", "rmse"):
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
+def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
+    """HTML table: mean metric per (filter, cone mapping) over scenes and roughness, best in bold."""
+    d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
+    if d.empty:
+        return "<p>(no rows)</p>"
+    piv = d.pivot_table(index=["filter", "cone_mapping"], columns="metric", values="value", aggfunc="mean")
+    head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in ('psnr', 'ssim') else LOWER_BETTER}</small></th>"
+                   for m in piv.columns)
+    body = []
+    for idx, row in piv.iterrows():
+        cells = []
+        for m in piv.columns:
+            col = piv[m]
+            best = col.max() if m in ("psnr", "ssim") else col.min()
+            v = row[m]
+            txt = f"{v:.4g}"
+            cells.append(f"<td><b>{txt}</b></td>" if v == best else f"<td>{txt}</td>")
+        body.append(f"<tr><td>{html.escape(idx[0])}</td><td>{html.escape(idx[1])}</td>{''.join(cells)}</tr>")
+    return (f"<table><tr><th>filter</th><th>cone mapping</th>{head}</tr>{''.join(body)}</table>"
+            f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
+
+
+def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr")) -> Path:
+    """plots/ and index.html for a sweep's results.parquet. Returns the HTML path."""
+    import pandas as pd
+    results_dir, out = Path(results_dir), Path(out_dir)
+    pq = results_dir / "results.parquet"
+    if not pq.is_file():
+        from .errors import SSCTError
+        raise SSCTError(f"{pq}: no results table (run `ssct sweep` first)")
+    df = pd.read_parquet(pq)
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    sections = []
+    for scene in sorted(df.scene.unique()):
+        imgs = []
+        for m in metrics:
+            p = error_vs_roughness(df, scene, m, out / "plots")
+            if p:
+                imgs.append(f'<img src="plots/{html.escape(p.name)}" alt="{html.escape(scene)} {m}">')
+        d = df[df.scene == scene]
+        note = ""
+        if "below_noise" in d and d.below_noise.any():
+            note = f"<p class=warn>{int(d.below_noise.sum())} rows are below the reference's noise floor.</p>"
+        sections.append(f"<h2>{html.escape(scene)}</h2>{note}{''.join(imgs)}")
+    meta = df.iloc[0] if len(df) else {}
+    info = {k: str(meta[k]) for k in ("sweep", "code_version", "mitsuba", "variant") if k in meta}
+    page = (_HEAD.format(title=html.escape(f"ssct sweep {info.get('sweep', '')}"))
+            + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
+            + f"<p>{len(df)} rows, {df.config_id.nunique() if len(df) else 0} configurations; "
+            + html.escape(json.dumps(info)) + "</p>"
+            + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
+            + "".join(sections))
+    return _write_atomic(out / "index.html", page)
+
+
+_HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
+         "body{{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}}"
+         "img{{max-width:100%;margin:0 .5em .5em 0}} table{{border-collapse:collapse;margin:.5em 0}}"
+         "td,th{{border:1px solid #ccc;padding:.25em .6em;text-align:right}} .warn{{color:#a60}}"
+         "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:300px;image-rendering:pixelated}}"
+         "</style>")
+
+
+def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict]) -> Path:
+    """The one-scene page of `ssct run`: images (name -> relative path) and a metrics table."""
+    figs = "".join(f'<figure><img src="{html.escape(p)}"><figcaption>{html.escape(k)}</figcaption></figure>'
+                   for k, p in images.items())
+    rows = []
+    for r in metric_rows:
+        floor = "" if r.get("noise_floor") is None else f"{r['noise_floor']:.4g}"
+        arrow = "&uarr;" if r.get("higher_is_better") else "&darr;"
+        flag = " <span class=warn>(below reference noise)</span>" if r.get("below_noise") else ""
+        rows.append(f"<tr><td>{html.escape(r['filter'])}</td><td>{html.escape(r['metric'])} {arrow}</td>"
+                    f"<td>{html.escape(r['mask'])}</td><td>{r['value']:.4g}{flag}</td><td>{floor}</td>"
+                    f"<td>{r['pixels']}</td></tr>")
+    table = ("<table><tr><th>filter</th><th>metric</th><th>mask</th><th>value</th>"
+             "<th>reference noise</th><th>pixels</th></tr>" + "".join(rows) + "</table>")
+    timing = "".join(f"<li>{html.escape(k)}: {html.escape(str(v))}</li>" for k, v in summary.get("timings", {}).items())
+    page = (_HEAD.format(title=html.escape(f"ssct run {summary['scene']}"))
+            + f"<h1>{html.escape(summary['scene'])}</h1>"
+            + f"<p>{summary['res'][0]}x{summary['res'][1]}, {summary['glossy_pixels']} glossy pixels, "
+            + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
+            + f"{summary.get('reference', {}).get('spp')} spp, mean relative standard error "
+            + f"{summary.get('reference', {}).get('mean_rel_std_error')}</p>"
+            + figs + "<h2>Errors against the path-traced reference</h2>" + table
+            + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
+    return _write_atomic(out / "index.html", page)

@@ -1,0 +1,69 @@
+"""`ssct trace` and `ssct run` as a user runs them (subprocess)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ssct_drjit.exr import read_exr
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "ssct_drjit.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def gbuffer_file(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gb")
+    r = _cli("gbuffer", "spheres", "--res", "32x24", "--spp", "2", "--albedo-spp", "4",
+             "--roughness", "0.1", "-o", "gbuffer.exr", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d / "gbuffer.exr"
+
+
+def test_trace_writes_outputs_and_prints_the_timing_split(gbuffer_file, tmp_path):
+    r = _cli("trace", str(gbuffer_file), "--filter", "gaussian", "-o", "OUT", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "OUT"
+    assert sorted(p.name for p in out.iterdir()) == ["composite.exr", "composite.png",
+                                                      "reflection.exr", "reflection.png"]
+    ch, header = read_exr(out / "reflection.exr")
+    assert set(ch) == {"R", "G", "B", "confidence", "hit.u", "hit.v", "steps"}
+    assert json.loads(header["ssct.trace.params"])["filter"] == "gaussian"
+    assert (ch["confidence"] > 0).sum() > 0 and np.isfinite(ch["R"]).all()
+    ch, _ = read_exr(out / "composite.exr")
+    assert set(ch) == {"R", "G", "B"}
+    for word in ("prefilter", "trace", "jit_compile"):
+        assert word in r.stdout, r.stdout
+
+
+@pytest.mark.parametrize("args,name", [(["--growth", "0.5"], "growth"), (["--max-steps", "0"], "max_steps")])
+def test_trace_bad_parameter_is_a_one_line_error(gbuffer_file, tmp_path, args, name):
+    r = _cli("trace", str(gbuffer_file), *args, "-o", "OUT", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_writes_the_report(tmp_path):
+    r = _cli("run", "mirror-wall", "--res", "24x18", "--spp", "2", "-o", "OUT", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "OUT"
+    names = {p.name for p in out.iterdir()}
+    assert {"index.html", "summary.json", "gbuffer.exr", "mip", "gaussian"} <= names
+    summary = json.loads((out / "summary.json").read_text())
+    assert [row["filter"] for row in summary["runs"]] == ["mip", "gaussian"]
+    for f in ("mip", "gaussian"):
+        assert {"reflection.exr", "composite.exr", "reflection.png", "composite.png"} <= \
+            {p.name for p in (out / f).iterdir()}
+    assert {"reference", "mip", "gaussian"} <= names
+    assert {"reference.exr", "reference.json", "reference.png"} <= {p.name for p in (out / "reference").iterdir()}
+    assert {r["mask"] for r in summary["metrics"]} == {"glossy", "onscreen", "offscreen"}
+    page = (out / "index.html").read_text()
+    for img in ("mip/reflection.png", "gaussian/reflection.png", "mip/composite.png",
+                "reference/reference.png", "gaussian/flip.png"):
+        assert img in page and (out / img).is_file(), img
+    assert "relmse" in page and "flip-hdr" in page
