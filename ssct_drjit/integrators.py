@@ -163,7 +163,8 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
     Properties: `furnace` (bool, False): test-only switch, L_direct := 1 for every secondary
     ray, so the estimate is the lobe's directional albedo.
     AOVs: `onscreen` (1 when x' projects inside the frame and is the surface the GBuffer
-    sees there, within `depth_tolerance` relative; needs `set_screen`), `valid`.
+    sees there, within `depth_tolerance` relative; needs `set_screen`), and the sample's
+    luminance with (`onscreen_lum`) and without (`lum`) that flag.
     """
 
     def __init__(self, props):
@@ -183,7 +184,9 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
             depth=mi.Float(np.where(np.isfinite(depth), depth, -1.0).astype(np.float32).ravel()))
 
     def aov_names(self):
-        return ["onscreen"]
+        # on-screen flag, and the luminance of the sample with and without that flag (for the
+        # radiance-weighted on-screen share the reference driver reports)
+        return ["onscreen", "onscreen_lum", "lum"]
 
     def to_string(self):
         return f"SSCTGlossyIntegrator[furnace={self.furnace}]"
@@ -230,7 +233,8 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
             L_direct, si2, hit = self.l_direct(scene, sampler, ray2, medium, lobe)
         result = dr.select(lobe, weight * L_direct, 0.0)
         onscreen = self._onscreen(si2, hit)
-        return result, surface, [onscreen]
+        lum = mi.luminance(result) if hasattr(mi, "luminance") else dr.mean(result)
+        return result, surface, [onscreen, lum * onscreen, lum]
 
 
 _registered = False

@@ -268,32 +268,31 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
     def level_at(t, Q):
         return np_footprint_level(t * tan_cone * F32(focal) / Q[:, 2], pref.levels)
 
-    # march: lanes advance in lock-step, stopped lanes keep their state
-    t = np.zeros(n, F32)
-    t_prev = np.zeros(n, F32)
-    step = step0.copy()
-    steps = np.zeros(n, np.uint32)
-    hit = np.zeros(n, bool)
-    active = valid.copy()
-    while active.any():
-        a = active
-        t_prev = np.where(a, t, t_prev)
-        t = np.where(a, t + step, t).astype(F32)
-        step = np.where(a, step * F32(p.growth), step).astype(F32)
-        steps = np.where(a, steps + 1, steps).astype(np.uint32)
-        Q = (P + t[:, None] * R).astype(F32)
-        u, v = project(Q)
-        on = inside(Q, u, v) & (t <= max_t)
-        z_scene = pref.sample("depth", u, v, level_at(t, Q), on & a)
-        z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F32)
-        crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F32(1.0 + p.thickness))
-        hit = np.where(a, crossing, hit)
-        active = a & on & ~crossing & (steps < p.max_steps)
+    def march(t, step, steps, active):
+        """Lanes advance in lock-step from t; stopped lanes keep their state."""
+        t_prev = t.copy()
+        hit = np.zeros(n, bool)
+        active = active & (steps < p.max_steps)
+        while active.any():
+            a = active
+            t_prev = np.where(a, t, t_prev)
+            t = np.where(a, t + step, t).astype(F32)
+            step = np.where(a, step * F32(p.growth), step).astype(F32)
+            steps = np.where(a, steps + 1, steps).astype(np.uint32)
+            Q = (P + t[:, None] * R).astype(F32)
+            u, v = project(Q)
+            on = inside(Q, u, v) & (t <= max_t)
+            z_scene = pref.sample("depth", u, v, level_at(t, Q), on & a)
+            z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F32)
+            crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F32(1.0 + p.thickness))
+            hit = np.where(a, crossing, hit)
+            active = a & on & ~crossing & (steps < p.max_steps)
+        return t, t_prev, step, steps, hit
 
-    # binary search between Q_{N-1} and Q_N
-    dt = (F32(0.5) * (t - t_prev)).astype(F32)
-    t_hit = (t_prev + dt).astype(F32)
-    if p.refine_steps > 0:
+    def refine(t, t_prev, hit):
+        """Binary search between Q_{N-1} and Q_N."""
+        dt = (F32(0.5) * (t - t_prev)).astype(F32)
+        t_hit = (t_prev + dt).astype(F32)
         for _ in range(p.refine_steps):
             Q = (P + t_hit[:, None] * R).astype(F32)
             u, v = project(Q)
@@ -301,16 +300,36 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             dt = np.where(hit, dt * F32(0.5), dt).astype(F32)
             behind = Q[:, 2] > z_scene
             t_hit = np.where(hit, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F32)
+        return t_hit
 
-    # validation and shading
-    Q = (P + t_hit[:, None] * R).astype(F32)
+    def accept(t_hit, hit):
+        Q = (P + t_hit[:, None] * R).astype(F32)
+        u, v = project(Q)
+        lvl = level_at(t_hit, Q)
+        ok = hit & inside(Q, u, v)
+        z_scene = pref.sample("depth", u, v, lvl, ok)
+        ok &= np.isfinite(z_scene) & (np.abs(Q[:, 2] - z_scene) < F32(p.epsilon) * z_scene)
+        n_hit = pref.sample("normal", u, v, lvl, ok)
+        return ok & (dot(n_hit, R) <= 0)
+
+    # march -> refine -> validate; a rejected candidate resumes the march (max_rejections times)
+    t = np.zeros(n, F32)
+    step = step0.copy()
+    steps = np.zeros(n, np.uint32)
+    marching = valid.copy()
+    ok = np.zeros(n, bool)
+    t_ok = np.zeros(n, F32)
+    for _ in range(p.max_rejections + 1):
+        t, t_prev, step, steps, hit = march(t, step, steps, marching)
+        t_hit = refine(t, t_prev, hit)
+        accepted = accept(t_hit, hit)
+        t_ok = np.where(accepted, t_hit, t_ok).astype(F32)
+        ok |= accepted
+        marching = hit & ~accepted & (steps < p.max_steps)
+
+    Q = (P + t_ok[:, None] * R).astype(F32)
     u, v = project(Q)
-    lvl = level_at(t_hit, Q)
-    ok = hit & inside(Q, u, v)
-    z_scene = pref.sample("depth", u, v, lvl, ok)
-    ok &= np.isfinite(z_scene) & (np.abs(Q[:, 2] - z_scene) < F32(p.epsilon) * z_scene)
-    n_hit = pref.sample("normal", u, v, lvl, ok)
-    ok &= dot(n_hit, R) <= 0
+    lvl = level_at(t_ok, Q)
     direct = pref.sample("direct", u, v, lvl, ok)
 
     def fade(s):

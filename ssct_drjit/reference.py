@@ -23,7 +23,7 @@ from .errors import SSCTError
 from .exr import read_exr, write_exr
 from .gbuffer import GBuffer, pixel_centre_sensor
 
-REFERENCE_VERSION = 1        # bump when the reference's definition or storage changes
+REFERENCE_VERSION = 2        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 
 
@@ -54,7 +54,7 @@ class Reference:
     """A glossy reference image with its noise estimate (HxWx3 linear radiance)."""
     radiance: np.ndarray          # HxWx3 estimate of L_glossy (0 where no glossy lobe)
     variance: np.ndarray          # HxWx3 variance of that estimate (of the mean, not per sample)
-    onscreen: np.ndarray          # HxW share of samples whose secondary hit is on screen and visible
+    onscreen: np.ndarray          # HxW share of the radiance whose secondary hit is on screen and visible
     glossy: np.ndarray            # HxW bool, pixels that were rendered
     full: np.ndarray | None       # HxWx3 Mitsuba `path` image for context (None if not rendered)
     info: dict = field(default_factory=dict)   # spp, seed, time, versions, noise level, key
@@ -114,7 +114,7 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
     integ.set_screen(cam, gbuffer.depth)
     sampler = mi.load_dict({"type": "independent", "sample_count": params.spp_batch})
     t0 = time.perf_counter()
-    batch_means, onscreen_sum, spp = [], np.zeros(n), 0
+    batch_means, onscreen_sum, lum_sum, spp = [], np.zeros(n), np.zeros(n), 0
     max_batches = params.spp_max // params.spp_batch
     rel = np.inf
     if n:
@@ -124,7 +124,8 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
             L, _, aovs = integ.sample(loaded.scene, sampler, ray)
             L = _to_numpy3(L, n, params.spp_batch)
             batch_means.append(L.mean(axis=1))
-            onscreen_sum += np.array(aovs[0], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
+            onscreen_sum += np.array(aovs[1], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
+            lum_sum += np.array(aovs[2], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
             spp += params.spp_batch
             if len(batch_means) >= params.min_batches:
                 m = np.mean(batch_means, axis=0)
@@ -140,7 +141,9 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
     if n:
         radiance[pixels] = np.mean(batch_means, axis=0)
         variance[pixels] = np.var(batch_means, axis=0, ddof=1) / len(batch_means)
-        onscreen[pixels] = onscreen_sum / spp
+        # radiance-weighted: the share of the pixel's reference radiance whose secondary hit is
+        # on screen and visible (1 where the reference is black: nothing is missing there)
+        onscreen[pixels] = np.where(lum_sum > 0, onscreen_sum / np.maximum(lum_sum, 1e-30), 1.0)
     render_s = time.perf_counter() - t0
     full = None
     if params.full_spp > 0:

@@ -80,6 +80,7 @@ class TraceParams:
     filter: str = "mip"               # name in prefilter.PREFILTERS
     max_cone_angle: float = MAX_CONE_ANGLE  # clamp of the cone half-angle (radians)
     levels: int | None = None         # pre-filter levels to build (None = down to 1x1)
+    max_rejections: int = 4           # rejected candidates after which a ray stops (0 = first candidate ends it)
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -107,6 +108,8 @@ class TraceParams:
                             f"choose one of {', '.join(pf.PREFILTERS)}")
         if not (0 <= self.max_cone_angle < math.pi / 2):
             raise SSCTError(f"max_cone_angle: must lie in [0, pi/2), got {self.max_cone_angle}")
+        if int(self.max_rejections) < 0:
+            raise SSCTError(f"max_rejections: must be >= 0, got {self.max_rejections}")
         if self.levels is not None and int(self.levels) < 1:
             raise SSCTError(f"levels: must be >= 1, got {self.levels}")
         return self
@@ -198,19 +201,19 @@ def _edge_fade(s, width):
 
 
 @dr.syntax
-def _march(P, R, step_0, tan_cone, valid, depth_at, screen, p, max_t, mode):
-    """March loop: one symbolic (or evaluated) loop over all compacted rays."""
-    Float = type(step_0)
-    UInt32 = dr.uint32_array_t(Float)
+def _march(P, R, t_start, step_start, steps_start, tan_cone, valid, depth_at, screen, p, max_t, mode):
+    """March loop: one symbolic (or evaluated) loop over all compacted rays, from t_start
+    (0, or where a rejected candidate left off) with the next step step_start."""
+    Float = type(t_start)
     Bool = dr.mask_t(Float)
     n = dr.width(valid)
     # --- loop state ----------------------------------------------------------
-    t = dr.zeros(Float, n)                    # ray parameter of the current cone position Q_N
-    t_prev = dr.zeros(Float, n)               # ray parameter of the previous position Q_{N-1}
-    step = Float(step_0)                      # length of the next step (view units), grows by `growth`
-    steps = dr.zeros(UInt32, n)               # march steps taken
+    t = Float(t_start)                        # ray parameter of the current cone position Q_N
+    t_prev = Float(t_start)                   # ray parameter of the previous position Q_{N-1}
+    step = Float(step_start)                  # length of the next step (view units), grows by `growth`
+    steps = type(steps_start)(steps_start)    # march steps taken (all rounds)
     hit = dr.zeros(Bool, n)                   # stepped through the depth buffer between Q_{N-1} and Q_N
-    active = Bool(valid)                      # still marching
+    active = Bool(valid) & (steps < p.max_steps)  # still marching
     # -------------------------------------------------------------------------
     while dr.hint(active, max_iterations=p.max_steps, label="march", mode=mode):
         t_prev = t
@@ -226,7 +229,7 @@ def _march(P, R, step_0, tan_cone, valid, depth_at, screen, p, max_t, mode):
         z_prev = P.z + t_prev * R.z
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + p.thickness))
         active = on_screen & ~hit & (steps < p.max_steps)
-    return t, t_prev, steps, hit
+    return t, t_prev, step, steps, hit
 
 
 @dr.syntax
@@ -252,6 +255,19 @@ def _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, p, mode):
         i += 1
         refining = i < p.refine_steps
     return t_hit
+
+
+def _accept(P, R, t_hit, tan_cone, hit, pref, screen, p):
+    """Hit validation at the refined position: on screen, not sky, within epsilon (relative
+    to the sampled depth), and the filtered normal does not face along the ray."""
+    Q = P + t_hit * R
+    u, v = screen.project(Q)
+    mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref.levels)
+    ok = hit & screen.inside(Q, u, v)
+    z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
+    ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < p.epsilon * z_scene)
+    n_hit = pf.sample(pref, "normal", u, v, mip_level, ok)
+    return ok & (dr.dot(n_hit, R) <= 0)
 
 
 class _Lookup:
@@ -369,19 +385,27 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") ->
             valid = (P.z < screen.far) & dr.isfinite(step_0)
 
             depth_at = _Lookup(pref, "depth")
-            t, t_prev, steps, hit = _march(P, R, step_0, tan_cone, valid, depth_at, screen,
-                                           params, max_t, mode)
-            t_hit = _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, params, mode)
+            # march -> refine -> validate; a rejected candidate (the ray passed behind an
+            # object, or the hit faces away) resumes the march, at most max_rejections times
+            t = dr.zeros(mi.Float, n)
+            step = mi.Float(step_0)
+            steps = dr.zeros(mi.UInt32, n)
+            marching = mi.Bool(valid)
+            ok = dr.zeros(mi.Bool, n)
+            t_ok = dr.zeros(mi.Float, n)
+            for _ in range(params.max_rejections + 1):
+                t, t_prev, step, steps, hit = _march(P, R, t, step, steps, tan_cone, marching,
+                                                     depth_at, screen, params, max_t, mode)
+                t_hit = _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, params, mode)
+                accepted = _accept(P, R, t_hit, tan_cone, hit, pref, screen, params)
+                t_ok = dr.select(accepted, t_hit, t_ok)
+                ok |= accepted
+                marching = hit & ~accepted & (steps < params.max_steps)
 
-            # validate and shade the hit
-            Q = P + t_hit * R
+            # shade the accepted hit
+            Q = P + t_ok * R
             u, v = screen.project(Q)
-            mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref.levels)
-            ok = hit & screen.inside(Q, u, v)
-            z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
-            ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < params.epsilon * z_scene)
-            n_hit = pf.sample(pref, "normal", u, v, mip_level, ok)
-            ok &= dr.dot(n_hit, R) <= 0
+            mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref.levels)
             direct = pf.sample(pref, "direct", u, v, mip_level, ok)
             confidence = dr.select(ok, _edge_fade(u / W, params.edge_fade)
                                    * _edge_fade(v / H, params.edge_fade), 0.0)
