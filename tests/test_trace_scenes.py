@@ -125,7 +125,7 @@ def test_mirror_wall_equals_the_exact_mirror_reflection():
     dist = np.full((H, W), np.inf)
     for i in range(H):   # per row keeps the (pixels x outline) distance table small
         dist[i] = np.linalg.norm(uv[i, :, None, :] - outline[None], axis=-1).min(-1)
-    onscreen = g.glossy_mask & (ref.onscreen > 0.5)
+    onscreen = g.glossy_mask & (ref.onscreen > 0.5) & (ref.radiance.max(-1) > 0)   # mirror point on screen (and lit)
     sel = onscreen & on_wall & (dist > SEAM_BAND_PX)
     assert sel.sum() > 0.7 * onscreen.sum() and sel.sum() > 500
     assert res.hit[sel].all()
