@@ -63,6 +63,14 @@ def cmd_trace(args) -> int:
     return 0
 
 
+def composite_base(g):
+    """emission + direct of a GBuffer (non-finite values as 0): what the reflection is added to."""
+    import numpy as np
+    from .prefilter import sanitize_channel
+    return (sanitize_channel("emission", g.emission).astype(np.float64)
+            + sanitize_channel("direct", g.direct).astype(np.float64))
+
+
 def cmd_run(args) -> int:
     """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
     import numpy as np
@@ -110,6 +118,7 @@ def cmd_run(args) -> int:
 
     masks = standard_masks(ref.glossy, ref.onscreen)
     masks = {k: masks[k] for k in ("glossy", "onscreen", "offscreen")}
+    base = composite_base(g)
     images = {"composite (mip)": "mip/composite.png"}
     if ref.full is not None:
         images["Mitsuba path (context)"] = "reference/full.png"
@@ -121,12 +130,12 @@ def cmd_run(args) -> int:
         result = trace(g, _params(args, name), mode=args.mode)
         write_trace_outputs(g, result, out / name)
         timings[f"trace {name}"] = round(time.perf_counter() - t0, 3)
-        fmap = flip_map(result.reflection, ref.radiance)
+        fmap = flip_map(base + result.reflection, base + ref.radiance)   # on the composite
         write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
         _write_png(out / name / "flip.png", np.repeat(fmap[..., None], 3, -1))
         images[f"SSCT {name}"] = f"{name}/reflection.png"
         images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
-        for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance):
+        for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance, base=base):
             metric_rows.append({"filter": name, **r.to_dict()})
         runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
                      **{k: round(v, 4) for k, v in result.timings.items() if isinstance(v, (int, float))}})
@@ -230,7 +239,14 @@ def cmd_metrics(args) -> int:
             raise SSCTError(f"--mask {args.mask}: this reference has masks {', '.join(masks)}")
         masks = {args.mask: masks[args.mask]}
     names = args.metric or list(METRICS)
-    rows = evaluate(test, ref, masks, names, variance=variance, exposure=args.exposure)
+    base = None
+    if args.base:
+        from .gbuffer import load_gbuffer
+        base = composite_base(load_gbuffer(args.base))
+        if base.shape != ref.shape:
+            raise SSCTError(f"--base {args.base}: GBuffer is {base.shape[1]}x{base.shape[0]}, "
+                            f"images are {ref.shape[1]}x{ref.shape[0]}")
+    rows = evaluate(test, ref, masks, names, variance=variance, exposure=args.exposure, base=base)
     if args.json:
         print(json.dumps([r.to_dict() for r in rows], indent=2, default=str))
         return 0
@@ -254,6 +270,13 @@ def cmd_sweep(args) -> int:
                      progress=not os.environ.get("CI"), limit=args.limit)
     after, _ = status(sweep, args.output)
     print(f"{after}/{total} configurations done; table: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report import sweep_report
+    page = sweep_report(args.results, args.output)
+    print(f"wrote {page}")
     return 0
 
 
@@ -283,6 +306,9 @@ def add_reference_commands(sub) -> None:
     me.add_argument("--mask", default=None, help="all, glossy, onscreen or offscreen (default: every mask)")
     me.add_argument("--metric", action="append", choices=list(METRICS), help="repeatable (default: all)")
     me.add_argument("--exposure", type=float, default=0.0, help="exposure (stops) for tonemapped metrics")
+    me.add_argument("--base", default=None, metavar="GBUFFER.exr",
+                    help="add this GBuffer's emission + direct to both images for the perceptual "
+                         "metrics (PSNR, SSIM, FLIP, CIEDE2000), i.e. judge the composite")
     me.add_argument("--json", action="store_true", help="print JSON rows")
     me.set_defaults(func=cmd_metrics)
 
@@ -292,3 +318,8 @@ def add_reference_commands(sub) -> None:
     sw.add_argument("--cache-dir", default=None, help="reference cache (default $SSCT_CACHE_DIR or ~/.cache/ssct-eval/references)")
     sw.add_argument("--limit", type=int, default=None, help="stop after this many new configurations")
     sw.set_defaults(func=cmd_sweep)
+
+    rp = sub.add_parser("report", help="plots and an HTML page from a sweep's results table")
+    rp.add_argument("results", help="results folder written by `ssct sweep`")
+    rp.add_argument("-o", "--output", required=True, help="report folder (index.html, plots/)")
+    rp.set_defaults(func=cmd_report)

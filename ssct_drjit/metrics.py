@@ -172,13 +172,30 @@ METRICS: dict[str, Callable] = {
 HIGHER_IS_BETTER = {"psnr", "ssim"}
 
 
-def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=None, **kwargs) -> MetricRow:
+PERCEPTUAL = {"psnr", "ssim", "flip-hdr", "flip-ldr", "ciede2000"}
+
+
+def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=None, base=None,
+           **kwargs) -> MetricRow:
     """Compute one registered metric over a mask; `variance` (HxWx3, the reference's) gives
-    the noise floor where the metric has one."""
+    the noise floor.
+
+    `base` (HxWx3, e.g. emission + direct): the perceptual metrics (PSNR, SSIM, FLIP,
+    CIEDE2000) then compare the images a viewer sees, base + test against base + ref,
+    while the pointwise ones (RMSE, relMSE, SMAPE) stay on test against ref. Without it a
+    black surround makes HDR-FLIP judge a reflection-only image at exposures where the
+    noise of nearly black pixels dominates."""
     if name not in METRICS:
         raise SSCTError(f"unknown metric '{name}': choose from {', '.join(METRICS)}")
     m = np.ones(np.shape(test)[:2], bool) if mask is None else np.asarray(mask, bool)
+    on = "reflection"
+    if base is not None and name in PERCEPTUAL:
+        base = np.asarray(base, dtype=np.float64)
+        _check(base, np.asarray(ref), None, f"{name} (base image)")
+        test, ref = base + np.asarray(test, dtype=np.float64), base + np.asarray(ref, dtype=np.float64)
+        on = "composite"
     value, floor, params = METRICS[name](test, ref, mask=m, variance=variance, **kwargs)
+    params = {**params, "image": on}
     if floor is None and variance is not None:
         floor = noise_floor(name, ref, variance, m, **kwargs)
     return MetricRow(metric=name, mask=mask_name, value=float(value), pixels=int(m.sum()),
@@ -210,7 +227,7 @@ def standard_masks(glossy: np.ndarray, onscreen: np.ndarray | None = None,
 
 
 def evaluate(test, ref, masks: dict[str, np.ndarray] | None = None, metrics=None, variance=None,
-             **kwargs) -> list[MetricRow]:
+             base=None, **kwargs) -> list[MetricRow]:
     """Every metric over every mask (tidy rows). Empty masks give NaN values with 0 pixels."""
     masks = masks or {"all": None}
     rows = []
@@ -219,5 +236,5 @@ def evaluate(test, ref, masks: dict[str, np.ndarray] | None = None, metrics=None
             if mask is not None and not np.asarray(mask).any():
                 rows.append(MetricRow(name, mname, float("nan"), 0, higher_is_better=name in HIGHER_IS_BETTER))
                 continue
-            rows.append(metric(name, test, ref, mask, mname, variance=variance, **kwargs))
+            rows.append(metric(name, test, ref, mask, mname, variance=variance, base=base, **kwargs))
     return rows

@@ -23,13 +23,13 @@ from .errors import SSCTError
 from .exr import read_exr, write_exr
 from .gbuffer import GBuffer, pixel_centre_sensor
 
-REFERENCE_VERSION = 2        # bump when the reference's definition or storage changes
+REFERENCE_VERSION = 3        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 
 
 @dataclass(frozen=True)
 class ReferenceParams:
-    target_rel_error: float = 0.02   # stop when the glossy pixels' mean relative std error <= this
+    target_rel_error: float = 0.02   # stop when noise_level (RMS std. error / mean radiance, glossy pixels) <= this
     spp_max: int = 4096              # sample cap per pixel
     spp_batch: int = 64              # samples per pixel per batch (>= 4 batches are always drawn)
     min_batches: int = 4
@@ -67,6 +67,14 @@ class Reference:
 
 def _rel_std_error(mean, var):
     return np.sqrt(var.mean(-1)) / np.maximum(mean.mean(-1), REL_ERROR_EPS)
+
+
+def noise_level(mean, var) -> float:
+    """The reference's stated noise level: RMS standard error over the glossy pixels divided
+    by their mean radiance (one number for the image; per-pixel relative errors would be
+    dominated by nearly black pixels, where they are meaningless)."""
+    mu = float(np.mean(mean))
+    return float(np.sqrt(np.mean(var))) / max(mu, REL_ERROR_EPS)
 
 
 def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
@@ -130,7 +138,7 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
             if len(batch_means) >= params.min_batches:
                 m = np.mean(batch_means, axis=0)
                 v = np.var(batch_means, axis=0, ddof=1) / len(batch_means)
-                rel = float(np.mean(_rel_std_error(m, v)))
+                rel = noise_level(m, v)
                 if progress:
                     progress(spp, rel)
                 if rel <= params.target_rel_error:
@@ -163,6 +171,27 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                 "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),
                 "scene": gbuffer.scene, "params": asdict(params), "version": REFERENCE_VERSION}
     return ref
+
+
+def render_fixed_spp(loaded, gbuffer: GBuffer, spp: int, seed: int = 0) -> np.ndarray:
+    """Plain Monte Carlo estimate of the same glossy quantity at `spp` samples per glossy
+    pixel (the equal-time baseline of bench/): HxWx3, evaluated (dr.eval) before returning."""
+    import drjit as dr
+    import mitsuba as mi
+    from .integrators import SSCTGlossyIntegrator
+    H, W = gbuffer.height, gbuffer.width
+    pixels = np.flatnonzero(gbuffer.glossy_mask.ravel())
+    out = np.zeros((H * W, 3), np.float32)
+    if len(pixels) and spp > 0:
+        integ = SSCTGlossyIntegrator(mi.Properties())
+        sampler = mi.load_dict({"type": "independent", "sample_count": spp})
+        sampler.seed(seed, len(pixels) * spp)
+        ray = _pixel_rays(mi, gbuffer.camera, pixels, spp)
+        L, _, _ = integ.sample(loaded.scene, sampler, ray)
+        L = mi.Color3f(L)
+        dr.eval(L)
+        out[pixels] = _to_numpy3(L, len(pixels), spp).mean(1)
+    return out.reshape(H, W, 3)
 
 
 def _to_numpy3(L, n, spp):

@@ -56,11 +56,13 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
             ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
         ax.set_title(f"{scene}: {mask}")
         ax.set_xlabel("GGX alpha")
-        ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+        if ax is axes[0][0]:
+            ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
         if metric in ("relmse", "rmse"):
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
     path = _savefig(fig, out / f"{scene}-{metric}.png")
     plt.close(fig)
     return path

@@ -112,3 +112,14 @@ def test_cli_metrics_json(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "metrics", "test.exr", "nope.exr"],
                          cwd=tmp_path, capture_output=True, text=True)
     assert bad.returncode == 2 and "nope.exr: no such file" in bad.stderr
+
+
+def test_base_moves_perceptual_metrics_to_the_composite():
+    base = np.full(IMG.shape, 0.5)
+    test = IMG * 1.1
+    plain, comp = metric("flip-hdr", test, IMG), metric("flip-hdr", test, IMG, base=base)
+    assert plain.parameters["image"] == "reflection" and comp.parameters["image"] == "composite"
+    assert comp.value == pytest.approx(metric("flip-hdr", base + test, base + IMG).value)
+    assert metric("relmse", test, IMG, base=base).value == metric("relmse", test, IMG).value
+    with pytest.raises(SSCTError, match="base image"):
+        metric("ssim", test, IMG, base=base[:4])

@@ -86,3 +86,22 @@ def test_groups_share_gbuffer_and_reference(tmp_path, mi):
     # the GBuffer and reference are made (and charged) once for the group
     assert (per_config.gbuffer_s > 0).sum() == 1 and (per_config.reference_s > 0).sum() == 1
     assert len(list((tmp_path / "cache").rglob("reference.exr"))) == 1
+
+
+def test_report_from_a_sweep(tmp_path, mi):
+    import subprocess
+    sweep = load_config(TINY)
+    sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall"]
+    run_sweep(sweep, tmp_path / "r", cache_dir=tmp_path / "cache", progress=False)
+    r = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "report", str(tmp_path / "r"),
+                        "-o", str(tmp_path / "rep")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "mirror-wall" in page and "lower is better" in page
+    plots = sorted(p.name for p in (tmp_path / "rep" / "plots").iterdir())
+    assert plots == ["mirror-wall-flip-hdr.png", "mirror-wall-relmse.png"]
+    for p in plots:
+        assert f'plots/{p}' in page
+    missing = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "report", str(tmp_path / "nope"),
+                              "-o", str(tmp_path / "rep2")], capture_output=True, text=True)
+    assert missing.returncode == 2 and "no results table" in missing.stderr
