@@ -69,7 +69,7 @@ def plot(df, scene, alpha, out: Path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    d = df[(df.scene == scene) & (df.roughness == alpha)]
+    d = df[(df.scene == scene) & ((df.roughness == alpha) | (df.roughness.isna() & (alpha != alpha)))]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, m in zip(axes, ("relmse", "flip-hdr")):
         mc = d[d.method == "mitsuba-mc"].sort_values("time_s")
@@ -106,22 +106,35 @@ def main(argv=None):
     ap.add_argument("--res", default="128x96")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--target-rel-error", type=float, default=0.02)
+    ap.add_argument("--config", default=None,
+                    help="take scenes, roughness, resolution and every SSCT configuration from this "
+                         "sweep TOML (e.g. bench/configs/filters.toml) instead of the built-in grid")
     ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
-    mi = use_variant()
-    w, h = (int(v) for v in args.res.split("x"))
+    use_variant()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    if args.config:
+        from ssct_drjit.sweep import load_config
+        sweep = load_config(args.config)
+        groups = {}
+        for c in sweep.configs:
+            groups.setdefault(c.group, []).append(
+                {"filter": c.filter, "cone_mapping": c.cone_mapping, **dict(c.quality)})
+    else:
+        w, h = (int(v) for v in args.res.split("x"))
+        grid = [dict(zip(SSCT_GRID, v)) for v in itertools.product(*SSCT_GRID.values())]
+        groups = {(s, a, (w, h)): grid for s, a in itertools.product(args.scenes, args.roughness)}
     rows = []
-    for scene, alpha in itertools.product(args.scenes, args.roughness):
+    for (scene, alpha, (w, h)), configs in groups.items():
         loaded = load_scene(scene, roughness=alpha)
+        scene = Path(scene).stem if scene.endswith(".xml") else scene
         g = render_gbuffer(loaded, w, h, direct_spp=64, albedo_spp=64)
         ref, _ = get_reference(loaded, g, ReferenceParams(target_rel_error=args.target_rel_error,
                                                           spp_max=16384, full_spp=0))
         mask = g.glossy_mask
         base = composite_base(g)
-        for values in itertools.product(*SSCT_GRID.values()):
-            cfg = dict(zip(SSCT_GRID, values))
+        for cfg in configs:
             params = TraceParams(**cfg)
             t, res = timed(lambda: trace(g, params), args.repeats)
             rows.append({"scene": scene, "roughness": alpha, "method": "ssct", **cfg, "spp": np.nan,
@@ -132,10 +145,10 @@ def main(argv=None):
             rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "spp": spp,
                          "time_s": t, **errors(img, ref.radiance, mask, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "
-              f"(rel. std. error {ref.info['mean_rel_std_error']:.3f})", flush=True)
+              f"(noise level {ref.info['mean_rel_std_error']:.3f})", flush=True)
     df = pd.DataFrame(rows)
     df.to_csv(out / "pareto.csv", index=False)
-    for scene, alpha in itertools.product(args.scenes, args.roughness):
+    for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
         plot(df, scene, alpha, out)
     # summary: for each scene/alpha, the fastest SSCT config and the MC spp of equal error
     lines = []

@@ -205,6 +205,11 @@ def np_trace(g, params=None):
     rough = np.asarray(g.roughness, F32)
     rough = np.clip(np.where(np.isfinite(rough), rough, 0), 0, 1).astype(F32)
     mask = np_traced_mask(g)
+    if p.min_f0 > 0:                         # skips (trace.skipped_pixels)
+        f0 = np.asarray(g.f0, F32)
+        mask &= np.where(np.isfinite(f0), f0, 0).max(-1) > p.min_f0
+    if p.max_roughness is not None:
+        mask &= ~(rough > p.max_roughness)
     idx = np.flatnonzero(mask)
 
     cone_angle = np_cone_angle(p.cone_mapping, rough.ravel()[idx], p.max_cone_angle)
@@ -229,7 +234,8 @@ def np_trace(g, params=None):
                        hit_u=hu.reshape(H, W), hit_v=hv.reshape(H, W),
                        steps=steps_out.reshape(H, W), traced=mask,
                        params={**p.to_dict(), "mode": "numpy", "max_distance_used": max_t},
-                       timings={}, levels=pref.levels)
+                       timings={}, levels=pref.levels, levels_full=np_num_levels(H, W),
+                       levels_needed=pref.levels)
 
 
 def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle):

@@ -158,11 +158,28 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 class _Group:
-    """GBuffer + reference of one (scene, roughness, resolution), made on first use."""
+    """GBuffer + reference of one (scene, roughness, resolution), made on first use, and one
+    pre-filter per (filter, levels cap), shared by every cone mapping / quality setting."""
 
     def __init__(self, sweep: Sweep, scene, roughness, res, cache_dir):
         self.sweep, self.scene, self.roughness, self.res, self.cache_dir = sweep, scene, roughness, res, cache_dir
         self._made = None
+        self._prefilters: dict[tuple, tuple] = {}
+
+    def prefilter(self, flt: str, levels, params_list) -> tuple[object, float, bool]:
+        """(Prefiltered, build seconds, built now?) for filter `flt` and levels cap `levels`,
+        with as many levels as the most demanding of `params_list` (TraceParams) needs."""
+        key = (flt, levels)
+        if key in self._prefilters:
+            return (*self._prefilters[key], False)
+        from .prefilter import build_prefilter
+        from .trace import TRACE_CHANNELS, levels_needed
+        g = self.get()["gbuffer"]
+        n = max(levels_needed(g, p) for p in params_list)
+        t0 = time.perf_counter()
+        pref = build_prefilter(g, flt, n, channels=TRACE_CHANNELS)
+        self._prefilters[key] = (pref, time.perf_counter() - t0)
+        return (*self._prefilters[key], True)
 
     def get(self):
         if self._made is None:
@@ -179,7 +196,8 @@ class _Group:
             rp = ReferenceParams(**{k: v for k, v in self.sweep.reference.items()})
             ref, cached = get_reference(loaded, g, rp, cache_dir=self.cache_dir)
             masks = standard_masks(ref.glossy, ref.onscreen)
-            self._made = dict(gbuffer=g, reference=ref, masks=masks, gbuffer_s=gbuffer_s,
+            from .cli_stages import composite_base
+            self._made = dict(gbuffer=g, reference=ref, masks=masks, base=composite_base(g), gbuffer_s=gbuffer_s,
                               reference_s=time.perf_counter() - t1, reference_cached=cached)
         return self._made
 
@@ -213,11 +231,16 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
         made = grp.get()
         g, ref = made["gbuffer"], made["reference"]
         params = TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
+        share_key = (c.filter, dict(c.quality).get("levels"))
+        pref, pref_s, built = grp.prefilter(*share_key, [
+            TraceParams(filter=o.filter, cone_mapping=o.cone_mapping, **dict(o.quality)) for o in todo
+            if o.group == c.group and (o.filter, dict(o.quality).get("levels")) == share_key])
         t0 = time.perf_counter()
-        result = trace(g, params)
+        result = trace(g, params, prefiltered=pref)
         wall = time.perf_counter() - t0
         masks = {m: made["masks"][m] for m in sweep.masks if m in made["masks"]}
-        rows = evaluate(result.reflection, ref.radiance, masks, sweep.metrics, variance=ref.variance)
+        rows = evaluate(result.reflection, ref.radiance, masks, sweep.metrics, variance=ref.variance,
+                        base=made["base"])
         base = {
             "sweep": sweep.name, "config_id": c.config_id, "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
             "roughness": float("nan") if c.roughness is None else c.roughness,
@@ -228,6 +251,9 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
             "gbuffer_s": made["gbuffer_s"], "reference_s": made["reference_s"],
             "reference_cached": made["reference_cached"], "trace_wall_s": wall,
             **{k: float(v) for k, v in result.timings.items() if isinstance(v, (int, float))},
+            # one pre-filter per (group, filter, levels): its build is charged to its first user
+            "prefilter_s": pref_s if built else 0.0, "prefilter_shared": not built,
+            "levels_needed": result.levels_needed, "levels_full": result.levels_full,
             "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("mean_rel_std_error"),
             "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
         }

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import drjit as dr  # the package __init__ has pointed Dr.Jit at libLLVM already
@@ -81,6 +81,8 @@ class TraceParams:
     max_cone_angle: float = MAX_CONE_ANGLE  # clamp of the cone half-angle (radians)
     levels: int | None = None         # pre-filter levels to build (None = down to 1x1)
     max_rejections: int = 4           # rejected candidates after which a ray stops (0 = first candidate ends it)
+    min_f0: float = 0.0               # skip: pixels with max(f0) <= min_f0 are not traced (0 = off)
+    max_roughness: float | None = None  # skip: pixels with roughness > max_roughness are not traced (None = off)
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -159,7 +161,10 @@ class TraceResult:
     traced: np.ndarray        # HxW bool: pixel was traced
     params: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)   # seconds, see `trace`
-    levels: int = 1           # pre-filter levels used
+    levels: int = 1           # pre-filter levels used (built, or of the shared pre-filter)
+    levels_full: int = 1      # levels of the full pyramid (down to 1x1), for comparison
+    levels_needed: int = 1    # levels the widest cone of the frame can reach (see `levels_needed`)
+    refine_iterations: np.ndarray | None = None   # HxW binary-search iterations, all rounds (debug)
 
     @property
     def hit(self) -> np.ndarray:
@@ -234,7 +239,8 @@ def _march(P, R, t_start, step_start, steps_start, tan_cone, valid, depth_at, sc
 
 @dr.syntax
 def _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, p, mode):
-    """Binary search between Q_{N-1} and Q_N: `refine_steps` halvings of the step."""
+    """Binary search between Q_{N-1} and Q_N: `refine_steps` halvings of the step, only on
+    lanes with a crossing (`hit`); the others keep i = 0. Returns (t_hit, iterations)."""
     UInt32 = dr.uint32_array_t(type(t))
     n = dr.width(hit)
     # --- loop state ----------------------------------------------------------
@@ -254,7 +260,7 @@ def _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, p, mode):
         t_hit = dr.select(behind, t_hit - dt, t_hit + dt)
         i += 1
         refining = i < p.refine_steps
-    return t_hit
+    return t_hit, i
 
 
 def _accept(P, R, t_hit, tan_cone, hit, pref, screen, p):
@@ -297,6 +303,133 @@ def traced_mask(gbuffer) -> np.ndarray:
             & (norm > MIN_NORMAL_LENGTH))
 
 
+# --------------------------------------------------------------------------- skips
+# What a frame does not need is not computed: pixels the skips leave out are not traced
+# (`skipped_pixels`), and only the pre-filter levels the widest cone can reach are built
+# (`levels_needed`). Both keep the traced pixels' results identical (tests/test_skips.py).
+LEVEL_MARGIN = 0.01       # log2 margin on the level bound (covers float32 vs float64 footprints)
+TRACE_CHANNELS = ("depth", "normal", "direct")   # what the march (depth) and the shading read
+
+
+def _validate_skips(params: TraceParams) -> None:
+    if not (math.isfinite(params.min_f0) and params.min_f0 >= 0):
+        raise SSCTError(f"min_f0: must be a finite number >= 0, got {params.min_f0}")
+    if params.max_roughness is not None and not (params.max_roughness >= 0):
+        raise SSCTError(f"max_roughness: must be >= 0 or None, got {params.max_roughness}")
+
+
+def skipped_pixels(gbuffer, params: TraceParams, sanitized: dict | None = None) -> np.ndarray:
+    """HxW bool: pixels the skips of `params` leave out of the trace.
+
+    min_f0 > 0: pixels with max(f0) <= min_f0 (non-finite f0 counts as 0);
+    max_roughness set: pixels whose (sanitised) roughness exceeds it.
+    Both off by default (min_f0 = 0, max_roughness = None): nothing is skipped.
+    """
+    _validate_skips(params)
+    s = sanitized if sanitized is not None else _sanitized(gbuffer)
+    out = np.zeros(s["depth"].shape, dtype=bool)
+    if params.min_f0 > 0:
+        f0 = np.asarray(gbuffer.f0, dtype=np.float32)
+        f0 = np.where(np.isfinite(f0), f0, 0.0)
+        out |= f0.max(axis=-1) <= params.min_f0
+    if params.max_roughness is not None:
+        out |= s["roughness"] > params.max_roughness
+    return out
+
+
+def _exit_parameter(P, R, screen: _Screen, max_t: float) -> np.ndarray:
+    """Per ray (float64 Nx3 P, R): the ray parameter where it leaves the march's domain:
+    min(max_t, z = near (R.z < 0), z = far (R.z > 0), the 4 side planes x = +-z tx, y = +-z ty)."""
+    t_exit = np.full(P.shape[0], max_t, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # inside the side planes: g(t) = g0 + t g1 <= 0; the ray leaves where g crosses 0 upward
+        for c, tan_half in ((0, screen.tx), (1, screen.ty)):
+            for sign in (1.0, -1.0):
+                g0 = sign * P[:, c] - tan_half * P[:, 2]
+                g1 = sign * R[:, c] - tan_half * R[:, 2]
+                t = np.where(g1 > 0, np.maximum(-g0 / g1, 0.0), np.inf)
+                t_exit = np.minimum(t_exit, t)
+        t_near = np.where(R[:, 2] < 0, (screen.near - P[:, 2]) / R[:, 2], np.inf)
+        t_far = np.where(R[:, 2] > 0, (screen.far - P[:, 2]) / R[:, 2], np.inf)
+    return np.maximum(np.minimum(t_exit, np.minimum(t_near, t_far)), 0.0)
+
+
+def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray | None = None) -> int:
+    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`).
+
+    The footprint radius r(t) = t tan(cone) focal_px / z(t), z(t) = P.z + t R.z, grows
+    monotonically with t for P.z > 0, so its maximum over a ray's march is at the ray's exit
+    parameter (`_exit_parameter`). The bound is the largest `footprint_level` of r(t_exit)
+    over the traced pixels (`mask`, default: what `trace` traces), computed in float64 with a
+    1% margin on r, plus one for the trilinear blend's upper level, clamped to the pyramid
+    depth: no lookup of `trace` can then tell the truncated pyramid from the full one.
+    A frame of rays (every cone angle 0) needs 1 level.
+    """
+    params = (params or TraceParams()).validate()
+    s = _sanitized(gbuffer)
+    if mask is None:
+        mask = traced_mask(gbuffer) & ~skipped_pixels(gbuffer, params, s)
+    return _levels_bound(gbuffer, params, s, mask)
+
+
+def _levels_bound(gbuffer, params: TraceParams, s: dict, mask: np.ndarray) -> int:
+    from . import use_variant
+    mi = use_variant()
+    H, W = gbuffer.height, gbuffer.width
+    full = pf.max_levels(H, W)
+    cap = full if params.levels is None else min(int(params.levels), full)
+    if not mask.any():
+        return 1
+    mapping = CONE_MAPPINGS[params.cone_mapping]
+    alpha = mi.Float(s["roughness"][mask].astype(np.float32))
+    tan_cone = np.array(dr.tan(mapping(alpha, params.max_cone_angle)), dtype=np.float64)
+    if not (tan_cone.max() > 0):
+        return 1
+    screen = _Screen(gbuffer.camera)
+    max_t = float(params.max_distance) if params.max_distance is not None else screen.far
+    iy, ix = np.nonzero(mask)
+    z = s["depth"][mask].astype(np.float64)
+    P = np.stack([(1.0 - 2.0 * (ix + 0.5) / W) * screen.tx * z,
+                  (1.0 - 2.0 * (iy + 0.5) / H) * screen.ty * z, z], axis=-1)
+    V = P / np.linalg.norm(P, axis=-1, keepdims=True)
+    N = s["normal"][mask].astype(np.float64)
+    N = N / np.linalg.norm(N, axis=-1, keepdims=True)
+    N = np.where((np.sum(N * -V, axis=-1) < 0)[:, None], -N, N)
+    R = V - 2.0 * np.sum(V * N, axis=-1, keepdims=True) * N
+    t_exit = _exit_parameter(P, R, screen, max_t)
+    z_exit = np.maximum(P[:, 2] + t_exit * R[:, 2], screen.near)
+    radius = t_exit * tan_cone * screen.focal_px / z_exit
+    r_max = float(np.max(radius))
+    if not math.isfinite(r_max):
+        return cap
+    level = math.log2(max(2.0 * r_max * (1.0 + LEVEL_MARGIN), 1.0)) + LEVEL_MARGIN
+    return max(1, min(cap, math.floor(level) + 2))
+
+
+def _check_prefiltered(pref, params: TraceParams, s: dict, needed: int, cap_binds: bool) -> None:
+    """A shared pre-filter must be this frame's: same method and size, the traced channels,
+    level-0 depth coverage equal to the frame's, and enough levels (exactly `needed` when the
+    `levels` cap binds, since the clamp to the last level then shapes the result)."""
+    H, W = s["depth"].shape
+    if not isinstance(pref, pf.Prefiltered):
+        raise SSCTError(f"prefiltered: expected a prefilter.Prefiltered, got {type(pref).__name__}")
+    if pref.method != params.filter:
+        raise SSCTError(f"prefiltered: built with filter '{pref.method}', the trace uses '{params.filter}'")
+    if (pref.height, pref.width) != (H, W):
+        raise SSCTError(f"prefiltered: size {pref.width}x{pref.height} differs from the GBuffer's {W}x{H}")
+    missing = [c for c in TRACE_CHANNELS if c not in pref.channels]
+    if missing:
+        raise SSCTError(f"prefiltered: channels {missing} are missing")
+    if cap_binds and pref.levels != needed:
+        raise SSCTError(f"prefiltered: has {pref.levels} levels, levels={params.levels} needs exactly {needed}")
+    if pref.levels < needed:
+        raise SSCTError(f"prefiltered: has {pref.levels} levels, this frame needs {needed}")
+    d0 = pref.host["depth"][0]
+    if not (np.array_equal(d0[..., 1] > 0, np.isfinite(s["depth"]))
+            and np.array_equal(d0[..., 0], np.where(np.isfinite(s["depth"]), s["depth"], 0.0))):
+        raise SSCTError("prefiltered: its depth differs from this GBuffer's (built for another frame?)")
+
+
 def _jit_times(history) -> dict:
     jit = [h for h in history if h.get("type") == _kernel_type_jit()]
     return {
@@ -311,10 +444,16 @@ def _kernel_type_jit():
     return dr.KernelType.JIT
 
 
-def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") -> TraceResult:
+def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
+          prefiltered: "pf.Prefiltered | None" = None) -> TraceResult:
     """Trace glossy reflections of one GBuffer frame (see the module doc for the algorithm).
 
     `mode` ('symbolic' | 'evaluated') is forwarded to both loops' `dr.hint`.
+    `prefiltered`: a `prefilter.Prefiltered` of this GBuffer (same filter and size, at least
+    `levels_needed` levels; exactly that many when `params.levels` caps them) to share
+    between calls (sweeps); else the needed levels of depth, normal and direct are built here.
+    Results are the same either way. Only the traced pixels (`traced_mask` minus the skips
+    of `skipped_pixels`) are uploaded and marched.
     Timings (seconds): prefilter_s (host build + upload, wall clock),
     trace_s (wall clock of the Dr.Jit stage: tracing + compile + run),
     kernel_exec_s / jit_compile_s / jit_codegen_s / kernels from
@@ -335,34 +474,40 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") ->
     mapping = CONE_MAPPINGS[params.cone_mapping]
 
     s = _sanitized(gbuffer)
-    mask = traced_mask(gbuffer)
-    # levels: only level 0 is ever read when every traced cone is a ray
-    if mask.any():
-        a = s["roughness"][mask].astype(np.float32)
-        widest = float(np.max(np.array(mapping(mi.Float(a), params.max_cone_angle))))
-    else:
-        widest = 0.0
-    levels = 1 if widest <= 0 else params.levels
+    mask = traced_mask(gbuffer) & ~skipped_pixels(gbuffer, params, s)
+    # levels: only those the widest cone can reach (1 when every traced cone is a ray)
+    levels_full = pf.max_levels(H, W)
+    reach = _levels_bound(gbuffer, replace(params, levels=None), s, mask)
+    levels = reach if params.levels is None else min(reach, int(params.levels))
+    cap_binds = levels < reach          # the `levels` cap, not the cones, decides the count
 
     t0 = time.perf_counter()
-    pref = pf.build_prefilter(s, params.filter, levels, channels=("depth", "normal", "direct"))
+    if prefiltered is not None:
+        _check_prefiltered(prefiltered, params, s, levels, cap_binds)
+        pref = prefiltered
+    else:
+        pref = pf.build_prefilter(s, params.filter, levels, channels=TRACE_CHANNELS)
     prefilter_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
     N_PIX = H * W
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
         dr.kernel_history_clear()
-        idx = dr.compress(mi.Bool(mask.ravel()))
+        idx = dr.compress(mi.Bool(mask.ravel()))       # only the traced pixels are marched
         n = dr.width(idx)
         out_refl = dr.zeros(mi.Float, 3 * N_PIX)
         out_conf = dr.zeros(mi.Float, N_PIX)
         out_u = dr.full(mi.Float, MISS_UV, N_PIX)
         out_v = dr.full(mi.Float, MISS_UV, N_PIX)
         out_steps = dr.zeros(mi.UInt32, N_PIX)
+        out_refine = dr.zeros(mi.UInt32, N_PIX)
         if n > 0:
+            def rgb(a):        # HxWx3 (an HxWx1 channel is broadcast), flat
+                return mi.Float(np.ascontiguousarray(np.broadcast_to(a.reshape(H, W, -1), (H, W, 3))).ravel())
+
             depth = dr.gather(mi.Float, mi.Float(s["depth"].ravel()), idx)
-            normal = dr.gather(mi.Vector3f, mi.Float(s["normal"].ravel()), idx)
-            albedo = dr.gather(mi.Vector3f, mi.Float(s["glossy_albedo"].ravel()), idx)
+            normal = dr.gather(mi.Vector3f, rgb(s["normal"]), idx)
+            albedo = dr.gather(mi.Vector3f, rgb(s["glossy_albedo"]), idx)
             alpha = dr.gather(mi.Float, mi.Float(s["roughness"].ravel()), idx)
             px = mi.Float(idx % W) + 0.5
             py = mi.Float(idx // W) + 0.5
@@ -393,10 +538,12 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") ->
             marching = mi.Bool(valid)
             ok = dr.zeros(mi.Bool, n)
             t_ok = dr.zeros(mi.Float, n)
+            refine_iterations = dr.zeros(mi.UInt32, n)
             for _ in range(params.max_rejections + 1):
                 t, t_prev, step, steps, hit = _march(P, R, t, step, steps, tan_cone, marching,
                                                      depth_at, screen, params, max_t, mode)
-                t_hit = _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, params, mode)
+                t_hit, iters = _refine(P, R, t, t_prev, tan_cone, hit, depth_at, screen, params, mode)
+                refine_iterations += iters
                 accepted = _accept(P, R, t_hit, tan_cone, hit, pref, screen, params)
                 t_ok = dr.select(accepted, t_hit, t_ok)
                 ok |= accepted
@@ -420,11 +567,13 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") ->
             dr.scatter(out_u, dr.select(ok & dr.isfinite(u), u, MISS_UV), idx)
             dr.scatter(out_v, dr.select(ok & dr.isfinite(v), v, MISS_UV), idx)
             dr.scatter(out_steps, steps, idx)
-        dr.eval(out_refl, out_conf, out_u, out_v, out_steps)
+            dr.scatter(out_refine, refine_iterations, idx)
+        dr.eval(out_refl, out_conf, out_u, out_v, out_steps, out_refine)
         history = dr.kernel_history()
     trace_s = time.perf_counter() - t1
 
-    timings = {"prefilter_s": prefilter_s, "trace_s": trace_s, **_jit_times(history)}
+    timings = {"prefilter_s": prefilter_s, "trace_s": trace_s, "prefilter_shared": prefiltered is not None,
+               "traced_pixels": n, **_jit_times(history)}
     return TraceResult(
         reflection=np.array(out_refl, dtype=np.float32).reshape(H, W, 3),
         confidence=np.array(out_conf, dtype=np.float32).reshape(H, W),
@@ -435,6 +584,9 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic") ->
         params={**params.to_dict(), "mode": mode, "max_distance_used": max_t},
         timings=timings,
         levels=pref.levels,
+        levels_full=levels_full,
+        levels_needed=levels,
+        refine_iterations=np.array(out_refine, dtype=np.uint32).reshape(H, W),
     )
 
 

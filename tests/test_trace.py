@@ -125,7 +125,7 @@ def test_matches_numpy_reference(scene, method, mapping):
     params = TraceParams(filter=method, cone_mapping=mapping)
     got = trace(g, params)
     want = np_trace(g, params)
-    assert got.levels == want.levels > 1
+    assert got.levels <= got.levels_full == want.levels > 1   # the tracer builds only the levels it can reach
     np.testing.assert_array_equal(got.traced, want.traced)
     assert got.hit.sum() > 0.2 * got.traced.sum()          # the scene does reflect something
     mismatch, rel = compare(got, want)
