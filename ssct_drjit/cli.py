@@ -107,8 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extend(sub) -> None:
     """Subcommands of later stages register here (trace, run)."""
-    from . import cli_stages
+    from . import cli_stages, thresholds
     cli_stages.add_commands(sub)
+    thresholds.add_commands(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,133 @@
+"""CI metric thresholds (tests/thresholds.toml): one test per entry, plus a guard on the reference.
+
+Each entry is measured exactly as `ssct thresholds update` measured its baseline
+(`ssct_drjit.thresholds.measure_case`: CI resolution, seeded GBuffer, reference of
+`thresholds.reference_params()` from the session's private cache). A failing entry writes
+the SSCT image, the reference, the error and the HDR-FLIP map as EXRs to
+artifacts/thresholds/<case>/ and names them in the message.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import ssct_drjit
+
+mi = ssct_drjit.use_variant()
+
+from ssct_drjit import thresholds as th  # noqa: E402
+from ssct_drjit.exr import write_exr  # noqa: E402
+from ssct_drjit.metrics import flip_map  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "artifacts" / "thresholds"
+META, ENTRIES = th.load(th.DEFAULT_PATH)
+
+
+def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():
+    """The file is not stale: every built-in scene x filter x bucket has an entry, and it was
+    measured with the settings the CI run uses."""
+    want = {c.id for c in th.cases()}
+    have = [th.entry_case(e).id for e in ENTRIES]
+    assert len(have) == len(set(have)), "duplicate entries"
+    assert set(have) == want, (sorted(want - set(have)), sorted(set(have) - want))
+    assert META["res"] == f"{th.CI_RES[0]}x{th.CI_RES[1]}"
+    assert META["gbuffer_spp"] == th.GBUFFER_SPP and META["mask"] == th.MASK
+    from dataclasses import asdict
+    assert META["reference"] == asdict(th.reference_params())
+    for e in ENTRIES:
+        assert e["roughness"] == th.BUCKETS.get(e["bucket"]), e
+
+
+def _write_artifacts(m, case_id) -> list[Path]:
+    out = ARTIFACTS / case_id
+    test, ref = m["result"].reflection, m["reference"].radiance
+    err = np.abs(test.astype(np.float64) - ref)
+    rgb = lambda a: {c: a[..., i] for i, c in enumerate("RGB")}  # noqa: E731
+    return [write_exr(out / "ssct.exr", {**rgb(test), "confidence": m["result"].confidence}),
+            write_exr(out / "reference.exr", {**rgb(ref), **{f"variance.{c}": m["reference"].variance[..., i]
+                                                             for i, c in enumerate("RGB")}}),
+            write_exr(out / "error.exr", rgb(err)),
+            write_exr(out / "flip.exr", {"Y": flip_map(m["base"] + test, m["base"] + ref).astype(np.float32)})]
+
+
+@pytest.mark.parametrize("entry", ENTRIES, ids=[th.entry_case(e).id for e in ENTRIES])
+def test_threshold(entry):
+    case = th.entry_case(entry)
+    m = th.measure_case(case)
+    over = {name: (value, entry[th._key(name)]) for name, value in m["values"].items()
+            if not value <= entry[th._key(name)]}
+    if over:
+        paths = _write_artifacts(m, case.id)
+        detail = ", ".join(f"{k} {v:.5g} > {t:.5g}" for k, (v, t) in over.items())
+        pytest.fail(f"{case.id}: {detail}; wrote " + ", ".join(str(p) for p in paths))
+
+
+# --------------------------------------------------------------------------- the reference itself
+
+
+def z_test(a, va, b, vb, dof, alpha=0.01):
+    """Per-pixel two-sided test of mean a == mean b (variances of the means va, vb) with a
+    Sidak-corrected family-wise significance alpha. Returns (min p, per-test significance, n)."""
+    var = va + vb
+    tested = var > 0
+    # zero variance on both sides (delta lobes, black pixels): the values must agree exactly
+    assert np.array_equal(a[~tested], b[~tested])
+    t = (a[tested] - b[tested]) / np.sqrt(var[tested])
+    p = 2 * stats.t.sf(np.abs(t), dof)
+    n = int(tested.sum())
+    return float(p.min()), 1 - (1 - alpha) ** (1 / max(n, 1)), n
+
+
+def test_reference_agrees_with_itself_at_another_seed():
+    """mirror-wall at GGX alpha 0.3, 16 batches of 32 samples, seeds 1 and 2.
+
+    Why this is sound: the batch means' spread is the per-pixel variance estimate. GGX sends
+    ~alpha^2 of its samples below the horizon (weight 0); at alpha = 0.3 that is ~9%, about 3
+    samples in every 32-sample batch, so each batch mean sees those events and is close to
+    normal (at alpha 0.02 a batch would almost never see one and the spread would
+    underestimate the variance). With 16 batches per side the variance estimates carry 15
+    degrees of freedom each; a t-distribution with dof = 15 (the smaller side's, conservative
+    against Welch's ~30) accounts for that. Sidak over every tested pixel and channel (valid
+    under independence and positive dependence). The same test must reject a 50% bias
+    (per-pixel relative noise is ~11% per side at 512 spp, so smaller biases hide per pixel)."""
+    from ssct_drjit.gbuffer import render_gbuffer
+    from ssct_drjit.reference import ReferenceParams, render_reference
+    from ssct_drjit.scenes import load_scene
+    loaded = load_scene("mirror-wall", roughness=0.3)
+    g = render_gbuffer(loaded, *th.CI_RES, direct_spp=1, albedo_spp=1)
+    refs = [render_reference(loaded, g, ReferenceParams(spp_batch=32, min_batches=16, spp_max=512,
+                                                        target_rel_error=1e-9, full_spp=0, seed=s))
+            for s in (1, 2)]
+    assert all(r.info["batches"] == 16 for r in refs)
+    a, b = refs
+    m = g.glossy_mask
+    assert m.sum() > 100
+    p_min, per_test, n = z_test(a.radiance[m], a.variance[m], b.radiance[m], b.variance[m], dof=15)
+    assert n > 100
+    assert p_min >= per_test, f"reference differs from itself beyond its noise: min p {p_min:.3g} < {per_test:.3g}"
+    p_bias, per_test, _ = z_test(1.5 * a.radiance[m], 2.25 * a.variance[m], b.radiance[m], b.variance[m], dof=15)
+    assert p_bias < per_test, "the test cannot see a 50% bias"
+
+
+def test_update_command_writes_a_readable_file_atomically(tmp_path):
+    """`thresholds update` registered on an argparse subparsers object (as the CLI will)."""
+    import argparse
+    parser = argparse.ArgumentParser(prog="ssct")
+    parser.add_argument("--variant", default=None)
+    th.add_commands(parser.add_subparsers(dest="command", required=True))
+    out = tmp_path / "t.toml"
+    args = parser.parse_args(["thresholds", "update", "-o", str(out), "--scene", "mirror-wall",
+                              "--filter", "mip", "--margin", "0.2"])
+    assert args.func(args) == 0
+    meta, entries = th.load(out)
+    assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip" for b in th.BUCKETS]
+    assert meta["margin"] == 0.2 and meta["code_version"]
+    head = out.read_text().splitlines()[:4]
+    assert head[1].startswith("# Written by: ssct thresholds update --margin 0.2")
+    assert "Date:" in head[2] and "code version:" in head[2]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.toml"]      # no temporary left
+    committed = {th.entry_case(e).id: e for e in ENTRIES}
+    for e in entries:      # same measurement as the committed baseline, a larger margin
+        assert e["relmse"] >= committed[th.entry_case(e).id]["relmse"]
