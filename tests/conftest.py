@@ -3,9 +3,8 @@ from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-if not SHARED.is_dir():   # CI lays shared/ beside the clone
-    SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+# shared/ lies beside the repository (../shared), in a developer's checkout and in CI's clone
+SHARED = Path(os.environ.get("SSCT_SHARED_DIR", Path(__file__).resolve().parents[2] / "shared"))
 SCENES = SHARED / "scenes"
 
 

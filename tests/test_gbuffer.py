@@ -1,6 +1,4 @@
 """GBuffer export: agreement with Mitsuba's own `aov` integrator, convergence, file round trip."""
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -126,9 +124,7 @@ def test_corrupt_file(tmp_path):
         load_gbuffer(p)
 
 
-def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "ssct_drjit.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+from cli_helpers import assert_one_line_error, run_cli as _cli  # noqa: E402
 
 
 @pytest.mark.parametrize("args,match", [
@@ -138,11 +134,7 @@ def _cli(*args, cwd):
     (["gbuffer", "spheres", "--res", "8x8", "--set", "floor-bsdf.alpha", "-o", "out.exr"], "KEY=VALUE"),
 ])
 def test_cli_errors_are_one_line_and_write_nothing(tmp_path, args, match):
-    r = _cli(*args, cwd=tmp_path)
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and match in lines[0] and "Traceback" not in r.stderr, r.stderr
-    assert list(tmp_path.iterdir()) == []
+    assert_one_line_error(_cli(*args, cwd=tmp_path), match, tmp_path)
 
 
 def test_cli_writes_a_gbuffer(tmp_path):

@@ -1,7 +1,5 @@
 """`ssct trace` and `ssct run` as a user runs them (subprocess)."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -9,9 +7,7 @@ import pytest
 from ssct_drjit.exr import read_exr
 
 
-def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "ssct_drjit.cli", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+from cli_helpers import assert_one_line_error, run_cli as _cli  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -41,11 +37,8 @@ def test_trace_writes_outputs_and_prints_the_timing_split(gbuffer_file, tmp_path
 
 @pytest.mark.parametrize("args,name", [(["--growth", "0.5"], "growth"), (["--max-steps", "0"], "max_steps")])
 def test_trace_bad_parameter_is_a_one_line_error(gbuffer_file, tmp_path, args, name):
-    r = _cli("trace", str(gbuffer_file), *args, "-o", "OUT", cwd=tmp_path)
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr, r.stderr
-    assert list(tmp_path.iterdir()) == []
+    assert_one_line_error(_cli("trace", str(gbuffer_file), *args, "-o", "OUT", cwd=tmp_path),
+                          name, tmp_path)
 
 
 def test_run_writes_the_report(tmp_path):
