@@ -23,7 +23,8 @@ from pathlib import Path
 from .errors import SSCTError
 
 CONFIG_VERSION = 1
-QUALITY_KEYS = ("max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon", "edge_fade")
+QUALITY_KEYS = ("max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon", "edge_fade",
+                "max_rejections", "min_f0", "max_roughness")
 DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
 DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
 

@@ -60,3 +60,14 @@ def test_run_writes_the_report(tmp_path):
                 "reference/reference.png", "gaussian/flip.png"):
         assert img in page and (out / img).is_file(), img
     assert "relmse" in page and "flip-hdr" in page
+
+
+def test_trace_of_a_corrupt_or_missing_gbuffer_is_a_one_line_error(tmp_path):
+    bad = tmp_path / "in" / "corrupt.exr"
+    bad.parent.mkdir()
+    bad.write_bytes(b"\x76\x2f\x31\x01" + b"not an exr" * 20)
+    out = tmp_path / "out"
+    out.mkdir()
+    assert_one_line_error(_cli("trace", str(bad), "-o", "OUT", cwd=out), "not a readable OpenEXR", out)
+    assert_one_line_error(_cli("trace", str(tmp_path / "nope.exr"), "-o", "OUT", cwd=out),
+                          "no such file", out)
