@@ -6,8 +6,9 @@ pre-filters (written differently: separable pair averages for the MIP
 pyramid, an edge-padded shifted sum for the Gaussian stack), the same
 trilinear lookup and footprint rule, the same march / refinement / hit tests
 and edge fade. All rays advance in lock-step (one numpy array lane per
-traced pixel; lanes that stopped keep their state), in float32 wherever the
-Dr.Jit code computes in float32.
+traced pixel; lanes that stopped keep their state), in the precision of
+`TraceParams.precision` wherever the Dr.Jit code computes in it: float32 (`F32`,
+the default) or float64. Sanitisation is float32 in both, like the Dr.Jit tracer's.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import math
 
 import numpy as np
 
-F32 = np.float32
+F32 = np.float32                 # the default arithmetic dtype (TraceParams.precision 'float32')
 SKY_COVERAGE = 0.5
 MIN_NORMAL_LENGTH = 1e-6
 MISS_UV = -1.0
@@ -106,25 +107,27 @@ NP_PREFILTERS = {
 
 
 class NpPrefiltered:
-    """Pre-filtered channels: `data[name][k]` is level k (h_k x w_k x C float32)."""
+    """Pre-filtered channels: `data[name][k]` is level k (h_k x w_k x C, dtype of `precision`)."""
 
-    def __init__(self, arrays: dict, method: str, levels: int | None):
+    def __init__(self, arrays: dict, method: str, levels: int | None, precision: str = "float32"):
+        F = self.F = np.dtype(precision).type
         build, texel = NP_PREFILTERS[method]
         h, w = np.shape(next(iter(arrays.values())))[:2]
         top = np_num_levels(h, w)
         self.levels = top if levels is None else min(int(levels), top)
         self.method = method
         self.texel = [texel(k) for k in range(self.levels)]
-        self.data = {n: [x.astype(F32) for x in build(np_planes(n, a), self.levels)]
+        self.data = {n: [x.astype(F) for x in build(np_planes(n, a), self.levels)]
                      for n, a in arrays.items()}
 
     def _bilinear(self, name, k, u, v):
-        """Bilinear sample of level k (scalar int) at float32 level-0 pixel coords; (N, C)."""
+        """Bilinear sample of level k (scalar int) at level-0 pixel coords (dtype F); (N, C)."""
+        F = self.F
         img = self.data[name][k]
         h, w = img.shape[:2]
-        inv = F32(1.0 / self.texel[k])
-        x = u * inv - F32(0.5)
-        y = v * inv - F32(0.5)
+        inv = F(1.0 / self.texel[k])
+        x = u * inv - F(0.5)
+        y = v * inv - F(0.5)
         x0f, y0f = np.floor(x), np.floor(y)
         fx, fy = (x - x0f)[:, None], (y - y0f)[:, None]
         x0 = np.clip(x0f, 0, w - 1).astype(int)
@@ -138,19 +141,20 @@ class NpPrefiltered:
 
     def sample(self, name, u, v, lod, active=None):
         """Trilinear lookup; depth -> (N,) view z with +inf for sky / inactive, others (N, C)."""
-        u = np.asarray(u, F32).ravel()
-        v = np.asarray(v, F32).ravel()
+        F = self.F
+        u = np.asarray(u, F).ravel()
+        v = np.asarray(v, F).ravel()
         n = u.size
         active = np.ones(n, bool) if active is None else np.asarray(active, bool).ravel()
         ok = active & np.isfinite(u) & np.isfinite(v)
-        u, v = np.where(ok, u, 0).astype(F32), np.where(ok, v, 0).astype(F32)
-        lod = np.clip(np.where(ok, np.asarray(lod, F32).ravel(), 0), 0, self.levels - 1).astype(F32)
+        u, v = np.where(ok, u, 0).astype(F), np.where(ok, v, 0).astype(F)
+        lod = np.clip(np.where(ok, np.asarray(lod, F).ravel(), 0), 0, self.levels - 1).astype(F)
         k0 = np.floor(lod).astype(int)
-        blend = (lod - k0.astype(F32))[:, None]
+        blend = (lod - k0.astype(F))[:, None]
         k1 = np.minimum(k0 + 1, self.levels - 1)
         c = self.data[name][0].shape[2]
-        s0 = np.zeros((n, c), F32)
-        s1 = np.zeros((n, c), F32)
+        s0 = np.zeros((n, c), F)
+        s1 = np.zeros((n, c), F)
         for k in np.unique(np.concatenate([k0, k1])):
             m0, m1 = k0 == k, k1 == k
             if m0.any():
@@ -161,27 +165,27 @@ class NpPrefiltered:
         if name == "depth":
             pre, cov = s[:, 0], s[:, 1]
             with np.errstate(divide="ignore", invalid="ignore"):
-                z = pre / np.maximum(cov, F32(SKY_COVERAGE))
-            return np.where(ok & (cov >= SKY_COVERAGE), z, np.inf).astype(F32)
-        return np.where(ok[:, None], s, 0).astype(F32)
+                z = pre / np.maximum(cov, F(SKY_COVERAGE))
+            return np.where(ok & (cov >= SKY_COVERAGE), z, np.inf).astype(F)
+        return np.where(ok[:, None], s, 0).astype(F)
 
 
-def np_footprint_level(radius_px, levels: int):
+def np_footprint_level(radius_px, levels: int, F=F32):
     with np.errstate(invalid="ignore", divide="ignore"):
-        lvl = np.log2(np.maximum(F32(2.0) * radius_px, F32(1.0)))
-    return np.clip(lvl, 0, levels - 1).astype(F32)
+        lvl = np.log2(np.maximum(F(2.0) * radius_px, F(1.0)))
+    return np.clip(lvl, 0, levels - 1).astype(F)
 
 
 # --------------------------------------------------------------------------- cone mappings
 
 
-def np_cone_angle(mapping: str, alpha, max_angle: float):
-    alpha = np.asarray(alpha, F32)
+def np_cone_angle(mapping: str, alpha, max_angle: float, F=F32):
+    alpha = np.asarray(alpha, F)
     if mapping == "roughness":
-        return np.clip(alpha, 0, max_angle).astype(F32)
+        return np.clip(alpha, 0, max_angle).astype(F)
     if mapping == "ggx-energy":
         p = GGX_ENERGY_SHARE
-        return np.clip(F32(2.0) * np.arctan(alpha * F32(math.sqrt(p / (1 - p)))), 0, max_angle).astype(F32)
+        return np.clip(F(2.0) * np.arctan(alpha * F(math.sqrt(p / (1 - p)))), 0, max_angle).astype(F)
     raise ValueError(mapping)
 
 
@@ -189,9 +193,14 @@ def np_cone_angle(mapping: str, alpha, max_angle: float):
 
 
 def np_trace(g, params=None):
-    """Reference SSCT of GBuffer `g` with `trace.TraceParams` `params`; returns a `trace.TraceResult`."""
+    """Reference SSCT of GBuffer `g` with `trace.TraceParams` `params`; returns a `trace.TraceResult`.
+
+    The arithmetic runs in `params.precision` (float32 or float64); outputs are float32 like
+    `trace`'s, and precision 'float64' also fills `reflection64` (uncast).
+    """
     from .trace import TraceParams, TraceResult
     p = (params or TraceParams()).validate()
+    F = np.dtype(p.precision).type
     cam = g.camera
     H, W = g.height, g.width
     tx, ty = float(cam.tan_half_fov_x), float(cam.tan_half_fov_y)
@@ -212,11 +221,12 @@ def np_trace(g, params=None):
         mask &= ~(rough > p.max_roughness)
     idx = np.flatnonzero(mask)
 
-    cone_angle = np_cone_angle(p.cone_mapping, rough.ravel()[idx], p.max_cone_angle)
+    cone_angle = np_cone_angle(p.cone_mapping, rough.ravel()[idx].astype(F), p.max_cone_angle, F)
     levels = 1 if (cone_angle.size == 0 or cone_angle.max() <= 0) else p.levels
-    pref = NpPrefiltered({"depth": g.depth, "normal": g.normal, "direct": g.direct}, p.filter, levels)
+    pref = NpPrefiltered({"depth": g.depth, "normal": g.normal, "direct": g.direct}, p.filter, levels,
+                         precision=p.precision)
 
-    refl = np.zeros((H * W, 3), F32)
+    refl = np.zeros((H * W, 3), F)
     conf = np.zeros(H * W, F32)
     hu = np.full(H * W, MISS_UV, F32)
     hv = np.full(H * W, MISS_UV, F32)
@@ -225,54 +235,57 @@ def np_trace(g, params=None):
         err = np.seterr(all="ignore")
         try:
             res = _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t,
-                           depth_img.ravel()[idx], normal_img.reshape(-1, 3)[idx],
-                           albedo_img.reshape(-1, 3)[idx], cone_angle)
+                           depth_img.ravel()[idx].astype(F), normal_img.reshape(-1, 3)[idx].astype(F),
+                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle, F)
         finally:
             np.seterr(**err)
         refl[idx], conf[idx], hu[idx], hv[idx], steps_out[idx] = res
-    return TraceResult(reflection=refl.reshape(H, W, 3), confidence=conf.reshape(H, W),
+    return TraceResult(reflection=refl.reshape(H, W, 3).astype(F32), confidence=conf.reshape(H, W),
                        hit_u=hu.reshape(H, W), hit_v=hv.reshape(H, W),
                        steps=steps_out.reshape(H, W), traced=mask,
                        params={**p.to_dict(), "mode": "numpy", "max_distance_used": max_t},
                        timings={}, levels=pref.levels, levels_full=np_num_levels(H, W),
-                       levels_needed=pref.levels)
+                       levels_needed=pref.levels,
+                       reflection64=refl.reshape(H, W, 3).astype(np.float64) if F is np.float64 else None)
 
 
-def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle):
+def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle,
+             F=F32):
+    """The rays of `np_trace`, in dtype F (np.float32, or np.float64 for precision 'float64')."""
     n = idx.size
-    px = (idx % W).astype(F32) + F32(0.5)
-    py = (idx // W).astype(F32) + F32(0.5)
-    P = np.stack([(F32(1.0) - F32(2.0) * px / F32(W)) * F32(tx) * depth,
-                  (F32(1.0) - F32(2.0) * py / F32(H)) * F32(ty) * depth,
-                  depth], -1).astype(F32)
+    px = (idx % W).astype(F) + F(0.5)
+    py = (idx // W).astype(F) + F(0.5)
+    P = np.stack([(F(1.0) - F(2.0) * px / F(W)) * F(tx) * depth,
+                  (F(1.0) - F(2.0) * py / F(H)) * F(ty) * depth,
+                  depth], -1).astype(F)
 
     def normalize(x):
-        return (x / np.sqrt((x * x).sum(-1, keepdims=True))).astype(F32)
+        return (x / np.sqrt((x * x).sum(-1, keepdims=True))).astype(F)
 
     def dot(a, b):
-        return (a * b).sum(-1).astype(F32)
+        return (a * b).sum(-1).astype(F)
 
     V = normalize(P)
     N = normalize(normal)
     N = np.where((dot(N, -V) < 0)[:, None], -N, N)
-    R = (V - F32(2.0) * dot(V, N)[:, None] * N).astype(F32)
-    tan_cone = np.tan(cone_angle).astype(F32)
+    R = (V - F(2.0) * dot(V, N)[:, None] * N).astype(F)
+    tan_cone = np.tan(cone_angle).astype(F)
 
     dxy = np.stack([R[:, 0] * P[:, 2] - P[:, 0] * R[:, 2], R[:, 1] * P[:, 2] - P[:, 1] * R[:, 2]], -1)
-    px_per_unit = F32(focal) * np.sqrt((dxy * dxy).sum(-1)) / (P[:, 2] * P[:, 2])
-    step0 = (F32(p.initial_step_px) / np.maximum(px_per_unit, F32(1e-8))).astype(F32)
+    px_per_unit = F(focal) * np.sqrt((dxy * dxy).sum(-1)) / (P[:, 2] * P[:, 2])
+    step0 = (F(p.initial_step_px) / np.maximum(px_per_unit, F(1e-8))).astype(F)
     valid = (P[:, 2] < far) & np.isfinite(step0)
 
     def project(Q):
-        u = F32(W * 0.5) * (F32(1.0) - Q[:, 0] / (Q[:, 2] * F32(tx)))
-        v = F32(H * 0.5) * (F32(1.0) - Q[:, 1] / (Q[:, 2] * F32(ty)))
-        return u.astype(F32), v.astype(F32)
+        u = F(W * 0.5) * (F(1.0) - Q[:, 0] / (Q[:, 2] * F(tx)))
+        v = F(H * 0.5) * (F(1.0) - Q[:, 1] / (Q[:, 2] * F(ty)))
+        return u.astype(F), v.astype(F)
 
     def inside(Q, u, v):
         return (Q[:, 2] > near) & (Q[:, 2] <= far) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
 
     def level_at(t, Q):
-        return np_footprint_level(t * tan_cone * F32(focal) / Q[:, 2], pref.levels)
+        return np_footprint_level(t * tan_cone * F(focal) / Q[:, 2], pref.levels, F)
 
     def march(t, step, steps, active):
         """Lanes advance in lock-step from t; stopped lanes keep their state."""
@@ -282,58 +295,58 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
         while active.any():
             a = active
             t_prev = np.where(a, t, t_prev)
-            t = np.where(a, t + step, t).astype(F32)
-            step = np.where(a, step * F32(p.growth), step).astype(F32)
+            t = np.where(a, t + step, t).astype(F)
+            step = np.where(a, step * F(p.growth), step).astype(F)
             steps = np.where(a, steps + 1, steps).astype(np.uint32)
-            Q = (P + t[:, None] * R).astype(F32)
+            Q = (P + t[:, None] * R).astype(F)
             u, v = project(Q)
             on = inside(Q, u, v) & (t <= max_t)
             z_scene = pref.sample("depth", u, v, level_at(t, Q), on & a)
-            z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F32)
-            crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F32(1.0 + p.thickness))
+            z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F)
+            crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F(1.0 + p.thickness))
             hit = np.where(a, crossing, hit)
             active = a & on & ~crossing & (steps < p.max_steps)
         return t, t_prev, step, steps, hit
 
     def refine(t, t_prev, hit):
         """Binary search between Q_{N-1} and Q_N."""
-        dt = (F32(0.5) * (t - t_prev)).astype(F32)
-        t_hit = (t_prev + dt).astype(F32)
+        dt = (F(0.5) * (t - t_prev)).astype(F)
+        t_hit = (t_prev + dt).astype(F)
         for _ in range(p.refine_steps):
-            Q = (P + t_hit[:, None] * R).astype(F32)
+            Q = (P + t_hit[:, None] * R).astype(F)
             u, v = project(Q)
             z_scene = pref.sample("depth", u, v, level_at(t_hit, Q), hit)
-            dt = np.where(hit, dt * F32(0.5), dt).astype(F32)
+            dt = np.where(hit, dt * F(0.5), dt).astype(F)
             behind = Q[:, 2] > z_scene
-            t_hit = np.where(hit, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F32)
+            t_hit = np.where(hit, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F)
         return t_hit
 
     def accept(t_hit, hit):
-        Q = (P + t_hit[:, None] * R).astype(F32)
+        Q = (P + t_hit[:, None] * R).astype(F)
         u, v = project(Q)
         lvl = level_at(t_hit, Q)
         ok = hit & inside(Q, u, v)
         z_scene = pref.sample("depth", u, v, lvl, ok)
-        ok &= np.isfinite(z_scene) & (np.abs(Q[:, 2] - z_scene) < F32(p.epsilon) * z_scene)
+        ok &= np.isfinite(z_scene) & (np.abs(Q[:, 2] - z_scene) < F(p.epsilon) * z_scene)
         n_hit = pref.sample("normal", u, v, lvl, ok)
         return ok & (dot(n_hit, R) <= 0)
 
     # march -> refine -> validate; a rejected candidate resumes the march (max_rejections times)
-    t = np.zeros(n, F32)
+    t = np.zeros(n, F)
     step = step0.copy()
     steps = np.zeros(n, np.uint32)
     marching = valid.copy()
     ok = np.zeros(n, bool)
-    t_ok = np.zeros(n, F32)
+    t_ok = np.zeros(n, F)
     for _ in range(p.max_rejections + 1):
         t, t_prev, step, steps, hit = march(t, step, steps, marching)
         t_hit = refine(t, t_prev, hit)
         accepted = accept(t_hit, hit)
-        t_ok = np.where(accepted, t_hit, t_ok).astype(F32)
+        t_ok = np.where(accepted, t_hit, t_ok).astype(F)
         ok |= accepted
         marching = hit & ~accepted & (steps < p.max_steps)
 
-    Q = (P + t_ok[:, None] * R).astype(F32)
+    Q = (P + t_ok[:, None] * R).astype(F)
     u, v = project(Q)
     lvl = level_at(t_ok, Q)
     direct = pref.sample("direct", u, v, lvl, ok)
@@ -341,13 +354,13 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
     def fade(s):
         if p.edge_fade <= 0:
             return np.ones_like(s)
-        x = np.clip(np.minimum(s, F32(1.0) - s) / F32(p.edge_fade), 0, 1).astype(F32)
-        return x * x * (F32(3.0) - F32(2.0) * x)
+        x = np.clip(np.minimum(s, F(1.0) - s) / F(p.edge_fade), 0, 1).astype(F)
+        return x * x * (F(3.0) - F(2.0) * x)
 
-    confidence = np.where(ok, fade(u / F32(W)) * fade(v / F32(H)), 0).astype(F32)
-    reflection = (confidence[:, None] * direct * albedo).astype(F32)
+    confidence = np.where(ok, fade(u / F(W)) * fade(v / F(H)), 0).astype(F)
+    reflection = (confidence[:, None] * direct * albedo).astype(F)
     reflection = np.where(np.isfinite(reflection), reflection, 0)
     confidence = np.clip(np.where(np.isfinite(confidence), confidence, 0), 0, 1)
-    hu = np.where(ok & np.isfinite(u), u, MISS_UV).astype(F32)
-    hv = np.where(ok & np.isfinite(v), v, MISS_UV).astype(F32)
+    hu = np.where(ok & np.isfinite(u), u, MISS_UV).astype(F)
+    hv = np.where(ok & np.isfinite(v), v, MISS_UV).astype(F)
     return reflection, confidence, hu, hv, steps

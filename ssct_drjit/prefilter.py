@@ -41,7 +41,9 @@ seed); filtered normals are not renormalised.
 All levels of one channel live in ONE flat Dr.Jit Float array (the atlas),
 level after level, row-major, components interleaved; lookups are manual
 bilinear `dr.gather`s (measured ~6x faster than one Texture2f per level).
-Building happens on the host (numpy, float64, stored as float32).
+Building happens on the host (numpy, float64), stored in the precision of the build
+(`precision`: 'float32', the default, or 'float64'; `jit_types`): host levels, atlas and
+`inv_texel` table are then float32 / float64 arrays, and `sample` computes in that precision.
 """
 from __future__ import annotations
 
@@ -53,6 +55,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import SSCTError
+from .jit_types import check_precision, jit_types
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
@@ -208,9 +211,15 @@ class Prefiltered:
     offsets: tuple[int, ...]                # first texel of level k in the atlas
     components: dict[str, int]              # floats per texel (depth: 2 = premultiplied, coverage)
     host: dict[str, list[np.ndarray]] = field(repr=False)
-    atlas: dict[str, object] = field(repr=False)      # name -> mi.Float
+    atlas: dict[str, object] = field(repr=False)      # name -> types.Float
     tables: dict[str, object] = field(repr=False)     # offset/width/height (UInt32), inv_texel (Float)
     build_s: float = 0.0
+    precision: str = "float32"                        # of host, atlas, inv_texel and every lookup
+
+    @property
+    def types(self):
+        """The Dr.Jit types of this pre-filter's precision (`jit_types`)."""
+        return jit_types(self.precision)
 
 
 def _arrays_of(src, channels) -> dict[str, np.ndarray]:
@@ -223,17 +232,19 @@ def _arrays_of(src, channels) -> dict[str, np.ndarray]:
 
 
 def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
-                    channels: tuple[str, ...] = DEFAULT_CHANNELS) -> Prefiltered:
+                    channels: tuple[str, ...] = DEFAULT_CHANNELS,
+                    precision: str = "float32") -> Prefiltered:
     """Pre-filter `channels` of a GBuffer (or a dict name -> HxW / HxWxC array).
 
     `levels`: number of levels to build (None = down to 1x1, see `max_levels`;
     larger values are clamped to that). Inputs are sanitised with
-    `sanitize_channel` first.
+    `sanitize_channel` first (to float32). `precision` ('float32' | 'float64'): the dtype
+    the float64 filtering is stored in and the precision of the atlas and of `sample`.
     """
     import drjit as dr  # noqa: F401 - the variant must already be set
-    from . import use_variant
-    mi = use_variant()
 
+    check_precision(precision)
+    T = jit_types(precision)
     if method not in PREFILTERS:
         raise SSCTError(f"filter: unknown pre-filter '{method}', choose one of {', '.join(PREFILTERS)}")
     t0 = time.perf_counter()
@@ -255,23 +266,23 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
     host, atlas, comps = {}, {}, {}
     sizes = None
     for name, a in arrays.items():
-        lv = [x.astype(np.float32) for x in fm.build(_planes(name, a), levels)]
+        lv = [x.astype(T.numpy) for x in fm.build(_planes(name, a), levels)]
         host[name] = lv
         comps[name] = lv[0].shape[2]
-        atlas[name] = mi.Float(np.concatenate([x.ravel() for x in lv]))
+        atlas[name] = T.Float(np.concatenate([x.ravel() for x in lv]))
         sizes = tuple((x.shape[0], x.shape[1]) for x in lv)
     offsets = tuple(int(o) for o in np.cumsum([0] + [hh * ww for hh, ww in sizes[:-1]]))
     texel = tuple(fm.texel_size(k) for k in range(levels))
     tables = {
-        "offset": mi.UInt32(np.array(offsets, dtype=np.uint32)),
-        "width": mi.UInt32(np.array([s[1] for s in sizes], dtype=np.uint32)),
-        "height": mi.UInt32(np.array([s[0] for s in sizes], dtype=np.uint32)),
-        "inv_texel": mi.Float(np.array([1.0 / t for t in texel], dtype=np.float32)),
+        "offset": T.UInt32(np.array(offsets, dtype=np.uint32)),
+        "width": T.UInt32(np.array([s[1] for s in sizes], dtype=np.uint32)),
+        "height": T.UInt32(np.array([s[0] for s in sizes], dtype=np.uint32)),
+        "inv_texel": T.Float(np.array([1.0 / t for t in texel], dtype=T.numpy)),
     }
     return Prefiltered(method=method, levels=levels, height=h, width=w, channels=tuple(arrays),
                        sizes=sizes, texel_sizes=texel, sigmas=tuple(fm.sigma(k) for k in range(levels)),
                        offsets=offsets, components=comps, host=host, atlas=atlas, tables=tables,
-                       build_s=time.perf_counter() - t0)
+                       build_s=time.perf_counter() - t0, precision=precision)
 
 
 # --------------------------------------------------------------------------- Dr.Jit side
@@ -287,31 +298,31 @@ def footprint_level(radius_px, levels: int):
 
 
 def _bilinear(pref: Prefiltered, name: str, vtype, k, u, v, active):
-    """Bilinear sample of level `k` (UInt32 per lane) at level-0 pixel coords (u, v)."""
+    """Bilinear sample of level `k` (UInt32 per lane) at level-0 pixel coords (u, v),
+    in the pre-filter's precision (`pref.types`)."""
     import drjit as dr
-    from . import use_variant
-    mi = use_variant()
+    T = pref.types       # float32: exactly mi.Float, mi.UInt32, ...; float64: Float64, ...
     t = pref.tables
-    offset = dr.gather(mi.UInt32, t["offset"], k, active)
-    w = dr.gather(mi.UInt32, t["width"], k, active)
-    h = dr.gather(mi.UInt32, t["height"], k, active)
-    inv = dr.gather(mi.Float, t["inv_texel"], k, active)
+    offset = dr.gather(T.UInt32, t["offset"], k, active)
+    w = dr.gather(T.UInt32, t["width"], k, active)
+    h = dr.gather(T.UInt32, t["height"], k, active)
+    inv = dr.gather(T.Float, t["inv_texel"], k, active)
     x = u * inv - 0.5                      # continuous texel coordinates of level k
     y = v * inv - 0.5
     x0f, y0f = dr.floor(x), dr.floor(y)
     fx, fy = x - x0f, y - y0f
-    wm1, hm1 = mi.Int32(w) - 1, mi.Int32(h) - 1
-    x0 = dr.clip(mi.Int32(x0f), 0, wm1)
-    x1 = dr.clip(mi.Int32(x0f) + 1, 0, wm1)
-    y0 = dr.clip(mi.Int32(y0f), 0, hm1)
-    y1 = dr.clip(mi.Int32(y0f) + 1, 0, hm1)
-    row0 = mi.UInt32(y0) * w + offset
-    row1 = mi.UInt32(y1) * w + offset
+    wm1, hm1 = T.Int32(w) - 1, T.Int32(h) - 1
+    x0 = dr.clip(T.Int32(x0f), 0, wm1)
+    x1 = dr.clip(T.Int32(x0f) + 1, 0, wm1)
+    y0 = dr.clip(T.Int32(y0f), 0, hm1)
+    y1 = dr.clip(T.Int32(y0f) + 1, 0, hm1)
+    row0 = T.UInt32(y0) * w + offset
+    row1 = T.UInt32(y1) * w + offset
     data = pref.atlas[name]
-    c00 = dr.gather(vtype, data, row0 + mi.UInt32(x0), active)
-    c10 = dr.gather(vtype, data, row0 + mi.UInt32(x1), active)
-    c01 = dr.gather(vtype, data, row1 + mi.UInt32(x0), active)
-    c11 = dr.gather(vtype, data, row1 + mi.UInt32(x1), active)
+    c00 = dr.gather(vtype, data, row0 + T.UInt32(x0), active)
+    c10 = dr.gather(vtype, data, row0 + T.UInt32(x1), active)
+    c01 = dr.gather(vtype, data, row1 + T.UInt32(x0), active)
+    c11 = dr.gather(vtype, data, row1 + T.UInt32(x1), active)
     top = c00 + (c10 - c00) * fx
     bot = c01 + (c11 - c01) * fx
     return top + (bot - top) * fy
@@ -321,19 +332,20 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True):
     """Trilinear lookup of channel `name` at level-0 pixel coords (u, v) and continuous `mip_level`.
 
     Returns a Dr.Jit Float for depth (view-space z, +inf = sky, see module
-    doc) and a Vector3f for 3-component channels. Lanes with `active` False
+    doc) and a Vector3f for 3-component channels, of the pre-filter's precision
+    (`pref.types`; u, v and mip_level are converted to it). Lanes with `active` False
     read nothing and return 0 (depth: +inf).
     """
     import drjit as dr
-    from . import use_variant
-    mi = use_variant()
+    T = pref.types       # float32: exactly mi.Float, mi.Vector3f, ...; float64: Float64, ...
     ncomp = pref.components[name]
-    vtype = {1: mi.Float, 2: mi.Vector2f, 3: mi.Vector3f}[ncomp]
-    active = mi.Bool(active)
-    lod = dr.clip(mi.Float(mip_level), 0.0, float(pref.levels - 1))
+    vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[ncomp]
+    active = T.Bool(active)
+    u, v = T.Float(u), T.Float(v)
+    lod = dr.clip(T.Float(mip_level), 0.0, float(pref.levels - 1))
     k0f = dr.floor(lod)
     blend = lod - k0f
-    k0 = mi.UInt32(k0f)
+    k0 = T.UInt32(k0f)
     k1 = dr.minimum(k0 + 1, pref.levels - 1)
     s0 = _bilinear(pref, name, vtype, k0, u, v, active)
     s1 = _bilinear(pref, name, vtype, k1, u, v, active)

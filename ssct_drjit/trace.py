@@ -53,6 +53,7 @@ import drjit as dr  # the package __init__ has pointed Dr.Jit at libLLVM already
 import numpy as np
 
 from .errors import SSCTError
+from .jit_types import PRECISIONS, jit_types
 from . import prefilter as pf
 
 MODES = ("symbolic", "evaluated")
@@ -83,6 +84,7 @@ class TraceParams:
     max_rejections: int = 4           # rejected candidates after which a ray stops (0 = first candidate ends it)
     min_f0: float = 0.0               # skip: pixels with max(f0) <= min_f0 are not traced (0 = off)
     max_roughness: float | None = None  # skip: pixels with roughness > max_roughness are not traced (None = off)
+    precision: str = "float32"        # Dr.Jit arithmetic: 'float32' (mi.Float ...) or 'float64' (jit_types)
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -114,6 +116,8 @@ class TraceParams:
             raise SSCTError(f"max_rejections: must be >= 0, got {self.max_rejections}")
         if self.levels is not None and int(self.levels) < 1:
             raise SSCTError(f"levels: must be >= 1, got {self.levels}")
+        if self.precision not in PRECISIONS:
+            raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         return self
 
     def to_dict(self) -> dict:
@@ -165,6 +169,7 @@ class TraceResult:
     levels_full: int = 1      # levels of the full pyramid (down to 1x1), for comparison
     levels_needed: int = 1    # levels the widest cone of the frame can reach (see `levels_needed`)
     refine_iterations: np.ndarray | None = None   # HxW binary-search iterations, all rounds (debug)
+    reflection64: np.ndarray | None = None   # HxWx3 float64 reflection before the float32 cast (precision 'float64' only)
 
     @property
     def hit(self) -> np.ndarray:
@@ -373,15 +378,14 @@ def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray |
 
 
 def _levels_bound(gbuffer, params: TraceParams, s: dict, mask: np.ndarray) -> int:
-    from . import use_variant
-    mi = use_variant()
+    T = jit_types(params.precision)
     H, W = gbuffer.height, gbuffer.width
     full = pf.max_levels(H, W)
     cap = full if params.levels is None else min(int(params.levels), full)
     if not mask.any():
         return 1
     mapping = CONE_MAPPINGS[params.cone_mapping]
-    alpha = mi.Float(s["roughness"][mask].astype(np.float32))
+    alpha = T.Float(s["roughness"][mask].astype(T.numpy))
     tan_cone = np.array(dr.tan(mapping(alpha, params.max_cone_angle)), dtype=np.float64)
     if not (tan_cone.max() > 0):
         return 1
@@ -407,7 +411,7 @@ def _levels_bound(gbuffer, params: TraceParams, s: dict, mask: np.ndarray) -> in
 
 
 def _check_prefiltered(pref, params: TraceParams, s: dict, needed: int, cap_binds: bool) -> None:
-    """A shared pre-filter must be this frame's: same method and size, the traced channels,
+    """A shared pre-filter must be this frame's: same method, precision and size, the traced channels,
     level-0 depth coverage equal to the frame's, and enough levels (exactly `needed` when the
     `levels` cap binds, since the clamp to the last level then shapes the result)."""
     H, W = s["depth"].shape
@@ -415,6 +419,9 @@ def _check_prefiltered(pref, params: TraceParams, s: dict, needed: int, cap_bind
         raise SSCTError(f"prefiltered: expected a prefilter.Prefiltered, got {type(pref).__name__}")
     if pref.method != params.filter:
         raise SSCTError(f"prefiltered: built with filter '{pref.method}', the trace uses '{params.filter}'")
+    if pref.precision != params.precision:
+        raise SSCTError(f"prefiltered: built in precision '{pref.precision}', "
+                        f"the trace uses '{params.precision}'")
     if (pref.height, pref.width) != (H, W):
         raise SSCTError(f"prefiltered: size {pref.width}x{pref.height} differs from the GBuffer's {W}x{H}")
     missing = [c for c in TRACE_CHANNELS if c not in pref.channels]
@@ -454,6 +461,11 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     between calls (sweeps); else the needed levels of depth, normal and direct are built here.
     Results are the same either way. Only the traced pixels (`traced_mask` minus the skips
     of `skipped_pixels`) are uploaded and marched.
+    `params.precision`: the Dr.Jit types of every kernel (`jit_types`); 'float32' computes
+    with mi.Float / mi.Vector3f exactly, 'float64' with Float64 / Array3f64 (pre-filter
+    included; a shared `prefiltered` must have been built in the same precision). The
+    sanitised inputs are float32 in both; the outputs are cast to float32, and 'float64'
+    also keeps the uncast reflection in `TraceResult.reflection64`.
     Timings (seconds): prefilter_s (host build + upload, wall clock),
     trace_s (wall clock of the Dr.Jit stage: tracing + compile + run),
     kernel_exec_s / jit_compile_s / jit_codegen_s / kernels from
@@ -462,8 +474,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     params = (params or TraceParams()).validate()
     if mode not in MODES:
         raise SSCTError(f"mode: unknown loop mode '{mode}', choose one of {', '.join(MODES)}")
-    from . import use_variant
-    mi = use_variant()
+    T = jit_types(params.precision)     # float32: mi.Float, mi.Vector3f, ... exactly
 
     cam = gbuffer.camera
     H, W = gbuffer.height, gbuffer.width
@@ -486,36 +497,40 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         _check_prefiltered(prefiltered, params, s, levels, cap_binds)
         pref = prefiltered
     else:
-        pref = pf.build_prefilter(s, params.filter, levels, channels=TRACE_CHANNELS)
+        # precision passed only when not the default: wrappers of build_prefilter with the
+        # older signature (tests/test_skips.py's spy) keep working for float32
+        extra = {} if params.precision == "float32" else {"precision": params.precision}
+        pref = pf.build_prefilter(s, params.filter, levels, channels=TRACE_CHANNELS, **extra)
     prefilter_s = time.perf_counter() - t0
 
     t1 = time.perf_counter()
     N_PIX = H * W
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
         dr.kernel_history_clear()
-        idx = dr.compress(mi.Bool(mask.ravel()))       # only the traced pixels are marched
+        idx = dr.compress(T.Bool(mask.ravel()))       # only the traced pixels are marched
         n = dr.width(idx)
-        out_refl = dr.zeros(mi.Float, 3 * N_PIX)
-        out_conf = dr.zeros(mi.Float, N_PIX)
-        out_u = dr.full(mi.Float, MISS_UV, N_PIX)
-        out_v = dr.full(mi.Float, MISS_UV, N_PIX)
-        out_steps = dr.zeros(mi.UInt32, N_PIX)
-        out_refine = dr.zeros(mi.UInt32, N_PIX)
+        out_refl = dr.zeros(T.Float, 3 * N_PIX)
+        out_conf = dr.zeros(T.Float, N_PIX)
+        out_u = dr.full(T.Float, MISS_UV, N_PIX)
+        out_v = dr.full(T.Float, MISS_UV, N_PIX)
+        out_steps = dr.zeros(T.UInt32, N_PIX)
+        out_refine = dr.zeros(T.UInt32, N_PIX)
         if n > 0:
             def rgb(a):        # HxWx3 (an HxWx1 channel is broadcast), flat
-                return mi.Float(np.ascontiguousarray(np.broadcast_to(a.reshape(H, W, -1), (H, W, 3))).ravel())
+                return T.Float(np.ascontiguousarray(np.broadcast_to(a.reshape(H, W, -1), (H, W, 3)),
+                                                    dtype=T.numpy).ravel())
 
-            depth = dr.gather(mi.Float, mi.Float(s["depth"].ravel()), idx)
-            normal = dr.gather(mi.Vector3f, rgb(s["normal"]), idx)
-            albedo = dr.gather(mi.Vector3f, rgb(s["glossy_albedo"]), idx)
-            alpha = dr.gather(mi.Float, mi.Float(s["roughness"].ravel()), idx)
-            px = mi.Float(idx % W) + 0.5
-            py = mi.Float(idx // W) + 0.5
+            depth = dr.gather(T.Float, T.Float(s["depth"].ravel().astype(T.numpy)), idx)
+            normal = dr.gather(T.Vector3f, rgb(s["normal"]), idx)
+            albedo = dr.gather(T.Vector3f, rgb(s["glossy_albedo"]), idx)
+            alpha = dr.gather(T.Float, T.Float(s["roughness"].ravel().astype(T.numpy)), idx)
+            px = T.Float(idx % W) + 0.5
+            py = T.Float(idx // W) + 0.5
 
             # view-space position of the pixel centre, view and mirror directions
-            P = mi.Vector3f((1.0 - 2.0 * px / W) * screen.tx * depth,
-                            (1.0 - 2.0 * py / H) * screen.ty * depth,
-                            depth)
+            P = T.Vector3f((1.0 - 2.0 * px / W) * screen.tx * depth,
+                           (1.0 - 2.0 * py / H) * screen.ty * depth,
+                           depth)
             V = dr.normalize(P)
             N = dr.normalize(normal)
             N = dr.select(dr.dot(N, -V) < 0, -N, N)
@@ -524,7 +539,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             tan_cone = dr.tan(cone_angle)
 
             # step_0: the first step moves the projection by initial_step_px pixels
-            dxy = mi.Vector2f(R.x * P.z - P.x * R.z, R.y * P.z - P.y * R.z)
+            dxy = T.Vector2f(R.x * P.z - P.x * R.z, R.y * P.z - P.y * R.z)
             px_per_unit = screen.focal_px * dr.norm(dxy) / (P.z * P.z)
             step_0 = params.initial_step_px / dr.maximum(px_per_unit, 1e-8)
             valid = (P.z < screen.far) & dr.isfinite(step_0)
@@ -532,13 +547,13 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             depth_at = _Lookup(pref, "depth")
             # march -> refine -> validate; a rejected candidate (the ray passed behind an
             # object, or the hit faces away) resumes the march, at most max_rejections times
-            t = dr.zeros(mi.Float, n)
-            step = mi.Float(step_0)
-            steps = dr.zeros(mi.UInt32, n)
-            marching = mi.Bool(valid)
-            ok = dr.zeros(mi.Bool, n)
-            t_ok = dr.zeros(mi.Float, n)
-            refine_iterations = dr.zeros(mi.UInt32, n)
+            t = dr.zeros(T.Float, n)
+            step = T.Float(step_0)
+            steps = dr.zeros(T.UInt32, n)
+            marching = T.Bool(valid)
+            ok = dr.zeros(T.Bool, n)
+            t_ok = dr.zeros(T.Float, n)
+            refine_iterations = dr.zeros(T.UInt32, n)
             for _ in range(params.max_rejections + 1):
                 t, t_prev, step, steps, hit = _march(P, R, t, step, steps, tan_cone, marching,
                                                      depth_at, screen, params, max_t, mode)
@@ -561,8 +576,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             def finite(x):
                 return dr.select(dr.isfinite(x), x, 0.0)
 
-            dr.scatter(out_refl, mi.Vector3f(finite(reflection.x), finite(reflection.y),
-                                             finite(reflection.z)), idx)
+            dr.scatter(out_refl, T.Vector3f(finite(reflection.x), finite(reflection.y),
+                                            finite(reflection.z)), idx)
             dr.scatter(out_conf, dr.clip(finite(confidence), 0.0, 1.0), idx)
             dr.scatter(out_u, dr.select(ok & dr.isfinite(u), u, MISS_UV), idx)
             dr.scatter(out_v, dr.select(ok & dr.isfinite(v), v, MISS_UV), idx)
@@ -574,8 +589,9 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
 
     timings = {"prefilter_s": prefilter_s, "trace_s": trace_s, "prefilter_shared": prefiltered is not None,
                "traced_pixels": n, **_jit_times(history)}
+    refl = np.array(out_refl).reshape(H, W, 3)
     return TraceResult(
-        reflection=np.array(out_refl, dtype=np.float32).reshape(H, W, 3),
+        reflection=refl.astype(np.float32),
         confidence=np.array(out_conf, dtype=np.float32).reshape(H, W),
         hit_u=np.array(out_u, dtype=np.float32).reshape(H, W),
         hit_v=np.array(out_v, dtype=np.float32).reshape(H, W),
@@ -587,6 +603,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         levels_full=levels_full,
         levels_needed=levels,
         refine_iterations=np.array(out_refine, dtype=np.uint32).reshape(H, W),
+        reflection64=refl.astype(np.float64) if params.precision == "float64" else None,
     )
 
 

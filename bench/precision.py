@@ -1,0 +1,89 @@
+"""float32 against float64 (issue 6): trace every built-in scene in both precisions and report
+how far the outputs move.
+
+    python bench/precision.py [--res 128x96] [--spp 8]
+
+For every built-in scene (GGX alpha 0.1 where the scene has roughness keys; `roughness-map`
+keeps its stripes) and both pre-filters, `trace` runs with TraceParams(precision='float32')
+and 'float64' (Dr.Jit Float64 / Array3f64 kernels and a float64 pre-filter, see
+ssct_drjit/jit_types.py) on the same GBuffer, and `ssct_drjit.precision.compare` gives:
+hit-mask differences (count, share of traced pixels), the largest and 99th-percentile
+relative reflection difference on pixels that hit in both (|a - b| / max(|b|, 1e-3 x the
+frame's largest float64 reflection), per channel, max over channels; b = the float64
+reflection before its float32 cast), the largest hit-position difference (level-0 pixels)
+and the number of pixels whose step count differs. Plus the stress case "depth ranges from
+1e-4 to 1e6 in one frame" (tests/stress/test_stress.py `depth_range`, rebuilt here with
+tests/stress/gbuffers.py at its own 16x12 and at --res).
+GBuffers: direct and albedo `--spp` samples (the differences measured do not depend on noise).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import ssct_drjit
+
+mi = ssct_drjit.use_variant()
+
+from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
+from ssct_drjit.precision import REL_FLOOR, compare  # noqa: E402
+from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
+from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.trace import TraceParams, trace  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "stress"))
+import gbuffers as gb  # noqa: E402
+
+ROUGHNESS = 0.1
+
+
+def depth_range(W=16, H=12):
+    """tests/stress/test_stress.py's case: depths from 1e-4 to 1e6 (log-spaced per column, noisy)."""
+    g = gb.floor_wall(W, H, near=1e-5, far=1e7)
+    col = np.logspace(-4, 6, W)
+    g.depth[:] = (col[None, :] * (1 + 0.3 * np.random.default_rng(2).random((H, W)))).astype(np.float32)
+    g.depth[0, 0], g.depth[-1, -1] = 1e-4, 1e6
+    return g
+
+
+def row(label, flt, c):
+    return (f"| {label} | {flt} | {c['traced']} | {c['hit_diff']} ({100 * c['hit_diff_share']:.2f}%) | "
+            f"{c['both']} | {c['max_rel']:.2e} | {c['p99_rel']:.2e} | {c['max_duv_px']:.2e} | {c['steps_diff']} |")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--res", default="128x96", help="WxH of the built-in scenes' GBuffers")
+    ap.add_argument("--spp", type=int, default=8, help="direct and albedo samples of the GBuffers")
+    a = ap.parse_args(argv)
+    W, H = (int(x) for x in a.res.lower().split("x"))
+    frames = []
+    for name, spec in BUILTIN.items():
+        rough = ROUGHNESS if spec.roughness_keys else None
+        frames.append((f"{name}" + (f" a={ROUGHNESS}" if rough else ""),
+                       render_gbuffer(load_scene(name, roughness=rough), W, H,
+                                      direct_spp=a.spp, albedo_spp=a.spp)))
+    frames.append(("depth 1e-4..1e6 (stress, 16x12)", depth_range()))
+    frames.append((f"depth 1e-4..1e6 (stress recipe, {W}x{H})", depth_range(W, H)))
+
+    print(f"res {W}x{H}, spp {a.spp}, variant {mi.variant()}, floor {REL_FLOOR:g} x max radiance")
+    print("| frame | filter | traced px | hit-mask diff | both hit | max rel | p99 rel | max hit-pos diff (px) | steps diff |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    worst = {"max_rel": 0.0, "hit_diff_share": 0.0, "max_duv_px": 0.0}
+    for label, g in frames:
+        for flt in PREFILTERS:
+            r32 = trace(g, TraceParams(filter=flt))
+            r64 = trace(g, TraceParams(filter=flt, precision="float64"))
+            c = compare(r32, r64)
+            for k in worst:
+                worst[k] = max(worst[k], c[k])
+            print(row(label, flt, c), flush=True)
+    print(f"worst: max rel {worst['max_rel']:.2e}, hit-mask diff {100 * worst['hit_diff_share']:.2f}% "
+          f"of traced, hit position {worst['max_duv_px']:.2e} px")
+
+
+if __name__ == "__main__":
+    main()
