@@ -481,7 +481,6 @@ def _is_glossy_param(loaded: LoadedScene, stable_key: str) -> bool:
 
 def scene_info(loaded: LoadedScene) -> list[dict]:
     """One row per shape: stable name, type, BSDF, glossy?, its roughness keys."""
-    import mitsuba as mi
     rows = []
     by_real = {v: k for k, v in loaded.aliases.items()}
     shape_names = {}

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
+
 import os
 import subprocess
 import time
@@ -209,7 +209,6 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
 
     `limit` stops after that many new configurations (used by tests). Returns the Parquet path.
     """
-    import numpy as np
     from tqdm import tqdm
     from .metrics import evaluate
     from .trace import TraceParams, trace

@@ -27,13 +27,13 @@ from ssct_drjit import SSCTError
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
 from ssct_drjit.jit_types import jit_types  # noqa: E402
 from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.precision import compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
-from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TRACE_CHANNELS, TraceParams, levels_needed, trace  # noqa: E402
+from scene_cache import builtin_gbuffer  # noqa: E402
 
 W, H = 48, 36
 ROUGHNESS = 0.1
@@ -48,16 +48,8 @@ NP_REL_TOL = 1e-4
 
 
 @pytest.fixture(scope="module")
-def gbuffers():
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            rough = ROUGHNESS if BUILTIN[name].roughness_keys else None
-            cache[name] = render_gbuffer(load_scene(name, roughness=rough), W, H,
-                                         direct_spp=4, albedo_spp=8)
-        return cache[name]
-    return get
+def gbuffers(mi):
+    return lambda name: builtin_gbuffer(name, W, H, ROUGHNESS)
 
 
 def test_jit_types():

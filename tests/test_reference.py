@@ -95,7 +95,6 @@ def test_only_glossy_pixels_get_samples(mi):
 def test_gbuffer_direct_matches_reference_l_direct(mi):
     """Same definition, two code paths: the GBuffer's `direct` at a pixel and the reference
     integrator's L_direct for the camera ray through that pixel centre."""
-    import drjit as dr
     from ssct_drjit.integrators import SSCTGlossyIntegrator
     loaded = load_scene("spheres")
     g = render_gbuffer(loaded, 24, 24, direct_spp=512, albedo_spp=1, seed=11)

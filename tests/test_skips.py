@@ -18,6 +18,7 @@ from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
 from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, levels_needed, trace  # noqa: E402
+from scene_cache import builtin_gbuffer  # noqa: E402
 
 from test_trace import _camera, _gbuffer, box_scene, plane_and_wall  # noqa: E402
 
@@ -89,16 +90,8 @@ LEVEL_ROUGHNESS = 0.03
 
 
 @pytest.fixture(scope="module")
-def builtin_48():
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            rough = LEVEL_ROUGHNESS if BUILTIN[name].roughness_keys else None
-            cache[name] = render_gbuffer(load_scene(name, roughness=rough), 48, 48,
-                                         direct_spp=2, albedo_spp=4)
-        return cache[name]
-    return get
+def builtin_48(mi):
+    return lambda name: builtin_gbuffer(name, 48, 48, LEVEL_ROUGHNESS, direct_spp=2, albedo_spp=4)
 
 
 @pytest.mark.parametrize("method", list(pf.PREFILTERS))

@@ -15,6 +15,7 @@ from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
 from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace  # noqa: E402
+from scene_cache import builtin_gbuffer  # noqa: E402
 
 W = H = 64
 ROUGHNESS = 0.1
@@ -36,16 +37,8 @@ MAX_ILL_FRACTION = 0.005
 
 
 @pytest.fixture(scope="module")
-def gbuffers():
-    cache = {}
-
-    def get(name):
-        if name not in cache:
-            rough = ROUGHNESS if BUILTIN[name].roughness_keys else None
-            cache[name] = render_gbuffer(load_scene(name, roughness=rough), W, H,
-                                         direct_spp=4, albedo_spp=8)
-        return cache[name]
-    return get
+def gbuffers(mi):
+    return lambda name: builtin_gbuffer(name, W, H, ROUGHNESS)
 
 
 def compare_tracers(a, b):
