@@ -95,6 +95,9 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
     import pandas as pd
     results_dir, out = Path(results_dir), Path(out_dir)
     pq = results_dir / "results.parquet"
+    if (results_dir / "rows").is_dir():       # rebuild: a sweep still running or killed has rows only
+        from .sweep import build_table
+        pq = build_table(results_dir)
     if not pq.is_file():
         from .errors import SSCTError
         raise SSCTError(f"{pq}: no results table (run `ssct sweep` first)")
