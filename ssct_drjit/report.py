@@ -134,27 +134,44 @@ _HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
          "</style>")
 
 
+def _fmt(v) -> str:
+    return f"{v:.3g}" if isinstance(v, (int, float)) else html.escape(str(v))
+
+
 def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict]) -> Path:
     """The one-scene page of `ssct run`: images (name -> relative path) and a metrics table."""
     figs = "".join(f'<figure><img src="{html.escape(p)}"><figcaption>{html.escape(k)}</figcaption></figure>'
                    for k, p in images.items())
-    rows = []
+    metrics = list(dict.fromkeys(r["metric"] for r in metric_rows))
+    cells: dict[tuple, dict] = {}
     for r in metric_rows:
-        floor = "" if r.get("noise_floor") is None else f"{r['noise_floor']:.4g}"
-        arrow = "&uarr;" if r.get("higher_is_better") else "&darr;"
-        flag = " <span class=warn>(below reference noise)</span>" if r.get("below_noise") else ""
-        rows.append(f"<tr><td>{html.escape(r['filter'])}</td><td>{html.escape(r['metric'])} {arrow}</td>"
-                    f"<td>{html.escape(r['mask'])}</td><td>{r['value']:.4g}{flag}</td><td>{floor}</td>"
-                    f"<td>{r['pixels']}</td></tr>")
-    table = ("<table><tr><th>filter</th><th>metric</th><th>mask</th><th>value</th>"
-             "<th>reference noise</th><th>pixels</th></tr>" + "".join(rows) + "</table>")
+        cells.setdefault((r["filter"], r["mask"]), {})[r["metric"]] = r
+    head = "".join(f"<th>{html.escape(m)} {'&uarr;' if m in ('psnr', 'ssim') else '&darr;'}</th>" for m in metrics)
+    rows = []
+    for (flt, mask), by_metric in cells.items():
+        tds = []
+        for m in metrics:
+            r = by_metric.get(m)
+            if r is None:
+                tds.append("<td></td>")
+                continue
+            floor = "" if r.get("noise_floor") is None else f"<br><small>noise {r['noise_floor']:.3g}</small>"
+            warn = " class=warn title='below the reference noise'" if r.get("below_noise") else ""
+            tds.append(f"<td{warn}>{r['value']:.4g}{floor}</td>")
+        px = next(iter(by_metric.values()))["pixels"]
+        rows.append(f"<tr><td>{html.escape(flt)}</td><td>{html.escape(mask)}</td><td>{px}</td>{''.join(tds)}</tr>")
+    table = (f"<table><tr><th>filter</th><th>mask</th><th>pixels</th>{head}</tr>" + "".join(rows) + "</table>"
+             "<p><small>&darr; lower is better, &uarr; higher is better; 'noise': the same metric between "
+             "the reference and itself with its own noise added again. relMSE, RMSE, SMAPE compare the "
+             "glossy contribution; PSNR, SSIM, FLIP, CIEDE2000 the composites (emission + direct + "
+             "reflection).</small></p>")
     timing = "".join(f"<li>{html.escape(k)}: {html.escape(str(v))}</li>" for k, v in summary.get("timings", {}).items())
     page = (_HEAD.format(title=html.escape(f"ssct run {summary['scene']}"))
             + f"<h1>{html.escape(summary['scene'])}</h1>"
             + f"<p>{summary['res'][0]}x{summary['res'][1]}, {summary['glossy_pixels']} glossy pixels, "
             + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
-            + f"{summary.get('reference', {}).get('spp')} spp, mean relative standard error "
-            + f"{summary.get('reference', {}).get('mean_rel_std_error')}</p>"
+            + f"{summary.get('reference', {}).get('spp')} spp, noise level "
+            + f"{_fmt(summary.get('reference', {}).get('mean_rel_std_error'))}</p>"
             + figs + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
     return _write_atomic(out / "index.html", page)
