@@ -132,6 +132,10 @@ def load_config(path: str | Path) -> Sweep:
     configs = []
     for scene, r, wh, flt, cone, *qv in itertools.product(
             scenes, roughness, res, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
+        if scene in BUILTIN and not BUILTIN[scene].roughness_keys:
+            if r is not roughness[0]:
+                continue          # e.g. roughness-map: its own roughness, one configuration
+            r = None
         q = tuple(zip(q_keys, qv))
         TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
         configs.append(Config(scene, r, wh, flt, cone, q))

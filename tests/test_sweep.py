@@ -24,6 +24,10 @@ def test_shipped_configs_parse():
     assert {"spheres", "cbox-glossy", "corridor", "mirror-wall", "look-down", "roughness-map",
             "veach_mis.xml"} <= scenes
     assert {c.filter for c in full.configs} == {"mip", "gaussian"}
+    # a scene without roughness keys runs once, at its own roughness, not once per grid value
+    rmap = [c for c in full.configs if c.scene == "roughness-map"]
+    assert rmap and {c.roughness for c in rmap} == {None}
+    assert len(rmap) == len({(c.filter, c.cone_mapping) for c in rmap})
 
 
 @pytest.mark.parametrize("text,match", [
