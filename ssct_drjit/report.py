@@ -50,7 +50,9 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
         dm = d[d["mask"] == mask]
         for (flt, cone), g in dm.groupby(["filter", "cone_mapping"]):
             g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"), floor=("noise_floor", "mean"))
-            ax.plot(g.roughness, g.value, marker="o", label=f"{flt} / {cone}")
+            ax.plot(g.roughness, g.value, label=f"{flt} / {cone}", alpha=0.85,
+                    linestyle="--" if flt == "gaussian" else "-",
+                    marker="o" if cone == "ggx-energy" else "^", markersize=4)
         floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
         if floor.noise_floor.notna().any():
             ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
