@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from .errors import SSCTError
+from .files import write_text_atomic
 
 
 def _add_trace_args(p: argparse.ArgumentParser, with_filter: bool = True) -> None:
@@ -145,9 +146,7 @@ def cmd_run(args) -> int:
                "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
                "reference": {k: ref.info.get(k) for k in ("spp", "mean_rel_std_error", "cache_key")},
                "timings": timings, "metrics": metric_rows}
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2, default=str))
-    os.replace(tmp, out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
     page = scene_page(out, summary, images, metric_rows)
     stages.update()
     stages.close()

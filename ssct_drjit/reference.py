@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SSCTError
+from .files import write_text_atomic
 from .exr import read_exr, write_exr
 from .gbuffer import GBuffer, pixel_centre_sensor
 
@@ -229,10 +230,7 @@ def save_reference(ref: Reference, outdir: str | Path) -> dict[str, Path]:
     paths = {"reference.exr": write_exr(out / "reference.exr", ch, attrs)}
     if ref.full is not None:
         paths["full.exr"] = write_exr(out / "full.exr", {c: ref.full[..., i] for i, c in enumerate("RGB")})
-    tmp = out / ".reference.json.tmp"
-    tmp.write_text(json.dumps(ref.info, indent=2))
-    os.replace(tmp, out / "reference.json")
-    paths["reference.json"] = out / "reference.json"
+    paths["reference.json"] = write_text_atomic(out / "reference.json", json.dumps(ref.info, indent=2))
     return paths
 
 

@@ -12,15 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import write_text_atomic
+
 LOWER_BETTER = "&darr; lower is better"
 HIGHER_BETTER = "&uarr; higher is better"
-
-
-def _write_atomic(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
 
 
 def _plt():
@@ -125,7 +120,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
             + html.escape(json.dumps(info)) + "</p>"
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
             + "".join(sections))
-    return _write_atomic(out / "index.html", page)
+    return write_text_atomic(out / "index.html", page)
 
 
 _HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
@@ -176,4 +171,4 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             + f"{_fmt(summary.get('reference', {}).get('mean_rel_std_error'))}</p>"
             + figs + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
-    return _write_atomic(out / "index.html", page)
+    return write_text_atomic(out / "index.html", page)

@@ -16,11 +16,11 @@ import json
 import os
 import subprocess
 import time
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import SSCTError
+from .files import read_toml, write_text_atomic
 
 CONFIG_VERSION = 1
 QUALITY_KEYS = ("max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon", "edge_fade",
@@ -77,12 +77,7 @@ def load_config(path: str | Path) -> Sweep:
     from .scenes import BUILTIN
     from .trace import CONE_MAPPINGS, TraceParams
     path = Path(path)
-    if not path.is_file():
-        raise SSCTError(f"{path}: no such sweep config")
-    try:
-        cfg = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SSCTError(f"{path}: not valid TOML ({e})") from None
+    cfg = read_toml(path, "no such sweep config")
     if cfg.get("version") != CONFIG_VERSION:
         raise SSCTError(f"{path}: 'version' must be {CONFIG_VERSION}, got {cfg.get('version')!r}")
     grid = cfg.get("grid", {})
@@ -156,12 +151,6 @@ def code_version() -> str:
     return __version__
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 class _Group:
     """GBuffer + reference of one (scene, roughness, resolution), made on first use, and one
     pre-filter per (filter, levels cap), shared by every cone mapping / quality setting."""
@@ -219,7 +208,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     out = Path(outdir)
     rows_dir = out / "rows"
     rows_dir.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / "config.toml", sweep.path.read_text())
+    write_text_atomic(out / "config.toml", sweep.path.read_text())
     done = {p.stem for p in rows_dir.glob("*.json")}
     todo = [c for c in sweep.configs if c.config_id not in done]
     version = code_version()
@@ -265,7 +254,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
         made["reference_s"] = 0.0
         payload = [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
                     "metric_parameters": json.dumps(r.parameters, default=str)} for r in rows]
-        _write_atomic(rows_dir / f"{c.config_id}.json", json.dumps(payload, default=_json_default))
+        write_text_atomic(rows_dir / f"{c.config_id}.json", json.dumps(payload, default=_json_default))
         new += 1
     bar.close()
     return build_table(out, sweep)

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .errors import SSCTError
+from .files import read_toml, write_text_atomic
 
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
@@ -211,26 +212,13 @@ def update(path: str | Path = DEFAULT_PATH, margin: float = DEFAULT_MARGIN,
     text = render_toml(rows, margin, abs_margin, res, command or "ssct thresholds update",
                        code_version(), date)
     tomllib.loads(text)                       # never write a file we cannot read back
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_text_atomic(path, text)
 
 
 def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
     """(meta, entries) of a thresholds TOML; entries' roughness is None for the scene's own."""
     path = Path(path)
-    if not path.is_file():
-        raise SSCTError(f"{path}: no thresholds file (write one with `ssct thresholds update`)")
-    try:
-        d = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SSCTError(f"{path}: not valid TOML ({e})") from None
+    d = read_toml(path, "no thresholds file (write one with `ssct thresholds update`)")
     entries = []
     for e in d.get("threshold", []):
         missing = [k for k in ("scene", "bucket", "roughness", "filter", *map(_key, METRICS)) if k not in e]

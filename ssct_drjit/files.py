@@ -1,0 +1,34 @@
+"""Small file helpers shared by the stages: atomic text writes, TOML reads with clear errors."""
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+from .errors import SSCTError
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write `text` to `path` via a temporary file in the same folder and a rename: a reader
+    (or a killed writer) never sees a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def read_toml(path: str | Path, missing: str) -> dict:
+    """Parse a TOML file; `missing` completes the error when it does not exist."""
+    path = Path(path)
+    if not path.is_file():
+        raise SSCTError(f"{path}: {missing}")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SSCTError(f"{path}: not valid TOML ({e})") from None
