@@ -7,7 +7,7 @@ from . import _llvm
 from .errors import SSCTError
 
 DEFAULT_VARIANT = "llvm_ad_rgb"
-SUPPORTED = ("llvm_ad_rgb", "cuda_ad_rgb", "llvm_rgb", "cuda_rgb")
+SUPPORTED = ("llvm_ad_rgb", "cuda_ad_rgb")
 ENV_VAR = "SSCT_VARIANT"
 
 _active: str | None = None
@@ -41,7 +41,13 @@ def use_variant(requested: str | None = None):
                             f"use --variant {DEFAULT_VARIANT}") from None
         # CompressLoops breaks evaluated @dr.syntax loops (measured): keep it off.
         dr.set_flag(dr.JitFlag.CompressLoops, False)
+        import importlib
+        import sys
+        fresh = "ssct_drjit.integrators" not in sys.modules
         from . import integrators
+        if not fresh and _active is not None:
+            # its classes subclass the previous variant's mi.SamplingIntegrator
+            integrators = importlib.reload(integrators)
         integrators.register()
         _active = name
     return mi

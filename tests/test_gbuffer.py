@@ -1,5 +1,7 @@
 """GBuffer export: agreement with Mitsuba's own `aov` integrator, convergence, file round trip."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -132,6 +134,8 @@ from cli_helpers import assert_one_line_error, run_cli as _cli  # noqa: E402
     (["gbuffer", "spheres", "--res", "8x8", "--set", "floor.alpha=0.1", "-o", "out.exr"],
      "unknown parameter 'floor.alpha'"),
     (["gbuffer", "spheres", "--res", "8x8", "--set", "floor-bsdf.alpha", "-o", "out.exr"], "KEY=VALUE"),
+    (["--variant", "foo", "gbuffer", "spheres", "--res", "8x8", "-o", "out.exr"], "unknown variant 'foo'"),
+    (["gbuffer", str(Path(__file__)), "--res", "8x8", "-o", "out.exr"], "unknown scene"),
 ])
 def test_cli_errors_are_one_line_and_write_nothing(tmp_path, args, match):
     assert_one_line_error(_cli(*args, cwd=tmp_path), match, tmp_path)
