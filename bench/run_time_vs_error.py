@@ -22,7 +22,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
-from ssct_drjit.cli_stages import composite_base          # noqa: E402
+from ssct_drjit.trace import composite_base               # noqa: E402
 from ssct_drjit.gbuffer import render_gbuffer              # noqa: E402
 from ssct_drjit.metrics import metric                      # noqa: E402
 from ssct_drjit.reference import ReferenceParams, get_reference, render_fixed_spp  # noqa: E402

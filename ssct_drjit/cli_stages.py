@@ -64,14 +64,6 @@ def cmd_trace(args) -> int:
     return 0
 
 
-def composite_base(g):
-    """emission + direct of a GBuffer (non-finite values as 0): what the reflection is added to."""
-    import numpy as np
-    from .prefilter import sanitize_channel
-    return (sanitize_channel("emission", g.emission).astype(np.float64)
-            + sanitize_channel("direct", g.direct).astype(np.float64))
-
-
 def cmd_run(args) -> int:
     """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
     import numpy as np
@@ -83,7 +75,7 @@ def cmd_run(args) -> int:
     from .reference import ReferenceParams, get_reference, save_reference
     from .report import scene_page
     from .scenes import load_scene, parse_overrides
-    from .trace import _write_png, trace, write_trace_outputs
+    from .trace import _write_png, composite_base, trace, write_trace_outputs
     out = Path(args.output)
     rparams = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=args.spp_max,
                               full_spp=args.full_spp).validate()
@@ -241,6 +233,7 @@ def cmd_metrics(args) -> int:
     base = None
     if args.base:
         from .gbuffer import load_gbuffer
+        from .trace import composite_base
         base = composite_base(load_gbuffer(args.base))
         if base.shape != ref.shape:
             raise SSCTError(f"--base {args.base}: GBuffer is {base.shape[1]}x{base.shape[0]}, "

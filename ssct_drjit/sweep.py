@@ -190,7 +190,7 @@ class _Group:
             rp = ReferenceParams(**{k: v for k, v in self.sweep.reference.items()})
             ref, cached = get_reference(loaded, g, rp, cache_dir=self.cache_dir)
             masks = standard_masks(ref.glossy, ref.onscreen)
-            from .cli_stages import composite_base
+            from .trace import composite_base
             self._made = dict(gbuffer=g, reference=ref, masks=masks, base=composite_base(g), gbuffer_s=gbuffer_s,
                               reference_s=time.perf_counter() - t1, reference_cached=cached)
         return self._made

@@ -104,7 +104,7 @@ def measure_case(case: Case, res=CI_RES, cache_dir=None) -> dict:
     from .trace import TraceParams, trace
     g, ref = case_inputs(case.scene, case.roughness, res, cache_dir)
     result = trace(g, TraceParams(filter=case.filter))
-    from .cli_stages import composite_base
+    from .trace import composite_base
     base = composite_base(g)     # FLIP judges the composite (emission + direct + reflection)
     rows = [metric(m, result.reflection, ref.radiance, ref.glossy, MASK, variance=ref.variance,
                    base=base) for m in METRICS]

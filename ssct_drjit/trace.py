@@ -300,9 +300,10 @@ def _sanitized(gbuffer) -> dict[str, np.ndarray]:
     return out
 
 
-def traced_mask(gbuffer) -> np.ndarray:
-    """HxW bool: pixels the tracer traces (after sanitisation, see module doc)."""
-    s = _sanitized(gbuffer)
+def traced_mask(gbuffer, sanitized: dict | None = None) -> np.ndarray:
+    """HxW bool: pixels the tracer traces (after sanitisation, see module doc); pass
+    `sanitized` (`_sanitized(gbuffer)`) when the caller already has it."""
+    s = _sanitized(gbuffer) if sanitized is None else sanitized
     norm = np.linalg.norm(s["normal"].astype(np.float64), axis=-1)
     return (np.isfinite(s["depth"]) & (s["glossy_albedo"].max(axis=-1) > 0) & s["rough_ok"]
             & (norm > MIN_NORMAL_LENGTH))
@@ -373,7 +374,7 @@ def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray |
     params = (params or TraceParams()).validate()
     s = _sanitized(gbuffer)
     if mask is None:
-        mask = traced_mask(gbuffer) & ~skipped_pixels(gbuffer, params, s)
+        mask = traced_mask(gbuffer, s) & ~skipped_pixels(gbuffer, params, s)
     return _levels_bound(gbuffer, params, s, mask)
 
 
@@ -485,7 +486,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     mapping = CONE_MAPPINGS[params.cone_mapping]
 
     s = _sanitized(gbuffer)
-    mask = traced_mask(gbuffer) & ~skipped_pixels(gbuffer, params, s)
+    mask = traced_mask(gbuffer, s) & ~skipped_pixels(gbuffer, params, s)
     # levels: only those the widest cone can reach (1 when every traced cone is a ray)
     levels_full = pf.max_levels(H, W)
     reach = _levels_bound(gbuffer, replace(params, levels=None), s, mask)
@@ -610,11 +611,15 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
 # --------------------------------------------------------------------------- outputs
 
 
+def composite_base(gbuffer) -> np.ndarray:
+    """HxWx3 float64 emission + direct (non-finite values as 0): what the reflection is added to."""
+    return (pf.sanitize_channel("emission", gbuffer.emission).astype(np.float64)
+            + pf.sanitize_channel("direct", gbuffer.direct).astype(np.float64))
+
+
 def composite(gbuffer, result: TraceResult) -> np.ndarray:
     """HxWx3 final radiance: emission + direct + reflection (non-finite inputs count as 0)."""
-    e = pf.sanitize_channel("emission", gbuffer.emission)
-    d = pf.sanitize_channel("direct", gbuffer.direct)
-    return (e + d + result.reflection).astype(np.float32)
+    return (composite_base(gbuffer) + result.reflection).astype(np.float32)
 
 
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
