@@ -82,11 +82,12 @@ def select_libllvm(env: Mapping[str, str] | None = None,
     return found[0]
 
 
-def configure(env: dict[str, str] | None = None) -> str | None:
+def configure(env: dict[str, str] | None = None,
+              search_dirs: Iterable[str] = SEARCH_DIRS) -> str | None:
     """Set DRJIT_LIBLLVM_PATH in `env` (os.environ) when unset. Returns the path or None."""
     env = os.environ if env is None else env
     try:
-        path = select_libllvm(env)
+        path = select_libllvm(env, search_dirs)
     except LLVMNotFound:
         return None
     env.setdefault(ENV_VAR, path)

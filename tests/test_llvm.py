@@ -32,17 +32,17 @@ def test_user_variable_missing_file(tmp_path):
         _llvm.select_libllvm(env={_llvm.ENV_VAR: str(tmp_path / "nope.so")}, search_dirs=[])
 
 
-def test_configure_sets_variable_only_when_unset(tmp_path, monkeypatch):
-    _touch(tmp_path, "libLLVM-18.so")
-    monkeypatch.setattr(_llvm, "SEARCH_DIRS", (str(tmp_path),))
+def test_configure_sets_variable_only_when_unset(tmp_path):
+    _touch(tmp_path, "libLLVM-18.so", "custom.so")
+    dirs = [str(tmp_path)]
     env = {}
-    monkeypatch.setattr(_llvm, "select_libllvm",
-                        lambda e: _llvm.candidates([str(tmp_path)])[0] if not e.get(_llvm.ENV_VAR) else e[_llvm.ENV_VAR])
-    assert _llvm.configure(env) == str(tmp_path / "libLLVM-18.so")
+    assert _llvm.configure(env, dirs) == str(tmp_path / "libLLVM-18.so")
     assert env[_llvm.ENV_VAR] == str(tmp_path / "libLLVM-18.so")
-    env2 = {_llvm.ENV_VAR: "/custom.so"}
-    _llvm.configure(env2)
-    assert env2[_llvm.ENV_VAR] == "/custom.so"
+    env2 = {_llvm.ENV_VAR: str(tmp_path / "custom.so")}
+    _llvm.configure(env2, dirs)
+    assert env2[_llvm.ENV_VAR] == str(tmp_path / "custom.so")
+    env3 = {}
+    assert _llvm.configure(env3, [str(tmp_path / "empty")]) is None and _llvm.ENV_VAR not in env3
 
 
 @pytest.mark.parametrize("name,major", [("libLLVM-19.so", 19), ("libLLVM.so.17.0.6", 17),
