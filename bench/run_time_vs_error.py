@@ -145,7 +145,7 @@ def main(argv=None):
             rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "spp": spp,
                          "time_s": t, **errors(img, ref.radiance, mask, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "
-              f"(noise level {ref.info['mean_rel_std_error']:.3f})", flush=True)
+              f"(noise level {ref.info['noise_level']:.3f})", flush=True)
     df = pd.DataFrame(rows)
     df.to_csv(out / "pareto.csv", index=False)
     for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):

@@ -97,7 +97,7 @@ def cmd_run(args) -> int:
 
     def progress(spp, rel):
         ref_bar.n = spp
-        ref_bar.set_postfix_str(f"rel. std. error {rel:.3f} -> {rparams.target_rel_error}")
+        ref_bar.set_postfix_str(f"noise level {rel:.3f} -> {rparams.target_rel_error}")
         ref_bar.refresh()
 
     ref, cached = get_reference(loaded, g, rparams, cache_dir=args.cache_dir, progress=progress)
@@ -136,7 +136,7 @@ def cmd_run(args) -> int:
     stages.set_postfix_str("report")
     summary = {"scene": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides,
                "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
-               "reference": {k: ref.info.get(k) for k in ("spp", "mean_rel_std_error", "cache_key")},
+               "reference": {k: ref.info.get(k) for k in ("spp", "noise_level", "cache_key")},
                "timings": timings, "metrics": metric_rows}
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
     page = scene_page(out, summary, images, metric_rows)
@@ -189,7 +189,7 @@ def cmd_reference(args) -> int:
 
     def progress(spp, rel):
         bar.n = spp
-        bar.set_postfix_str(f"rel. std. error {rel:.4f} (target {params.target_rel_error})")
+        bar.set_postfix_str(f"noise level {rel:.4f} (target {params.target_rel_error})")
         bar.refresh()
 
     t0 = time.perf_counter()
@@ -198,7 +198,7 @@ def cmd_reference(args) -> int:
     paths = save_reference(ref, args.output)
     i = ref.info
     print(f"{'cached' if cached else 'rendered'} reference: {i['glossy_pixels']} glossy px, "
-          f"{i['spp']} spp, mean rel. std. error {i['mean_rel_std_error']}, "
+          f"{i['spp']} spp, noise level {i['noise_level']}, "
           f"{time.perf_counter() - t0:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 

@@ -24,7 +24,7 @@ from .files import write_text_atomic
 from .exr import read_exr, write_exr
 from .gbuffer import GBuffer, pixel_centre_sensor
 
-REFERENCE_VERSION = 3        # bump when the reference's definition or storage changes
+REFERENCE_VERSION = 4        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 
 
@@ -59,15 +59,6 @@ class Reference:
     glossy: np.ndarray            # HxW bool, pixels that were rendered
     full: np.ndarray | None       # HxWx3 Mitsuba `path` image for context (None if not rendered)
     info: dict = field(default_factory=dict)   # spp, seed, time, versions, noise level, key
-
-    @property
-    def rel_std_error(self) -> np.ndarray:
-        """HxW relative standard error of the luminance-averaged estimate."""
-        return _rel_std_error(self.radiance, self.variance)
-
-
-def _rel_std_error(mean, var):
-    return np.sqrt(var.mean(-1)) / np.maximum(mean.mean(-1), REL_ERROR_EPS)
 
 
 def noise_level(mean, var) -> float:
@@ -166,7 +157,8 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                     onscreen=onscreen.reshape(H, W).astype(np.float32), glossy=glossy, full=full)
     ref.info = {"spp": spp, "batches": len(batch_means), "spp_batch": params.spp_batch,
                 "seed": params.seed, "glossy_pixels": int(n), "pixels": int(H * W),
-                "mean_rel_std_error": None if not np.isfinite(rel) else rel,
+                "noise_level": None if not np.isfinite(rel) else rel,       # see noise_level()
+                "mean_rel_std_error": None if not np.isfinite(rel) else rel,  # older name, same value
                 "target_rel_error": params.target_rel_error, "converged": bool(rel <= params.target_rel_error),
                 "render_s": round(render_s, 3), "full_s": round(full_s, 3),
                 "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),

@@ -168,7 +168,7 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             + f"<p>{summary['res'][0]}x{summary['res'][1]}, {summary['glossy_pixels']} glossy pixels, "
             + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
             + f"{summary.get('reference', {}).get('spp')} spp, noise level "
-            + f"{_fmt(summary.get('reference', {}).get('mean_rel_std_error'))}</p>"
+            + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
             + figs + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
     return write_text_atomic(out / "index.html", page)

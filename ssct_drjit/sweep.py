@@ -247,7 +247,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
             # one pre-filter per (group, filter, levels): its build is charged to its first user
             "prefilter_s": pref_s if built else 0.0, "prefilter_shared": not built,
             "levels_needed": result.levels_needed, "levels_full": result.levels_full,
-            "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("mean_rel_std_error"),
+            "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
             "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
         }
         made["gbuffer_s"] = 0.0      # charged once, to the group's first configuration
