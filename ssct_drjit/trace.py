@@ -510,12 +510,14 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         dr.kernel_history_clear()
         idx = dr.compress(T.Bool(mask.ravel()))       # only the traced pixels are marched
         n = dr.width(idx)
-        out_refl = dr.zeros(T.Float, 3 * N_PIX)
-        out_conf = dr.zeros(T.Float, N_PIX)
-        out_u = dr.full(T.Float, MISS_UV, N_PIX)
-        out_v = dr.full(T.Float, MISS_UV, N_PIX)
-        out_steps = dr.zeros(T.UInt32, N_PIX)
-        out_refine = dr.zeros(T.UInt32, N_PIX)
+        # full-frame outputs live on the host: the device computes and returns only the
+        # traced pixels, so no full-frame memset or scatter kernel costs what a skip saves
+        out_refl = np.zeros((N_PIX, 3), T.numpy)
+        out_conf = np.zeros(N_PIX, np.float32)
+        out_u = np.full(N_PIX, MISS_UV, np.float32)
+        out_v = np.full(N_PIX, MISS_UV, np.float32)
+        out_steps = np.zeros(N_PIX, np.uint32)
+        out_refine = np.zeros(N_PIX, np.uint32)
         if n > 0:
             def rgb(a):        # HxWx3 (an HxWx1 channel is broadcast), flat
                 return T.Float(np.ascontiguousarray(np.broadcast_to(a.reshape(H, W, -1), (H, W, 3)),
@@ -577,33 +579,37 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             def finite(x):
                 return dr.select(dr.isfinite(x), x, 0.0)
 
-            dr.scatter(out_refl, T.Vector3f(finite(reflection.x), finite(reflection.y),
-                                            finite(reflection.z)), idx)
-            dr.scatter(out_conf, dr.clip(finite(confidence), 0.0, 1.0), idx)
-            dr.scatter(out_u, dr.select(ok & dr.isfinite(u), u, MISS_UV), idx)
-            dr.scatter(out_v, dr.select(ok & dr.isfinite(v), v, MISS_UV), idx)
-            dr.scatter(out_steps, steps, idx)
-            dr.scatter(out_refine, refine_iterations, idx)
-        dr.eval(out_refl, out_conf, out_u, out_v, out_steps, out_refine)
+            c_refl = T.Vector3f(finite(reflection.x), finite(reflection.y), finite(reflection.z))
+            c_conf = dr.clip(finite(confidence), 0.0, 1.0)
+            c_u = dr.select(ok & dr.isfinite(u), u, MISS_UV)
+            c_v = dr.select(ok & dr.isfinite(v), v, MISS_UV)
+            dr.eval(c_refl, c_conf, c_u, c_v, steps, refine_iterations)
+            pix = np.array(idx, dtype=np.int64)
+            out_refl[pix] = np.stack([np.array(c_refl[i], dtype=T.numpy) for i in range(3)], -1)
+            out_conf[pix] = np.array(c_conf, dtype=np.float32)
+            out_u[pix] = np.array(c_u, dtype=np.float32)
+            out_v[pix] = np.array(c_v, dtype=np.float32)
+            out_steps[pix] = np.array(steps, dtype=np.uint32)
+            out_refine[pix] = np.array(refine_iterations, dtype=np.uint32)
         history = dr.kernel_history()
     trace_s = time.perf_counter() - t1
 
     timings = {"prefilter_s": prefilter_s, "trace_s": trace_s, "prefilter_shared": prefiltered is not None,
                "traced_pixels": n, **_jit_times(history)}
-    refl = np.array(out_refl).reshape(H, W, 3)
+    refl = out_refl.reshape(H, W, 3)
     return TraceResult(
         reflection=refl.astype(np.float32),
-        confidence=np.array(out_conf, dtype=np.float32).reshape(H, W),
-        hit_u=np.array(out_u, dtype=np.float32).reshape(H, W),
-        hit_v=np.array(out_v, dtype=np.float32).reshape(H, W),
-        steps=np.array(out_steps, dtype=np.uint32).reshape(H, W),
+        confidence=out_conf.reshape(H, W),
+        hit_u=out_u.reshape(H, W),
+        hit_v=out_v.reshape(H, W),
+        steps=out_steps.reshape(H, W),
         traced=mask,
         params={**params.to_dict(), "mode": mode, "max_distance_used": max_t},
         timings=timings,
         levels=pref.levels,
         levels_full=levels_full,
         levels_needed=levels,
-        refine_iterations=np.array(out_refine, dtype=np.uint32).reshape(H, W),
+        refine_iterations=out_refine.reshape(H, W),
         reflection64=refl.astype(np.float64) if params.precision == "float64" else None,
     )
 
