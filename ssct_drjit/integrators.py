@@ -237,9 +237,6 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         return result, surface, [onscreen, lum * onscreen, lum]
 
 
-_registered = False
-
-
 def register():
     """Register the package's integrators with Mitsuba (idempotent per variant)."""
     mi.register_integrator("ssct_gbuffer", lambda props: SSCTGBufferIntegrator(props))
