@@ -3,7 +3,7 @@
 It re-implements, without Dr.Jit, exactly the algorithm documented in
 `ssct_drjit.trace` and `ssct_drjit.prefilter`: the same sanitisation, the same
 pre-filters (written differently: separable pair averages for the MIP
-pyramid, an edge-padded shifted sum for the Gaussian stack), the same
+pyramid, edge-padded shifted sums for the extended boxes of the Gaussian stack), the same
 trilinear lookup and footprint rule, the same march / refinement / hit tests
 and edge fade. All rays advance in lock-step (one numpy array lane per
 traced pixel; lanes that stopped keep their state), in the precision of
@@ -78,25 +78,42 @@ def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
-def _blur_axis(x: np.ndarray, sigma: float, axis: int) -> np.ndarray:
-    r = int(math.ceil(3 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (r, r)
-    xp = np.pad(x, pad, mode="edge")
+GAUSS_BOXES = 3                  # prefilter.GAUSS_BOXES: extended boxes per axis and slice
+
+
+def _ext_box(variance: float) -> tuple[int, float]:
+    """Radius r and end weight alpha of the extended box of `variance`: weights 1 on |i| <= r,
+    alpha on |i| = r + 1, whose (normalised) variance [r(r+1)(2r+1)/3 + 2 alpha (r+1)^2] /
+    (2r + 1 + 2 alpha) equals `variance` for r = the widest plain box not exceeding it."""
+    r = 0
+    while (r + 1) * (r + 2) / 3.0 <= variance:
+        r += 1
+    a = (2 * r + 1) * (variance - r * (r + 1) / 3.0) / (2.0 * ((r + 1) ** 2 - variance))
+    return r, a
+
+
+def _ext_box_axis(x: np.ndarray, r: int, a: float, axis: int) -> np.ndarray:
+    """One extended box along `axis`: shifted sums of the edge-padded array (clamp-to-edge)."""
     n = x.shape[axis]
-    out = np.zeros_like(x)
-    for j, wj in enumerate(k):
-        out += wj * np.take(xp, np.arange(j, j + n), axis)
-    return out
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (r + 1, r + 1)
+    xp = np.pad(x, pad, mode="edge")
+    out = a * (np.take(xp, np.arange(0, n), axis) + np.take(xp, np.arange(2 * r + 2, 2 * r + 2 + n), axis))
+    for j in range(1, 2 * r + 2):
+        out += np.take(xp, np.arange(j, j + n), axis)
+    return out / (2 * r + 1 + 2 * a)
 
 
 def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    """Slice k >= 1: GAUSS_BOXES extended boxes of variance 4^(k-1) / GAUSS_BOXES along y,
+    then as many along x, of slice 0, each clamping to the edge on its own input."""
     out = [planes]
     for k in range(1, levels):
-        s = 2.0 ** (k - 1)
-        out.append(_blur_axis(_blur_axis(planes, s, 0), s, 1))
+        r, a = _ext_box(4.0 ** (k - 1) / GAUSS_BOXES)
+        x = planes
+        for axis in [0] * GAUSS_BOXES + [1] * GAUSS_BOXES:
+            x = _ext_box_axis(x, r, a, axis)
+        out.append(x)
     return out
 
 

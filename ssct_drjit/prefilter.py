@@ -15,14 +15,37 @@ Two methods share one interface (a registry and a dispatcher, `PREFILTERS` and
     Building is O(H W) per channel.
 ``gaussian``
     A stack of full-resolution slices (the seed's "3D texture"): slice 0 is
-    the original, slice k >= 1 is a separable Gaussian blur with
-    sigma_k = 2^(k-1) level-0 pixels (kernel truncated at ceil(3 sigma),
-    normalised, clamp-to-edge). Bilinear lookup in MIP level k is a box of
+    the original, slice k >= 1 is a separable blur of variance sigma_k^2 with
+    sigma_k = 2^(k-1) level-0 pixels. Bilinear lookup in MIP level k is a box of
     width 2^k convolved with a tent of half-width 2^k, whose variance is
     4^k/12 + 4^k/6 = (2^(k-1))^2: slice k has the same spatial variance as
-    bilinear-sampled MIP level k. Each slice is built with two dense
-    clamp-folded blur matrices (H x H and W x W, BLAS), O(H W (H + W)) per
-    slice and channel: fine up to ~1024^2, slow beyond.
+    bilinear-sampled MIP level k. The blur is a cascade of GAUSS_BOXES = 3
+    *extended* box filters per axis (Gwosdek, Grewenig, Bruhn, Weickert 2011,
+    "Theoretical foundations of Gaussian convolution by extended box filtering"),
+    first along y, then along x, each of slice 0 (slices are independent). One
+    extended box of variance s^2 = sigma_k^2 / 3 has weights 1 on |i| <= r and
+    alpha at |i| = r + 1, over 2r + 1 + 2 alpha, with
+    r = floor(sqrt(12 s^2 + 1) / 2 - 1/2) and
+    alpha = (2r + 1)(r (r + 1) - 3 s^2) / (6 (s^2 - (r + 1)^2)) in [0, 1]
+    (`extended_box`; here r = 2^(k-1) - 1, alpha -> 1/2), so the cascade's variance
+    is exactly sigma_k^2. Every pass clamps to the edge on its own input (the edge
+    texel of the pass's input is repeated). A pass is a row prefix sum plus
+    O(1) work per texel: the cost per slice does not grow with sigma.
+    Three boxes rather than 4 or 5: at sigma = 1 (the first, most used slice) the
+    4- and 5-box cascades are worse (r = 0 boxes with small alpha let more of the
+    finest detail through), at larger sigma all three are within ~1% of the
+    range of each other, and 3 is the cheapest.
+    Difference from the truncated Gaussian (`build_gaussian`: kernel truncated at
+    ceil(3 sigma), normalised, clamp-to-edge; the old construction and the test
+    oracle), max abs difference over the signal range, measured at 128x96 and
+    512x384: <= 0.010 on uniform noise and <= 0.018 on a binary sky-coverage
+    mask for texels >= 3 sigma + 3 (r + 1) (about 6 sigma) from every edge;
+    within that border band up to 0.09 on noise at any slice, and on the mask
+    <= 0.03 while sigma <= min(H, W) / 12, rising to 0.15 at the last slice
+    (sigma ~ 2/3 of the height), because clamping each pass extends its input by
+    the blurred edge texel, not by the original one. (A 10% error in the variance
+    raises the interior figures to >= 0.020 / 0.027; `tests/test_prefilter.py`
+    checks both sides.)
 
 Both are sampled "trilinearly": bilinear inside a level/slice (texel centres
 at i + 0.5, clamp-to-edge) and a linear blend between the two levels around a
@@ -41,14 +64,29 @@ seed); filtered normals are not renormalised.
 All levels of one channel live in ONE flat Dr.Jit Float array (the atlas),
 level after level, row-major, components interleaved; lookups are manual
 bilinear `dr.gather`s (measured ~6x faster than one Texture2f per level).
-Building happens on the host (numpy, float64), stored in the precision of the build
-(`precision`: 'float32', the default, or 'float64'; `jit_types`): host levels, atlas and
-`inv_texel` table are then float32 / float64 arrays, and `sample` computes in that precision.
+
+Both pre-filters are built on the device (`prefilter_device`: Dr.Jit kernels fed
+with flat Dr.Jit planes; `build_prefilter` sanitises and uploads numpy inputs
+first). They compute in Float64 in both precisions and round once into the atlas,
+stored in the precision of the build (`precision`: 'float32', the default, or
+'float64'; `jit_types`): atlas and `inv_texel` table are float32 / float64 arrays,
+and `sample` computes in that precision. The MIP is bitwise the host's float64
+`build_mip` (then rounded); the Gaussian matches its host float64 twin
+`build_gaussian_boxes` to rounding. No host copy is made: `Prefiltered.host`
+(numpy levels, for tests and oracles) reads a level back from the atlas on first
+access. The old host construction (numpy float64; the truncated Gaussian through
+dense blur matrices, O(H W (H + W)) per slice) stays as `build_prefilter_host`,
+the oracle. Measured on 2 CPU cores (LLVM), the 3 trace channels, all levels,
+warm, 512x384 / 1280x720: MIP 3.5 / 17 ms, Gaussian 0.17 / 1.05 s (the host path:
+20 / 100 ms and 0.6 / 5.7-6.5 s); a first call compiles for ~0.1-0.3 s (kernels are
+cached on disk; sizes and per-slice constants are opaque, so other resolutions and
+slices reuse the same kernels).
 """
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -58,6 +96,7 @@ from .errors import SSCTError
 from .jit_types import check_precision, jit_types
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
+GAUSS_BOXES = 3             # extended boxes per axis in a Gaussian slice (see module doc)
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
 
 # --------------------------------------------------------------------------- host side
@@ -141,7 +180,8 @@ def gaussian_matrix(n: int, sigma: float) -> np.ndarray:
 
 
 def build_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
-    """Gaussian stack of HxWxC planes: slice k blurred with `gaussian_sigma(k)`."""
+    """Gaussian stack of HxWxC planes: slice k blurred with `gaussian_sigma(k)`, the kernel
+    truncated at ceil(3 sigma) (the old host construction; the oracle of the device's)."""
     h, w = planes.shape[:2]
     out = []
     for k in range(levels):
@@ -176,19 +216,100 @@ def gaussian_weights(sigma: float) -> np.ndarray:
     return w / w.sum()
 
 
+# --------------------------------------------------------------------------- extended boxes (host)
+
+
+def extended_box(variance: float) -> tuple[int, float]:
+    """(r, alpha) of the extended box of `variance` (> 0) (Gwosdek et al. 2011).
+
+    The kernel is 1 on |i| <= r and alpha at |i| = r + 1, divided by 2r + 1 + 2 alpha:
+    r = floor(sqrt(12 variance + 1) / 2 - 1/2) is the widest plain box whose variance
+    r (r + 1) / 3 does not exceed `variance`, and alpha in [0, 1] tops it up exactly.
+    """
+    v = float(variance)
+    r = int(math.floor(0.5 * math.sqrt(12.0 * v + 1.0) - 0.5))
+    alpha = (2 * r + 1) * (r * (r + 1) - 3.0 * v) / (6.0 * (v - (r + 1) ** 2))
+    return r, alpha
+
+
+def extended_box_weights(variance: float) -> np.ndarray:
+    """The normalised 2r + 3 weights of `extended_box(variance)` (offsets -r-1 .. r+1)."""
+    r, alpha = extended_box(variance)
+    w = np.ones(2 * r + 3)
+    w[0] = w[-1] = alpha
+    return w / (2 * r + 1 + 2 * alpha)
+
+
+def slice_boxes(k: int, boxes: int = GAUSS_BOXES, variance_scale: float = 1.0) -> tuple[int, float]:
+    """(r, alpha) of each of the `boxes` extended boxes per axis of Gaussian slice k >= 1:
+    variance gaussian_sigma(k)^2 / boxes each (`variance_scale` only for tests)."""
+    return extended_box(variance_scale * gaussian_sigma(k) ** 2 / boxes)
+
+
+def _ebox_pass(x: np.ndarray, r: int, alpha: float, axis: int) -> np.ndarray:
+    """One clamp-to-edge extended-box pass along `axis`, the device's arithmetic in float64:
+    an inclusive prefix sum P per line, the in-range part of the box [i-r, i+r] as a
+    difference of P, the taps beyond the edges as counts times the edge texel, plus
+    alpha times the two clamped end taps, times 1 / (2r + 1 + 2 alpha)."""
+    x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
+    n = x.shape[-1]
+    p = np.cumsum(x, axis=-1)
+    i = np.arange(n)
+    lo, hi = i - r, i + r
+    lo_in, hi_in = np.maximum(lo, 0), np.minimum(hi, n - 1)
+    s = p[..., hi_in] - np.where(lo_in > 0, p[..., np.maximum(lo_in - 1, 0)], 0.0)
+    s = s + np.maximum(-lo, 0) * x[..., :1] + np.maximum(hi - (n - 1), 0) * x[..., -1:]
+    s = s + alpha * (x[..., np.clip(lo - 1, 0, n - 1)] + x[..., np.clip(hi + 1, 0, n - 1)])
+    return np.moveaxis(s * (1.0 / (2 * r + 1 + 2 * alpha)), -1, axis)
+
+
+def box_cascade(planes: np.ndarray, r: int, alpha: float, boxes: int = GAUSS_BOXES) -> np.ndarray:
+    """`boxes` extended-box passes along y, then `boxes` along x, of HxWxC planes, like the
+    device (each pass clamps to the edge on its own input)."""
+    out = np.asarray(planes, dtype=np.float64)
+    for axis in (0, 1):
+        for _ in range(boxes):
+            out = _ebox_pass(out, r, alpha, axis)
+    return out
+
+
+def build_gaussian_boxes(planes: np.ndarray, levels: int, boxes: int = GAUSS_BOXES,
+                         variance_scale: float = 1.0) -> list[np.ndarray]:
+    """The device's Gaussian stack on the host (float64): slice 0 = the input, slice k >= 1 =
+    `box_cascade` of slice 0 with `slice_boxes(k)` (the test oracle of `prefilter_device`)."""
+    out = [np.asarray(planes, dtype=np.float64)]
+    for k in range(1, levels):
+        out.append(box_cascade(out[0], *slice_boxes(k, boxes, variance_scale), boxes=boxes))
+    return out
+
+
 @dataclass(frozen=True)
 class FilterMethod:
-    """A pre-filter: how to build its levels and how wide a level's texels are."""
+    """A pre-filter: how to build its levels and how wide a level's texels are.
+
+    `device` builds the atlas on the device (`prefilter_device`); `build` is the old host
+    construction (`build_prefilter_host`, the oracle: for the Gaussian the truncated
+    Gaussian); `twin` is the host float64 twin of what `device` builds (for the MIP the
+    same function as `build`; for the Gaussian the extended-box cascade). The registry,
+    `PREFILTERS`, follows the device builders below.
+    """
     name: str
     build: Callable[[np.ndarray, int], list[np.ndarray]]
     texel_size: Callable[[int], float]      # level k -> texel width in level-0 pixels
     sigma: Callable[[int], float]           # level k -> nominal blur (level-0 pixels), documentation
+    twin: Callable[[np.ndarray, int], list[np.ndarray]]
+    device: Callable                        # (planes, h, w, levels, types) -> atlas (types.Float)
 
 
-PREFILTERS: dict[str, FilterMethod] = {
-    "mip": FilterMethod("mip", build_mip, lambda k: float(2 ** k), lambda k: 0.0 if k == 0 else 2.0 ** (k - 1)),
-    "gaussian": FilterMethod("gaussian", build_gaussian, lambda k: 1.0, gaussian_sigma),
-}
+def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
+    """(h_k, w_k) of each level: halving (rounded up) for the MIP, full size for the Gaussian."""
+    if method == "gaussian":
+        return ((height, width),) * levels
+    sizes = [(height, width)]
+    for _ in range(levels - 1):
+        h, w = sizes[-1]
+        sizes.append(((h + 1) // 2, (w + 1) // 2))
+    return tuple(sizes)
 
 
 @dataclass
@@ -196,9 +317,11 @@ class Prefiltered:
     """Pre-filtered channels of one frame, in one flat Dr.Jit atlas per channel.
 
     `levels` is the number of levels/slices built (0 .. levels-1). Level k of
-    channel c is `host[c][k]` (h_k x w_k x C float32) and starts at texel
-    `offsets[k]` of `atlas[c]` (C floats per texel). Coordinates are level-0
-    pixels (u right, v down, (0, 0) = top-left corner).
+    channel c starts at texel `offsets[k]` of `atlas[c]` (C floats per texel);
+    `host[c][k]` is the same level as an h_k x w_k x C numpy array of the precision's
+    dtype, read back from the atlas on first access (per level, then cached): building
+    creates no host copy. Coordinates are level-0 pixels (u right, v down, (0, 0) =
+    top-left corner).
     """
     method: str
     levels: int
@@ -210,16 +333,71 @@ class Prefiltered:
     sigmas: tuple[float, ...]               # nominal blur of level k (level-0 pixels)
     offsets: tuple[int, ...]                # first texel of level k in the atlas
     components: dict[str, int]              # floats per texel (depth: 2 = premultiplied, coverage)
-    host: dict[str, list[np.ndarray]] = field(repr=False)
     atlas: dict[str, object] = field(repr=False)      # name -> types.Float
     tables: dict[str, object] = field(repr=False)     # offset/width/height (UInt32), inv_texel (Float)
     build_s: float = 0.0
     precision: str = "float32"                        # of host, atlas, inv_texel and every lookup
+    _host_cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def types(self):
         """The Dr.Jit types of this pre-filter's precision (`jit_types`)."""
         return jit_types(self.precision)
+
+    @property
+    def host(self) -> "_HostLevels":
+        """name -> levels (a sequence of h_k x w_k x C arrays), read back lazily (see class doc)."""
+        return _HostLevels(self)
+
+    def _host_level(self, name: str, k: int) -> np.ndarray:
+        cache = self._host_cache.setdefault(name, [None] * self.levels)
+        if cache[k] is None:
+            import drjit as dr
+            T = self.types
+            c = self.components[name]
+            h, w = self.sizes[k]
+            idx = dr.arange(T.UInt32, h * w * c) + dr.opaque(T.UInt32, self.offsets[k] * c)
+            vals = dr.gather(T.Float, self.atlas[name], idx)
+            cache[k] = np.array(vals, dtype=T.numpy).reshape(h, w, c)
+        return cache[k]
+
+
+class _HostLevels(Mapping):
+    """`Prefiltered.host`: channel name -> `_ChannelLevels`."""
+
+    def __init__(self, pref: Prefiltered):
+        self._pref = pref
+
+    def __getitem__(self, name):
+        if name not in self._pref.atlas:
+            raise KeyError(name)
+        return _ChannelLevels(self._pref, name)
+
+    def __iter__(self):
+        return iter(self._pref.channels)
+
+    def __len__(self):
+        return len(self._pref.channels)
+
+
+class _ChannelLevels(Sequence):
+    """The levels of one channel as numpy arrays, each read back on first access."""
+
+    def __init__(self, pref: Prefiltered, name: str):
+        self._pref, self._name = pref, name
+
+    def __len__(self):
+        return self._pref.levels
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        k = int(k)
+        if k < 0:
+            k += len(self)
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        return self._pref._host_level(self._name, k)
 
 
 def _arrays_of(src, channels) -> dict[str, np.ndarray]:
@@ -231,38 +409,89 @@ def _arrays_of(src, channels) -> dict[str, np.ndarray]:
     return {c: getattr(src, c) for c in channels}
 
 
-def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
-                    channels: tuple[str, ...] = DEFAULT_CHANNELS,
-                    precision: str = "float32") -> Prefiltered:
-    """Pre-filter `channels` of a GBuffer (or a dict name -> HxW / HxWxC array).
-
-    `levels`: number of levels to build (None = down to 1x1, see `max_levels`;
-    larger values are clamped to that). Inputs are sanitised with
-    `sanitize_channel` first (to float32). `precision` ('float32' | 'float64'): the dtype
-    the float64 filtering is stored in and the precision of the atlas and of `sample`.
-    """
-    import drjit as dr  # noqa: F401 - the variant must already be set
-
-    check_precision(precision)
-    T = jit_types(precision)
+def _check_method(method: str) -> FilterMethod:
     if method not in PREFILTERS:
         raise SSCTError(f"filter: unknown pre-filter '{method}', choose one of {', '.join(PREFILTERS)}")
-    t0 = time.perf_counter()
-    fm = PREFILTERS[method]
+    return PREFILTERS[method]
+
+
+def _check_levels(levels, h: int, w: int) -> int:
+    if h < 1 or w < 1:
+        raise SSCTError(f"channels: image size {h}x{w} is empty")
+    top = max_levels(h, w)
+    if levels is None:
+        return top
+    if int(levels) < 1:
+        raise SSCTError(f"levels: must be >= 1, got {levels}")
+    return min(int(levels), top)
+
+
+def _host_arrays(gbuffer_or_arrays, channels) -> tuple[dict[str, np.ndarray], int, int]:
     arrays = _arrays_of(gbuffer_or_arrays, channels)
     shapes = {np.shape(a)[:2] for a in arrays.values()}
     if len(shapes) != 1:
         raise SSCTError(f"channels: all channels must share one HxW size, got {sorted(shapes)}")
     h, w = shapes.pop()
-    if h < 1 or w < 1:
-        raise SSCTError(f"channels: image size {h}x{w} is empty")
-    top = max_levels(h, w)
-    if levels is None:
-        levels = top
-    if int(levels) < 1:
-        raise SSCTError(f"levels: must be >= 1, got {levels}")
-    levels = min(int(levels), top)
+    return arrays, h, w
 
+
+def _tables(T, sizes, offsets, texel) -> dict[str, object]:
+    return {
+        "offset": T.UInt32([int(o) for o in offsets]),
+        "width": T.UInt32([int(s[1]) for s in sizes]),
+        "height": T.UInt32([int(s[0]) for s in sizes]),
+        "inv_texel": T.Float([1.0 / t for t in texel]),
+    }
+
+
+def _offsets(sizes) -> tuple[int, ...]:
+    out, o = [], 0
+    for hh, ww in sizes:
+        out.append(o)
+        o += hh * ww
+    return tuple(out)
+
+
+def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
+                    channels: tuple[str, ...] = DEFAULT_CHANNELS,
+                    precision: str = "float32") -> Prefiltered:
+    """Pre-filter `channels` of a GBuffer (or a dict name -> HxW / HxWxC array) on the device.
+
+    `levels`: number of levels to build (None = down to 1x1, see `max_levels`;
+    larger values are clamped to that). Inputs are sanitised with
+    `sanitize_channel` first (to float32), uploaded as one flat array per component in
+    `precision` ('float32' | 'float64', the precision of the atlas and of `sample`), and
+    filtered by `prefilter_device`.
+    """
+    check_precision(precision)
+    T = jit_types(precision)
+    _check_method(method)
+    t0 = time.perf_counter()
+    arrays, h, w = _host_arrays(gbuffer_or_arrays, channels)
+    levels = _check_levels(levels, h, w)
+    planes = {}
+    for name, a in arrays.items():
+        a = sanitize_channel(name, a)
+        a = a[..., None] if a.ndim == 2 else a
+        planes[name] = [T.Float(np.ascontiguousarray(a[..., c], dtype=T.numpy).ravel())
+                        for c in range(a.shape[2])]
+    pref = prefilter_device(planes, h, w, method, levels, precision)
+    pref.build_s = time.perf_counter() - t0
+    return pref
+
+
+def build_prefilter_host(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
+                         channels: tuple[str, ...] = DEFAULT_CHANNELS,
+                         precision: str = "float32") -> Prefiltered:
+    """`build_prefilter` the old way, on the host (numpy, float64; the Gaussian truncated at
+    ceil(3 sigma), `build_gaussian`), then uploaded: the oracle of the device build. Same
+    arguments and result type; `host` is filled from the numpy levels."""
+    check_precision(precision)
+    T = jit_types(precision)
+    fm = _check_method(method)
+    t0 = time.perf_counter()
+    arrays, h, w = _host_arrays(gbuffer_or_arrays, channels)
+    levels = _check_levels(levels, h, w)
     host, atlas, comps = {}, {}, {}
     sizes = None
     for name, a in arrays.items():
@@ -271,21 +500,265 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
         comps[name] = lv[0].shape[2]
         atlas[name] = T.Float(np.concatenate([x.ravel() for x in lv]))
         sizes = tuple((x.shape[0], x.shape[1]) for x in lv)
-    offsets = tuple(int(o) for o in np.cumsum([0] + [hh * ww for hh, ww in sizes[:-1]]))
+    offsets = _offsets(sizes)
     texel = tuple(fm.texel_size(k) for k in range(levels))
-    tables = {
-        "offset": T.UInt32(np.array(offsets, dtype=np.uint32)),
-        "width": T.UInt32(np.array([s[1] for s in sizes], dtype=np.uint32)),
-        "height": T.UInt32(np.array([s[0] for s in sizes], dtype=np.uint32)),
-        "inv_texel": T.Float(np.array([1.0 / t for t in texel], dtype=T.numpy)),
-    }
-    return Prefiltered(method=method, levels=levels, height=h, width=w, channels=tuple(arrays),
+    pref = Prefiltered(method=method, levels=levels, height=h, width=w, channels=tuple(arrays),
                        sizes=sizes, texel_sizes=texel, sigmas=tuple(fm.sigma(k) for k in range(levels)),
-                       offsets=offsets, components=comps, host=host, atlas=atlas, tables=tables,
+                       offsets=offsets, components=comps, atlas=atlas, tables=_tables(T, sizes, offsets, texel),
+                       build_s=time.perf_counter() - t0, precision=precision)
+    pref._host_cache.update(host)
+    return pref
+
+
+# --------------------------------------------------------------------------- device build
+
+
+def prefilter_device(planes: dict[str, list], height: int, width: int, method: str, levels: int,
+                     precision: str = "float32") -> Prefiltered:
+    """Pre-filter flat Dr.Jit planes on the device; no per-pixel host work, no host copy.
+
+    `planes[name]`: a list of `jit_types(precision).Float` arrays of width height * width
+    (row-major), one per component, already sanitised (`sanitize_channel`'s rule); for
+    `depth` ONE array (+inf = sky), from which the (depth * coverage, coverage) pair is
+    formed here. `levels` is clamped to `max_levels` (None = all). Returns the same
+    `Prefiltered` (atlas layout, tables) as `build_prefilter_host`; `host` reads back lazily.
+    The filtering computes in Float64 in both precisions (the MIP bitwise like the host's
+    float64 `build_mip`, rounded once into the atlas).
+    """
+    import drjit as dr
+
+    check_precision(precision)
+    T = jit_types(precision)
+    fm = _check_method(method)
+    h, w = int(height), int(width)
+    levels = _check_levels(levels, h, w)
+    t0 = time.perf_counter()
+    atlas, comps = {}, {}
+    for name, arrs in planes.items():
+        arrs = [arrs] if dr.is_array_v(arrs) else list(arrs)
+        if name == "depth" and len(arrs) != 1:
+            raise SSCTError(f"channels: depth takes one plane (the sanitised depth), got {len(arrs)}")
+        if not 1 <= len(arrs) <= 3:
+            raise SSCTError(f"channels: {name} has {len(arrs)} planes, expected 1 to 3")
+        for a in arrs:
+            if not isinstance(a, T.Float):
+                raise SSCTError(f"channels: {name} planes must be {T.Float.__name__} ({precision}), "
+                                f"got {type(a).__name__}")
+            if dr.width(a) != h * w:
+                raise SSCTError(f"channels: {name} plane has {dr.width(a)} values, expected {h}x{w} = {h * w}")
+        if name == "depth":
+            cov = dr.isfinite(arrs[0])
+            arrs = [dr.select(cov, arrs[0], 0.0), T.Float(cov)]
+        comps[name] = len(arrs)
+        atlas[name] = fm.device(arrs, h, w, levels, T)
+    dr.eval(*atlas.values())
+    dr.sync_thread()
+    sizes = level_sizes(method, h, w, levels)
+    offsets = _offsets(sizes)
+    texel = tuple(fm.texel_size(k) for k in range(levels))
+    return Prefiltered(method=method, levels=levels, height=h, width=w, channels=tuple(planes),
+                       sizes=sizes, texel_sizes=texel, sigmas=tuple(fm.sigma(k) for k in range(levels)),
+                       offsets=offsets, components=comps, atlas=atlas,
+                       tables=_tables(T, sizes, offsets, texel),
                        build_s=time.perf_counter() - t0, precision=precision)
 
 
-# --------------------------------------------------------------------------- Dr.Jit side
+def _f64():
+    return jit_types("float64")
+
+
+def _divmod(i, n, inv_n):
+    """(i // n, i % n) for UInt32 i and an opaque UInt32 n with Float64 inv_n = 1 / n: the
+    quotient is floor((i + 1/2) / n), whose fraction lies >= 1/(2n) from an integer, so the
+    float64 product cannot round across one (for i < 2^32). No integer division in the kernel."""
+    import drjit as dr
+    F = _f64()
+    q = F.UInt32(dr.floor((F.Float(i) + 0.5) * inv_n))
+    return q, i - q * n
+
+
+def _opaque_size(n: int):
+    """An opaque size and its float64 inverse (sizes stay out of the kernels' source)."""
+    import drjit as dr
+    F = _f64()
+    return dr.opaque(F.UInt32, n), dr.opaque(F.Float, 1.0 / n)
+
+
+def _scatter_planes(atlas, arrs: list, offset: int = 0):
+    """Write C planes into `atlas` from texel `offset` on, components interleaved (one kernel)."""
+    import drjit as dr
+    F = _f64()
+    C = len(arrs)
+    lane = dr.arange(F.UInt32, dr.width(arrs[0])) * C + dr.opaque(F.UInt32, offset * C)
+    for c, a in enumerate(arrs):
+        dr.scatter(atlas, type(atlas)(a), lane + c)
+
+
+def _mip_device(arrs: list, h: int, w: int, levels: int, T):
+    """MIP atlas of C planes: level k+1 = mean of the in-bounds texels of each 2x2 block of
+    level k (as `mip_downsample`, in the same order, in Float64: bitwise the host's), one
+    gather kernel per level on interleaved texels; each level is then scattered into the
+    T.Float atlas (rounded once). Level sizes are opaque: one kernel serves all levels."""
+    import drjit as dr
+    F = _f64()
+    C = len(arrs)
+    sizes = level_sizes("mip", h, w, levels)
+    offsets = _offsets(sizes)
+    total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
+    atlas = dr.empty(T.Float, C * total)
+    _scatter_planes(atlas, arrs)
+    if levels == 1:
+        return atlas
+    prev = dr.empty(F.Float, C * h * w)
+    _scatter_planes(prev, arrs)
+    for k in range(1, levels):
+        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
+        wk_op, inv_wk = _opaque_size(wk)
+        hp_op, _ = _opaque_size(hp)
+        wp_op, _ = _opaque_size(wp)
+        lane = dr.arange(F.UInt32, C * hk * wk)
+        p = lane // C
+        c = lane - p * C
+        i, j = _divmod(p, wk_op, inv_wk)
+        y0, x0 = 2 * i, 2 * j
+        my, mx = y0 + 1 < hp_op, x0 + 1 < wp_op
+
+        def tap(y, x, m):
+            return dr.gather(F.Float, prev, (y * wp_op + x) * C + c, m)
+
+        s = tap(y0, x0, True) + tap(y0 + 1, x0, my) + tap(y0, x0 + 1, mx) + tap(y0 + 1, x0 + 1, my & mx)
+        prev = s / ((1.0 + F.Float(my)) * (1.0 + F.Float(mx)))
+        dr.eval(prev)
+        dr.scatter(atlas, T.Float(prev), lane + dr.opaque(F.UInt32, offsets[k] * C))
+        dr.eval(atlas)
+    return atlas
+
+
+_TILE = 16          # lanes of a tiled pass walk 16 x 16 blocks (transposed writes stay in cache)
+
+
+def _ebox_value(y, P, a, i, n, box, active=True):
+    """Extended-box output at texel i of row a (UInt32) of `y` (rows of n texels, Float64;
+    P: its inclusive row prefix sums): the arithmetic of `_ebox_pass`, clamp-to-edge."""
+    import drjit as dr
+    F = _f64()
+    U, I = F.UInt32, F.Int32
+    r, alpha, inv_norm = box
+    base = a * n
+    ii = I(i)
+    n1 = I(n) - 1
+    lo, hi = ii - r, ii + r
+    lo_in, hi_in = dr.maximum(lo, 0), dr.minimum(hi, n1)
+    s = dr.gather(F.Float, P, base + U(hi_in), active)
+    s -= dr.gather(F.Float, P, base + U(dr.maximum(lo_in - 1, 0)), active & (lo_in > 0))
+    s += F.Float(dr.maximum(-lo, 0)) * dr.gather(F.Float, y, base, active)
+    s += F.Float(dr.maximum(hi - n1, 0)) * dr.gather(F.Float, y, base + U(n1), active)
+    s += alpha * (dr.gather(F.Float, y, base + U(dr.clip(lo - 1, 0, n1)), active)
+                  + dr.gather(F.Float, y, base + U(dr.clip(hi + 1, 0, n1)), active))
+    return s * inv_norm
+
+
+def _ebox_rows(y, n, A, box, P=None):
+    """One pass along the A rows of n texels of `y` (Float64), output in the same layout.
+    `n`, `A`: (opaque size, opaque 1 / size, size); P: y's row prefix sums, if known."""
+    import drjit as dr
+    F = _f64()
+    P = dr.block_prefix_sum(y, n[2], exclusive=False) if P is None else P
+    a, i = _divmod(dr.arange(F.UInt32, n[2] * A[2]), n[0], n[1])
+    return _ebox_value(y, P, a, i, n[0], box)
+
+
+def _tiles(n, A):
+    """Lanes walking 16 x 16 tiles of A rows of n texels: (lane count, a, i, active)."""
+    import drjit as dr
+    F = _f64()
+    tn, ta = -(-n[2] // _TILE), -(-A[2] // _TILE)
+    lane = dr.arange(F.UInt32, tn * ta * _TILE * _TILE)
+    tile_a, tile_n = _divmod(lane >> 8, *_opaque_size(tn)[:2])
+    a = tile_a * _TILE + ((lane >> 4) & 15)
+    i = tile_n * _TILE + (lane & 15)
+    return a, i, (a < A[0]) & (i < n[0])
+
+
+def _transpose(y, n, A):
+    """The transpose of `y` (A rows of n texels -> n rows of A), through 16 x 16 tiles."""
+    import drjit as dr
+    F = _f64()
+    out = dr.empty(F.Float, n[2] * A[2])
+    a, i, active = _tiles(n, A)
+    dr.scatter(out, dr.gather(F.Float, y, a * n[0] + i, active), i * A[0] + a, active)
+    return out
+
+
+def _ebox_transposed(y, n, A, box):
+    """One pass along the rows of `y` like `_ebox_rows`, output transposed (texel i of row
+    a -> index i * A + a); lanes walk 16 x 16 tiles so that reads and writes stay local."""
+    import drjit as dr
+    F = _f64()
+    P = dr.block_prefix_sum(y, n[2], exclusive=False)
+    out = dr.empty(F.Float, n[2] * A[2])
+    a, i, active = _tiles(n, A)
+    dr.scatter(out, _ebox_value(y, P, a, i, n[0], box, active), i * A[0] + a, active)
+    return out
+
+
+def _gaussian_device(arrs: list, h: int, w: int, levels: int, T, boxes: int = GAUSS_BOXES):
+    """Gaussian-stack atlas of C planes: slice 0 = the input; slice k >= 1 = `boxes`
+    extended-box passes along y, then `boxes` along x (`slice_boxes(k)`), of slice 0, plane
+    by plane (a plane's Float64 passes stay in cache). A pass = a Float64 row prefix sum
+    (`dr.block_prefix_sum`) plus one gather kernel along rows: the y passes run on the
+    transposed plane (transposed once; its prefix sums serve every slice's first pass), the
+    last y pass writes its output transposed back (16 x 16 tiles), and the last x pass runs
+    for all C planes in one kernel that writes T.Float texels into the interleaved atlas.
+    Per slice and plane: 2 * boxes passes of O(1) work per texel, whatever sigma. r, alpha,
+    sizes and offsets are opaque: the same few kernels serve every slice and resolution."""
+    import drjit as dr
+    F = _f64()
+    C = len(arrs)
+    hw = h * w
+    atlas = dr.empty(T.Float, levels * C * hw)
+    _scatter_planes(atlas, arrs)
+    dr.eval(atlas)
+    if levels == 1:
+        return atlas
+    along_x = (_opaque_size(w) + (w,), _opaque_size(h) + (h,))     # rows of w texels, h rows
+    along_y = (along_x[1], along_x[0])                             # transposed: rows of h, w rows
+    planes_t = [_transpose(F.Float(a), *along_x) for a in arrs]
+    dr.eval(planes_t)
+    prefix_t = [dr.block_prefix_sum(y, h, exclusive=False) for y in planes_t]
+    dr.eval(prefix_t)
+    lane = dr.arange(F.UInt32, hw)
+    for k in range(1, levels):
+        r, alpha = slice_boxes(k, boxes)
+        box = (dr.opaque(F.Int32, r), dr.opaque(F.Float, alpha),
+               dr.opaque(F.Float, 1.0 / (2 * r + 1 + 2 * alpha)))
+        ys = []
+        for y, P in zip(planes_t, prefix_t):
+            for j in range(boxes - 1):
+                y = _ebox_rows(y, *along_y, box, P if j == 0 else None)
+                dr.eval(y)
+            y = _ebox_transposed(y, *along_y, box)
+            dr.eval(y)
+            for _ in range(boxes - 1):
+                y = _ebox_rows(y, *along_x, box)
+                dr.eval(y)
+            ys.append(y)
+        dst = lane * C + dr.opaque(F.UInt32, k * C * hw)
+        for c, y in enumerate(ys):
+            dr.scatter(atlas, T.Float(_ebox_rows(y, *along_x, box)), dst + c)
+        dr.eval(atlas)                # one kernel per slice, the same every call (no fusion variants)
+    return atlas
+
+
+PREFILTERS: dict[str, FilterMethod] = {
+    "mip": FilterMethod("mip", build_mip, lambda k: float(2 ** k), lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
+                        twin=build_mip, device=_mip_device),
+    "gaussian": FilterMethod("gaussian", build_gaussian, lambda k: 1.0, gaussian_sigma,
+                             twin=build_gaussian_boxes, device=_gaussian_device),
+}
+
+
+# --------------------------------------------------------------------------- lookups (Dr.Jit)
 
 
 def footprint_level(radius_px, levels: int):
