@@ -12,7 +12,8 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.numpy_tracer import NpPrefiltered, np_footprint_level  # noqa: E402
+from ssct_drjit.numpy_tracer import (  # noqa: E402
+    GAUSS_BOXES as NP_GAUSS_BOXES, NpPrefiltered, _ext_box as np_ext_box, np_footprint_level, np_gaussian)
 
 METHODS = list(pf.PREFILTERS)
 
@@ -176,3 +177,243 @@ def test_bad_arguments_raise_ssct_error():
         pf.build_prefilter(arrays, "mip", levels=0)
     with pytest.raises(SSCTError, match="channels"):
         pf.build_prefilter({"depth": arrays["depth"]}, "mip")
+
+
+# --------------------------------------------------------------------------- device build
+
+
+def _host_levels(pref, name):
+    return [np.asarray(x, np.float64) for x in pref.host[name]]
+
+
+def _rel_diff(a, b):
+    return max(np.abs(x - y).max() / max(np.abs(y).max(), 1e-30) for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("precision, tol", [("float32", 2e-7), ("float64", 1e-14)])
+@pytest.mark.parametrize("shape", [(37, 23), (23, 37), (1, 1), (1, 19), (19, 1)])
+def test_device_mip_equals_host_mip(shape, precision, tol):
+    arrays = random_arrays(*shape, seed=11)
+    dev = pf.build_prefilter(arrays, "mip", precision=precision)
+    host = pf.build_prefilter_host(arrays, "mip", precision=precision)
+    assert dev.sizes == host.sizes and dev.offsets == host.offsets and dev.levels == host.levels
+    assert dev.components == host.components == {"depth": 2, "normal": 3, "direct": 3}
+    for name in arrays:
+        assert dev.host[name][0].dtype == np.dtype(precision)
+        assert _rel_diff(_host_levels(dev, name), _host_levels(host, name)) <= tol
+        # the atlas itself (what `sample` reads), level after level
+        np.testing.assert_allclose(np.array(dev.atlas[name]), np.array(host.atlas[name]), rtol=tol, atol=0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("precision, tol", [("float32", 5e-7), ("float64", 1e-12)])
+@pytest.mark.parametrize("shape", [(37, 23), (23, 37), (1, 1), (1, 19), (19, 1), (40, 64)])
+def test_device_build_equals_its_host_twin(shape, precision, tol, method):
+    """The device levels are the host float64 twin's (the Gaussian: build_gaussian_boxes)."""
+    arrays = random_arrays(*shape, seed=12)
+    dev = pf.build_prefilter(arrays, method, precision=precision)
+    assert dev.sizes == pf.level_sizes(method, *shape, dev.levels)
+    if method == "gaussian":
+        assert pf.PREFILTERS[method].twin is pf.build_gaussian_boxes
+        assert dev.sizes == (shape,) * dev.levels
+        assert dev.offsets == tuple(k * shape[0] * shape[1] for k in range(dev.levels))
+    for name, a in arrays.items():
+        want = pf.PREFILTERS[method].twin(pf._planes(name, a), dev.levels)
+        assert _rel_diff(_host_levels(dev, name), want) <= tol
+
+
+def test_numpy_twin_gaussian_is_the_same_box_cascade():
+    rng = np.random.default_rng(13)
+    assert NP_GAUSS_BOXES == pf.GAUSS_BOXES
+    for shape in [(23, 37, 2), (1, 9, 3), (9, 1, 1), (30, 41, 1)]:
+        x = rng.uniform(0, 1, shape)
+        n = pf.max_levels(*shape[:2])
+        assert _rel_diff(np_gaussian(x, n), pf.build_gaussian_boxes(x, n)) < 1e-13
+    for k in range(1, 14):
+        v = pf.gaussian_sigma(k) ** 2 / pf.GAUSS_BOXES
+        (r1, a1), (r2, a2) = pf.extended_box(v), np_ext_box(v)
+        assert r1 == r2 == 2 ** (k - 1) - 1 and a1 == pytest.approx(a2, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("variance", [0.05, 1 / 3, 0.25, 1.0, 4 / 3, 2.0, 3.2, 5.3, 100.0, 4 ** 10 / 3])
+def test_extended_box_has_the_requested_variance(variance):
+    r, alpha = pf.extended_box(variance)
+    w = pf.extended_box_weights(variance)
+    x = np.arange(-r - 1, r + 2)
+    assert 0 <= alpha <= 1 and w.size == 2 * r + 3
+    assert w.sum() == pytest.approx(1.0, rel=1e-14)
+    assert (w * x * x).sum() == pytest.approx(variance, rel=1e-12)
+    assert r * (r + 1) / 3 <= variance < (r + 1) * (r + 2) / 3      # the widest plain box below
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_device_gaussian_slice_variance_is_sigma_squared(precision):
+    """An impulse far from the edges: slice k's kernel has variance sigma_k^2 along x and y,
+    zero mean and unit mass (the device cascade, not the host twin)."""
+    n = 385
+    rows = np.zeros((1, n), np.float32)
+    rows[0, n // 2] = 1.0
+    tol = 1e-6 if precision == "float32" else 1e-12
+    x = np.arange(n) - n // 2
+    for img in (rows, rows.T.copy()):                      # 1 x n: along x; n x 1: along y
+        p = pf.build_prefilter({"direct": np.repeat(img[..., None], 3, -1)}, "gaussian", levels=7,
+                               channels=("direct",), precision=precision)
+        for k in range(1, 7):
+            assert pf.GAUSS_BOXES * (pf.slice_boxes(k)[0] + 1) < n // 2     # the support stays inside
+            prof = np.asarray(p.host["direct"][k][..., 0], np.float64).ravel()
+            assert prof.sum() == pytest.approx(1.0, rel=tol, abs=tol)
+            assert (prof * x).sum() == pytest.approx(0.0, abs=tol * 100)
+            assert (prof * x * x).sum() == pytest.approx(pf.gaussian_sigma(k) ** 2, rel=tol * 10)
+    # 2-D: the slice is the outer product of the two 1-D kernels
+    m = 97
+    delta = np.zeros((m, m), np.float32)
+    delta[m // 2, m // 2] = 1
+    p = pf.build_prefilter({"direct": np.repeat(delta[..., None], 3, -1)}, "gaussian", levels=4,
+                           channels=("direct",), precision=precision)
+    for k in range(1, 4):
+        s = np.asarray(p.host["direct"][k][..., 0], np.float64)
+        np.testing.assert_allclose(s, np.outer(s.sum(1), s.sum(0)), atol=tol)
+
+
+# The stated difference between the device Gaussian stack and the truncated Gaussian
+# (module doc): max abs difference over the signal range, interior texels (>= 3 sigma +
+# GAUSS_BOXES (r + 1) from every edge) and all texels.
+BOUND_INTERIOR = {"noise": 0.012, "coverage": 0.018}
+BOUND_ALL = {"noise": 0.10, "coverage": 0.16}
+
+
+def _bound_images(h=96, w=128, seed=7):
+    rng = np.random.default_rng(seed)
+    noise = rng.uniform(0, 1, (h, w)).astype(np.float32)
+    depth = rng.uniform(1, 10, (h, w)).astype(np.float32)
+    depth[:h // 3, :w // 2] = np.inf
+    depth[h // 2:h // 2 + h // 5, w // 2 + w // 8:w // 2 + w // 3] = np.inf
+    depth[2 * h // 3:, w // 12:w // 12 + 4] = np.inf
+    return noise, depth
+
+
+def _gaussian_errors(levels_of, img):
+    """(interior, all) max abs difference / range of slices k >= 1 against build_gaussian."""
+    h, w = img.shape
+    ref = pf.build_gaussian(img[..., None].astype(np.float64), len(levels_of))
+    scale = float(img.max() - img.min())
+    inner, full = 0.0, 0.0
+    for k in range(1, len(levels_of)):
+        e = np.abs(np.asarray(levels_of[k], np.float64).reshape(h, w) - ref[k][..., 0]) / scale
+        m = math.ceil(3 * pf.gaussian_sigma(k)) + pf.GAUSS_BOXES * (pf.slice_boxes(k)[0] + 1)
+        if 2 * m < min(h, w):
+            inner = max(inner, e[m:-m, m:-m].max())
+        full = max(full, e.max())
+    return inner, full
+
+
+def test_device_gaussian_stays_within_the_stated_bound_of_the_truncated_gaussian():
+    noise, depth = _bound_images()
+    p = pf.build_prefilter({"direct": np.repeat(noise[..., None], 3, -1), "depth": depth}, "gaussian",
+                           channels=("direct", "depth"))
+    assert p.levels == 8
+    cov = np.isfinite(depth).astype(np.float32)
+    for name, img, lv in [("noise", noise, [x[..., 0] for x in p.host["direct"]]),
+                          ("coverage", cov, [x[..., 1] for x in p.host["depth"]])]:
+        inner, full = _gaussian_errors(lv, img)
+        assert 0.005 < inner <= BOUND_INTERIOR[name], (name, inner)
+        assert full <= BOUND_ALL[name], (name, full)
+
+
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_the_stated_bound_catches_a_10_percent_variance_error(scale):
+    """The interior bound is tight: the same cascade with variance * 0.9 or * 1.1 breaks it."""
+    noise, depth = _bound_images()
+    cov = np.isfinite(depth).astype(np.float32)
+    for name, img in [("noise", noise), ("coverage", cov)]:
+        lv = pf.build_gaussian_boxes(img[..., None].astype(np.float64), 8, variance_scale=scale)
+        inner, _ = _gaussian_errors([x[..., 0] for x in lv], img)
+        assert inner > BOUND_INTERIOR[name] * 1.1, (name, inner)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_device_depth_is_premultiplied_with_coverage(method, precision):
+    arrays = random_arrays(21, 30, seed=14)
+    arrays["depth"][5:9, 20:] = np.nan
+    arrays["depth"][0, 0] = -1.0
+    p = pf.build_prefilter(arrays, method, precision=precision)
+    d = pf.sanitize_channel("depth", arrays["depth"])
+    l0 = p.host["depth"][0]
+    np.testing.assert_array_equal(l0[..., 1], np.isfinite(d).astype(np.float32))
+    np.testing.assert_array_equal(l0[..., 0], np.where(np.isfinite(d), d, 0).astype(precision))
+    for lv in p.host["depth"]:
+        pre, cov = lv[..., 0].astype(np.float64), lv[..., 1].astype(np.float64)
+        assert np.isfinite(lv).all() and (cov >= -1e-6).all() and (cov <= 1 + 1e-6).all()
+        ok = cov > 1e-3
+        z = pre[ok] / cov[ok]
+        lo, hi = d[np.isfinite(d)].min(), d[np.isfinite(d)].max()
+        assert (z >= lo * (1 - 1e-5)).all() and (z <= hi * (1 + 1e-5)).all()
+    # all sky: coverage 0 everywhere, every lookup is sky
+    sky = pf.build_prefilter({"depth": np.full((8, 8), np.inf, np.float32)}, method, channels=("depth",),
+                             precision=precision)
+    assert all((lv == 0).all() for lv in sky.host["depth"])
+    z = np.array(pf.sample(sky, "depth", [3.0, 7.5], [2.0, 0.5], [0.0, 2.5]))
+    assert np.isinf(z).all()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_prefilter_device_takes_flat_planes(method):
+    arrays = random_arrays(13, 17, seed=15)
+    T = pf.jit_types("float32")
+    planes = {"depth": [T.Float(pf.sanitize_channel("depth", arrays["depth"]).ravel())],
+              "normal": [T.Float(np.ascontiguousarray(arrays["normal"][..., c]).ravel()) for c in range(3)]}
+    p = pf.prefilter_device(planes, 13, 17, method, None)
+    q = pf.build_prefilter(arrays, method, channels=("depth", "normal"))
+    assert p.channels == ("depth", "normal") and p.levels == q.levels == pf.max_levels(13, 17)
+    for name in planes:
+        np.testing.assert_array_equal(np.array(p.atlas[name]), np.array(q.atlas[name]))
+    assert pf.prefilter_device(planes, 13, 17, method, 2).levels == 2
+    with pytest.raises(SSCTError, match="depth takes one plane"):
+        pf.prefilter_device({"depth": planes["normal"]}, 13, 17, method, None)
+    with pytest.raises(SSCTError, match="expected 17x17"):
+        pf.prefilter_device({"normal": planes["normal"]}, 17, 17, method, None)
+    with pytest.raises(SSCTError, match="float64"):
+        pf.prefilter_device({"normal": planes["normal"]}, 13, 17, method, None, "float64")
+    with pytest.raises(SSCTError, match="filter"):
+        pf.prefilter_device(planes, 13, 17, "bilateral", None)
+
+
+def test_host_levels_are_read_back_lazily():
+    arrays = random_arrays(16, 12, seed=16)
+    p = pf.build_prefilter(arrays, "mip")
+    assert p._host_cache == {}                             # building made no host copy
+    lv = p.host["direct"][2]
+    assert lv.shape == (4, 3, 3) and lv.dtype == np.float32
+    assert list(p._host_cache) == ["direct"] and sum(x is not None for x in p._host_cache["direct"]) == 1
+    assert p.host["direct"][2] is lv and p.host["direct"][-1].shape == (1, 1, 3)
+    assert len(p.host) == 3 and list(p.host) == ["depth", "normal", "direct"]
+    assert len(p.host["depth"]) == p.levels == len(list(p.host["depth"]))
+    with pytest.raises(KeyError):
+        p.host["roughness"]
+    with pytest.raises(IndexError):
+        p.host["depth"][p.levels]
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_host_path_is_the_old_construction(precision):
+    arrays = random_arrays(20, 14, seed=17)
+    p = pf.build_prefilter_host(arrays, "gaussian", levels=4, precision=precision)
+    for name, a in arrays.items():
+        want = pf.build_gaussian(pf._planes(name, a), 4)
+        assert _rel_diff(_host_levels(p, name), want) < (1e-6 if precision == "float32" else 1e-15)
+        flat = np.concatenate([x.ravel() for x in p.host[name]])
+        np.testing.assert_array_equal(np.array(p.atlas[name]), flat)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_device_levels_cap(method, precision):
+    arrays = random_arrays(24, 40, seed=18)
+    full = pf.build_prefilter(arrays, method, precision=precision)
+    for n in (1, 3):
+        p = pf.build_prefilter(arrays, method, levels=n, precision=precision)
+        assert p.levels == n and len(p.host["normal"]) == n and p.sizes == full.sizes[:n]
+        assert dr.width(p.atlas["normal"]) == 3 * sum(h * w for h, w in p.sizes)
+        for k in range(n):
+            np.testing.assert_array_equal(p.host["normal"][k], full.host["normal"][k])
