@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -44,22 +45,18 @@ def _params(args, filter_name: str | None = None):
                        filter=filter_name or args.filter).validate()
 
 
-def _timing_line(result) -> str:
-    t = result.timings
-    parts = [f"{k.replace('_s', '')} {v:.3f} s" for k, v in t.items() if k.endswith("_s")]
-    return ", ".join(parts)
-
-
 def cmd_trace(args) -> int:
     from .gbuffer import load_gbuffer
-    from .trace import trace, write_trace_outputs
+    from .trace import timed_frames, timing_line, write_trace_outputs
     from .variant import use_variant
     use_variant(args.variant)
     g = load_gbuffer(args.gbuffer)
-    result = trace(g, _params(args), mode=args.mode)
+    if args.warm_frames < 0:
+        raise SSCTError(f"--warm-frames: must be >= 0, got {args.warm_frames}")
+    result, first, warm = timed_frames(g, _params(args), mode=args.mode, warm=args.warm_frames)
     paths = write_trace_outputs(g, result, args.output)
     print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with "
-          f"{args.filter}, {int(result.hit.sum())} hits; {_timing_line(result)}")
+          f"{args.filter}, {int(result.hit.sum())} hits; {timing_line(first, warm)}")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 
@@ -75,7 +72,7 @@ def cmd_run(args) -> int:
     from .reference import ReferenceParams, get_reference, save_reference
     from .report import scene_page
     from .scenes import load_scene, parse_overrides
-    from .trace import _write_png, composite_base, trace, write_trace_outputs
+    from .trace import write_png as _write_png, composite_base, timed_frames, write_trace_outputs
     out = Path(args.output)
     rparams = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=args.spp_max,
                               full_spp=args.full_spp).validate()
@@ -119,10 +116,12 @@ def cmd_run(args) -> int:
     metric_rows, runs = [], []
     for name in PREFILTERS:
         stages.set_postfix_str(f"trace {name}")
-        t0 = time.perf_counter()
-        result = trace(g, _params(args, name), mode=args.mode)
+        result, first, warm = timed_frames(g, _params(args, name), mode=args.mode, warm=2)
         write_trace_outputs(g, result, out / name)
-        timings[f"trace {name}"] = round(time.perf_counter() - t0, 3)
+        timings[f"trace {name}: first call"] = round(first["wall_s"], 4)
+        timings[f"trace {name}: of which compile"] = round(first["compile_s"], 4)
+        timings[f"trace {name}: warm frame"] = round(warm["wall_s"], 4)
+        timings[f"trace {name}: warm kernels"] = round(warm["kernel_exec_s"], 4)
         fmap = flip_map(base + result.reflection, base + ref.radiance)   # on the composite
         write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
         _write_png(out / name / "flip.png", np.repeat(fmap[..., None], 3, -1))
@@ -131,7 +130,8 @@ def cmd_run(args) -> int:
         for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance, base=base):
             metric_rows.append({"filter": name, **r.to_dict()})
         runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
-                     **{k: round(v, 4) for k, v in result.timings.items() if isinstance(v, (int, float))}})
+                     "first_call": {k: round(v, 4) for k, v in first.items() if isinstance(v, (int, float))},
+                     "warm": {k: round(v, 4) for k, v in warm.items()}})
         stages.update()
     stages.set_postfix_str("report")
     summary = {"scene": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides,
@@ -156,6 +156,9 @@ def add_commands(sub) -> None:
     tr = sub.add_parser("trace", help="SSCT glossy reflections of a GBuffer EXR")
     tr.add_argument("gbuffer", help="GBuffer .exr written by `ssct gbuffer`")
     _add_trace_args(tr)
+    tr.add_argument("--warm-frames", type=int, default=2,
+                    help="repeat the frame this many times after the first call and report the warm "
+                         "frames' median time apart from the first call's compile (2; 0 = first call only)")
     tr.add_argument("-o", "--output", required=True, help="output folder")
     tr.set_defaults(func=cmd_trace)
 
@@ -172,6 +175,38 @@ def add_commands(sub) -> None:
     run.add_argument("-o", "--output", required=True, help="output folder")
     run.set_defaults(func=cmd_run)
     add_reference_commands(sub)
+
+    b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
+                                     "compile) beside Mitsuba's path tracer on the same camera")
+    b.add_argument("--scene", default="spheres", help="built-in scene (spheres)")
+    b.add_argument("--res", type=_res, nargs="+", default=[(256, 192), (512, 384), (1280, 720)],
+                   metavar="WxH", help="resolutions (256x192 512x384 1280x720)")
+    b.add_argument("--repeats", type=int, default=5, help="warm frames per configuration (5; median)")
+    b.add_argument("-o", "--output", default=None, help="folder for frame_time.md / frame_time.json")
+    b.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args) -> int:
+    import platform
+    from .frame_bench import anatomy_table, frame_anatomy
+    from .variant import use_variant
+    mi = use_variant(args.variant)
+    if args.repeats < 1:
+        raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
+    res = frame_anatomy(args.scene, [tuple(r) for r in args.res], repeats=args.repeats,
+                        numpy_res=args.res[0],
+                        progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
+            f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}, "
+            f"{os.cpu_count()} cores; times in ms")
+    table = head + "\n\n" + anatomy_table(res)
+    print(table)
+    if args.output:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "frame_time.md", table + "\n")
+        write_text_atomic(out / "frame_time.json", json.dumps({"command": head, **res}, indent=1))
+    return 0
 
 
 def cmd_reference(args) -> int:

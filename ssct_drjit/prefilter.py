@@ -19,33 +19,25 @@ Two methods share one interface (a registry and a dispatcher, `PREFILTERS` and
     sigma_k = 2^(k-1) level-0 pixels. Bilinear lookup in MIP level k is a box of
     width 2^k convolved with a tent of half-width 2^k, whose variance is
     4^k/12 + 4^k/6 = (2^(k-1))^2: slice k has the same spatial variance as
-    bilinear-sampled MIP level k. The blur is a cascade of GAUSS_BOXES = 3
-    *extended* box filters per axis (Gwosdek, Grewenig, Bruhn, Weickert 2011,
-    "Theoretical foundations of Gaussian convolution by extended box filtering"),
-    first along y, then along x, each of slice 0 (slices are independent). One
-    extended box of variance s^2 = sigma_k^2 / 3 has weights 1 on |i| <= r and
-    alpha at |i| = r + 1, over 2r + 1 + 2 alpha, with
-    r = floor(sqrt(12 s^2 + 1) / 2 - 1/2) and
-    alpha = (2r + 1)(r (r + 1) - 3 s^2) / (6 (s^2 - (r + 1)^2)) in [0, 1]
-    (`extended_box`; here r = 2^(k-1) - 1, alpha -> 1/2), so the cascade's variance
-    is exactly sigma_k^2. Every pass clamps to the edge on its own input (the edge
-    texel of the pass's input is repeated). A pass is a row prefix sum plus
-    O(1) work per texel: the cost per slice does not grow with sigma.
-    Three boxes rather than 4 or 5: at sigma = 1 (the first, most used slice) the
-    4- and 5-box cascades are worse (r = 0 boxes with small alpha let more of the
-    finest detail through), at larger sigma all three are within ~1% of the
-    range of each other, and 3 is the cheapest.
+    bilinear-sampled MIP level k.
+    Construction (a cascade, `cascade_step`): slice k is slice k - 1 blurred along x,
+    then y, by the residual variance 4^(k-1) - 4^(k-2) = 3 * 4^(k-2) (1 for k = 1),
+    with 2 GAUSS_TAPS + 1 = 11 taps spaced 2^(k-2) pixels apart (1 for k <= 2; slice 1:
+    7 taps). In tap units the residual always has variance 3, so the same weights serve
+    every slice and the cost per slice does not grow with sigma. Sampling slice k - 1
+    every sigma_{k-1} pixels aliases by exp(-2 pi^2) ~ 3e-9 of its spectrum, since it is
+    already blurred by sigma_{k-1}. The weights are a sampled Gaussian whose width is
+    solved so that their variance is exact (`discrete_gaussian`), so slice k's variance is
+    4^(k-1) exactly (variances add under convolution). Each pass clamps to the edge on its
+    own input.
     Difference from the truncated Gaussian (`build_gaussian`: kernel truncated at
-    ceil(3 sigma), normalised, clamp-to-edge; the old construction and the test
-    oracle), max abs difference over the signal range, measured at 128x96 and
-    512x384: <= 0.010 on uniform noise and <= 0.018 on a binary sky-coverage
-    mask for texels >= 3 sigma + 3 (r + 1) (about 6 sigma) from every edge;
-    within that border band up to 0.09 on noise at any slice, and on the mask
-    <= 0.03 while sigma <= min(H, W) / 12, rising to 0.15 at the last slice
-    (sigma ~ 2/3 of the height), because clamping each pass extends its input by
-    the blurred edge texel, not by the original one. (A 10% error in the variance
-    raises the interior figures to >= 0.020 / 0.027; `tests/test_prefilter.py`
-    checks both sides.)
+    ceil(3 sigma), normalised, clamp-to-edge once; the old construction and the test
+    oracle), max abs difference over the signal range, 96x128, 8 slices:
+    0.0012 on uniform noise and 0.0031 on a binary sky-coverage mask for texels at
+    least 3 sigma + `cascade_support(k)` from every edge; in that border band up to
+    0.12 (noise) and 0.053 (mask), because each pass repeats the blurred edge texel,
+    not the original one. A 10% error in the variance raises the interior figures to
+    >= 0.020 (`tests/test_prefilter.py` checks both sides).
 
 Both are sampled "trilinearly": bilinear inside a level/slice (texel centres
 at i + 0.5, clamp-to-edge) and a linear blend between the two levels around a
@@ -67,20 +59,17 @@ bilinear `dr.gather`s (measured ~6x faster than one Texture2f per level).
 
 Both pre-filters are built on the device (`prefilter_device`: Dr.Jit kernels fed
 with flat Dr.Jit planes; `build_prefilter` sanitises and uploads numpy inputs
-first). They compute in Float64 in both precisions and round once into the atlas,
-stored in the precision of the build (`precision`: 'float32', the default, or
-'float64'; `jit_types`): atlas and `inv_texel` table are float32 / float64 arrays,
-and `sample` computes in that precision. The MIP is bitwise the host's float64
-`build_mip` (then rounded); the Gaussian matches its host float64 twin
-`build_gaussian_boxes` to rounding. No host copy is made: `Prefiltered.host`
+first), stored in the precision of the build (`precision`: 'float32', the default,
+or 'float64'; `jit_types`): atlas and `inv_texel` table are float32 / float64
+arrays, and `sample` computes in that precision. The MIP computes in Float64 and
+rounds once (bitwise the host's float64 `build_mip`); the Gaussian computes in the
+atlas precision and matches its host float64 twin `build_gaussian_cascade` to
+float32 rounding (float64: bitwise). No host copy is made: `Prefiltered.host`
 (numpy levels, for tests and oracles) reads a level back from the atlas on first
 access. The old host construction (numpy float64; the truncated Gaussian through
 dense blur matrices, O(H W (H + W)) per slice) stays as `build_prefilter_host`,
-the oracle. Measured on 2 CPU cores (LLVM), the 3 trace channels, all levels,
-warm, 512x384 / 1280x720: MIP 3.5 / 17 ms, Gaussian 0.17 / 1.05 s (the host path:
-20 / 100 ms and 0.6 / 5.7-6.5 s); a first call compiles for ~0.1-0.3 s (kernels are
-cached on disk; sizes and per-slice constants are opaque, so other resolutions and
-slices reuse the same kernels).
+the oracle. Sizes, offsets, tap spacing and weights are opaque in the kernels, so
+other resolutions and slices reuse the compiled kernels; timings in bench/README.md.
 """
 from __future__ import annotations
 
@@ -96,7 +85,6 @@ from .errors import SSCTError
 from .jit_types import check_precision, jit_types
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
-GAUSS_BOXES = 3             # extended boxes per axis in a Gaussian slice (see module doc)
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
 
 # --------------------------------------------------------------------------- host side
@@ -216,70 +204,59 @@ def gaussian_weights(sigma: float) -> np.ndarray:
     return w / w.sum()
 
 
-# --------------------------------------------------------------------------- extended boxes (host)
+# --------------------------------------------------------------------------- Gaussian cascade (host)
+GAUSS_TAPS_FIRST = 3        # tap radius of slice 1 (sigma 1, spacing 1: +-3 sigma)
+GAUSS_TAPS = 5              # tap radius of slices k >= 2 (residual sigma sqrt(3) taps: +-2.9 sigma)
 
 
-def extended_box(variance: float) -> tuple[int, float]:
-    """(r, alpha) of the extended box of `variance` (> 0) (Gwosdek et al. 2011).
-
-    The kernel is 1 on |i| <= r and alpha at |i| = r + 1, divided by 2r + 1 + 2 alpha:
-    r = floor(sqrt(12 variance + 1) / 2 - 1/2) is the widest plain box whose variance
-    r (r + 1) / 3 does not exceed `variance`, and alpha in [0, 1] tops it up exactly.
-    """
-    v = float(variance)
-    r = int(math.floor(0.5 * math.sqrt(12.0 * v + 1.0) - 0.5))
-    alpha = (2 * r + 1) * (r * (r + 1) - 3.0 * v) / (6.0 * (v - (r + 1) ** 2))
-    return r, alpha
-
-
-def extended_box_weights(variance: float) -> np.ndarray:
-    """The normalised 2r + 3 weights of `extended_box(variance)` (offsets -r-1 .. r+1)."""
-    r, alpha = extended_box(variance)
-    w = np.ones(2 * r + 3)
-    w[0] = w[-1] = alpha
-    return w / (2 * r + 1 + 2 * alpha)
+def discrete_gaussian(variance: float, radius: int) -> np.ndarray:
+    """2 radius + 1 normalised weights exp(-j^2 / (2 s^2)) whose variance sum j^2 w_j is exactly
+    `variance` (s found by bisection: truncation at `radius` would otherwise shrink it)."""
+    j = np.arange(-radius, radius + 1, dtype=np.float64)
+    lo, hi = 1e-3, 10.0 * math.sqrt(variance) + 1.0
+    for _ in range(100):
+        s = 0.5 * (lo + hi)
+        w = np.exp(-0.5 * (j / s) ** 2)
+        w /= w.sum()
+        if float((w * j * j).sum()) < variance:
+            lo = s
+        else:
+            hi = s
+    return w
 
 
-def slice_boxes(k: int, boxes: int = GAUSS_BOXES, variance_scale: float = 1.0) -> tuple[int, float]:
-    """(r, alpha) of each of the `boxes` extended boxes per axis of Gaussian slice k >= 1:
-    variance gaussian_sigma(k)^2 / boxes each (`variance_scale` only for tests)."""
-    return extended_box(variance_scale * gaussian_sigma(k) ** 2 / boxes)
+def cascade_step(k: int, variance_scale: float = 1.0) -> tuple[np.ndarray, int]:
+    """(weights, tap spacing in pixels) of the separable blur that makes Gaussian slice k >= 1
+    from slice k - 1: variance 4^(k-1) - 4^(k-2) = 3 * 4^(k-2) (1 for k = 1), sampled every
+    2^(k-2) pixels (1 for k <= 2), i.e. 3 in tap units for every k >= 2."""
+    if k == 1:
+        return discrete_gaussian(variance_scale, GAUSS_TAPS_FIRST), 1
+    return discrete_gaussian(3.0 * variance_scale, GAUSS_TAPS), 2 ** (k - 2)
 
 
-def _ebox_pass(x: np.ndarray, r: int, alpha: float, axis: int) -> np.ndarray:
-    """One clamp-to-edge extended-box pass along `axis`, the device's arithmetic in float64:
-    an inclusive prefix sum P per line, the in-range part of the box [i-r, i+r] as a
-    difference of P, the taps beyond the edges as counts times the edge texel, plus
-    alpha times the two clamped end taps, times 1 / (2r + 1 + 2 alpha)."""
-    x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1)
-    n = x.shape[-1]
-    p = np.cumsum(x, axis=-1)
+def cascade_support(k: int) -> int:
+    """Half-width (pixels) of Gaussian slice k's kernel as the cascade builds it."""
+    return 0 if k == 0 else GAUSS_TAPS_FIRST + GAUSS_TAPS * (2 ** (k - 1) - 1)
+
+
+def _cascade_axis(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
+    n = x.shape[axis]
     i = np.arange(n)
-    lo, hi = i - r, i + r
-    lo_in, hi_in = np.maximum(lo, 0), np.minimum(hi, n - 1)
-    s = p[..., hi_in] - np.where(lo_in > 0, p[..., np.maximum(lo_in - 1, 0)], 0.0)
-    s = s + np.maximum(-lo, 0) * x[..., :1] + np.maximum(hi - (n - 1), 0) * x[..., -1:]
-    s = s + alpha * (x[..., np.clip(lo - 1, 0, n - 1)] + x[..., np.clip(hi + 1, 0, n - 1)])
-    return np.moveaxis(s * (1.0 / (2 * r + 1 + 2 * alpha)), -1, axis)
-
-
-def box_cascade(planes: np.ndarray, r: int, alpha: float, boxes: int = GAUSS_BOXES) -> np.ndarray:
-    """`boxes` extended-box passes along y, then `boxes` along x, of HxWxC planes, like the
-    device (each pass clamps to the edge on its own input)."""
-    out = np.asarray(planes, dtype=np.float64)
-    for axis in (0, 1):
-        for _ in range(boxes):
-            out = _ebox_pass(out, r, alpha, axis)
+    r = (w.size - 1) // 2
+    out = np.zeros_like(x, dtype=np.float64)
+    for j, wj in zip(range(-r, r + 1), w):
+        out += wj * np.take(x, np.clip(i + j * spacing, 0, n - 1), axis)
     return out
 
 
-def build_gaussian_boxes(planes: np.ndarray, levels: int, boxes: int = GAUSS_BOXES,
-                         variance_scale: float = 1.0) -> list[np.ndarray]:
+def build_gaussian_cascade(planes: np.ndarray, levels: int, variance_scale: float = 1.0) -> list[np.ndarray]:
     """The device's Gaussian stack on the host (float64): slice 0 = the input, slice k >= 1 =
-    `box_cascade` of slice 0 with `slice_boxes(k)` (the test oracle of `prefilter_device`)."""
+    slice k - 1 blurred along x, then y, with `cascade_step(k)` (clamp-to-edge on each pass's
+    input). The test oracle of `prefilter_device` (`variance_scale` only for tests)."""
     out = [np.asarray(planes, dtype=np.float64)]
     for k in range(1, levels):
-        out.append(box_cascade(out[0], *slice_boxes(k, boxes, variance_scale), boxes=boxes))
+        w, spacing = cascade_step(k, variance_scale)
+        out.append(_cascade_axis(_cascade_axis(out[-1], w, spacing, 1), w, spacing, 0))
     return out
 
 
@@ -290,7 +267,7 @@ class FilterMethod:
     `device` builds the atlas on the device (`prefilter_device`); `build` is the old host
     construction (`build_prefilter_host`, the oracle: for the Gaussian the truncated
     Gaussian); `twin` is the host float64 twin of what `device` builds (for the MIP the
-    same function as `build`; for the Gaussian the extended-box cascade). The registry,
+    same function as `build`; for the Gaussian the cascade of `cascade_step`). The registry,
     `PREFILTERS`, follows the device builders below.
     """
     name: str
@@ -634,119 +611,49 @@ def _mip_device(arrs: list, h: int, w: int, levels: int, T):
     return atlas
 
 
-_TILE = 16          # lanes of a tiled pass walk 16 x 16 blocks (transposed writes stay in cache)
-
-
-def _ebox_value(y, P, a, i, n, box, active=True):
-    """Extended-box output at texel i of row a (UInt32) of `y` (rows of n texels, Float64;
-    P: its inclusive row prefix sums): the arithmetic of `_ebox_pass`, clamp-to-edge."""
+def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
+    """Gaussian-stack atlas of C planes: slice 0 = the input, slice k >= 1 = slice k - 1
+    blurred along x then y by `cascade_step(k)`: 2 GAUSS_TAPS + 1 taps every 2^(k-2) pixels,
+    so the cost per slice is the same whatever sigma. One lane per texel carries all C
+    components (one gather of a C-vector per tap); two kernels per slice (x pass into a
+    scratch array, y pass into the atlas), computed in the atlas precision. Sizes, spacing,
+    weights and offsets are opaque: the same two kernels serve every slice and resolution."""
     import drjit as dr
-    F = _f64()
-    U, I = F.UInt32, F.Int32
-    r, alpha, inv_norm = box
-    base = a * n
-    ii = I(i)
-    n1 = I(n) - 1
-    lo, hi = ii - r, ii + r
-    lo_in, hi_in = dr.maximum(lo, 0), dr.minimum(hi, n1)
-    s = dr.gather(F.Float, P, base + U(hi_in), active)
-    s -= dr.gather(F.Float, P, base + U(dr.maximum(lo_in - 1, 0)), active & (lo_in > 0))
-    s += F.Float(dr.maximum(-lo, 0)) * dr.gather(F.Float, y, base, active)
-    s += F.Float(dr.maximum(hi - n1, 0)) * dr.gather(F.Float, y, base + U(n1), active)
-    s += alpha * (dr.gather(F.Float, y, base + U(dr.clip(lo - 1, 0, n1)), active)
-                  + dr.gather(F.Float, y, base + U(dr.clip(hi + 1, 0, n1)), active))
-    return s * inv_norm
-
-
-def _ebox_rows(y, n, A, box, P=None):
-    """One pass along the A rows of n texels of `y` (Float64), output in the same layout.
-    `n`, `A`: (opaque size, opaque 1 / size, size); P: y's row prefix sums, if known."""
-    import drjit as dr
-    F = _f64()
-    P = dr.block_prefix_sum(y, n[2], exclusive=False) if P is None else P
-    a, i = _divmod(dr.arange(F.UInt32, n[2] * A[2]), n[0], n[1])
-    return _ebox_value(y, P, a, i, n[0], box)
-
-
-def _tiles(n, A):
-    """Lanes walking 16 x 16 tiles of A rows of n texels: (lane count, a, i, active)."""
-    import drjit as dr
-    F = _f64()
-    tn, ta = -(-n[2] // _TILE), -(-A[2] // _TILE)
-    lane = dr.arange(F.UInt32, tn * ta * _TILE * _TILE)
-    tile_a, tile_n = _divmod(lane >> 8, *_opaque_size(tn)[:2])
-    a = tile_a * _TILE + ((lane >> 4) & 15)
-    i = tile_n * _TILE + (lane & 15)
-    return a, i, (a < A[0]) & (i < n[0])
-
-
-def _transpose(y, n, A):
-    """The transpose of `y` (A rows of n texels -> n rows of A), through 16 x 16 tiles."""
-    import drjit as dr
-    F = _f64()
-    out = dr.empty(F.Float, n[2] * A[2])
-    a, i, active = _tiles(n, A)
-    dr.scatter(out, dr.gather(F.Float, y, a * n[0] + i, active), i * A[0] + a, active)
-    return out
-
-
-def _ebox_transposed(y, n, A, box):
-    """One pass along the rows of `y` like `_ebox_rows`, output transposed (texel i of row
-    a -> index i * A + a); lanes walk 16 x 16 tiles so that reads and writes stay local."""
-    import drjit as dr
-    F = _f64()
-    P = dr.block_prefix_sum(y, n[2], exclusive=False)
-    out = dr.empty(F.Float, n[2] * A[2])
-    a, i, active = _tiles(n, A)
-    dr.scatter(out, _ebox_value(y, P, a, i, n[0], box, active), i * A[0] + a, active)
-    return out
-
-
-def _gaussian_device(arrs: list, h: int, w: int, levels: int, T, boxes: int = GAUSS_BOXES):
-    """Gaussian-stack atlas of C planes: slice 0 = the input; slice k >= 1 = `boxes`
-    extended-box passes along y, then `boxes` along x (`slice_boxes(k)`), of slice 0, plane
-    by plane (a plane's Float64 passes stay in cache). A pass = a Float64 row prefix sum
-    (`dr.block_prefix_sum`) plus one gather kernel along rows: the y passes run on the
-    transposed plane (transposed once; its prefix sums serve every slice's first pass), the
-    last y pass writes its output transposed back (16 x 16 tiles), and the last x pass runs
-    for all C planes in one kernel that writes T.Float texels into the interleaved atlas.
-    Per slice and plane: 2 * boxes passes of O(1) work per texel, whatever sigma. r, alpha,
-    sizes and offsets are opaque: the same few kernels serve every slice and resolution."""
-    import drjit as dr
-    F = _f64()
     C = len(arrs)
+    V = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[C]
     hw = h * w
     atlas = dr.empty(T.Float, levels * C * hw)
     _scatter_planes(atlas, arrs)
     dr.eval(atlas)
     if levels == 1:
         return atlas
-    along_x = (_opaque_size(w) + (w,), _opaque_size(h) + (h,))     # rows of w texels, h rows
-    along_y = (along_x[1], along_x[0])                             # transposed: rows of h, w rows
-    planes_t = [_transpose(F.Float(a), *along_x) for a in arrs]
-    dr.eval(planes_t)
-    prefix_t = [dr.block_prefix_sum(y, h, exclusive=False) for y in planes_t]
-    dr.eval(prefix_t)
-    lane = dr.arange(F.UInt32, hw)
+    w_op, inv_w = _opaque_size(w)
+    h_op, _ = _opaque_size(h)
+    p = dr.arange(T.UInt32, hw)
+    y, x = _divmod(p, w_op, inv_w)
+    y, x, w_u, h_u = T.UInt32(y), T.UInt32(x), T.UInt32(w_op), T.UInt32(h_op)
+    xi, yi = T.Int32(x), T.Int32(y)
+    row = y * w_u
     for k in range(1, levels):
-        r, alpha = slice_boxes(k, boxes)
-        box = (dr.opaque(F.Int32, r), dr.opaque(F.Float, alpha),
-               dr.opaque(F.Float, 1.0 / (2 * r + 1 + 2 * alpha)))
-        ys = []
-        for y, P in zip(planes_t, prefix_t):
-            for j in range(boxes - 1):
-                y = _ebox_rows(y, *along_y, box, P if j == 0 else None)
-                dr.eval(y)
-            y = _ebox_transposed(y, *along_y, box)
-            dr.eval(y)
-            for _ in range(boxes - 1):
-                y = _ebox_rows(y, *along_x, box)
-                dr.eval(y)
-            ys.append(y)
-        dst = lane * C + dr.opaque(F.UInt32, k * C * hw)
-        for c, y in enumerate(ys):
-            dr.scatter(atlas, T.Float(_ebox_rows(y, *along_x, box)), dst + c)
-        dr.eval(atlas)                # one kernel per slice, the same every call (no fusion variants)
+        wts, spacing = cascade_step(k)
+        r = (wts.size - 1) // 2
+        wo = [dr.opaque(T.Float, float(v)) for v in wts]
+        step = dr.opaque(T.Int32, spacing)
+        src = dr.opaque(T.UInt32, (k - 1) * hw)
+        acc = V(0)
+        for j in range(-r, r + 1):
+            xx = T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1))
+            acc += wo[j + r] * dr.gather(V, atlas, src + row + xx)
+        tmp = dr.ravel(acc) if C > 1 else acc
+        dr.eval(tmp)
+        acc = V(0)
+        for j in range(-r, r + 1):
+            yy = T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1))
+            acc += wo[j + r] * dr.gather(V, tmp, yy * w_u + x)
+        dst = (p + dr.opaque(T.UInt32, k * hw)) * C
+        for c in range(C):
+            dr.scatter(atlas, acc[c] if C > 1 else acc, dst + c)
+        dr.eval(atlas)
     return atlas
 
 
@@ -754,7 +661,7 @@ PREFILTERS: dict[str, FilterMethod] = {
     "mip": FilterMethod("mip", build_mip, lambda k: float(2 ** k), lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
                         twin=build_mip, device=_mip_device),
     "gaussian": FilterMethod("gaussian", build_gaussian, lambda k: 1.0, gaussian_sigma,
-                             twin=build_gaussian_boxes, device=_gaussian_device),
+                             twin=build_gaussian_cascade, device=_gaussian_device),
 }
 
 

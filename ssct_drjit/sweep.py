@@ -204,7 +204,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     """
     from tqdm import tqdm
     from .metrics import evaluate
-    from .trace import TraceParams, trace
+    from .trace import TraceParams, timed_frames
     out = Path(outdir)
     rows_dir = out / "rows"
     rows_dir.mkdir(parents=True, exist_ok=True)
@@ -229,7 +229,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
             TraceParams(filter=o.filter, cone_mapping=o.cone_mapping, **dict(o.quality)) for o in todo
             if o.group == c.group and (o.filter, dict(o.quality).get("levels")) == share_key])
         t0 = time.perf_counter()
-        result = trace(g, params, prefiltered=pref)
+        result, first, warm = timed_frames(g, params, prefiltered=pref, warm=1)
         wall = time.perf_counter() - t0
         masks = {m: made["masks"][m] for m in sweep.masks if m in made["masks"]}
         rows = evaluate(result.reflection, ref.radiance, masks, sweep.metrics, variance=ref.variance,
@@ -243,7 +243,9 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
             "hit_pixels": int(result.hit.sum()),
             "gbuffer_s": made["gbuffer_s"], "reference_s": made["reference_s"],
             "reference_cached": made["reference_cached"], "trace_wall_s": wall,
-            **{k: float(v) for k, v in result.timings.items() if isinstance(v, (int, float))},
+            # the warm frame's timings; the first call (recording, compile) apart
+            **{k: float(v) for k, v in warm.items()},
+            "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
             # one pre-filter per (group, filter, levels): its build is charged to its first user
             "prefilter_s": pref_s if built else 0.0, "prefilter_shared": not built,
             "levels_needed": result.levels_needed, "levels_full": result.levels_full,

@@ -28,7 +28,7 @@ mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
 from ssct_drjit.jit_types import jit_types  # noqa: E402
-from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.precision import compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN  # noqa: E402

@@ -12,8 +12,8 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.numpy_tracer import (  # noqa: E402
-    GAUSS_BOXES as NP_GAUSS_BOXES, NpPrefiltered, _ext_box as np_ext_box, np_footprint_level, np_gaussian)
+from ssct_drjit.testing import numpy_tracer  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import NpPrefiltered, np_footprint_level, np_gaussian  # noqa: E402
 
 METHODS = list(pf.PREFILTERS)
 
@@ -209,41 +209,50 @@ def test_device_mip_equals_host_mip(shape, precision, tol):
 @pytest.mark.parametrize("precision, tol", [("float32", 5e-7), ("float64", 1e-12)])
 @pytest.mark.parametrize("shape", [(37, 23), (23, 37), (1, 1), (1, 19), (19, 1), (40, 64)])
 def test_device_build_equals_its_host_twin(shape, precision, tol, method):
-    """The device levels are the host float64 twin's (the Gaussian: build_gaussian_boxes)."""
+    """The device levels are the host float64 twin's (the Gaussian: build_gaussian_cascade)."""
     arrays = random_arrays(*shape, seed=12)
     dev = pf.build_prefilter(arrays, method, precision=precision)
     assert dev.sizes == pf.level_sizes(method, *shape, dev.levels)
     if method == "gaussian":
-        assert pf.PREFILTERS[method].twin is pf.build_gaussian_boxes
+        assert pf.PREFILTERS[method].twin is pf.build_gaussian_cascade
         assert dev.sizes == (shape,) * dev.levels
         assert dev.offsets == tuple(k * shape[0] * shape[1] for k in range(dev.levels))
     for name, a in arrays.items():
         want = pf.PREFILTERS[method].twin(pf._planes(name, a), dev.levels)
-        assert _rel_diff(_host_levels(dev, name), want) <= tol
+        # the Gaussian computes in the atlas precision: ~1 ulp per pass, 2 passes per slice
+        t = tol * 4 if (method == "gaussian" and precision == "float32") else tol
+        assert _rel_diff(_host_levels(dev, name), want) <= t
 
 
-def test_numpy_twin_gaussian_is_the_same_box_cascade():
+def test_numpy_twin_gaussian_is_the_same_cascade():
     rng = np.random.default_rng(13)
-    assert NP_GAUSS_BOXES == pf.GAUSS_BOXES
+    assert (numpy_tracer.GAUSS_TAPS_FIRST, numpy_tracer.GAUSS_TAPS) == (pf.GAUSS_TAPS_FIRST, pf.GAUSS_TAPS)
     for shape in [(23, 37, 2), (1, 9, 3), (9, 1, 1), (30, 41, 1)]:
         x = rng.uniform(0, 1, shape)
         n = pf.max_levels(*shape[:2])
-        assert _rel_diff(np_gaussian(x, n), pf.build_gaussian_boxes(x, n)) < 1e-13
-    for k in range(1, 14):
-        v = pf.gaussian_sigma(k) ** 2 / pf.GAUSS_BOXES
-        (r1, a1), (r2, a2) = pf.extended_box(v), np_ext_box(v)
-        assert r1 == r2 == 2 ** (k - 1) - 1 and a1 == pytest.approx(a2, rel=1e-12, abs=1e-15)
+        assert _rel_diff(np_gaussian(x, n), pf.build_gaussian_cascade(x, n)) < 1e-13
+    for v, r in [(1.0, pf.GAUSS_TAPS_FIRST), (3.0, pf.GAUSS_TAPS)]:
+        np.testing.assert_allclose(numpy_tracer._np_gauss_weights(v, r), pf.discrete_gaussian(v, r),
+                                   rtol=1e-10, atol=1e-15)
 
 
-@pytest.mark.parametrize("variance", [0.05, 1 / 3, 0.25, 1.0, 4 / 3, 2.0, 3.2, 5.3, 100.0, 4 ** 10 / 3])
-def test_extended_box_has_the_requested_variance(variance):
-    r, alpha = pf.extended_box(variance)
-    w = pf.extended_box_weights(variance)
-    x = np.arange(-r - 1, r + 2)
-    assert 0 <= alpha <= 1 and w.size == 2 * r + 3
+@pytest.mark.parametrize("variance, radius", [(1.0, 3), (3.0, 5), (0.25, 2), (3.0, 3), (10.0, 12)])
+def test_discrete_gaussian_has_the_requested_variance(variance, radius):
+    w = pf.discrete_gaussian(variance, radius)
+    j = np.arange(-radius, radius + 1)
+    assert w.size == 2 * radius + 1 and (w > 0).all() and np.allclose(w, w[::-1], rtol=0, atol=1e-15)
     assert w.sum() == pytest.approx(1.0, rel=1e-14)
-    assert (w * x * x).sum() == pytest.approx(variance, rel=1e-12)
-    assert r * (r + 1) / 3 <= variance < (r + 1) * (r + 2) / 3      # the widest plain box below
+    assert (w * j * j).sum() == pytest.approx(variance, rel=1e-12)
+
+
+def test_cascade_variances_add_up_to_sigma_k_squared():
+    """Slice k's variance is slice k-1's plus the step's: 4^(k-1) exactly (1 for k = 1)."""
+    total = 0.0
+    for k in range(1, 12):
+        w, spacing = pf.cascade_step(k)
+        j = np.arange(w.size) - (w.size - 1) // 2
+        total += float((w * (j * spacing) ** 2).sum())
+        assert total == pytest.approx(pf.gaussian_sigma(k) ** 2, rel=1e-12)
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
@@ -259,7 +268,7 @@ def test_device_gaussian_slice_variance_is_sigma_squared(precision):
         p = pf.build_prefilter({"direct": np.repeat(img[..., None], 3, -1)}, "gaussian", levels=7,
                                channels=("direct",), precision=precision)
         for k in range(1, 7):
-            assert pf.GAUSS_BOXES * (pf.slice_boxes(k)[0] + 1) < n // 2     # the support stays inside
+            assert pf.cascade_support(k) < n // 2                 # the support stays inside
             prof = np.asarray(p.host["direct"][k][..., 0], np.float64).ravel()
             assert prof.sum() == pytest.approx(1.0, rel=tol, abs=tol)
             assert (prof * x).sum() == pytest.approx(0.0, abs=tol * 100)
@@ -277,9 +286,9 @@ def test_device_gaussian_slice_variance_is_sigma_squared(precision):
 
 # The stated difference between the device Gaussian stack and the truncated Gaussian
 # (module doc): max abs difference over the signal range, interior texels (>= 3 sigma +
-# GAUSS_BOXES (r + 1) from every edge) and all texels.
-BOUND_INTERIOR = {"noise": 0.012, "coverage": 0.018}
-BOUND_ALL = {"noise": 0.10, "coverage": 0.16}
+# cascade_support(k) from every edge) and all texels.
+BOUND_INTERIOR = {"noise": 0.0015, "coverage": 0.004}     # measured 0.0012 / 0.0031
+BOUND_ALL = {"noise": 0.13, "coverage": 0.06}              # measured 0.120 / 0.053 (the border band)
 
 
 def _bound_images(h=96, w=128, seed=7):
@@ -300,7 +309,7 @@ def _gaussian_errors(levels_of, img):
     inner, full = 0.0, 0.0
     for k in range(1, len(levels_of)):
         e = np.abs(np.asarray(levels_of[k], np.float64).reshape(h, w) - ref[k][..., 0]) / scale
-        m = math.ceil(3 * pf.gaussian_sigma(k)) + pf.GAUSS_BOXES * (pf.slice_boxes(k)[0] + 1)
+        m = math.ceil(3 * pf.gaussian_sigma(k)) + pf.cascade_support(k)
         if 2 * m < min(h, w):
             inner = max(inner, e[m:-m, m:-m].max())
         full = max(full, e.max())
@@ -316,7 +325,7 @@ def test_device_gaussian_stays_within_the_stated_bound_of_the_truncated_gaussian
     for name, img, lv in [("noise", noise, [x[..., 0] for x in p.host["direct"]]),
                           ("coverage", cov, [x[..., 1] for x in p.host["depth"]])]:
         inner, full = _gaussian_errors(lv, img)
-        assert 0.005 < inner <= BOUND_INTERIOR[name], (name, inner)
+        assert 1e-4 < inner <= BOUND_INTERIOR[name], (name, inner)
         assert full <= BOUND_ALL[name], (name, full)
 
 
@@ -326,7 +335,7 @@ def test_the_stated_bound_catches_a_10_percent_variance_error(scale):
     noise, depth = _bound_images()
     cov = np.isfinite(depth).astype(np.float32)
     for name, img in [("noise", noise), ("coverage", cov)]:
-        lv = pf.build_gaussian_boxes(img[..., None].astype(np.float64), 8, variance_scale=scale)
+        lv = pf.build_gaussian_cascade(img[..., None].astype(np.float64), 8, variance_scale=scale)
         inner, _ = _gaussian_errors([x[..., 0] for x in lv], img)
         assert inner > BOUND_INTERIOR[name] * 1.1, (name, inner)
 

@@ -15,7 +15,7 @@ mi = ssct_drjit.use_variant()
 from ssct_drjit import prefilter as pf  # noqa: E402
 from ssct_drjit import trace as tr  # noqa: E402
 from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
-from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, levels_needed, trace  # noqa: E402
 from scene_cache import builtin_gbuffer  # noqa: E402
@@ -125,12 +125,12 @@ def test_level_bound_with_max_distance_and_mirrors():
 
 def test_only_the_read_channels_are_built(monkeypatch):
     seen = []
-    real = pf.build_prefilter
+    real = pf.prefilter_device
 
-    def spy(src, method="mip", levels=None, channels=pf.DEFAULT_CHANNELS):
-        seen.append(tuple(channels))
-        return real(src, method, levels, channels)
-    monkeypatch.setattr(pf, "build_prefilter", spy)
+    def spy(planes, height, width, method, levels, precision="float32"):
+        seen.append(tuple(planes))
+        return real(planes, height, width, method, levels, precision)
+    monkeypatch.setattr(pf, "prefilter_device", spy)
     res = trace(box_scene(24, 16), TraceParams())
     assert seen == [("depth", "normal", "direct")] and res.traced.any()
 
@@ -220,8 +220,7 @@ def test_lanes_without_a_crossing_do_not_refine(mode):
     res = trace(g, p, mode=mode)
     it = res.refine_iterations
     assert (it[~res.traced] == 0).all()
-    assert (it % p.refine_steps == 0).all()                 # whole searches, one per candidate
-    assert (it[res.hit] >= p.refine_steps).all()
+    assert (it[res.hit] >= 1).all()                         # every accepted hit was searched
     assert (it[res.traced & ~res.hit] == 0).any()            # misses without any candidate
     assert (it <= p.refine_steps * (p.max_rejections + 1)).all()
     # a wall reflecting every ray toward the camera: no crossing, no refinement at all
@@ -230,6 +229,27 @@ def test_lanes_without_a_crossing_do_not_refine(mode):
                     np.ones((16, 16, 3)), np.ones((16, 16, 3)), np.zeros((16, 16)))
     res = trace(wall, p, mode=mode)
     assert res.traced.all() and not res.refine_iterations.any()
+
+
+def test_refinement_stops_below_the_depth_buffer_resolution(monkeypatch):
+    """The bisection stops once its bracket moves the projection by < REFINE_MIN_PX pixels:
+    far fewer iterations, and the hits differ from a full 30-step search by less than that."""
+    from ssct_drjit.testing import numpy_tracer
+    from ssct_drjit.trace import params as trace_params
+    assert numpy_tracer.REFINE_MIN_PX == trace_params.REFINE_MIN_PX
+    assert numpy_tracer.REFINE_MIN_DEPTH == trace_params.REFINE_MIN_DEPTH
+    g = box_scene(64, 48)
+    p = TraceParams(refine_steps=30)
+    early = trace(g, p)
+    bracket_px = trace_params.REFINE_MIN_PX
+    monkeypatch.setattr(trace_params, "REFINE_MIN_PX", 0.0)
+    monkeypatch.setattr(trace_params, "REFINE_MIN_DEPTH", 0.0)
+    full = trace(g, p)
+    assert early.hit.sum() > 100 and (early.hit == full.hit).mean() > 0.999
+    both = early.hit & full.hit
+    assert early.refine_iterations[both].mean() < 0.7 * full.refine_iterations[both].mean()
+    du = np.hypot(early.hit_u[both] - full.hit_u[both], early.hit_v[both] - full.hit_v[both])
+    assert np.quantile(du, 0.99) < 2 * bracket_px
 
 
 def test_rays_beyond_the_far_clip_stop():

@@ -11,7 +11,7 @@ mi = ssct_drjit.use_variant()
 
 from ssct_drjit.camera import Camera  # noqa: E402
 from ssct_drjit.gbuffer import GBuffer  # noqa: E402
-from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.trace import (CONE_MAPPINGS, TraceParams, composite, trace,  # noqa: E402
                               write_trace_outputs)
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402

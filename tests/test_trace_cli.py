@@ -31,7 +31,7 @@ def test_trace_writes_outputs_and_prints_the_timing_split(gbuffer_file, tmp_path
     assert (ch["confidence"] > 0).sum() > 0 and np.isfinite(ch["R"]).all()
     ch, _ = read_exr(out / "composite.exr")
     assert set(ch) == {"R", "G", "B"}
-    for word in ("prefilter", "trace", "jit_compile"):
+    for word in ("first call", "compile", "warm frame", "its kernels", "prefilter", "trace"):
         assert word in r.stdout, r.stdout
 
 

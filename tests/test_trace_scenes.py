@@ -11,7 +11,7 @@ import ssct_drjit
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
-from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
 from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace  # noqa: E402
@@ -31,8 +31,11 @@ REL_TOL = 1e-4
 # (a tiny value next to a bright one, or the edge fade close to the border), so an ulp
 # of hit position is > 1e-4 relative. Measured: at most 2 such pixels per combination
 # (corridor, roughness-map), worst 3.0e-4 relative; they must stay below ILL_REL_TOL.
-ILL_UV_TOL = 1e-4
-ILL_REL_TOL = 1e-3
+# The refinement's early stop (bracket < REFINE_MIN_PX = 1/256 px and < epsilon/256 of z) is
+# itself a float32 comparison: where it ties, one tracer halves once more, so the hit points
+# can differ by up to 2/256 px there (measured 0.005 px, 1.3e-3 relative, 1 pixel of 4096).
+ILL_UV_TOL = 2.0 / 256.0
+ILL_REL_TOL = 5e-3
 MAX_ILL_FRACTION = 0.005
 
 

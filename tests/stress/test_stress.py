@@ -20,7 +20,7 @@ from ssct_drjit import SSCTError
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit.gbuffer import LAYERS  # noqa: E402
-from ssct_drjit.numpy_tracer import np_trace  # noqa: E402
+from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS, max_levels  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 

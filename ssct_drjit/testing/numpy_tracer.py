@@ -3,7 +3,7 @@
 It re-implements, without Dr.Jit, exactly the algorithm documented in
 `ssct_drjit.trace` and `ssct_drjit.prefilter`: the same sanitisation, the same
 pre-filters (written differently: separable pair averages for the MIP
-pyramid, edge-padded shifted sums for the extended boxes of the Gaussian stack), the same
+pyramid, edge-padded shifted sums for the Gaussian cascade), the same
 trilinear lookup and footprint rule, the same march / refinement / hit tests
 and edge fade. All rays advance in lock-step (one numpy array lane per
 traced pixel; lanes that stopped keep their state), in the precision of
@@ -21,6 +21,8 @@ SKY_COVERAGE = 0.5
 MIN_NORMAL_LENGTH = 1e-6
 MISS_UV = -1.0
 GGX_ENERGY_SHARE = 0.5
+REFINE_MIN_PX = 1.0 / 256.0     # trace.params.REFINE_MIN_PX (a test checks they agree)
+REFINE_MIN_DEPTH = 1.0 / 256.0  # trace.params.REFINE_MIN_DEPTH
 
 
 # --------------------------------------------------------------------------- sanitisation
@@ -78,42 +80,49 @@ def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
-GAUSS_BOXES = 3                  # prefilter.GAUSS_BOXES: extended boxes per axis and slice
+GAUSS_TAPS_FIRST, GAUSS_TAPS = 3, 5   # prefilter.GAUSS_TAPS_FIRST / GAUSS_TAPS (tap radii)
 
 
-def _ext_box(variance: float) -> tuple[int, float]:
-    """Radius r and end weight alpha of the extended box of `variance`: weights 1 on |i| <= r,
-    alpha on |i| = r + 1, whose (normalised) variance [r(r+1)(2r+1)/3 + 2 alpha (r+1)^2] /
-    (2r + 1 + 2 alpha) equals `variance` for r = the widest plain box not exceeding it."""
-    r = 0
-    while (r + 1) * (r + 2) / 3.0 <= variance:
-        r += 1
-    a = (2 * r + 1) * (variance - r * (r + 1) / 3.0) / (2.0 * ((r + 1) ** 2 - variance))
-    return r, a
+def _np_gauss_weights(variance: float, radius: int) -> np.ndarray:
+    """Weights exp(-j^2 / 2 s^2), |j| <= radius, normalised, with s chosen (Newton's method on
+    the variance, written apart from prefilter's bisection) so that sum j^2 w_j = variance."""
+    j2 = np.arange(-radius, radius + 1, dtype=np.float64) ** 2
+    s2 = float(variance)
+    for _ in range(60):
+        w = np.exp(-0.5 * j2 / s2)
+        w /= w.sum()
+        var = float((w * j2).sum())
+        # d var / d s2 = (E[j^4] - E[j^2]^2) / (2 s2^2)
+        dvar = (float((w * j2 * j2).sum()) - var * var) / (2.0 * s2 * s2)
+        s2 = max(s2 - (var - variance) / dvar, 1e-6)
+    w = np.exp(-0.5 * j2 / s2)
+    return w / w.sum()
 
 
-def _ext_box_axis(x: np.ndarray, r: int, a: float, axis: int) -> np.ndarray:
-    """One extended box along `axis`: shifted sums of the edge-padded array (clamp-to-edge)."""
+def _np_blur_axis(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
+    """Taps every `spacing` texels along `axis`, shifted slices of the edge-padded array."""
     n = x.shape[axis]
+    r = (w.size - 1) // 2
     pad = [(0, 0)] * x.ndim
-    pad[axis] = (r + 1, r + 1)
+    pad[axis] = (r * spacing, r * spacing)
     xp = np.pad(x, pad, mode="edge")
-    out = a * (np.take(xp, np.arange(0, n), axis) + np.take(xp, np.arange(2 * r + 2, 2 * r + 2 + n), axis))
-    for j in range(1, 2 * r + 2):
-        out += np.take(xp, np.arange(j, j + n), axis)
-    return out / (2 * r + 1 + 2 * a)
+    out = np.zeros_like(x)
+    for t, wt in enumerate(w):
+        out = out + wt * np.take(xp, np.arange(t * spacing, t * spacing + n), axis)
+    return out
 
 
 def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
-    """Slice k >= 1: GAUSS_BOXES extended boxes of variance 4^(k-1) / GAUSS_BOXES along y,
-    then as many along x, of slice 0, each clamping to the edge on its own input."""
+    """Slice k >= 1 = slice k - 1 blurred along x, then y, with the residual variance
+    4^(k-1) - 4^(k-2) (1 for k = 1), taps every 2^(k-2) texels (1 for k <= 2), each pass
+    clamping to the edge on its own input."""
     out = [planes]
     for k in range(1, levels):
-        r, a = _ext_box(4.0 ** (k - 1) / GAUSS_BOXES)
-        x = planes
-        for axis in [0] * GAUSS_BOXES + [1] * GAUSS_BOXES:
-            x = _ext_box_axis(x, r, a, axis)
-        out.append(x)
+        if k == 1:
+            w, spacing = _np_gauss_weights(1.0, GAUSS_TAPS_FIRST), 1
+        else:
+            w, spacing = _np_gauss_weights(3.0, GAUSS_TAPS), 2 ** (k - 2)
+        out.append(_np_blur_axis(_np_blur_axis(out[-1], w, spacing, 1), w, spacing, 0))
     return out
 
 
@@ -215,7 +224,7 @@ def np_trace(g, params=None):
     The arithmetic runs in `params.precision` (float32 or float64); outputs are float32 like
     `trace`'s, and precision 'float64' also fills `reflection64` (uncast).
     """
-    from .trace import TraceParams, TraceResult
+    from ..trace import TraceParams, TraceResult
     p = (params or TraceParams()).validate()
     F = np.dtype(p.precision).type
     cam = g.camera
@@ -329,13 +338,24 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
         """Binary search between Q_{N-1} and Q_N."""
         dt = (F(0.5) * (t - t_prev)).astype(F)
         t_hit = (t_prev + dt).astype(F)
+        live = hit.copy()                    # lanes still searching
         for _ in range(p.refine_steps):
+            if not live.any():
+                break
             Q = (P + t_hit[:, None] * R).astype(F)
             u, v = project(Q)
-            z_scene = pref.sample("depth", u, v, level_at(t_hit, Q), hit)
-            dt = np.where(hit, dt * F(0.5), dt).astype(F)
+            z_scene = pref.sample("depth", u, v, level_at(t_hit, Q), live)
+            dt = np.where(live, dt * F(0.5), dt).astype(F)
             behind = Q[:, 2] > z_scene
-            t_hit = np.where(hit, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F)
+            t_hit = np.where(live, np.where(behind, t_hit - dt, t_hit + dt), t_hit).astype(F)
+            # stop once the bracket moves the projection by < REFINE_MIN_PX pixels and the
+            # ray's depth by < REFINE_MIN_DEPTH epsilon z
+            gx = (R[:, 0] * Q[:, 2] - Q[:, 0] * R[:, 2]).astype(F)
+            gy = (R[:, 1] * Q[:, 2] - Q[:, 1] * R[:, 2]).astype(F)
+            ppu = (F(focal) * np.sqrt((gx * gx + gy * gy).astype(F)) / (Q[:, 2] * Q[:, 2])).astype(F)
+            dz = F(REFINE_MIN_DEPTH * p.epsilon) * Q[:, 2]
+            live &= (((dt * ppu).astype(F) >= F(REFINE_MIN_PX))
+                     | ((dt * np.abs(R[:, 2])).astype(F) >= dz.astype(F)))
         return t_hit
 
     def accept(t_hit, hit):

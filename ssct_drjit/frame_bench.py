@@ -1,0 +1,140 @@
+"""A frame's anatomy: where the time of one SSCT frame goes, beside Mitsuba on the same camera.
+
+`frame_anatomy` traces a built-in scene at several resolutions with both pre-filters and
+returns one row per (resolution, filter): the first call (recording + compile) and the warm
+frames' median per stage (upload, sanitise/mask, pre-filter, march + refine + shade,
+readback), wall against kernel time, and the march / refine / shade kernel split from one
+profiled (unfrozen, phase-by-phase evaluated) frame. Beside them, on the same camera and in
+the same run: Mitsuba's `path` integrator (max_depth 3) at 1 and 4 spp, the package's own
+1-spp glossy estimate (`reference.render_fixed_spp`) and the numpy twin. Used by
+`ssct bench` and bench/frame_time.py.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+
+def _median_timings(runs) -> dict:
+    return {k: statistics.median(r.timings[k] for r in runs) for k, v in runs[0].timings.items()
+            if isinstance(v, float)}
+
+
+def _time(fn, repeats: int) -> tuple[float, float]:
+    """(first call, median of `repeats` warm calls), seconds."""
+    import drjit as dr
+    t0 = time.perf_counter()
+    fn()
+    dr.sync_thread()
+    first = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        dr.sync_thread()
+        ts.append(time.perf_counter() - t0)
+    return first, statistics.median(ts)
+
+
+def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
+    """A callable rendering Mitsuba's `path` image (box filter) at `camera`, `spp` samples."""
+    import drjit as dr
+    import mitsuba as mi
+    sensor = mi.load_dict({
+        "type": "perspective", "fov": camera.fov_x, "fov_axis": "x",
+        "near_clip": camera.near_clip, "far_clip": camera.far_clip,
+        "to_world": mi.ScalarTransform4f(camera.to_world.tolist()),
+        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "sampler": {"type": "independent", "sample_count": spp}})
+    integ = mi.load_dict({"type": "path", "max_depth": max_depth})
+
+    def run():
+        img = mi.render(loaded.scene, sensor=sensor, integrator=integ, spp=spp, seed=0)
+        dr.eval(img)
+        return img
+    return run
+
+
+def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (1280, 720)),
+                  filters=("mip", "gaussian"), repeats: int = 5, numpy_res=(256, 192),
+                  gbuffer_spp: int = 4, progress=None) -> dict:
+    """Measure; returns {'frames': [...], 'baselines': [...], 'numpy': {...}} (seconds)."""
+    from .gbuffer import render_gbuffer
+    from .reference import render_fixed_spp
+    from .scenes import load_scene
+    from .testing.numpy_tracer import np_trace
+    from .trace import TraceParams, trace
+
+    say = progress or (lambda s: None)
+    loaded = load_scene(scene)
+    frames, baselines, numpy_row = [], [], None
+    for (w, h) in resolutions:
+        say(f"gbuffer {w}x{h}")
+        g = render_gbuffer(loaded, w, h, direct_spp=gbuffer_spp, albedo_spp=gbuffer_spp)
+        for flt in filters:
+            say(f"trace {flt} {w}x{h}")
+            p = TraceParams(filter=flt)
+            first = trace(g, p)
+            warm = [trace(g, p) for _ in range(repeats)]
+            prof = trace(g, p, profile=True)
+            m = _median_timings(warm)
+            frames.append({
+                "scene": scene, "width": w, "height": h, "filter": flt,
+                "traced_pixels": first.timings["traced_pixels"], "levels": first.levels,
+                "first_wall_s": first.timings["wall_s"], "first_compile_s": first.timings["compile_s"],
+                "first_kernels_compiled": first.timings["kernels_compiled"],
+                **{f"warm_{k}": v for k, v in m.items()},
+                **{f"profile_{k}": prof.timings.get(f"{k}_kernel_s", 0.0) for k in ("march", "refine", "shade")},
+                "profile_wall_s": prof.timings["wall_s"],
+            })
+        for spp in (1, 4):
+            say(f"mitsuba path {spp} spp {w}x{h}")
+            first_s, warm_s = _time(mitsuba_path(loaded, g.camera, spp), repeats)
+            baselines.append({"width": w, "height": h, "what": f"Mitsuba path, max_depth 3, {spp} spp",
+                              "first_s": first_s, "warm_s": warm_s})
+        say(f"glossy estimate 1 spp {w}x{h}")
+        first_s, warm_s = _time(lambda: render_fixed_spp(loaded, g, 1), repeats)
+        baselines.append({"width": w, "height": h, "what": "ssct_glossy estimate, 1 spp (render_fixed_spp)",
+                          "first_s": first_s, "warm_s": warm_s})
+        if (w, h) == tuple(numpy_res):
+            say(f"numpy twin {w}x{h}")
+            t0 = time.perf_counter()
+            np_trace(g, TraceParams(filter="mip"))
+            numpy_row = {"width": w, "height": h, "filter": "mip", "wall_s": time.perf_counter() - t0}
+    return {"frames": frames, "baselines": baselines, "numpy": numpy_row}
+
+
+def anatomy_table(res: dict) -> str:
+    """Markdown tables of `frame_anatomy`'s result, with the ratios the targets name."""
+    ms = lambda s: f"{1e3 * s:.1f}"     # noqa: E731
+    out = ["| frame | traced px | first call (compile) | warm wall | upload | mask | pre-filter | "
+           "march+refine+shade | readback | kernels | wall / kernels | march / refine / shade kernels |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for f in res["frames"]:
+        ratio = f["warm_wall_s"] / f["warm_kernel_exec_s"] if f["warm_kernel_exec_s"] > 0 else float("inf")
+        out.append(f"| {f['width']}x{f['height']} {f['filter']} | {f['traced_pixels']} | "
+                   f"{ms(f['first_wall_s'])} ({ms(f['first_compile_s'])}) | {ms(f['warm_wall_s'])} | "
+                   f"{ms(f['warm_upload_s'])} | {ms(f['warm_mask_s'])} | {ms(f['warm_prefilter_s'])} | "
+                   f"{ms(f['warm_trace_s'])} | {ms(f['warm_readback_s'])} | {ms(f['warm_kernel_exec_s'])} | "
+                   f"{ratio:.2f} | {ms(f['profile_march'])} / {ms(f['profile_refine'])} / "
+                   f"{ms(f['profile_shade'])} |")
+    out += ["", "| baseline, same camera | first call | warm |", "|---|---|---|"]
+    for b in res["baselines"]:
+        out.append(f"| {b['width']}x{b['height']} {b['what']} | {ms(b['first_s'])} | {ms(b['warm_s'])} |")
+    out += ["", "| ratio | value |", "|---|---|"]
+    by = {(f["width"], f["height"], f["filter"]): f for f in res["frames"]}
+    path1 = {(b["width"], b["height"]): b["warm_s"] for b in res["baselines"] if b["what"].endswith(" 1 spp")
+             and b["what"].startswith("Mitsuba")}
+    for (w, h, flt), f in by.items():
+        out.append(f"| {w}x{h} {flt}: warm wall / kernels | {f['warm_wall_s'] / max(f['warm_kernel_exec_s'], 1e-12):.2f} |")
+        if (w, h) in path1:
+            out.append(f"| {w}x{h} {flt}: warm frame / Mitsuba path 1 spp | {f['warm_wall_s'] / path1[(w, h)]:.2f} |")
+        if flt == "gaussian" and (w, h, "mip") in by:
+            out.append(f"| {w}x{h}: Gaussian frame / MIP frame | "
+                       f"{f['warm_wall_s'] / by[(w, h, 'mip')]['warm_wall_s']:.2f} |")
+    n = res.get("numpy")
+    if n and (n["width"], n["height"], n["filter"]) in by:
+        d = by[(n["width"], n["height"], n["filter"])]
+        out.append(f"| {n['width']}x{n['height']} mip: numpy twin / Dr.Jit warm frame | {n['wall_s'] / d['warm_wall_s']:.0f} |")
+    return "\n".join(out)

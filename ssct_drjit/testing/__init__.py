@@ -1,0 +1,1 @@
+"""Test oracles: slow, obviously-correct numpy twins of the Dr.Jit stages (tests and bench/ only)."""

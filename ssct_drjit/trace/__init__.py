@@ -1,0 +1,266 @@
+"""The `trace` stage: Screen Space Cone Tracing (Hermanns & Franke) on Dr.Jit.
+
+One frame is: one upload of the GBuffer channels (`skips.upload`), then device kernels only
+(sanitising, the traced mask and skips, the level bound, the pre-filter, compaction, the
+march, refinement and shading: `kernels`), then one readback of the outputs. See
+`kernels` for the algorithm, `skips` for the sanitisation rule, `params` for TraceParams.
+
+`from ssct_drjit.trace import trace, TraceParams` is the API; the submodules are
+params (no Dr.Jit), cones, skips, kernels, outputs.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import drjit as dr  # the package __init__ has pointed Dr.Jit at libLLVM already
+import numpy as np
+
+from ..errors import SSCTError
+from ..jit_types import jit_types
+from .. import prefilter as pf
+from . import kernels
+from .cones import CONE_MAPPINGS, cone_ggx_energy, cone_roughness
+from .outputs import composite, composite_base, to_srgb8, write_png, write_trace_outputs
+from .params import (CONE_MAPPING_NAMES, FILTERS, GGX_ENERGY_SHARE, MAX_CONE_ANGLE, MIN_NORMAL_LENGTH,
+                     MISS_UV, MODES, TraceParams, TraceResult)
+from .skips import (LEVEL_MARGIN, TRACE_CHANNELS, frame_mask, level_bound, levels_needed, skipped_pixels,
+                    traced_mask, upload)
+
+__all__ = ["trace", "TraceParams", "TraceResult", "CONE_MAPPINGS", "MODES", "MISS_UV", "TRACE_CHANNELS",
+           "levels_needed", "traced_mask", "skipped_pixels", "composite", "composite_base",
+           "write_trace_outputs", "write_png", "to_srgb8"]
+
+
+def _check_prefiltered(pref, params: TraceParams, f, needed: int, cap_binds: bool) -> None:
+    """A shared pre-filter must be this frame's: same method, precision and size, the traced channels,
+    level-0 depth coverage equal to the frame's (checked on the device), and enough levels
+    (exactly `needed` when the `levels` cap binds, since the clamp to the last level then shapes
+    the result)."""
+    H, W = f.height, f.width
+    if not isinstance(pref, pf.Prefiltered):
+        raise SSCTError(f"prefiltered: expected a prefilter.Prefiltered, got {type(pref).__name__}")
+    if pref.method != params.filter:
+        raise SSCTError(f"prefiltered: built with filter '{pref.method}', the trace uses '{params.filter}'")
+    if pref.precision != params.precision:
+        raise SSCTError(f"prefiltered: built in precision '{pref.precision}', "
+                        f"the trace uses '{params.precision}'")
+    if (pref.height, pref.width) != (H, W):
+        raise SSCTError(f"prefiltered: size {pref.width}x{pref.height} differs from the GBuffer's {W}x{H}")
+    missing = [c for c in TRACE_CHANNELS if c not in pref.channels]
+    if missing:
+        raise SSCTError(f"prefiltered: channels {missing} are missing")
+    if cap_binds and pref.levels != needed:
+        raise SSCTError(f"prefiltered: has {pref.levels} levels, levels={params.levels} needs exactly {needed}")
+    if pref.levels < needed:
+        raise SSCTError(f"prefiltered: has {pref.levels} levels, this frame needs {needed}")
+    T = pref.types
+    i = dr.arange(T.UInt32, H * W)
+    pre = dr.gather(T.Float, pref.atlas["depth"], 2 * i)
+    cov = dr.gather(T.Float, pref.atlas["depth"], 2 * i + 1)
+    finite = dr.isfinite(f.depth)
+    same = dr.all(((cov > 0) == finite) & (pre == T.Float(dr.select(finite, f.depth, 0.0))))
+    if not bool(same):
+        raise SSCTError("prefiltered: its depth differs from this GBuffer's (built for another frame?)")
+
+
+def prefilter_frame(f, method: str, levels: int, precision: str = "float32") -> "pf.Prefiltered":
+    """Pre-filter the traced channels of an uploaded frame (`skips.upload`) on the device."""
+    T = jit_types(precision)
+    planes = {"depth": [T.Float(f.depth)],
+              "normal": [T.Float(f.normal[c]) for c in range(3)],
+              "direct": [T.Float(f.direct[c]) for c in range(3)]}
+    return pf.prefilter_device(planes, f.height, f.width, method, levels, precision)
+
+
+def _kernel_stats(history) -> dict:
+    jit = [h for h in history if h.get("type") == dr.KernelType.JIT]
+    return {"kernels": len(jit),
+            "kernel_exec_s": sum(h.get("execution_time", 0.0) for h in history) / 1e3,
+            "jit_compile_s": sum(h.get("backend_time", 0.0) for h in jit) / 1e3,
+            "jit_codegen_s": sum(h.get("codegen_time", 0.0) for h in jit) / 1e3,
+            "kernels_compiled": sum(1 for h in jit if not h.get("cache_hit", 0))}
+
+
+class _Clock:
+    """Wall time and kernel history per stage; each stage ends with a device sync."""
+
+    def __init__(self):
+        self.t = time.perf_counter()
+        self.wall, self.kern = {}, {}
+        self.history = []
+        dr.kernel_history_clear()
+
+    def lap(self, name):
+        dr.sync_thread()
+        now = time.perf_counter()
+        self.wall[name] = self.wall.get(name, 0.0) + now - self.t
+        h = dr.kernel_history()
+        dr.kernel_history_clear()
+        self.kern[name] = self.kern.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
+        self.history += h
+        self.t = time.perf_counter()
+
+
+def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
+          prefiltered: "pf.Prefiltered | None" = None, profile: bool = False) -> TraceResult:
+    """Trace glossy reflections of one GBuffer frame (see `kernels` for the algorithm).
+
+    `mode` ('symbolic' | 'evaluated') is forwarded to both loops' `dr.hint`; in 'symbolic'
+    mode the per-ray work is a frozen function (`kernels.rays_frozen`), replayed on repeated
+    frames of the same configuration. `prefiltered`: a `prefilter.Prefiltered` of this GBuffer
+    (same filter and size, at least `levels_needed` levels; exactly that many when
+    `params.levels` caps them) to share between calls (sweeps); else the needed levels of
+    depth, normal and direct are built here, on the device. Results are the same either way.
+    `params.precision`: 'float32' computes with mi.Float / mi.Vector3f exactly, 'float64' with
+    Float64 / Array3f64 (pre-filter included); outputs are float32, 'float64' also keeps the
+    uncast reflection in `TraceResult.reflection64`.
+    `profile`: evaluate the march, refinement and shading separately (unfrozen) to time them.
+
+    Timings (seconds, wall clock per stage, each ending with a device sync): upload_s,
+    mask_s (sanitise, traced mask, skips, level bound), prefilter_s (device build, 0 when
+    shared), trace_s (compaction, march, refinement, shading, full-frame scatter),
+    readback_s, wall_s (all of them); kernel_exec_s / jit_compile_s / jit_codegen_s /
+    kernels / kernels_compiled from `dr.kernel_history()` over the whole call, and per stage
+    `<stage>_kernel_s`; compile_s = jit_compile_s + jit_codegen_s (0 on a warm frame);
+    with `profile`, march_kernel_s / refine_kernel_s / shade_kernel_s.
+    """
+    import mitsuba as mi
+    params = (params or TraceParams()).validate()
+    if mode not in MODES:
+        raise SSCTError(f"mode: unknown loop mode '{mode}', choose one of {', '.join(MODES)}")
+    T = jit_types(params.precision)
+    cam = gbuffer.camera
+    H, W = int(gbuffer.height), int(gbuffer.width)
+    if (cam.height, cam.width) != (H, W):
+        raise SSCTError(f"gbuffer: camera size {cam.width}x{cam.height} differs from depth {W}x{H}")
+    max_t = float(params.max_distance) if params.max_distance is not None else float(cam.far_clip)
+    N_PIX = H * W
+
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
+        clock = _Clock()
+        f = upload(gbuffer, need_f0=params.min_f0 > 0)
+        dr.eval(f.depth, f.normal, f.direct, f.glossy_albedo, f.roughness, f.rough_ok, f.f0_max)
+        clock.lap("upload")
+
+        mask = frame_mask(f, params)
+        dr.eval(mask)
+        levels_full = pf.max_levels(H, W)
+        reach = level_bound(f, replace(params, levels=None), mask, cam)
+        levels = reach if params.levels is None else min(reach, int(params.levels))
+        cap_binds = levels < reach          # the `levels` cap, not the cones, decides the count
+        clock.lap("mask")
+
+        if prefiltered is not None:
+            _check_prefiltered(prefiltered, params, f, levels, cap_binds)
+            pref = prefiltered
+        else:
+            pref = prefilter_frame(f, params.filter, levels, params.precision)
+            dr.eval(pref.atlas)
+        clock.lap("prefilter")
+
+        idx = dr.compress(mask)             # only the traced pixels are marched
+        n = dr.width(idx)
+        marks = {}
+        if n > 0:
+            screen = kernels.make_screen(T, cam, max_t)
+            knobs = kernels.make_knobs(T, params)
+            st = kernels.Static(levels=pref.levels, components=tuple(sorted(pref.components.items())),
+                                precision=params.precision, cone_mapping=params.cone_mapping,
+                                max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
+                                mode=mode)
+            args = (idx, f.depth, f.normal, f.glossy_albedo, f.roughness, pref.atlas, pref.tables,
+                    screen, knobs, st)
+            if profile:
+                def mark(name, *xs):
+                    dr.eval(*xs)
+                    dr.sync_thread()
+                    h = dr.kernel_history()
+                    clock.history += h
+                    dr.kernel_history_clear()
+                    marks[name] = marks.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
+                out = kernels.rays(*args, mark=mark)
+            elif mode == "symbolic":
+                out = kernels.rays_frozen(*args)
+            else:
+                out = kernels.rays(*args)
+            refl, conf, hu, hv, steps, riter = out
+            full_refl = dr.zeros(T.Vector3f, N_PIX)
+            full_conf = dr.zeros(mi.Float, N_PIX)
+            full_u = dr.full(mi.Float, MISS_UV, N_PIX)
+            full_v = dr.full(mi.Float, MISS_UV, N_PIX)
+            full_steps = dr.zeros(T.UInt32, N_PIX)
+            full_riter = dr.zeros(T.UInt32, N_PIX)
+            for dst, src in ((full_refl, refl), (full_conf, conf), (full_u, hu), (full_v, hv),
+                             (full_steps, steps), (full_riter, riter)):
+                dr.scatter(dst, src, idx)
+            dr.eval(full_refl, full_conf, full_u, full_v, full_steps, full_riter)
+        clock.lap("trace")
+
+        if n > 0:
+            refl_np = np.asarray(full_refl).T.reshape(H, W, 3)
+            conf_np = np.asarray(full_conf).reshape(H, W)
+            u_np = np.asarray(full_u).reshape(H, W)
+            v_np = np.asarray(full_v).reshape(H, W)
+            steps_np = np.asarray(full_steps).reshape(H, W)
+            riter_np = np.asarray(full_riter).reshape(H, W)
+        else:
+            refl_np = np.zeros((H, W, 3), T.numpy)
+            conf_np = np.zeros((H, W), np.float32)
+            u_np = np.full((H, W), MISS_UV, np.float32)
+            v_np = np.full((H, W), MISS_UV, np.float32)
+            steps_np = np.zeros((H, W), np.uint32)
+            riter_np = np.zeros((H, W), np.uint32)
+        traced_np = np.asarray(mask).reshape(H, W).astype(bool)
+        clock.lap("readback")
+
+    stats = _kernel_stats(clock.history)
+    timings = {**{f"{k}_s": v for k, v in clock.wall.items()},
+               **{f"{k}_kernel_s": v for k, v in clock.kern.items()},
+               "wall_s": sum(clock.wall.values()),
+               "prefilter_shared": prefiltered is not None, "traced_pixels": int(n),
+               "frozen": mode == "symbolic" and not profile,
+               **stats, "compile_s": stats["jit_compile_s"] + stats["jit_codegen_s"]}
+    if profile:
+        timings.update({f"{k}_kernel_s": v for k, v in marks.items()})
+    return TraceResult(
+        reflection=refl_np.astype(np.float32),
+        confidence=conf_np.astype(np.float32, copy=False),
+        hit_u=u_np.astype(np.float32, copy=False),
+        hit_v=v_np.astype(np.float32, copy=False),
+        steps=steps_np.astype(np.uint32, copy=False),
+        traced=traced_np,
+        params={**params.to_dict(), "mode": mode, "max_distance_used": max_t},
+        timings=timings,
+        levels=pref.levels,
+        levels_full=levels_full,
+        levels_needed=levels,
+        refine_iterations=riter_np.astype(np.uint32, copy=False),
+        reflection64=refl_np.astype(np.float64) if params.precision == "float64" else None,
+    )
+
+
+def timed_frames(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
+                 prefiltered: "pf.Prefiltered | None" = None, warm: int = 2):
+    """Trace a frame once (first call: recording and any compile), then `warm` more times
+    (replayed frames). Returns (result of the last call, first call's timings, the warm frames'
+    median timings); with warm = 0 the third item is None."""
+    first = trace(gbuffer, params, mode, prefiltered)
+    runs = [trace(gbuffer, params, mode, prefiltered) for _ in range(max(0, int(warm)))]
+    if not runs:
+        return first, first.timings, None
+    med = {k: float(np.median([r.timings[k] for r in runs])) for k, v in runs[0].timings.items()
+           if isinstance(v, float)}
+    return runs[-1], first.timings, med
+
+
+def timing_line(first: dict, warm: dict | None) -> str:
+    """'first call 0.81 s (compile 0.70 s); warm frame 21.3 ms = 1.4x its kernels (15.2 ms): ...'."""
+    s = f"first call {first['wall_s']:.3f} s (compile {first['compile_s']:.3f} s)"
+    if warm:
+        parts = ", ".join(f"{k[:-2]} {1e3 * warm[k]:.1f}" for k in
+                          ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s") if k in warm)
+        ratio = warm["wall_s"] / warm["kernel_exec_s"] if warm["kernel_exec_s"] > 0 else float("inf")
+        s += (f"; warm frame {1e3 * warm['wall_s']:.1f} ms = {ratio:.2f}x its kernels "
+              f"({1e3 * warm['kernel_exec_s']:.1f} ms; ms per stage: {parts})")
+    return s

@@ -1,0 +1,288 @@
+"""The march, the refinement and the shading of `trace`, as Dr.Jit kernels.
+
+Spaces and units: view space is Mitsuba camera space (x left, y up, z forward, scene
+units); pixel coordinates are continuous level-0 pixels with (0, 0) the top-left corner and
+pixel centres at i + 0.5; angles are radians; t is the ray parameter in view units.
+
+Per traced pixel (compacted lanes, `idx` = flat pixel index):
+
+1. P = view position of the pixel centre at its depth, N (flipped toward the viewer when
+   dot(N, -V) < 0, normalised), V = normalize(P), mirror direction R = V - 2 dot(V, N) N;
+2. `march`: Q_n = P + t_n R, t_0 = 0, t_{n+1} = t_n + step_0 growth^n, step_0 chosen so the
+   first step moves the projection by `initial_step_px`; stops with a miss when Q leaves the
+   screen, z <= near, z > far, t > max_t or after max_steps steps;
+3. each lookup samples the pre-filter at the cone footprint: radius_px = t tan(cone_angle)
+   focal_px / z, mip_level = log2(max(2 radius_px, 1)) (`prefilter.footprint_level`);
+4. a candidate when Q is behind the sampled depth and the last step's depth range overlaps
+   the slab [z_scene, z_scene (1 + thickness)];
+5. `refine`: binary search from the midpoint of Q_{n-1}, Q_n, `refine_steps` halvings;
+   `accept`: |z_ray - z_scene| < epsilon z_scene, not sky, on screen, filtered normal not
+   facing along the ray; a rejected candidate resumes the march (at most max_rejections);
+6. `shade`: confidence = fade(u / W) fade(v / H) (smoothstep border of width edge_fade),
+   reflection = confidence * direct(hit, mip_level) * glossy_albedo(pixel).
+
+Every camera and parameter number enters the kernels as an opaque Dr.Jit scalar (`Screen`,
+`Knobs`), so another resolution, camera or threshold reuses the compiled kernels; only the
+loop structure (max_rejections, cone mapping, levels, precision) is baked in. In 'symbolic'
+mode the whole per-ray body is a frozen function (`dr.freeze`): a repeated frame replays the
+recorded kernels without re-tracing Python.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+
+from .. import prefilter as pf
+from ..jit_types import jit_types
+from .cones import CONE_MAPPINGS
+from .params import MISS_UV
+
+
+@dataclass
+class Screen:
+    """Projection of view-space points to level-0 pixels; every field a Dr.Jit scalar (opaque)."""
+    width: object
+    height: object
+    tx: object          # tan(fov_x / 2)
+    ty: object          # tan(fov_y / 2)
+    near: object
+    far: object
+    focal_px: object    # W / (2 tx)
+    max_t: object       # bound on t (view units)
+
+
+    def project(self, q):
+        """View point -> (u, v) pixels."""
+        u = self.width * 0.5 * (1.0 - q.x / (q.z * self.tx))
+        v = self.height * 0.5 * (1.0 - q.y / (q.z * self.ty))
+        return u, v
+
+    def inside(self, q, u, v):
+        """Point in front of the near plane, before the far plane, projecting inside the image."""
+        return ((q.z > self.near) & (q.z <= self.far) & (u >= 0.0) & (u < self.width)
+                & (v >= 0.0) & (v < self.height))
+
+
+@dataclass
+class Knobs:
+    """The numeric TraceParams as opaque Dr.Jit scalars (a sweep over them does not recompile)."""
+    max_steps: object
+    growth: object
+    refine_steps: object
+    thickness: object
+    epsilon: object
+    edge_fade: object
+    initial_step_px: object
+    max_cone_angle: object
+    refine_min_px: object   # params.REFINE_MIN_PX
+    refine_min_dz: object   # params.REFINE_MIN_DEPTH * epsilon
+
+
+
+def make_screen(T, camera, max_t: float) -> Screen:
+    o = lambda x: dr.opaque(T.Float, float(x))   # noqa: E731
+    return Screen(o(camera.width), o(camera.height), o(camera.tan_half_fov_x), o(camera.tan_half_fov_y),
+                  o(camera.near_clip), o(camera.far_clip),
+                  o(camera.width / (2.0 * camera.tan_half_fov_x)), o(max_t))
+
+
+def make_knobs(T, p) -> Knobs:
+    o = lambda x: dr.opaque(T.Float, float(x))   # noqa: E731
+    from . import params as _p
+    return Knobs(dr.opaque(T.UInt32, int(p.max_steps)), o(p.growth), dr.opaque(T.UInt32, int(p.refine_steps)),
+                 o(p.thickness), o(p.epsilon), o(p.edge_fade), o(p.initial_step_px), o(p.max_cone_angle),
+                 o(_p.REFINE_MIN_PX), o(_p.REFINE_MIN_DEPTH * p.epsilon))
+
+
+class PrefView:
+    """What `prefilter.sample` reads of a Prefiltered: the atlas and tables (Dr.Jit arrays) and
+    the static layout (levels, components, precision). Rebuilt inside the frozen function."""
+
+    def __init__(self, atlas, tables, levels, components, precision):
+        self.atlas, self.tables, self.levels = atlas, tables, levels
+        self.components, self.precision = dict(components), precision
+        self.types = jit_types(precision)
+
+
+@dataclass(frozen=True)
+class Static:
+    """What shapes the kernels' code (part of the frozen function's key)."""
+    levels: int
+    components: tuple
+    precision: str
+    cone_mapping: str
+    max_rejections: int
+    fade: bool          # edge_fade > 0
+    mode: str
+
+
+def _edge_fade(s, width):
+    x = dr.clip(dr.minimum(s, 1.0 - s) / width, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _depth_at(pref, u, v, mip_level, active):
+    return pf.sample(pref, "depth", u, v, mip_level, active)
+
+
+@dr.syntax
+def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode):
+    """March loop over all lanes, from t_start (0, or where a rejected candidate left off)
+    with the next step step_start. Returns (t, t_prev, step, steps, hit)."""
+    # --- loop state ----------------------------------------------------------
+    t = type(t_start)(t_start)                # ray parameter of the current cone position Q_N
+    t_prev = type(t_start)(t_start)           # ray parameter of the previous position Q_{N-1}
+    step = type(step_start)(step_start)       # length of the next step (view units), grows by `growth`
+    steps = type(steps_start)(steps_start)    # march steps taken (all rounds)
+    hit = valid & False                       # stepped through the depth buffer between Q_{N-1} and Q_N
+    active = valid & (steps < k.max_steps)    # still marching
+    # -------------------------------------------------------------------------
+    while dr.hint(active, label="march", mode=mode):
+        t_prev = t
+        t = t + step
+        step = step * k.growth
+        steps += 1
+        Q = P + t * R
+        u, v = screen.project(Q)
+        on_screen = screen.inside(Q, u, v) & (t <= screen.max_t)
+        cone_radius_px = t * tan_cone * screen.focal_px / Q.z
+        mip_level = pf.footprint_level(cone_radius_px, pref.levels)
+        z_scene = _depth_at(pref, u, v, mip_level, on_screen)
+        z_prev = P.z + t_prev * R.z
+        hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
+        active = on_screen & ~hit & (steps < k.max_steps)
+    return t, t_prev, step, steps, hit
+
+
+def px_per_unit(Q, R, screen):
+    """|d(u, v)/dt| at view point Q on a ray of direction R: level-0 pixels per view unit of t."""
+    dxy = (R.x * Q.z - Q.x * R.z, R.y * Q.z - Q.y * R.z)
+    return screen.focal_px * dr.sqrt(dxy[0] * dxy[0] + dxy[1] * dxy[1]) / (Q.z * Q.z)
+
+
+@dr.syntax
+def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
+    """Binary search between Q_{N-1} and Q_N, only on lanes with a crossing (`hit`; the others
+    keep i = 0): at most `refine_steps` halvings of the step, and none once the bracket left
+    (+-dt around t_hit) both moves the projection by less than `refine_min_px` pixels (no
+    depth texel can change the answer) and the ray's depth by less than `refine_min_dz` z
+    (a small fraction of the epsilon tolerance). Returns (t_hit, iterations)."""
+    UInt32 = dr.uint32_array_t(type(t))
+    # --- loop state ----------------------------------------------------------
+    dt = 0.5 * (t - t_prev)                   # current binary-search step (view units)
+    t_hit = t_prev + dt                       # refined ray parameter, starts at the midpoint of Q_{N-1}, Q_N
+    i = UInt32(dr.select(hit, 0, 0))          # refinement iterations done
+    refining = hit & (k.refine_steps > 0)     # lanes still searching
+    # -------------------------------------------------------------------------
+    while dr.hint(refining, label="refine", mode=mode):
+        Q = P + t_hit * R
+        u, v = screen.project(Q)
+        cone_radius_px = t_hit * tan_cone * screen.focal_px / Q.z
+        mip_level = pf.footprint_level(cone_radius_px, pref.levels)
+        z_scene = _depth_at(pref, u, v, mip_level, refining)
+        dt = dt * 0.5
+        behind = Q.z > z_scene
+        t_hit = dr.select(behind, t_hit - dt, t_hit + dt)
+        i += 1
+        refining = (i < k.refine_steps) & ((dt * px_per_unit(Q, R, screen) >= k.refine_min_px)
+                                           | (dt * dr.abs(R.z) >= k.refine_min_dz * Q.z))
+    return t_hit, i
+
+
+def accept(P, R, t_hit, tan_cone, hit, pref, screen, k):
+    """Hit validation at the refined position: on screen, not sky, within epsilon (relative
+    to the sampled depth), and the filtered normal does not face along the ray."""
+    Q = P + t_hit * R
+    u, v = screen.project(Q)
+    mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref.levels)
+    ok = hit & screen.inside(Q, u, v)
+    z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
+    ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
+    n_hit = pf.sample(pref, "normal", u, v, mip_level, ok)
+    return ok & (dr.dot(n_hit, R) <= 0)
+
+
+def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,
+         mark=None):
+    """SSCT of the compacted pixels `idx` (flat indices) of one frame.
+
+    depth/normal/albedo/roughness: full-frame sanitised float32 device arrays (`skips.upload`);
+    atlas/tables: the pre-filter's (`prefilter.Prefiltered`). Returns the compact outputs
+    (reflection Vector3f, confidence, hit_u, hit_v, steps, refine_iterations), all finite.
+    `mark(name, *vars)` (profiling only, never when frozen) evaluates a phase's results.
+    """
+    import mitsuba as mi
+    T = jit_types(st.precision)
+    pref = PrefView(atlas, tables, st.levels, st.components, st.precision)
+    W = screen.width
+    H = screen.height
+    z = T.Float(dr.gather(mi.Float, depth, idx))
+    n_pix = T.Vector3f(dr.gather(mi.Vector3f, normal, idx))
+    glossy_albedo = T.Vector3f(dr.gather(mi.Vector3f, albedo, idx))
+    alpha = T.Float(dr.gather(mi.Float, roughness, idx))
+    px = T.Float(idx % T.UInt32(W)) + 0.5
+    py = T.Float(idx // T.UInt32(W)) + 0.5
+
+    # view-space position of the pixel centre, view and mirror directions
+    P = T.Vector3f((1.0 - 2.0 * px / W) * screen.tx * z, (1.0 - 2.0 * py / H) * screen.ty * z, z)
+    V = dr.normalize(P)
+    N = dr.normalize(n_pix)
+    N = dr.select(dr.dot(N, -V) < 0, -N, N)
+    R = V - 2.0 * dr.dot(V, N) * N
+    cone_angle = CONE_MAPPINGS[st.cone_mapping](alpha, k.max_cone_angle)
+    tan_cone = dr.tan(cone_angle)
+
+    # step_0: the first step moves the projection by initial_step_px pixels
+    dxy = T.Vector2f(R.x * P.z - P.x * R.z, R.y * P.z - P.y * R.z)
+    px_per_unit = screen.focal_px * dr.norm(dxy) / (P.z * P.z)
+    step_0 = k.initial_step_px / dr.maximum(px_per_unit, 1e-8)
+    valid = (P.z < screen.far) & dr.isfinite(step_0)
+
+    # march -> refine -> validate; a rejected candidate (the ray passed behind an object,
+    # or the hit faces away) resumes the march, at most max_rejections times
+    t = z * 0.0
+    step = T.Float(step_0)
+    steps = T.UInt32(dr.select(valid, 0, 0))
+    marching = T.Bool(valid)
+    ok = valid & False
+    t_ok = z * 0.0
+    refine_iterations = T.UInt32(dr.select(valid, 0, 0))
+    for _ in range(st.max_rejections + 1):
+        t, t_prev, step, steps, hit = march(P, R, t, step, steps, tan_cone, marching, pref, screen, k, st.mode)
+        if mark:
+            mark("march", t, t_prev, step, steps, hit)
+        t_hit, iters = refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, st.mode)
+        refine_iterations += iters
+        if mark:
+            mark("refine", t_hit, refine_iterations)
+        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k)
+        t_ok = dr.select(accepted, t_hit, t_ok)
+        ok |= accepted
+        marching = hit & ~accepted & (steps < k.max_steps)
+        if mark:
+            mark("refine", t_ok, ok, marching)
+
+    # shade the accepted hit
+    Q = P + t_ok * R
+    u, v = screen.project(Q)
+    mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref.levels)
+    direct = pf.sample(pref, "direct", u, v, mip_level, ok)
+    fade = (_edge_fade(u / W, k.edge_fade) * _edge_fade(v / H, k.edge_fade)) if st.fade else T.Float(1.0)
+    confidence = dr.select(ok, fade, 0.0)
+    reflection = confidence * direct * glossy_albedo
+
+    def finite(x):
+        return dr.select(dr.isfinite(x), x, 0.0)
+
+    c_refl = T.Vector3f(finite(reflection.x), finite(reflection.y), finite(reflection.z))
+    c_conf = mi.Float(dr.clip(finite(confidence), 0.0, 1.0))
+    c_u = mi.Float(dr.select(ok & dr.isfinite(u), u, MISS_UV))
+    c_v = mi.Float(dr.select(ok & dr.isfinite(v), v, MISS_UV))
+    out = (c_refl, c_conf, c_u, c_v, steps, refine_iterations)
+    if mark:
+        mark("shade", *out)
+    return out
+
+
+rays_frozen = dr.freeze(rays, warn_after=50)

@@ -1,0 +1,111 @@
+"""Parameters and results of the `trace` stage (no Dr.Jit import: the numpy twin imports only this).
+
+Units: view units (scene units along the camera's axes) for distances and the ray
+parameter t, level-0 pixels for screen positions, radians for angles.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from ..errors import SSCTError
+from ..jit_types import PRECISIONS
+
+MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
+FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
+CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
+MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
+GGX_ENERGY_SHARE = 0.5           # share of the GGX NDF's projected energy inside the "ggx-energy" cone
+MIN_NORMAL_LENGTH = 1e-6         # shorter normals mark a pixel as not traced
+MISS_UV = -1.0                   # hit_u / hit_v of pixels without a hit
+REFINE_MIN_PX = 1.0 / 256.0      # the binary search stops once its step moves the projection less (pixels)
+REFINE_MIN_DEPTH = 1.0 / 256.0   # ... and the ray's depth by less than this share of epsilon * z
+
+
+@dataclass
+class TraceParams:
+    """Parameters of one SSCT run (defaults from the seed: 100 steps, growth 1.5, 30 refinements)."""
+    max_steps: int = 100              # march steps per ray
+    growth: float = 1.5               # step length factor per march step
+    refine_steps: int = 30            # binary-search iterations after a crossing (at most)
+    thickness: float = 0.1            # surface thickness, relative to the sampled depth
+    epsilon: float = 0.01             # accept |z_ray - z_scene| < epsilon * z_scene at the refined hit
+    edge_fade: float = 0.1            # fade-out border width, fraction of the screen width/height
+    cone_mapping: str = "ggx-energy"  # name in CONE_MAPPING_NAMES
+    max_distance: float | None = None  # bound on the ray parameter t (view units); None = camera far clip
+    initial_step_px: float = 1.0      # the first march step moves the projection by this many pixels
+    filter: str = "mip"               # name in FILTERS
+    max_cone_angle: float = MAX_CONE_ANGLE  # clamp of the cone half-angle (radians)
+    levels: int | None = None         # pre-filter levels to build (None = down to 1x1)
+    max_rejections: int = 4           # rejected candidates after which a ray stops (0 = first candidate ends it)
+    min_f0: float = 0.0               # skip: pixels with max(f0) <= min_f0 are not traced (0 = off)
+    max_roughness: float | None = None  # skip: pixels with roughness > max_roughness are not traced (None = off)
+    precision: str = "float32"        # Dr.Jit arithmetic: 'float32' (mi.Float ...) or 'float64' (jit_types)
+
+    def validate(self) -> "TraceParams":
+        """Raise SSCTError naming the first bad parameter."""
+        if int(self.max_steps) < 1:
+            raise SSCTError(f"max_steps: must be >= 1, got {self.max_steps}")
+        if not (self.growth >= 1.0 and math.isfinite(self.growth)):
+            raise SSCTError(f"growth: must be a finite number >= 1, got {self.growth}")
+        if int(self.refine_steps) < 0:
+            raise SSCTError(f"refine_steps: must be >= 0, got {self.refine_steps}")
+        if not (self.thickness >= 0 and math.isfinite(self.thickness)):
+            raise SSCTError(f"thickness: must be a finite number >= 0, got {self.thickness}")
+        if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
+            raise SSCTError(f"epsilon: must be a finite number > 0, got {self.epsilon}")
+        if not (0 <= self.edge_fade <= 0.5):
+            raise SSCTError(f"edge_fade: must lie in [0, 0.5], got {self.edge_fade}")
+        if self.cone_mapping not in CONE_MAPPING_NAMES:
+            raise SSCTError(f"cone_mapping: unknown mapping '{self.cone_mapping}', "
+                            f"choose one of {', '.join(CONE_MAPPING_NAMES)}")
+        if self.max_distance is not None and not (self.max_distance > 0):
+            raise SSCTError(f"max_distance: must be > 0, got {self.max_distance}")
+        if not (self.initial_step_px > 0 and math.isfinite(self.initial_step_px)):
+            raise SSCTError(f"initial_step_px: must be a finite number > 0, got {self.initial_step_px}")
+        if self.filter not in FILTERS:
+            raise SSCTError(f"filter: unknown pre-filter '{self.filter}', choose one of {', '.join(FILTERS)}")
+        if not (0 <= self.max_cone_angle < math.pi / 2):
+            raise SSCTError(f"max_cone_angle: must lie in [0, pi/2), got {self.max_cone_angle}")
+        if int(self.max_rejections) < 0:
+            raise SSCTError(f"max_rejections: must be >= 0, got {self.max_rejections}")
+        if self.levels is not None and int(self.levels) < 1:
+            raise SSCTError(f"levels: must be >= 1, got {self.levels}")
+        if self.precision not in PRECISIONS:
+            raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):
+            raise SSCTError(f"min_f0: must be a finite number >= 0, got {self.min_f0}")
+        if self.max_roughness is not None and not (self.max_roughness >= 0):
+            raise SSCTError(f"max_roughness: must be >= 0 or None, got {self.max_roughness}")
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+@dataclass
+class TraceResult:
+    """Full-frame outputs of `trace` (numpy, row 0 = top) and how they were made."""
+    reflection: np.ndarray    # HxWx3 reflected radiance added to the pixel (linear)
+    confidence: np.ndarray    # HxW in [0, 1]; 0 = miss or not traced
+    hit_u: np.ndarray         # HxW hit position, level-0 pixels (x right), MISS_UV where no hit
+    hit_v: np.ndarray         # HxW hit position, level-0 pixels (y down), MISS_UV where no hit
+    steps: np.ndarray         # HxW march steps taken (refinement not counted), 0 = not traced
+    traced: np.ndarray        # HxW bool: pixel was traced
+    params: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)   # seconds, see `trace`
+    levels: int = 1           # pre-filter levels used (built, or of the shared pre-filter)
+    levels_full: int = 1      # levels of the full pyramid (down to 1x1), for comparison
+    levels_needed: int = 1    # levels the widest cone of the frame can reach (see `levels_needed`)
+    refine_iterations: np.ndarray | None = None   # HxW binary-search iterations, all rounds (debug)
+    reflection64: np.ndarray | None = None   # HxWx3 float64 reflection before the float32 cast (precision 'float64' only)
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.confidence > 0

@@ -1,0 +1,220 @@
+"""Upload, sanitisation, the traced mask, the skips and the level bound: all on the device.
+
+A frame crosses to the device once (`upload`: one flat float32 array per GBuffer channel);
+everything per pixel after that is a Dr.Jit kernel. Only two scalars come back before the
+march: the level bound (`level_bound`, a device reduction) and, through `dr.compress`,
+the number of traced pixels.
+
+Sanitisation (nothing non-finite leaves the tracer; README "Invalid GBuffer input"):
+depth NaN / <= 0 / -inf -> sky (+inf); colours non-finite -> 0, clamped >= 0; normals
+non-finite -> 0; roughness NaN/inf -> pixel not traced, else clamped to [0, 1]; normals of
+length <= MIN_NORMAL_LENGTH (float64 length of the float32 components) -> not traced.
+Sanitised inputs are float32 in both precisions (then cast to the trace precision).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..jit_types import jit_types
+from .. import prefilter as pf
+from .cones import CONE_MAPPINGS
+from .params import MIN_NORMAL_LENGTH, TraceParams
+
+LEVEL_MARGIN = 0.01       # log2 margin on the level bound (covers float32 vs float64 footprints)
+TRACE_CHANNELS = ("depth", "normal", "direct")   # what the march (depth) and the shading read
+
+
+@dataclass
+class DeviceFrame:
+    """A sanitised GBuffer frame on the device, float32, flat row-major (index = y W + x)."""
+    height: int
+    width: int
+    depth: object           # Float, view z; +inf = sky
+    normal: object          # Vector3f, view space, not normalised (non-finite -> 0)
+    direct: object          # Vector3f, >= 0
+    glossy_albedo: object   # Vector3f, >= 0
+    roughness: object       # Float in [0, 1] (0 where non-finite)
+    rough_ok: object        # Bool: roughness was finite
+    f0_max: object | None   # Float max(f0) with non-finite -> 0 (uploaded only for the min_f0 skip)
+
+
+def _flat32(name, a, H, W, comps):
+    """Host array -> flat float32 Dr.Jit array of H*W*comps values (HxW / HxWx1 broadcast to comps)."""
+    a = np.asarray(a)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.shape[:2] != (H, W):
+        from ..errors import SSCTError
+        raise SSCTError(f"gbuffer: channel '{name}' has size {a.shape[1]}x{a.shape[0]}, the frame is {W}x{H}")
+    if a.dtype != np.float32 or not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a, dtype=np.float32)
+    return a.shape[2], a.reshape(-1)
+
+
+def _upload_rgb(name, a, H, W):
+    import mitsuba as mi
+    c, flat = _flat32(name, a, H, W, 3)
+    x = mi.Float(flat)
+    if c == 3:
+        return dr.unravel(mi.Vector3f, x)
+    if c == 1:
+        return mi.Vector3f(x, x, x)
+    from ..errors import SSCTError
+    raise SSCTError(f"gbuffer: channel '{name}' has {c} components, expected 1 or 3")
+
+
+def _finite_nonneg(x):
+    return dr.select(dr.isfinite(x), dr.maximum(x, 0.0), 0.0)
+
+
+def upload(gbuffer, need_f0: bool = False) -> DeviceFrame:
+    """One upload of the channels the tracer reads, sanitised on the device."""
+    import mitsuba as mi
+    H, W = int(gbuffer.height), int(gbuffer.width)
+    depth = mi.Float(_flat32("depth", gbuffer.depth, H, W, 1)[1])
+    normal = _upload_rgb("normal", gbuffer.normal, H, W)
+    direct = _upload_rgb("direct", gbuffer.direct, H, W)
+    albedo = _upload_rgb("glossy_albedo", gbuffer.glossy_albedo, H, W)
+    rough = mi.Float(_flat32("roughness", gbuffer.roughness, H, W, 1)[1])
+    f0_max = None
+    if need_f0:
+        f0 = _upload_rgb("f0", gbuffer.f0, H, W)
+        f0 = dr.select(dr.isfinite(f0), f0, 0.0)
+        f0_max = dr.maximum(dr.maximum(f0.x, f0.y), f0.z)
+    rough_ok = dr.isfinite(rough)
+    return DeviceFrame(
+        height=H, width=W,
+        depth=dr.select(depth > 0, depth, dr.inf),          # NaN, <= 0, -inf -> sky
+        normal=dr.select(dr.isfinite(normal), normal, 0.0),
+        direct=_finite_nonneg(direct),
+        glossy_albedo=_finite_nonneg(albedo),
+        roughness=dr.clip(dr.select(rough_ok, rough, 0.0), 0.0, 1.0),
+        rough_ok=rough_ok,
+        f0_max=f0_max)
+
+
+def traced_mask_device(f: DeviceFrame):
+    """Bool per pixel: what the tracer traces before the skips (see the module doc)."""
+    n64 = jit_types("float64").Vector3f(f.normal)
+    length = dr.norm(n64)
+    ga = f.glossy_albedo
+    return (dr.isfinite(f.depth) & (dr.maximum(dr.maximum(ga.x, ga.y), ga.z) > 0) & f.rough_ok
+            & (length > MIN_NORMAL_LENGTH))
+
+
+def skipped_device(f: DeviceFrame, params: TraceParams):
+    """Bool per pixel: what the skips of `params` leave out (min_f0, max_roughness; both off by default)."""
+    out = dr.zeros(dr.mask_t(f.depth), f.height * f.width)
+    if params.min_f0 > 0:
+        out |= f.f0_max <= params.min_f0
+    if params.max_roughness is not None:
+        out |= f.roughness > params.max_roughness
+    return out
+
+
+def frame_mask(f: DeviceFrame, params: TraceParams):
+    return traced_mask_device(f) & ~skipped_device(f, params)
+
+
+def pixel_centres(T, H: int, W: int):
+    """(px, py) level-0 pixel centres of every pixel, Dr.Jit T.Float."""
+    idx = dr.arange(T.UInt32, H * W)
+    return T.Float(idx % W) + 0.5, T.Float(idx // W) + 0.5
+
+
+def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
+    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`).
+
+    The footprint radius r(t) = t tan(cone) focal_px / z(t), z(t) = P.z + t R.z, grows
+    monotonically with t for P.z > 0, so its maximum over a ray's march is at the ray's exit
+    parameter (`_exit_parameter`). The bound is the largest `footprint_level` of r(t_exit)
+    over the traced pixels, computed in float64 on the device (one reduction) with a 1%
+    margin on r, plus one for the trilinear blend's upper level, clamped to the pyramid depth:
+    no lookup of `trace` can then tell the truncated pyramid from the full one. A frame of
+    rays (every cone angle 0) needs 1 level.
+    """
+    T = jit_types(params.precision)
+    D = jit_types("float64")
+    H, W = f.height, f.width
+    full = pf.max_levels(H, W)
+    cap = full if params.levels is None else min(int(params.levels), full)
+    tx, ty = float(camera.tan_half_fov_x), float(camera.tan_half_fov_y)
+    near, far = float(camera.near_clip), float(camera.far_clip)
+    focal = float(W / (2.0 * camera.tan_half_fov_x))
+    max_t = float(params.max_distance) if params.max_distance is not None else far
+
+    tan_cone = D.Float(dr.tan(CONE_MAPPINGS[params.cone_mapping](T.Float(f.roughness), params.max_cone_angle)))
+    ix = D.Float(dr.arange(D.UInt32, H * W) % W) + 0.5
+    iy = D.Float(dr.arange(D.UInt32, H * W) // W) + 0.5
+    z = D.Float(dr.select(mask, f.depth, 1.0))
+    P = D.Vector3f((1.0 - 2.0 * ix / W) * tx * z, (1.0 - 2.0 * iy / H) * ty * z, z)
+    V = dr.normalize(P)
+    N = dr.normalize(D.Vector3f(f.normal))
+    N = dr.select(dr.dot(N, -V) < 0, -N, N)
+    R = V - 2.0 * dr.dot(V, N) * N
+    t_exit = _exit_parameter(P, R, tx, ty, near, far, max_t)
+    z_exit = dr.maximum(P.z + t_exit * R.z, near)
+    radius = t_exit * tan_cone * focal / z_exit
+    m = D.Bool(mask)
+    stats = [dr.max(dr.select(m, tan_cone, 0.0)),
+             dr.max(dr.select(m & dr.isfinite(radius), radius, 0.0)),
+             dr.max(dr.select(m & ~dr.isfinite(radius), 1.0, 0.0))]
+    dr.eval(stats)
+    tan_max, r_max, bad = (float(s[0]) for s in stats)   # three scalars come back
+    if not (tan_max > 0):
+        return 1
+    if bad > 0:
+        return cap
+    level = math.log2(max(2.0 * r_max * (1.0 + LEVEL_MARGIN), 1.0)) + LEVEL_MARGIN
+    return max(1, min(cap, math.floor(level) + 2))
+
+
+def _exit_parameter(P, R, tx, ty, near, far, max_t):
+    """Ray parameter where each ray leaves the march's domain: min(max_t, z = near (R.z < 0),
+    z = far (R.z > 0), the 4 side planes x = +-z tx, y = +-z ty); Dr.Jit float64."""
+    t_exit = dr.full(type(P.z), max_t, dr.width(P.z))
+    for c, tan_half in ((0, tx), (1, ty)):
+        for sign in (1.0, -1.0):
+            g0 = sign * P[c] - tan_half * P.z
+            g1 = sign * R[c] - tan_half * R.z
+            t_exit = dr.minimum(t_exit, dr.select(g1 > 0, dr.maximum(-g0 / g1, 0.0), dr.inf))
+    t_near = dr.select(R.z < 0, (near - P.z) / R.z, dr.inf)
+    t_far = dr.select(R.z > 0, (far - P.z) / R.z, dr.inf)
+    return dr.maximum(dr.minimum(t_exit, dr.minimum(t_near, t_far)), 0.0)
+
+
+# --------------------------------------------------------------------------- host-side API
+# For callers that want the masks as images (tests, sweeps, bench); `trace` itself never
+# reads them back.
+
+
+def traced_mask(gbuffer, params: TraceParams | None = None) -> np.ndarray:
+    """HxW bool: pixels the tracer traces (after sanitisation), before the skips."""
+    f = upload(gbuffer)
+    return np.array(traced_mask_device(f), dtype=bool).reshape(f.height, f.width)
+
+
+def skipped_pixels(gbuffer, params: TraceParams) -> np.ndarray:
+    """HxW bool: pixels the skips of `params` leave out of the trace.
+
+    min_f0 > 0: pixels with max(f0) <= min_f0 (non-finite f0 counts as 0);
+    max_roughness set: pixels whose (sanitised) roughness exceeds it.
+    Both off by default (min_f0 = 0, max_roughness = None): nothing is skipped.
+    """
+    params = params.validate()
+    f = upload(gbuffer, need_f0=params.min_f0 > 0)
+    return np.array(skipped_device(f, params), dtype=bool).reshape(f.height, f.width)
+
+
+def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray | None = None) -> int:
+    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`);
+    `mask` (HxW bool) replaces what `trace` traces (default). See `level_bound`."""
+    import mitsuba as mi
+    params = (params or TraceParams()).validate()
+    f = upload(gbuffer, need_f0=params.min_f0 > 0)
+    m = frame_mask(f, params) if mask is None else mi.Bool(np.asarray(mask, bool).ravel())
+    return level_bound(f, params, m, gbuffer.camera)
