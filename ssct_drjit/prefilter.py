@@ -413,7 +413,9 @@ def _host_arrays(gbuffer_or_arrays, channels) -> tuple[dict[str, np.ndarray], in
 
 
 def _tables(T, sizes, offsets, texel) -> dict[str, object]:
+    import drjit as dr
     return {
+        "max_level": dr.opaque(T.Float, float(len(sizes) - 1)),   # levels - 1, opaque: not in the code
         "offset": T.UInt32([int(o) for o in offsets]),
         "width": T.UInt32([int(s[1]) for s in sizes]),
         "height": T.UInt32([int(s[0]) for s in sizes]),
@@ -668,13 +670,22 @@ PREFILTERS: dict[str, FilterMethod] = {
 # --------------------------------------------------------------------------- lookups (Dr.Jit)
 
 
-def footprint_level(radius_px, levels: int):
+def footprint_level(radius_px, levels):
     """Continuous level for a cone footprint of `radius_px` (level-0 pixels, Dr.Jit Float).
 
-    mip_level = log2(max(2 * radius_px, 1)), clamped to [0, levels - 1].
+    mip_level = log2(max(2 * radius_px, 1)), clamped to [0, levels - 1]. `levels`: an int, or
+    a `Prefiltered`/view whose opaque `tables["max_level"]` (levels - 1) keeps the level
+    count out of the kernel's code.
     """
     import drjit as dr
-    return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, float(levels - 1))
+    top = _max_level(levels)
+    return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)
+
+
+def _max_level(levels):
+    if isinstance(levels, int):
+        return float(levels - 1)
+    return levels.tables["max_level"]
 
 
 def _bilinear(pref: Prefiltered, name: str, vtype, k, u, v, active):
@@ -722,11 +733,12 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True):
     vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[ncomp]
     active = T.Bool(active)
     u, v = T.Float(u), T.Float(v)
-    lod = dr.clip(T.Float(mip_level), 0.0, float(pref.levels - 1))
+    top = pref.tables["max_level"] if "max_level" in pref.tables else float(pref.levels - 1)
+    lod = dr.clip(T.Float(mip_level), 0.0, top)
     k0f = dr.floor(lod)
     blend = lod - k0f
     k0 = T.UInt32(k0f)
-    k1 = dr.minimum(k0 + 1, pref.levels - 1)
+    k1 = dr.minimum(k0 + 1, T.UInt32(top))
     s0 = _bilinear(pref, name, vtype, k0, u, v, active)
     s1 = _bilinear(pref, name, vtype, k1, u, v, active)
     s = s0 + (s1 - s0) * blend

@@ -287,3 +287,47 @@ def test_outputs_and_timings(tmp_path):
     np.testing.assert_array_equal(ch["confidence"], res.confidence)
     ch, _ = read_exr(paths["composite.exr"])
     np.testing.assert_allclose(np.stack([ch[c] for c in "RGB"], -1), g.emission + g.direct + res.reflection)
+
+
+# --------------------------------------------------------------------------- the frame on the device
+
+OUT_FIELDS = ("reflection", "confidence", "hit_u", "hit_v", "steps", "refine_iterations", "traced")
+
+
+@pytest.mark.parametrize("method", list(PREFILTERS))
+def test_frozen_replay_equals_the_traced_frame_at_other_widths(method):
+    """The frozen per-ray function, replayed on frames of other sizes and traced-pixel counts,
+    gives bitwise what the same kernels give unfrozen (`profile=True` traces them afresh)."""
+    p = TraceParams(filter=method)
+    for w, h in ((48, 32), (40, 30), (64, 40), (48, 32)):
+        g = box_scene(w, h)
+        frozen, unfrozen = trace(g, p), trace(g, p, profile=True)
+        assert frozen.timings["frozen"] and not unfrozen.timings["frozen"]
+        assert frozen.hit.sum() > 20
+        for k in OUT_FIELDS:
+            np.testing.assert_array_equal(getattr(frozen, k), getattr(unfrozen, k), err_msg=f"{w}x{h} {k}")
+
+
+def test_another_resolution_or_level_count_compiles_nothing():
+    """Camera, resolution, level count and numeric parameters enter the kernels as opaque
+    scalars: once a configuration ran, a frame of another size or threshold reuses its kernels."""
+    p = TraceParams(filter="gaussian")
+    trace(box_scene(48, 32), p)
+    a = trace(box_scene(80, 60), p)                        # another size and level count
+    b = trace(box_scene(80, 60), TraceParams(filter="gaussian", thickness=0.2, growth=1.7, epsilon=0.02))
+    assert a.levels != trace(box_scene(48, 32), p).levels
+    for r in (a, b):
+        assert r.timings["kernels_compiled"] == 0, r.timings
+        assert r.timings["kernels"] > 0
+
+
+def test_timings_name_every_stage_and_add_up():
+    res = trace(box_scene(48, 32), TraceParams())
+    t = res.timings
+    stages = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s")
+    assert all(t[k] >= 0 for k in stages)
+    assert t["wall_s"] == pytest.approx(sum(t[k] for k in stages), rel=1e-9)
+    assert t["compile_s"] == pytest.approx(t["jit_compile_s"] + t["jit_codegen_s"])
+    assert 0 < t["kernel_exec_s"] <= t["wall_s"]
+    prof = trace(box_scene(48, 32), TraceParams(), profile=True).timings
+    assert prof["march_kernel_s"] > 0 and prof["refine_kernel_s"] > 0 and prof["shade_kernel_s"] > 0

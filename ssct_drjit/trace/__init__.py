@@ -165,7 +165,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         if n > 0:
             screen = kernels.make_screen(T, cam, max_t)
             knobs = kernels.make_knobs(T, params)
-            st = kernels.Static(levels=pref.levels, components=tuple(sorted(pref.components.items())),
+            st = kernels.Static(components=tuple(sorted(pref.components.items())),
                                 precision=params.precision, cone_mapping=params.cone_mapping,
                                 max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
                                 mode=mode)

@@ -23,7 +23,7 @@ Per traced pixel (compacted lanes, `idx` = flat pixel index):
 
 Every camera and parameter number enters the kernels as an opaque Dr.Jit scalar (`Screen`,
 `Knobs`), so another resolution, camera or threshold reuses the compiled kernels; only the
-loop structure (max_rejections, cone mapping, levels, precision) is baked in. In 'symbolic'
+loop structure (max_rejections, cone mapping, channel layout, precision) is baked in. In 'symbolic'
 mode the whole per-ray body is a frozen function (`dr.freeze`): a repeated frame replays the
 recorded kernels without re-tracing Python.
 """
@@ -97,7 +97,7 @@ def make_knobs(T, p) -> Knobs:
 
 class PrefView:
     """What `prefilter.sample` reads of a Prefiltered: the atlas and tables (Dr.Jit arrays) and
-    the static layout (levels, components, precision). Rebuilt inside the frozen function."""
+    the static layout (components, precision). Rebuilt inside the frozen function."""
 
     def __init__(self, atlas, tables, levels, components, precision):
         self.atlas, self.tables, self.levels = atlas, tables, levels
@@ -107,8 +107,8 @@ class PrefView:
 
 @dataclass(frozen=True)
 class Static:
-    """What shapes the kernels' code (part of the frozen function's key)."""
-    levels: int
+    """What shapes the kernels' code (part of the frozen function's key; the level count is
+    not: it enters as the opaque tables["max_level"])."""
     components: tuple
     precision: str
     cone_mapping: str
@@ -147,7 +147,7 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         u, v = screen.project(Q)
         on_screen = screen.inside(Q, u, v) & (t <= screen.max_t)
         cone_radius_px = t * tan_cone * screen.focal_px / Q.z
-        mip_level = pf.footprint_level(cone_radius_px, pref.levels)
+        mip_level = pf.footprint_level(cone_radius_px, pref)
         z_scene = _depth_at(pref, u, v, mip_level, on_screen)
         z_prev = P.z + t_prev * R.z
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
@@ -179,7 +179,7 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
         Q = P + t_hit * R
         u, v = screen.project(Q)
         cone_radius_px = t_hit * tan_cone * screen.focal_px / Q.z
-        mip_level = pf.footprint_level(cone_radius_px, pref.levels)
+        mip_level = pf.footprint_level(cone_radius_px, pref)
         z_scene = _depth_at(pref, u, v, mip_level, refining)
         dt = dt * 0.5
         behind = Q.z > z_scene
@@ -195,7 +195,7 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k):
     to the sampled depth), and the filtered normal does not face along the ray."""
     Q = P + t_hit * R
     u, v = screen.project(Q)
-    mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref.levels)
+    mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref)
     ok = hit & screen.inside(Q, u, v)
     z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
     ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
@@ -214,7 +214,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     """
     import mitsuba as mi
     T = jit_types(st.precision)
-    pref = PrefView(atlas, tables, st.levels, st.components, st.precision)
+    pref = PrefView(atlas, tables, None, st.components, st.precision)
     W = screen.width
     H = screen.height
     z = T.Float(dr.gather(mi.Float, depth, idx))
@@ -266,7 +266,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     # shade the accepted hit
     Q = P + t_ok * R
     u, v = screen.project(Q)
-    mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref.levels)
+    mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref)
     direct = pf.sample(pref, "direct", u, v, mip_level, ok)
     fade = (_edge_fade(u / W, k.edge_fade) * _edge_fade(v / H, k.edge_fade)) if st.fade else T.Float(1.0)
     confidence = dr.select(ok, fade, 0.0)
