@@ -64,3 +64,19 @@ def jit_types(precision: str = "float32") -> SimpleNamespace:
         ns.numpy = np.dtype(precision).type
         _CACHE[key] = ns
     return _CACHE[key]
+
+
+def upload(dtype, a: np.ndarray):
+    """A flat numpy array as a Dr.Jit array of `dtype`, from a 64-byte aligned copy.
+
+    Dr.Jit maps numpy buffers, and the LLVM backend specialises its vector loads on their
+    alignment (`align 64` or `align 1`), which depends on numpy's allocator: without this
+    the kernels reading an upload would get another hash, and compile again, now and then."""
+    a = np.asarray(a)
+    flat = a.reshape(-1)
+    item = flat.dtype.itemsize
+    buf = np.empty(flat.size + 64 // item, dtype=flat.dtype)
+    off = (-buf.ctypes.data % 64) // item
+    view = buf[off:off + flat.size]
+    view[...] = flat
+    return dtype(view)

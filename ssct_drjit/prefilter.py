@@ -82,7 +82,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import SSCTError
-from .jit_types import check_precision, jit_types
+from .jit_types import check_precision, jit_types, upload
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
@@ -452,7 +452,7 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
     for name, a in arrays.items():
         a = sanitize_channel(name, a)
         a = a[..., None] if a.ndim == 2 else a
-        planes[name] = [T.Float(np.ascontiguousarray(a[..., c], dtype=T.numpy).ravel())
+        planes[name] = [upload(T.Float, np.ascontiguousarray(a[..., c], dtype=T.numpy))
                         for c in range(a.shape[2])]
     pref = prefilter_device(planes, h, w, method, levels, precision)
     pref.build_s = time.perf_counter() - t0
@@ -617,8 +617,9 @@ def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
     """Gaussian-stack atlas of C planes: slice 0 = the input, slice k >= 1 = slice k - 1
     blurred along x then y by `cascade_step(k)`: 2 GAUSS_TAPS + 1 taps every 2^(k-2) pixels,
     so the cost per slice is the same whatever sigma. One lane per texel carries all C
-    components (one gather of a C-vector per tap); two kernels per slice (x pass into a
-    scratch array, y pass into the atlas), computed in the atlas precision. Sizes, spacing,
+    components (a C-vector gather per tap along x; one gather per component along y, from
+    planar scratch arrays); two kernels per slice (x pass into the scratch planes, y pass
+    into the atlas), computed in the atlas precision. Sizes, spacing,
     weights and offsets are opaque: the same two kernels serve every slice and resolution."""
     import drjit as dr
     C = len(arrs)
@@ -646,15 +647,16 @@ def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
         for j in range(-r, r + 1):
             xx = T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1))
             acc += wo[j + r] * dr.gather(V, atlas, src + row + xx)
-        tmp = dr.ravel(acc) if C > 1 else acc
+        tmp = [acc[c] for c in range(C)] if C > 1 else [acc]    # one plane per component
         dr.eval(tmp)
-        acc = V(0)
+        out = [T.Float(0)] * C
         for j in range(-r, r + 1):
             yy = T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1))
-            acc += wo[j + r] * dr.gather(V, tmp, yy * w_u + x)
+            src_i = yy * w_u + x
+            out = [o + wo[j + r] * dr.gather(T.Float, t, src_i) for o, t in zip(out, tmp)]
         dst = (p + dr.opaque(T.UInt32, k * hw)) * C
         for c in range(C):
-            dr.scatter(atlas, acc[c] if C > 1 else acc, dst + c)
+            dr.scatter(atlas, out[c], dst + c)
         dr.eval(atlas)
     return atlas
 

@@ -198,7 +198,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         clock.lap("trace")
 
         if n > 0:
-            refl_np = np.asarray(full_refl).T.reshape(H, W, 3)
+            # per component: converting the Vector3f at once runs a (size-specialised) kernel
+            refl_np = np.stack([np.asarray(full_refl[c]) for c in range(3)], -1).reshape(H, W, 3)
             conf_np = np.asarray(full_conf).reshape(H, W)
             u_np = np.asarray(full_u).reshape(H, W)
             v_np = np.asarray(full_v).reshape(H, W)

@@ -190,17 +190,33 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
     return t_hit, i
 
 
-def accept(P, R, t_hit, tan_cone, hit, pref, screen, k):
+@dr.syntax
+def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
     """Hit validation at the refined position: on screen, not sky, within epsilon (relative
-    to the sampled depth), and the filtered normal does not face along the ray."""
-    Q = P + t_hit * R
-    u, v = screen.project(Q)
-    mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref)
-    ok = hit & screen.inside(Q, u, v)
-    z_scene = pf.sample(pref, "depth", u, v, mip_level, ok)
-    ok &= dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
-    n_hit = pf.sample(pref, "normal", u, v, mip_level, ok)
-    return ok & (dr.dot(n_hit, R) <= 0)
+    to the sampled depth), and the filtered normal does not face along the ray.
+
+    Written as a loop that runs once for the lanes with a candidate: a symbolic loop skips
+    the SIMD packets in which no lane has one, where straight-line code would run every
+    lane's (masked) lookups, in each of the max_rejections + 1 rounds."""
+    # --- loop state ----------------------------------------------------------
+    ok = hit & False                          # the candidate is accepted
+    pending = Bool_like(hit)                  # lanes still to validate
+    # -------------------------------------------------------------------------
+    while dr.hint(pending, label="accept", mode=mode):
+        Q = P + t_hit * R
+        u, v = screen.project(Q)
+        mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref)
+        inside = screen.inside(Q, u, v)
+        z_scene = pf.sample(pref, "depth", u, v, mip_level, inside)
+        good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
+        n_hit = pf.sample(pref, "normal", u, v, mip_level, good)
+        ok = good & (dr.dot(n_hit, R) <= 0)
+        pending = pending & False
+    return ok
+
+
+def Bool_like(m):
+    return type(m)(m)
 
 
 def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,
@@ -256,7 +272,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
         refine_iterations += iters
         if mark:
             mark("refine", t_hit, refine_iterations)
-        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k)
+        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k, st.mode)
         t_ok = dr.select(accepted, t_hit, t_ok)
         ok |= accepted
         marching = hit & ~accepted & (steps < k.max_steps)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from ..jit_types import jit_types
+from ..jit_types import jit_types, upload as upload_array
 from .. import prefilter as pf
 from .cones import CONE_MAPPINGS
 from .params import MIN_NORMAL_LENGTH, TraceParams
@@ -58,7 +58,7 @@ def _flat32(name, a, H, W, comps):
 def _upload_rgb(name, a, H, W):
     import mitsuba as mi
     c, flat = _flat32(name, a, H, W, 3)
-    x = mi.Float(flat)
+    x = upload_array(mi.Float, flat)
     if c == 3:
         return dr.unravel(mi.Vector3f, x)
     if c == 1:
@@ -75,11 +75,11 @@ def upload(gbuffer, need_f0: bool = False) -> DeviceFrame:
     """One upload of the channels the tracer reads, sanitised on the device."""
     import mitsuba as mi
     H, W = int(gbuffer.height), int(gbuffer.width)
-    depth = mi.Float(_flat32("depth", gbuffer.depth, H, W, 1)[1])
+    depth = upload_array(mi.Float, _flat32("depth", gbuffer.depth, H, W, 1)[1])
     normal = _upload_rgb("normal", gbuffer.normal, H, W)
     direct = _upload_rgb("direct", gbuffer.direct, H, W)
     albedo = _upload_rgb("glossy_albedo", gbuffer.glossy_albedo, H, W)
-    rough = mi.Float(_flat32("roughness", gbuffer.roughness, H, W, 1)[1])
+    rough = upload_array(mi.Float, _flat32("roughness", gbuffer.roughness, H, W, 1)[1])
     f0_max = None
     if need_f0:
         f0 = _upload_rgb("f0", gbuffer.f0, H, W)
@@ -108,22 +108,17 @@ def traced_mask_device(f: DeviceFrame):
 
 def skipped_device(f: DeviceFrame, params: TraceParams):
     """Bool per pixel: what the skips of `params` leave out (min_f0, max_roughness; both off by default)."""
-    out = dr.zeros(dr.mask_t(f.depth), f.height * f.width)
+    out = f.depth != f.depth                 # all False (depth is never NaN after sanitising)
     if params.min_f0 > 0:
-        out |= f.f0_max <= params.min_f0
+        out |= f.f0_max <= dr.opaque(type(f.depth), params.min_f0)
     if params.max_roughness is not None:
-        out |= f.roughness > params.max_roughness
+        out |= f.roughness > dr.opaque(type(f.depth), params.max_roughness)
     return out
 
 
 def frame_mask(f: DeviceFrame, params: TraceParams):
     return traced_mask_device(f) & ~skipped_device(f, params)
 
-
-def pixel_centres(T, H: int, W: int):
-    """(px, py) level-0 pixel centres of every pixel, Dr.Jit T.Float."""
-    idx = dr.arange(T.UInt32, H * W)
-    return T.Float(idx % W) + 0.5, T.Float(idx // W) + 0.5
 
 
 def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
@@ -147,11 +142,16 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     focal = float(W / (2.0 * camera.tan_half_fov_x))
     max_t = float(params.max_distance) if params.max_distance is not None else far
 
-    tan_cone = D.Float(dr.tan(CONE_MAPPINGS[params.cone_mapping](T.Float(f.roughness), params.max_cone_angle)))
-    ix = D.Float(dr.arange(D.UInt32, H * W) % W) + 0.5
-    iy = D.Float(dr.arange(D.UInt32, H * W) // W) + 0.5
+    # every number enters as an opaque scalar: another camera or size reuses the kernel
+    o = lambda x: dr.opaque(D.Float, float(x))   # noqa: E731
+    tx, ty, near, far, focal, max_t = (o(x) for x in (tx, ty, near, far, focal, max_t))
+    Wf, Hf = o(W), o(H)
+    tan_cone = D.Float(dr.tan(CONE_MAPPINGS[params.cone_mapping](T.Float(f.roughness),
+                                                                dr.opaque(T.Float, params.max_cone_angle))))
+    iy, ix = pf._divmod(dr.arange(D.UInt32, H * W), dr.opaque(D.UInt32, W), o(1.0 / W))
+    ix, iy = D.Float(ix) + 0.5, D.Float(iy) + 0.5
     z = D.Float(dr.select(mask, f.depth, 1.0))
-    P = D.Vector3f((1.0 - 2.0 * ix / W) * tx * z, (1.0 - 2.0 * iy / H) * ty * z, z)
+    P = D.Vector3f((1.0 - 2.0 * ix / Wf) * tx * z, (1.0 - 2.0 * iy / Hf) * ty * z, z)
     V = dr.normalize(P)
     N = dr.normalize(D.Vector3f(f.normal))
     N = dr.select(dr.dot(N, -V) < 0, -N, N)
@@ -160,9 +160,10 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     z_exit = dr.maximum(P.z + t_exit * R.z, near)
     radius = t_exit * tan_cone * focal / z_exit
     m = D.Bool(mask)
-    stats = [dr.max(dr.select(m, tan_cone, 0.0)),
-             dr.max(dr.select(m & dr.isfinite(radius), radius, 0.0)),
-             dr.max(dr.select(m & ~dr.isfinite(radius), 1.0, 0.0))]
+    per_pixel = [dr.select(m, tan_cone, 0.0), dr.select(m & dr.isfinite(radius), radius, 0.0),
+                 dr.select(m & ~dr.isfinite(radius), 1.0, 0.0)]
+    dr.eval(per_pixel)                                   # one kernel, then three reductions
+    stats = [dr.max(x) for x in per_pixel]
     dr.eval(stats)
     tan_max, r_max, bad = (float(s[0]) for s in stats)   # three scalars come back
     if not (tan_max > 0):
@@ -176,7 +177,7 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
 def _exit_parameter(P, R, tx, ty, near, far, max_t):
     """Ray parameter where each ray leaves the march's domain: min(max_t, z = near (R.z < 0),
     z = far (R.z > 0), the 4 side planes x = +-z tx, y = +-z ty); Dr.Jit float64."""
-    t_exit = dr.full(type(P.z), max_t, dr.width(P.z))
+    t_exit = dr.zeros(type(P.z), dr.width(P.z)) + max_t
     for c, tan_half in ((0, tx), (1, ty)):
         for sign in (1.0, -1.0):
             g0 = sign * P[c] - tan_half * P.z
@@ -216,5 +217,5 @@ def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray |
     import mitsuba as mi
     params = (params or TraceParams()).validate()
     f = upload(gbuffer, need_f0=params.min_f0 > 0)
-    m = frame_mask(f, params) if mask is None else mi.Bool(np.asarray(mask, bool).ravel())
+    m = frame_mask(f, params) if mask is None else upload_array(mi.Bool, np.asarray(mask, bool))
     return level_bound(f, params, m, gbuffer.camera)
