@@ -2,10 +2,11 @@
 estimate of the same glossy quantity at 1, 2, 4, ... spp (the equal-time baseline).
 
     python bench/run_time_vs_error.py [--scenes spheres mirror-wall] [--roughness 0.05 0.2]
-                                      [--res 128x96] [-o bench/results]
+                                      [--res 320x240] [-o bench/results]
 
 All times are measured in this one run on this machine, warm (each configuration is run
-once to compile its kernels, then timed `--repeats` times; the median is reported).
+once to compile its kernels, then timed `--repeats` times; the median is reported). SSCT
+rows also carry the warm frame's kernel time and the first call's compile time.
 Writes <out>/pareto.csv and one <scene>-a<alpha>.png Pareto plot per scene and roughness.
 """
 from __future__ import annotations
@@ -39,13 +40,14 @@ MC_SPP = [1, 2, 4, 8, 16, 32, 64]
 
 
 def timed(fn, repeats):
-    fn()                                  # compile (Dr.Jit caches the kernel)
+    """(median warm seconds, last result, first call's result)."""
+    first = fn()                          # compile (Dr.Jit caches the kernel)
     times, out = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+    return statistics.median(times), out, first
 
 
 def errors(test, ref, mask, variance, base):
@@ -103,7 +105,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", nargs="+", default=["spheres", "mirror-wall", "corridor"])
     ap.add_argument("--roughness", nargs="+", type=float, default=[0.05, 0.2])
-    ap.add_argument("--res", default="128x96")
+    ap.add_argument("--res", default="320x240")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--target-rel-error", type=float, default=0.02)
     ap.add_argument("--config", default=None,
@@ -136,12 +138,15 @@ def main(argv=None):
         base = composite_base(g)
         for cfg in configs:
             params = TraceParams(**cfg)
-            t, res = timed(lambda: trace(g, params), args.repeats)
+            t, res, first = timed(lambda: trace(g, params), args.repeats)
             rows.append({"scene": scene, "roughness": alpha, "method": "ssct", **cfg, "spp": np.nan,
                          "time_s": t, "kernel_s": res.timings.get("kernel_exec_s"),
+                         "prefilter_s": res.timings.get("prefilter_s"),
+                         "first_call_s": first.timings.get("wall_s"),
+                         "first_call_compile_s": first.timings.get("compile_s"),
                          **errors(res.reflection, ref.radiance, mask, ref.variance, base)})
         for spp in MC_SPP:
-            t, img = timed(lambda: render_fixed_spp(loaded, g, spp, seed=spp), args.repeats)
+            t, img, _ = timed(lambda: render_fixed_spp(loaded, g, spp, seed=spp), args.repeats)
             rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "spp": spp,
                          "time_s": t, **errors(img, ref.radiance, mask, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "

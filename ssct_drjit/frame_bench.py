@@ -6,7 +6,8 @@ frames' median per stage (upload, sanitise/mask, pre-filter, march + refine + sh
 readback), wall against kernel time, and the march / refine / shade kernel split from one
 profiled (unfrozen, phase-by-phase evaluated) frame. Beside them, on the same camera and in
 the same run: Mitsuba's `path` integrator (max_depth 3) at 1 and 4 spp, the package's own
-1-spp glossy estimate (`reference.render_fixed_spp`) and the numpy twin. Used by
+1-spp glossy estimate (`reference.render_fixed_spp`) and the numpy twin; and the first call
+of a fresh process with an empty kernel cache (`cold_first_calls`). Used by
 `ssct bench` and bench/frame_time.py.
 """
 from __future__ import annotations
@@ -56,6 +57,39 @@ def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
     return run
 
 
+_COLD_SCRIPT = """
+import json, sys
+import ssct_drjit
+ssct_drjit.use_variant(sys.argv[4])
+from ssct_drjit.gbuffer import render_gbuffer
+from ssct_drjit.scenes import load_scene
+from ssct_drjit.trace import TraceParams, trace
+w, h = int(sys.argv[2]), int(sys.argv[3])
+g = render_gbuffer(load_scene(sys.argv[1]), w, h, direct_spp=1, albedo_spp=1)
+out = []
+for flt in ("mip", "gaussian"):
+    t = trace(g, TraceParams(filter=flt)).timings
+    out.append({"filter": flt, "first_wall_s": t["wall_s"], "first_compile_s": t["compile_s"],
+                "kernels_compiled": t["kernels_compiled"]})
+print(json.dumps(out))
+"""
+
+
+def cold_first_calls(scene: str, res, variant: str) -> list[dict]:
+    """The first trace of a fresh process with an EMPTY kernel cache (HOME points at a new
+    folder, so ~/.drjit is empty): mip, then gaussian, at `res`. Returns one row per filter."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    with tempfile.TemporaryDirectory() as home:
+        env = {**os.environ, "HOME": home}
+        out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT, scene, str(res[0]), str(res[1]), variant],
+                             env=env, capture_output=True, text=True, check=True)
+    return [{"width": res[0], "height": res[1], **r} for r in json.loads(out.stdout.strip().splitlines()[-1])]
+
+
 def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (1280, 720)),
                   filters=("mip", "gaussian"), repeats: int = 5, numpy_res=(256, 192),
                   gbuffer_spp: int = 4, progress=None) -> dict:
@@ -102,23 +136,33 @@ def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (
             t0 = time.perf_counter()
             np_trace(g, TraceParams(filter="mip"))
             numpy_row = {"width": w, "height": h, "filter": "mip", "wall_s": time.perf_counter() - t0}
-    return {"frames": frames, "baselines": baselines, "numpy": numpy_row}
+    import mitsuba as mi
+    say("cold first calls (empty kernel cache, fresh process)")
+    cold = cold_first_calls(scene, resolutions[min(1, len(resolutions) - 1)], mi.variant())
+    return {"frames": frames, "baselines": baselines, "numpy": numpy_row, "cold": cold}
 
 
 def anatomy_table(res: dict) -> str:
     """Markdown tables of `frame_anatomy`'s result, with the ratios the targets name."""
     ms = lambda s: f"{1e3 * s:.1f}"     # noqa: E731
     out = ["| frame | traced px | first call (compile) | warm wall | upload | mask | pre-filter | "
-           "march+refine+shade | readback | kernels | wall / kernels | march / refine / shade kernels |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "march+refine+shade | readback | other host | kernels | wall / kernels | march / refine / shade kernels |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in res["frames"]:
         ratio = f["warm_wall_s"] / f["warm_kernel_exec_s"] if f["warm_kernel_exec_s"] > 0 else float("inf")
         out.append(f"| {f['width']}x{f['height']} {f['filter']} | {f['traced_pixels']} | "
                    f"{ms(f['first_wall_s'])} ({ms(f['first_compile_s'])}) | {ms(f['warm_wall_s'])} | "
                    f"{ms(f['warm_upload_s'])} | {ms(f['warm_mask_s'])} | {ms(f['warm_prefilter_s'])} | "
-                   f"{ms(f['warm_trace_s'])} | {ms(f['warm_readback_s'])} | {ms(f['warm_kernel_exec_s'])} | "
+                   f"{ms(f['warm_trace_s'])} | {ms(f['warm_readback_s'])} | {ms(f['warm_host_other_s'])} | "
+                   f"{ms(f['warm_kernel_exec_s'])} | "
                    f"{ratio:.2f} | {ms(f['profile_march'])} / {ms(f['profile_refine'])} / "
                    f"{ms(f['profile_shade'])} |")
+    if res.get("cold"):
+        out += ["", "| first call of a fresh process, empty kernel cache | wall (compile) | kernels compiled |",
+                "|---|---|---|"]
+        for c in res["cold"]:
+            out.append(f"| {c['width']}x{c['height']} {c['filter']} | {ms(c['first_wall_s'])} "
+                       f"({ms(c['first_compile_s'])}) | {c['kernels_compiled']} |")
     out += ["", "| baseline, same camera | first call | warm |", "|---|---|---|"]
     for b in res["baselines"]:
         out.append(f"| {b['width']}x{b['height']} {b['what']} | {ms(b['first_s'])} | {ms(b['warm_s'])} |")

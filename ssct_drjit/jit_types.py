@@ -66,17 +66,21 @@ def jit_types(precision: str = "float32") -> SimpleNamespace:
     return _CACHE[key]
 
 
-def upload(dtype, a: np.ndarray):
-    """A flat numpy array as a Dr.Jit array of `dtype`, from a 64-byte aligned copy.
+def upload(dtype, a: np.ndarray, np_dtype=None):
+    """A numpy array, flattened (C order), as a Dr.Jit array of `dtype`, from 64-byte aligned
+    memory: mapped as it is when it already is contiguous, of `np_dtype` and aligned, else
+    copied once (strides and dtype conversion in the same pass) into an aligned buffer.
 
     Dr.Jit maps numpy buffers, and the LLVM backend specialises its vector loads on their
     alignment (`align 64` or `align 1`), which depends on numpy's allocator: without this
     the kernels reading an upload would get another hash, and compile again, now and then."""
     a = np.asarray(a)
-    flat = a.reshape(-1)
-    item = flat.dtype.itemsize
-    buf = np.empty(flat.size + 64 // item, dtype=flat.dtype)
+    np_dtype = np.dtype(np_dtype or a.dtype)
+    if a.flags.c_contiguous and a.dtype == np_dtype and a.ctypes.data % 64 == 0:
+        return dtype(a.reshape(-1))
+    item = np_dtype.itemsize
+    buf = np.empty(a.size + 64 // item, dtype=np_dtype)
     off = (-buf.ctypes.data % 64) // item
-    view = buf[off:off + flat.size]
-    view[...] = flat
+    view = buf[off:off + a.size]
+    np.copyto(view.reshape(a.shape), a, casting="unsafe")
     return dtype(view)

@@ -178,6 +178,32 @@ def scene_mirror_wall(mi, alpha=0.0):
     }
 
 
+def scene_occluders(mi, alpha=0.0):
+    """First-hit check: boxes at several distances in front of a checkered back wall, over a
+    mirror floor, lit by a point light; everything the floor reflects is on screen.
+
+    The reflected rays pass over the boxes' footprints on their way to the wall, so a march
+    whose step jumps from in front of a box to over the wall behind it, and whose bisection
+    then converges to the later crossing, takes the wall where the box is. With alpha 0 the
+    exact mirror hit of every floor pixel is a ray cast (`testing.mirror.exact_mirror_hits`).
+    """
+    box = lambda rgb: _diffuse(rgb)   # noqa: E731
+    return {
+        "type": "scene",
+        "sensor": _sensor(mi, (0, 1.1, 3.2), (0, 0.55, -3.0), 55),
+        "floor-bsdf": _metal(alpha, (0.9, 0.8, 0.45)),                  # gold-ish, F0 'none'
+        "floor": _floor(mi, 8, "floor-bsdf", center=(0, -1)),
+        "wall": _rect(mi, (0, 1.5, -4.0), (3.0, 1.5, 1),
+                      bsdf=_checker(mi, (0.85, 0.85, 0.8), (0.15, 0.2, 0.5), 12, 6)),
+        "box-near": _box(mi, (-0.9, 0.25, 0.2), (0.22, 0.25, 0.22), box((0.8, 0.2, 0.15))),
+        "box-mid": _box(mi, (0.55, 0.45, -1.4), (0.3, 0.45, 0.3), box((0.2, 0.7, 0.25))),
+        "box-far": _box(mi, (-0.35, 0.6, -3.0), (0.45, 0.6, 0.3), box((0.85, 0.75, 0.2))),
+        "box-thin": _box(mi, (1.5, 0.7, -2.4), (0.08, 0.7, 0.08), box((0.9, 0.9, 0.9))),
+        "light": {"type": "point", "position": [0.5, 3.0, 1.5],
+                  "intensity": {"type": "rgb", "value": [18.0, 17.0, 15.0]}},
+    }
+
+
 def scene_look_down(mi, alpha=0.1):
     """The camera looks steeply down at a glossy floor: reflected geometry is off screen."""
     d = scene_spheres(mi, alpha)
@@ -220,6 +246,8 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
                  "long corridor, glossy floor, thin columns, far depth range"),
     BuiltinScene("mirror-wall", scene_mirror_wall, ("floor-bsdf.alpha",),
                  "glossy floor facing a smoothly textured wall: exact mirror reflection at alpha -> 0"),
+    BuiltinScene("occluders", scene_occluders, ("floor-bsdf.alpha",),
+                 "boxes at several distances before a checkered wall over a mirror floor: first-hit check"),
     BuiltinScene("look-down", scene_look_down, ("floor-bsdf.alpha",),
                  "camera looks down at a glossy floor: reflections mostly off screen"),
     BuiltinScene("roughness-map", scene_roughness_map, (),

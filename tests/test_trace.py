@@ -326,7 +326,8 @@ def test_timings_name_every_stage_and_add_up():
     t = res.timings
     stages = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s")
     assert all(t[k] >= 0 for k in stages)
-    assert t["wall_s"] == pytest.approx(sum(t[k] for k in stages), rel=1e-9)
+    assert t["wall_s"] == pytest.approx(sum(t[k] for k in stages) + t["host_other_s"], rel=1e-9)
+    assert t["host_other_s"] >= 0
     assert t["compile_s"] == pytest.approx(t["jit_compile_s"] + t["jit_codegen_s"])
     assert 0 < t["kernel_exec_s"] <= t["wall_s"]
     prof = trace(box_scene(48, 32), TraceParams(), profile=True).timings

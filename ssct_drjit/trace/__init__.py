@@ -120,12 +120,14 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     Timings (seconds, wall clock per stage, each ending with a device sync): upload_s,
     mask_s (sanitise, traced mask, skips, level bound), prefilter_s (device build, 0 when
     shared), trace_s (compaction, march, refinement, shading, full-frame scatter),
-    readback_s, wall_s (all of them); kernel_exec_s / jit_compile_s / jit_codegen_s /
+    readback_s, wall_s (the whole call), host_other_s (wall_s minus the stages: argument
+    checks and result assembly); kernel_exec_s / jit_compile_s / jit_codegen_s /
     kernels / kernels_compiled from `dr.kernel_history()` over the whole call, and per stage
     `<stage>_kernel_s`; compile_s = jit_compile_s + jit_codegen_s (0 on a warm frame);
     with `profile`, march_kernel_s / refine_kernel_s / shade_kernel_s.
     """
     import mitsuba as mi
+    t_call = time.perf_counter()
     params = (params or TraceParams()).validate()
     if mode not in MODES:
         raise SSCTError(f"mode: unknown loop mode '{mode}', choose one of {', '.join(MODES)}")
@@ -218,14 +220,13 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     stats = _kernel_stats(clock.history)
     timings = {**{f"{k}_s": v for k, v in clock.wall.items()},
                **{f"{k}_kernel_s": v for k, v in clock.kern.items()},
-               "wall_s": sum(clock.wall.values()),
                "prefilter_shared": prefiltered is not None, "traced_pixels": int(n),
                "frozen": mode == "symbolic" and not profile,
                **stats, "compile_s": stats["jit_compile_s"] + stats["jit_codegen_s"]}
     if profile:
         timings.update({f"{k}_kernel_s": v for k, v in marks.items()})
-    return TraceResult(
-        reflection=refl_np.astype(np.float32),
+    result = TraceResult(
+        reflection=refl_np.astype(np.float32, copy=False),
         confidence=conf_np.astype(np.float32, copy=False),
         hit_u=u_np.astype(np.float32, copy=False),
         hit_v=v_np.astype(np.float32, copy=False),
@@ -239,6 +240,10 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         refine_iterations=riter_np.astype(np.uint32, copy=False),
         reflection64=refl_np.astype(np.float64) if params.precision == "float64" else None,
     )
+    # the whole call: the stages plus argument checks and result assembly on the host
+    timings["wall_s"] = time.perf_counter() - t_call
+    timings["host_other_s"] = timings["wall_s"] - sum(clock.wall.values())
+    return result
 
 
 def timed_frames(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",

@@ -42,23 +42,21 @@ class DeviceFrame:
     f0_max: object | None   # Float max(f0) with non-finite -> 0 (uploaded only for the min_f0 skip)
 
 
-def _flat32(name, a, H, W, comps):
-    """Host array -> flat float32 Dr.Jit array of H*W*comps values (HxW / HxWx1 broadcast to comps)."""
+def _channel(name, a, H, W):
+    """Host array -> (components, HxWxC view) after checking its size (HxW = 1 component)."""
     a = np.asarray(a)
     if a.ndim == 2:
         a = a[..., None]
     if a.shape[:2] != (H, W):
         from ..errors import SSCTError
         raise SSCTError(f"gbuffer: channel '{name}' has size {a.shape[1]}x{a.shape[0]}, the frame is {W}x{H}")
-    if a.dtype != np.float32 or not a.flags.c_contiguous:
-        a = np.ascontiguousarray(a, dtype=np.float32)
-    return a.shape[2], a.reshape(-1)
+    return a.shape[2], a
 
 
 def _upload_rgb(name, a, H, W):
     import mitsuba as mi
-    c, flat = _flat32(name, a, H, W, 3)
-    x = upload_array(mi.Float, flat)
+    c, arr = _channel(name, a, H, W)
+    x = upload_array(mi.Float, arr, np.float32)
     if c == 3:
         return dr.unravel(mi.Vector3f, x)
     if c == 1:
@@ -75,11 +73,11 @@ def upload(gbuffer, need_f0: bool = False) -> DeviceFrame:
     """One upload of the channels the tracer reads, sanitised on the device."""
     import mitsuba as mi
     H, W = int(gbuffer.height), int(gbuffer.width)
-    depth = upload_array(mi.Float, _flat32("depth", gbuffer.depth, H, W, 1)[1])
+    depth = upload_array(mi.Float, _channel("depth", gbuffer.depth, H, W)[1], np.float32)
     normal = _upload_rgb("normal", gbuffer.normal, H, W)
     direct = _upload_rgb("direct", gbuffer.direct, H, W)
     albedo = _upload_rgb("glossy_albedo", gbuffer.glossy_albedo, H, W)
-    rough = upload_array(mi.Float, _flat32("roughness", gbuffer.roughness, H, W, 1)[1])
+    rough = upload_array(mi.Float, _channel("roughness", gbuffer.roughness, H, W)[1], np.float32)
     f0_max = None
     if need_f0:
         f0 = _upload_rgb("f0", gbuffer.f0, H, W)
