@@ -21,7 +21,15 @@ def _add_trace_args(p: argparse.ArgumentParser, with_filter: bool = True) -> Non
                        help=f"pre-filter ({d.filter})")
     p.add_argument("--cone-mapping", choices=list(CONE_MAPPINGS), default=d.cone_mapping,
                    help=f"roughness -> cone half-angle ({d.cone_mapping})")
-    p.add_argument("--max-steps", type=int, default=d.max_steps, help=f"march steps ({d.max_steps})")
+    from .trace.params import MARCHES
+    p.add_argument("--march", choices=list(MARCHES), default=d.march,
+                   help=f"ray march: 'seed' (steps growing x growth, then bisection) or 'hiz' (cell-by-cell "
+                        f"min-depth pyramid walk, no depth texel skipped) ({d.march})")
+    p.add_argument("--no-first-hit", dest="first_hit", action="store_false",
+                   help="seed march as written: a step may jump over an occluder (default: steps that may "
+                        "hold one are walked on the min-depth pyramid for their first crossing)")
+    p.add_argument("--max-steps", type=int, default=d.max_steps,
+                   help=f"march steps (hiz: cells visited) ({d.max_steps})")
     p.add_argument("--growth", type=float, default=d.growth, help=f"step growth per step ({d.growth})")
     p.add_argument("--refine-steps", type=int, default=d.refine_steps,
                    help=f"binary-search steps ({d.refine_steps})")
@@ -42,6 +50,7 @@ def _params(args, filter_name: str | None = None):
     return TraceParams(max_steps=args.max_steps, growth=args.growth, refine_steps=args.refine_steps,
                        thickness=args.thickness, epsilon=args.epsilon, edge_fade=args.edge_fade,
                        cone_mapping=args.cone_mapping, max_distance=args.max_distance,
+                       march=args.march, first_hit=args.first_hit,
                        filter=filter_name or args.filter).validate()
 
 

@@ -23,8 +23,8 @@ from .errors import SSCTError
 from .files import read_toml, write_text_atomic
 
 CONFIG_VERSION = 1
-QUALITY_KEYS = ("max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon", "edge_fade",
-                "max_rejections", "min_f0", "max_roughness")
+QUALITY_KEYS = ("march", "first_hit", "max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon",
+                "edge_fade", "max_rejections", "min_f0", "max_roughness")
 DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
 DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
 
@@ -132,7 +132,10 @@ def load_config(path: str | Path) -> Sweep:
                 continue          # e.g. roughness-map: its own roughness, one configuration
             r = None
         q = tuple(zip(q_keys, qv))
-        TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
+        try:
+            TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
+        except SSCTError as e:
+            raise SSCTError(f"{path}: [quality] {e}") from None
         configs.append(Config(scene, r, wh, flt, cone, q))
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}))

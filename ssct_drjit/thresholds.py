@@ -10,7 +10,8 @@ the built-in scene at `CI_RES`, its roughness keys set to the bucket's GGX alpha
 without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their own roughness),
 the GBuffer with `GBUFFER_SPP` samples (seed 0), the reference of `REFERENCE_PARAMS` (cached on
 disk by `reference.get_reference`), `trace.trace` with default parameters and the filter, and
-the metrics over the reference's glossy mask. threshold = value (1 + margin) + abs_margin,
+the metrics over the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
+end in '-hiz'). threshold = value (1 + margin) + abs_margin,
 rounded up to 4 significant digits.
 """
 from __future__ import annotations
@@ -44,21 +45,27 @@ def reference_params():
                            seed=0, full_spp=0)
 
 
+MARCHES = ("seed", "hiz")         # TraceParams.march values with thresholds
+
+
 @dataclass(frozen=True)
 class Case:
     scene: str
     bucket: str
     roughness: float | None       # None: the scene's own roughness
     filter: str
+    march: str = "seed"
 
     @property
     def id(self) -> str:
-        return f"{self.scene}-{self.bucket}-{self.filter}"
+        base = f"{self.scene}-{self.bucket}-{self.filter}"
+        return base if self.march == "seed" else f"{base}-{self.march}"
 
 
-def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None = None) -> list[Case]:
-    """Every (scene, bucket, filter) to threshold; defaults: all built-in scenes, all filters,
-    `BUCKETS`."""
+def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None = None,
+          marches=None) -> list[Case]:
+    """Every (scene, bucket, filter, march) to threshold; defaults: all built-in scenes, all
+    filters, `BUCKETS`, `MARCHES`."""
     from .prefilter import PREFILTERS
     from .scenes import BUILTIN
     scenes = list(scenes or BUILTIN)
@@ -71,12 +78,17 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     for f in filters:
         if f not in PREFILTERS:
             raise SSCTError(f"filter '{f}': unknown, choose from {', '.join(PREFILTERS)}")
+    marches = list(marches or MARCHES)
+    for m in marches:
+        if m not in MARCHES:
+            raise SSCTError(f"march '{m}': unknown, choose from {', '.join(MARCHES)}")
     out = []
     for s in scenes:
         bk = buckets.items() if BUILTIN[s].roughness_keys else [(SCENE_BUCKET, None)]
         for b, a in bk:
             for f in filters:
-                out.append(Case(s, b, None if a is None else float(a), f))
+                for m in marches:
+                    out.append(Case(s, b, None if a is None else float(a), f, m))
     return out
 
 
@@ -103,7 +115,7 @@ def measure_case(case: Case, res=CI_RES, cache_dir=None) -> dict:
     from .metrics import metric
     from .trace import TraceParams, trace
     g, ref = case_inputs(case.scene, case.roughness, res, cache_dir)
-    result = trace(g, TraceParams(filter=case.filter))
+    result = trace(g, TraceParams(filter=case.filter, march=case.march))
     from .trace import composite_base
     base = composite_base(g)     # FLIP judges the composite (emission + direct + reflection)
     rows = [metric(m, result.reflection, ref.radiance, ref.glossy, MASK, variance=ref.variance,
@@ -121,7 +133,7 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
         m = measure_case(c, res, cache_dir)
         for r in m["rows"]:
             rows.append({"scene": c.scene, "bucket": c.bucket, "roughness": c.roughness,
-                         "filter": c.filter, "metric": r.metric, "mask": r.mask, "value": r.value,
+                         "filter": c.filter, "march": c.march, "metric": r.metric, "mask": r.mask, "value": r.value,
                          "noise_floor": r.noise_floor, "pixels": r.pixels,
                          "hits": int(m["result"].hit.sum()), "traced": int(m["result"].traced.sum())})
         if progress:
@@ -186,10 +198,11 @@ def render_toml(rows: list[dict], margin: float, abs_margin: float, res, command
     ]
     by_case: dict[tuple, list[dict]] = {}
     for r in rows:
-        by_case.setdefault((r["scene"], r["bucket"], r["filter"]), []).append(r)
-    for (scene, bucket, flt), rs in by_case.items():
+        by_case.setdefault((r["scene"], r["bucket"], r["filter"], r.get("march", "seed")), []).append(r)
+    for (scene, bucket, flt, march), rs in by_case.items():
         lines += ["[[threshold]]", f"scene = {_fmt(scene)}", f"bucket = {_fmt(bucket)}",
-                  f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}"]
+                  f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}",
+                  f"march = {_fmt(march)}"]
         for r in rs:
             lines.append(f"{_key(r['metric'])} = {_fmt(threshold_of(r['value'], margin, abs_margin, r['metric']))}"
                          f"    # measured {r['value']:.5g}, reference noise "
@@ -226,12 +239,15 @@ def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
             raise SSCTError(f"{path}: a [[threshold]] entry lacks {', '.join(missing)}: {e}")
         e = dict(e)
         e["roughness"] = None if e["roughness"] == "scene" else float(e["roughness"])
+        e.setdefault("march", "seed")
+        if e["march"] not in MARCHES:
+            raise SSCTError(f"{path}: a [[threshold]] entry has an unknown march '{e['march']}': {e}")
         entries.append(e)
     return d.get("meta", {}), entries
 
 
 def entry_case(e: dict) -> Case:
-    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"])
+    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"))
 
 
 # --------------------------------------------------------------------------- CLI

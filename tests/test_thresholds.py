@@ -122,7 +122,8 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
                               "--filter", "mip", "--margin", "0.2"])
     assert args.func(args) == 0
     meta, entries = th.load(out)
-    assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip" for b in th.BUCKETS]
+    assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip{m}" for b in th.BUCKETS
+                                                      for m in ("", "-hiz")]
     assert meta["margin"] == 0.2 and meta["code_version"]
     head = out.read_text().splitlines()[:4]
     assert head[1].startswith("# Written by: ssct thresholds update --margin 0.2")

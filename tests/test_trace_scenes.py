@@ -34,8 +34,11 @@ REL_TOL = 1e-4
 # The refinement's early stop (bracket < REFINE_MIN_PX = 1/256 px and < epsilon/256 of z) is
 # itself a float32 comparison: where it ties, one tracer halves once more, so the hit points
 # can differ by up to 2/256 px there (measured 0.005 px, 1.3e-3 relative, 1 pixel of 4096).
+# The min-depth pyramid walk (first_hit, march 'hiz') computes cell exits in float32 in both
+# tracers, Dr.Jit with fused multiply-adds: the bisection can start from brackets a few ulps
+# apart, with the same effect (measured 0.002 px, 5.5e-3 relative, 1 pixel of 1138).
 ILL_UV_TOL = 2.0 / 256.0
-ILL_REL_TOL = 5e-3
+ILL_REL_TOL = 1e-2
 MAX_ILL_FRACTION = 0.005
 
 
@@ -54,12 +57,13 @@ def compare_tracers(a, b):
     return mismatch, both, np.where(both, rel, 0.0), np.where(both, duv, 0.0)
 
 
+@pytest.mark.parametrize("march", ["seed", "hiz"])
 @pytest.mark.parametrize("mapping", list(CONE_MAPPINGS))
 @pytest.mark.parametrize("method", list(PREFILTERS))
 @pytest.mark.parametrize("scene", list(BUILTIN))
-def test_drjit_matches_numpy_on_builtin_scene(gbuffers, scene, method, mapping):
+def test_drjit_matches_numpy_on_builtin_scene(gbuffers, scene, method, mapping, march):
     g = gbuffers(scene)
-    params = TraceParams(filter=method, cone_mapping=mapping)
+    params = TraceParams(filter=method, cone_mapping=mapping, march=march)
     got, want = trace(g, params), np_trace(g, params)
     np.testing.assert_array_equal(got.traced, want.traced)
     assert got.levels <= got.levels_full == want.levels > 1   # the tracer builds only the levels it can reach
@@ -72,7 +76,8 @@ def test_drjit_matches_numpy_on_builtin_scene(gbuffers, scene, method, mapping):
     assert ill.sum() <= MAX_ILL_FRACTION * both.sum(), f"{scene}: {ill.sum()} pixels > {REL_TOL}"
     assert (duv[ill] < ILL_UV_TOL).all() and (rel[ill] < ILL_REL_TOL).all(), \
         f"{scene}: max rel {rel.max():.3g}, hit positions differ by {duv[ill].max() if ill.any() else 0:.3g} px"
-    np.testing.assert_allclose(got.confidence[both], want.confidence[both], rtol=1e-3, atol=1e-6)
+    well = both & ~ill
+    np.testing.assert_allclose(got.confidence[well], want.confidence[well], rtol=1e-3, atol=1e-6)
     assert duv[both].max() < 1e-2
 
 
@@ -177,7 +182,8 @@ def test_rays_stop_at_the_first_step_off_screen(gbuffers, scene, max_distance):
     42 m, far clip 200 m) rays creeping toward the vanishing point stop long before max_steps.
     A boundary tie (float32 vs this float64 schedule) may cost one step on <= 0.5% of rays."""
     g = gbuffers(scene)
-    params = TraceParams(max_distance=max_distance)
+    # the schedule as written: the first-hit walk re-marches inside steps (tests/test_first_hit.py)
+    params = TraceParams(max_distance=max_distance, first_hit=False)
     res = trace(g, params)
     m = res.traced
     P, R, t = _step_schedule(g, params)

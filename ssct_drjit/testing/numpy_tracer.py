@@ -126,6 +126,32 @@ def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
+# --------------------------------------------------------------------------- min-depth pyramid (trace.hiz)
+PROBE_PX = 1.0 / 1024.0          # trace.hiz.PROBE_PX
+MAX_SUB_STEPS = 64               # trace.params.MAX_SUB_STEPS
+
+
+def np_min_pyramid(depth: np.ndarray, F=F32) -> list[np.ndarray]:
+    """Level 0 = the sanitised depth (+inf sky); level k+1 = min of the in-bounds 2x2 block."""
+    out = [np.asarray(depth, F)]
+    while max(out[-1].shape) > 1:
+        a = out[-1]
+        h, w = a.shape
+        b = np.full((2 * ((h + 1) // 2), 2 * ((w + 1) // 2)), np.inf, F)
+        b[:h, :w] = a
+        out.append(np.minimum(np.minimum(b[0::2, 0::2], b[1::2, 0::2]), np.minimum(b[0::2, 1::2], b[1::2, 1::2])))
+    return out
+
+
+def _pyr_fetch(pyr, level, cy, cx):
+    """pyr[level][cy, cx] per lane (levels differ between lanes)."""
+    out = np.empty(level.shape, pyr[0].dtype)
+    for lv in np.unique(level):
+        m = level == lv
+        out[m] = pyr[lv][cy[m], cx[m]]
+    return out
+
+
 NP_PREFILTERS = {
     "mip": (np_mip, lambda k: 2.0 ** k),
     "gaussian": (np_gaussian, lambda k: 1.0),
@@ -260,9 +286,10 @@ def np_trace(g, params=None):
     if idx.size:
         err = np.seterr(all="ignore")
         try:
+            pyr = np_min_pyramid(depth_img, F) if (p.first_hit or p.march == "hiz") else None
             res = _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t,
                            depth_img.ravel()[idx].astype(F), normal_img.reshape(-1, 3)[idx].astype(F),
-                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle, F)
+                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle, F, pyr)
         finally:
             np.seterr(**err)
         refl[idx], conf[idx], hu[idx], hv[idx], steps_out[idx] = res
@@ -276,7 +303,7 @@ def np_trace(g, params=None):
 
 
 def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle,
-             F=F32):
+             F=F32, pyr=None):
     """The rays of `np_trace`, in dtype F (np.float32, or np.float64 for precision 'float64')."""
     n = idx.size
     px = (idx % W).astype(F) + F(0.5)
@@ -313,6 +340,89 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
     def level_at(t, Q):
         return np_footprint_level(t * tan_cone * F(focal) / Q[:, 2], pref.levels, F)
 
+    top = 0 if pyr is None else len(pyr) - 1
+    dims = None if pyr is None else np.array([lv.shape for lv in pyr])      # (h_k, w_k)
+
+    def boundary_t(axis, pos, tan_half, size):
+        c = ((F(1.0) - F(2.0) * pos / F(size)) * F(tan_half)).astype(F)
+        num = (c * P[:, 2] - P[:, axis]).astype(F)
+        den = (R[:, axis] - c * R[:, 2]).astype(F)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(np.abs(den) > 0, num / den, np.inf).astype(F)
+
+    def first_texel(t_a, t_b, active, start_level, max_iter):
+        """trace.hiz.first_texel: the first level-0 texel the segment [t_a, t_b] crosses."""
+        gx = (R[:, 0] * P[:, 2] - P[:, 0] * R[:, 2]).astype(F)
+        gy = (R[:, 1] * P[:, 2] - P[:, 1] * R[:, 2]).astype(F)
+        su = np.where(gx < 0, 1, np.where(gx > 0, -1, 0))
+        sv = np.where(gy < 0, 1, np.where(gy > 0, -1, 0))
+        nudge = ((t_b - t_a) * F(1e-5) + F(1e-7) * np.abs(t_b)).astype(F)
+        t = t_a.astype(F).copy()
+        level = np.asarray(start_level, np.int64).copy()
+        it = np.zeros(n, np.int64)
+        found = np.zeros(n, bool)
+        t_lo, t_hi = t_a.astype(F).copy(), t_b.astype(F).copy()
+        walking = active & (t_a < t_b)
+        while walking.any():
+            a = walking
+            Q = (P + t[:, None] * R).astype(F)
+            u, v = project(Q)
+            size = np.exp2(level.astype(F)).astype(F)
+            h_l, w_l = dims[level, 0], dims[level, 1]
+            cx = np.clip(np.floor(((u + su.astype(F) * F(PROBE_PX)) / size).astype(F)), -1, None).astype(np.int64)
+            cy = np.clip(np.floor(((v + sv.astype(F) * F(PROBE_PX)) / size).astype(F)), -1, None).astype(np.int64)
+            cx = np.clip(cx, 0, w_l - 1)
+            cy = np.clip(cy, 0, h_l - 1)
+            bx = (np.where(su > 0, cx + 1, cx).astype(F) * size).astype(F)
+            by = (np.where(sv > 0, cy + 1, cy).astype(F) * size).astype(F)
+            t_x = np.where(su != 0, boundary_t(0, bx, tx, W), np.inf).astype(F)
+            t_y = np.where(sv != 0, boundary_t(1, by, ty, H), np.inf).astype(F)
+            t_x = np.where(t_x > t, t_x, np.inf)
+            t_y = np.where(t_y > t, t_y, np.inf)
+            t_exit = np.minimum(np.minimum(t_x, t_y), t_b).astype(F)
+            t_exit = np.where(t_exit > t, t_exit, t + nudge).astype(F)
+            z0 = (P[:, 2] + t * R[:, 2]).astype(F)
+            z1 = (P[:, 2] + t_exit * R[:, 2]).astype(F)
+            d = _pyr_fetch(pyr, level, cy, cx)
+            in_front = np.maximum(z0, z1) < d
+            at_texel = level == 0
+            check = a & ~in_front & at_texel          # confirmed by the march's test at the exit
+            Q1 = (P + t_exit[:, None] * R).astype(F)
+            u1, v1 = project(Q1)
+            z_f = pref.sample("depth", u1, v1, level_at(t_exit, Q1), check)
+            crossing = check & (Q1[:, 2] > z_f) & (np.minimum(z0, Q1[:, 2]) < z_f * F(1.0 + p.thickness))
+            z_e = pref.sample("depth", u, v, level_at(t, Q), crossing)   # behind already at entry?
+            behind_at_entry = Q[:, 2] > z_e
+            advance = a & (in_front | (at_texel & ~crossing))
+            found |= crossing
+            t_lo = np.where(crossing, np.where(behind_at_entry, t_a, t), t_lo)
+            t_hi = np.where(crossing, t_exit, t_hi)
+            t = np.where(advance, t_exit, t).astype(F)
+            level = np.where(a, np.where(in_front, np.minimum(level + 1, top),
+                                         np.where(~at_texel, level - 1, level)), level)
+            it = np.where(a, it + 1, it)
+            walking = a & ~crossing & (t < t_b) & (it < max_iter)
+        return found, t_lo, t_hi, it
+
+    def maybe_occluded(t_a, t_b):
+        """trace.kernels.maybe_occluded: 4 cells of the level as long as the segment."""
+        Qa = (P + t_a[:, None] * R).astype(F)
+        Qb = (P + t_b[:, None] * R).astype(F)
+        ua, va = project(Qa)
+        ub, vb = project(Qb)
+        span = np.maximum(np.maximum(np.abs(ub - ua), np.abs(vb - va)), F(1.0))
+        level = np.minimum(np.ceil(np.log2(span)).astype(np.int64), top)
+        size = np.exp2(level.astype(F)).astype(F)
+        h_l, w_l = dims[level, 0], dims[level, 1]
+        with np.errstate(invalid="ignore"):
+            x0 = np.clip(np.nan_to_num(np.floor(np.minimum(ua, ub) / size), nan=0), 0, w_l - 1).astype(np.int64)
+            x1 = np.clip(np.nan_to_num(np.floor(np.maximum(ua, ub) / size), nan=0), 0, w_l - 1).astype(np.int64)
+            y0 = np.clip(np.nan_to_num(np.floor(np.minimum(va, vb) / size), nan=0), 0, h_l - 1).astype(np.int64)
+            y1 = np.clip(np.nan_to_num(np.floor(np.maximum(va, vb) / size), nan=0), 0, h_l - 1).astype(np.int64)
+        d = np.minimum(np.minimum(_pyr_fetch(pyr, level, y0, x0), _pyr_fetch(pyr, level, y0, x1)),
+                       np.minimum(_pyr_fetch(pyr, level, y1, x0), _pyr_fetch(pyr, level, y1, x1)))
+        return np.maximum(Qa[:, 2], Qb[:, 2]) >= d, level
+
     def march(t, step, steps, active):
         """Lanes advance in lock-step from t; stopped lanes keep their state."""
         t_prev = t.copy()
@@ -330,6 +440,13 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             z_scene = pref.sample("depth", u, v, level_at(t, Q), on & a)
             z_prev = (P[:, 2] + t_prev * R[:, 2]).astype(F)
             crossing = on & (Q[:, 2] > z_scene) & (np.minimum(z_prev, Q[:, 2]) < z_scene * F(1.0 + p.thickness))
+            if p.first_hit:                  # an occluder inside the step: its first texel
+                maybe, lvl = maybe_occluded(t_prev, t)
+                flagged = a & on & (steps > 1) & maybe
+                found, s_lo, s_hi, _ = first_texel(t_prev, t, flagged, np.maximum(lvl, 1) - 1, MAX_SUB_STEPS)
+                crossing = crossing | found
+                t_prev = np.where(found, s_lo, t_prev).astype(F)
+                t = np.where(found, s_hi, t).astype(F)
             hit = np.where(a, crossing, hit)
             active = a & on & ~crossing & (steps < p.max_steps)
         return t, t_prev, step, steps, hit
@@ -375,8 +492,29 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
     marching = valid.copy()
     ok = np.zeros(n, bool)
     t_ok = np.zeros(n, F)
+    if p.march == "hiz":                     # trace.kernels.rays: the walk starts one step away
+        t = step0.copy()
+        t_end = np.full(n, max_t, F)
+        for c, tan_half in ((0, tx), (1, ty)):
+            for sign in (1.0, -1.0):
+                g0 = (F(sign) * P[:, c] - F(tan_half) * P[:, 2]).astype(F)
+                g1 = (F(sign) * R[:, c] - F(tan_half) * R[:, 2]).astype(F)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t_end = np.minimum(t_end, np.where(g1 > 0, np.maximum(-g0 / g1, 0), np.inf)).astype(F)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_near = np.where(R[:, 2] < 0, (F(near) - P[:, 2]) / R[:, 2], np.inf)
+            t_far = np.where(R[:, 2] > 0, (F(far) - P[:, 2]) / R[:, 2], np.inf)
+        t_end = np.maximum(np.minimum(t_end, np.minimum(t_near, t_far)), 0).astype(F)
+        t_end = np.minimum(t_end * F(1.0 - 1e-6), F(max_t)).astype(F)
     for _ in range(p.max_rejections + 1):
-        t, t_prev, step, steps, hit = march(t, step, steps, marching)
+        if p.march == "hiz":
+            go = marching & (steps < p.max_steps)
+            hit, t_prev, t_c, it = first_texel(t, t_end, go, np.zeros(n, np.int64),
+                                               p.max_steps - steps.astype(np.int64))
+            steps = (steps + it).astype(np.uint32)
+            t = np.where(hit, t_c, t).astype(F)
+        else:
+            t, t_prev, step, steps, hit = march(t, step, steps, marching)
         t_hit = refine(t, t_prev, hit)
         accepted = accept(t_hit, hit)
         t_ok = np.where(accepted, t_hit, t_ok).astype(F)

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import SSCTError
 from ..jit_types import jit_types
 from .. import prefilter as pf
-from . import kernels
+from . import hiz, kernels
 from .cones import CONE_MAPPINGS, cone_ggx_energy, cone_roughness
 from .outputs import composite, composite_base, to_srgb8, write_png, write_trace_outputs
 from .params import (CONE_MAPPING_NAMES, FILTERS, GGX_ENERGY_SHARE, MAX_CONE_ANGLE, MIN_NORMAL_LENGTH,
@@ -170,9 +170,11 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             st = kernels.Static(components=tuple(sorted(pref.components.items())),
                                 precision=params.precision, cone_mapping=params.cone_mapping,
                                 max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
-                                mode=mode)
+                                first_hit=bool(params.first_hit), march=params.march, mode=mode)
+            need_pyr = params.first_hit or params.march == "hiz"
+            pyr = hiz.min_pyramid(f.depth, H, W, params.precision) if need_pyr else None
             args = (idx, f.depth, f.normal, f.glossy_albedo, f.roughness, pref.atlas, pref.tables,
-                    screen, knobs, st)
+                    screen, knobs, st, pyr)
             if profile:
                 def mark(name, *xs):
                     dr.eval(*xs)

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .. import prefilter as pf
+from . import hiz
 from ..jit_types import jit_types
 from .cones import CONE_MAPPINGS
 from .params import MISS_UV
@@ -77,6 +78,7 @@ class Knobs:
     max_cone_angle: object
     refine_min_px: object   # params.REFINE_MIN_PX
     refine_min_dz: object   # params.REFINE_MIN_DEPTH * epsilon
+    max_sub: object         # params.MAX_SUB_STEPS (sub_march)
 
 
 
@@ -92,7 +94,7 @@ def make_knobs(T, p) -> Knobs:
     from . import params as _p
     return Knobs(dr.opaque(T.UInt32, int(p.max_steps)), o(p.growth), dr.opaque(T.UInt32, int(p.refine_steps)),
                  o(p.thickness), o(p.epsilon), o(p.edge_fade), o(p.initial_step_px), o(p.max_cone_angle),
-                 o(_p.REFINE_MIN_PX), o(_p.REFINE_MIN_DEPTH * p.epsilon))
+                 o(_p.REFINE_MIN_PX), o(_p.REFINE_MIN_DEPTH * p.epsilon), o(_p.MAX_SUB_STEPS))
 
 
 class PrefView:
@@ -114,6 +116,8 @@ class Static:
     cone_mapping: str
     max_rejections: int
     fade: bool          # edge_fade > 0
+    first_hit: bool     # march: re-march steps that may hold an occluder (`hiz.first_texel`)
+    march: str          # 'seed' (x growth steps) or 'hiz' (the min-depth pyramid walk)
     mode: str
 
 
@@ -127,9 +131,14 @@ def _depth_at(pref, u, v, mip_level, active):
 
 
 @dr.syntax
-def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode):
+def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode, pyr=None):
     """March loop over all lanes, from t_start (0, or where a rejected candidate left off)
-    with the next step step_start. Returns (t, t_prev, step, steps, hit)."""
+    with the next step step_start. Returns (t, t_prev, step, steps, hit).
+
+    With a min-depth pyramid `pyr` (`TraceParams.first_hit`), a step whose segment may hold
+    a depth texel in front of the ray (`maybe_occluded`) is re-marched in sub-steps of the
+    cone's texel (`sub_march`), and its earliest crossing becomes the candidate step: the
+    x1.5 step then cannot jump over an occluder, nor hand the bisection two crossings."""
     # --- loop state ----------------------------------------------------------
     t = type(t_start)(t_start)                # ray parameter of the current cone position Q_N
     t_prev = type(t_start)(t_start)           # ray parameter of the previous position Q_{N-1}
@@ -151,8 +160,84 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         z_scene = _depth_at(pref, u, v, mip_level, on_screen)
         z_prev = P.z + t_prev * R.z
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
+        if pyr is not None:
+            maybe, level = maybe_occluded(P, R, t_prev, t, pyr, screen)
+            flagged = on_screen & (steps > 1) & maybe
+            found, s_lo, s_hi, _ = hiz.first_texel(P, R, t_prev, t, flagged, pyr, screen, k.thickness,
+                                                   k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1)
+            hit |= found
+            t_prev = dr.select(found, s_lo, t_prev)
+            t = dr.select(found, s_hi, t)
         active = on_screen & ~hit & (steps < k.max_steps)
     return t, t_prev, step, steps, hit
+
+
+def maybe_occluded(P, R, t_a, t_b, pyr, screen):
+    """Conservative: could a depth texel on the screen segment of [t_a, t_b] lie in front of
+    the ray's deepest point there? The segment spans at most 2 x 2 cells of the pyramid level
+    whose cells are at least as long as it; their minimum depth decides (4 gathers). Returns
+    (maybe, that level): the walk of a flagged step starts one level below it."""
+    Float = type(t_a)
+    UInt32 = dr.uint32_array_t(Float)
+    Int32 = dr.int32_array_t(Float)
+    Qa, Qb = P + t_a * R, P + t_b * R
+    ua, va = screen.project(Qa)
+    ub, vb = screen.project(Qb)
+    span = dr.maximum(dr.maximum(dr.abs(ub - ua), dr.abs(vb - va)), 1.0)
+    level = dr.minimum(UInt32(dr.ceil(dr.log2(span))), pyr.top)
+    size = dr.exp2(Float(level))
+    w_l = Int32(dr.gather(UInt32, pyr.width, level))
+    h_l = Int32(dr.gather(UInt32, pyr.height, level))
+    base = dr.gather(UInt32, pyr.offset, level)
+    x0 = dr.clip(Int32(dr.floor(dr.minimum(ua, ub) / size)), 0, w_l - 1)
+    x1 = dr.clip(Int32(dr.floor(dr.maximum(ua, ub) / size)), 0, w_l - 1)
+    y0 = dr.clip(Int32(dr.floor(dr.minimum(va, vb) / size)), 0, h_l - 1)
+    y1 = dr.clip(Int32(dr.floor(dr.maximum(va, vb) / size)), 0, h_l - 1)
+
+    def cell(x, y):
+        return dr.gather(Float, pyr.atlas, base + UInt32(y) * UInt32(w_l) + UInt32(x))
+
+    d = dr.minimum(dr.minimum(cell(x0, y0), cell(x1, y0)), dr.minimum(cell(x0, y1), cell(x1, y1)))
+    return dr.maximum(Qa.z, Qb.z) >= d, level
+
+
+@dr.syntax
+def sub_march(P, R, t_a, t_b, tan_cone, flagged, pref, screen, k, mode):
+    """Re-march [t_a, t_b] in n equal sub-steps no longer than the cone's footprint texel at
+    t_a (2^floor(mip_level) pixels; 1 for a mirror; n <= max_sub, longer steps get coarser
+    sub-steps), with the march's own crossing test. Returns (found, t_lo, t_hi): the first
+    sub-step that crosses."""
+    Float = type(t_a)
+    UInt32 = dr.uint32_array_t(Float)
+    Qa, Qb = P + t_a * R, P + t_b * R
+    ua, va = screen.project(Qa)
+    ub, vb = screen.project(Qb)
+    level_a = pf.footprint_level(t_a * tan_cone * screen.focal_px / Qa.z, pref)
+    span_px = dr.sqrt((ub - ua) * (ub - ua) + (vb - va) * (vb - va))
+    n = UInt32(dr.clip(dr.ceil(span_px / dr.exp2(dr.floor(level_a))), 1.0, k.max_sub))
+    # --- loop state ----------------------------------------------------------
+    j = UInt32(dr.select(flagged, 0, 0))      # sub-steps taken
+    s_prev = Float(t_a)                       # start of the current sub-step
+    found = flagged & False                   # a sub-step crossed
+    t_lo = Float(t_a)                         # that sub-step
+    t_hi = Float(t_b)
+    searching = flagged & (n > 1)             # a single sub-step is the march's own test
+    # -------------------------------------------------------------------------
+    while dr.hint(searching, label="sub_march", mode=mode):
+        j += 1
+        s = t_a + (t_b - t_a) * (Float(j) / Float(n))
+        Q = P + s * R
+        u, v = screen.project(Q)
+        mip_level = pf.footprint_level(s * tan_cone * screen.focal_px / Q.z, pref)
+        z_scene = pf.sample(pref, "depth", u, v, mip_level, searching)
+        z_prev = P.z + s_prev * R.z
+        crossing = (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
+        found |= crossing
+        t_lo = dr.select(crossing, s_prev, t_lo)
+        t_hi = dr.select(crossing, s, t_hi)
+        s_prev = s
+        searching = ~crossing & (j < n)
+    return found, t_lo, t_hi
 
 
 def px_per_unit(Q, R, screen):
@@ -220,7 +305,7 @@ def Bool_like(m):
 
 
 def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,
-         mark=None):
+         pyr=None, mark=None):
     """SSCT of the compacted pixels `idx` (flat indices) of one frame.
 
     depth/normal/albedo/roughness: full-frame sanitised float32 device arrays (`skips.upload`);
@@ -264,8 +349,21 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     ok = valid & False
     t_ok = z * 0.0
     refine_iterations = T.UInt32(dr.select(valid, 0, 0))
+    if st.march == "hiz":
+        from .skips import _exit_parameter
+        t = T.Float(step_0)                    # the walk starts one initial step away (no self-hit)
+        t_end = _exit_parameter(P, R, screen.tx, screen.ty, screen.near, screen.far, screen.max_t)
+        t_end = dr.minimum(t_end * (1.0 - 1e-6), screen.max_t)
     for _ in range(st.max_rejections + 1):
-        t, t_prev, step, steps, hit = march(P, R, t, step, steps, tan_cone, marching, pref, screen, k, st.mode)
+        if st.march == "hiz":
+            hit, t_prev, t_c, it = hiz.first_texel(P, R, t, t_end, marching & (steps < k.max_steps), pyr,
+                                                   screen, k.thickness, k.max_steps - steps, st.mode,
+                                                   pref, tan_cone)
+            steps += it
+            t = dr.select(hit, t_c, t)
+        else:
+            t, t_prev, step, steps, hit = march(P, R, t, step, steps, tan_cone, marching, pref, screen, k,
+                                                st.mode, pyr if st.first_hit else None)
         if mark:
             mark("march", t, t_prev, step, steps, hit)
         t_hit, iters = refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, st.mode)

@@ -14,6 +14,7 @@ from ..errors import SSCTError
 from ..jit_types import PRECISIONS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
+MARCHES = ("seed", "hiz")                   # TraceParams.march
 FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
@@ -22,6 +23,7 @@ MIN_NORMAL_LENGTH = 1e-6         # shorter normals mark a pixel as not traced
 MISS_UV = -1.0                   # hit_u / hit_v of pixels without a hit
 REFINE_MIN_PX = 1.0 / 256.0      # the binary search stops once its step moves the projection less (pixels)
 REFINE_MIN_DEPTH = 1.0 / 256.0   # ... and the ray's depth by less than this share of epsilon * z
+MAX_SUB_STEPS = 64               # first_hit: a re-marched step has at most this many sub-steps
 
 
 @dataclass
@@ -43,6 +45,8 @@ class TraceParams:
     min_f0: float = 0.0               # skip: pixels with max(f0) <= min_f0 are not traced (0 = off)
     max_roughness: float | None = None  # skip: pixels with roughness > max_roughness are not traced (None = off)
     precision: str = "float32"        # Dr.Jit arithmetic: 'float32' (mi.Float ...) or 'float64' (jit_types)
+    first_hit: bool = True            # seed march: re-march steps that may jump over an occluder (False: as written)
+    march: str = "seed"               # 'seed': steps growing x growth; 'hiz': cell-by-cell min-depth pyramid walk
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -73,6 +77,10 @@ class TraceParams:
             raise SSCTError(f"max_rejections: must be >= 0, got {self.max_rejections}")
         if self.levels is not None and int(self.levels) < 1:
             raise SSCTError(f"levels: must be >= 1, got {self.levels}")
+        if not isinstance(self.first_hit, bool):
+            raise SSCTError(f"first_hit: must be true or false, got {self.first_hit!r}")
+        if self.march not in MARCHES:
+            raise SSCTError(f"march: unknown march '{self.march}', choose one of {', '.join(MARCHES)}")
         if self.precision not in PRECISIONS:
             raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):

@@ -1,0 +1,161 @@
+"""Hierarchical depth traversal: the first depth texel a ray segment passes behind.
+
+`min_pyramid` builds, on the device, a min-depth pyramid of the (sanitised, level-0) depth
+buffer: level 0 is the depth itself (+inf = sky), texel (i, j) of level k + 1 is the minimum of
+the in-bounds texels of its 2x2 block of level k (sizes halve, rounded up, like the MIP). A
+level-k texel covers level-0 pixels [j 2^k, (j + 1) 2^k) x [i 2^k, (i + 1) 2^k).
+
+`first_texel` walks a ray segment [t_a, t_b] (view units, on screen) cell by cell in screen
+space, as FidelityFX SSSR and ForkENGINE's SSCT shader do: in the cell of the current level that
+holds the current point it compares the ray's depth range over the cell (z is linear in t, so
+the range is its two ends) with the cell's minimum depth. When the ray stays in front of it,
+no texel of the cell can be crossed: the walk moves to the cell's exit and climbs a level.
+Otherwise it descends a level, and at level 0 the texel is a crossing when the ray's depth
+range overlaps the slab [d, d (1 + thickness)] (the march's own surface model); a ray passing
+behind the slab goes on. No level-0 texel on the segment's path is skipped.
+
+Cell exits: the projection of P + t R moves along a straight screen line, monotonically, and
+u = X is reached at t = (c P.z - P.x) / (R.x - c R.z) with c = (1 - 2 X / W) tan(fov_x / 2)
+(the same for v with tan(fov_y / 2)).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+
+from .. import prefilter as pf
+from ..jit_types import jit_types
+
+PROBE_PX = 1.0 / 1024.0      # the walk's cell is the one 1/1024 px ahead of its point, along the motion
+
+
+@dataclass
+class MinPyramid:
+    """A min-depth pyramid: one flat atlas, level after level, row-major."""
+    atlas: object          # Float
+    offset: object         # UInt32 per level: first texel of level k
+    width: object          # UInt32 per level
+    height: object         # UInt32 per level
+    top: object            # opaque UInt32: levels - 1
+
+
+def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> MinPyramid:
+    """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1."""
+    T = jit_types(precision)
+    levels = pf.max_levels(height, width)
+    sizes = pf.level_sizes("mip", height, width, levels)
+    offsets = pf._offsets(sizes)
+    total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
+    atlas = dr.empty(T.Float, total)
+    dr.scatter(atlas, T.Float(depth), dr.arange(T.UInt32, height * width))
+    dr.eval(atlas)
+    for k in range(1, levels):
+        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
+        w_op, inv_w = pf._opaque_size(wk)
+        lane = dr.arange(T.UInt32, hk * wk)
+        i, j = pf._divmod(lane, w_op, inv_w)
+        i, j = T.UInt32(i), T.UInt32(j)
+        hp_u, wp_u = dr.opaque(T.UInt32, hp), dr.opaque(T.UInt32, wp)
+        base = dr.opaque(T.UInt32, offsets[k - 1])
+        y0, x0 = 2 * i, 2 * j
+        my, mx = y0 + 1 < hp_u, x0 + 1 < wp_u
+
+        def tap(y, x, m):
+            return dr.select(m, dr.gather(T.Float, atlas, base + y * wp_u + x, m), dr.inf)
+
+        d = dr.minimum(dr.minimum(tap(y0, x0, True), tap(y0 + 1, x0, my)),
+                       dr.minimum(tap(y0, x0 + 1, mx), tap(y0 + 1, x0 + 1, my & mx)))
+        dr.scatter(atlas, d, lane + dr.opaque(T.UInt32, offsets[k]))
+        dr.eval(atlas)
+    return MinPyramid(atlas, T.UInt32([o for o in offsets]), T.UInt32([s[1] for s in sizes]),
+                      T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
+
+
+def _boundary_t(P, R, c_dir_x, pos, tan_half, size):
+    """Ray parameter where the projection reaches screen coordinate `pos` (pixels) along the
+    axis whose view coordinate is `c_dir_x` (0: x/u, 1: y/v): inf where it never does."""
+    c = (1.0 - 2.0 * pos / size) * tan_half
+    num = c * P.z - P[c_dir_x]
+    den = R[c_dir_x] - c * R.z
+    return dr.select(dr.abs(den) > 0, num / den, dr.inf)
+
+
+@dr.syntax
+def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_iter, mode, pref, tan_cone,
+                start_level=None):
+    """The first level-0 depth texel the segment P + t R, t in [t_a, t_b], crosses (see the
+    module doc), starting at `start_level` (UInt32 per lane; default 0). A level-0 texel the
+    min test cannot clear is confirmed with the march's own test at the texel's exit point
+    (the cone's filtered depth `pref` at its footprint): the texel's single depth would
+    otherwise let a ray grazing a surface cross it. Returns (found, t_lo, t_hi, iterations):
+    the crossing texel's ray interval."""
+    Float = type(t_a)
+    UInt32 = dr.uint32_array_t(Float)
+    Int32 = dr.int32_array_t(Float)
+    # screen direction of the projection's motion (constant along the ray)
+    gx = R.x * P.z - P.x * R.z
+    gy = R.y * P.z - P.y * R.z
+    su = dr.select(gx < 0, 1, dr.select(gx > 0, -1, 0))       # du/dt has the sign of -gx
+    sv = dr.select(gy < 0, 1, dr.select(gy > 0, -1, 0))
+    nudge = (t_b - t_a) * 1e-5 + 1e-7 * dr.abs(t_b)
+    # --- loop state ----------------------------------------------------------
+    t = Float(t_a)                              # current point of the walk
+    level = UInt32(dr.select(active, 0, 0)) if start_level is None else UInt32(start_level)   # current level
+    it = UInt32(dr.select(active, 0, 0))        # cells visited
+    found = active & False                      # a crossing texel was found
+    t_lo = Float(t_a)                           # its ray interval
+    t_hi = Float(t_b)
+    walking = Bool_(active) & (t_a < t_b)
+    # -------------------------------------------------------------------------
+    while dr.hint(walking, label="hiz", mode=mode):
+        Q = P + t * R
+        u, v = screen.project(Q)
+        size = dr.exp2(Float(level))
+        w_l = Int32(dr.gather(UInt32, pyr.width, level, walking))
+        h_l = Int32(dr.gather(UInt32, pyr.height, level, walking))
+        # the cell ahead: probe 1/1024 px along the motion (a point on a boundary, or rounded
+        # just short of it, belongs to the next cell)
+        cx = Int32(dr.floor((u + Float(su) * PROBE_PX) / size))
+        cy = Int32(dr.floor((v + Float(sv) * PROBE_PX) / size))
+        cx = dr.clip(cx, 0, w_l - 1)
+        cy = dr.clip(cy, 0, h_l - 1)
+        bx = Float(dr.select(su > 0, cx + 1, cx)) * size
+        by = Float(dr.select(sv > 0, cy + 1, cy)) * size
+        t_x = dr.select(su != 0, _boundary_t(P, R, 0, bx, screen.tx, screen.width), dr.inf)
+        t_y = dr.select(sv != 0, _boundary_t(P, R, 1, by, screen.ty, screen.height), dr.inf)
+        t_x = dr.select(t_x > t, t_x, dr.inf)
+        t_y = dr.select(t_y > t, t_y, dr.inf)
+        t_exit = dr.minimum(dr.minimum(t_x, t_y), t_b)
+        t_exit = dr.select(t_exit > t, t_exit, t + nudge)         # always progress
+        z0 = P.z + t * R.z
+        z1 = P.z + t_exit * R.z
+        base = dr.gather(UInt32, pyr.offset, level, walking)
+        d = dr.gather(Float, pyr.atlas, base + UInt32(cy) * UInt32(w_l) + UInt32(cx), walking)
+        in_front = dr.maximum(z0, z1) < d
+        at_texel = level == 0
+        check = walking & ~in_front & at_texel
+        Q1 = P + t_exit * R
+        u1, v1 = screen.project(Q1)
+        level_f = pf.footprint_level(t_exit * tan_cone * screen.focal_px / Q1.z, pref)
+        z_f = pf.sample(pref, "depth", u1, v1, level_f, check)
+        crossing = check & (Q1.z > z_f) & (dr.minimum(z0, Q1.z) < z_f * (1.0 + thickness))
+        # already behind the filtered depth where the texel is entered (a wide cone's depth
+        # reaches texels outside the cleared cells): the search starts at the segment's start
+        level_e = pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref)
+        z_e = pf.sample(pref, "depth", u, v, level_e, crossing)
+        behind_at_entry = Q.z > z_e
+        advance = in_front | (at_texel & ~crossing)
+        found |= crossing
+        t_lo = dr.select(crossing, dr.select(behind_at_entry, t_a, t), t_lo)
+        t_hi = dr.select(crossing, t_exit, t_hi)
+        t = dr.select(advance, t_exit, t)
+        level = dr.select(in_front, dr.minimum(level + 1, pyr.top),
+                          dr.select(~at_texel, level - 1, level))
+        it += 1
+        walking = ~crossing & (t < t_b) & (it < max_iter)
+    return found, t_lo, t_hi, it
+
+
+def Bool_(m):
+    return type(m)(m)
