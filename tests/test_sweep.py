@@ -27,7 +27,8 @@ def test_shipped_configs_parse():
     # a scene without roughness keys runs once, at its own roughness, not once per grid value
     rmap = [c for c in full.configs if c.scene == "roughness-map"]
     assert rmap and {c.roughness for c in rmap} == {None}
-    assert len(rmap) == len({(c.filter, c.cone_mapping) for c in rmap})
+    assert len(rmap) == len({(c.filter, c.cone_mapping, c.quality) for c in rmap})
+    assert {dict(c.quality)["march"] for c in full.configs} == {"seed", "hiz"}     # the march axis
 
 
 @pytest.mark.parametrize("text,match", [

@@ -350,7 +350,7 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.abs(den) > 0, num / den, np.inf).astype(F)
 
-    def first_texel(t_a, t_b, active, start_level, max_iter):
+    def first_texel(t_a, t_b, active, start_level, max_iter, cone_levels=False):
         """trace.hiz.first_texel: the first level-0 texel the segment [t_a, t_b] crosses."""
         gx = (R[:, 0] * P[:, 2] - P[:, 0] * R[:, 2]).astype(F)
         gy = (R[:, 1] * P[:, 2] - P[:, 1] * R[:, 2]).astype(F)
@@ -385,7 +385,11 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             z1 = (P[:, 2] + t_exit * R[:, 2]).astype(F)
             d = _pyr_fetch(pyr, level, cy, cx)
             in_front = np.maximum(z0, z1) < d
-            at_texel = level == 0
+            if cone_levels:                  # hiz.BASE_OFFSET = 1 level finer than the cone's
+                base = np.minimum(np.maximum(np.floor(level_at(t, Q)) - F(1.0), 0).astype(np.int64), top)
+            else:
+                base = np.zeros(n, np.int64)
+            at_texel = level <= base
             check = a & ~in_front & at_texel          # confirmed by the march's test at the exit
             Q1 = (P + t_exit[:, None] * R).astype(F)
             u1, v1 = project(Q1)
@@ -510,7 +514,7 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
         if p.march == "hiz":
             go = marching & (steps < p.max_steps)
             hit, t_prev, t_c, it = first_texel(t, t_end, go, np.zeros(n, np.int64),
-                                               p.max_steps - steps.astype(np.int64))
+                                               p.max_steps - steps.astype(np.int64), cone_levels=True)
             steps = (steps + it).astype(np.uint32)
             t = np.where(hit, t_c, t).astype(F)
         else:

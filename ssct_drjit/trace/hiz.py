@@ -28,6 +28,7 @@ from .. import prefilter as pf
 from ..jit_types import jit_types
 
 PROBE_PX = 1.0 / 1024.0      # the walk's cell is the one 1/1024 px ahead of its point, along the motion
+BASE_OFFSET = 1.0           # the walk stops one level finer than the cone's footprint level
 
 
 @dataclass
@@ -83,9 +84,10 @@ def _boundary_t(P, R, c_dir_x, pos, tan_half, size):
 
 @dr.syntax
 def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_iter, mode, pref, tan_cone,
-                start_level=None):
+                start_level=None, cone_levels: bool = False):
     """The first level-0 depth texel the segment P + t R, t in [t_a, t_b], crosses (see the
-    module doc), starting at `start_level` (UInt32 per lane; default 0). A level-0 texel the
+    module doc), starting at `start_level` (UInt32 per lane; default 0). `cone_levels`: the walk
+    stops BASE_OFFSET levels finer than the cone's footprint level instead of at level 0. A level-0 texel the
     min test cannot clear is confirmed with the march's own test at the texel's exit point
     (the cone's filtered depth `pref` at its footprint): the texel's single depth would
     otherwise let a ray grazing a surface cross it. Returns (found, t_lo, t_hi, iterations):
@@ -133,7 +135,14 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
         base = dr.gather(UInt32, pyr.offset, level, walking)
         d = dr.gather(Float, pyr.atlas, base + UInt32(cy) * UInt32(w_l) + UInt32(cx), walking)
         in_front = dr.maximum(z0, z1) < d
-        at_texel = level == 0
+        # the walk's finest level (`cone_levels`): one finer than the cone's footprint level at t
+        # (0 for a mirror): the cone's filtered depth holds no finer detail the walk could find
+        if cone_levels:
+            lf = dr.floor(pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref))
+            base = dr.minimum(UInt32(dr.maximum(lf - BASE_OFFSET, 0.0)), pyr.top)
+        else:
+            base = UInt32(0)
+        at_texel = level <= base
         check = walking & ~in_front & at_texel
         Q1 = P + t_exit * R
         u1, v1 = screen.project(Q1)

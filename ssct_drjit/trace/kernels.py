@@ -358,7 +358,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
         if st.march == "hiz":
             hit, t_prev, t_c, it = hiz.first_texel(P, R, t, t_end, marching & (steps < k.max_steps), pyr,
                                                    screen, k.thickness, k.max_steps - steps, st.mode,
-                                                   pref, tan_cone)
+                                                   pref, tan_cone, cone_levels=True)
             steps += it
             t = dr.select(hit, t_c, t)
         else:
