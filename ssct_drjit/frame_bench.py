@@ -41,13 +41,8 @@ def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
     """A callable rendering Mitsuba's `path` image (box filter) at `camera`, `spp` samples."""
     import drjit as dr
     import mitsuba as mi
-    sensor = mi.load_dict({
-        "type": "perspective", "fov": camera.fov_x, "fov_axis": "x",
-        "near_clip": camera.near_clip, "far_clip": camera.far_clip,
-        "to_world": mi.ScalarTransform4f(camera.to_world.tolist()),
-        "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
-                 "rfilter": {"type": "box"}, "pixel_format": "rgb"},
-        "sampler": {"type": "independent", "sample_count": spp}})
+    from .reference import path_sensor
+    sensor = path_sensor(camera, spp)
     integ = mi.load_dict({"type": "path", "max_depth": max_depth})
 
     def run():

@@ -193,16 +193,22 @@ def _to_numpy3(L, n, spp):
     return a.reshape(n, spp, 3)
 
 
-def render_full(loaded, camera, params: ReferenceParams) -> np.ndarray:
-    """Mitsuba's `path` image of the scene at the camera, for context (box filter)."""
+def path_sensor(camera, spp: int):
+    """A Mitsuba perspective sensor at `camera` (box filter, RGB film, `spp` independent samples)."""
     import mitsuba as mi
-    sensor = mi.load_dict({
+    return mi.load_dict({
         "type": "perspective", "fov": camera.fov_x, "fov_axis": "x",
         "near_clip": camera.near_clip, "far_clip": camera.far_clip,
         "to_world": mi.ScalarTransform4f(camera.to_world.tolist()),
         "film": {"type": "hdrfilm", "width": camera.width, "height": camera.height,
                  "rfilter": {"type": "box"}, "pixel_format": "rgb"},
-        "sampler": {"type": "independent", "sample_count": params.full_spp}})
+        "sampler": {"type": "independent", "sample_count": spp}})
+
+
+def render_full(loaded, camera, params: ReferenceParams) -> np.ndarray:
+    """Mitsuba's `path` image of the scene at the camera, for context (box filter)."""
+    import mitsuba as mi
+    sensor = path_sensor(camera, params.full_spp)
     integ = mi.load_dict({"type": "path", "max_depth": params.full_max_depth})
     img = mi.render(loaded.scene, sensor=sensor, integrator=integ, spp=params.full_spp,
                     seed=params.seed)
