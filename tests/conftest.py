@@ -24,5 +24,6 @@ def mi():
 @pytest.fixture(scope="session")
 def shared_scenes():
     if not SCENES.is_dir():
-        pytest.fail(f"shared scenes not found at {SCENES} (expected ../shared/scenes beside the repo)")
+        pytest.skip(f"third-party scenes not found at {SCENES} (../shared/scenes beside the repo, "
+                    "or $SSCT_SHARED_DIR): the tests that read them are skipped")
     return SCENES
