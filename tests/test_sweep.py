@@ -19,6 +19,10 @@ TINY = ROOT / "bench" / "configs" / "tiny.toml"
 def test_shipped_configs_parse():
     tiny = load_config(TINY)
     assert len(tiny.configs) == 8 and len({c.config_id for c in tiny.configs}) == 8
+
+
+def test_filters_config_parses(shared_scenes):
+    """bench/configs/filters.toml names Veach's scene from ../shared (skipped without it)."""
     full = load_config(ROOT / "bench" / "configs" / "filters.toml")
     scenes = {Path(c.scene).name for c in full.configs}
     assert {"spheres", "cbox-glossy", "corridor", "mirror-wall", "look-down", "roughness-map",
