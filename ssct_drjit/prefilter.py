@@ -742,7 +742,10 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True):
     k0 = T.UInt32(k0f)
     k1 = dr.minimum(k0 + 1, T.UInt32(top))
     s0 = _bilinear(pref, name, vtype, k0, u, v, active)
-    s1 = _bilinear(pref, name, vtype, k1, u, v, active)
+    # the upper level only where it is blended in: a mirror's cone (level 0) and the last
+    # level read one level, and masked gathers touch no memory (the result is the same:
+    # s1 = 0 there and (0 - s0) * 0 adds a zero)
+    s1 = _bilinear(pref, name, vtype, k1, u, v, active & (blend > 0) & (k1 != k0))
     s = s0 + (s1 - s0) * blend
     if name == "depth":
         pre, cov = s[0], s[1]

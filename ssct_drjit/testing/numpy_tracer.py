@@ -447,7 +447,8 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             if p.first_hit:                  # an occluder inside the step: its first texel
                 maybe, lvl = maybe_occluded(t_prev, t)
                 flagged = a & on & (steps > 1) & maybe
-                found, s_lo, s_hi, _ = first_texel(t_prev, t, flagged, np.maximum(lvl, 1) - 1, MAX_SUB_STEPS)
+                found, s_lo, s_hi, _ = first_texel(t_prev, t, flagged, np.maximum(lvl, 1) - 1, MAX_SUB_STEPS,
+                                                   cone_levels=True)
                 crossing = crossing | found
                 t_prev = np.where(found, s_lo, t_prev).astype(F)
                 t = np.where(found, s_hi, t).astype(F)

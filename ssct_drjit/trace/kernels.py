@@ -134,6 +134,8 @@ def _depth_at(pref, u, v, mip_level, active):
 def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode, pyr=None):
     """March loop over all lanes, from t_start (0, or where a rejected candidate left off)
     with the next step step_start. Returns (t, t_prev, step, steps, hit).
+    (The walk of a flagged step stops one level finer than the cone's footprint level, as the
+    `hiz` march's does: walking to level 0 under a wide cone cost 2.2x more for the same hits.)
 
     With a min-depth pyramid `pyr` (`TraceParams.first_hit`), a step whose segment may hold
     a depth texel in front of the ray (`maybe_occluded`) is re-marched in sub-steps of the
@@ -164,7 +166,7 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
             maybe, level = maybe_occluded(P, R, t_prev, t, pyr, screen)
             flagged = on_screen & (steps > 1) & maybe
             found, s_lo, s_hi, _ = hiz.first_texel(P, R, t_prev, t, flagged, pyr, screen, k.thickness,
-                                                   k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1)
+                                                   k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1, cone_levels=True)
             hit |= found
             t_prev = dr.select(found, s_lo, t_prev)
             t = dr.select(found, s_hi, t)
