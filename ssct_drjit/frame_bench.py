@@ -5,7 +5,8 @@ returns one row per (resolution, filter): the first call (recording + compile) a
 frames' median per stage (upload, sanitise/mask, pre-filter, march + refine + shade,
 readback), wall against kernel time, and the march / refine / shade kernel split from one
 profiled (unfrozen, phase-by-phase evaluated) frame. Beside them, on the same camera and in
-the same run: Mitsuba's `path` integrator (max_depth 3) at 1 and 4 spp, the package's own
+the same run (default parameters, and the seed's march as written, `first_hit=False`):
+Mitsuba's `path` integrator (max_depth 3) at 1 and 4 spp, the package's own
 1-spp glossy estimate (`reference.render_fixed_spp`) and the numpy twin; and the first call
 of a fresh process with an empty kernel cache (`cold_first_calls`). Used by
 `ssct bench` and bench/frame_time.py.
@@ -101,15 +102,16 @@ def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (
     for (w, h) in resolutions:
         say(f"gbuffer {w}x{h}")
         g = render_gbuffer(loaded, w, h, direct_spp=gbuffer_spp, albedo_spp=gbuffer_spp)
-        for flt in filters:
-            say(f"trace {flt} {w}x{h}")
-            p = TraceParams(filter=flt)
+        for flt, label, kw in [(f, f, {}) for f in filters] + [
+                (f, f"{f}, march as written", {"first_hit": False}) for f in filters]:
+            say(f"trace {label} {w}x{h}")
+            p = TraceParams(filter=flt, **kw)
             first = trace(g, p)
             warm = [trace(g, p) for _ in range(repeats)]
             prof = trace(g, p, profile=True)
             m = _median_timings(warm)
             frames.append({
-                "scene": scene, "width": w, "height": h, "filter": flt,
+                "scene": scene, "width": w, "height": h, "filter": label,
                 "traced_pixels": first.timings["traced_pixels"], "levels": first.levels,
                 "first_wall_s": first.timings["wall_s"], "first_compile_s": first.timings["compile_s"],
                 "first_kernels_compiled": first.timings["kernels_compiled"],
