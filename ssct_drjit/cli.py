@@ -120,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     except SSCTError as e:
         print(f"ssct: error: {e}", file=sys.stderr)
         return 2
+    except (FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError) as e:
+        # e.g. -o naming an existing file where a folder is written: one line, no traceback
+        print(f"ssct: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("ssct: interrupted", file=sys.stderr)
         return 130

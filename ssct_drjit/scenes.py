@@ -443,6 +443,8 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
 
     `roughness` sets every roughness key of the scene (GGX alpha) before `overrides`.
     """
+    if roughness is not None and not (0.0 <= float(roughness) <= 1.0):
+        raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {roughness}")
     from .variant import use_variant
     mi = use_variant(variant)
     overrides = dict(overrides or {})

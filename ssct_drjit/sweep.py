@@ -81,6 +81,10 @@ def load_config(path: str | Path) -> Sweep:
     if cfg.get("version") != CONFIG_VERSION:
         raise SSCTError(f"{path}: 'version' must be {CONFIG_VERSION}, got {cfg.get('version')!r}")
     grid = cfg.get("grid", {})
+    grid_keys = ("scenes", "roughness", "filters", "cone_mappings", "res")
+    for k in grid:
+        if k not in grid_keys:
+            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(grid_keys)})")
     for key in ("scenes", "filters"):
         if not grid.get(key):
             raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
@@ -95,6 +99,9 @@ def load_config(path: str | Path) -> Sweep:
             scenes.append(str(p))
     roughness = [None if (isinstance(r, str) and r == "scene") else float(r)
                  for r in grid.get("roughness", ["scene"])]
+    for r in roughness:
+        if r is not None and not (0.0 <= r <= 1.0):
+            raise SSCTError(f"{path}: [grid] roughness must lie in [0, 1] (a GGX alpha) or be 'scene', got {r}")
     for f in grid["filters"]:
         if f not in PREFILTERS:
             raise SSCTError(f"{path}: unknown filter '{f}' (choose from {', '.join(PREFILTERS)})")

@@ -42,6 +42,9 @@ def test_filters_config_parses(shared_scenes):
     ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\ngrowth=0.5\n", "growth"),
     ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[reference]\nspp=4\n", "unknown \\[reference\\] key 'spp'"),
     ("version = 1\n[grid\n", "not valid TOML"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughnes=[0.1]\n", "unknown \\[grid\\] key 'roughnes'"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nmarch='linear'\n", "march"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughness=[1.5]\n", "roughness must lie in"),
 ])
 def test_bad_configs(tmp_path, text, match):
     p = tmp_path / "c.toml"

@@ -71,3 +71,14 @@ def test_trace_of_a_corrupt_or_missing_gbuffer_is_a_one_line_error(tmp_path):
     assert_one_line_error(_cli("trace", str(bad), "-o", "OUT", cwd=out), "not a readable OpenEXR", out)
     assert_one_line_error(_cli("trace", str(tmp_path / "nope.exr"), "-o", "OUT", cwd=out),
                           "no such file", out)
+
+
+def test_output_naming_an_existing_file_is_a_one_line_error(gbuffer_file, tmp_path):
+    (tmp_path / "taken").write_text("not a folder")
+    assert_one_line_error(_cli("trace", str(gbuffer_file), "-o", "taken", cwd=tmp_path), "taken")
+
+
+@pytest.mark.parametrize("value", ["-1", "5"])
+def test_roughness_outside_0_1_is_a_one_line_error(tmp_path, value):
+    assert_one_line_error(_cli("gbuffer", "spheres", "--res", "8x6", "--roughness", value,
+                               "-o", "g.exr", cwd=tmp_path), "--roughness", folder=tmp_path)
