@@ -19,4 +19,18 @@ def load_gbuffer(path):
     return _load(path)
 
 
-__all__ = ["SSCTError", "use_variant", "choose_variant", "load_gbuffer", "__version__"]
+# The stages' entry points, imported on first use (nothing heavy before a variant is chosen):
+# `from ssct_drjit import load_scene, render_gbuffer, trace, TraceParams, get_reference, evaluate`.
+# `trace` is the stage's package, and calling it runs `trace.trace` (see trace/__init__.py).
+_LAZY = {"load_scene": "scenes", "render_gbuffer": "gbuffer", "TraceParams": "trace",
+         "get_reference": "reference", "ReferenceParams": "reference", "evaluate": "metrics"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'ssct_drjit' has no attribute {name!r}")
+
+
+__all__ = ["SSCTError", "use_variant", "choose_variant", "load_gbuffer", "__version__", "trace", *_LAZY]

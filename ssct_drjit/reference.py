@@ -16,6 +16,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -253,10 +254,16 @@ def load_reference(path: str | Path) -> Reference:
                      glossy=ch["glossy"] > 0.5, full=full, info=info)
 
 
+class ReferenceResult(NamedTuple):
+    """What `get_reference` returns (a named pair: `ref, cached = get_reference(...)` works)."""
+    reference: "Reference"
+    from_cache: bool
+
+
 def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = None,
-                  cache_dir: str | Path | None = None, progress=None) -> tuple[Reference, bool]:
+                  cache_dir: str | Path | None = None, progress=None) -> ReferenceResult:
     """The cached reference for (scene, overrides, camera, params, Mitsuba), rendering it if
-    missing. Returns (reference, from_cache)."""
+    missing. Returns ReferenceResult(reference, from_cache)."""
     params = (params or ReferenceParams()).validate()
     key = cache_key(gbuffer, params)
     folder = Path(cache_dir or default_cache_dir()) / key[:2] / key
@@ -264,7 +271,7 @@ def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = Non
         ref = load_reference(folder)
         if ref.radiance.shape[:2] == (gbuffer.height, gbuffer.width):
             ref.info["cache_key"] = key
-            return ref, True
+            return ReferenceResult(ref, True)
     ref = render_reference(loaded, gbuffer, params, progress=progress)
     ref.info["cache_key"] = key
     tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
@@ -275,4 +282,4 @@ def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = Non
     if folder.exists():
         shutil.rmtree(folder)
     os.replace(tmp, folder)
-    return ref, False
+    return ReferenceResult(ref, False)

@@ -10,6 +10,7 @@ params (no Dr.Jit), cones, skips, kernels, outputs.
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import replace
 
@@ -272,3 +273,14 @@ def timing_line(first: dict, warm: dict | None) -> str:
         s += (f"; warm frame {1e3 * warm['wall_s']:.1f} ms = {ratio:.2f}x its kernels "
               f"({1e3 * warm['kernel_exec_s']:.1f} ms; ms per stage: {parts})")
     return s
+
+
+class _CallableModule(type(sys.modules[__name__])):
+    """`from ssct_drjit import trace` gives this package; calling it runs `trace.trace`, so the
+    stage reads as a function in notebooks while `trace.TraceParams` etc. stay reachable."""
+
+    def __call__(self, *args, **kwargs):
+        return trace(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
