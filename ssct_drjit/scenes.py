@@ -204,6 +204,54 @@ def scene_occluders(mi, alpha=0.0):
     }
 
 
+# Veach's multiple-importance-sampling scene (thesis, fig. 9.2), rebuilt from its published
+# numbers (the Mitsuba test scene's plate corners, materials, emitters and camera): four
+# glossy plates of increasing roughness tilted toward the camera, four spherical lights of
+# decreasing size and increasing radiance (equal power) behind them, a grey floor and wall.
+VEACH_PLATES = (  # (y, z) of the two long edges of each 8-wide plate (x from -4 to 4), GGX alpha
+    ((-2.70651, 0.25609), (-2.08375, -0.526323), 0.005),
+    ((-3.28825, 1.36972), (-2.83856, 0.476536), 0.02),
+    ((-3.73096, 2.70046), (-3.43378, 1.74564), 0.05),
+    ((-3.99615, 4.0667), (-3.82069, 3.08221), 0.1))
+VEACH_LIGHTS = (((-3.75, 0, 0), 0.03333, 901.803), ((-1.25, 0, 0), 0.1, 100.0),
+                ((1.25, 0, 0), 0.3, 11.1111), ((3.75, 0, 0), 0.9, 1.23457))
+
+
+def _plate(mi, a, b, bsdf):
+    """A rectangle spanning x in [-4, 4] between the edges a = (y, z) and b = (y, z), facing +z."""
+    ay, az = a
+    by, bz = b
+    c = np.array([0.0, 0.5 * (ay + by), 0.5 * (az + bz)])
+    v = 0.5 * np.array([0.0, by - ay, bz - az])
+    n = np.cross([1.0, 0.0, 0.0], v)
+    n /= np.linalg.norm(n)
+    if n[2] < 0:               # face the camera (+z side)
+        v, n = -v, -n
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = [4.0, 0, 0], v, n, c
+    return {"type": "rectangle", "to_world": mi.ScalarTransform4f(m.tolist()), "bsdf": bsdf}
+
+
+def scene_veach_plates(mi, alpha=None):
+    """Veach's MIS scene from its published numbers; `alpha` (if given) sets every plate's."""
+    d = {"type": "scene",
+         # fov 28 deg on the smaller (vertical) axis of 768x512 = 41.01 deg horizontally
+         "sensor": _sensor(mi, (0, 2, 15), (0, -2, 2.5), 41.01, res=(768, 512)),
+         "floor": _rect(mi, (0, -4.14615, 0), (10, 10, 1), (1, 0, 0), -90.0, bsdf=_diffuse((0.4, 0.4, 0.4))),
+         "back-wall": _rect(mi, (0, 0, -2), (10, 10, 1), bsdf=_diffuse((0.4, 0.4, 0.4))),
+         "top-light": {"type": "sphere", "center": [10, 10, 4], "radius": 0.5,
+                       "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [800, 800, 800]}}}}
+    for i, (a, b, plate_alpha) in enumerate(VEACH_PLATES, 1):
+        d[f"plate{i}-bsdf"] = {"type": "roughplastic", "distribution": "ggx",
+                               "alpha": plate_alpha if alpha is None else alpha, "int_ior": 2.0,
+                               "diffuse_reflectance": {"type": "rgb", "value": [0.07, 0.09, 0.13]}}
+        d[f"plate{i}"] = _plate(mi, a, b, {"type": "ref", "id": f"plate{i}-bsdf"})
+    for i, (c, r, radiance) in enumerate(VEACH_LIGHTS, 1):
+        d[f"light{i}"] = {"type": "sphere", "center": list(c), "radius": r,
+                          "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [radiance] * 3}}}
+    return d
+
+
 def scene_look_down(mi, alpha=0.1):
     """The camera looks steeply down at a glossy floor: reflected geometry is off screen."""
     d = scene_spheres(mi, alpha)
@@ -248,6 +296,9 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
                  "glossy floor facing a smoothly textured wall: exact mirror reflection at alpha -> 0"),
     BuiltinScene("occluders", scene_occluders, ("floor-bsdf.alpha",),
                  "boxes at several distances before a checkered wall over a mirror floor: first-hit check"),
+    BuiltinScene("veach-plates", scene_veach_plates,
+                 ("plate1-bsdf.alpha", "plate2-bsdf.alpha", "plate3-bsdf.alpha", "plate4-bsdf.alpha"),
+                 "Veach's MIS plates rebuilt from the published numbers (no file needed)"),
     BuiltinScene("look-down", scene_look_down, ("floor-bsdf.alpha",),
                  "camera looks down at a glossy floor: reflections mostly off screen"),
     BuiltinScene("roughness-map", scene_roughness_map, (),

@@ -49,7 +49,8 @@ NP_REL_TOL = 1e-4
 
 @pytest.fixture(scope="module")
 def gbuffers(mi):
-    return lambda name: builtin_gbuffer(name, W, H, ROUGHNESS)
+    # veach-plates' plates are thin strips: at 48x36 they give 5 hits, at 96x64 enough to compare
+    return lambda name: builtin_gbuffer(name, *((96, 64) if name == "veach-plates" else (W, H)), ROUGHNESS)
 
 
 def test_jit_types():

@@ -72,3 +72,18 @@ def test_content_hash_is_deterministic_and_per_scene(mi):
     a, b = load_scene("spheres"), load_scene("spheres")
     assert a.content_hash == b.content_hash
     assert load_scene("corridor").content_hash != a.content_hash
+
+
+def test_builtin_veach_plates_match_the_shared_scene(mi, shared_scenes):
+    """The built-in rebuild of Veach's MIS scene sees what the third-party file sees: the same
+    plate roughness values, the same depth and nearly the same glossy pixels."""
+    import numpy as np
+    from ssct_drjit.gbuffer import render_gbuffer
+    from ssct_drjit.scenes import load_scene
+    a = render_gbuffer(load_scene("veach-plates"), 96, 64, 1, 2)
+    b = render_gbuffer(load_scene(str(shared_scenes / "veach-mis" / "veach_mis.xml")), 96, 64, 1, 2)
+    assert set(np.unique(np.round(a.roughness, 4))) == set(np.unique(np.round(b.roughness, 4)))
+    both = np.isfinite(a.depth) & np.isfinite(b.depth)
+    assert both.mean() > 0.95
+    assert np.median(np.abs(a.depth[both] - b.depth[both]) / b.depth[both]) < 0.01
+    assert (a.glossy_mask != b.glossy_mask).mean() < 0.05

@@ -21,12 +21,12 @@ def test_shipped_configs_parse():
     assert len(tiny.configs) == 8 and len({c.config_id for c in tiny.configs}) == 8
 
 
-def test_filters_config_parses(shared_scenes):
-    """bench/configs/filters.toml names Veach's scene from ../shared (skipped without it)."""
+def test_filters_config_parses():
+    """bench/configs/filters.toml needs nothing outside the repo (Veach's plates are built in)."""
     full = load_config(ROOT / "bench" / "configs" / "filters.toml")
     scenes = {Path(c.scene).name for c in full.configs}
-    assert {"spheres", "cbox-glossy", "corridor", "mirror-wall", "look-down", "roughness-map",
-            "veach_mis.xml"} <= scenes
+    assert {"spheres", "cbox-glossy", "corridor", "mirror-wall", "occluders", "look-down",
+            "roughness-map", "veach-plates"} <= scenes
     assert {c.filter for c in full.configs} == {"mip", "gaussian"}
     # a scene without roughness keys runs once, at its own roughness, not once per grid value
     rmap = [c for c in full.configs if c.scene == "roughness-map"]

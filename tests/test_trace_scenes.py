@@ -37,8 +37,11 @@ REL_TOL = 1e-4
 # The min-depth pyramid walk (first_hit, march 'hiz') computes cell exits in float32 in both
 # tracers, Dr.Jit with fused multiply-adds: the bisection can start from brackets a few ulps
 # apart, with the same effect (measured 0.002 px, 5.5e-3 relative, 1 pixel of 1138).
+# veach-plates' smallest light (radius 1/30, radiance 900, on black) changes the reflection by
+# ~1e4 x per pixel: there 0.008 px is 2.2e-2 relative (1-2 pixels of ~180 hits at 64x64).
 ILL_UV_TOL = 2.0 / 256.0
-ILL_REL_TOL = 1e-2
+ILL_REL_TOL = 5e-2
+MIN_ILL_ALLOWED = 2
 MAX_ILL_FRACTION = 0.005
 
 
@@ -73,7 +76,7 @@ def test_drjit_matches_numpy_on_builtin_scene(gbuffers, scene, method, mapping, 
     assert mismatch <= MAX_TIE_FRACTION * n, f"{scene}: {mismatch} of {n} hit flags differ"
     assert ((got.steps != want.steps) & got.traced).sum() <= MAX_TIE_FRACTION * n
     ill = both & (rel >= REL_TOL)
-    assert ill.sum() <= MAX_ILL_FRACTION * both.sum(), f"{scene}: {ill.sum()} pixels > {REL_TOL}"
+    assert ill.sum() <= max(MIN_ILL_ALLOWED, MAX_ILL_FRACTION * both.sum()), f"{scene}: {ill.sum()} pixels > {REL_TOL}"
     assert (duv[ill] < ILL_UV_TOL).all() and (rel[ill] < ILL_REL_TOL).all(), \
         f"{scene}: max rel {rel.max():.3g}, hit positions differ by {duv[ill].max() if ill.any() else 0:.3g} px"
     well = both & ~ill
