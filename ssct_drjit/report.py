@@ -32,20 +32,40 @@ def _savefig(fig, path: Path) -> Path:
     return path
 
 
+def swept_keys(df) -> list[str]:
+    """Configuration columns beyond filter and cone mapping that take more than one value in
+    the table (e.g. march, max_roughness, growth, resolution): every report line keeps them
+    apart instead of averaging over them."""
+    from .sweep import QUALITY_KEYS
+    keys = [k for k in (*QUALITY_KEYS, "width", "height") if k in df.columns]
+    return [k for k in keys if df[k].astype(str).nunique() > 1]
+
+
+def _label(flt, cone, keys, values) -> str:
+    extra = ", ".join(f"{k}={v}" for k, v in zip(keys, values))
+    return f"{flt} / {cone}" + (f" ({extra})" if extra else "")
+
+
 def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
-    """One panel per mask: metric against roughness, a line per (filter, cone mapping)."""
+    """One panel per mask: metric against roughness, a line per (filter, cone mapping, and
+    every other swept key, `swept_keys`). A scene with its own roughness (a roughness map: no
+    alpha axis) gets one bar per line instead."""
     plt = _plt()
     d = df[(df.scene == scene) & (df.metric == metric)]
-    d = d[np.isfinite(d.roughness)]
     if d.empty:
         return None
+    keys = swept_keys(df)
+    if not np.isfinite(d.roughness).any():
+        return _bars(d, scene, metric, keys, out)
+    d = d[np.isfinite(d.roughness)]
     masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
     fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.2), squeeze=False)
     for ax, mask in zip(axes[0], masks):
         dm = d[d["mask"] == mask]
-        for (flt, cone), g in dm.groupby(["filter", "cone_mapping"]):
+        for key, g in dm.groupby(["filter", "cone_mapping", *keys]):
+            flt, cone, *vals = key
             g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"), floor=("noise_floor", "mean"))
-            ax.plot(g.roughness, g.value, label=f"{flt} / {cone}", alpha=0.85,
+            ax.plot(g.roughness, g.value, label=_label(flt, cone, keys, vals), alpha=0.85,
                     linestyle="--" if flt == "gaussian" else "-",
                     marker="o" if cone == "ggx-energy" else "^", markersize=4)
         floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
@@ -65,12 +85,34 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
     return path
 
 
+def _bars(d, scene, metric, keys, out: Path) -> Path:
+    """A scene without an alpha axis: one bar per (filter, cone mapping, swept keys) and mask."""
+    plt = _plt()
+    masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.4), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        g = d[d["mask"] == mask].groupby(["filter", "cone_mapping", *keys]).value.mean()
+        labels = [_label(k[0], k[1], keys, k[2:]) for k in g.index]
+        ax.bar(range(len(g)), g.values, color=["#4477aa" if k[0] == "mip" else "#ee6677" for k in g.index])
+        ax.set_xticks(range(len(g)), labels, rotation=60, ha="right", fontsize=7)
+        ax.set_title(f"{scene}: {mask} (its own roughness)")
+        if ax is axes[0][0]:
+            ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+        ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
 def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
-    """HTML table: mean metric per (filter, cone mapping) over scenes and roughness, best in bold."""
+    """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness,
+    best in bold."""
     d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
     if d.empty:
         return "<p>(no rows)</p>"
-    piv = d.pivot_table(index=["filter", "cone_mapping"], columns="metric", values="value", aggfunc="mean")
+    keys = swept_keys(df)
+    piv = d.pivot_table(index=["filter", "cone_mapping", *keys], columns="metric", values="value", aggfunc="mean")
     head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in ('psnr', 'ssim') else LOWER_BETTER}</small></th>"
                    for m in piv.columns)
     body = []
@@ -82,8 +124,11 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
             v = row[m]
             txt = f"{v:.4g}"
             cells.append(f"<td><b>{txt}</b></td>" if v == best else f"<td>{txt}</td>")
-        body.append(f"<tr><td>{html.escape(idx[0])}</td><td>{html.escape(idx[1])}</td>{''.join(cells)}</tr>")
-    return (f"<table><tr><th>filter</th><th>cone mapping</th>{head}</tr>{''.join(body)}</table>"
+        idx = idx if isinstance(idx, tuple) else (idx,)
+        names = "".join(f"<td>{html.escape(str(v))}</td>" for v in idx)
+        body.append(f"<tr>{names}{''.join(cells)}</tr>")
+    key_heads = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
+    return (f"<table><tr><th>filter</th><th>cone mapping</th>{key_heads}{head}</tr>{''.join(body)}</table>"
             f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
 
 
@@ -118,6 +163,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
             + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
             + f"<p>{len(df)} rows, {df.config_id.nunique() if len(df) else 0} configurations; "
             + html.escape(json.dumps(info)) + "</p>"
+            + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
+               f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
             + "".join(sections))
     return write_text_atomic(out / "index.html", page)

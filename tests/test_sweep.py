@@ -117,3 +117,29 @@ def test_report_from_a_sweep(tmp_path, mi):
     missing = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "report", str(tmp_path / "nope"),
                               "-o", str(tmp_path / "rep2")], capture_output=True, text=True)
     assert missing.returncode == 2 and "no results table" in missing.stderr
+
+
+def test_report_keeps_swept_keys_apart(tmp_path):
+    """A key swept over two values (march) gets its own table column and plot line; a scene
+    without an alpha axis (roughness-map) gets its own bar plot. Nothing is averaged away."""
+    import pandas as pd
+    from ssct_drjit.report import summary_table, swept_keys, sweep_report
+    rows = []
+    for scene, alphas in (("spheres", [0.05, 0.2]), ("roughness-map", [float("nan")])):
+        for a in alphas:
+            for march, v in (("seed", 0.1), ("hiz", 0.3)):
+                for flt in ("mip", "gaussian"):
+                    rows.append({"sweep": "t", "scene": scene, "roughness": a, "filter": flt,
+                                 "cone_mapping": "ggx-energy", "march": march, "max_steps": 100,
+                                 "metric": "relmse", "mask": "glossy", "value": v + (flt == "mip") * 0.01,
+                                 "noise_floor": 0.001, "below_noise": False})
+    df = pd.DataFrame(rows)
+    df["config_id"] = df.scene + df["filter"] + df.march + df.roughness.astype(str)
+    assert swept_keys(df) == ["march"]                 # max_steps has one value: not a facet
+    table = summary_table(df, metrics=("relmse",))
+    assert "<th>march</th>" in table and table.count("<tr>") == 1 + 4
+    (tmp_path / "res").mkdir()
+    df.to_parquet(tmp_path / "res" / "results.parquet")
+    sweep_report(tmp_path / "res", tmp_path / "out", metrics=("relmse",))
+    assert (tmp_path / "out" / "plots" / "roughness-map-relmse.png").is_file()
+    assert (tmp_path / "out" / "plots" / "spheres-relmse.png").is_file()
