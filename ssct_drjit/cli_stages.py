@@ -118,10 +118,13 @@ def cmd_run(args) -> int:
     masks = standard_masks(ref.glossy, ref.onscreen)
     masks = {k: masks[k] for k in ("glossy", "onscreen", "offscreen")}
     base = composite_base(g)
-    images = {"composite (mip)": "mip/composite.png"}
+    images = {}
     if ref.full is not None:
         images["Mitsuba path (context)"] = "reference/full.png"
     images["reference glossy"] = "reference/reference.png"
+    from .report import write_colorbar, write_heatmap
+    write_colorbar(out / "flip_colorbar.png", "magma", "HDR-FLIP (linear, 0 .. 1)")
+    write_colorbar(out / "relerr_colorbar.png", "viridis", "|SSCT - ref| / (ref + 0.01), max over RGB")
     metric_rows, runs = [], []
     for name in PREFILTERS:
         stages.set_postfix_str(f"trace {name}")
@@ -133,9 +136,13 @@ def cmd_run(args) -> int:
         timings[f"trace {name}: warm kernels"] = round(warm["kernel_exec_s"], 4)
         fmap = flip_map(base + result.reflection, base + ref.radiance)   # on the composite
         write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
-        _write_png(out / name / "flip.png", np.repeat(fmap[..., None], 3, -1))
+        write_heatmap(out / name / "flip.png", fmap, "magma", 0.0, 1.0)    # FLIP's own colour map, linear
+        rel = (np.abs(result.reflection - ref.radiance) / (ref.radiance + 0.01)).max(-1)
+        write_heatmap(out / name / "relerr.png", np.where(ref.glossy, rel, 0.0), "viridis", 0.0, 1.0)
+        images[f"composite ({name})"] = f"{name}/composite.png"
         images[f"SSCT {name}"] = f"{name}/reflection.png"
         images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
+        images[f"relative error {name}"] = f"{name}/relerr.png"
         for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance, base=base):
             metric_rows.append({"filter": name, **r.to_dict()})
         runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
@@ -173,7 +180,7 @@ def add_commands(sub) -> None:
 
     run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
     _add_scene_args(run)
-    run.add_argument("--res", type=_res, default=(96, 72), metavar="WxH", help="resolution (96x72)")
+    run.add_argument("--res", type=_res, default=(320, 240), metavar="WxH", help="resolution (320x240)")
     run.add_argument("--spp", type=int, default=32, help="samples for direct and albedos (32)")
     run.add_argument("--target-rel-error", type=float, default=0.05,
                      help="reference: mean relative standard error to reach (0.05)")

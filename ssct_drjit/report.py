@@ -46,6 +46,47 @@ def _label(flt, cone, keys, values) -> str:
     return f"{flt} / {cone}" + (f" ({extra})" if extra else "")
 
 
+def write_heatmap(path: Path, values, cmap: str, vmin: float, vmax: float) -> Path:
+    """An HxW scalar map as a PNG in a colour map, on its linear values (no sRGB curve)."""
+    plt = _plt()
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    plt.imsave(tmp, np.clip(np.nan_to_num(np.asarray(values, float)), vmin, vmax), cmap=cmap, vmin=vmin, vmax=vmax)
+    os.replace(tmp, path)
+    return path
+
+
+def write_colorbar(path: Path, cmap: str, label: str, vmin: float = 0.0, vmax: float = 1.0) -> Path:
+    """A horizontal colour bar for `write_heatmap` images."""
+    plt = _plt()
+    import matplotlib as mpl
+    fig, ax = plt.subplots(figsize=(4.0, 0.55))
+    fig.colorbar(mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(vmin, vmax), cmap=cmap), cax=ax,
+                 orientation="horizontal", label=label)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    p = _savefig(fig, path)
+    plt.close(fig)
+    return p
+
+
+def winners(metric_rows: list[dict]) -> dict[tuple, str]:
+    """(mask, metric) -> the filter with the better value, or 'within the noise' when the two
+    filters differ by less than the larger reference noise floor of the two."""
+    by: dict[tuple, dict] = {}
+    for r in metric_rows:
+        by.setdefault((r["mask"], r["metric"]), {})[r["filter"]] = r
+    out = {}
+    for key, fr in by.items():
+        vals = {f: r["value"] for f, r in fr.items() if r.get("value") == r.get("value")}
+        if len(vals) < 2:
+            continue
+        higher = next(iter(fr.values())).get("higher_is_better", key[1] in ("psnr", "ssim"))
+        best = max(vals, key=vals.get) if higher else min(vals, key=vals.get)
+        floors = [r.get("noise_floor") for r in fr.values() if r.get("noise_floor") is not None]
+        spread = max(vals.values()) - min(vals.values())
+        out[key] = "within the noise" if floors and spread <= max(floors) else best
+    return out
+
+
 def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
     """One panel per mask: metric against roughness, a line per (filter, cone mapping, and
     every other swept key, `swept_keys`). A scene with its own roughness (a roughness map: no
@@ -174,7 +215,8 @@ _HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
          "body{{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}}"
          "img{{max-width:100%;margin:0 .5em .5em 0}} table{{border-collapse:collapse;margin:.5em 0}}"
          "td,th{{border:1px solid #ccc;padding:.25em .6em;text-align:right}} .warn{{color:#a60}}"
-         "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:300px;image-rendering:pixelated}}"
+         "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:320px}} "
+         "tr.win td{{background:#f4f8ff}}"
          "</style>")
 
 
@@ -204,6 +246,10 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             tds.append(f"<td{warn}>{r['value']:.4g}{floor}</td>")
         px = next(iter(by_metric.values()))["pixels"]
         rows.append(f"<tr><td>{html.escape(flt)}</td><td>{html.escape(mask)}</td><td>{px}</td>{''.join(tds)}</tr>")
+    win = winners(metric_rows)
+    for mask in dict.fromkeys(r["mask"] for r in metric_rows):
+        tds = "".join(f"<td><b>{html.escape(win.get((mask, m), '-'))}</b></td>" for m in metrics)
+        rows.append(f"<tr class=win><td>winner</td><td>{html.escape(mask)}</td><td></td>{tds}</tr>")
     table = (f"<table><tr><th>filter</th><th>mask</th><th>pixels</th>{head}</tr>" + "".join(rows) + "</table>"
              "<p><small>&darr; lower is better, &uarr; higher is better; 'noise': the same metric between "
              "the reference and itself with its own noise added again. relMSE, RMSE, SMAPE compare the "
@@ -216,6 +262,8 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
             + f"{summary.get('reference', {}).get('spp')} spp, noise level "
             + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
-            + figs + "<h2>Errors against the path-traced reference</h2>" + table
+            + figs + '<p><img src="flip_colorbar.png" alt="FLIP colour bar" style="width:320px">'
+            + '<img src="relerr_colorbar.png" alt="relative error colour bar" style="width:320px"></p>'
+            + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
     return write_text_atomic(out / "index.html", page)

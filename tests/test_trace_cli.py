@@ -57,9 +57,14 @@ def test_run_writes_the_report(tmp_path):
     assert {r["mask"] for r in summary["metrics"]} == {"glossy", "onscreen", "offscreen"}
     page = (out / "index.html").read_text()
     for img in ("mip/reflection.png", "gaussian/reflection.png", "mip/composite.png",
-                "reference/reference.png", "gaussian/flip.png"):
+                "gaussian/composite.png", "reference/reference.png", "gaussian/flip.png",
+                "mip/relerr.png", "flip_colorbar.png", "relerr_colorbar.png"):
         assert img in page and (out / img).is_file(), img
     assert "relmse" in page and "flip-hdr" in page
+    assert page.count("<tr class=win>") == 3                # a winner row per mask
+    import matplotlib.image as mpimg
+    flip = mpimg.imread(out / "gaussian" / "flip.png")[..., :3]
+    assert flip.std(axis=-1).max() > 0.05                   # a colour map, not grey
 
 
 def test_trace_of_a_corrupt_or_missing_gbuffer_is_a_one_line_error(tmp_path):
