@@ -126,6 +126,9 @@ def cmd_run(args) -> int:
     write_colorbar(out / "flip_colorbar.png", "magma", "HDR-FLIP (linear, 0 .. 1)")
     write_colorbar(out / "relerr_colorbar.png", "viridis", "|SSCT - ref| / (ref + 0.01), max over RGB")
     metric_rows, runs = [], []
+    _write_png(out / "reference" / "composite.png", base + ref.radiance)
+    images["reference composite"] = "reference/composite.png"
+    flips, composites = {}, {"reference": base + ref.radiance}
     for name in PREFILTERS:
         stages.set_postfix_str(f"trace {name}")
         result, first, warm = timed_frames(g, _params(args, name), mode=args.mode, warm=2)
@@ -143,6 +146,7 @@ def cmd_run(args) -> int:
         images[f"SSCT {name}"] = f"{name}/reflection.png"
         images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
         images[f"relative error {name}"] = f"{name}/relerr.png"
+        flips[name], composites[name] = fmap, base + result.reflection
         for r in evaluate(result.reflection, ref.radiance, masks, variance=ref.variance, base=base):
             metric_rows.append({"filter": name, **r.to_dict()})
         runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
@@ -150,12 +154,14 @@ def cmd_run(args) -> int:
                      "warm": {k: round(v, 4) for k, v in warm.items()}})
         stages.update()
     stages.set_postfix_str("report")
+    crops = _worst_crops(out, composites, flips, ref.glossy)
     summary = {"scene": loaded.name, "hash": loaded.content_hash, "overrides": loaded.overrides,
                "res": list(args.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
                "reference": {k: ref.info.get(k) for k in ("spp", "noise_level", "cache_key")},
                "timings": timings, "metrics": metric_rows}
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
-    page = scene_page(out, summary, images, metric_rows)
+    page = scene_page(out, summary, images, metric_rows, crops=crops,
+                      slider=("reference/composite.png", "mip/composite.png", "gaussian/composite.png"))
     stages.update()
     stages.close()
     for r in metric_rows:
@@ -165,6 +171,26 @@ def cmd_run(args) -> int:
     print(f"timings (s): {json.dumps(timings)}")
     print(f"wrote {page}")
     return 0
+
+
+def _worst_crops(out: Path, composites: dict, flips: dict, glossy) -> dict[str, str]:
+    """Matched crops (x4, nearest) of the reference and each filter's composite around the
+    glossy pixel with the largest HDR-FLIP error of either filter; name -> relative path."""
+    import numpy as np
+    from .trace import write_png
+    err = np.max([np.where(glossy, f, -1.0) for f in flips.values()], axis=0)
+    H, W = err.shape
+    cy, cx = np.unravel_index(int(np.argmax(err)), err.shape)
+    r = max(4, min(H, W) // 8)
+    y0, x0 = int(np.clip(cy - r, 0, max(H - 2 * r, 0))), int(np.clip(cx - r, 0, max(W - 2 * r, 0)))
+    crops = {}
+    for name, img in composites.items():
+        c = np.repeat(np.repeat(img[y0:y0 + 2 * r, x0:x0 + 2 * r], 4, 0), 4, 1)
+        path = out / "crops" / f"{name}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_png(path, c)
+        crops[f"{name} (pixels {x0}..{x0 + 2 * r}, {y0}..{y0 + 2 * r})"] = f"crops/{name}.png"
+    return crops
 
 
 def add_commands(sub) -> None:

@@ -216,7 +216,10 @@ _HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
          "img{{max-width:100%;margin:0 .5em .5em 0}} table{{border-collapse:collapse;margin:.5em 0}}"
          "td,th{{border:1px solid #ccc;padding:.25em .6em;text-align:right}} .warn{{color:#a60}}"
          "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:320px}} "
-         "tr.win td{{background:#f4f8ff}}"
+         "tr.win td{{background:#f4f8ff}} .cmp{{position:relative;display:inline-block;width:320px}}"
+         ".cmp img{{width:320px;display:block;margin:0}} .cmp .top{{position:absolute;top:0;left:0;width:50%;"
+         "overflow:hidden}} .cmp .top img{{max-width:none}} .cmp input{{width:320px}} "
+         "figure.crop img{{width:auto;image-rendering:pixelated}}"
          "</style>")
 
 
@@ -224,10 +227,32 @@ def _fmt(v) -> str:
     return f"{v:.3g}" if isinstance(v, (int, float)) else html.escape(str(v))
 
 
-def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict]) -> Path:
-    """The one-scene page of `ssct run`: images (name -> relative path) and a metrics table."""
-    figs = "".join(f'<figure><img src="{html.escape(p)}"><figcaption>{html.escape(k)}</figcaption></figure>'
-                   for k, p in images.items())
+def _slider(ref: str, others: tuple[str, ...]) -> str:
+    """Reference under a filter's composite; the range input moves the split (no server, no JS file)."""
+    out = []
+    for other in others:
+        out.append(
+            f'<figure><div class=cmp><img src="{html.escape(ref)}" alt="reference">'
+            f'<div class=top><img src="{html.escape(other)}" alt="{html.escape(other)}"></div>'
+            '<input type=range min=0 max=100 value=50 '
+            'oninput="this.previousElementSibling.style.width=this.value+\'%\'"></div>'
+            f'<figcaption>left: {html.escape(other.split("/")[0])}, right: reference (drag)</figcaption></figure>')
+    return "".join(out)
+
+
+def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict],
+               crops: dict[str, str] | None = None, slider: tuple[str, ...] | None = None) -> Path:
+    """The one-scene page of `ssct run`: images (name -> relative path; click to enlarge), an
+    image comparison slider (reference against each composite), matched crops of the worst
+    region, and a metrics table with a winner row per mask."""
+    figs = "".join(f'<figure><a href="{html.escape(p)}"><img src="{html.escape(p)}" alt="{html.escape(k)}"></a>'
+                   f'<figcaption>{html.escape(k)}</figcaption></figure>' for k, p in images.items())
+    if slider:
+        figs += "<h2>Compare with the reference</h2>" + _slider(slider[0], slider[1:])
+    if crops:
+        figs += ("<h2>Where the error is largest (HDR-FLIP, matched crops, x4)</h2>"
+                 + "".join(f'<figure class=crop><img src="{html.escape(p)}" alt="{html.escape(k)}">'
+                           f'<figcaption>{html.escape(k)}</figcaption></figure>' for k, p in crops.items()))
     metrics = list(dict.fromkeys(r["metric"] for r in metric_rows))
     cells: dict[tuple, dict] = {}
     for r in metric_rows:

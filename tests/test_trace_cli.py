@@ -87,3 +87,28 @@ def test_output_naming_an_existing_file_is_a_one_line_error(gbuffer_file, tmp_pa
 def test_roughness_outside_0_1_is_a_one_line_error(tmp_path, value):
     assert_one_line_error(_cli("gbuffer", "spheres", "--res", "8x6", "--roughness", value,
                                "-o", "g.exr", cwd=tmp_path), "--roughness", folder=tmp_path)
+
+
+def test_run_page_renders_in_headless_chromium(tmp_path):
+    """The page of `ssct run` opens from disk in a real browser: Chromium renders it and the
+    DOM holds the images, the comparison sliders and the winner rows."""
+    import shutil
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no chromium on this machine (Debian: apt-get install chromium; CI installs it)")
+    import subprocess
+    r = _cli("run", "mirror-wall", "--res", "32x24", "--spp", "2", "-o", "OUT", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "OUT" / "index.html").resolve()
+    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
+    assert "class=\"win\"" in dom.stdout or "class=win" in dom.stdout, dom.stderr[-500:]
+    assert dom.stdout.count('type="range"') == 2 and "flip_colorbar.png" in dom.stdout
+    shot = tmp_path / "page.png"
+    subprocess.run(flags + ["--window-size=1200,1600", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, text=True, timeout=120)
+    import matplotlib.image as mpimg
+    img = mpimg.imread(shot)
+    assert img.shape[0] >= 1000 and img[..., :3].std() > 0.05      # a rendered page, not blank
