@@ -143,3 +143,21 @@ def test_report_keeps_swept_keys_apart(tmp_path):
     sweep_report(tmp_path / "res", tmp_path / "out", metrics=("relmse",))
     assert (tmp_path / "out" / "plots" / "roughness-map-relmse.png").is_file()
     assert (tmp_path / "out" / "plots" / "spheres-relmse.png").is_file()
+
+
+def test_report_regenerates_from_a_committed_results_table(tmp_path):
+    """A small real results table (tests/data/report_rows.csv: 3 scenes, 2 marches) gives the
+    full report: README.md with per-roughness and per-scene tables per march and noise-floor
+    verdicts, results.csv, plots and the page."""
+    import shutil
+    from ssct_drjit.report import sweep_report
+    src = tmp_path / "res"
+    src.mkdir()
+    shutil.copy(ROOT / "tests" / "data" / "report_rows.csv", src / "results.csv")
+    sweep_report(src, tmp_path / "out")
+    md = (tmp_path / "out" / "README.md").read_text()
+    assert "### march = hiz" in md and "### march = seed" in md
+    assert "| alpha | mask | MIP | Gaussian |" in md and "| scene | alpha | mask |" in md
+    assert ("within the noise" in md) or ("| Gaussian |" in md)
+    for name in ("index.html", "results.csv", "plots/mirror-wall-relmse.png", "plots/roughness-map-relmse.png"):
+        assert (tmp_path / "out" / name).is_file(), name
