@@ -158,6 +158,10 @@ def test_report_regenerates_from_a_committed_results_table(tmp_path):
     md = (tmp_path / "out" / "README.md").read_text()
     assert "### march = hiz" in md and "### march = seed" in md
     assert "| alpha | mask | MIP | Gaussian |" in md and "| scene | alpha | mask |" in md
-    assert ("within the noise" in md) or ("| Gaussian |" in md)
+    # every per-scene row ends in a verdict; mirror-wall's filters differ by more than the noise
+    scene_rows = [ln for ln in md.splitlines() if ln.startswith(("| mirror-wall", "| occluders", "| roughness-map"))]
+    assert scene_rows and all(ln.rstrip(" |").rsplit("| ", 1)[-1] in ("MIP", "Gaussian", "within the noise")
+                              for ln in scene_rows), scene_rows
+    assert {"MIP", "Gaussian"} & {ln.rstrip(" |").rsplit("| ", 1)[-1] for ln in scene_rows}
     for name in ("index.html", "results.csv", "plots/mirror-wall-relmse.png", "plots/roughness-map-relmse.png"):
         assert (tmp_path / "out" / name).is_file(), name

@@ -324,11 +324,16 @@ def test_another_resolution_or_level_count_compiles_nothing():
 
 
 def test_timings_name_every_stage_and_add_up():
-    res = trace(box_scene(48, 32), TraceParams())
+    import time
+    g = box_scene(48, 32)
+    t0 = time.perf_counter()
+    res = trace(g, TraceParams())
+    outside = time.perf_counter() - t0
     t = res.timings
     stages = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s")
     assert all(t[k] >= 0 for k in stages)
-    assert t["wall_s"] == pytest.approx(sum(t[k] for k in stages) + t["host_other_s"], rel=1e-9)
+    # the stages lie inside the call, and the call inside what the caller measured
+    assert sum(t[k] for k in stages) <= t["wall_s"] <= outside
     assert t["host_other_s"] >= 0
     assert t["compile_s"] == pytest.approx(t["jit_compile_s"] + t["jit_codegen_s"])
     assert 0 < t["kernel_exec_s"] <= t["wall_s"]

@@ -108,7 +108,7 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
     found = active & False                      # a crossing texel was found
     t_lo = Float(t_a)                           # its ray interval
     t_hi = Float(t_b)
-    walking = Bool_(active) & (t_a < t_b)
+    walking = type(active)(active) & (t_a < t_b)
     # -------------------------------------------------------------------------
     while dr.hint(walking, label="hiz", mode=mode):
         Q = P + t * R
@@ -164,7 +164,3 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
         it += 1
         walking = ~crossing & (t < t_b) & (it < max_iter)
     return found, t_lo, t_hi, it
-
-
-def Bool_(m):
-    return type(m)(m)

@@ -78,7 +78,7 @@ class Knobs:
     max_cone_angle: object
     refine_min_px: object   # params.REFINE_MIN_PX
     refine_min_dz: object   # params.REFINE_MIN_DEPTH * epsilon
-    max_sub: object         # params.MAX_SUB_STEPS (sub_march)
+    max_sub: object         # params.MAX_SUB_STEPS: cells a flagged step's walk may visit
 
 
 
@@ -138,8 +138,8 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
     `hiz` march's does: walking to level 0 under a wide cone cost 2.2x more for the same hits.)
 
     With a min-depth pyramid `pyr` (`TraceParams.first_hit`), a step whose segment may hold
-    a depth texel in front of the ray (`maybe_occluded`) is re-marched in sub-steps of the
-    cone's texel (`sub_march`), and its earliest crossing becomes the candidate step: the
+    a depth texel in front of the ray (`maybe_occluded`) is walked cell by cell
+    (`hiz.first_texel`), and its earliest crossing becomes the candidate step: the
     x1.5 step then cannot jump over an occluder, nor hand the bisection two crossings."""
     # --- loop state ----------------------------------------------------------
     t = type(t_start)(t_start)                # ray parameter of the current cone position Q_N
@@ -203,45 +203,6 @@ def maybe_occluded(P, R, t_a, t_b, pyr, screen):
     return dr.maximum(Qa.z, Qb.z) >= d, level
 
 
-@dr.syntax
-def sub_march(P, R, t_a, t_b, tan_cone, flagged, pref, screen, k, mode):
-    """Re-march [t_a, t_b] in n equal sub-steps no longer than the cone's footprint texel at
-    t_a (2^floor(mip_level) pixels; 1 for a mirror; n <= max_sub, longer steps get coarser
-    sub-steps), with the march's own crossing test. Returns (found, t_lo, t_hi): the first
-    sub-step that crosses."""
-    Float = type(t_a)
-    UInt32 = dr.uint32_array_t(Float)
-    Qa, Qb = P + t_a * R, P + t_b * R
-    ua, va = screen.project(Qa)
-    ub, vb = screen.project(Qb)
-    level_a = pf.footprint_level(t_a * tan_cone * screen.focal_px / Qa.z, pref)
-    span_px = dr.sqrt((ub - ua) * (ub - ua) + (vb - va) * (vb - va))
-    n = UInt32(dr.clip(dr.ceil(span_px / dr.exp2(dr.floor(level_a))), 1.0, k.max_sub))
-    # --- loop state ----------------------------------------------------------
-    j = UInt32(dr.select(flagged, 0, 0))      # sub-steps taken
-    s_prev = Float(t_a)                       # start of the current sub-step
-    found = flagged & False                   # a sub-step crossed
-    t_lo = Float(t_a)                         # that sub-step
-    t_hi = Float(t_b)
-    searching = flagged & (n > 1)             # a single sub-step is the march's own test
-    # -------------------------------------------------------------------------
-    while dr.hint(searching, label="sub_march", mode=mode):
-        j += 1
-        s = t_a + (t_b - t_a) * (Float(j) / Float(n))
-        Q = P + s * R
-        u, v = screen.project(Q)
-        mip_level = pf.footprint_level(s * tan_cone * screen.focal_px / Q.z, pref)
-        z_scene = pf.sample(pref, "depth", u, v, mip_level, searching)
-        z_prev = P.z + s_prev * R.z
-        crossing = (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
-        found |= crossing
-        t_lo = dr.select(crossing, s_prev, t_lo)
-        t_hi = dr.select(crossing, s, t_hi)
-        s_prev = s
-        searching = ~crossing & (j < n)
-    return found, t_lo, t_hi
-
-
 def px_per_unit(Q, R, screen):
     """|d(u, v)/dt| at view point Q on a ray of direction R: level-0 pixels per view unit of t."""
     dxy = (R.x * Q.z - Q.x * R.z, R.y * Q.z - Q.y * R.z)
@@ -287,7 +248,7 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
     lane's (masked) lookups, in each of the max_rejections + 1 rounds."""
     # --- loop state ----------------------------------------------------------
     ok = hit & False                          # the candidate is accepted
-    pending = Bool_like(hit)                  # lanes still to validate
+    pending = type(hit)(hit)                  # lanes still to validate
     # -------------------------------------------------------------------------
     while dr.hint(pending, label="accept", mode=mode):
         Q = P + t_hit * R
@@ -300,10 +261,6 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
         ok = good & (dr.dot(n_hit, R) <= 0)
         pending = pending & False
     return ok
-
-
-def Bool_like(m):
-    return type(m)(m)
 
 
 def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,

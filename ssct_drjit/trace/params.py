@@ -23,7 +23,7 @@ MIN_NORMAL_LENGTH = 1e-6         # shorter normals mark a pixel as not traced
 MISS_UV = -1.0                   # hit_u / hit_v of pixels without a hit
 REFINE_MIN_PX = 1.0 / 256.0      # the binary search stops once its step moves the projection less (pixels)
 REFINE_MIN_DEPTH = 1.0 / 256.0   # ... and the ray's depth by less than this share of epsilon * z
-MAX_SUB_STEPS = 64               # first_hit: a re-marched step has at most this many sub-steps
+MAX_SUB_STEPS = 64               # first_hit: the walk of a flagged step visits at most this many cells
 
 
 @dataclass
