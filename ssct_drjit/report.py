@@ -299,6 +299,9 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
     region, and a metrics table with a winner row per mask."""
     figs = "".join(f'<figure><a href="{html.escape(p)}"><img src="{html.escape(p)}" alt="{html.escape(k)}"></a>'
                    f'<figcaption>{html.escape(k)}</figcaption></figure>' for k, p in images.items())
+    # the colour bars of the FLIP and relative-error maps, right under them
+    figs += ('<p><img src="flip_colorbar.png" alt="FLIP colour bar" style="width:320px">'
+             '<img src="relerr_colorbar.png" alt="relative error colour bar" style="width:320px"></p>')
     if slider:
         figs += "<h2>Compare with the reference</h2>" + _slider(slider[0], slider[1:])
     if crops:
@@ -339,8 +342,6 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
             + f"{summary.get('reference', {}).get('spp')} spp, noise level "
             + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
-            + figs + '<p><img src="flip_colorbar.png" alt="FLIP colour bar" style="width:320px">'
-            + '<img src="relerr_colorbar.png" alt="relative error colour bar" style="width:320px"></p>'
-            + "<h2>Errors against the path-traced reference</h2>" + table
+            + figs + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
     return write_text_atomic(out / "index.html", page)
