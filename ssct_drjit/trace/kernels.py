@@ -163,7 +163,7 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         z_prev = P.z + t_prev * R.z
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
         if pyr is not None:
-            maybe, level = maybe_occluded(P, R, t_prev, t, pyr, screen)
+            maybe, level = maybe_occluded(P, R, t_prev, pyr, screen, Q, u, v)
             flagged = on_screen & (steps > 1) & maybe
             found, s_lo, s_hi, _ = hiz.first_texel(P, R, t_prev, t, flagged, pyr, screen, k.thickness,
                                                    k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1, cone_levels=True)
@@ -174,17 +174,17 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
     return t, t_prev, step, steps, hit
 
 
-def maybe_occluded(P, R, t_a, t_b, pyr, screen):
-    """Conservative: could a depth texel on the screen segment of [t_a, t_b] lie in front of
-    the ray's deepest point there? The segment spans at most 2 x 2 cells of the pyramid level
-    whose cells are at least as long as it; their minimum depth decides (4 gathers). Returns
-    (maybe, that level): the walk of a flagged step starts one level below it."""
+def maybe_occluded(P, R, t_a, pyr, screen, Qb, ub, vb):
+    """Conservative: could a depth texel on the screen segment from t_a to the step's end Qb
+    lie in front of the ray's deepest point there? The segment spans at most 2 x 2 cells of the pyramid level
+    whose cells are at least as long as it; their minimum depth decides (4 gathers). Qb, ub, vb:
+    the step's end point and its projection, which the march has at hand. Returns (maybe, that
+    level): the walk of a flagged step starts one level below it."""
     Float = type(t_a)
     UInt32 = dr.uint32_array_t(Float)
     Int32 = dr.int32_array_t(Float)
-    Qa, Qb = P + t_a * R, P + t_b * R
+    Qa = P + t_a * R
     ua, va = screen.project(Qa)
-    ub, vb = screen.project(Qb)
     span = dr.maximum(dr.maximum(dr.abs(ub - ua), dr.abs(vb - va)), 1.0)
     level = dr.minimum(UInt32(dr.ceil(dr.log2(span))), pyr.top)
     size = dr.exp2(Float(level))
