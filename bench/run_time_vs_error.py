@@ -23,12 +23,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
-from ssct_drjit.trace import composite_base               # noqa: E402
-from ssct_drjit.gbuffer import render_gbuffer              # noqa: E402
 from ssct_drjit.metrics import metric                      # noqa: E402
-from ssct_drjit.reference import ReferenceParams, get_reference, render_fixed_spp  # noqa: E402
-from ssct_drjit.scenes import load_scene                   # noqa: E402
-from ssct_drjit.trace import TraceParams, trace            # noqa: E402
+from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
+from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
+from ssct_drjit.trace import TraceParams                   # noqa: E402
 
 SSCT_GRID = {
     "filter": ["mip", "gaussian"],
@@ -116,37 +114,36 @@ def main(argv=None):
     use_variant()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    reference = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=16384, full_spp=0)
+    groups = {}          # FrameSpec -> [TraceParams kwargs]
     if args.config:
-        from ssct_drjit.sweep import load_config
+        from ssct_drjit.sweep import frame_spec, load_config
         sweep = load_config(args.config)
-        groups = {}
         for c in sweep.configs:
-            groups.setdefault(c.group, []).append(
+            groups.setdefault(frame_spec(sweep, c), []).append(
                 {"filter": c.filter, "cone_mapping": c.cone_mapping, **dict(c.quality)})
     else:
         w, h = (int(v) for v in args.res.split("x"))
         grid = [dict(zip(SSCT_GRID, v)) for v in itertools.product(*SSCT_GRID.values())]
-        groups = {(s, a, (w, h)): grid for s, a in itertools.product(args.scenes, args.roughness)}
+        for name, a in itertools.product(args.scenes, args.roughness):
+            groups[FrameSpec(name, a, (w, h), gbuffer=RUN_GBUFFER, reference=reference)] = grid
     rows = []
-    for (scene, alpha, (w, h)), configs in groups.items():
-        loaded = load_scene(scene, roughness=alpha)
-        scene = Path(scene).stem if scene.endswith(".xml") else scene
-        g = render_gbuffer(loaded, w, h, direct_spp=64, albedo_spp=64)
-        ref, _ = get_reference(loaded, g, ReferenceParams(target_rel_error=args.target_rel_error,
-                                                          spp_max=16384, full_spp=0))
-        mask = g.glossy_mask
-        base = composite_base(g)
+    for spec, configs in groups.items():
+        frame = prepare_frame(spec)
+        scene, alpha = Path(spec.scene).stem if spec.scene.endswith(".xml") else spec.scene, spec.roughness
+        ref, mask, base = frame.reference, frame.masks["glossy"], frame.base
         for cfg in configs:
-            params = TraceParams(**cfg)
-            t, res, first = timed(lambda: trace(g, params), args.repeats)
+            # warm median over --repeats frames after a first (compiling) call
+            s = score(frame, TraceParams(**cfg), metrics=("relmse", "flip-hdr"), masks=("glossy",),
+                      warm=args.repeats, share_prefilter=False)
             rows.append({"scene": scene, "roughness": alpha, "method": "ssct", **cfg, "spp": np.nan,
-                         "time_s": t, "kernel_s": res.timings.get("kernel_exec_s"),
-                         "prefilter_s": res.timings.get("prefilter_s"),
-                         "first_call_s": first.timings.get("wall_s"),
-                         "first_call_compile_s": first.timings.get("compile_s"),
-                         **errors(res.reflection, ref.radiance, mask, ref.variance, base)})
+                         "time_s": s.warm["wall_s"], "kernel_s": s.warm.get("kernel_exec_s"),
+                         "prefilter_s": s.warm.get("prefilter_s"),
+                         "first_call_s": s.first.get("wall_s"),
+                         "first_call_compile_s": s.first.get("compile_s"),
+                         **{r.metric: r.value for r in s.rows}})
         for spp in MC_SPP:
-            t, img, _ = timed(lambda: render_fixed_spp(loaded, g, spp, seed=spp), args.repeats)
+            t, img, _ = timed(lambda: render_fixed_spp(frame.loaded, frame.gbuffer, spp, seed=spp), args.repeats)
             rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "spp": spp,
                          "time_s": t, **errors(img, ref.radiance, mask, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "

@@ -4,8 +4,9 @@ One row per (scene, roughness, resolution, filter, cone mapping, quality setting
 mask). Each configuration's rows are written as one file (`rows/<config_id>.json`, via a
 temporary file and a rename) the moment it finishes, so a killed sweep, run again, computes
 only the configurations that have no file, and the final table (Parquet + CSV, rebuilt from
-the row files) has neither duplicates nor gaps. GBuffers and references are made once per
-(scene, roughness, resolution) and shared by every configuration of that group.
+the row files) has neither duplicates nor gaps. GBuffers and references (`pipeline.Frame`)
+are made once per (scene, roughness, resolution) and shared by every configuration of that
+group; on a Dask cluster (`distributed`), one task per frame and one per configuration.
 """
 from __future__ import annotations
 
@@ -15,18 +16,18 @@ import json
 
 import os
 import subprocess
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
+from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, GBufferSettings
+from .trace.params import TraceParams
 
 CONFIG_VERSION = 1
-QUALITY_KEYS = ("march", "first_hit", "max_steps", "growth", "refine_steps", "levels", "thickness", "epsilon",
-                "edge_fade", "max_rejections", "min_f0", "max_roughness")
-DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
-DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
+GRID_KEYS = ("scenes", "roughness", "filters", "cone_mappings", "res")
+# [quality] keys: every TraceParams field that is not a [grid] axis (declared once, in TraceParams)
+QUALITY_KEYS = tuple(k for k in TraceParams.field_names() if k not in ("filter", "cone_mapping"))
 
 
 @dataclass(frozen=True)
@@ -75,16 +76,15 @@ def load_config(path: str | Path) -> Sweep:
     from .metrics import METRICS
     from .prefilter import PREFILTERS
     from .scenes import BUILTIN
-    from .trace import CONE_MAPPINGS, TraceParams
+    from .trace import CONE_MAPPINGS
     path = Path(path)
     cfg = read_toml(path, "no such sweep config")
     if cfg.get("version") != CONFIG_VERSION:
         raise SSCTError(f"{path}: 'version' must be {CONFIG_VERSION}, got {cfg.get('version')!r}")
     grid = cfg.get("grid", {})
-    grid_keys = ("scenes", "roughness", "filters", "cone_mappings", "res")
     for k in grid:
-        if k not in grid_keys:
-            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(grid_keys)})")
+        if k not in GRID_KEYS:
+            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(GRID_KEYS)})")
     for key in ("scenes", "filters"):
         if not grid.get(key):
             raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
@@ -123,7 +123,7 @@ def load_config(path: str | Path) -> Sweep:
     masks = tuple(cfg.get("masks", DEFAULT_MASKS))
     from .reference import ReferenceParams
     known = {"reference": set(ReferenceParams.__dataclass_fields__) - {"furnace"},
-             "gbuffer": {"direct_spp", "albedo_spp"}}
+             "gbuffer": set(GBufferSettings.__dataclass_fields__)}
     for section, keys in known.items():
         for k in cfg.get(section, {}):
             if k not in keys:
@@ -161,113 +161,113 @@ def code_version() -> str:
     return __version__
 
 
-class _Group:
-    """GBuffer + reference of one (scene, roughness, resolution), made on first use, and one
-    pre-filter per (filter, levels cap), shared by every cone mapping / quality setting."""
+def frame_spec(sweep: Sweep, c: Config):
+    """The pipeline.FrameSpec of a configuration's group (its [gbuffer] and [reference] settings)."""
+    from .pipeline import FrameSpec, GBufferSettings
+    from .reference import ReferenceParams
+    return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
+                     gbuffer=GBufferSettings(**sweep.gbuffer), reference=ReferenceParams(**sweep.reference))
 
-    def __init__(self, sweep: Sweep, scene, roughness, res, cache_dir):
-        self.sweep, self.scene, self.roughness, self.res, self.cache_dir = sweep, scene, roughness, res, cache_dir
-        self._made = None
-        self._prefilters: dict[tuple, tuple] = {}
 
-    def prefilter(self, flt: str, levels, params_list) -> tuple[object, float, bool]:
-        """(Prefiltered, build seconds, built now?) for filter `flt` and levels cap `levels`,
-        with as many levels as the most demanding of `params_list` (TraceParams) needs."""
-        key = (flt, levels)
-        if key in self._prefilters:
-            return (*self._prefilters[key], False)
-        from .prefilter import build_prefilter
-        from .trace import TRACE_CHANNELS, levels_needed
-        g = self.get()["gbuffer"]
-        n = max(levels_needed(g, p) for p in params_list)
-        t0 = time.perf_counter()
-        pref = build_prefilter(g, flt, n, channels=TRACE_CHANNELS)
-        self._prefilters[key] = (pref, time.perf_counter() - t0)
-        return (*self._prefilters[key], True)
+def config_params(c: Config):
+    from .trace import TraceParams
+    return TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
 
-    def get(self):
-        if self._made is None:
-            from .gbuffer import render_gbuffer
-            from .metrics import standard_masks
-            from .reference import ReferenceParams, get_reference
-            from .scenes import load_scene
-            t0 = time.perf_counter()
-            loaded = load_scene(self.scene, roughness=self.roughness)
-            g = render_gbuffer(loaded, *self.res, direct_spp=int(self.sweep.gbuffer.get("direct_spp", 32)),
-                               albedo_spp=int(self.sweep.gbuffer.get("albedo_spp", 32)))
-            gbuffer_s = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            rp = ReferenceParams(**{k: v for k, v in self.sweep.reference.items()})
-            ref, cached = get_reference(loaded, g, rp, cache_dir=self.cache_dir)
-            masks = standard_masks(ref.glossy, ref.onscreen)
-            from .trace import composite_base
-            self._made = dict(gbuffer=g, reference=ref, masks=masks, base=composite_base(g), gbuffer_s=gbuffer_s,
-                              reference_s=time.perf_counter() - t1, reference_cached=cached)
-        return self._made
+
+def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool,
+                metrics, masks) -> list[dict]:
+    """The tidy rows of one scored configuration (`s`: pipeline.Score). The frame's GBuffer and
+    reference times are charged to one configuration of the group (`charge_frame`)."""
+    params, result, warm, first = s.params, s.result, s.warm, s.first
+    ref = frame.reference
+    base = {
+        "sweep": sweep_name, "config_id": c.config_id,
+        "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
+        "roughness": float("nan") if c.roughness is None else c.roughness,
+        "width": c.res[0], "height": c.res[1], "filter": c.filter, "cone_mapping": c.cone_mapping,
+        **{k: v for k, v in asdict(params).items() if k in QUALITY_KEYS},
+        "levels_built": result.levels, "traced_pixels": int(result.traced.sum()),
+        "hit_pixels": int(result.hit.sum()),
+        "gbuffer_s": frame.gbuffer_s if charge_frame else 0.0,
+        "reference_s": frame.reference_s if charge_frame else 0.0,
+        "reference_cached": frame.reference_cached, "trace_wall_s": s.wall_s,
+        # the warm frame's timings; the first call (recording, compile) apart
+        **{k: float(v) for k, v in warm.items()},
+        "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
+        # one pre-filter per (frame, filter, levels): its build is charged to its first user
+        "prefilter_s": s.prefilter_s, "prefilter_shared": s.prefilter_shared,
+        "levels_needed": result.levels_needed, "levels_full": result.levels_full,
+        "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
+        "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
+    }
+    return [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
+             "metric_parameters": json.dumps(r.parameters, default=str)} for r in s.rows]
+
+
+def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str,
+                 charge_frame: bool) -> list[dict]:
+    """Trace and score one configuration on its prepared frame: its rows (a task)."""
+    from .pipeline import score
+    s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
+    return config_rows(sweep_name, c, frame, s, version, charge_frame, metrics, masks)
+
+
+def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
+    """The configurations without a row file, in config order (at most `limit`), each with
+    whether it is the first of its group here (the one charged with the frame's times)."""
+    done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
+    todo = [c for c in sweep.configs if c.config_id not in done]
+    if limit is not None:
+        todo = todo[:max(0, int(limit))]
+    seen, out = set(), []
+    for c in todo:
+        out.append((c, c.group not in seen))
+        seen.add(c.group)
+    return out
+
+
+def write_rows(outdir, c: Config, rows: list[dict]) -> Path:
+    """One configuration's rows, as one file written atomically (a resumed sweep skips it)."""
+    return write_text_atomic(Path(outdir) / "rows" / f"{c.config_id}.json",
+                             json.dumps(rows, default=_json_default))
+
+
+def _start(sweep: Sweep, outdir) -> Path:
+    out = Path(outdir)
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.toml", sweep.path.read_text())
+    return out
 
 
 def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool = True,
-              limit: int | None = None) -> Path:
+              limit: int | None = None, workers: int | None = None, scheduler: str | None = None,
+              dashboard: bool = False, variant: str | None = None) -> Path:
     """Run every configuration that has no row file yet, then (re)build the table.
 
-    `limit` stops after that many new configurations (used by tests). Returns the Parquet path.
+    In this process by default; on a Dask `LocalCluster` of `workers` processes, or on the
+    cluster whose scheduler is at `scheduler` (see `distributed_sweep`). `limit` stops after
+    that many new configurations. Returns the Parquet path.
     """
+    if workers is not None or scheduler is not None:
+        from .distributed import distributed_sweep
+        distributed_sweep(sweep, outdir, cache_dir=cache_dir, progress=progress, limit=limit,
+                          workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
+        return build_table(outdir, sweep)
     from tqdm import tqdm
-    from .metrics import evaluate
-    from .trace import TraceParams, timed_frames
-    out = Path(outdir)
-    rows_dir = out / "rows"
-    rows_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "config.toml", sweep.path.read_text())
-    done = {p.stem for p in rows_dir.glob("*.json")}
-    todo = [c for c in sweep.configs if c.config_id not in done]
+    from .pipeline import prepare_frame
+    from .variant import use_variant
+    use_variant(variant)
+    out = _start(sweep, outdir)
+    todo = plan(sweep, out, limit)
     version = code_version()
-    groups: dict[tuple, _Group] = {}
-    bar = tqdm(todo, desc=f"sweep {sweep.name}", unit="config", disable=not progress,
-               initial=0, total=len(todo))
-    new = 0
-    for c in bar:
-        if limit is not None and new >= limit:
-            break
+    frame = None
+    bar = tqdm(todo, desc=f"sweep {sweep.name}", unit="config", disable=not progress)
+    for c, first in bar:
         bar.set_postfix_str(f"{Path(c.scene).stem} a={c.roughness} {c.filter}/{c.cone_mapping}")
-        grp = groups.setdefault(c.group, _Group(sweep, c.scene, c.roughness, c.res, cache_dir))
-        made = grp.get()
-        g, ref = made["gbuffer"], made["reference"]
-        params = TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
-        share_key = (c.filter, dict(c.quality).get("levels"))
-        pref, pref_s, built = grp.prefilter(*share_key, [
-            TraceParams(filter=o.filter, cone_mapping=o.cone_mapping, **dict(o.quality)) for o in todo
-            if o.group == c.group and (o.filter, dict(o.quality).get("levels")) == share_key])
-        t0 = time.perf_counter()
-        result, first, warm = timed_frames(g, params, prefiltered=pref, warm=1)
-        wall = time.perf_counter() - t0
-        masks = {m: made["masks"][m] for m in sweep.masks if m in made["masks"]}
-        rows = evaluate(result.reflection, ref.radiance, masks, sweep.metrics, variance=ref.variance,
-                        base=made["base"])
-        base = {
-            "sweep": sweep.name, "config_id": c.config_id, "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
-            "roughness": float("nan") if c.roughness is None else c.roughness,
-            "width": c.res[0], "height": c.res[1], "filter": c.filter, "cone_mapping": c.cone_mapping,
-            **{k: v for k, v in asdict(params).items() if k in QUALITY_KEYS},
-            "levels_built": result.levels, "traced_pixels": int(result.traced.sum()),
-            "hit_pixels": int(result.hit.sum()),
-            "gbuffer_s": made["gbuffer_s"], "reference_s": made["reference_s"],
-            "reference_cached": made["reference_cached"], "trace_wall_s": wall,
-            # the warm frame's timings; the first call (recording, compile) apart
-            **{k: float(v) for k, v in warm.items()},
-            "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
-            # one pre-filter per (group, filter, levels): its build is charged to its first user
-            "prefilter_s": pref_s if built else 0.0, "prefilter_shared": not built,
-            "levels_needed": result.levels_needed, "levels_full": result.levels_full,
-            "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
-            "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
-        }
-        made["gbuffer_s"] = 0.0      # charged once, to the group's first configuration
-        made["reference_s"] = 0.0
-        payload = [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
-                    "metric_parameters": json.dumps(r.parameters, default=str)} for r in rows]
-        write_text_atomic(rows_dir / f"{c.config_id}.json", json.dumps(payload, default=_json_default))
-        new += 1
+        spec = frame_spec(sweep, c)
+        if frame is None or frame.spec != spec:
+            frame = prepare_frame(spec, cache_dir=cache_dir, variant=variant)   # one frame held at a time
+        write_rows(out, c, score_config(frame, c, sweep.name, sweep.metrics, sweep.masks, version, first))
     bar.close()
     return build_table(out, sweep)
 

@@ -8,9 +8,9 @@ The file is written from a measured baseline plus a stated margin by `ssct thres
 What is measured (everything fixed here, so CI and the baseline measure the same thing):
 the built-in scene at `CI_RES`, its roughness keys set to the bucket's GGX alpha (scenes
 without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their own roughness),
-the GBuffer with `GBUFFER_SPP` samples (seed 0), the reference of `REFERENCE_PARAMS` (cached on
-disk by `reference.get_reference`), `trace.trace` with default parameters and the filter, and
-the metrics over the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
+made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
+on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
+the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
 end in '-hiz'). threshold = value (1 + margin) + abs_margin,
 rounded up to 4 significant digits.
 """
@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-import os
-import sys
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -30,7 +28,6 @@ from .files import read_toml, write_text_atomic
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
 CI_RES = (32, 24)                 # W, H
-GBUFFER_SPP = 16                  # direct and albedo samples of the GBuffer
 METRICS = ("relmse", "flip-hdr")
 MASK = "glossy"
 DEFAULT_MARGIN = 0.10             # relative headroom over the baseline
@@ -39,10 +36,14 @@ DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "thresholds.toml"
 
 
 def reference_params():
-    """The CI references: a quick convergence target (they are cached per test session)."""
-    from .reference import ReferenceParams
-    return ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
-                           seed=0, full_spp=0)
+    """The CI references: a quick convergence target (cached on disk per machine)."""
+    from .pipeline import CI_REFERENCE
+    return CI_REFERENCE
+
+
+def gbuffer_settings():
+    from .pipeline import CI_GBUFFER
+    return CI_GBUFFER
 
 
 MARCHES = ("seed", "hiz")         # TraceParams.march values with thresholds
@@ -92,36 +93,34 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     return out
 
 
-_INPUTS: dict[tuple, tuple] = {}     # (scene, roughness, res) -> (gbuffer, reference), per process
+_FRAMES: dict = {}     # FrameSpec -> pipeline.Frame, per process
+
+
+def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None):
+    """The pipeline.Frame of one scene and roughness at the CI settings, made once per process
+    (the reference also lives in the on-disk cache)."""
+    from .pipeline import FrameSpec, prepare_frame
+    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
+                     reference=reference_params())
+    if spec not in _FRAMES:
+        _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
+    return _FRAMES[spec]
 
 
 def case_inputs(scene: str, roughness: float | None, res=CI_RES, cache_dir=None):
-    """(GBuffer, reference) of one scene and roughness, made once per process (the reference
-    also lives in the on-disk cache)."""
-    key = (scene, roughness, tuple(res))
-    if key not in _INPUTS:
-        from .gbuffer import render_gbuffer
-        from .reference import get_reference
-        from .scenes import load_scene
-        loaded = load_scene(scene, roughness=roughness)
-        g = render_gbuffer(loaded, *res, direct_spp=GBUFFER_SPP, albedo_spp=GBUFFER_SPP, seed=0)
-        ref, _ = get_reference(loaded, g, reference_params(), cache_dir=cache_dir)
-        _INPUTS[key] = (g, ref)
-    return _INPUTS[key]
+    """(GBuffer, reference) of one scene and roughness at the CI settings."""
+    f = case_frame(scene, roughness, res, cache_dir)
+    return f.gbuffer, f.reference
 
 
 def measure_case(case: Case, res=CI_RES, cache_dir=None) -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
-    from .metrics import metric
-    from .trace import TraceParams, trace
-    g, ref = case_inputs(case.scene, case.roughness, res, cache_dir)
-    result = trace(g, TraceParams(filter=case.filter, march=case.march))
-    from .trace import composite_base
-    base = composite_base(g)     # FLIP judges the composite (emission + direct + reflection)
-    rows = [metric(m, result.reflection, ref.radiance, ref.glossy, MASK, variance=ref.variance,
-                   base=base) for m in METRICS]
-    return {"case": case, "result": result, "gbuffer": g, "reference": ref, "rows": rows, "base": base,
-            "values": {r.metric: r.value for r in rows}}
+    from .pipeline import score
+    from .trace import TraceParams
+    f = case_frame(case.scene, case.roughness, res, cache_dir)
+    s = score(f, TraceParams(filter=case.filter, march=case.march), metrics=METRICS, masks=(MASK,), warm=0)
+    return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
+            "rows": s.rows, "base": f.base, "values": {r.metric: r.value for r in s.rows}}
 
 
 def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
@@ -186,7 +185,7 @@ def render_toml(rows: list[dict], margin: float, abs_margin: float, res, command
         "",
         "[meta]",
         f"res = {_fmt(f'{res[0]}x{res[1]}')}",
-        f"gbuffer_spp = {GBUFFER_SPP}",
+        f"gbuffer_spp = {gbuffer_settings().direct_spp}",
         f"mask = {_fmt(MASK)}",
         f"metrics = [{', '.join(_fmt(m) for m in METRICS)}]",
         f"margin = {_fmt(float(margin))}",
@@ -248,44 +247,3 @@ def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
 
 def entry_case(e: dict) -> Case:
     return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"))
-
-
-# --------------------------------------------------------------------------- CLI
-
-
-def cmd_update(args) -> int:
-    from .variant import use_variant
-    use_variant(getattr(args, "variant", None))
-    command = (f"ssct thresholds update --margin {args.margin} --abs-margin {args.abs_margin} "
-               f"--res {args.res[0]}x{args.res[1]}"
-               + "".join(f" --scene {s}" for s in args.scene or [])
-               + "".join(f" --filter {f}" for f in args.filter or []))
-
-    def progress(i, n, c):
-        if not os.environ.get("CI"):
-            print(f"  [{i}/{n}] {c.id}", file=sys.stderr)
-    path = update(args.output, margin=args.margin, abs_margin=args.abs_margin,
-                  scenes=args.scene or None, filters=args.filter or None, res=args.res,
-                  cache_dir=args.cache_dir, command=command, progress=progress)
-    _, entries = load(path)
-    print(f"wrote {path} ({len(entries)} thresholds); review it before committing")
-    return 0
-
-
-def add_commands(sub) -> None:
-    """Register `thresholds update` on an argparse subparsers object."""
-    from .cli import _res
-    th = sub.add_parser("thresholds", help="CI metric thresholds (tests/thresholds.toml)")
-    ths = th.add_subparsers(dest="thresholds_command", required=True, metavar="ACTION")
-    up = ths.add_parser("update", help="measure the baseline and write the thresholds TOML")
-    up.add_argument("-o", "--output", default=str(DEFAULT_PATH), help=f"TOML path ({DEFAULT_PATH.name} in tests/)")
-    up.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                    help=f"relative headroom over the measured value ({DEFAULT_MARGIN})")
-    up.add_argument("--abs-margin", type=float, default=DEFAULT_ABS_MARGIN,
-                    help=f"absolute headroom ({DEFAULT_ABS_MARGIN})")
-    up.add_argument("--scene", action="append", help="built-in scene (repeatable; default: all)")
-    up.add_argument("--filter", action="append", help="pre-filter (repeatable; default: all)")
-    up.add_argument("--res", type=_res, default=CI_RES, metavar="WxH",
-                    help=f"resolution ({CI_RES[0]}x{CI_RES[1]}; the CI test uses this)")
-    up.add_argument("--cache-dir", default=None, help="reference cache folder")
-    up.set_defaults(func=cmd_update)

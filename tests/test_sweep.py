@@ -165,3 +165,144 @@ def test_report_regenerates_from_a_committed_results_table(tmp_path):
     assert {"MIP", "Gaussian"} & {ln.rstrip(" |").rsplit("| ", 1)[-1] for ln in scene_rows}
     for name in ("index.html", "results.csv", "plots/mirror-wall-relmse.png", "plots/roughness-map-relmse.png"):
         assert (tmp_path / "out" / name).is_file(), name
+
+
+# --------------------------------------------------------------------------- Dask
+
+
+TIMING_COLUMNS = {"reference_cached", "prefilter_shared", "code_version"}
+
+
+def _same_rows(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Every non-timing column equal, metric values bitwise (NaN == NaN)."""
+    key = ["config_id", "metric", "mask"]
+    a = a.sort_values(key).reset_index(drop=True)
+    b = b.sort_values(key).reset_index(drop=True)
+    assert list(a[key].itertuples(index=False)) == list(b[key].itertuples(index=False))
+    cols = [c for c in a.columns if not c.endswith("_s") and c not in TIMING_COLUMNS]
+    assert "value" in cols and "noise_floor" in cols and "hit_pixels" in cols
+    for c in cols:
+        x, y = a[c], b[c]
+        same = (x == y) | (x.isna() & y.isna())
+        assert same.all(), f"column {c} differs: {x[~same].head(3).tolist()} vs {y[~same].head(3).tolist()}"
+    # bitwise, not just ==: the float64 bit patterns of every metric value
+    assert a["value"].to_numpy().tobytes() == b["value"].to_numpy().tobytes()
+
+
+def _dask_env(tmp_path, cache):
+    return {**os.environ, "SSCT_CACHE_DIR": str(tmp_path / cache), "CI": "1"}
+
+
+def test_dask_sweep_gives_the_same_rows_as_in_process(tmp_path, mi):
+    """tiny.toml in this process and on a LocalCluster of 2 workers, each with its own empty
+    reference cache (so the workers render GBuffers and references themselves)."""
+    run_sweep(load_config(TINY), tmp_path / "local", cache_dir=tmp_path / "cache-local", progress=False)
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(tmp_path / "dask"),
+           "--workers", "2"]
+    r = subprocess.run(cmd, env=_dask_env(tmp_path, "cache-dask"), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "on 2 local Dask workers" in r.stdout and "8/8 configurations done" in r.stdout
+    local = pd.read_parquet(tmp_path / "local" / "results.parquet")
+    dask = pd.read_parquet(tmp_path / "dask" / "results.parquet")
+    assert len(local) == 8 * 3 * 3 and not local.reference_cached.any() and not dask.reference_cached.any()
+    _same_rows(local, dask)
+    # the frame's GBuffer and reference times are charged once per group on Dask too
+    per_config = dask.groupby("config_id").first()
+    assert (per_config.reference_s > 0).sum() == 4
+
+
+def _workers_of(pid):
+    import psutil
+    kids = psutil.Process(pid).children(recursive=True)
+    return [k for k in kids if "spawn_main" in " ".join(k.cmdline()) and
+            "resource_tracker" not in " ".join(k.cmdline())]
+
+
+def _start_and_wait(tmp_path, cmd, env, rows_wanted=1):
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    rows = tmp_path / "out" / "rows"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if rows.is_dir() and len(list(rows.glob("*.json"))) >= rows_wanted:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "sweep ended before the fault: " + proc.stderr.read().decode()
+    return proc, rows
+
+
+def test_a_killed_worker_costs_no_row(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(out), "--workers", "2"]
+    proc, rows = _start_and_wait(tmp_path, cmd, _dask_env(tmp_path, "cache"))
+    workers = _workers_of(proc.pid)
+    assert len(workers) == 2, [w.cmdline() for w in workers]
+    before = len(list(rows.glob("*.json")))
+    workers[0].kill()                                   # SIGKILL by PID, mid-sweep
+    assert before < 8
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr.decode()
+    df = pd.read_parquet(out / "results.parquet")
+    sweep = load_config(TINY)
+    expected = {(c.config_id, m, k) for c in sweep.configs for m in sweep.metrics for k in sweep.masks}
+    assert len(df) == len(expected) and set(_key(df)) == expected        # every row, none twice
+
+
+def test_interrupted_dask_sweep_resumes(tmp_path):
+    out = tmp_path / "out"
+    env = _dask_env(tmp_path, "cache")
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(out), "--workers", "2"]
+    proc, rows = _start_and_wait(tmp_path, cmd, env)
+    proc.send_signal(signal.SIGINT)                     # Ctrl-C
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in stderr.decode(), stderr.decode()
+    partial = len(list(rows.glob("*.json")))
+    assert 1 <= partial <= 8 and not list(rows.glob(".*tmp*"))     # no half-written row file
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert f"{partial} already done" in r.stdout
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 8 * 3 * 3 and not df.duplicated(["config_id", "metric", "mask"]).any()
+
+
+def test_sweep_on_an_existing_cluster(tmp_path, mi):
+    """The README's commands: `dask scheduler`, `dask worker ADDRESS`, `ssct sweep --scheduler`."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    env = _dask_env(tmp_path, "cache")
+    dask_cli = [sys.executable, "-m", "dask"]
+    sched = subprocess.Popen(dask_cli + ["scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                         "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen(dask_cli + ["worker", address, "--nthreads", "1", "--no-dashboard"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        sweep = load_config(TINY)
+        sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall"]
+        from ssct_drjit.distributed import distributed_sweep
+        deadline = time.time() + 60
+        while True:             # the scheduler takes a moment to listen
+            try:
+                n = distributed_sweep(sweep, tmp_path / "out", progress=False, scheduler=address,
+                                      cache_dir=tmp_path / "cache")
+                break
+            except SSCTError:
+                if time.time() > deadline:
+                    raise
+                time.sleep(1)
+        assert n == 4 and len(list((tmp_path / "out" / "rows").glob("*.json"))) == 4
+    finally:
+        for p in (worker, sched):
+            p.terminate()
+            p.wait(timeout=30)
+
+
+def test_sweep_cluster_arguments_are_checked(tmp_path):
+    from cli_helpers import assert_one_line_error, run_cli
+    r = run_cli("sweep", str(TINY), "-o", str(tmp_path / "o"), "--workers", "2", "--scheduler", "tcp://x:1",
+                cwd=tmp_path)
+    assert_one_line_error(r, "--workers and --scheduler")
+    r = run_cli("sweep", str(TINY), "-o", str(tmp_path / "o2"), "--workers", "0", cwd=tmp_path)
+    assert_one_line_error(r, "--workers: must be >= 1")

@@ -33,7 +33,7 @@ def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():
     assert len(have) == len(set(have)), "duplicate entries"
     assert set(have) == want, (sorted(want - set(have)), sorted(set(have) - want))
     assert META["res"] == f"{th.CI_RES[0]}x{th.CI_RES[1]}"
-    assert META["gbuffer_spp"] == th.GBUFFER_SPP and META["mask"] == th.MASK
+    assert META["gbuffer_spp"] == th.gbuffer_settings().direct_spp and META["mask"] == th.MASK
     from dataclasses import asdict
     assert META["reference"] == asdict(th.reference_params())
     for e in ENTRIES:
@@ -112,11 +112,9 @@ def test_reference_agrees_with_itself_at_another_seed():
 
 
 def test_update_command_writes_a_readable_file_atomically(tmp_path):
-    """`thresholds update` registered on an argparse subparsers object (as the CLI will)."""
-    import argparse
-    parser = argparse.ArgumentParser(prog="ssct")
-    parser.add_argument("--variant", default=None)
-    th.add_commands(parser.add_subparsers(dest="command", required=True))
+    """`ssct thresholds update` through the CLI's own parser."""
+    from ssct_drjit.cli import build_parser
+    parser = build_parser()
     out = tmp_path / "t.toml"
     args = parser.parse_args(["thresholds", "update", "-o", str(out), "--scene", "mirror-wall",
                               "--filter", "mip", "--margin", "0.2"])

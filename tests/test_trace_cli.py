@@ -35,7 +35,7 @@ def test_trace_writes_outputs_and_prints_the_timing_split(gbuffer_file, tmp_path
         assert word in r.stdout, r.stdout
 
 
-@pytest.mark.parametrize("args,name", [(["--growth", "0.5"], "growth"), (["--max-steps", "0"], "max_steps")])
+@pytest.mark.parametrize("args,name", [(["--growth", "0.5"], "--growth:"), (["--max-steps", "0"], "--max-steps:")])
 def test_trace_bad_parameter_is_a_one_line_error(gbuffer_file, tmp_path, args, name):
     assert_one_line_error(_cli("trace", str(gbuffer_file), *args, "-o", "OUT", cwd=tmp_path),
                           name, tmp_path)

@@ -26,27 +26,32 @@ REFINE_MIN_DEPTH = 1.0 / 256.0   # ... and the ray's depth by less than this sha
 MAX_SUB_STEPS = 64               # first_hit: the walk of a flagged step visits at most this many cells
 
 
+def _doc(text: str, choices: tuple[str, ...] | None = None) -> dict:
+    """A field's help (and its allowed values): the CLI flags and sweep keys come from them."""
+    return {"help": text, "choices": choices}
+
+
 @dataclass
 class TraceParams:
     """Parameters of one SSCT run (defaults from the seed: 100 steps, growth 1.5, 30 refinements)."""
-    max_steps: int = 100              # march steps per ray
-    growth: float = 1.5               # step length factor per march step
-    refine_steps: int = 30            # binary-search iterations after a crossing (at most)
-    thickness: float = 0.1            # surface thickness, relative to the sampled depth
-    epsilon: float = 0.01             # accept |z_ray - z_scene| < epsilon * z_scene at the refined hit
-    edge_fade: float = 0.1            # fade-out border width, fraction of the screen width/height
-    cone_mapping: str = "ggx-energy"  # name in CONE_MAPPING_NAMES
-    max_distance: float | None = None  # bound on the ray parameter t (view units); None = camera far clip
-    initial_step_px: float = 1.0      # the first march step moves the projection by this many pixels
-    filter: str = "mip"               # name in FILTERS
-    max_cone_angle: float = MAX_CONE_ANGLE  # clamp of the cone half-angle (radians)
-    levels: int | None = None         # pre-filter levels to build (None = down to 1x1)
-    max_rejections: int = 4           # rejected candidates after which a ray stops (0 = first candidate ends it)
-    min_f0: float = 0.0               # skip: pixels with max(f0) <= min_f0 are not traced (0 = off)
-    max_roughness: float | None = None  # skip: pixels with roughness > max_roughness are not traced (None = off)
-    precision: str = "float32"        # Dr.Jit arithmetic: 'float32' (mi.Float ...) or 'float64' (jit_types)
-    first_hit: bool = True            # seed march: re-march steps that may jump over an occluder (False: as written)
-    march: str = "seed"               # 'seed': steps growing x growth; 'hiz': cell-by-cell min-depth pyramid walk
+    max_steps: int = field(default=100, metadata=_doc("march steps per ray"))
+    growth: float = field(default=1.5, metadata=_doc("step length factor per march step"))
+    refine_steps: int = field(default=30, metadata=_doc("binary-search iterations after a crossing (at most)"))
+    thickness: float = field(default=0.1, metadata=_doc("surface thickness, relative to the sampled depth"))
+    epsilon: float = field(default=0.01, metadata=_doc("accept |z_ray - z_scene| < epsilon * z_scene at the refined hit"))
+    edge_fade: float = field(default=0.1, metadata=_doc("fade-out border width, fraction of the screen width/height"))
+    cone_mapping: str = field(default="ggx-energy", metadata=_doc("roughness -> cone half-angle", CONE_MAPPING_NAMES))
+    max_distance: float | None = field(default=None, metadata=_doc("bound on the ray parameter t (view units); None = camera far clip"))
+    initial_step_px: float = field(default=1.0, metadata=_doc("the first march step moves the projection by this many pixels"))
+    filter: str = field(default="mip", metadata=_doc("pre-filter of depth, normals and colour", FILTERS))
+    max_cone_angle: float = field(default=MAX_CONE_ANGLE, metadata=_doc("clamp of the cone half-angle (radians)"))
+    levels: int | None = field(default=None, metadata=_doc("pre-filter levels to build (None = down to 1x1)"))
+    max_rejections: int = field(default=4, metadata=_doc("rejected candidates after which a ray stops (0 = first candidate ends it)"))
+    min_f0: float = field(default=0.0, metadata=_doc("skip: pixels with max(f0) <= min_f0 are not traced (0 = off)"))
+    max_roughness: float | None = field(default=None, metadata=_doc("skip: pixels with roughness > max_roughness are not traced (None = off)"))
+    precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
+    first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
+    march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -95,6 +100,12 @@ class TraceParams:
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def field_docs(cls) -> list[tuple[str, object, str, tuple | None]]:
+        """(name, default, help, choices) of every field, in declaration order."""
+        return [(f.name, f.default, f.metadata.get("help", ""), f.metadata.get("choices"))
+                for f in fields(cls)]
 
 
 @dataclass

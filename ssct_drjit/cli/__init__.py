@@ -1,0 +1,39 @@
+"""`ssct`: one command-line entry point with a subcommand per stage. The commands only
+translate arguments into calls of the stages and of `pipeline`; the shared flags are in
+`args`, generated from the parameter dataclasses."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import SSCTError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import experiments, stages
+    p = argparse.ArgumentParser(
+        prog="ssct", description="Screen Space Cone Tracing for glossy reflections, "
+        "on Dr.Jit, measured against Mitsuba path tracing.")
+    p.add_argument("--variant", default=None,
+                   help="Mitsuba variant: llvm_ad_rgb (default) or cuda_ad_rgb on a GPU")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    stages.add_commands(sub)
+    experiments.add_commands(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SSCTError as e:
+        print(f"ssct: error: {e}", file=sys.stderr)
+        return 2
+    except (FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError) as e:
+        # e.g. -o naming an existing file where a folder is written: one line, no traceback
+        print(f"ssct: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ssct: interrupted (run the same command again to resume)", file=sys.stderr)
+        return 130

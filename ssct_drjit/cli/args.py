@@ -1,0 +1,170 @@
+"""The arguments the subcommands share, generated from the parameter dataclasses
+(`TraceParams`, `GBufferSettings`, `ReferenceParams`): a field added there is a flag here."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+
+from ..errors import SSCTError
+
+
+def res_type(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H) pixels."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--res '{text}': expected WxH, e.g. 64x64") from None
+    if w < 1 or h < 1 or w * h > 16384 * 16384:
+        raise argparse.ArgumentTypeError(f"--res '{text}': width and height must be >= 1")
+    return w, h
+
+
+def add_res(p, default: tuple[int, int], multiple: bool = False) -> None:
+    p.add_argument("--res", type=res_type, default=default, metavar="WxH",
+                   nargs="+" if multiple else None,
+                   help=f"resolution ({' '.join(f'{w}x{h}' for w, h in default) if multiple else '%dx%d' % default})")
+
+
+def add_scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", help="built-in scene name (see `ssct scene list`) or a Mitsuba .xml file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene parameter by its stable key (see `ssct scene info`), "
+                        "e.g. floor-bsdf.alpha=0.05; repeatable")
+    p.add_argument("--roughness", type=float, default=None,
+                   help="GGX alpha in [0, 1] for every roughness key of the scene")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _scalar_type(cls, name: str):
+    """int / float / str / bool of a field, `X | None` unwrapped."""
+    hint = typing.get_type_hints(cls)[name]
+    args = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+    return args[0]
+
+
+def add_dataclass_args(p, cls, defaults=None, skip=(), rename: dict[str, str] | None = None,
+                       dest_prefix: str = "", group: str | None = None) -> None:
+    """One flag per field of dataclass `cls` (help and choices from the field's metadata,
+    defaults from `defaults`, an instance); booleans that default to true get `--no-NAME`."""
+    defaults = defaults if defaults is not None else cls()
+    target = p.add_argument_group(group) if group else p
+    rename = rename or {}
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        default = getattr(defaults, f.name)
+        flag = _flag(rename.get(f.name, f.name))
+        dest = dest_prefix + f.name
+        help_ = f.metadata.get("help", "")
+        choices = f.metadata.get("choices")
+        typ = _scalar_type(cls, f.name)
+        if typ is bool:
+            if default:
+                target.add_argument("--no-" + flag[2:], dest=dest, action="store_false",
+                                    help=f"{help_} (default: on; this turns it off)")
+            else:
+                target.add_argument(flag, dest=dest, action="store_true", help=f"{help_} (default: off)")
+            target.set_defaults(**{dest: default})
+            continue
+        shown = "none" if default is None else default
+        target.add_argument(flag, dest=dest, type=typ, default=default,
+                            choices=list(choices) if choices else None,
+                            metavar=None if choices else f.name.upper(), help=f"{help_} ({shown})")
+
+
+def collect(args, cls, dest_prefix: str = "", **fixed):
+    """An instance of `cls` from the flags `add_dataclass_args` added (and `fixed` values)."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        dest = dest_prefix + f.name
+        if f.name in fixed:
+            values[f.name] = fixed[f.name]
+        elif hasattr(args, dest):
+            values[f.name] = getattr(args, dest)
+    return cls(**values)
+
+
+def add_trace_args(p, with_filter: bool = True) -> None:
+    """Every `TraceParams` field as a flag (`--filter` unless the command runs every filter),
+    plus the Dr.Jit loop mode."""
+    from ..trace import TraceParams
+    add_dataclass_args(p, TraceParams, skip=() if with_filter else ("filter",), group="tracer")
+    p.add_argument("--mode", choices=("symbolic", "evaluated"), default="symbolic",
+                   help="Dr.Jit loop mode (symbolic: one kernel per frame)")
+
+
+def trace_params(args, **fixed):
+    """TraceParams from the flags, validated; an error names the flag."""
+    from ..trace import TraceParams
+    params = collect(args, TraceParams, **fixed)
+    try:
+        return params.validate()
+    except SSCTError as e:
+        name, _, rest = str(e).partition(":")
+        if name in TraceParams.field_names():
+            raise SSCTError(f"{_flag(name)}:{rest}") from None
+        raise
+
+
+def add_gbuffer_args(p, defaults=None, seed_flag: str = "--gbuffer-seed") -> None:
+    """--spp (direct samples), --albedo-spp and the seed of `pipeline.GBufferSettings`."""
+    from ..pipeline import GBufferSettings
+    d = defaults or GBufferSettings()
+    g = p.add_argument_group("GBuffer")
+    g.add_argument("--spp", dest="gb_direct_spp", type=int, default=d.direct_spp,
+                   help=f"emitter+BSDF sample pairs of the `direct` channel ({d.direct_spp})")
+    g.add_argument("--albedo-spp", dest="gb_albedo_spp", type=int, default=d.albedo_spp,
+                   help=f"BSDF samples of the albedo channels ({d.albedo_spp})")
+    g.add_argument(seed_flag, dest="gb_seed", type=int, default=d.seed,
+                   help=f"random seed of the GBuffer's samples ({d.seed})")
+
+
+def gbuffer_settings(args):
+    from ..pipeline import GBufferSettings
+    return collect(args, GBufferSettings, dest_prefix="gb_").validate()
+
+
+REFERENCE_HELP = {
+    "target_rel_error": "stop at this noise level: RMS standard error over glossy pixels / their mean radiance",
+    "spp_max": "sample cap per pixel",
+    "spp_batch": "samples per pixel per batch",
+    "min_batches": "batches always drawn",
+    "seed": "random seed of the reference",
+    "full_spp": "spp of Mitsuba's `path` context image, 0 = skip",
+    "full_max_depth": "path depth of the context image",
+}
+
+
+def add_reference_args(p, defaults=None, seed_flag: str = "--reference-seed") -> None:
+    """One flag per `ReferenceParams` field (the test-only furnace mode aside)."""
+    from ..reference import ReferenceParams
+    d = defaults or ReferenceParams()
+    g = p.add_argument_group("reference")
+    for f in dataclasses.fields(ReferenceParams):
+        if f.name not in REFERENCE_HELP:
+            continue
+        v = getattr(d, f.name)
+        flag = _flag(f.name) if f.name != "seed" else seed_flag
+        g.add_argument(flag, dest="ref_" + f.name, type=type(v), default=v, metavar=f.name.upper(),
+                       help=f"{REFERENCE_HELP[f.name]} ({v})")
+
+
+def reference_params(args):
+    from ..reference import ReferenceParams
+    return collect(args, ReferenceParams, dest_prefix="ref_").validate()
+
+
+def frame_spec(args, gbuffer=None, reference=None):
+    """pipeline.FrameSpec from the scene, --set, --roughness and --res flags."""
+    from ..pipeline import FrameSpec
+    from ..scenes import parse_overrides
+    if args.roughness is not None and not (0.0 <= args.roughness <= 1.0):
+        raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {args.roughness}")
+    return FrameSpec(scene=args.scene, roughness=args.roughness, res=tuple(args.res),
+                     overrides=tuple(sorted(parse_overrides(args.overrides).items())),
+                     gbuffer=gbuffer or gbuffer_settings(args),
+                     reference=reference or reference_params(args))

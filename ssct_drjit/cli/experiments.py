@@ -1,0 +1,153 @@
+"""The experiment commands: `run`, `sweep`, `report`, `thresholds`, `bench` (each a thin
+loop over `pipeline`, through `runpage`, `sweep`, `thresholds` and `frame_bench`)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from ..errors import SSCTError
+from ..files import write_text_atomic
+from . import args as A
+from .stages import add_cache_arg
+
+
+def cmd_run(args) -> int:
+    """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
+    from ..runpage import run_scene
+    from ..variant import use_variant
+    use_variant(args.variant)
+    params = A.trace_params(args)
+    spec = A.frame_spec(args)
+    page, summary = run_scene(spec, params, args.output, cache_dir=args.cache_dir, mode=args.mode)
+    for r in summary["metrics"]:
+        if r["mask"] == "glossy" and r["metric"] in ("relmse", "flip-hdr"):
+            print(f"{r['filter']:9s} {r['metric']:9s} glossy {r['value']:.4g}  "
+                  f"(reference noise {r['noise_floor']:.2g})")
+    print(f"timings (s): {json.dumps(summary['timings'])}")
+    print(f"wrote {page}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from ..sweep import load_config, run_sweep, status
+    if args.workers is not None and args.scheduler is not None:
+        raise SSCTError("--workers and --scheduler: give one (a local cluster, or an existing one)")
+    sweep = load_config(args.config)
+    before, total = status(sweep, args.output)
+    where = (f" on {args.workers} local Dask workers" if args.workers is not None else
+             f" on the Dask cluster at {args.scheduler}" if args.scheduler else "")
+    print(f"sweep {sweep.name}: {total} configurations, {before} already done in {args.output}{where}",
+          flush=True)
+    path = run_sweep(sweep, args.output, cache_dir=args.cache_dir, progress=not os.environ.get("CI"),
+                     limit=args.limit, workers=args.workers, scheduler=args.scheduler,
+                     dashboard=args.dashboard, variant=args.variant)
+    after, _ = status(sweep, args.output)
+    print(f"{after}/{total} configurations done; table: {path} and {path.with_suffix('.csv')}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from ..report import sweep_report
+    page = sweep_report(args.results, args.output)
+    print(f"wrote {page}")
+    return 0
+
+
+def cmd_thresholds_update(args) -> int:
+    from .. import thresholds as th
+    from ..variant import use_variant
+    use_variant(args.variant)
+    command = (f"ssct thresholds update --margin {args.margin} --abs-margin {args.abs_margin} "
+               f"--res {args.res[0]}x{args.res[1]}"
+               + "".join(f" --scene {s}" for s in args.scene or [])
+               + "".join(f" --filter {f}" for f in args.filter or []))
+
+    def progress(i, n, c):
+        if not os.environ.get("CI"):
+            print(f"  [{i}/{n}] {c.id}", file=sys.stderr)
+    path = th.update(args.output, margin=args.margin, abs_margin=args.abs_margin,
+                     scenes=args.scene or None, filters=args.filter or None, res=args.res,
+                     cache_dir=args.cache_dir, command=command, progress=progress)
+    _, entries = th.load(path)
+    print(f"wrote {path} ({len(entries)} thresholds); review it before committing")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    import platform
+    from ..frame_bench import anatomy_table, frame_anatomy
+    from ..variant import use_variant
+    mi = use_variant(args.variant)
+    if args.repeats < 1:
+        raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
+    res = frame_anatomy(args.scene, [tuple(r) for r in args.res], repeats=args.repeats,
+                        numpy_res=args.res[0],
+                        progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
+            f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}, "
+            f"{os.cpu_count()} cores; times in ms")
+    table = head + "\n\n" + anatomy_table(res)
+    print(table)
+    if args.output:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "frame_time.md", table + "\n")
+        write_text_atomic(out / "frame_time.json", json.dumps({"command": head, **res}, indent=1))
+    return 0
+
+
+def add_commands(sub) -> None:
+    from .. import thresholds as th
+    from ..pipeline import DEFAULT_RES, RUN_GBUFFER, RUN_REFERENCE
+    run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
+    A.add_scene_args(run)
+    A.add_res(run, DEFAULT_RES)
+    A.add_gbuffer_args(run, RUN_GBUFFER)
+    A.add_reference_args(run, RUN_REFERENCE)
+    add_cache_arg(run)
+    A.add_trace_args(run, with_filter=False)
+    run.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
+    run.set_defaults(func=cmd_run)
+
+    sw = sub.add_parser("sweep", help="run a TOML experiment config into one tidy table (resumable)")
+    sw.add_argument("config", help="sweep config, e.g. bench/configs/filters.toml")
+    sw.add_argument("-o", "--output", required=True,
+                    help="results folder (rows/, results.parquet, results.csv); an existing one is resumed")
+    add_cache_arg(sw)
+    sw.add_argument("--limit", type=int, default=None, help="stop after this many new configurations")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="run on a local Dask cluster of N worker processes (default: in this process)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (see the README)")
+    sw.add_argument("--dashboard", action="store_true", help="print the address of Dask's dashboard")
+    sw.set_defaults(func=cmd_sweep)
+
+    rp = sub.add_parser("report", help="plots and an HTML page from a sweep's results table")
+    rp.add_argument("results", help="results folder written by `ssct sweep`")
+    rp.add_argument("-o", "--output", required=True, help="report folder (index.html, plots/; overwritten)")
+    rp.set_defaults(func=cmd_report)
+
+    t = sub.add_parser("thresholds", help="CI metric thresholds (tests/thresholds.toml)")
+    ts = t.add_subparsers(dest="thresholds_command", required=True, metavar="ACTION")
+    up = ts.add_parser("update", help="measure the baseline and write the thresholds TOML")
+    up.add_argument("-o", "--output", default=str(th.DEFAULT_PATH),
+                    help=f"TOML path ({th.DEFAULT_PATH.name} in tests/)")
+    up.add_argument("--margin", type=float, default=th.DEFAULT_MARGIN,
+                    help=f"relative headroom over the measured value ({th.DEFAULT_MARGIN})")
+    up.add_argument("--abs-margin", type=float, default=th.DEFAULT_ABS_MARGIN,
+                    help=f"absolute headroom ({th.DEFAULT_ABS_MARGIN})")
+    up.add_argument("--scene", action="append", help="built-in scene (repeatable; default: all)")
+    up.add_argument("--filter", action="append", help="pre-filter (repeatable; default: all)")
+    A.add_res(up, th.CI_RES)
+    add_cache_arg(up)
+    up.set_defaults(func=cmd_thresholds_update)
+
+    b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
+                                     "compile) beside Mitsuba's path tracer on the same camera")
+    b.add_argument("--scene", default="spheres", help="built-in scene (spheres)")
+    A.add_res(b, [(256, 192), (512, 384), (1280, 720)], multiple=True)
+    b.add_argument("--repeats", type=int, default=5, help="warm frames per configuration (5; median)")
+    b.add_argument("-o", "--output", default=None, help="folder for frame_time.md / frame_time.json")
+    b.set_defaults(func=cmd_bench)

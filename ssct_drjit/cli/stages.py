@@ -1,0 +1,200 @@
+"""The stage commands: `scene`, `gbuffer`, `trace`, `reference`, `metrics`."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from ..errors import SSCTError
+from . import args as A
+
+
+def cmd_scene_list(args) -> int:
+    from ..scenes import BUILTIN
+    for s in BUILTIN.values():
+        print(f"{s.name:15s} {s.description}")
+    return 0
+
+
+def cmd_scene_info(args) -> int:
+    from ..scenes import load_scene, parse_overrides, scene_info
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    rows = scene_info(loaded)
+    if args.json:
+        print(json.dumps({"scene": loaded.name, "hash": loaded.content_hash,
+                          "roughness_keys": list(loaded.roughness_keys), "shapes": rows}, indent=2))
+        return 0
+    print(f"scene {loaded.name}  (content hash {loaded.content_hash[:16]})")
+    print(f"{'shape':22s} {'type':8s} {'bsdf':22s} {'glossy':7s} roughness keys")
+    for r in rows:
+        bsdf = f"{r['bsdf']} ({r['bsdf_class']})" if r['bsdf_class'] else r['bsdf']
+        extra = " [emitter]" if r["emitter"] else ""
+        print(f"{r['shape']:22s} {r['type']:8s} {bsdf:22s} {'yes' if r['glossy'] else 'no':7s} "
+              f"{', '.join(r['roughness_keys']) or '-'}{extra}")
+    print(f"roughness keys (--roughness sets them): {', '.join(loaded.roughness_keys) or 'none'}")
+    if args.all_keys:
+        print("all parameter keys:")
+        for k in loaded.stable_keys:
+            print("  " + k)
+    return 0
+
+
+def cmd_gbuffer(args) -> int:
+    from ..gbuffer import render_gbuffer, save_gbuffer
+    from ..scenes import load_scene, parse_overrides
+    out = Path(args.output)
+    if out.suffix.lower() != ".exr":
+        raise SSCTError(f"-o {out}: the GBuffer is an OpenEXR file, name it *.exr")
+    gs = A.gbuffer_settings(args)
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    t0 = time.perf_counter()
+    g = render_gbuffer(loaded, *args.res, direct_spp=gs.direct_spp, albedo_spp=gs.albedo_spp, seed=gs.seed)
+    save_gbuffer(g, out)
+    print(f"wrote {out}  ({g.width}x{g.height}, {int(g.glossy_mask.sum())} glossy pixels, "
+          f"direct {gs.direct_spp} spp, {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def cmd_trace(args) -> int:
+    from ..gbuffer import load_gbuffer
+    from ..trace import timed_frames, timing_line, write_trace_outputs
+    from ..variant import use_variant
+    use_variant(args.variant)
+    params = A.trace_params(args)
+    if args.warm_frames < 0:
+        raise SSCTError(f"--warm-frames: must be >= 0, got {args.warm_frames}")
+    g = load_gbuffer(args.gbuffer)
+    result, first, warm = timed_frames(g, params, mode=args.mode, warm=args.warm_frames)
+    paths = write_trace_outputs(g, result, args.output)
+    print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with "
+          f"{params.filter}, {int(result.hit.sum())} hits; {timing_line(first, warm)}")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def cmd_reference(args) -> int:
+    from tqdm import tqdm
+    from ..pipeline import GBufferSettings, prepare_frame
+    from ..reference import save_reference
+    # the reference needs the GBuffer's geometry and glossy mask only, not a converged `direct`
+    spec = A.frame_spec(args, gbuffer=GBufferSettings(direct_spp=1, albedo_spp=16))
+    bar = tqdm(total=spec.reference.spp_max, desc="reference", unit="spp",
+               disable=True if os.environ.get("CI") else None)
+
+    def progress(spp, rel):
+        bar.n = spp
+        bar.set_postfix_str(f"noise level {rel:.4f} (target {spec.reference.target_rel_error})")
+        bar.refresh()
+
+    t0 = time.perf_counter()
+    frame = prepare_frame(spec, cache_dir=args.cache_dir, variant=args.variant, progress=progress)
+    bar.close()
+    ref = frame.reference
+    paths = save_reference(ref, args.output)
+    i = ref.info
+    print(f"{'cached' if frame.reference_cached else 'rendered'} reference: {i['glossy_pixels']} glossy px, "
+          f"{i['spp']} spp, noise level {i['noise_level']}, "
+          f"{time.perf_counter() - t0:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def cmd_metrics(args) -> int:
+    import numpy as np
+    from ..exr import read_exr
+    from ..metrics import METRICS, evaluate, standard_masks
+
+    def rgb(path):
+        ch, _ = read_exr(path)
+        for c in "RGB":
+            if c not in ch:
+                raise SSCTError(f"{path}: channel '{c}' is missing")
+        return np.stack([ch[c] for c in "RGB"], -1).astype(np.float64), ch
+
+    test, _ = rgb(args.test)
+    ref, rch = rgb(args.reference)
+    if test.shape != ref.shape:
+        raise SSCTError(f"{args.test} is {test.shape[1]}x{test.shape[0]} but {args.reference} is "
+                        f"{ref.shape[1]}x{ref.shape[0]}")
+    variance = None
+    if all(f"variance.{c}" in rch for c in "RGB"):
+        variance = np.stack([rch[f"variance.{c}"] for c in "RGB"], -1)
+    glossy = rch["glossy"] > 0.5 if "glossy" in rch else np.ones(ref.shape[:2], bool)
+    masks = standard_masks(glossy, rch.get("onscreen"))
+    if args.mask:
+        if args.mask not in masks:
+            raise SSCTError(f"--mask {args.mask}: this reference has masks {', '.join(masks)}")
+        masks = {args.mask: masks[args.mask]}
+    names = args.metric or list(METRICS)
+    base = None
+    if args.base:
+        from ..gbuffer import load_gbuffer
+        from ..trace import composite_base
+        base = composite_base(load_gbuffer(args.base))
+        if base.shape != ref.shape:
+            raise SSCTError(f"--base {args.base}: GBuffer is {base.shape[1]}x{base.shape[0]}, "
+                            f"images are {ref.shape[1]}x{ref.shape[0]}")
+    rows = evaluate(test, ref, masks, names, variance=variance, exposure=args.exposure, base=base)
+    if args.json:
+        print(json.dumps([r.to_dict() for r in rows], indent=2, default=str))
+        return 0
+    print(f"{'metric':10s} {'mask':10s} {'value':>12s} {'noise floor':>12s} {'pixels':>7s}")
+    for r in rows:
+        floor = "" if r.noise_floor is None else f"{r.noise_floor:12.4g}"
+        flag = "  (below reference noise)" if r.below_noise else ""
+        arrow = "higher better" if r.higher_is_better else ""
+        print(f"{r.metric:10s} {r.mask:10s} {r.value:12.5g} {floor:>12s} {r.pixels:7d} {arrow}{flag}")
+    return 0
+
+
+def add_cache_arg(p) -> None:
+    p.add_argument("--cache-dir", default=None,
+                   help="reference cache folder (default $SSCT_CACHE_DIR or ~/.cache/ssct-eval/references)")
+
+
+def add_commands(sub) -> None:
+    from ..metrics import METRICS
+    sc = sub.add_parser("scene", help="list built-in scenes or describe one")
+    scs = sc.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
+    scs.add_parser("list", help="the built-in scenes").set_defaults(func=cmd_scene_list)
+    info = scs.add_parser("info", help="shapes, BSDFs, glossy lobes and roughness keys of a scene")
+    A.add_scene_args(info)
+    info.add_argument("--json", action="store_true", help="print JSON")
+    info.add_argument("--all-keys", action="store_true", help="also list every parameter key")
+    info.set_defaults(func=cmd_scene_info)
+
+    gb = sub.add_parser("gbuffer", help="render a scene's GBuffer to one multi-channel EXR")
+    A.add_scene_args(gb)
+    A.add_res(gb, (128, 128))
+    A.add_gbuffer_args(gb, seed_flag="--seed")
+    gb.add_argument("-o", "--output", required=True, help="output .exr path (overwritten)")
+    gb.set_defaults(func=cmd_gbuffer)
+
+    tr = sub.add_parser("trace", help="SSCT glossy reflections of a GBuffer EXR")
+    tr.add_argument("gbuffer", help="GBuffer .exr written by `ssct gbuffer`")
+    A.add_trace_args(tr)
+    tr.add_argument("--warm-frames", type=int, default=2,
+                    help="repeat the frame this many times after the first call and report the warm "
+                         "frames' median time apart from the first call's compile (2; 0 = first call only)")
+    tr.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
+    tr.set_defaults(func=cmd_trace)
+
+    rf = sub.add_parser("reference", help="path-traced glossy reference (cached by content hash)")
+    A.add_scene_args(rf)
+    A.add_res(rf, (128, 128))
+    A.add_reference_args(rf, seed_flag="--seed")
+    add_cache_arg(rf)
+    rf.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
+    rf.set_defaults(func=cmd_reference)
+
+    me = sub.add_parser("metrics", help="error metrics of a test EXR against a reference EXR")
+    me.add_argument("test", help="test image (.exr with R,G,B), e.g. reflection.exr")
+    me.add_argument("reference", help="reference.exr (its glossy/onscreen/variance channels give masks and noise)")
+    me.add_argument("--mask", default=None, help="all, glossy, onscreen or offscreen (default: every mask)")
+    me.add_argument("--metric", action="append", choices=list(METRICS), help="repeatable (default: all)")
+    me.add_argument("--exposure", type=float, default=0.0, help="exposure (stops) for tonemapped metrics")
+    me.add_argument("--base", default=None, metavar="GBUFFER.exr",
+                    help="add this GBuffer's emission + direct to both images for the perceptual "
+                         "metrics (PSNR, SSIM, FLIP, CIEDE2000), i.e. judge the composite")
+    me.add_argument("--json", action="store_true", help="print JSON rows")
+    me.set_defaults(func=cmd_metrics)

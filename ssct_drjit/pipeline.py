@@ -1,0 +1,191 @@
+"""The one experiment chain that `ssct run`, `ssct sweep`, `ssct thresholds` and bench/ share:
+scene -> GBuffer -> path-traced reference -> (pre-filter) -> trace -> metrics.
+
+- `FrameSpec` names a frame: scene, roughness, resolution, overrides, GBuffer and reference
+  settings (hashable, picklable: it is what a Dask task receives).
+- `prepare_frame(spec)` makes its `Frame`: GBuffer, reference (cached on disk), masks and
+  composite base. This is the expensive part.
+- `score(frame, params)` traces the frame with one `TraceParams` (first call, then warm
+  frames) and scores the reflection against the reference: a `Score`.
+
+Every default of the chain lives here (GBuffer samples, reference settings, metrics, masks).
+A `Frame` pickles without its loaded Mitsuba scene, so it travels between processes.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections import OrderedDict
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .errors import SSCTError
+from .reference import ReferenceParams
+
+DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
+DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
+DEFAULT_RES = (320, 240)                 # W, H of `ssct run`
+
+
+@dataclass(frozen=True)
+class GBufferSettings:
+    """Monte Carlo samples of the GBuffer's `direct` and albedo channels, and their seed."""
+    direct_spp: int = 32
+    albedo_spp: int = 32
+    seed: int = 0
+
+    def validate(self) -> "GBufferSettings":
+        if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:
+            raise SSCTError(f"gbuffer: direct_spp and albedo_spp must be >= 1, got "
+                            f"{self.direct_spp}, {self.albedo_spp}")
+        return self
+
+
+# The settings each caller starts from (one home for every default):
+RUN_GBUFFER = GBufferSettings()                      # `ssct run`, sweeps without [gbuffer], bench/
+RUN_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=1024, full_spp=32)   # `ssct run`: ~15 s at 320x240
+SWEEP_REFERENCE = ReferenceParams()                  # sweeps without [reference]: 2% noise, <= 4096 spp
+CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16)          # tests/thresholds.toml's cases
+CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
+                               seed=0, full_spp=0)   # quick; cached per machine
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """What one frame is made from. `scene`: a built-in name or a Mitsuba XML path;
+    `roughness`: GGX alpha for every roughness key (None: the scene's own); `res`: (W, H)
+    pixels; `overrides`: ((stable key, value), ...) applied after the roughness."""
+    scene: str
+    roughness: float | None = None
+    res: tuple[int, int] = DEFAULT_RES
+    overrides: tuple[tuple[str, str], ...] = ()
+    gbuffer: GBufferSettings = GBufferSettings()
+    reference: ReferenceParams = ReferenceParams()
+
+    @property
+    def key(self) -> str:
+        """A stable hex digest of the spec (the same in every process and machine)."""
+        d = json.dumps([self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
+                        asdict(self.gbuffer), asdict(self.reference)], sort_keys=True, default=str)
+        return hashlib.sha256(d.encode()).hexdigest()[:16]
+
+    @property
+    def label(self) -> str:
+        from pathlib import Path
+        name = Path(self.scene).stem if self.scene.endswith(".xml") else self.scene
+        return f"{name} a={self.roughness if self.roughness is not None else 'scene'} {self.res[0]}x{self.res[1]}"
+
+
+@dataclass
+class Frame:
+    """A prepared frame: inputs of the tracer and everything its output is judged against."""
+    spec: FrameSpec
+    gbuffer: object               # gbuffer.GBuffer
+    reference: object             # reference.Reference
+    masks: dict[str, np.ndarray]  # metrics.standard_masks of the reference (HxW bool)
+    base: np.ndarray              # HxWx3 emission + direct: the composite without reflections
+    scene_name: str
+    content_hash: str
+    overrides: dict = field(default_factory=dict)
+    gbuffer_s: float = 0.0        # wall seconds to load the scene and render the GBuffer
+    reference_s: float = 0.0      # wall seconds to get the reference (render, or load when cached)
+    reference_cached: bool = False
+    loaded: object = None         # scenes.LoadedScene of this process (not pickled)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["loaded"] = None        # a Mitsuba scene does not pickle; the arrays do
+        return state
+
+
+def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, progress=None,
+                  with_reference: bool = True) -> Frame:
+    """Load the scene, render the GBuffer and get the reference (from `cache_dir` when there).
+
+    `progress(spp, noise_level)` follows the reference's convergence. `with_reference=False`
+    makes the GBuffer only (reference, masks: None)."""
+    from .gbuffer import render_gbuffer
+    from .metrics import standard_masks
+    from .reference import get_reference
+    from .scenes import load_scene
+    from .trace import composite_base
+    spec.gbuffer.validate()
+    spec.reference.validate()
+    t0 = time.perf_counter()
+    loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
+    g = render_gbuffer(loaded, *spec.res, direct_spp=spec.gbuffer.direct_spp,
+                       albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed)
+    gbuffer_s = time.perf_counter() - t0
+    ref, cached, masks, reference_s = None, False, None, 0.0
+    if with_reference:
+        t1 = time.perf_counter()
+        ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir, progress=progress)
+        reference_s = time.perf_counter() - t1
+        masks = standard_masks(ref.glossy, ref.onscreen)
+    return Frame(spec=spec, gbuffer=g, reference=ref, masks=masks, base=composite_base(g),
+                 scene_name=loaded.name, content_hash=loaded.content_hash,
+                 overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, reference_s=reference_s,
+                 reference_cached=cached, loaded=loaded)
+
+
+@dataclass
+class Score:
+    """One traced and scored configuration of a frame."""
+    params: object                # trace.TraceParams
+    result: object                # trace.TraceResult of the last (warm) call
+    first: dict                   # timings of the first call (recording, compile), seconds
+    warm: dict | None             # median timings of the warm calls (None when warm = 0)
+    wall_s: float                 # wall seconds of all calls together
+    rows: list                    # metrics.MetricRow per (metric, mask)
+    prefilter_s: float = 0.0      # seconds to build the shared pre-filter (0 when reused)
+    prefilter_shared: bool = False
+
+
+# Pre-filters of recent frames, shared by configurations that need the same one (per process).
+_PREFILTERS: OrderedDict = OrderedDict()
+_PREFILTER_KEEP = 4
+
+
+def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
+    """(Prefiltered, build seconds, reused?) of `frame` for `params`' filter, level cap and
+    precision: every level down to 1x1 (or `params.levels`), so that any cone mapping or
+    quality setting can share it, in any order, on any worker. Results equal a trace that
+    builds its own pre-filter (`trace`'s contract, tested)."""
+    from .prefilter import build_prefilter, max_levels
+    from .trace import TRACE_CHANNELS
+    g = frame.gbuffer
+    full = max_levels(g.height, g.width)
+    n = full if params.levels is None else min(int(params.levels), full)
+    key = (frame.spec.key, params.filter, n, params.precision)
+    if key in _PREFILTERS:
+        _PREFILTERS.move_to_end(key)
+        return _PREFILTERS[key][0], 0.0, True
+    t0 = time.perf_counter()
+    pref = build_prefilter(g, params.filter, n, channels=TRACE_CHANNELS, precision=params.precision)
+    _PREFILTERS[key] = (pref, time.perf_counter() - t0)
+    while len(_PREFILTERS) > _PREFILTER_KEEP:
+        _PREFILTERS.popitem(last=False)
+    return pref, _PREFILTERS[key][1], False
+
+
+def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, warm: int = 1,
+          mode: str = "symbolic", share_prefilter: bool = True) -> Score:
+    """Trace `frame` with `params` (a first call, then `warm` timed calls) and score the
+    reflection against the reference over `masks`: relMSE etc. on the glossy contribution,
+    the perceptual metrics on the composite (base + reflection)."""
+    from .metrics import evaluate
+    from .trace import timed_frames
+    params = params.validate()
+    if frame.reference is None:
+        raise SSCTError(f"{frame.spec.label}: the frame was prepared without a reference")
+    pref, pref_s, reused = shared_prefilter(frame, params) if share_prefilter else (None, 0.0, False)
+    t0 = time.perf_counter()
+    result, first, warm_t = timed_frames(frame.gbuffer, params, mode=mode, prefiltered=pref, warm=warm)
+    wall = time.perf_counter() - t0
+    chosen = {m: frame.masks[m] for m in masks if m in frame.masks}
+    rows = evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
+                    variance=frame.reference.variance, base=frame.base)
+    return Score(params=params, result=result, first=first, warm=warm_t, wall_s=wall, rows=rows,
+                 prefilter_s=pref_s, prefilter_shared=reused)

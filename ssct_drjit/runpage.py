@@ -1,0 +1,118 @@
+"""`ssct run`: one scene through the whole pipeline with every pre-filter, written as one
+HTML page (GBuffer, reference, traces, metrics, FLIP and relative-error maps, timings)."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .files import write_text_atomic
+from .pipeline import FrameSpec, prepare_frame, score
+
+
+def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symbolic",
+              quiet: bool | None = None) -> tuple[Path, dict]:
+    """GBuffer -> reference (cached) -> SSCT with each filter (`params` with its filter
+    replaced) -> metrics -> `out`/index.html. Returns (page path, summary dict)."""
+    from dataclasses import replace
+
+    from tqdm import tqdm
+    from .exr import write_exr
+    from .gbuffer import save_gbuffer
+    from .metrics import METRICS, flip_map
+    from .prefilter import PREFILTERS
+    from .reference import save_reference
+    from .report import scene_page, write_colorbar, write_heatmap
+    from .trace import write_png, write_trace_outputs
+    out = Path(out)
+    quiet = bool(os.environ.get("CI")) if quiet is None else quiet
+    stages = tqdm(total=2 + len(PREFILTERS), desc=f"ssct run {spec.scene}", unit="stage", disable=quiet)
+    ref_bar = tqdm(total=spec.reference.spp_max, desc="  reference", unit="spp", leave=False, disable=quiet)
+
+    def progress(spp, rel):
+        ref_bar.n = spp
+        ref_bar.set_postfix_str(f"noise level {rel:.3f} -> {spec.reference.target_rel_error}")
+        ref_bar.refresh()
+
+    stages.set_postfix_str("gbuffer + reference")
+    frame = prepare_frame(spec, cache_dir=cache_dir, progress=progress)
+    ref_bar.close()
+    g, ref = frame.gbuffer, frame.reference
+    save_gbuffer(g, out / "gbuffer.exr")
+    save_reference(ref, out / "reference")
+    write_png(out / "reference" / "reference.png", ref.radiance)
+    timings = {"gbuffer": round(frame.gbuffer_s, 3),
+               "reference" + (" (cached)" if frame.reference_cached else ""): round(frame.reference_s, 3)}
+    stages.update()
+
+    masks = ("glossy", "onscreen", "offscreen")
+    images = {}
+    if ref.full is not None:
+        write_png(out / "reference" / "full.png", ref.full)
+        images["Mitsuba path (context)"] = "reference/full.png"
+    images["reference glossy"] = "reference/reference.png"
+    write_colorbar(out / "flip_colorbar.png", "magma", "HDR-FLIP (linear, 0 .. 1)")
+    write_colorbar(out / "relerr_colorbar.png", "viridis", "|SSCT - ref| / (ref + 0.01), max over RGB")
+    write_png(out / "reference" / "composite.png", frame.base + ref.radiance)
+    images["reference composite"] = "reference/composite.png"
+    metric_rows, runs = [], []
+    flips, composites = {}, {"reference": frame.base + ref.radiance}
+    for name in PREFILTERS:
+        stages.set_postfix_str(f"trace {name}")
+        s = score(frame, replace(params, filter=name), metrics=tuple(METRICS), masks=masks, warm=2,
+                  mode=mode, share_prefilter=False)
+        result, first, warm = s.result, s.first, s.warm
+        write_trace_outputs(g, result, out / name)
+        timings[f"trace {name}: first call"] = round(first["wall_s"], 4)
+        timings[f"trace {name}: of which compile"] = round(first["compile_s"], 4)
+        timings[f"trace {name}: warm frame"] = round(warm["wall_s"], 4)
+        timings[f"trace {name}: warm kernels"] = round(warm["kernel_exec_s"], 4)
+        fmap = flip_map(frame.base + result.reflection, frame.base + ref.radiance)   # on the composite
+        write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
+        write_heatmap(out / name / "flip.png", fmap, "magma", 0.0, 1.0)    # FLIP's own colour map, linear
+        rel = (np.abs(result.reflection - ref.radiance) / (ref.radiance + 0.01)).max(-1)
+        write_heatmap(out / name / "relerr.png", np.where(ref.glossy, rel, 0.0), "viridis", 0.0, 1.0)
+        images[f"composite ({name})"] = f"{name}/composite.png"
+        images[f"SSCT {name}"] = f"{name}/reflection.png"
+        images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
+        images[f"relative error {name}"] = f"{name}/relerr.png"
+        flips[name], composites[name] = fmap, frame.base + result.reflection
+        metric_rows += [{"filter": name, **r.to_dict()} for r in s.rows]
+        runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
+                     "first_call": {k: round(v, 4) for k, v in first.items() if isinstance(v, (int, float))},
+                     "warm": {k: round(v, 4) for k, v in warm.items()}})
+        stages.update()
+    stages.set_postfix_str("report")
+    crops = worst_crops(out, composites, flips, ref.glossy)
+    summary = {"scene": frame.scene_name, "hash": frame.content_hash, "overrides": frame.overrides,
+               "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
+               "reference": {k: ref.info.get(k) for k in ("spp", "noise_level", "cache_key")},
+               "timings": timings, "metrics": metric_rows}
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    page = scene_page(out, summary, images, metric_rows, crops=crops,
+                      slider=("reference/composite.png", "mip/composite.png", "gaussian/composite.png"))
+    stages.update()
+    stages.close()
+    return page, summary
+
+
+def worst_crops(out: Path, composites: dict, flips: dict, glossy) -> dict[str, str]:
+    """Matched crops (x4, nearest) of the reference and each filter's composite around the
+    glossy pixel with the largest HDR-FLIP error of either filter; name -> relative path."""
+    from .trace import write_png
+    err = np.max([np.where(glossy, f, -1.0) for f in flips.values()], axis=0)
+    H, W = err.shape
+    cy, cx = np.unravel_index(int(np.argmax(err)), err.shape)
+    r = max(4, min(H, W) // 8)
+    y0, x0 = int(np.clip(cy - r, 0, max(H - 2 * r, 0))), int(np.clip(cx - r, 0, max(W - 2 * r, 0)))
+    crops = {}
+    for name, img in composites.items():
+        c = np.repeat(np.repeat(img[y0:y0 + 2 * r, x0:x0 + 2 * r], 4, 0), 4, 1)
+        path = out / "crops" / f"{name}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_png(path, c)
+        crops[f"{name} (pixels {x0}..{x0 + 2 * r}, {y0}..{y0 + 2 * r})"] = f"crops/{name}.png"
+    return crops
+
