@@ -46,6 +46,11 @@ def score_task(frame, config, sweep_name, metrics, masks, version, charge_frame,
     return score_config(frame, config, sweep_name, metrics, masks, version, charge_frame)
 
 
+def local_threads(workers: int) -> int:
+    """Dr.Jit threads per worker of a local cluster: the cores shared out."""
+    return max(1, (os.cpu_count() or 1) // int(workers))
+
+
 def _client(workers: int | None, scheduler: str | None, dashboard: bool):
     """(client, cluster or None, Dr.Jit threads per worker or None)."""
     try:
@@ -58,7 +63,7 @@ def _client(workers: int | None, scheduler: str | None, dashboard: bool):
         except (OSError, TimeoutError, ValueError) as e:
             raise SSCTError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({e})") from None
         return client, None, None
-    threads = max(1, (os.cpu_count() or 1) // int(workers))
+    threads = local_threads(workers)
     cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                            dashboard_address=":0" if dashboard else None, silence_logs=40)
     return Client(cluster), cluster, threads
@@ -66,12 +71,13 @@ def _client(workers: int | None, scheduler: str | None, dashboard: bool):
 
 def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limit: int | None = None,
                       workers: int | None = None, scheduler: str | None = None, dashboard: bool = False,
-                      variant: str | None = None, on_start=None) -> int:
+                      variant: str | None = None, client=None, threads: int | None = None) -> int:
     """Run the sweep's missing configurations on Dask; returns how many were written.
-    `on_start(client)` is called once the cluster is up (tests use it to find the workers)."""
+    `client`: an open `dask.distributed.Client` to use (left open; bench/ reads its task
+    stream), with `threads` Dr.Jit threads per worker."""
     from tqdm import tqdm
     from .sweep import _start, code_version, frame_spec, plan, write_rows
-    if scheduler is None and (workers is None or int(workers) < 1):
+    if client is None and scheduler is None and (workers is None or int(workers) < 1):
         raise SSCTError(f"--workers: must be >= 1, got {workers}")
     out = _start(sweep, outdir)
     todo = plan(sweep, out, limit)
@@ -79,14 +85,15 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
         return 0
     cache = None if cache_dir is None else str(Path(cache_dir).resolve())
     version = code_version()
-    client, cluster, threads = _client(workers, scheduler, dashboard)
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster, threads = _client(workers, scheduler, dashboard)
     written = 0
     try:
         from dask.distributed import as_completed
         if dashboard:
             print(f"Dask dashboard: {client.dashboard_link}", flush=True)
-        if on_start is not None:
-            on_start(client)
         frames, left, owner = {}, {}, {}
         for c, _ in todo:
             spec = frame_spec(sweep, c)
@@ -116,7 +123,8 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
             f.release()
         bar.close()
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if own:
+            client.close()
+            if cluster is not None:
+                cluster.close()
     return written

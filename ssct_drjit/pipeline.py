@@ -141,6 +141,7 @@ class Score:
     rows: list                    # metrics.MetricRow per (metric, mask)
     prefilter_s: float = 0.0      # seconds to build the shared pre-filter (0 when reused)
     prefilter_shared: bool = False
+    score_s: float = 0.0          # wall seconds of the whole `score` call (pre-filter, traces, metrics)
 
 
 # Pre-filters of recent frames, shared by configurations that need the same one (per process).
@@ -177,6 +178,7 @@ def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, wa
     the perceptual metrics on the composite (base + reflection)."""
     from .metrics import evaluate
     from .trace import timed_frames
+    t_score = time.perf_counter()
     params = params.validate()
     if frame.reference is None:
         raise SSCTError(f"{frame.spec.label}: the frame was prepared without a reference")
@@ -188,4 +190,4 @@ def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, wa
     rows = evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
                     variance=frame.reference.variance, base=frame.base)
     return Score(params=params, result=result, first=first, warm=warm_t, wall_s=wall, rows=rows,
-                 prefilter_s=pref_s, prefilter_shared=reused)
+                 prefilter_s=pref_s, prefilter_shared=reused, score_s=time.perf_counter() - t_score)

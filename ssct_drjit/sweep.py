@@ -190,7 +190,7 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
         "hit_pixels": int(result.hit.sum()),
         "gbuffer_s": frame.gbuffer_s if charge_frame else 0.0,
         "reference_s": frame.reference_s if charge_frame else 0.0,
-        "reference_cached": frame.reference_cached, "trace_wall_s": s.wall_s,
+        "reference_cached": frame.reference_cached, "trace_wall_s": s.wall_s, "score_s": s.score_s,
         # the warm frame's timings; the first call (recording, compile) apart
         **{k: float(v) for k, v in warm.items()},
         "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
