@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: setup run test test-all llvm clean
+.PHONY: setup run test test-all report llvm clean
 
 setup: $(VENV)/.installed
 
@@ -33,6 +33,13 @@ test: setup
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m ''
+
+# the committed filters report: the headline sweep (hours on 2 cores; resumable; WORKERS=N runs it
+# on N local Dask workers), then reports/filters/{index.html,plots/,README.md,results.csv}
+WORKERS ?=
+report: setup
+	$(BIN)/ssct sweep bench/configs/filters.toml -o results/filters $(if $(WORKERS),--workers $(WORKERS))
+	$(BIN)/ssct report results/filters -o reports/filters
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

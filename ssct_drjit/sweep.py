@@ -174,8 +174,7 @@ def config_params(c: Config):
     return TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
 
 
-def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool,
-                metrics, masks) -> list[dict]:
+def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> list[dict]:
     """The tidy rows of one scored configuration (`s`: pipeline.Score). The frame's GBuffer and
     reference times are charged to one configuration of the group (`charge_frame`)."""
     params, result, warm, first = s.params, s.result, s.warm, s.first
@@ -209,7 +208,7 @@ def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str
     """Trace and score one configuration on its prepared frame: its rows (a task)."""
     from .pipeline import score
     s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
-    return config_rows(sweep_name, c, frame, s, version, charge_frame, metrics, masks)
+    return config_rows(sweep_name, c, frame, s, version, charge_frame)
 
 
 def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:

@@ -11,16 +11,21 @@ without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their ow
 made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
 on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
-end in '-hiz'). threshold = value (1 + margin) + abs_margin,
-rounded up to 4 significant digits.
+end in '-hiz'). threshold = mean + 6 sd + 0.003 mean of the metric over the references of
+seeds 0..4 (the spread a CI run at another seed may show, plus float headroom), rounded up to
+4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
+The tracer's own outputs are checked much more tightly by `golden`.
 """
 from __future__ import annotations
 
 import datetime as _dt
 import math
+import os
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
@@ -30,8 +35,10 @@ SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (the
 CI_RES = (32, 24)                 # W, H
 METRICS = ("relmse", "flip-hdr")
 MASK = "glossy"
-DEFAULT_MARGIN = 0.10             # relative headroom over the baseline
-DEFAULT_ABS_MARGIN = 0.005        # absolute headroom (both metrics are O(0.01 .. 1))
+DEFAULT_SIGMAS = 6.0              # threshold = mean + 6 sd + REL_FLOOR mean over the reference seeds
+REL_FLOOR = 0.003                 # headroom for float noise across machines where the seeds agree
+DEFAULT_SEEDS = (0, 1, 2, 3, 4)   # reference seeds of the baseline
+SEED_ENV = "SSCT_CI_REFERENCE_SEED"   # the CI run's reference seed (default: reference_params().seed)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "thresholds.toml"
 
 
@@ -39,6 +46,15 @@ def reference_params():
     """The CI references: a quick convergence target (cached on disk per machine)."""
     from .pipeline import CI_REFERENCE
     return CI_REFERENCE
+
+
+def ci_seed() -> int:
+    """The reference seed of this CI run ($SSCT_CI_REFERENCE_SEED, else the baseline's first)."""
+    v = os.environ.get(SEED_ENV)
+    try:
+        return int(v) if v not in (None, "") else int(reference_params().seed)
+    except ValueError:
+        raise SSCTError(f"${SEED_ENV}: expected an integer seed, got {v!r}") from None
 
 
 def gbuffer_settings():
@@ -96,12 +112,16 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
 _FRAMES: dict = {}     # FrameSpec -> pipeline.Frame, per process
 
 
-def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None):
-    """The pipeline.Frame of one scene and roughness at the CI settings, made once per process
-    (the reference also lives in the on-disk cache)."""
+def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, seed: int | None = None):
+    """The pipeline.Frame of one scene and roughness at the CI settings (reference seed `seed`,
+    default `reference_params().seed`), made once per process (the reference also lives in the
+    on-disk cache)."""
+    from dataclasses import replace
+
     from .pipeline import FrameSpec, prepare_frame
+    rp = reference_params() if seed is None else replace(reference_params(), seed=int(seed))
     spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
-                     reference=reference_params())
+                     reference=rp)
     if spec not in _FRAMES:
         _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
     return _FRAMES[spec]
@@ -113,28 +133,35 @@ def case_inputs(scene: str, roughness: float | None, res=CI_RES, cache_dir=None)
     return f.gbuffer, f.reference
 
 
-def measure_case(case: Case, res=CI_RES, cache_dir=None) -> dict:
+def measure_case(case: Case, res=CI_RES, cache_dir=None, seed: int | None = None,
+                 mode: str = "symbolic") -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
     from .pipeline import score
     from .trace import TraceParams
-    f = case_frame(case.scene, case.roughness, res, cache_dir)
-    s = score(f, TraceParams(filter=case.filter, march=case.march), metrics=METRICS, masks=(MASK,), warm=0)
+    f = case_frame(case.scene, case.roughness, res, cache_dir, seed)
+    s = score(f, TraceParams(filter=case.filter, march=case.march), metrics=METRICS, masks=(MASK,),
+              warm=0, mode=mode)
     return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
             "rows": s.rows, "base": f.base, "values": {r.metric: r.value for r in s.rows}}
 
 
 def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
-            progress=None) -> list[dict]:
-    """Tidy rows, one per (scene, bucket, filter, metric): value, noise floor, pixels."""
+            progress=None, seeds=(0,)) -> list[dict]:
+    """Tidy rows, one per (scene, bucket, filter, march, metric): the value against the
+    reference of each seed in `seeds` (`values`, seed order), their mean and sample standard
+    deviation, the first seed's value and noise floor, pixels."""
     rows = []
     todo = cases(scenes, filters, roughness_values)
     for i, c in enumerate(todo):
-        m = measure_case(c, res, cache_dir)
-        for r in m["rows"]:
+        ms = [measure_case(c, res, cache_dir, seed=k) for k in seeds]
+        for j, r in enumerate(ms[0]["rows"]):
+            vals = [m["rows"][j].value for m in ms]
             rows.append({"scene": c.scene, "bucket": c.bucket, "roughness": c.roughness,
-                         "filter": c.filter, "march": c.march, "metric": r.metric, "mask": r.mask, "value": r.value,
+                         "filter": c.filter, "march": c.march, "metric": r.metric, "mask": r.mask,
+                         "value": r.value, "values": vals, "mean": float(np.mean(vals)),
+                         "sd": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
                          "noise_floor": r.noise_floor, "pixels": r.pixels,
-                         "hits": int(m["result"].hit.sum()), "traced": int(m["result"].traced.sum())})
+                         "hits": int(ms[0]["result"].hit.sum()), "traced": int(ms[0]["result"].traced.sum())})
         if progress:
             progress(i + 1, len(todo), c)
     return rows
@@ -143,10 +170,14 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
 METRIC_MAX = {"flip-hdr": 1.0}    # a metric's largest possible value caps its threshold
 
 
-def threshold_of(value: float, margin: float, abs_margin: float, metric: str | None = None) -> float:
-    """value (1 + margin) + abs_margin, rounded up to 4 significant digits, capped at the
-    metric's range (HDR-FLIP <= 1: a cap there means the entry guards nothing)."""
-    x = min(value * (1.0 + margin) + abs_margin, METRIC_MAX.get(metric, math.inf))
+def threshold_of(mean: float, sd: float, sigmas: float = DEFAULT_SIGMAS, metric: str | None = None) -> float:
+    """mean + sigmas sd + REL_FLOOR mean: the spread of the metric over reference seeds (6 sd:
+    5 seeds estimate sd loosely, and a run checks ~180 values) plus a small relative floor,
+    rounded up to 4 significant digits, capped at the metric's range (HDR-FLIP <= 1: a cap there
+    means the entry guards nothing). (The reference's noise floor is not added: it is a bias
+    already inside every seed's value, not a spread; for HDR-FLIP it is ~0.05, far wider than
+    the seeds' spread of ~0.001.)"""
+    x = min(mean + sigmas * sd + REL_FLOOR * abs(mean), METRIC_MAX.get(metric, math.inf))
     if not math.isfinite(x) or x <= 0:
         return x
     e = math.floor(math.log10(x)) - 3
@@ -171,15 +202,15 @@ def _fmt(x) -> str:
     return f"{x:.6g}" if ("e" in f"{x:.6g}" or "." in f"{x:.6g}") else f"{x:.6g}.0"
 
 
-def render_toml(rows: list[dict], margin: float, abs_margin: float, res, command: str,
-                version: str, date: str) -> str:
+def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, version: str, date: str) -> str:
     rp = reference_params()
     lines = [
         "# CI metric thresholds of the SSCT tracer (tests/test_thresholds.py checks every entry).",
         f"# Written by: {command}",
         f"# Date: {date}; code version: {version}",
-        f"# Margin: threshold = measured * (1 + {margin}) + {abs_margin}, rounded up to 4 significant digits",
-        "# and capped at the metric's range (HDR-FLIP 1.0: such an entry guards nothing).",
+        f"# threshold = mean + {sigmas} sd + {REL_FLOOR} mean over the references of seeds {list(seeds)}, rounded up",
+        "# to 4 significant digits and capped at the metric's range (HDR-FLIP 1.0: such an entry guards",
+        "# nothing); <metric>_baseline and <metric>_sd are the mean and spread the CI run is compared with.",
         "# Measured at the resolution and with the GBuffer/reference settings in [meta]; review",
         "# changes by hand before committing (a threshold that grows is a regression to explain).",
         "",
@@ -188,8 +219,8 @@ def render_toml(rows: list[dict], margin: float, abs_margin: float, res, command
         f"gbuffer_spp = {gbuffer_settings().direct_spp}",
         f"mask = {_fmt(MASK)}",
         f"metrics = [{', '.join(_fmt(m) for m in METRICS)}]",
-        f"margin = {_fmt(float(margin))}",
-        f"abs_margin = {_fmt(float(abs_margin))}",
+        f"sigmas = {_fmt(float(sigmas))}",
+        f"seeds = [{', '.join(str(int(k)) for k in seeds)}]",
         f"code_version = {_fmt(version)}",
         f"date = {_fmt(date)}",
         "reference = { " + ", ".join(f"{k} = {_fmt(v)}" for k, v in asdict(rp).items()) + " }",
@@ -203,26 +234,29 @@ def render_toml(rows: list[dict], margin: float, abs_margin: float, res, command
                   f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}",
                   f"march = {_fmt(march)}"]
         for r in rs:
-            lines.append(f"{_key(r['metric'])} = {_fmt(threshold_of(r['value'], margin, abs_margin, r['metric']))}"
-                         f"    # measured {r['value']:.5g}, reference noise "
+            k = _key(r["metric"])
+            lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric']))}"
+                         f"    # seeds: {', '.join(f'{v:.5g}' for v in r['values'])}; reference noise "
                          f"{'-' if r['noise_floor'] is None else format(r['noise_floor'], '.3g')}")
+            lines.append(f"{k}_baseline = {_fmt(float(r['mean']))}")
+            lines.append(f"{k}_sd = {_fmt(float(r['sd']))}")
         lines.append(f"pixels = {rs[0]['pixels']}")
         lines.append("")
     return "\n".join(lines)
 
 
-def update(path: str | Path = DEFAULT_PATH, margin: float = DEFAULT_MARGIN,
-           abs_margin: float = DEFAULT_ABS_MARGIN, scenes=None, filters=None, roughness_values=None,
-           res=CI_RES, cache_dir=None, command: str | None = None, progress=None) -> Path:
-    """Measure the baseline and write the thresholds TOML (temporary file, then rename)."""
+def update(path: str | Path = DEFAULT_PATH, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS,
+           scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
+           command: str | None = None, progress=None) -> Path:
+    """Measure the baseline over `seeds` and write the thresholds TOML (temporary file, then rename)."""
     from .sweep import code_version
-    if not (margin >= 0 and abs_margin >= 0):
-        raise SSCTError(f"--margin/--abs-margin must be >= 0, got {margin}, {abs_margin}")
+    seeds = [int(k) for k in seeds]
+    if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
+        raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")
     path = Path(path)
-    rows = measure(scenes, filters, roughness_values, res, cache_dir, progress)
+    rows = measure(scenes, filters, roughness_values, res, cache_dir, progress, seeds=seeds)
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
-    text = render_toml(rows, margin, abs_margin, res, command or "ssct thresholds update",
-                       code_version(), date)
+    text = render_toml(rows, sigmas, seeds, res, command or "ssct thresholds update", code_version(), date)
     tomllib.loads(text)                       # never write a file we cannot read back
     return write_text_atomic(path, text)
 

@@ -10,8 +10,11 @@ SCENES = SHARED / "scenes"
 
 @pytest.fixture(scope="session", autouse=True)
 def _private_reference_cache(tmp_path_factory):
-    """Tests never read or fill the user's reference cache (subprocesses inherit this)."""
-    os.environ["SSCT_CACHE_DIR"] = str(tmp_path_factory.mktemp("reference-cache"))
+    """Tests never read or fill the user's reference cache (subprocesses inherit this):
+    a fresh one per session, or $SSCT_TEST_CACHE_DIR, a cache kept for tests only (the
+    mutation bench shares one between its runs)."""
+    own = os.environ.get("SSCT_TEST_CACHE_DIR")
+    os.environ["SSCT_CACHE_DIR"] = own or str(tmp_path_factory.mktemp("reference-cache"))
     yield
 
 

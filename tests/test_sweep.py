@@ -306,3 +306,11 @@ def test_sweep_cluster_arguments_are_checked(tmp_path):
     assert_one_line_error(r, "--workers and --scheduler")
     r = run_cli("sweep", str(TINY), "-o", str(tmp_path / "o2"), "--workers", "0", cwd=tmp_path)
     assert_one_line_error(r, "--workers: must be >= 1")
+
+
+def test_dashboard_address_is_printed(tmp_path):
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(tmp_path / "o"),
+           "--workers", "1", "--limit", "1", "--dashboard"]
+    r = subprocess.run(cmd, env=_dask_env(tmp_path, "cache"), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "Dask dashboard: http://" in r.stdout and "1/8 configurations done" in r.stdout

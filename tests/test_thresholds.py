@@ -6,6 +6,7 @@ Each entry is measured exactly as `ssct thresholds update` measured its baseline
 the SSCT image, the reference, the error and the HDR-FLIP map as EXRs to
 artifacts/thresholds/<case>/ and names them in the message.
 """
+import os
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,10 @@ def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():
     assert META["gbuffer_spp"] == th.gbuffer_settings().direct_spp and META["mask"] == th.MASK
     from dataclasses import asdict
     assert META["reference"] == asdict(th.reference_params())
+    assert len(META["seeds"]) >= 2 and th.reference_params().seed in META["seeds"]
+    for e in ENTRIES:
+        for m in th.METRICS:
+            assert f"{th._key(m)}_baseline" in e and f"{th._key(m)}_sd" in e, e
     for e in ENTRIES:
         assert e["roughness"] == th.BUCKETS.get(e["bucket"]), e
 
@@ -52,10 +57,40 @@ def _write_artifacts(m, case_id) -> list[Path]:
             write_exr(out / "flip.exr", {"Y": flip_map(m["base"] + test, m["base"] + ref).astype(np.float32)})]
 
 
+LOOP_MODE = os.environ.get("SSCT_TEST_LOOP_MODE", "symbolic")
+REPORT = ARTIFACTS / "summary.md"
+_REPORT_ROWS: list[str] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _summary():
+    """artifacts/thresholds/summary.md: every case better or worse than its baseline."""
+    yield
+    if _REPORT_ROWS:
+        REPORT.parent.mkdir(parents=True, exist_ok=True)
+        REPORT.write_text(f"# Threshold cases, reference seed {th.ci_seed()}, loop mode {LOOP_MODE}\n\n"
+                          "| case | metric | value | baseline (mean over seeds) | sd | threshold | verdict |\n"
+                          "|---|---|---|---|---|---|---|\n" + "\n".join(_REPORT_ROWS) + "\n")
+
+
+def _verdict(value, base, sd) -> str:
+    """better / worse than the baseline by more than 2 sd of the seed spread, else same."""
+    if value < base - 2 * sd - 1e-12:
+        return "better"
+    if value > base + 2 * sd + 1e-12:
+        return "worse"
+    return "same"
+
+
 @pytest.mark.parametrize("entry", ENTRIES, ids=[th.entry_case(e).id for e in ENTRIES])
 def test_threshold(entry):
     case = th.entry_case(entry)
-    m = th.measure_case(case)
+    m = th.measure_case(case, seed=th.ci_seed(), mode=LOOP_MODE)
+    for name, value in m["values"].items():
+        k = th._key(name)
+        _REPORT_ROWS.append(f"| {case.id} | {name} | {value:.5g} | {entry[k + '_baseline']:.5g} | "
+                            f"{entry[k + '_sd']:.3g} | {entry[k]:.5g} | "
+                            f"{_verdict(value, entry[k + '_baseline'], entry[k + '_sd'])} |")
     over = {name: (value, entry[th._key(name)]) for name, value in m["values"].items()
             if not value <= entry[th._key(name)]}
     if over:
@@ -117,16 +152,21 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
     parser = build_parser()
     out = tmp_path / "t.toml"
     args = parser.parse_args(["thresholds", "update", "-o", str(out), "--scene", "mirror-wall",
-                              "--filter", "mip", "--margin", "0.2"])
+                              "--filter", "mip", "--sigmas", "2", "--seeds", "0", "1", "2", "--no-golden"])
     assert args.func(args) == 0
     meta, entries = th.load(out)
     assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip{m}" for b in th.BUCKETS
                                                       for m in ("", "-hiz")]
-    assert meta["margin"] == 0.2 and meta["code_version"]
+    assert meta["sigmas"] == 2 and meta["seeds"] == [0, 1, 2] and meta["code_version"]
+    for e in entries:        # threshold = mean + 2 sd + noise floor, rounded up
+        for m in th.METRICS:
+            k = th._key(m)
+            assert e[k] >= e[f"{k}_baseline"] + 2 * e[f"{k}_sd"] and e[f"{k}_sd"] >= 0
     head = out.read_text().splitlines()[:4]
-    assert head[1].startswith("# Written by: ssct thresholds update --margin 0.2")
+    assert head[1].startswith("# Written by: ssct thresholds update --sigmas 2")
     assert "Date:" in head[2] and "code version:" in head[2]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.toml"]      # no temporary left
     committed = {th.entry_case(e).id: e for e in ENTRIES}
-    for e in entries:      # same measurement as the committed baseline, a larger margin
-        assert e["relmse"] >= committed[th.entry_case(e).id]["relmse"]
+    for e in entries:      # the same measurement as the committed baseline, over fewer seeds
+        c = committed[th.entry_case(e).id]
+        assert abs(e["relmse_baseline"] - c["relmse_baseline"]) <= 3 * c["relmse_sd"] + 1e-9

@@ -56,10 +56,13 @@ def cmd_report(args) -> int:
 
 
 def cmd_thresholds_update(args) -> int:
+    """Re-measure the error thresholds (over reference seeds) and the golden outputs, write
+    both, and print what changed against the files they replace."""
+    from .. import golden
     from .. import thresholds as th
     from ..variant import use_variant
     use_variant(args.variant)
-    command = (f"ssct thresholds update --margin {args.margin} --abs-margin {args.abs_margin} "
+    command = (f"ssct thresholds update --sigmas {args.sigmas} --seeds {' '.join(map(str, args.seeds))} "
                f"--res {args.res[0]}x{args.res[1]}"
                + "".join(f" --scene {s}" for s in args.scene or [])
                + "".join(f" --filter {f}" for f in args.filter or []))
@@ -67,15 +70,43 @@ def cmd_thresholds_update(args) -> int:
     def progress(i, n, c):
         if not os.environ.get("CI"):
             print(f"  [{i}/{n}] {c.id}", file=sys.stderr)
-    path = th.update(args.output, margin=args.margin, abs_margin=args.abs_margin,
-                     scenes=args.scene or None, filters=args.filter or None, res=args.res,
-                     cache_dir=args.cache_dir, command=command, progress=progress)
+    old = {th.entry_case(e).id: e for e in th.load(args.output)[1]} if Path(args.output).is_file() else {}
+    path = th.update(args.output, sigmas=args.sigmas, seeds=args.seeds, scenes=args.scene or None,
+                     filters=args.filter or None, res=args.res, cache_dir=args.cache_dir,
+                     command=command, progress=progress)
     _, entries = th.load(path)
-    print(f"wrote {path} ({len(entries)} thresholds); review it before committing")
+    print(f"wrote {path} ({len(entries)} thresholds); review the diff before committing")
+    for e in entries:
+        cid = th.entry_case(e).id
+        parts = []
+        for m in th.METRICS:
+            k = th._key(m)
+            was = old.get(cid, {}).get(k)
+            parts.append(f"{m} {e[k]:.4g}" + ("" if was is None else f" (was {was:.4g}, {e[k] / was - 1:+.1%})"
+                                              if was else f" (was {was})"))
+        print(f"  {cid}: " + ", ".join(parts) + ("" if cid in old else "  [new]"))
+    if not args.no_golden:
+        cases = th.cases(args.scene or None, args.filter or None)
+        gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress)
+        meta, _ = golden.load(gpath)
+        tol = meta["tolerance"]
+        print(f"wrote {gpath} ({len(cases)} cases at {meta['res']}; tolerance rtol {tol['rtol']:.3g}, "
+              f"{tol['max_flips']} flipped px, from measured noise {json.dumps(tol['measured'])})")
+        changed = [d for d in diffs if not d.ok]
+        for d in changed:
+            print("  " + d.line())
+        print(f"  golden outputs changed in {len(changed)} of {len(diffs)} cases that existed before")
     return 0
 
 
 def cmd_bench(args) -> int:
+    if args.what == "mutants":
+        import runpy
+        script = Path(__file__).resolve().parents[2] / "bench" / "mutants.py"
+        if not script.is_file():
+            raise SSCTError(f"{script}: the mutation bench lives in the repository's bench/ folder")
+        mod = runpy.run_path(str(script))
+        return int(mod["main"](["--quick"] if args.quick else []) or 0)
     import platform
     from ..frame_bench import anatomy_table, frame_anatomy
     from ..variant import use_variant
@@ -99,6 +130,7 @@ def cmd_bench(args) -> int:
 
 
 def add_commands(sub) -> None:
+    from .. import golden
     from .. import thresholds as th
     from ..pipeline import DEFAULT_RES, RUN_GBUFFER, RUN_REFERENCE
     run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
@@ -134,10 +166,13 @@ def add_commands(sub) -> None:
     up = ts.add_parser("update", help="measure the baseline and write the thresholds TOML")
     up.add_argument("-o", "--output", default=str(th.DEFAULT_PATH),
                     help=f"TOML path ({th.DEFAULT_PATH.name} in tests/)")
-    up.add_argument("--margin", type=float, default=th.DEFAULT_MARGIN,
-                    help=f"relative headroom over the measured value ({th.DEFAULT_MARGIN})")
-    up.add_argument("--abs-margin", type=float, default=th.DEFAULT_ABS_MARGIN,
-                    help=f"absolute headroom ({th.DEFAULT_ABS_MARGIN})")
+    up.add_argument("--sigmas", type=float, default=th.DEFAULT_SIGMAS,
+                    help=f"threshold = mean + SIGMAS sd + noise floor over the seeds ({th.DEFAULT_SIGMAS})")
+    up.add_argument("--seeds", type=int, nargs="+", default=list(th.DEFAULT_SEEDS),
+                    help=f"reference seeds of the baseline ({' '.join(map(str, th.DEFAULT_SEEDS))})")
+    up.add_argument("--golden", default=str(golden.DEFAULT_PATH),
+                    help=f"golden-output file ({golden.DEFAULT_PATH.name} in tests/)")
+    up.add_argument("--no-golden", action="store_true", help="leave the golden outputs as they are")
     up.add_argument("--scene", action="append", help="built-in scene (repeatable; default: all)")
     up.add_argument("--filter", action="append", help="pre-filter (repeatable; default: all)")
     A.add_res(up, th.CI_RES)
@@ -146,6 +181,9 @@ def add_commands(sub) -> None:
 
     b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
                                      "compile) beside Mitsuba's path tracer on the same camera")
+    b.add_argument("what", nargs="?", choices=("frame", "mutants"), default="frame",
+                   help="frame: the anatomy (default); mutants: bench/mutants.py, what the CI checks catch")
+    b.add_argument("--quick", action="store_true", help="mutants: golden and threshold checks only")
     b.add_argument("--scene", default="spheres", help="built-in scene (spheres)")
     A.add_res(b, [(256, 192), (512, 384), (1280, 720)], multiple=True)
     b.add_argument("--repeats", type=int, default=5, help="warm frames per configuration (5; median)")

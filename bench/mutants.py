@@ -1,0 +1,199 @@
+"""What the CI checks catch: each mutant is one small change to the tracer, applied to a
+temporary copy of the repository, which then runs the checks.
+
+    python bench/mutants.py [--only NAME ...] [--quick] [-o bench/results]
+    ssct bench mutants [--quick]
+
+Per mutant: the golden-output check (`tests/test_golden.py`) and the error thresholds
+(`tests/test_thresholds.py`) run in full (which cases fail: the caught counts), then, unless
+`--quick`, the rest of the default test run with `-x` (the first other test that fails, and the
+wall time to it, or of the whole run when none fails). The CI references are rendered once into
+a cache shared by every run (`$SSCT_TEST_CACHE_DIR`); they do not depend on the tracer.
+Writes <out>/mutants.md and mutants.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+KERNELS = "ssct_drjit/trace/kernels.py"
+PARAMS = "ssct_drjit/trace/params.py"
+PREFILTER = "ssct_drjit/prefilter.py"
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    kind: str
+    path: str
+    old: str
+    new: str
+
+
+def _default(field_name: str, old: str, new: str, pct: str) -> Mutant:
+    return Mutant(f"default {field_name} {old} -> {new} ({pct})", "parameter default", PARAMS,
+                  f"{field_name}: {_TYPES[field_name]} = field(default={old},",
+                  f"{field_name}: {_TYPES[field_name]} = field(default={new},")
+
+
+_TYPES = {"max_steps": "int", "growth": "float", "refine_steps": "int", "thickness": "float",
+          "epsilon": "float", "edge_fade": "float", "initial_step_px": "float",
+          "max_cone_angle": "float", "max_rejections": "int"}
+
+MUTANTS = [
+    Mutant("reflection x 0.98", "radiance scale", KERNELS,
+           "reflection = confidence * direct * glossy_albedo",
+           "reflection = 0.98 * confidence * direct * glossy_albedo"),
+    Mutant("reflection x 0.97", "radiance scale", KERNELS,
+           "reflection = confidence * direct * glossy_albedo",
+           "reflection = 0.97 * confidence * direct * glossy_albedo"),
+    Mutant("reflection x 0.9", "radiance scale", KERNELS,
+           "reflection = confidence * direct * glossy_albedo",
+           "reflection = 0.9 * confidence * direct * glossy_albedo"),
+    _default("max_steps", "100", "75", "-25%"),
+    _default("growth", "1.5", "1.875", "+25%"),
+    _default("refine_steps", "30", "22", "-25%"),
+    _default("thickness", "0.1", "0.125", "+25%"),
+    _default("epsilon", "0.01", "0.0125", "+25%"),
+    _default("edge_fade", "0.1", "0.125", "+25%"),
+    _default("initial_step_px", "1.0", "1.25", "+25%"),
+    _default("max_cone_angle", "MAX_CONE_ANGLE", "MAX_CONE_ANGLE * 1.25", "+25%"),
+    _default("max_rejections", "4", "3", "-25%"),
+    Mutant("filter level + 1", "level bias", PREFILTER,
+           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)",
+           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)) + 1.0, 0.0, top)"),
+    Mutant("filter level + 0.25", "level bias", PREFILTER,
+           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)",
+           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)) + 0.25, 0.0, top)"),
+    Mutant("GGX_ENERGY_SHARE 0.5 -> 0.625", "cone mapping", PARAMS,
+           "GGX_ENERGY_SHARE = 0.5 ", "GGX_ENERGY_SHARE = 0.625 "),
+    Mutant("cone radius x 1.25 at lookups", "cone mapping", KERNELS,
+           "mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref)",
+           "mip_level = pf.footprint_level(1.25 * t_ok * tan_cone * screen.focal_px / Q.z, pref)"),
+    Mutant("accept: no epsilon test", "dropped validation", KERNELS,
+           "good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)",
+           "good = inside & dr.isfinite(z_scene)"),
+    Mutant("accept: no back-facing normal test", "dropped validation", KERNELS,
+           "ok = good & (dr.dot(n_hit, R) <= 0)", "ok = good"),
+    Mutant("march: no thickness test", "dropped validation", KERNELS,
+           "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))",
+           "hit = on_screen & (Q.z > z_scene)"),
+]
+
+
+def copy_repo(dest: Path) -> None:
+    """The tracked and untracked-but-not-ignored files of the repository."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True,
+                           text=True, check=True).stdout.split()
+    for f in files:
+        src = ROOT / f
+        if src.is_file():
+            (dest / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / f)
+
+
+def apply(dest: Path, m: Mutant) -> None:
+    p = dest / m.path
+    text = p.read_text()
+    n = text.count(m.old)
+    if n != 1:
+        raise SystemExit(f"mutant '{m.name}': {m.path} holds the original text {n} times, not once")
+    p.write_text(text.replace(m.old, m.new))
+
+
+def pytest(dest: Path, env: dict, args: list[str], timeout: int = 1800) -> tuple[list[str], float, str]:
+    """(failed test ids, wall seconds, last line) of one pytest run in `dest`."""
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rf", *args],
+                       cwd=dest, env=env, capture_output=True, text=True, timeout=timeout)
+    wall = time.perf_counter() - t0
+    failed = re.findall(r"^FAILED (\S+)", r.stdout, re.M) + re.findall(r"^ERROR (\S+)", r.stdout, re.M)
+    last = (r.stdout.strip().splitlines() or [""])[-1]
+    return failed, wall, last
+
+
+def run(mutants, quick: bool, cache: Path, progress=print) -> list[dict]:
+    rows = []
+    for m in [None, *mutants]:
+        with tempfile.TemporaryDirectory(prefix="mutant-") as d:
+            dest = Path(d)
+            copy_repo(dest)
+            if m is not None:
+                apply(dest, m)
+            env = {**os.environ, "PYTHONPATH": str(dest), "SSCT_TEST_CACHE_DIR": str(cache), "CI": "1"}
+            golden_failed, t_golden, last_g = pytest(dest, env, ["tests/test_golden.py"])
+            th_failed, t_th, last_t = pytest(dest, env, ["tests/test_thresholds.py"])
+            row = {"mutant": "none (the code as committed)" if m is None else m.name,
+                   "kind": "" if m is None else m.kind,
+                   "golden_failed": len([f for f in golden_failed if "::test_golden[" in f]),
+                   "threshold_failed": len([f for f in th_failed if "::test_threshold[" in f]),
+                   "golden_other": [f for f in golden_failed if "::test_golden[" not in f],
+                   "threshold_other": [f for f in th_failed if "::test_threshold[" not in f],
+                   "golden_s": t_golden, "thresholds_s": t_th, "golden_last": last_g, "thresholds_last": last_t}
+            if not quick:
+                others, t_rest, last = pytest(dest, env, ["-x", "--ignore=tests/test_golden.py",
+                                                          "--ignore=tests/test_thresholds.py"])
+                row.update(other_failed=others[:1], rest_s=t_rest, rest_last=last)
+            rows.append(row)
+            progress(f"  {row['mutant']}: golden {row['golden_failed']}, thresholds {row['threshold_failed']}"
+                     + ("" if quick else f", other tests {row['other_failed'] or '-'}"))
+    return rows
+
+
+def table(rows, n_golden: int, n_thresholds: int, quick: bool) -> str:
+    head = ("| mutant | kind | golden cases failing (of %d) | threshold cases failing (of %d) |%s caught by |\n"
+            "|---|---|---|---|%s---|\n") % (n_golden, n_thresholds, "" if quick else " first other test failing |",
+                                           "" if quick else "---|")
+    lines = []
+    for r in rows:
+        by = [n for n, k in (("golden", "golden_failed"), ("thresholds", "threshold_failed")) if r[k]]
+        if not quick and r.get("other_failed"):
+            by.append("other tests")
+        other = "" if quick else f" {r['other_failed'][0] if r.get('other_failed') else '-'} |"
+        lines.append(f"| {r['mutant']} | {r['kind']} | {r['golden_failed']} | {r['threshold_failed']} |{other} "
+                     f"{', '.join(by) or ('nothing (as it should be)' if not r['kind'] else 'NOTHING')} |")
+    return head + "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", default=None, help="mutant names (substrings) to run")
+    ap.add_argument("--quick", action="store_true", help="golden and threshold checks only")
+    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
+    args = ap.parse_args(argv)
+    mutants = [m for m in MUTANTS if not args.only or any(s in m.name for s in args.only)]
+    cache = Path(tempfile.mkdtemp(prefix="mutant-cache-"))
+    t0 = time.perf_counter()
+    print(f"{len(mutants)} mutants (+ the unmutated code); references cached in {cache}", file=sys.stderr)
+    rows = run(mutants, args.quick, cache, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    sys.path.insert(0, str(ROOT))
+    from ssct_drjit import golden, thresholds as th
+    n_golden = len(golden.cases())
+    n_th = len(th.load()[1])
+    cmd = "python bench/mutants.py" + (" --quick" if args.quick else "") + \
+        (" --only " + " ".join(repr(s) for s in args.only) if args.only else "")
+    base = rows[0]
+    text = (f"`{cmd}` ({time.perf_counter() - t0:.0f} s in all, {os.cpu_count()} cores). Unmutated code: golden "
+            f"check {base['golden_s']:.0f} s, thresholds {base['thresholds_s']:.0f} s"
+            + ("" if args.quick else f", the rest of the default run {base['rest_s']:.0f} s") + ".\n\n"
+            + table(rows, n_golden, n_th, args.quick) + "\n")
+    print(text)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mutants.md").write_text(text)
+    (out / "mutants.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Golden outputs (tests/golden.npz): the tracer's reflection, confidence, hits and steps per CI
+case at 64x48, against the stored ones within tolerances measured from float32 noise
+(`ssct_drjit.golden`). Run alone: `pytest tests/test_golden.py` (or `-m golden`).
+
+A failing case writes golden_new.exr, golden_old.exr and golden_diff.exr (with the flipped
+pixels) to artifacts/thresholds/<case>/ and names them. `ssct thresholds update` rewrites the
+file and prints which cases changed and by how much."""
+import os
+from pathlib import Path
+
+import pytest
+
+import ssct_drjit
+
+mi = ssct_drjit.use_variant()
+
+from ssct_drjit import golden  # noqa: E402
+
+pytestmark = pytest.mark.golden
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "artifacts" / "thresholds"
+META, GOLDEN = golden.load(golden.DEFAULT_PATH)
+LOOP_MODE = os.environ.get("SSCT_TEST_LOOP_MODE", "symbolic")
+CASES = golden.cases()
+
+
+def test_golden_file_covers_every_case():
+    assert set(GOLDEN) == {c.id for c in CASES}, sorted(set(GOLDEN) ^ {c.id for c in CASES})
+    assert META["res"] == f"{golden.GOLDEN_RES[0]}x{golden.GOLDEN_RES[1]}"
+    tol = META["tolerance"]
+    assert tol["rtol"] >= golden.RTOL_FLOOR and tol["max_flips"] >= golden.FLIP_FLOOR
+    assert os.path.getsize(golden.DEFAULT_PATH) < 4 * 2 ** 20        # small enough for the repo
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_golden(case):
+    if META.get("variant") and mi.variant() != META["variant"]:
+        pytest.skip(f"golden outputs were recorded on {META['variant']}, this run is {mi.variant()}")
+    new = golden.trace_case(case, mode=LOOP_MODE)
+    d = golden.compare(case.id, new, GOLDEN[case.id], META["tolerance"])
+    if not d.ok:
+        paths = golden.write_artifacts(ARTIFACTS / case.id, new, GOLDEN[case.id])
+        pytest.fail(d.line() + "; wrote " + ", ".join(str(p) for p in paths))
+
+
+def test_compare_sees_a_two_percent_scale_and_a_moved_hit():
+    """The comparison itself: 0.98 x the reflection fails, an identical copy passes, and hits
+    moved by a pixel count as flips."""
+    import numpy as np
+    case = CASES[0]
+    old = GOLDEN[case.id]
+    assert golden.compare(case.id, {k: v.copy() for k, v in old.items()}, old, META["tolerance"]).ok
+    scaled = {**old, "reflection": old["reflection"] * np.float32(0.98)}
+    d = golden.compare(case.id, scaled, old, META["tolerance"])
+    assert not d.ok and d.over > 0 and abs(d.mean_ratio - 0.98) < 1e-4
+    hit = old["confidence"] > 0
+    moved = {**old, "hit_u": np.where(hit, old["hit_u"] + 1.0, old["hit_u"]).astype(np.float32)}
+    d = golden.compare(case.id, moved, old, META["tolerance"])
+    assert d.flipped == int(hit.sum()) and (d.ok == (d.flipped <= d.max_flips))
