@@ -156,7 +156,10 @@ def table(rows, n_golden: int, n_thresholds: int, quick: bool) -> str:
                                            "" if quick else "---|")
     lines = []
     for r in rows:
-        by = [n for n, k in (("golden", "golden_failed"), ("thresholds", "threshold_failed")) if r[k]]
+        by = [n for n, k in (("golden outputs", "golden_failed"), ("thresholds", "threshold_failed")) if r[k]]
+        if any("todays_defaults" in f for f in r["golden_other"]):
+            by.append("golden's recorded defaults")
+        by += [f.split("::")[-1] for f in r["golden_other"] + r["threshold_other"] if "todays_defaults" not in f]
         if not quick and r.get("other_failed"):
             by.append("other tests")
         other = "" if quick else f" {r['other_failed'][0] if r.get('other_failed') else '-'} |"

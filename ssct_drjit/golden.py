@@ -198,10 +198,23 @@ def update(path=DEFAULT_PATH, res=GOLDEN_RES, case_list=None, progress=None) -> 
     diffs = [compare(cid, o, old[cid], tol) for cid, o in outputs.items() if cid in old]
     # cases not re-measured (e.g. `--scene` given) keep their golden outputs
     outputs = {**{cid: o for cid, o in old.items() if cid not in outputs}, **outputs}
+    from .trace import TraceParams
     meta = {"res": f"{res[0]}x{res[1]}", "tolerance": tol, "code_version": code_version(),
+            "params": TraceParams().to_dict(),
             "date": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
             "variant": _variant(), "cases": list(outputs)}
     return save(path, outputs, meta), diffs
+
+
+def changed_defaults(meta: dict) -> list[str]:
+    """'name: recorded -> now' for every TraceParams default that differs from the one the
+    golden outputs were recorded with (a changed default is a behaviour change for every user,
+    even where no CI case exercises it, e.g. max_steps above the steps any case takes)."""
+    from .trace import TraceParams
+    now, rec = TraceParams().to_dict(), meta.get("params", {})
+    return [f"{k}: {rec.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
+            for k in sorted(set(now) | set(rec)) if rec.get(k, None) != now.get(k, None)
+            or (k in now) != (k in rec)]
 
 
 def _variant() -> str:

@@ -24,6 +24,14 @@ LOOP_MODE = os.environ.get("SSCT_TEST_LOOP_MODE", "symbolic")
 CASES = golden.cases()
 
 
+def test_golden_outputs_were_recorded_with_todays_defaults():
+    """The golden outputs hold for the TraceParams defaults they were traced with; a changed
+    default must be re-recorded (and explained) even where no case exercises it."""
+    changed = golden.changed_defaults(META)
+    assert not changed, ("TraceParams defaults changed since tests/golden.npz was recorded: "
+                         + "; ".join(changed) + " (rerun `ssct thresholds update` and review)")
+
+
 def test_golden_file_covers_every_case():
     assert set(GOLDEN) == {c.id for c in CASES}, sorted(set(GOLDEN) ^ {c.id for c in CASES})
     assert META["res"] == f"{golden.GOLDEN_RES[0]}x{golden.GOLDEN_RES[1]}"
