@@ -11,9 +11,9 @@ without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their ow
 made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
 on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
-end in '-hiz'). threshold = mean + 6 sd + 0.003 mean of the metric over the references of
-seeds 0..4 (the spread a CI run at another seed may show, plus float headroom), rounded up to
-4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
+end in '-hiz'). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
+metric over the references of seeds 0..4 (the spread a CI run at another seed may show, plus
+float headroom), rounded up to 4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
 The tracer's own outputs are checked much more tightly by `golden`.
 """
 from __future__ import annotations
@@ -170,14 +170,28 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
 METRIC_MAX = {"flip-hdr": 1.0}    # a metric's largest possible value caps its threshold
 
 
-def threshold_of(mean: float, sd: float, sigmas: float = DEFAULT_SIGMAS, metric: str | None = None) -> float:
-    """mean + sigmas sd + REL_FLOOR mean: the spread of the metric over reference seeds (6 sd:
-    5 seeds estimate sd loosely, and a run checks ~180 values) plus a small relative floor,
+def pooled_rel_sd(rows: list[dict]) -> dict[str, float]:
+    """Per metric, the median over cases of sd / mean: the typical relative spread over seeds.
+    Five seeds estimate one case's sd loosely (it came out 5x too small on one case: a false
+    alarm at seed 5), so no case's sd is taken below this."""
+    out = {}
+    for m in METRICS:
+        rel = [r["sd"] / r["mean"] for r in rows if r["metric"] == m and r["mean"] > 0]
+        out[m] = float(np.median(rel)) if rel else 0.0
+    return out
+
+
+def threshold_of(mean: float, sd: float, sigmas: float = DEFAULT_SIGMAS, metric: str | None = None,
+                 rel_sd_floor: float = 0.0) -> float:
+    """mean + sigmas max(sd, rel_sd_floor mean) + REL_FLOOR mean: the spread of the metric over
+    reference seeds (6 sd: a run checks ~180 values), no smaller than the pooled relative spread
+    (`pooled_rel_sd`), plus a small relative floor,
     rounded up to 4 significant digits, capped at the metric's range (HDR-FLIP <= 1: a cap there
     means the entry guards nothing). (The reference's noise floor is not added: it is a bias
     already inside every seed's value, not a spread; for HDR-FLIP it is ~0.05, far wider than
     the seeds' spread of ~0.001.)"""
-    x = min(mean + sigmas * sd + REL_FLOOR * abs(mean), METRIC_MAX.get(metric, math.inf))
+    x = min(mean + sigmas * max(sd, rel_sd_floor * abs(mean)) + REL_FLOOR * abs(mean),
+            METRIC_MAX.get(metric, math.inf))
     if not math.isfinite(x) or x <= 0:
         return x
     e = math.floor(math.log10(x)) - 3
@@ -204,11 +218,13 @@ def _fmt(x) -> str:
 
 def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, version: str, date: str) -> str:
     rp = reference_params()
+    pooled = pooled_rel_sd(rows)
     lines = [
         "# CI metric thresholds of the SSCT tracer (tests/test_thresholds.py checks every entry).",
         f"# Written by: {command}",
         f"# Date: {date}; code version: {version}",
-        f"# threshold = mean + {sigmas} sd + {REL_FLOOR} mean over the references of seeds {list(seeds)}, rounded up",
+        f"# threshold = mean + {sigmas} max(sd, pooled relative sd x mean) + {REL_FLOOR} mean over the references",
+        f"# of seeds {list(seeds)} (pooled relative sd: the median over cases, in [meta]), rounded up",
         "# to 4 significant digits and capped at the metric's range (HDR-FLIP 1.0: such an entry guards",
         "# nothing); <metric>_baseline and <metric>_sd are the mean and spread the CI run is compared with.",
         "# Measured at the resolution and with the GBuffer/reference settings in [meta]; review",
@@ -221,6 +237,7 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
         f"metrics = [{', '.join(_fmt(m) for m in METRICS)}]",
         f"sigmas = {_fmt(float(sigmas))}",
         f"seeds = [{', '.join(str(int(k)) for k in seeds)}]",
+        "pooled_rel_sd = { " + ", ".join(f"{_key(m)} = {_fmt(v)}" for m, v in pooled.items()) + " }",
         f"code_version = {_fmt(version)}",
         f"date = {_fmt(date)}",
         "reference = { " + ", ".join(f"{k} = {_fmt(v)}" for k, v in asdict(rp).items()) + " }",
@@ -235,7 +252,7 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
                   f"march = {_fmt(march)}"]
         for r in rs:
             k = _key(r["metric"])
-            lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric']))}"
+            lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric'], pooled[r['metric']]))}"
                          f"    # seeds: {', '.join(f'{v:.5g}' for v in r['values'])}; reference noise "
                          f"{'-' if r['noise_floor'] is None else format(r['noise_floor'], '.3g')}")
             lines.append(f"{k}_baseline = {_fmt(float(r['mean']))}")
