@@ -248,15 +248,22 @@ def test_a_killed_worker_costs_no_row(tmp_path):
 
 
 def test_interrupted_dask_sweep_resumes(tmp_path):
+    """Ctrl-C once the cluster's workers are up (tasks running): exit 130, no half-written row
+    file, and the same command resumes with exactly the missing configurations."""
     out = tmp_path / "out"
     env = _dask_env(tmp_path, "cache")
     cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(out), "--workers", "2"]
-    proc, rows = _start_and_wait(tmp_path, cmd, env)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None and not _workers_of(proc.pid):
+        time.sleep(0.02)
+    assert proc.poll() is None, "sweep ended before the workers were up: " + proc.stderr.read().decode()
     proc.send_signal(signal.SIGINT)                     # Ctrl-C
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "interrupted" in stderr.decode(), stderr.decode()
+    rows = out / "rows"
     partial = len(list(rows.glob("*.json")))
-    assert 1 <= partial <= 8 and not list(rows.glob(".*tmp*"))     # no half-written row file
+    assert partial < 8 and not list(rows.glob(".*tmp*"))          # no half-written row file
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert f"{partial} already done" in r.stdout
