@@ -50,16 +50,20 @@ _TYPES = {"max_steps": "int", "growth": "float", "refine_steps": "int", "thickne
           "epsilon": "float", "edge_fade": "float", "initial_step_px": "float",
           "max_cone_angle": "float", "max_rejections": "int"}
 
+_SHADE = "reflection = confidence * direct * glossy_albedo"
+_LEVEL = "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)"
+
+
+def _scale(f: str) -> Mutant:
+    return Mutant(f"reflection x {f}", "radiance scale", KERNELS, _SHADE, _SHADE.replace("= ", f"= {f} * ", 1))
+
+
+def _level_bias(b: str) -> Mutant:
+    return Mutant(f"filter level + {b}", "level bias", PREFILTER, _LEVEL, _LEVEL.replace(")), 0.0", f")) + {b}, 0.0"))
+
+
 MUTANTS = [
-    Mutant("reflection x 0.98", "radiance scale", KERNELS,
-           "reflection = confidence * direct * glossy_albedo",
-           "reflection = 0.98 * confidence * direct * glossy_albedo"),
-    Mutant("reflection x 0.97", "radiance scale", KERNELS,
-           "reflection = confidence * direct * glossy_albedo",
-           "reflection = 0.97 * confidence * direct * glossy_albedo"),
-    Mutant("reflection x 0.9", "radiance scale", KERNELS,
-           "reflection = confidence * direct * glossy_albedo",
-           "reflection = 0.9 * confidence * direct * glossy_albedo"),
+    _scale("0.98"), _scale("0.97"), _scale("0.9"),
     _default("max_steps", "100", "75", "-25%"),
     _default("growth", "1.5", "1.875", "+25%"),
     _default("refine_steps", "30", "22", "-25%"),
@@ -69,12 +73,7 @@ MUTANTS = [
     _default("initial_step_px", "1.0", "1.25", "+25%"),
     _default("max_cone_angle", "MAX_CONE_ANGLE", "MAX_CONE_ANGLE * 1.25", "+25%"),
     _default("max_rejections", "4", "3", "-25%"),
-    Mutant("filter level + 1", "level bias", PREFILTER,
-           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)",
-           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)) + 1.0, 0.0, top)"),
-    Mutant("filter level + 0.25", "level bias", PREFILTER,
-           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)",
-           "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)) + 0.25, 0.0, top)"),
+    _level_bias("1"), _level_bias("0.25"),
     Mutant("GGX_ENERGY_SHARE 0.5 -> 0.625", "cone mapping", PARAMS,
            "GGX_ENERGY_SHARE = 0.5 ", "GGX_ENERGY_SHARE = 0.625 "),
     Mutant("cone radius x 1.25 at lookups", "cone mapping", KERNELS,
