@@ -69,6 +69,34 @@ def _client(workers: int | None, scheduler: str | None, dashboard: bool):
     return Client(cluster), cluster, threads
 
 
+class _DeferredInterrupt:
+    """SIGINT while the cluster starts is held until it is up (a Ctrl-C inside Dask's start-up
+    can be lost, or leave a half-started cluster whose exit handler prints a traceback), then
+    raised; once armed, Ctrl-C raises KeyboardInterrupt at once. Main thread only."""
+
+    def __init__(self):
+        import signal
+        import threading
+        self.pending, self.armed, self.previous = False, False, None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame):
+        if self.armed:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def arm(self) -> None:
+        self.armed = True
+        if self.pending:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        import signal
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+
 def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limit: int | None = None,
                       workers: int | None = None, scheduler: str | None = None, dashboard: bool = False,
                       variant: str | None = None, client=None, threads: int | None = None) -> int:
@@ -87,10 +115,16 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
     version = code_version()
     own = client is None
     cluster = None
-    if own:
-        client, cluster, threads = _client(workers, scheduler, dashboard)
+    interrupts = _DeferredInterrupt()
+    try:
+        if own:
+            client, cluster, threads = _client(workers, scheduler, dashboard)
+    except BaseException:
+        interrupts.restore()
+        raise
     written = 0
     try:
+        interrupts.arm()
         from dask.distributed import as_completed
         if dashboard:
             print(f"Dask dashboard: {client.dashboard_link}", flush=True)
@@ -123,6 +157,7 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
             f.release()
         bar.close()
     finally:
+        interrupts.restore()
         if own:
             client.close()
             if cluster is not None:

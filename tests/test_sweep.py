@@ -261,6 +261,7 @@ def test_interrupted_dask_sweep_resumes(tmp_path):
     proc.send_signal(signal.SIGINT)                     # Ctrl-C
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "interrupted" in stderr.decode(), stderr.decode()
+    assert "Traceback" not in stderr.decode(), stderr.decode()
     rows = out / "rows"
     partial = len(list(rows.glob("*.json")))
     assert partial < 8 and not list(rows.glob(".*tmp*"))          # no half-written row file
