@@ -35,7 +35,8 @@ test-all: setup
 	$(BIN)/python -m pytest -q -m ''
 
 # the committed filters report: the headline sweep (hours on 2 cores; resumable; WORKERS=N runs it
-# on N local Dask workers), then reports/filters/{index.html,plots/,README.md,results.csv}
+# on N local Dask workers), then reports/filters/{index.html,plots/,README.md,results.parquet}
+# (and results.csv, 7 MB, not committed)
 WORKERS ?=
 report: setup
 	$(BIN)/ssct sweep bench/configs/filters.toml -o results/filters $(if $(WORKERS),--workers $(WORKERS))

@@ -322,3 +322,12 @@ def test_dashboard_address_is_printed(tmp_path):
     r = subprocess.run(cmd, env=_dask_env(tmp_path, "cache"), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "Dask dashboard: http://" in r.stdout and "1/8 configurations done" in r.stdout
+
+
+def test_committed_filters_report_matches_its_table(tmp_path):
+    """reports/filters/README.md is what `ssct report` writes from the committed results.parquet."""
+    from ssct_drjit.report import sweep_report
+    committed = ROOT / "reports" / "filters"
+    sweep_report(committed, tmp_path / "rep")
+    assert (tmp_path / "rep" / "README.md").read_text() == (committed / "README.md").read_text()
+    assert len(pd.read_csv(tmp_path / "rep" / "results.csv")) == len(pd.read_parquet(committed / "results.parquet"))
