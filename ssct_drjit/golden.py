@@ -110,15 +110,16 @@ def compare(case_id: str, new: dict, old: dict, tol: dict) -> Diff:
                 n_over == 0 and n_flip <= tol["max_flips"])
 
 
-def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None) -> dict:
+def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None) -> tuple[dict, dict[str, dict]]:
     """Trace every case symbolic (all threads), evaluated and with one Dr.Jit thread; the
-    largest per-pixel relative difference and flip count between them give the tolerance."""
+    largest per-pixel relative difference and flip count between them give the tolerance.
+    Returns (tolerance, the symbolic outputs by case id: what the golden file stores)."""
     import drjit as dr
     case_list = list(case_list or cases())
-    worst_rel, worst_flip, per_mode = 0.0, 0, {}
+    worst_rel, worst_flip, per_mode, outputs = 0.0, 0, {}, {}
     n0 = dr.thread_count()
     for i, c in enumerate(case_list):
-        base = trace_case(c, res, "symbolic")
+        base = outputs[c.id] = trace_case(c, res, "symbolic")
         others = {"evaluated": trace_case(c, res, "evaluated")}
         dr.set_thread_count(1)
         try:
@@ -133,9 +134,9 @@ def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None) -> dict:
             m["max_rel"], m["max_flips"] = max(m["max_rel"], r), max(m["max_flips"], int(flipped.sum()))
         if progress:
             progress(i + 1, len(case_list), c)
-    return {"rtol": max(RTOL_FLOOR, SAFETY * worst_rel), "max_flips": max(FLIP_FLOOR, int(SAFETY * worst_flip)),
-            "measured": per_mode, "safety": SAFETY, "rtol_floor": RTOL_FLOOR, "flip_floor": FLIP_FLOOR,
-            "hit_px": HIT_PX, "atol": ATOL}
+    return ({"rtol": max(RTOL_FLOOR, SAFETY * worst_rel), "max_flips": max(FLIP_FLOOR, int(SAFETY * worst_flip)),
+             "measured": per_mode, "safety": SAFETY, "rtol_floor": RTOL_FLOOR, "flip_floor": FLIP_FLOOR,
+             "hit_px": HIT_PX, "atol": ATOL}, outputs)
 
 
 def save(path, outputs: dict[str, dict], meta: dict) -> Path:
@@ -185,8 +186,7 @@ def update(path=DEFAULT_PATH, res=GOLDEN_RES, case_list=None, progress=None) -> 
     previous file (empty when there was none) so the caller can say what changed."""
     from .sweep import code_version
     case_list = list(case_list or cases())
-    tol = measure_tolerance(case_list, res, progress)
-    outputs = {c.id: trace_case(c, res) for c in case_list}
+    tol, outputs = measure_tolerance(case_list, res, progress)
     old = {}
     if Path(path).is_file():
         try:

@@ -171,12 +171,20 @@ def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
     return pref, _PREFILTERS[key][1], False
 
 
+def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS) -> list:
+    """MetricRows of a TraceResult of this frame's GBuffer against the frame's reference (the
+    same result can be judged against the references of several seeds)."""
+    from .metrics import evaluate
+    chosen = {m: frame.masks[m] for m in masks if m in frame.masks}
+    return evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
+                    variance=frame.reference.variance, base=frame.base)
+
+
 def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, warm: int = 1,
           mode: str = "symbolic", share_prefilter: bool = True) -> Score:
     """Trace `frame` with `params` (a first call, then `warm` timed calls) and score the
     reflection against the reference over `masks`: relMSE etc. on the glossy contribution,
     the perceptual metrics on the composite (base + reflection)."""
-    from .metrics import evaluate
     from .trace import timed_frames
     t_score = time.perf_counter()
     params = params.validate()
@@ -186,8 +194,6 @@ def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, wa
     t0 = time.perf_counter()
     result, first, warm_t = timed_frames(frame.gbuffer, params, mode=mode, prefiltered=pref, warm=warm)
     wall = time.perf_counter() - t0
-    chosen = {m: frame.masks[m] for m in masks if m in frame.masks}
-    rows = evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
-                    variance=frame.reference.variance, base=frame.base)
+    rows = evaluate_result(frame, result, metrics, masks)
     return Score(params=params, result=result, first=first, warm=warm_t, wall_s=wall, rows=rows,
                  prefilter_s=pref_s, prefilter_shared=reused, score_s=time.perf_counter() - t_score)

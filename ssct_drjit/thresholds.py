@@ -152,16 +152,20 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
     deviation, the first seed's value and noise floor, pixels."""
     rows = []
     todo = cases(scenes, filters, roughness_values)
+    from .pipeline import evaluate_result
     for i, c in enumerate(todo):
-        ms = [measure_case(c, res, cache_dir, seed=k) for k in seeds]
-        for j, r in enumerate(ms[0]["rows"]):
-            vals = [m["rows"][j].value for m in ms]
+        first = measure_case(c, res, cache_dir, seed=seeds[0])     # traced once: the GBuffer is seed-0's
+        per_seed = [first["rows"]] + [
+            evaluate_result(case_frame(c.scene, c.roughness, res, cache_dir, k), first["result"], METRICS, (MASK,))
+            for k in seeds[1:]]
+        for j, r in enumerate(first["rows"]):
+            vals = [rows[j].value for rows in per_seed]
             rows.append({"scene": c.scene, "bucket": c.bucket, "roughness": c.roughness,
                          "filter": c.filter, "march": c.march, "metric": r.metric, "mask": r.mask,
                          "value": r.value, "values": vals, "mean": float(np.mean(vals)),
                          "sd": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
                          "noise_floor": r.noise_floor, "pixels": r.pixels,
-                         "hits": int(ms[0]["result"].hit.sum()), "traced": int(ms[0]["result"].traced.sum())})
+                         "hits": int(first["result"].hit.sum()), "traced": int(first["result"].traced.sum())})
         if progress:
             progress(i + 1, len(todo), c)
     return rows
