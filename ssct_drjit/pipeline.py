@@ -32,9 +32,9 @@ DEFAULT_RES = (320, 240)                 # W, H of `ssct run`
 @dataclass(frozen=True)
 class GBufferSettings:
     """Monte Carlo samples of the GBuffer's `direct` and albedo channels, and their seed."""
-    direct_spp: int = 32
-    albedo_spp: int = 32
-    seed: int = 0
+    direct_spp: int = field(default=32, metadata={"help": "emitter+BSDF sample pairs of the `direct` channel"})
+    albedo_spp: int = field(default=32, metadata={"help": "BSDF samples of the albedo channels"})
+    seed: int = field(default=0, metadata={"help": "random seed of the GBuffer's samples"})
 
     def validate(self) -> "GBufferSettings":
         if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:

@@ -29,16 +29,22 @@ REFERENCE_VERSION = 4        # bump when the reference's definition or storage c
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 
 
+def _doc(text: str) -> dict:
+    """A field's help (the CLI flags come from it); fields without one are not flags."""
+    return {"help": text}
+
+
 @dataclass(frozen=True)
 class ReferenceParams:
-    target_rel_error: float = 0.02   # stop when noise_level (RMS std. error / mean radiance, glossy pixels) <= this
-    spp_max: int = 4096              # sample cap per pixel
-    spp_batch: int = 64              # samples per pixel per batch (>= 4 batches are always drawn)
-    min_batches: int = 4
-    seed: int = 0
-    full_spp: int = 64               # samples per pixel of the context image (Mitsuba `path`)
-    full_max_depth: int = 8
-    furnace: bool = False            # test-only: L_direct := 1
+    target_rel_error: float = field(default=0.02, metadata=_doc(
+        "stop at this noise level: RMS standard error over glossy pixels / their mean radiance"))
+    spp_max: int = field(default=4096, metadata=_doc("sample cap per pixel"))
+    spp_batch: int = field(default=64, metadata=_doc("samples per pixel per batch"))
+    min_batches: int = field(default=4, metadata=_doc("batches always drawn"))
+    seed: int = field(default=0, metadata=_doc("random seed of the reference"))
+    full_spp: int = field(default=64, metadata=_doc("spp of Mitsuba's `path` context image, 0 = skip"))
+    full_max_depth: int = field(default=8, metadata=_doc("path depth of the context image"))
+    furnace: bool = False            # test-only: L_direct := 1 (no flag)
 
     def validate(self) -> "ReferenceParams":
         if not (self.target_rel_error > 0):

@@ -54,7 +54,7 @@ def add_dataclass_args(p, cls, defaults=None, skip=(), rename: dict[str, str] | 
     target = p.add_argument_group(group) if group else p
     rename = rename or {}
     for f in dataclasses.fields(cls):
-        if f.name in skip:
+        if f.name in skip or "help" not in f.metadata:
             continue
         default = getattr(defaults, f.name)
         flag = _flag(rename.get(f.name, f.name))
@@ -113,14 +113,8 @@ def trace_params(args, **fixed):
 def add_gbuffer_args(p, defaults=None, seed_flag: str = "--gbuffer-seed") -> None:
     """--spp (direct samples), --albedo-spp and the seed of `pipeline.GBufferSettings`."""
     from ..pipeline import GBufferSettings
-    d = defaults or GBufferSettings()
-    g = p.add_argument_group("GBuffer")
-    g.add_argument("--spp", dest="gb_direct_spp", type=int, default=d.direct_spp,
-                   help=f"emitter+BSDF sample pairs of the `direct` channel ({d.direct_spp})")
-    g.add_argument("--albedo-spp", dest="gb_albedo_spp", type=int, default=d.albedo_spp,
-                   help=f"BSDF samples of the albedo channels ({d.albedo_spp})")
-    g.add_argument(seed_flag, dest="gb_seed", type=int, default=d.seed,
-                   help=f"random seed of the GBuffer's samples ({d.seed})")
+    add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
+                       rename={"direct_spp": "spp", "seed": seed_flag[2:]})
 
 
 def gbuffer_settings(args):
@@ -128,29 +122,11 @@ def gbuffer_settings(args):
     return collect(args, GBufferSettings, dest_prefix="gb_").validate()
 
 
-REFERENCE_HELP = {
-    "target_rel_error": "stop at this noise level: RMS standard error over glossy pixels / their mean radiance",
-    "spp_max": "sample cap per pixel",
-    "spp_batch": "samples per pixel per batch",
-    "min_batches": "batches always drawn",
-    "seed": "random seed of the reference",
-    "full_spp": "spp of Mitsuba's `path` context image, 0 = skip",
-    "full_max_depth": "path depth of the context image",
-}
-
-
 def add_reference_args(p, defaults=None, seed_flag: str = "--reference-seed") -> None:
-    """One flag per `ReferenceParams` field (the test-only furnace mode aside)."""
+    """One flag per documented `ReferenceParams` field (the test-only furnace mode has none)."""
     from ..reference import ReferenceParams
-    d = defaults or ReferenceParams()
-    g = p.add_argument_group("reference")
-    for f in dataclasses.fields(ReferenceParams):
-        if f.name not in REFERENCE_HELP:
-            continue
-        v = getattr(d, f.name)
-        flag = _flag(f.name) if f.name != "seed" else seed_flag
-        g.add_argument(flag, dest="ref_" + f.name, type=type(v), default=v, metavar=f.name.upper(),
-                       help=f"{REFERENCE_HELP[f.name]} ({v})")
+    add_dataclass_args(p, ReferenceParams, defaults, dest_prefix="ref_", group="reference",
+                       rename={"seed": seed_flag[2:]})
 
 
 def reference_params(args):
