@@ -259,6 +259,26 @@ def scene_look_down(mi, alpha=0.1):
     return d
 
 
+DOME_CENTRE = (0.0, 3.0, 3.0)     # the camera of `dome` (and so its default probe point)
+DOME_RADIUS = 40.0
+
+
+def scene_dome(mi, alpha=0.1):
+    """Probe check: the camera looks down at a wide glossy floor under a lit, smoothly textured
+    diffuse dome centred on it. Every reflection is off screen (on the dome), and the dome is
+    diffuse, so the probe sees exactly the radiance the reflected rays gather."""
+    return {
+        "type": "scene",
+        "sensor": _sensor(mi, DOME_CENTRE, (0, 0, -0.5), 50),
+        "floor-bsdf": _metal(alpha, (0.8, 0.8, 0.8)),
+        "floor": _floor(mi, 30, "floor-bsdf"),
+        "dome": {"type": "sphere", "center": list(DOME_CENTRE), "radius": DOME_RADIUS, "flip_normals": True,
+                 "bsdf": {"type": "diffuse", "reflectance": _smooth_wall_texture(mi)}},
+        "light": {"type": "point", "position": [0.0, 30.0, 0.0],
+                  "intensity": {"type": "rgb", "value": [5000.0, 5000.0, 5000.0]}},
+    }
+
+
 def _roughness_texture(mi, n=64):
     """Stripes of GGX alpha from 0.01 (left) to 0.5 (right), in u."""
     u = (np.arange(n) + 0.5) / n
@@ -301,6 +321,8 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
                  "Veach's MIS plates rebuilt from the published numbers (no file needed)"),
     BuiltinScene("look-down", scene_look_down, ("floor-bsdf.alpha",),
                  "camera looks down at a glossy floor: reflections mostly off screen"),
+    BuiltinScene("dome", scene_dome, ("floor-bsdf.alpha",),
+                 "camera looks down at a glossy floor under a lit textured dome: every reflection off screen"),
     BuiltinScene("roughness-map", scene_roughness_map, (),
                  "floor whose GGX alpha varies through a texture (0.01 .. 0.5)"),
 ]}

@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import SSCTError
 from ..jit_types import jit_types
 from .. import prefilter as pf
+from ..probe import probe_view
 from . import hiz, kernels
 from .cones import CONE_MAPPINGS, cone_ggx_energy, cone_roughness
 from .outputs import composite, composite_base, to_srgb8, write_png, write_trace_outputs
@@ -74,6 +75,18 @@ def prefilter_frame(f, method: str, levels: int, precision: str = "float32") -> 
     return pf.prefilter_device(planes, f.height, f.width, method, levels, precision)
 
 
+_TABLES: dict = {}
+
+
+def _albedo_table(T):
+    """brdf_table's A(alpha, mu) (GGX albedo without Fresnel) on the device, once per precision."""
+    from ..brdf_table import table
+    key = T.numpy
+    if key not in _TABLES:
+        _TABLES[key] = T.Float(np.ascontiguousarray(table()[0]).ravel().astype(T.numpy))
+    return _TABLES[key]
+
+
 def _kernel_stats(history) -> dict:
     jit = [h for h in history if h.get("type") == dr.KernelType.JIT]
     return {"kernels": len(jit),
@@ -103,8 +116,40 @@ class _Clock:
         self.t = time.perf_counter()
 
 
+def _probe_for(probe, params: TraceParams):
+    """A PrefilteredProbe in the trace's precision, from a Probe, a PrefilteredProbe or a path."""
+    from .. import probe as pr
+    if probe is None:
+        raise SSCTError("fallback: 'probe' needs a probe (trace(..., probe=...), --probe FILE)")
+    if isinstance(probe, (str, bytes)) or hasattr(probe, "__fspath__"):
+        probe = pr.load_probe(probe)
+    if isinstance(probe, pr.Probe):
+        probe = prefiltered_probe(probe, params.precision)
+    if not isinstance(probe, pr.PrefilteredProbe):
+        raise SSCTError(f"probe: expected a probe.Probe or probe.PrefilteredProbe, got {type(probe).__name__}")
+    if probe.precision != params.precision:
+        raise SSCTError(f"probe: pre-filtered in precision '{probe.precision}', the trace uses '{params.precision}'")
+    return probe
+
+
+_PROBES: dict = {}
+
+
+def prefiltered_probe(probe, precision: str = "float32"):
+    """The pre-filtered levels of a `probe.Probe` (built once per probe object and precision in
+    this process, like an engine's offline probe bake; not part of a frame's time)."""
+    from .. import probe as pr
+    key = (id(probe), precision)
+    hit = _PROBES.get(key)
+    if hit is None or hit[0] is not probe:
+        if len(_PROBES) >= 4:
+            _PROBES.pop(next(iter(_PROBES)))
+        hit = _PROBES[key] = (probe, pr.prefilter_probe(probe, precision=precision))
+    return hit[1]
+
+
 def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
-          prefiltered: "pf.Prefiltered | None" = None, profile: bool = False) -> TraceResult:
+          prefiltered: "pf.Prefiltered | None" = None, profile: bool = False, probe=None) -> TraceResult:
     """Trace glossy reflections of one GBuffer frame (see `kernels` for the algorithm).
 
     `mode` ('symbolic' | 'evaluated') is forwarded to both loops' `dr.hint`; in 'symbolic'
@@ -117,6 +162,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     Float64 / Array3f64 (pre-filter included); outputs are float32, 'float64' also keeps the
     uncast reflection in `TraceResult.reflection64`.
     `profile`: evaluate the march, refinement and shading separately (unfrozen) to time them.
+    `probe` (params.fallback 'probe'): a `probe.Probe`, its `probe.PrefilteredProbe`, or a
+    probe EXR path; a Probe is pre-filtered once per process (`prefiltered_probe`).
 
     Timings (seconds, wall clock per stage, each ending with a device sync): upload_s,
     mask_s (sanitise, traced mask, skips, level bound), prefilter_s (device build, 0 when
@@ -139,6 +186,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         raise SSCTError(f"gbuffer: camera size {cam.width}x{cam.height} differs from depth {W}x{H}")
     max_t = float(params.max_distance) if params.max_distance is not None else float(cam.far_clip)
     N_PIX = H * W
+    pprobe = _probe_for(probe, params) if params.fallback == "probe" else None
 
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
         clock = _Clock()
@@ -171,11 +219,21 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             st = kernels.Static(components=tuple(sorted(pref.components.items())),
                                 precision=params.precision, cone_mapping=params.cone_mapping,
                                 max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
-                                first_hit=bool(params.first_hit), march=params.march, mode=mode)
+                                first_hit=bool(params.first_hit), march=params.march, mode=mode,
+                                method=params.method, rays=int(params.rays),
+                                fallback=pprobe is not None, parallax=bool(params.probe_parallax))
             need_pyr = params.first_hit or params.march == "hiz"
             pyr = hiz.min_pyramid(f.depth, H, W, params.precision) if need_pyr else None
-            args = (idx, f.depth, f.normal, f.glossy_albedo, f.roughness, pref.atlas, pref.tables,
-                    screen, knobs, st, pyr)
+            pview = probe_view(pprobe, cam, T) if pprobe is not None else None
+            lanes, sto = idx, None
+            if params.method == "sssr":
+                n_r = int(params.rays)
+                lanes = dr.repeat(idx, n_r)     # a pixel's rays in adjacent lanes
+                sto = kernels.Stochastic(ray_id=dr.arange(T.UInt32, n * n_r) % n_r,
+                                         seed=dr.opaque(T.UInt32, int(params.ray_seed)),
+                                         albedo_table=_albedo_table(T))
+            args = (lanes, f.depth, f.normal, f.glossy_albedo, f.roughness, pref.atlas, pref.tables,
+                    screen, knobs, st, pyr, pview, sto)
             if profile:
                 def mark(name, *xs):
                     dr.eval(*xs)

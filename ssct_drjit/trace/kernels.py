@@ -119,6 +119,80 @@ class Static:
     first_hit: bool     # march: re-march steps that may hold an occluder (`hiz.first_texel`)
     march: str          # 'seed' (x growth steps) or 'hiz' (the min-depth pyramid walk)
     mode: str
+    method: str = "ssct"        # 'ssct' (one cone per pixel) or 'sssr' (`rays` GGX samples, level 0)
+    rays: int = 1               # sssr: lanes per pixel (adjacent lanes, see `trace`)
+    fallback: bool = False      # blend the probe (`probe.lookup`) by 1 - confidence
+    parallax: bool = True       # probe: distance-corrected lookup direction
+
+
+@dataclass
+class Stochastic:
+    """Per-lane inputs of stochastic SSR: which of its pixel's `rays` directions a lane traces,
+    the seed (opaque), and the GGX albedo table without Fresnel, A(alpha, mu) (brdf_table)."""
+    ray_id: object      # UInt32 per lane, 0 .. rays - 1
+    seed: object        # UInt32 scalar (opaque)
+    albedo_table: object   # Float, brdf_table.N_ALPHA x N_MU, row-major
+
+
+def _smith_lambda(w, alpha):
+    """Smith's Lambda of GGX for a local direction w (z = normal)."""
+    tan2 = dr.maximum(w.x * w.x + w.y * w.y, 0.0) / dr.maximum(w.z * w.z, 1e-20)
+    return 0.5 * (dr.sqrt(1.0 + alpha * alpha * tan2) - 1.0)
+
+
+def sample_vndf(wo, alpha, u1, u2, T):
+    """GGX visible normal for the local view direction wo (z up), Heitz 2018, isotropic alpha."""
+    Vh = dr.normalize(T.Vector3f(alpha * wo.x, alpha * wo.y, wo.z))
+    lensq = Vh.x * Vh.x + Vh.y * Vh.y
+    inv = dr.rsqrt(dr.maximum(lensq, 1e-30))
+    T1 = dr.select(lensq > 0, T.Vector3f(-Vh.y * inv, Vh.x * inv, 0.0), T.Vector3f(1.0, 0.0, 0.0))
+    T2 = dr.cross(Vh, T1)
+    r = dr.sqrt(u1)
+    phi = 2.0 * dr.pi * u2
+    t1 = r * dr.cos(phi)
+    t2 = r * dr.sin(phi)
+    s = 0.5 * (1.0 + Vh.z)
+    t2 = (1.0 - s) * dr.sqrt(dr.maximum(1.0 - t1 * t1, 0.0)) + s * t2
+    Nh = t1 * T1 + t2 * T2 + dr.sqrt(dr.maximum(1.0 - t1 * t1 - t2 * t2, 0.0)) * Vh
+    return dr.normalize(T.Vector3f(alpha * Nh.x, alpha * Nh.y, dr.maximum(Nh.z, 1e-6)))
+
+
+def _table_lookup(table, alpha, mu, T):
+    """Bilinear lookup of brdf_table's A(alpha, mu) (nodes at sqrt(alpha) and mu, uniform)."""
+    from ..brdf_table import N_ALPHA, N_MU
+    x = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)), 0.0, 1.0) * (N_ALPHA - 1)
+    y = dr.clip(mu, 0.0, 1.0) * (N_MU - 1)
+    x0 = dr.minimum(dr.floor(x), N_ALPHA - 2.0)
+    y0 = dr.minimum(dr.floor(y), N_MU - 2.0)
+    fx, fy = x - x0, y - y0
+    i = T.UInt32(x0) * N_MU + T.UInt32(y0)
+    g = lambda k: dr.gather(T.Float, table, k)   # noqa: E731
+    top = g(i) * (1.0 - fy) + g(i + 1) * fy
+    bot = g(i + N_MU) * (1.0 - fy) + g(i + N_MU + 1) * fy
+    return top * (1.0 - fx) + bot * fx
+
+
+def sssr_direction(V, N, alpha, pix, sto: Stochastic, T):
+    """One GGX sample per lane: (R, weight). R = V reflected about a visible normal sampled for
+    wo = -V (exactly the mirror direction at alpha 0); weight = G1(R) / A(alpha, mu): Mitsuba's
+    GGX sample weight without Fresnel over its mean, so glossy_albedo * weight * L averages to
+    the lobe's integral (the lobe's Fresnel variation aside). 0 below the surface."""
+    import mitsuba as mi
+    up = dr.select(dr.abs(N.z) < 0.999, T.Vector3f(0, 0, 1), T.Vector3f(1, 0, 0))
+    t_axis = dr.normalize(dr.cross(up, N))
+    b_axis = dr.cross(N, t_axis)
+    wo = -V
+    wo_l = T.Vector3f(dr.dot(wo, t_axis), dr.dot(wo, b_axis), dr.dot(wo, N))
+    stream = mi.UInt32(sto.seed) * 128 + mi.UInt32(sto.ray_id) * 2      # (pixel, seed, ray) -> 2 numbers
+    u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
+    u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
+    m_l = sample_vndf(wo_l, alpha, T.Float(u1), T.Float(u2), T)
+    m = t_axis * m_l.x + b_axis * m_l.y + N * m_l.z
+    R = V - 2.0 * dr.dot(V, m) * m
+    r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
+    g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + _smith_lambda(r_l, alpha)), 0.0)
+    norm = _table_lookup(sto.albedo_table, alpha, wo_l.z, T)
+    return R, dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0)
 
 
 def _edge_fade(s, width):
@@ -264,13 +338,18 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
 
 
 def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,
-         pyr=None, mark=None):
-    """SSCT of the compacted pixels `idx` (flat indices) of one frame.
+         pyr=None, probe=None, sto: Stochastic | None = None, mark=None):
+    """SSCT (or stochastic SSR) of the compacted pixels `idx` (flat indices) of one frame.
 
     depth/normal/albedo/roughness: full-frame sanitised float32 device arrays (`skips.upload`);
-    atlas/tables: the pre-filter's (`prefilter.Prefiltered`). Returns the compact outputs
-    (reflection Vector3f, confidence, hit_u, hit_v, steps, refine_iterations), all finite.
-    `mark(name, *vars)` (profiling only, never when frozen) evaluates a phase's results.
+    atlas/tables: the pre-filter's (`prefilter.Prefiltered`); probe: a `probe.ProbeView`
+    (st.fallback). With st.method 'sssr', `idx` holds each traced pixel `st.rays` times in a
+    row (one lane per direction, `sto.ray_id`), each lane traces one GGX sample with a zero
+    cone (level-0 lookups), and the lanes of a pixel are averaged. Returns per pixel
+    (reflection Vector3f, confidence, hit_u, hit_v, steps, refine_iterations), all finite;
+    for 'sssr', confidence is the mean over the rays, hit_u/hit_v are ray 0's, steps and
+    refine_iterations the sums. `mark(name, *vars)` (profiling only, never when frozen)
+    evaluates a phase's results.
     """
     import mitsuba as mi
     T = jit_types(st.precision)
@@ -289,9 +368,13 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     V = dr.normalize(P)
     N = dr.normalize(n_pix)
     N = dr.select(dr.dot(N, -V) < 0, -N, N)
-    R = V - 2.0 * dr.dot(V, N) * N
-    cone_angle = CONE_MAPPINGS[st.cone_mapping](alpha, k.max_cone_angle)
-    tan_cone = dr.tan(cone_angle)
+    if st.method == "sssr":
+        R, ray_weight = sssr_direction(V, N, alpha, idx, sto, T)
+        tan_cone = z * 0.0                      # a ray, not a cone: every lookup at level 0
+    else:
+        R = V - 2.0 * dr.dot(V, N) * N
+        cone_angle = CONE_MAPPINGS[st.cone_mapping](alpha, k.max_cone_angle)
+        tan_cone = dr.tan(cone_angle)
 
     # step_0: the first step moves the projection by initial_step_px pixels
     dxy = T.Vector2f(R.x * P.z - P.x * R.z, R.y * P.z - P.y * R.z)
@@ -343,7 +426,14 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     direct = pf.sample(pref, "direct", u, v, mip_level, ok)
     fade = (_edge_fade(u / W, k.edge_fade) * _edge_fade(v / H, k.edge_fade)) if st.fade else T.Float(1.0)
     confidence = dr.select(ok, fade, 0.0)
-    reflection = confidence * direct * glossy_albedo
+    radiance = confidence * direct
+    if st.fallback:
+        from ..probe import lookup
+        probe_alpha = z * 0.0 if st.method == "sssr" else alpha    # a ray reads the sharp level
+        radiance += (1.0 - confidence) * lookup(T, probe, P, R, probe_alpha, valid, st.parallax)
+    if st.method == "sssr":
+        radiance *= ray_weight
+    reflection = radiance * glossy_albedo
 
     def finite(x):
         return dr.select(dr.isfinite(x), x, 0.0)
@@ -352,6 +442,15 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     c_conf = mi.Float(dr.clip(finite(confidence), 0.0, 1.0))
     c_u = mi.Float(dr.select(ok & dr.isfinite(u), u, MISS_UV))
     c_v = mi.Float(dr.select(ok & dr.isfinite(v), v, MISS_UV))
+    if st.method == "sssr":
+        n_r = st.rays
+        first = sto.ray_id == 0                 # hit position: ray 0's (block sums of one lane)
+        c_refl = T.Vector3f(*(dr.block_sum(c_refl[i], n_r) / n_r for i in range(3)))
+        c_conf = dr.block_sum(c_conf, n_r) / n_r
+        c_u = dr.block_sum(dr.select(first, c_u, 0.0), n_r)
+        c_v = dr.block_sum(dr.select(first, c_v, 0.0), n_r)
+        steps = dr.block_sum(steps, n_r)
+        refine_iterations = dr.block_sum(refine_iterations, n_r)
     out = (c_refl, c_conf, c_u, c_v, steps, refine_iterations)
     if mark:
         mark("shade", *out)

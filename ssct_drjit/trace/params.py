@@ -15,6 +15,9 @@ from ..jit_types import PRECISIONS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
+METHODS = ("ssct", "sssr")                  # TraceParams.method
+FALLBACKS = ("none", "probe")               # TraceParams.fallback
+MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
 FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
@@ -52,6 +55,11 @@ class TraceParams:
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
     first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
     march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
+    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups", METHODS))
+    rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
+    ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
+    fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
+    probe_parallax: bool = field(default=True, metadata=_doc("probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)"))
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -86,6 +94,18 @@ class TraceParams:
             raise SSCTError(f"first_hit: must be true or false, got {self.first_hit!r}")
         if self.march not in MARCHES:
             raise SSCTError(f"march: unknown march '{self.march}', choose one of {', '.join(MARCHES)}")
+        if self.method not in METHODS:
+            raise SSCTError(f"method: unknown method '{self.method}', choose one of {', '.join(METHODS)}")
+        if isinstance(self.rays, bool) or not (1 <= int(self.rays) <= MAX_RAYS) or int(self.rays) != self.rays:
+            raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
+        if self.method == "ssct" and int(self.rays) != 1:
+            raise SSCTError(f"rays: only method 'sssr' samples several directions; 'ssct' traces one cone (got rays={self.rays})")
+        if int(self.ray_seed) < 0:
+            raise SSCTError(f"ray_seed: must be >= 0, got {self.ray_seed}")
+        if self.fallback not in FALLBACKS:
+            raise SSCTError(f"fallback: unknown fallback '{self.fallback}', choose one of {', '.join(FALLBACKS)}")
+        if not isinstance(self.probe_parallax, bool):
+            raise SSCTError(f"probe_parallax: must be true or false, got {self.probe_parallax!r}")
         if self.precision not in PRECISIONS:
             raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):
