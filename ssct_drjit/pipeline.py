@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .errors import SSCTError
+from .probe import ProbeParams
 from .reference import ReferenceParams
 
 DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
@@ -63,12 +64,14 @@ class FrameSpec:
     overrides: tuple[tuple[str, str], ...] = ()
     gbuffer: GBufferSettings = GBufferSettings()
     reference: ReferenceParams = ReferenceParams()
+    probe: ProbeParams = ProbeParams()
 
     @property
     def key(self) -> str:
         """A stable hex digest of the spec (the same in every process and machine)."""
         d = json.dumps([self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
-                        asdict(self.gbuffer), asdict(self.reference)], sort_keys=True, default=str)
+                        asdict(self.gbuffer), asdict(self.reference), asdict(self.probe)],
+                       sort_keys=True, default=str)
         return hashlib.sha256(d.encode()).hexdigest()[:16]
 
     @property
@@ -92,6 +95,8 @@ class Frame:
     gbuffer_s: float = 0.0        # wall seconds to load the scene and render the GBuffer
     reference_s: float = 0.0      # wall seconds to get the reference (render, or load when cached)
     reference_cached: bool = False
+    probe: object = None          # probe.Probe at the camera (fallback 'probe'), None if not made
+    probe_s: float = 0.0          # wall seconds to get the probe (render, or load when cached)
     loaded: object = None         # scenes.LoadedScene of this process (not pickled)
 
     def __getstate__(self):
@@ -101,11 +106,12 @@ class Frame:
 
 
 def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, progress=None,
-                  with_reference: bool = True) -> Frame:
-    """Load the scene, render the GBuffer and get the reference (from `cache_dir` when there).
+                  with_reference: bool = True, with_probe: bool | None = None) -> Frame:
+    """Load the scene, render the GBuffer, get the reference and the reflection probe (both
+    from `cache_dir` when there).
 
     `progress(spp, noise_level)` follows the reference's convergence. `with_reference=False`
-    makes the GBuffer only (reference, masks: None)."""
+    makes the GBuffer only (reference, masks: None); `with_probe` defaults to `with_reference`."""
     from .gbuffer import render_gbuffer
     from .metrics import standard_masks
     from .reference import get_reference
@@ -124,10 +130,16 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
         ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir, progress=progress)
         reference_s = time.perf_counter() - t1
         masks = standard_masks(ref.glossy, ref.onscreen)
+    probe, probe_s = None, 0.0
+    if with_reference if with_probe is None else with_probe:
+        from .probe import get_probe
+        t2 = time.perf_counter()
+        probe, _ = get_probe(loaded, g, spec.probe, cache_dir=cache_dir)
+        probe_s = time.perf_counter() - t2
     return Frame(spec=spec, gbuffer=g, reference=ref, masks=masks, base=composite_base(g),
                  scene_name=loaded.name, content_hash=loaded.content_hash,
                  overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, reference_s=reference_s,
-                 reference_cached=cached, loaded=loaded)
+                 reference_cached=cached, probe=probe, probe_s=probe_s, loaded=loaded)
 
 
 @dataclass
@@ -142,6 +154,7 @@ class Score:
     prefilter_s: float = 0.0      # seconds to build the shared pre-filter (0 when reused)
     prefilter_shared: bool = False
     score_s: float = 0.0          # wall seconds of the whole `score` call (pre-filter, traces, metrics)
+    probe_prefilter_s: float = 0.0   # seconds to GGX-convolve the frame's probe (0: reused or unused)
 
 
 # Pre-filters of recent frames, shared by configurations that need the same one (per process).
@@ -191,9 +204,26 @@ def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, wa
     if frame.reference is None:
         raise SSCTError(f"{frame.spec.label}: the frame was prepared without a reference")
     pref, pref_s, reused = shared_prefilter(frame, params) if share_prefilter else (None, 0.0, False)
+    probe, probe_s = frame_probe(frame, params)
     t0 = time.perf_counter()
-    result, first, warm_t = timed_frames(frame.gbuffer, params, mode=mode, prefiltered=pref, warm=warm)
+    result, first, warm_t = timed_frames(frame.gbuffer, params, mode=mode, prefiltered=pref, warm=warm,
+                                         probe=probe)
     wall = time.perf_counter() - t0
     rows = evaluate_result(frame, result, metrics, masks)
     return Score(params=params, result=result, first=first, warm=warm_t, wall_s=wall, rows=rows,
-                 prefilter_s=pref_s, prefilter_shared=reused, score_s=time.perf_counter() - t_score)
+                 prefilter_s=pref_s, prefilter_shared=reused, score_s=time.perf_counter() - t_score,
+                 probe_prefilter_s=probe_s)
+
+
+def frame_probe(frame: Frame, params) -> tuple[object, float]:
+    """(the frame's pre-filtered probe, seconds spent pre-filtering it now) for a trace with
+    `params`; (None, 0) without the probe fallback. Pre-filtered once per process and probe,
+    like an engine's offline bake, so it is not part of a frame's time."""
+    if params.fallback != "probe":
+        return None, 0.0
+    if frame.probe is None:
+        raise SSCTError(f"{frame.spec.label}: fallback 'probe' needs the frame's probe "
+                        "(prepare_frame(..., with_probe=True))")
+    from .trace import prefiltered_probe
+    t0 = time.perf_counter()
+    return prefiltered_probe(frame.probe, params.precision), time.perf_counter() - t0

@@ -427,7 +427,7 @@ def ggx_convolve_numpy(radiance: np.ndarray, dirs: np.ndarray, alpha: float) -> 
     for i, n in enumerate(np.asarray(dirs, np.float64)):
         nl = L @ n
         h = L + n
-        h /= np.linalg.norm(h, axis=-1, keepdims=True)
+        h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-300)
         nh = h @ n
         D = a2 / (np.pi * (nh * nh * (a2 - 1) + 1) ** 2)
         # density of l: D(h) n.h / (4 v.h) = D(h) / 4 with n = v; weighted by n.l

@@ -303,6 +303,7 @@ class BuiltinScene:
     factory: Callable
     roughness_keys: tuple[str, ...]   # stable keys set by --roughness
     description: str
+    onscreen_reflections: bool = True  # False: nothing reflected is on screen (no march to check)
 
 
 BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
@@ -322,10 +323,15 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
     BuiltinScene("look-down", scene_look_down, ("floor-bsdf.alpha",),
                  "camera looks down at a glossy floor: reflections mostly off screen"),
     BuiltinScene("dome", scene_dome, ("floor-bsdf.alpha",),
-                 "camera looks down at a glossy floor under a lit textured dome: every reflection off screen"),
+                 "camera looks down at a glossy floor under a lit textured dome: every reflection off screen",
+                 onscreen_reflections=False),
     BuiltinScene("roughness-map", scene_roughness_map, (),
                  "floor whose GGX alpha varies through a texture (0.01 .. 0.5)"),
 ]}
+
+
+# the built-in scenes whose reflections the screen-space march can find (tests, CI cases)
+MARCH_SCENES: tuple[str, ...] = tuple(n for n, s in BUILTIN.items() if s.onscreen_reflections)
 
 
 # --------------------------------------------------------------------------- loading

@@ -60,6 +60,7 @@ class Sweep:
     masks: tuple[str, ...]
     gbuffer: dict = field(default_factory=dict)
     reference: dict = field(default_factory=dict)
+    probe: dict = field(default_factory=dict)
 
 
 def _parse_res(text, where):
@@ -122,30 +123,63 @@ def load_config(path: str | Path) -> Sweep:
             raise SSCTError(f"{path}: unknown metric '{m}' (choose from {', '.join(METRICS)})")
     masks = tuple(cfg.get("masks", DEFAULT_MASKS))
     from .reference import ReferenceParams
+    from .probe import ProbeParams
     known = {"reference": set(ReferenceParams.__dataclass_fields__) - {"furnace"},
-             "gbuffer": set(GBufferSettings.__dataclass_fields__)}
+             "gbuffer": set(GBufferSettings.__dataclass_fields__),
+             "probe": set(ProbeParams.__dataclass_fields__)}
     for section, keys in known.items():
         for k in cfg.get(section, {}):
             if k not in keys:
                 raise SSCTError(f"{path}: unknown [{section}] key '{k}' (known: {', '.join(sorted(keys))})")
     for k in cfg:
-        if k not in {"version", "name", "grid", "quality", "metrics", "masks", "gbuffer", "reference"}:
+        if k not in {"version", "name", "grid", "quality", "metrics", "masks", "gbuffer", "reference", "probe"}:
             raise SSCTError(f"{path}: unknown top-level key '{k}'")
-    configs = []
+    configs, seen = [], set()
+    defaults = TraceParams()
     for scene, r, wh, flt, cone, *qv in itertools.product(
             scenes, roughness, res, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
         if scene in BUILTIN and not BUILTIN[scene].roughness_keys:
             if r is not roughness[0]:
                 continue          # e.g. roughness-map: its own roughness, one configuration
             r = None
-        q = tuple(zip(q_keys, qv))
+        q = dict(zip(q_keys, qv))
+        # keys that do not act on this configuration take their default (e.g. rays for
+        # method 'ssct'), so the product grid holds each distinct configuration once
+        for k in irrelevant_keys(q):
+            if k in q:
+                q[k] = getattr(defaults, k)
+        if q.get("method") == "sssr":        # rays read level 0 of any filter, with no cone
+            flt, cone = grid["filters"][0], cones[0]
+        q = tuple(q.items())
+        if (scene, r, wh, flt, cone, q) in seen:
+            continue
+        seen.add((scene, r, wh, flt, cone, q))
         try:
             TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
         except SSCTError as e:
             raise SSCTError(f"{path}: [quality] {e}") from None
         configs.append(Config(scene, r, wh, flt, cone, q))
+    if "at" in cfg.get("probe", {}):
+        cfg["probe"]["at"] = tuple(cfg["probe"]["at"])
+    try:
+        ProbeParams(**cfg.get("probe", {})).validate()
+    except (SSCTError, TypeError) as e:
+        raise SSCTError(f"{path}: [probe] {e}") from None
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
-                 masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}))
+                 masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
+                 probe=cfg.get("probe", {}))
+
+
+def irrelevant_keys(q: dict) -> set[str]:
+    """[quality] keys without effect on a configuration: the SSSR keys for method 'ssct', the
+    probe's for fallback 'none'. (For 'sssr', the [grid] filter and cone mapping have none
+    either: `load_config` keeps the first of each.)"""
+    out = set()
+    if q.get("method", "ssct") == "ssct":
+        out |= {"rays", "ray_seed", "resolve"}
+    if q.get("fallback", "none") == "none":
+        out.add("probe_parallax")
+    return out
 
 
 def code_version() -> str:
@@ -162,11 +196,13 @@ def code_version() -> str:
 
 
 def frame_spec(sweep: Sweep, c: Config):
-    """The pipeline.FrameSpec of a configuration's group (its [gbuffer] and [reference] settings)."""
+    """The pipeline.FrameSpec of a configuration's group (its [gbuffer], [reference] and [probe] settings)."""
     from .pipeline import FrameSpec, GBufferSettings
+    from .probe import ProbeParams
     from .reference import ReferenceParams
     return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
-                     gbuffer=GBufferSettings(**sweep.gbuffer), reference=ReferenceParams(**sweep.reference))
+                     gbuffer=GBufferSettings(**sweep.gbuffer), reference=ReferenceParams(**sweep.reference),
+                     probe=ProbeParams(**sweep.probe))
 
 
 def config_params(c: Config):
@@ -190,6 +226,7 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
         "gbuffer_s": frame.gbuffer_s if charge_frame else 0.0,
         "reference_s": frame.reference_s if charge_frame else 0.0,
         "reference_cached": frame.reference_cached, "trace_wall_s": s.wall_s, "score_s": s.score_s,
+        "probe_s": frame.probe_s if charge_frame else 0.0, "probe_prefilter_s": s.probe_prefilter_s,
         # the warm frame's timings; the first call (recording, compile) apart
         **{k: float(v) for k, v in warm.items()},
         "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],

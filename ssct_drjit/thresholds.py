@@ -84,8 +84,8 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     """Every (scene, bucket, filter, march) to threshold; defaults: all built-in scenes, all
     filters, `BUCKETS`, `MARCHES`."""
     from .prefilter import PREFILTERS
-    from .scenes import BUILTIN
-    scenes = list(scenes or BUILTIN)
+    from .scenes import BUILTIN, MARCH_SCENES
+    scenes = list(scenes or MARCH_SCENES)
     filters = list(filters or PREFILTERS)
     buckets = dict(roughness_values or BUCKETS)
     for s in scenes:

@@ -31,7 +31,7 @@ from ssct_drjit.jit_types import jit_types  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.precision import compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
-from ssct_drjit.scenes import BUILTIN  # noqa: E402
+from ssct_drjit.scenes import MARCH_SCENES  # noqa: E402
 from ssct_drjit.trace import TRACE_CHANNELS, TraceParams, levels_needed, trace  # noqa: E402
 from scene_cache import builtin_gbuffer  # noqa: E402
 
@@ -70,7 +70,7 @@ def test_precision_is_validated(bad):
 
 
 @pytest.mark.parametrize("method", list(PREFILTERS))
-@pytest.mark.parametrize("scene", list(BUILTIN))
+@pytest.mark.parametrize("scene", MARCH_SCENES)
 def test_float32_against_float64(gbuffers, scene, method):
     g = gbuffers(scene)
     a = trace(g, TraceParams(filter=method))
@@ -96,7 +96,7 @@ def _np_compare(a, b):
 
 
 @pytest.mark.parametrize("method", list(PREFILTERS))
-@pytest.mark.parametrize("scene", list(BUILTIN))
+@pytest.mark.parametrize("scene", MARCH_SCENES)
 def test_float64_drjit_matches_float64_numpy(gbuffers, scene, method):
     g = gbuffers(scene)
     p32, p64 = TraceParams(filter=method), TraceParams(filter=method, precision="float64")

@@ -16,7 +16,7 @@ from ssct_drjit import prefilter as pf  # noqa: E402
 from ssct_drjit import trace as tr  # noqa: E402
 from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
-from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.scenes import BUILTIN, MARCH_SCENES, load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, levels_needed, trace  # noqa: E402
 from scene_cache import builtin_gbuffer  # noqa: E402
 
@@ -95,7 +95,7 @@ def builtin_48(mi):
 
 
 @pytest.mark.parametrize("method", list(pf.PREFILTERS))
-@pytest.mark.parametrize("scene", list(BUILTIN))
+@pytest.mark.parametrize("scene", MARCH_SCENES)
 def test_needed_levels_give_the_full_pyramids_results(builtin_48, scene, method):
     g = builtin_48(scene)
     p = TraceParams(filter=method)

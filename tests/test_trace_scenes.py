@@ -13,7 +13,7 @@ mi = ssct_drjit.use_variant()
 from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
-from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.scenes import MARCH_SCENES, load_scene  # noqa: E402
 from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace  # noqa: E402
 from scene_cache import builtin_gbuffer  # noqa: E402
 
@@ -63,7 +63,7 @@ def compare_tracers(a, b):
 @pytest.mark.parametrize("march", ["seed", "hiz"])
 @pytest.mark.parametrize("mapping", list(CONE_MAPPINGS))
 @pytest.mark.parametrize("method", list(PREFILTERS))
-@pytest.mark.parametrize("scene", list(BUILTIN))
+@pytest.mark.parametrize("scene", MARCH_SCENES)
 def test_drjit_matches_numpy_on_builtin_scene(gbuffers, scene, method, mapping, march):
     g = gbuffers(scene)
     params = TraceParams(filter=method, cone_mapping=mapping, march=march)

@@ -1,4 +1,4 @@
-"""The stage commands: `scene`, `gbuffer`, `trace`, `reference`, `metrics`."""
+"""The stage commands: `scene`, `gbuffer`, `probe`, `trace`, `reference`, `metrics`."""
 from __future__ import annotations
 
 import json
@@ -56,19 +56,61 @@ def cmd_gbuffer(args) -> int:
     return 0
 
 
+def _position(text: str | None):
+    if text is None:
+        return None
+    try:
+        xyz = tuple(float(c) for c in text.split(","))
+        assert len(xyz) == 3 and all(map(lambda c: c == c and abs(c) != float("inf"), xyz))
+    except (ValueError, AssertionError):
+        raise SSCTError(f"--at '{text}': expected three finite numbers x,y,z (world space)") from None
+    return xyz
+
+
+def cmd_probe(args) -> int:
+    from ..probe import ProbeParams, prefilter_probe, render_probe, save_probe
+    from ..scenes import load_scene, parse_overrides
+    out = Path(args.output)
+    if out.suffix.lower() != ".exr":
+        raise SSCTError(f"-o {out}: the probe is an OpenEXR file, name it *.exr")
+    params = ProbeParams(res=args.probe_res, spp=args.probe_spp, seed=args.seed, at=_position(args.at))
+    try:
+        params.validate()
+    except SSCTError as e:              # 'probe res: ...' -> '--res: ...'
+        raise SSCTError("--" + str(e)[len("probe "):]) from None
+    loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
+    probe = render_probe(loaded, params)
+    t0 = time.perf_counter()
+    prefilter_probe(probe)              # checks that it pre-filters, and times it
+    save_probe(probe, out)
+    p = ", ".join(f"{c:.3f}" for c in probe.position)
+    print(f"wrote {out}  ({probe.width}x{probe.height} equirect at ({p}), {params.spp} rays per texel; "
+          f"render {probe.info['render_s']:.2f} s, GGX pre-filter {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
 def cmd_trace(args) -> int:
     from ..gbuffer import load_gbuffer
+    from ..probe import load_probe
     from ..trace import timed_frames, timing_line, write_trace_outputs
     from ..variant import use_variant
     use_variant(args.variant)
-    params = A.trace_params(args)
+    params = A.trace_params(args, **({"fallback": "probe"} if args.probe else {}))
     if args.warm_frames < 0:
         raise SSCTError(f"--warm-frames: must be >= 0, got {args.warm_frames}")
+    if params.fallback == "probe" and not args.probe:
+        raise SSCTError("--fallback probe: needs --probe FILE (made by `ssct probe`)")
     g = load_gbuffer(args.gbuffer)
-    result, first, warm = timed_frames(g, params, mode=args.mode, warm=args.warm_frames)
+    probe = load_probe(args.probe) if args.probe else None
+    if probe is not None:
+        from ..trace import prefiltered_probe
+        probe = prefiltered_probe(probe, params.precision)
+    result, first, warm = timed_frames(g, params, mode=args.mode, warm=args.warm_frames, probe=probe)
     paths = write_trace_outputs(g, result, args.output)
-    print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with "
-          f"{params.filter}, {int(result.hit.sum())} hits; {timing_line(first, warm)}")
+    how = (f"SSSR, {params.rays} ray(s) per pixel" if params.method == "sssr" else f"SSCT ({params.filter})")
+    how += ", probe fallback" if params.fallback == "probe" else ""
+    print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with {how}, "
+          f"{int(result.hit.sum())} with a screen-space hit; {timing_line(first, warm)}")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 
@@ -173,11 +215,27 @@ def add_commands(sub) -> None:
     tr = sub.add_parser("trace", help="SSCT glossy reflections of a GBuffer EXR")
     tr.add_argument("gbuffer", help="GBuffer .exr written by `ssct gbuffer`")
     A.add_trace_args(tr)
+    tr.add_argument("--probe", default=None, metavar="PROBE.exr",
+                    help="reflection probe (`ssct probe`) for the misses; sets --fallback probe")
     tr.add_argument("--warm-frames", type=int, default=2,
                     help="repeat the frame this many times after the first call and report the warm "
                          "frames' median time apart from the first call's compile (2; 0 = first call only)")
     tr.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
     tr.set_defaults(func=cmd_trace)
+
+    pb = sub.add_parser("probe", help="a reflection probe: equirect image of a scene's direct light from a point")
+    A.add_scene_args(pb)
+    from ..probe import ProbeParams
+    pdef = ProbeParams()
+    pb.add_argument("--at", default=None, metavar="X,Y,Z",
+                    help="probe position, world space (default: the scene camera's position)")
+    pb.add_argument("--res", dest="probe_res", type=int, default=pdef.res, metavar="N",
+                    help=f"{ProbeParams.__dataclass_fields__['res'].metadata['help']} ({pdef.res})")
+    pb.add_argument("--spp", dest="probe_spp", type=int, default=pdef.spp,
+                    help=f"{ProbeParams.__dataclass_fields__['spp'].metadata['help']} ({pdef.spp})")
+    pb.add_argument("--seed", type=int, default=pdef.seed, help="random seed (0)")
+    pb.add_argument("-o", "--output", required=True, help="output .exr path (overwritten)")
+    pb.set_defaults(func=cmd_probe)
 
     rf = sub.add_parser("reference", help="path-traced glossy reference (cached by content hash)")
     A.add_scene_args(rf)

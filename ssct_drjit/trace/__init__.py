@@ -29,7 +29,7 @@ from .params import (CONE_MAPPING_NAMES, FILTERS, GGX_ENERGY_SHARE, MAX_CONE_ANG
 from .skips import (LEVEL_MARGIN, TRACE_CHANNELS, frame_mask, level_bound, levels_needed, skipped_pixels,
                     traced_mask, upload)
 
-__all__ = ["trace", "TraceParams", "TraceResult", "CONE_MAPPINGS", "MODES", "MISS_UV", "TRACE_CHANNELS",
+__all__ = ["trace", "TraceParams", "prefiltered_probe", "TraceResult", "CONE_MAPPINGS", "MODES", "MISS_UV", "TRACE_CHANNELS",
            "levels_needed", "traced_mask", "skipped_pixels", "composite", "composite_base",
            "write_trace_outputs", "write_png", "to_srgb8"]
 
@@ -73,6 +73,24 @@ def prefilter_frame(f, method: str, levels: int, precision: str = "float32") -> 
               "normal": [T.Float(f.normal[c]) for c in range(3)],
               "direct": [T.Float(f.direct[c]) for c in range(3)]}
     return pf.prefilter_device(planes, f.height, f.width, method, levels, precision)
+
+
+def _ratio_resolve(idx, lanes, sto, samples, own, f, screen, T, n, n_pix, params, mode):
+    """The reflection of `kernels.ratio_resolve`: the lanes' samples laid out per pixel and
+    ray over the full frame (pdf 0 where none), resolved over 3x3 pixels, times the albedo."""
+    n_r = int(params.rays)
+    slot = lanes * n_r + sto.ray_id
+    full = []
+    for x in samples:
+        z = dr.zeros(type(x), n_pix * n_r)
+        dr.scatter(z, x, slot)
+        full.append(z)
+    dr.eval(*full)
+    resolved, use = kernels.ratio_resolve(idx, n_r, f.depth, f.normal, f.roughness, tuple(full), screen,
+                                          own, T, mode)
+    albedo = T.Vector3f(dr.gather(type(f.glossy_albedo), f.glossy_albedo, idx))
+    out = dr.select(use, resolved * albedo, own)
+    return T.Vector3f(*(dr.select(dr.isfinite(out[i]), out[i], 0.0) for i in range(3)))
 
 
 _TABLES: dict = {}
@@ -221,7 +239,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
                                 max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
                                 first_hit=bool(params.first_hit), march=params.march, mode=mode,
                                 method=params.method, rays=int(params.rays),
-                                fallback=pprobe is not None, parallax=bool(params.probe_parallax))
+                                fallback=pprobe is not None, parallax=bool(params.probe_parallax),
+                                resolve=params.method == "sssr" and params.resolve == "ratio")
             need_pyr = params.first_hit or params.march == "hiz"
             pyr = hiz.min_pyramid(f.depth, H, W, params.precision) if need_pyr else None
             pview = probe_view(pprobe, cam, T) if pprobe is not None else None
@@ -244,10 +263,14 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
                     marks[name] = marks.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
                 out = kernels.rays(*args, mark=mark)
             elif mode == "symbolic":
-                out = kernels.rays_frozen(*args)
+                out = kernels.rays_frozen(*args, key=repr(st))
             else:
                 out = kernels.rays(*args)
-            refl, conf, hu, hv, steps, riter = out
+            if params.method == "sssr":
+                out = kernels.average_rays(out[:6], sto.ray_id, int(params.rays)) + tuple(out[6:])
+            refl, conf, hu, hv, steps, riter = out[:6]
+            if st.resolve:
+                refl = _ratio_resolve(idx, lanes, sto, out[6:], refl, f, screen, T, n, N_PIX, params, mode)
             full_refl = dr.zeros(T.Vector3f, N_PIX)
             full_conf = dr.zeros(mi.Float, N_PIX)
             full_u = dr.full(mi.Float, MISS_UV, N_PIX)
@@ -308,12 +331,12 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
 
 
 def timed_frames(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
-                 prefiltered: "pf.Prefiltered | None" = None, warm: int = 2):
+                 prefiltered: "pf.Prefiltered | None" = None, warm: int = 2, probe=None):
     """Trace a frame once (first call: recording and any compile), then `warm` more times
     (replayed frames). Returns (result of the last call, first call's timings, the warm frames'
     median timings); with warm = 0 the third item is None."""
-    first = trace(gbuffer, params, mode, prefiltered)
-    runs = [trace(gbuffer, params, mode, prefiltered) for _ in range(max(0, int(warm)))]
+    first = trace(gbuffer, params, mode, prefiltered, probe=probe)
+    runs = [trace(gbuffer, params, mode, prefiltered, probe=probe) for _ in range(max(0, int(warm)))]
     if not runs:
         return first, first.timings, None
     med = {k: float(np.median([r.timings[k] for r in runs])) for k, v in runs[0].timings.items()

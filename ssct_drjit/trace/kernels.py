@@ -123,6 +123,7 @@ class Static:
     rays: int = 1               # sssr: lanes per pixel (adjacent lanes, see `trace`)
     fallback: bool = False      # blend the probe (`probe.lookup`) by 1 - confidence
     parallax: bool = True       # probe: distance-corrected lookup direction
+    resolve: bool = False       # sssr: also return each lane's sample for `ratio_resolve`
 
 
 @dataclass
@@ -176,7 +177,8 @@ def sssr_direction(V, N, alpha, pix, sto: Stochastic, T):
     """One GGX sample per lane: (R, weight). R = V reflected about a visible normal sampled for
     wo = -V (exactly the mirror direction at alpha 0); weight = G1(R) / A(alpha, mu): Mitsuba's
     GGX sample weight without Fresnel over its mean, so glossy_albedo * weight * L averages to
-    the lobe's integral (the lobe's Fresnel variation aside). 0 below the surface."""
+    the lobe's integral (the lobe's Fresnel variation aside). 0 below the surface; at alpha 0
+    exactly the seed's mirror direction and weight 1 (a delta lobe)."""
     import mitsuba as mi
     up = dr.select(dr.abs(N.z) < 0.999, T.Vector3f(0, 0, 1), T.Vector3f(1, 0, 0))
     t_axis = dr.normalize(dr.cross(up, N))
@@ -187,12 +189,26 @@ def sssr_direction(V, N, alpha, pix, sto: Stochastic, T):
     u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
     u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
     m_l = sample_vndf(wo_l, alpha, T.Float(u1), T.Float(u2), T)
-    m = t_axis * m_l.x + b_axis * m_l.y + N * m_l.z
+    m = dr.select(alpha > 0, t_axis * m_l.x + b_axis * m_l.y + N * m_l.z, N)   # alpha 0: the mirror
     R = V - 2.0 * dr.dot(V, m) * m
     r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
     g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + _smith_lambda(r_l, alpha)), 0.0)
     norm = _table_lookup(sto.albedo_table, alpha, wo_l.z, T)
-    return R, dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0)
+    weight = dr.select(alpha > 0, dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0), 1.0)
+    return R, weight, vndf_pdf(wo_l, m_l, alpha)
+
+
+def ggx_d(cos_m, alpha):
+    """GGX normal distribution D(m) for cos(theta_m)."""
+    a2 = alpha * alpha
+    c2 = cos_m * cos_m
+    return a2 / (dr.pi * dr.square(c2 * (a2 - 1.0) + 1.0))
+
+
+def vndf_pdf(wo_l, m_l, alpha):
+    """Density of the reflected direction of a visible-normal sample: G1(wo) D(m) / (4 n.wo)."""
+    g1_o = 1.0 / (1.0 + _smith_lambda(wo_l, alpha))
+    return g1_o * ggx_d(m_l.z, alpha) / (4.0 * dr.maximum(wo_l.z, 1e-6))
 
 
 def _edge_fade(s, width):
@@ -338,18 +354,17 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
 
 
 def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k: Knobs, st: Static,
-         pyr=None, probe=None, sto: Stochastic | None = None, mark=None):
+         pyr=None, probe=None, sto: Stochastic | None = None, mark=None, key: str = ""):
     """SSCT (or stochastic SSR) of the compacted pixels `idx` (flat indices) of one frame.
 
     depth/normal/albedo/roughness: full-frame sanitised float32 device arrays (`skips.upload`);
     atlas/tables: the pre-filter's (`prefilter.Prefiltered`); probe: a `probe.ProbeView`
     (st.fallback). With st.method 'sssr', `idx` holds each traced pixel `st.rays` times in a
     row (one lane per direction, `sto.ray_id`), each lane traces one GGX sample with a zero
-    cone (level-0 lookups), and the lanes of a pixel are averaged. Returns per pixel
-    (reflection Vector3f, confidence, hit_u, hit_v, steps, refine_iterations), all finite;
-    for 'sssr', confidence is the mean over the rays, hit_u/hit_v are ray 0's, steps and
-    refine_iterations the sums. `mark(name, *vars)` (profiling only, never when frozen)
-    evaluates a phase's results.
+    cone (level-0 lookups); `average_rays` then averages the lanes of a pixel. Returns per lane
+    (reflection Vector3f, confidence, hit_u, hit_v, steps, refine_iterations), all finite,
+    and with st.resolve each lane's sample for `ratio_resolve`. `mark(name, *vars)` (profiling only, never when frozen)
+    evaluates a phase's results. `key`: repr(st), for `rays_frozen` (see there).
     """
     import mitsuba as mi
     T = jit_types(st.precision)
@@ -369,7 +384,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     N = dr.normalize(n_pix)
     N = dr.select(dr.dot(N, -V) < 0, -N, N)
     if st.method == "sssr":
-        R, ray_weight = sssr_direction(V, N, alpha, idx, sto, T)
+        R, ray_weight, ray_pdf = sssr_direction(V, N, alpha, idx, sto, T)
         tan_cone = z * 0.0                      # a ray, not a cone: every lookup at level 0
     else:
         R = V - 2.0 * dr.dot(V, N) * N
@@ -381,6 +396,8 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     px_per_unit = screen.focal_px * dr.norm(dxy) / (P.z * P.z)
     step_0 = k.initial_step_px / dr.maximum(px_per_unit, 1e-8)
     valid = (P.z < screen.far) & dr.isfinite(step_0)
+    if st.method == "sssr":
+        valid &= ray_weight > 0                 # a sample below the surface adds nothing: not traced
 
     # march -> refine -> validate; a rejected candidate (the ray passed behind an object,
     # or the hit faces away) resumes the march, at most max_rejections times
@@ -431,8 +448,9 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
         from ..probe import lookup
         probe_alpha = z * 0.0 if st.method == "sssr" else alpha    # a ray reads the sharp level
         radiance += (1.0 - confidence) * lookup(T, probe, P, R, probe_alpha, valid, st.parallax)
+    lane_radiance = radiance
     if st.method == "sssr":
-        radiance *= ray_weight
+        radiance = radiance * ray_weight
     reflection = radiance * glossy_albedo
 
     def finite(x):
@@ -442,19 +460,98 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     c_conf = mi.Float(dr.clip(finite(confidence), 0.0, 1.0))
     c_u = mi.Float(dr.select(ok & dr.isfinite(u), u, MISS_UV))
     c_v = mi.Float(dr.select(ok & dr.isfinite(v), v, MISS_UV))
-    if st.method == "sssr":
-        n_r = st.rays
-        first = sto.ray_id == 0                 # hit position: ray 0's (block sums of one lane)
-        c_refl = T.Vector3f(*(dr.block_sum(c_refl[i], n_r) / n_r for i in range(3)))
-        c_conf = dr.block_sum(c_conf, n_r) / n_r
-        c_u = dr.block_sum(dr.select(first, c_u, 0.0), n_r)
-        c_v = dr.block_sum(dr.select(first, c_v, 0.0), n_r)
-        steps = dr.block_sum(steps, n_r)
-        refine_iterations = dr.block_sum(refine_iterations, n_r)
     out = (c_refl, c_conf, c_u, c_v, steps, refine_iterations)
+    if st.method == "sssr" and st.resolve:
+        # each lane's sample for the ratio resolve: radiance, direction, hit point, density
+        hit_point = dr.select(ok, Q, P)
+        pdf = dr.select(valid & (alpha > 0), ray_pdf, 0.0)
+        out += (T.Vector3f(finite(lane_radiance.x), finite(lane_radiance.y), finite(lane_radiance.z)),
+                R, hit_point, T.Bool(ok), T.Float(finite(pdf)))
     if mark:
         mark("shade", *out)
     return out
 
 
+def average_rays(out, ray_id, n_r):
+    """Per-pixel outputs from per-lane ones (a pixel's `n_r` lanes adjacent): reflection and
+    confidence averaged, hit position of ray 0, steps and refinement iterations summed.
+    (Outside the frozen function: a block sum inside it made the fused march kernel 7-13x
+    slower at 2-8 rays on the LLVM backend, measured.)"""
+    refl, conf, u, v, steps, riter = out
+    first = ray_id == 0
+    dr.eval(refl, conf, u, v, steps, riter)
+    return (type(refl)(*(dr.block_sum(refl[i], n_r) / n_r for i in range(3))),
+            dr.block_sum(conf, n_r) / n_r,
+            dr.block_sum(dr.select(first, u, 0.0), n_r), dr.block_sum(dr.select(first, v, 0.0), n_r),
+            dr.block_sum(steps, n_r), dr.block_sum(riter, n_r))
+
+
+@dr.syntax
+def ratio_resolve(idx, rays, depth, normal, roughness, samples, screen: Screen, own, T, mode):
+    """Stachowiak's (2015) ratio-estimator spatial resolve of stochastic SSR, per traced pixel p:
+
+        sum_j L_j f_p(l_j) / pdf_j(l_j)  /  sum_j f_p(l_j) / pdf_j(l_j)
+
+    over the `rays` samples j of p and of its 8 neighbours (3x3 pixels), l_j the direction from
+    p's surface point to sample j's hit (its ray direction when it missed), f_p = D G1(v) G1(l)
+    / (4 n.v) p's GGX lobe without Fresnel, pdf_j the density the neighbour drew l_j with.
+    The result times p's glossy albedo is p's reflection. Pixels of alpha 0 (a delta lobe: no
+    neighbour's ray has weight) keep their own rays' estimate `own`. `samples`: full-frame
+    (pixel * rays + ray) arrays (radiance, direction, hit point, hit, pdf; pdf 0 = no sample)."""
+    import mitsuba as mi
+    W = screen.width
+    H = screen.height
+    L_s, D_s, X_s, ok_s, pdf_s = samples
+    z = T.Float(dr.gather(mi.Float, depth, idx))
+    N = dr.normalize(T.Vector3f(dr.gather(mi.Vector3f, normal, idx)))
+    alpha = T.Float(dr.gather(mi.Float, roughness, idx))
+    ix = idx % T.UInt32(W)
+    iy = idx // T.UInt32(W)
+    px = T.Float(ix) + 0.5
+    py = T.Float(iy) + 0.5
+    P = T.Vector3f((1.0 - 2.0 * px / W) * screen.tx * z, (1.0 - 2.0 * py / H) * screen.ty * z, z)
+    V = dr.normalize(P)
+    N = dr.select(dr.dot(N, -V) < 0, -N, N)
+    wo = -V
+    n_v = dr.maximum(dr.dot(N, wo), 1e-6)
+    up = dr.select(dr.abs(N.z) < 0.999, T.Vector3f(0, 0, 1), T.Vector3f(1, 0, 0))
+    t_axis = dr.normalize(dr.cross(up, N))
+    b_axis = dr.cross(N, t_axis)
+    wo_l = T.Vector3f(dr.dot(wo, t_axis), dr.dot(wo, b_axis), n_v)
+    g1_o = 1.0 / (1.0 + _smith_lambda(wo_l, alpha))
+    Int32 = dr.int32_array_t(T.Float)
+    # --- loop state ----------------------------------------------------------
+    total = T.Vector3f(0.0)                   # sum of L_j f_p / pdf_j
+    weight = T.Float(0.0)                     # sum of f_p / pdf_j
+    k = T.UInt32(0)                           # neighbour-sample index, 0 .. 9 rays - 1
+    # -------------------------------------------------------------------------
+    while dr.hint(k < 9 * rays, label="resolve", mode=mode):
+        o = k // rays
+        qx = Int32(ix) + Int32(o % 3) - 1
+        qy = Int32(iy) + Int32(o // 3) - 1
+        inside = (qx >= 0) & (qx < Int32(W)) & (qy >= 0) & (qy < Int32(H))
+        lane = (T.UInt32(qy) * T.UInt32(W) + T.UInt32(qx)) * rays + k % rays
+        pdf = dr.gather(T.Float, pdf_s, lane, inside)
+        use = inside & (pdf > 0)
+        L = dr.gather(T.Vector3f, L_s, lane, use)
+        d = dr.gather(T.Vector3f, D_s, lane, use)
+        X = dr.gather(T.Vector3f, X_s, lane, use)
+        hit = dr.gather(T.Bool, ok_s, lane, use)
+        l_dir = dr.normalize(dr.select(hit, X - P, d))
+        m = dr.normalize(l_dir + wo)
+        n_l = dr.dot(N, l_dir)
+        l_l = T.Vector3f(dr.dot(l_dir, t_axis), dr.dot(l_dir, b_axis), n_l)
+        f = ggx_d(dr.dot(N, m), alpha) * g1_o / (1.0 + _smith_lambda(l_l, alpha)) / (4.0 * n_v)
+        w = dr.select(use & (n_l > 0) & dr.isfinite(f), f / dr.maximum(pdf, 1e-30), 0.0)
+        total += w * L
+        weight += w
+        k += 1
+    resolved = dr.select(weight > 0, total / dr.maximum(weight, 1e-30), 0.0)
+    return resolved, alpha > 1e-3
+
+
 rays_frozen = dr.freeze(rays, warn_after=50)
+"""`rays` as a frozen function. Call it with key=repr(st): Dr.Jit 1.5's freeze does not tell
+apart `Static` instances that differ only in some of their bool or int fields (measured:
+first_hit, rays, parallax, resolve were replayed from the other recording; fade, march,
+max_rejections were not), while a different string always makes a new recording."""

@@ -17,6 +17,7 @@ MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=..
 MARCHES = ("seed", "hiz")                   # TraceParams.march
 METHODS = ("ssct", "sssr")                  # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
+RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
 FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
@@ -58,6 +59,7 @@ class TraceParams:
     method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups", METHODS))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
+    resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
     fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
     probe_parallax: bool = field(default=True, metadata=_doc("probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)"))
 
@@ -100,6 +102,10 @@ class TraceParams:
             raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
         if self.method == "ssct" and int(self.rays) != 1:
             raise SSCTError(f"rays: only method 'sssr' samples several directions; 'ssct' traces one cone (got rays={self.rays})")
+        if self.resolve not in RESOLVES:
+            raise SSCTError(f"resolve: unknown resolve '{self.resolve}', choose one of {', '.join(RESOLVES)}")
+        if self.resolve != "none" and self.method != "sssr":
+            raise SSCTError(f"resolve: '{self.resolve}' resolves the rays of method 'sssr', not '{self.method}'")
         if int(self.ray_seed) < 0:
             raise SSCTError(f"ray_seed: must be >= 0, got {self.ray_seed}")
         if self.fallback not in FALLBACKS:

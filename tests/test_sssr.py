@@ -1,0 +1,133 @@
+"""Stochastic SSR (`method='sssr'`): the seed's march at alpha 0, and convergence to the
+path-traced reference where every reflected surface is on screen."""
+import numpy as np
+import pytest
+
+from ssct_drjit import SSCTError, use_variant
+
+mi = use_variant()
+
+from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
+from ssct_drjit.reference import ReferenceParams  # noqa: E402
+from ssct_drjit.sweep import load_config  # noqa: E402
+from ssct_drjit.trace import TraceParams, trace  # noqa: E402
+
+
+@pytest.mark.parametrize("scene", ["mirror-wall", "occluders", "spheres"])
+@pytest.mark.parametrize("march", ["seed", "hiz"])
+def test_sssr_at_alpha_0_is_the_seed_march(scene, march):
+    """A delta lobe: every sampled direction is the mirror direction, weight 1."""
+    g = prepare_frame(FrameSpec(scene, 0.0, (48, 36), gbuffer=CI_GBUFFER), with_reference=False).gbuffer
+    ssct = trace(g, TraceParams(march=march))
+    one = trace(g, TraceParams(march=march, method="sssr", rays=1, ray_seed=7))
+    np.testing.assert_array_equal(one.reflection, ssct.reflection)
+    np.testing.assert_array_equal(one.hit_u, ssct.hit_u)
+    np.testing.assert_array_equal(one.confidence, ssct.confidence)
+    four = trace(g, TraceParams(march=march, method="sssr", rays=4))
+    np.testing.assert_allclose(four.reflection, ssct.reflection, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(four.steps, 4 * ssct.steps)
+    resolved = trace(g, TraceParams(march=march, method="sssr", rays=2, resolve="ratio"))
+    np.testing.assert_allclose(resolved.reflection, ssct.reflection, rtol=1e-6, atol=1e-7)
+
+
+def test_the_ratio_resolve_lowers_the_error_of_few_rays():
+    """Stachowiak's resolve reuses the 3x3 neighbours' rays: at 1 ray per pixel on mirror-wall,
+    alpha 0.2, it cuts relMSE several-fold (measured at 96x72: 0.74 -> 0.09; 4 rays without
+    it: 0.20)."""
+    from ssct_drjit.pipeline import CI_REFERENCE, evaluate_result
+    frame = prepare_frame(FrameSpec("mirror-wall", 0.2, (64, 48), gbuffer=CI_GBUFFER, reference=CI_REFERENCE),
+                          with_probe=False)
+
+    def err(**kw):
+        r = trace(frame.gbuffer, TraceParams(method="sssr", **kw))
+        assert np.isfinite(r.reflection).all()
+        return evaluate_result(frame, r, ("relmse",), ("glossy",))[0].value
+
+    plain, resolved = err(rays=1), err(rays=1, resolve="ratio")
+    assert resolved < 0.5 * plain, (plain, resolved)
+    assert err(rays=4, resolve="ratio") < err(rays=4)
+
+
+def test_sssr_converges_to_the_reference_where_reflections_are_on_screen():
+    """mirror-wall at alpha 0.1 (F0 constant, so the estimator has no Fresnel approximation):
+    over the floor pixels whose reflected radiance comes from the visible wall, the mean of
+    16 seeds x 8 rays agrees with Mitsuba's reference within the noise of both (measured at
+    80x60: bias -0.9%, mean z^2 2.2, the excess over 1 from the GBuffer's sampled albedo and
+    pixel-sized screen-space lookups), where SSCT's single filtered cone is off by -12%,
+    mean z^2 17."""
+    ref = ReferenceParams(target_rel_error=0.03, spp_max=1024, spp_batch=32, min_batches=4, full_spp=0)
+    frame = prepare_frame(FrameSpec("mirror-wall", 0.1, (80, 60), gbuffer=CI_GBUFFER, reference=ref),
+                          with_probe=False)
+    R, g = frame.reference, frame.gbuffer
+    lum = R.radiance.mean(-1)
+    wall_z = float(np.nanmax(np.where(np.isfinite(g.depth), g.depth, np.nan)))
+    sel = R.glossy & (R.onscreen > 0.99) & (lum > 0.2 * lum[R.glossy].max()) & (g.depth < 0.9 * wall_z)
+    assert sel.sum() > 500
+    outs = np.stack([trace(g, TraceParams(method="sssr", rays=8, ray_seed=s, edge_fade=0.0)).reflection
+                     for s in range(16)])
+    mean, var = outs.mean(0), outs.var(0, ddof=1) / len(outs)
+
+    def judge(img, v):
+        bias = (img[sel].sum() - R.radiance[sel].sum()) / R.radiance[sel].sum()
+        z2 = (((img - R.radiance) ** 2) / (v + R.variance + 1e-12))[sel].mean()
+        return bias, z2
+
+    bias, z2 = judge(mean, var)
+    assert abs(bias) < 0.03 and z2 < 4.0, (bias, z2)
+    bias_ssct, z2_ssct = judge(trace(g, TraceParams(edge_fade=0.0)).reflection, var)
+    assert z2_ssct > 2 * z2, "the check separates a converging estimator from a biased one"
+
+
+def test_sssr_seeds_change_the_samples_and_are_reproducible():
+    g = prepare_frame(FrameSpec("spheres", 0.2, (32, 24), gbuffer=CI_GBUFFER), with_reference=False).gbuffer
+    a = trace(g, TraceParams(method="sssr", rays=2, ray_seed=1)).reflection
+    b = trace(g, TraceParams(method="sssr", rays=2, ray_seed=1)).reflection
+    c = trace(g, TraceParams(method="sssr", rays=2, ray_seed=2)).reflection
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.isfinite(a).all()
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"method": "sssr", "rays": 0}, "rays: must be an integer in"),
+    ({"method": "sssr", "rays": 65}, "rays: must be an integer in"),
+    ({"rays": 4}, "rays: only method 'sssr'"),
+    ({"method": "ssr"}, "method: unknown method 'ssr'"),
+    ({"fallback": "env"}, "fallback: unknown fallback 'env'"),
+    ({"method": "sssr", "ray_seed": -1}, "ray_seed: must be >= 0"),
+    ({"resolve": "ratio"}, "resolve: 'ratio' resolves the rays of method 'sssr'"),
+    ({"method": "sssr", "resolve": "temporal"}, "resolve: unknown resolve 'temporal'"),
+])
+def test_bad_method_parameters_name_the_parameter(kw, match):
+    with pytest.raises(SSCTError, match=match):
+        TraceParams(**kw).validate()
+
+
+def test_a_sweep_grid_over_methods_holds_each_distinct_configuration_once(tmp_path):
+    cfg = tmp_path / "m.toml"
+    cfg.write_text("""version = 1
+[grid]
+scenes = ["spheres"]
+roughness = [0.1]
+filters = ["mip", "gaussian"]
+res = ["16x12"]
+[quality]
+method = ["ssct", "sssr"]
+rays = [1, 4]
+fallback = ["none", "probe"]
+probe_parallax = [true, false]
+[probe]
+res = 16
+""")
+    configs = load_config(cfg).configs
+    keys = [(c.filter, dict(c.quality)["method"], dict(c.quality)["rays"], dict(c.quality)["fallback"],
+             dict(c.quality)["probe_parallax"]) for c in configs]
+    assert len(keys) == len(set(keys))
+    # ssct: 2 filters x (none + probe x 2 parallax) = 6; sssr: 2 rays x 3 = 6, one filter
+    assert len(configs) == 12
+    assert {k[0] for k in keys if k[1] == "sssr"} == {"mip"}
+    assert {k[2] for k in keys if k[1] == "ssct"} == {1}
+    bad = tmp_path / "bad.toml"
+    bad.write_text(cfg.read_text().replace("res = 16", "res = 2"))
+    with pytest.raises(SSCTError, match=r"bad.toml: \[probe\] probe res: must be >= 4"):
+        load_config(bad)
