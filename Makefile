@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: setup run test test-all report llvm clean
+.PHONY: methods-report setup run test test-all report llvm clean
 
 setup: $(VENV)/.installed
 
@@ -41,6 +41,13 @@ WORKERS ?=
 report: setup
 	$(BIN)/ssct sweep bench/configs/filters.toml -o results/filters $(if $(WORKERS),--workers $(WORKERS))
 	$(BIN)/ssct report results/filters -o reports/filters
+
+# the committed methods report (issue 14): SSCT with and without the probe fallback against
+# stochastic SSR, then reports/methods; the Pareto plots against Mitsuba's Monte Carlo after it
+methods-report: setup
+	$(BIN)/ssct sweep bench/configs/methods.toml -o results/methods $(if $(WORKERS),--workers $(WORKERS))
+	$(BIN)/ssct report results/methods -o reports/methods
+	$(BIN)/python bench/run_time_vs_error.py --config bench/configs/methods.toml -o bench/results/methods
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,13 +1,18 @@
-"""Run time against error: every SSCT configuration against Mitsuba's own Monte Carlo
-estimate of the same glossy quantity at 1, 2, 4, ... spp (the equal-time baseline).
+"""Run time against error: every SSCT / SSSR configuration against Mitsuba's own Monte Carlo
+estimate of the same glossy quantity at 1, 2, 4, ... 64 spp (the equal-time baseline).
 
     python bench/run_time_vs_error.py [--scenes spheres mirror-wall] [--roughness 0.05 0.2]
                                       [--res 320x240] [-o bench/results]
+    python bench/run_time_vs_error.py --config bench/configs/methods.toml -o bench/results/methods
 
 All times are measured in this one run on this machine, warm (each configuration is run
-once to compile its kernels, then timed `--repeats` times; the median is reported). SSCT
-rows also carry the warm frame's kernel time and the first call's compile time.
-Writes <out>/pareto.csv and one <scene>-a<alpha>.png Pareto plot per scene and roughness.
+once to compile its kernels, then timed `--repeats` times; the median is reported): the whole
+`trace` call (upload, masks, pre-filter, march, shading, readback) for SSCT and SSSR, the
+whole `render_fixed_spp` call for Mitsuba. The probe's render and GGX pre-filter are an
+offline bake, as in engines, and not in the frame time (rows carry probe_prefilter_s). Rows
+also carry the warm frame's kernel time and the first call's compile time.
+Writes <out>/pareto.csv, one <scene>-a<alpha>.png Pareto plot per scene and roughness
+(relMSE and HDR-FLIP, over all glossy and over on-screen pixels) and <out>/summary.md.
 """
 from __future__ import annotations
 
@@ -28,13 +33,19 @@ from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # 
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
 from ssct_drjit.trace import TraceParams                   # noqa: E402
 
-SSCT_GRID = {
-    "filter": ["mip", "gaussian"],
-    "cone_mapping": ["ggx-energy", "roughness"],
-    "max_steps": [25, 50, 100],
-    "growth": [1.5, 2.0],
-}
+SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
+    {"method": "sssr", "rays": n, "resolve": r, "fallback": fb}
+    for n in (1, 2, 4, 8) for r in ("none", "ratio") for fb in ("none", "probe")]
 MC_SPP = [1, 2, 4, 8, 16, 32, 64]
+MASKS = ("glossy", "onscreen")
+
+
+def series(p) -> str:
+    """The plot series of a configuration: method, filter or resolve, and fallback."""
+    fb = " + probe" if p.fallback == "probe" else ""
+    if p.method == "sssr":
+        return f"SSSR{' ratio' if p.resolve == 'ratio' else ''}{fb}"
+    return f"SSCT {p.filter}{fb}"
 
 
 def timed(fn, repeats):
@@ -48,9 +59,9 @@ def timed(fn, repeats):
     return statistics.median(times), out, first
 
 
-def errors(test, ref, mask, variance, base):
+def errors(test, ref, mask, mask_name, variance, base):
     """relMSE on the glossy contribution, HDR-FLIP on the composite (emission + direct + it)."""
-    return {m: metric(m, test, ref, mask, "glossy", variance=variance, base=base).value
+    return {m: metric(m, test, ref, mask, mask_name, variance=variance, base=base).value
             for m in ("relmse", "flip-hdr")}
 
 
@@ -65,37 +76,88 @@ def pareto_front(points):
     return front
 
 
+STYLE = {"SSCT mip": ("tab:blue", "o", "--"), "SSCT mip + probe": ("tab:blue", "o", "-"),
+         "SSCT gaussian": ("tab:green", "s", "--"), "SSCT gaussian + probe": ("tab:green", "s", "-"),
+         "SSSR": ("tab:orange", "^", "--"), "SSSR + probe": ("tab:orange", "^", "-"),
+         "SSSR ratio": ("tab:red", "v", "--"), "SSSR ratio + probe": ("tab:red", "v", "-")}
+
+
 def plot(df, scene, alpha, out: Path):
+    """2 x 2 panels: relMSE and HDR-FLIP (rows) over all glossy and over on-screen pixels
+    (columns), time per frame on x; SSSR series are lines over their rays per pixel, Mitsuba's
+    over its spp; the dotted red line is the Pareto front of every point in the panel."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     d = df[(df.scene == scene) & ((df.roughness == alpha) | (df.roughness.isna() & (alpha != alpha)))]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, m in zip(axes, ("relmse", "flip-hdr")):
-        mc = d[d.method == "mitsuba-mc"].sort_values("time_s")
-        ax.plot(mc.time_s, mc[m], "k-o", label="Mitsuba MC (1..64 spp)")
-        for _, r in mc.iterrows():
-            ax.annotate(f"{int(r.spp)}", (r.time_s, r[m]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-        s = d[d.method == "ssct"]
-        for (flt, cone), g in s.groupby(["filter", "cone_mapping"]):
-            ax.scatter(g.time_s, g[m], label=f"SSCT {flt} / {cone}", s=18,
-                       marker="o" if cone == "ggx-energy" else "^")
-        pts = list(zip(d.time_s, d[m]))
-        front = pareto_front(pts)
-        fp = sorted((pts[i] for i in front))
-        ax.plot([p[0] for p in fp], [p[1] for p in fp], "r:", lw=1, label="Pareto front")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("time per frame (s, warm, median)")
-        ax.set_ylabel(f"{m} over glossy pixels (lower better)")
-        ax.set_title(f"{scene}, alpha {alpha}")
-        ax.grid(alpha=0.3, which="both")
-    axes[1].legend(fontsize=7)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    for col, mk in enumerate(MASKS):
+        for row, m in enumerate(("relmse", "flip-hdr")):
+            ax = axes[row, col]
+            dm = d[d["mask"] == mk]
+            mc = dm[dm.method == "mitsuba-mc"].sort_values("time_s")
+            ax.plot(mc.time_s, mc[m], "k-o", ms=4, label="Mitsuba MC (1..64 spp)")
+            for _, r in mc.iterrows():
+                ax.annotate(f"{int(r.spp)}", (r.time_s, r[m]), fontsize=7, xytext=(3, 3), textcoords="offset points")
+            for name, g in dm[dm.method != "mitsuba-mc"].groupby("series"):
+                color, marker, ls = STYLE.get(name, ("gray", "x", ":"))
+                g = g.sort_values(["rays", "time_s"])
+                if name.startswith("SSSR"):
+                    ax.plot(g.time_s, g[m], color=color, marker=marker, ls=ls, ms=5, label=name)
+                    for _, r in g.iterrows():
+                        ax.annotate(f"{int(r.rays)}", (r.time_s, r[m]), fontsize=7, color=color,
+                                    xytext=(3, -9), textcoords="offset points")
+                else:
+                    ax.scatter(g.time_s, g[m], color=color, marker=marker, s=36, label=name,
+                               facecolors=color if ls == "-" else "none")
+            pts = list(zip(dm.time_s, dm[m]))
+            fp = sorted(pts[i] for i in pareto_front(pts))
+            ax.plot([p[0] for p in fp], [p[1] for p in fp], "r:", lw=1, label="Pareto front")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("time per frame (s, warm median; probe bake excluded)")
+            ax.set_ylabel(f"{m} over {mk} pixels (lower is better)")
+            ax.set_title(f"{scene}, alpha {alpha}: {m}, {mk} pixels", fontsize=10)
+            ax.grid(alpha=0.3, which="both")
+    axes[0, 1].legend(fontsize=7, loc="best")
     fig.tight_layout()
     path = out / f"{scene}-a{alpha}.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _fmt_t(t):
+    return f"{t * 1e3:.0f} ms" if t >= 0.01 else f"{t * 1e3:.1f} ms"
+
+
+def summary(df, metric="relmse", mask="glossy") -> str:
+    """Per scene and roughness: the best SSCT and SSSR configurations, SSSR at SSCT's time,
+    and the Mitsuba spp (and time) that reaches each one's error."""
+    lines = [f"| scene | alpha | best SSCT ({metric}, time) | SSSR within SSCT's time | best SSSR | "
+             f"Mitsuba MC reaches SSCT at | ... reaches best SSSR at |",
+             "|---|---|---|---|---|---|---|"]
+    d = df[df["mask"] == mask]
+    for (scene, alpha), g in d.groupby(["scene", "roughness"], dropna=False):
+        ss, sr = g[g.method == "ssct"], g[g.method == "sssr"]
+        mc = g[g.method == "mitsuba-mc"].sort_values("spp")
+        if not len(ss) or not len(sr) or not len(mc):
+            continue
+        bc = ss.loc[ss[metric].idxmin()]
+        br = sr.loc[sr[metric].idxmin()]
+        fast = sr[sr.time_s <= bc.time_s * 1.1]
+        eq = fast.loc[fast[metric].idxmin()] if len(fast) else None
+
+        def mc_at(err):
+            hit = mc[mc[metric] <= err]
+            return (f"{int(hit.iloc[0].spp)} spp, {_fmt_t(hit.iloc[0].time_s)}" if len(hit)
+                    else f"> 64 spp ({mc.iloc[-1][metric]:.3f} at 64)")
+        lab = lambda r: r.series + (f", {int(r.rays)} rays" if r.method == "sssr" else "")  # noqa: E731
+        lines.append(
+            f"| {scene} | {alpha} | {bc[metric]:.3f} {lab(bc)}, {_fmt_t(bc.time_s)} | "
+            + (f"{eq[metric]:.3f} {lab(eq)}, {_fmt_t(eq.time_s)}" if eq is not None else "none that fast")
+            + f" | {br[metric]:.3f} {lab(br)}, {_fmt_t(br.time_s)} | {mc_at(bc[metric])} | {mc_at(br[metric])} |")
+    return "\n".join(lines)
 
 
 def main(argv=None):
@@ -124,48 +186,47 @@ def main(argv=None):
                 {"filter": c.filter, "cone_mapping": c.cone_mapping, **dict(c.quality)})
     else:
         w, h = (int(v) for v in args.res.split("x"))
-        grid = [dict(zip(SSCT_GRID, v)) for v in itertools.product(*SSCT_GRID.values())]
+        grid = SSCT_GRID
         for name, a in itertools.product(args.scenes, args.roughness):
             groups[FrameSpec(name, a, (w, h), gbuffer=RUN_GBUFFER, reference=reference)] = grid
     rows = []
     for spec, configs in groups.items():
         frame = prepare_frame(spec)
         scene, alpha = Path(spec.scene).stem if spec.scene.endswith(".xml") else spec.scene, spec.roughness
-        ref, mask, base = frame.reference, frame.masks["glossy"], frame.base
+        ref, base = frame.reference, frame.base
         for cfg in configs:
             # warm median over --repeats frames after a first (compiling) call
-            s = score(frame, TraceParams(**cfg), metrics=("relmse", "flip-hdr"), masks=("glossy",),
-                      warm=args.repeats, share_prefilter=False)
-            rows.append({"scene": scene, "roughness": alpha, "method": "ssct", **cfg, "spp": np.nan,
-                         "time_s": s.warm["wall_s"], "kernel_s": s.warm.get("kernel_exec_s"),
-                         "prefilter_s": s.warm.get("prefilter_s"),
-                         "first_call_s": s.first.get("wall_s"),
-                         "first_call_compile_s": s.first.get("compile_s"),
-                         **{r.metric: r.value for r in s.rows}})
+            p = TraceParams(**cfg)
+            s = score(frame, p, metrics=("relmse", "flip-hdr"), masks=MASKS, warm=args.repeats,
+                      share_prefilter=False)
+            for mk in MASKS:
+                rows.append({"scene": scene, "roughness": alpha, **p.to_dict(), "mask": mk,
+                             "series": series(p), "spp": np.nan,
+                             "time_s": s.warm["wall_s"], "kernel_s": s.warm.get("kernel_exec_s"),
+                             "prefilter_s": s.warm.get("prefilter_s"),
+                             "first_call_s": s.first.get("wall_s"),
+                             "first_call_compile_s": s.first.get("compile_s"),
+                             "probe_prefilter_s": s.probe_prefilter_s,
+                             **{r.metric: r.value for r in s.rows if r.mask == mk}})
         for spp in MC_SPP:
             t, img, _ = timed(lambda: render_fixed_spp(frame.loaded, frame.gbuffer, spp, seed=spp), args.repeats)
-            rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "spp": spp,
-                         "time_s": t, **errors(img, ref.radiance, mask, ref.variance, base)})
+            for mk in MASKS:
+                rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "mask": mk,
+                             "series": "Mitsuba MC", "spp": spp, "time_s": t,
+                             **errors(img, ref.radiance, frame.masks[mk], mk, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "
               f"(noise level {ref.info['noise_level']:.3f})", flush=True)
     df = pd.DataFrame(rows)
     df.to_csv(out / "pareto.csv", index=False)
     for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
         plot(df, scene, alpha, out)
-    # summary: for each scene/alpha, the fastest SSCT config and the MC spp of equal error
-    lines = []
-    for (scene, alpha), d in df.groupby(["scene", "roughness"]):
-        s, mc = d[d.method == "ssct"], d[d.method == "mitsuba-mc"].sort_values("spp")
-        best = s.loc[s["flip-hdr"].idxmin()]
-        eq = mc[mc["flip-hdr"] <= best["flip-hdr"]]
-        eq_txt = (f"MC reaches it at {int(eq.iloc[0].spp)} spp in {eq.iloc[0].time_s * 1e3:.1f} ms"
-                  if len(eq) else f"MC at {int(mc.iloc[-1].spp)} spp is still worse "
-                  f"({mc.iloc[-1]['flip-hdr']:.3f}, {mc.iloc[-1].time_s * 1e3:.1f} ms)")
-        lines.append(f"{scene} a={alpha}: best SSCT HDR-FLIP {best['flip-hdr']:.3f} "
-                     f"({best['filter']}/{best.cone_mapping}, {int(best.max_steps)} steps, growth "
-                     f"{best.growth}) in {best.time_s * 1e3:.1f} ms; {eq_txt}")
-    (out / "summary.txt").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
+            f"Command: `python bench/run_time_vs_error.py {' '.join(argv or sys.argv[1:])}`", ""]
+    for m_name in ("relmse", "flip-hdr"):
+        for mk in MASKS:
+            text += [f"## {m_name}, {mk} pixels", "", summary(df, m_name, mk), ""]
+    (out / "summary.md").write_text("\n".join(text))
+    print("\n".join(text))
     print(f"wrote {out / 'pareto.csv'} and plots in {out}")
 
 
