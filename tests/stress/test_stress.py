@@ -180,7 +180,7 @@ def test_bad_values_in_any_channel(layer):
     tracer does not read (emission, f0, albedo) are shown to be ignored in test_invalid_input_rule."""
     g = gb.floor_wall(16, 12, rough=0.2)
     a = g.layer(layer)
-    rng = _rng(hash(layer) % 1000)
+    rng = _rng(TRACED_LAYERS.index(layer))      # a fixed seed per channel (hash() of a str changes per process)
     m = rng.random(a.shape) < 0.2
     a[m] = rng.choice(BAD_VALUES, size=int(m.sum()))
     for flt in FILTERS:
@@ -405,3 +405,54 @@ def random_gbuffers(draw):
 def test_fuzz(case):
     g, params = case
     gb.check_all(g, params)
+
+
+# --------------------------------------------------------------------------- methods and fallback
+
+def _stress_probe():
+    """A 16x32 probe: random radiance, distances from 1e-3 to 1e6 and sky (inf)."""
+    from ssct_drjit.probe import Probe
+    rng = _rng(11)
+    dist = 10.0 ** rng.uniform(-3, 6, (16, 32))
+    dist[rng.random((16, 32)) < 0.3] = np.inf
+    return Probe(radiance=rng.random((16, 32, 3)).astype(np.float32) * 4, distance=dist.astype(np.float32),
+                 position=np.array([0.3, -0.2, 0.1]))
+
+
+METHOD_PARAMS = [dict(method="sssr", rays=3), dict(method="sssr", rays=2, resolve="ratio"),
+                 dict(fallback="probe"), dict(fallback="probe", probe_parallax=False),
+                 dict(method="sssr", rays=2, resolve="ratio", fallback="probe")]
+
+
+def _bad_everywhere():
+    g = gb.floor_wall(16, 12, rough=0.2)
+    rng = _rng(7)
+    for layer in LAYERS:
+        a = g.layer(layer)
+        m = rng.random(a.shape) < 0.15
+        a[m] = rng.choice(BAD_VALUES, size=int(m.sum()))
+    return g
+
+
+@pytest.mark.parametrize("kw", METHOD_PARAMS, ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items()))
+@pytest.mark.parametrize("case", ["bad-values-everywhere", "grazing-floor", "depth-1e-4-to-1e6",
+                                  "sky-zero-negative-depth"])
+def test_methods_and_the_probe_fallback_stay_finite(case, kw):
+    """Stochastic SSR, its resolve and the probe fallback on bad input and extreme geometry:
+    finite, non-negative, confidence in [0, 1], nothing on untraced pixels, the same twice."""
+    g = _bad_everywhere() if case == "bad-values-everywhere" else (
+        grazing_floor() if case == "grazing-floor" else GEOMETRY[case]())
+    probe = _stress_probe()
+    for flt in FILTERS:
+        p = P(flt, **kw)
+        res = trace(g, p, probe=probe)
+        for k in ("reflection", "confidence", "hit_u", "hit_v"):
+            a = getattr(res, k)
+            assert np.isfinite(a).all(), f"{k}: {int((~np.isfinite(a)).sum())} non-finite value(s)"
+        assert (res.reflection >= 0).all()
+        assert ((res.confidence >= 0) & (res.confidence <= 1)).all()
+        assert not res.reflection[~res.traced].any() and not res.confidence[~res.traced].any()
+        if p.fallback == "probe":
+            assert res.reflection[res.traced].any(), "the probe lights traced pixels"
+        assert_same = trace(g, p, probe=probe)
+        np.testing.assert_array_equal(res.reflection, assert_same.reflection)
