@@ -215,7 +215,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         mask = frame_mask(f, params)
         dr.eval(mask)
         levels_full = pf.max_levels(H, W)
-        reach = level_bound(f, replace(params, levels=None), mask, cam)
+        # sssr traces rays (zero cones): level 0 is all it reads
+        reach = 1 if params.method == "sssr" else level_bound(f, replace(params, levels=None), mask, cam)
         levels = reach if params.levels is None else min(reach, int(params.levels))
         cap_binds = levels < reach          # the `levels` cap, not the cones, decides the count
         clock.lap("mask")
