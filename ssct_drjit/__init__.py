@@ -23,7 +23,8 @@ def load_gbuffer(path):
 # `from ssct_drjit import load_scene, render_gbuffer, trace, TraceParams, get_reference, evaluate`.
 # `trace` is the stage's package, and calling it runs `trace.trace` (see trace/__init__.py).
 _LAZY = {"load_scene": "scenes", "render_gbuffer": "gbuffer", "TraceParams": "trace",
-         "get_reference": "reference", "ReferenceParams": "reference", "evaluate": "metrics"}
+         "get_reference": "reference", "ReferenceParams": "reference", "evaluate": "metrics",
+         "render_probe": "probe", "load_probe": "probe", "ProbeParams": "probe"}
 
 
 def __getattr__(name):

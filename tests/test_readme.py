@@ -13,3 +13,16 @@ def test_the_python_example_runs(capsys):
     exec(compile(code, str(README), "exec"), {})
     out = capsys.readouterr().out
     assert "relmse" in out and "flip-hdr" in out
+
+
+def test_the_probe_and_sssr_example_runs(capsys):
+    """The second block of the Python section continues the first (same names)."""
+    text = README.read_text()
+    section = text[text.index("## Python"):text.index("## Commands")]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) == 2 and "render_probe" in blocks[1]
+    scope = {}
+    exec(compile(blocks[0], str(README), "exec"), scope)
+    exec(compile(blocks[1], str(README), "exec"), scope)
+    last = capsys.readouterr().out.strip().splitlines()[-1].split()
+    assert len(last) == 2 and all(float(v) > 0 for v in last)
