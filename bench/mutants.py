@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 KERNELS = "ssct_drjit/trace/kernels.py"
 PARAMS = "ssct_drjit/trace/params.py"
 PREFILTER = "ssct_drjit/prefilter.py"
+PROBE = "ssct_drjit/probe.py"
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ _TYPES = {"max_steps": "int", "growth": "float", "refine_steps": "int", "thickne
           "epsilon": "float", "edge_fade": "float", "initial_step_px": "float",
           "max_cone_angle": "float", "max_rejections": "int"}
 
-_SHADE = "reflection = confidence * direct * glossy_albedo"
+_SHADE = "reflection = radiance * glossy_albedo"
 _LEVEL = "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)"
 
 
@@ -87,6 +88,20 @@ MUTANTS = [
     Mutant("march: no thickness test", "dropped validation", KERNELS,
            "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))",
            "hit = on_screen & (Q.z > z_scene)"),
+    # the probe fallback and stochastic SSR (issue 14)
+    Mutant("probe: level from alpha, not sqrt(alpha)", "probe", PROBE,
+           "lvl = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)) * (pv.levels - 1.0)",
+           "lvl = dr.clip(dr.maximum(alpha, 0.0) * (pv.levels - 1.0)"),
+    Mutant("default probe_parallax True -> False", "probe", PARAMS,
+           "probe_parallax: bool = field(default=True,", "probe_parallax: bool = field(default=False,"),
+    Mutant("probe: blend by confidence, not 1 - confidence", "probe", KERNELS,
+           "radiance += (1.0 - confidence) * lookup(", "radiance += confidence * lookup("),
+    Mutant("sssr: weight without G1(l)", "sssr", KERNELS,
+           "g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + _smith_lambda(r_l, alpha)), 0.0)",
+           "g1 = dr.select(r_l.z > 0, 1.0, 0.0)"),
+    Mutant("sssr resolve: samples not divided by their pdf", "sssr", KERNELS,
+           "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f / dr.maximum(pdf, 1e-30), 0.0)",
+           "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f, 0.0)"),
 ]
 
 

@@ -46,18 +46,29 @@ def cases():
 _FRAMES: dict = {}
 
 
+def case_frame(case, res=GOLDEN_RES):
+    """The GBuffer (and, for the cases with the probe fallback, the probe) of a case."""
+    from .pipeline import CI_GBUFFER, CI_PROBE, FrameSpec, prepare_frame
+    spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=CI_GBUFFER,
+                     probe=CI_PROBE)
+    probe = case.params().fallback == "probe"
+    key = (spec, probe)
+    if key not in _FRAMES:
+        if probe and (spec, False) in _FRAMES:
+            _FRAMES.pop((spec, False))
+        _FRAMES[key] = prepare_frame(spec, with_reference=False, with_probe=probe)
+    return _FRAMES[key]
+
+
 def case_gbuffer(case, res=GOLDEN_RES):
-    from .pipeline import CI_GBUFFER, FrameSpec, prepare_frame
-    spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=CI_GBUFFER)
-    if spec not in _FRAMES:
-        _FRAMES[spec] = prepare_frame(spec, with_reference=False).gbuffer
-    return _FRAMES[spec]
+    return case_frame(case, res).gbuffer
 
 
 def trace_case(case, res=GOLDEN_RES, mode: str = "symbolic") -> dict[str, np.ndarray]:
     """The stored outputs of one case."""
-    from .trace import TraceParams, trace
-    r = trace(case_gbuffer(case, res), TraceParams(filter=case.filter, march=case.march), mode=mode)
+    from .trace import trace
+    f = case_frame(case, res)
+    r = trace(f.gbuffer, case.params(), mode=mode, probe=f.probe)
     return {"reflection": r.reflection.astype(np.float32), "confidence": r.confidence.astype(np.float32),
             "hit_u": r.hit_u.astype(np.float32), "hit_v": r.hit_v.astype(np.float32),
             "steps": np.minimum(r.steps, 65535).astype(np.uint16)}

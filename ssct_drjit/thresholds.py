@@ -11,7 +11,8 @@ without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their ow
 made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
 on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
-end in '-hiz'). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
+end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
+ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
 metric over the references of seeds 0..4 (the spread a CI run at another seed may show, plus
 float headroom), rounded up to 4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
 The tracer's own outputs are checked much more tightly by `golden`.
@@ -63,6 +64,13 @@ def gbuffer_settings():
 
 
 MARCHES = ("seed", "hiz")         # TraceParams.march values with thresholds
+# the other methods' cases: SSCT with the probe fallback, and stochastic SSR (2 rays, ratio
+# resolve, probe), each at the medium bucket (or the scene's own), MIP, the seed march; the
+# probe case also on `dome`, whose reflections are all off screen
+METHODS = {"ssct": {}, "probe": {"fallback": "probe"},
+           "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"}}
+METHOD_BUCKET = "medium"
+PROBE_SCENES = ("dome",)          # scenes with probe cases only
 
 
 @dataclass(frozen=True)
@@ -72,11 +80,18 @@ class Case:
     roughness: float | None       # None: the scene's own roughness
     filter: str
     march: str = "seed"
+    method: str = "ssct"          # a key of METHODS
 
     @property
     def id(self) -> str:
         base = f"{self.scene}-{self.bucket}-{self.filter}"
-        return base if self.march == "seed" else f"{base}-{self.march}"
+        base = base if self.march == "seed" else f"{base}-{self.march}"
+        return base if self.method == "ssct" else f"{base}-{self.method}"
+
+    def params(self):
+        """The case's TraceParams: defaults, its filter and march, and its method's settings."""
+        from .trace import TraceParams
+        return TraceParams(filter=self.filter, march=self.march, **METHODS[self.method])
 
 
 def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None = None,
@@ -85,6 +100,7 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     filters, `BUCKETS`, `MARCHES`."""
     from .prefilter import PREFILTERS
     from .scenes import BUILTIN, MARCH_SCENES
+    every_scene = not scenes
     scenes = list(scenes or MARCH_SCENES)
     filters = list(filters or PREFILTERS)
     buckets = dict(roughness_values or BUCKETS)
@@ -106,6 +122,14 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
             for f in filters:
                 for m in marches:
                     out.append(Case(s, b, None if a is None else float(a), f, m))
+    for s in scenes + ([p for p in PROBE_SCENES if p not in scenes] if every_scene else []):
+        bk = [(SCENE_BUCKET, None)] if not BUILTIN[s].roughness_keys else [(METHOD_BUCKET, buckets[METHOD_BUCKET])]
+        if "mip" not in filters or "seed" not in marches or METHOD_BUCKET not in buckets:
+            continue
+        for b, a in bk:
+            for method in METHODS:
+                if method != "ssct" and (method == "probe" or s not in PROBE_SCENES):
+                    out.append(Case(s, b, None if a is None else float(a), "mip", "seed", method))
     return out
 
 
@@ -119,9 +143,10 @@ def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, 
     from dataclasses import replace
 
     from .pipeline import FrameSpec, prepare_frame
+    from .pipeline import CI_PROBE
     rp = reference_params() if seed is None else replace(reference_params(), seed=int(seed))
     spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
-                     reference=rp)
+                     reference=rp, probe=CI_PROBE)
     if spec not in _FRAMES:
         _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
     return _FRAMES[spec]
@@ -137,10 +162,8 @@ def measure_case(case: Case, res=CI_RES, cache_dir=None, seed: int | None = None
                  mode: str = "symbolic") -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
     from .pipeline import score
-    from .trace import TraceParams
     f = case_frame(case.scene, case.roughness, res, cache_dir, seed)
-    s = score(f, TraceParams(filter=case.filter, march=case.march), metrics=METRICS, masks=(MASK,),
-              warm=0, mode=mode)
+    s = score(f, case.params(), metrics=METRICS, masks=(MASK,), warm=0, mode=mode)
     return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
             "rows": s.rows, "base": f.base, "values": {r.metric: r.value for r in s.rows}}
 
@@ -161,7 +184,8 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
         for j, r in enumerate(first["rows"]):
             vals = [rows[j].value for rows in per_seed]
             rows.append({"scene": c.scene, "bucket": c.bucket, "roughness": c.roughness,
-                         "filter": c.filter, "march": c.march, "metric": r.metric, "mask": r.mask,
+                         "filter": c.filter, "march": c.march, "method": c.method,
+                         "metric": r.metric, "mask": r.mask,
                          "value": r.value, "values": vals, "mean": float(np.mean(vals)),
                          "sd": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
                          "noise_floor": r.noise_floor, "pixels": r.pixels,
@@ -249,11 +273,12 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
     ]
     by_case: dict[tuple, list[dict]] = {}
     for r in rows:
-        by_case.setdefault((r["scene"], r["bucket"], r["filter"], r.get("march", "seed")), []).append(r)
-    for (scene, bucket, flt, march), rs in by_case.items():
+        by_case.setdefault((r["scene"], r["bucket"], r["filter"], r.get("march", "seed"),
+                            r.get("method", "ssct")), []).append(r)
+    for (scene, bucket, flt, march, method), rs in by_case.items():
         lines += ["[[threshold]]", f"scene = {_fmt(scene)}", f"bucket = {_fmt(bucket)}",
                   f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}",
-                  f"march = {_fmt(march)}"]
+                  f"march = {_fmt(march)}"] + ([f"method = {_fmt(method)}"] if method != "ssct" else [])
         for r in rs:
             k = _key(r["metric"])
             lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric'], pooled[r['metric']]))}"
@@ -296,9 +321,13 @@ def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
         e.setdefault("march", "seed")
         if e["march"] not in MARCHES:
             raise SSCTError(f"{path}: a [[threshold]] entry has an unknown march '{e['march']}': {e}")
+        e.setdefault("method", "ssct")
+        if e["method"] not in METHODS:
+            raise SSCTError(f"{path}: a [[threshold]] entry has an unknown method '{e['method']}': {e}")
         entries.append(e)
     return d.get("meta", {}), entries
 
 
 def entry_case(e: dict) -> Case:
-    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"))
+    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"),
+                e.get("method", "ssct"))
