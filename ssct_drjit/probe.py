@@ -36,7 +36,9 @@ from .errors import SSCTError
 PROBE_VERSION = 1
 PROBE_LEVELS = 7               # GGX levels of the pre-filtered probe, alpha_k = (k / 6)^2
 PREFILTER_SAMPLES = 512        # GGX importance samples per texel and level
-PARALLAX_ITERATIONS = 3        # fixed-point steps of the distance-based parallax correction
+PARALLAX_STEPS = 32            # march points of the parallax correction (t from 0.01 to 1000 x |origin - probe|)
+PARALLAX_BISECTIONS = 6        # bisections of its crossing
+PARALLAX_MARGIN = 0.02         # a march point counts as in front of the probe's surface below (1 - this) x its distance
 
 
 def _doc(text: str) -> dict:
@@ -378,29 +380,77 @@ def _rotate(pv, d, T):
                       r[6] * d.x + r[7] * d.y + r[8] * d.z)
 
 
+def _distance(T, pv: ProbeView, q, active):
+    """The probe's distance (nearest texel) in world direction q; inf = sky."""
+    import drjit as dr
+    u, v = _to_uv(q)
+    xi = T.UInt32(dr.clip(u * T.Float(pv.width), 0.0, T.Float(pv.width) - 1.0))
+    yi = T.UInt32(dr.clip(v * T.Float(pv.height), 0.0, T.Float(pv.height) - 1.0))
+    return dr.gather(T.Float, pv.distance, yi * pv.width + xi, active)
+
+
+@__import__("drjit").syntax
+def parallax_direction(T, pv: ProbeView, c, d, active):
+    """Where the ray c + t d (probe-relative origin c, world direction d) meets the surface the
+    probe saw, as a probe direction: the ray is marched through the probe's distance image
+    (Szirmay-Kalos et al. 2005's distance impostors, marched rather than iterated: a fixed point
+    started from d fails where the probe sees sky along d but the ray, from elsewhere, meets a
+    surface), PARALLAX_STEPS points at t = |c| 10^(-2 + 5 k / (steps - 1)), and the first step
+    that passes behind the probe's surface (|x| >= distance(x)) bisected PARALLAX_BISECTIONS
+    times; a crossing counts only after a point clearly in front (|x| < (1 - PARALLAX_MARGIN)
+    distance), so the ray's own surface, where it starts, is not its hit. No crossing (sky) or
+    c = 0: the ray's direction d."""
+    import drjit as dr
+    scale = dr.norm(c)
+    ratio = 10.0 ** (5.0 / (PARALLAX_STEPS - 1))
+    # --- loop state ----------------------------------------------------------
+    t_prev = scale * 0.0                      # ray parameter of the last point in front of the surface
+    t = scale * 0.01                          # current point
+    found = active & False                    # crossed behind the probe's surface
+    armed = active & False                    # a point was clearly in front of it (not the ray's own surface)
+    k = T.UInt32(0)                           # march step
+    marching = active & (scale > 0)
+    # -------------------------------------------------------------------------
+    while dr.hint(marching, label="probe_march"):
+        x = c + t * d
+        r = dr.norm(x)
+        dist = _distance(T, pv, x / dr.maximum(r, 1e-30), marching)
+        armed |= r < dist * (1.0 - PARALLAX_MARGIN)
+        behind = armed & (r >= dist)
+        found |= marching & behind
+        t_prev = dr.select(behind, t_prev, t)
+        t = dr.select(behind, t, t * ratio)
+        k += 1
+        marching &= ~behind & (k < PARALLAX_STEPS)
+    # --- loop state ----------------------------------------------------------
+    lo = T.Float(t_prev)                      # bisection bracket: lo in front, hi behind
+    hi = T.Float(t)
+    j = T.UInt32(0)
+    bisecting = T.Bool(found)
+    # -------------------------------------------------------------------------
+    while dr.hint(bisecting, label="probe_bisect"):
+        mid = 0.5 * (lo + hi)
+        x = c + mid * d
+        r = dr.norm(x)
+        behind = r >= _distance(T, pv, x / dr.maximum(r, 1e-30), bisecting)
+        hi = dr.select(behind, mid, hi)
+        lo = dr.select(behind, lo, mid)
+        j += 1
+        bisecting &= j < PARALLAX_BISECTIONS
+    x = c + hi * d
+    return dr.select(found, dr.normalize(x), d)
+
+
 def lookup(T, pv: ProbeView, P_view, R_view, alpha, active, parallax: bool = True):
     """Pre-filtered probe radiance (Vector3f) for the reflected ray P + t R (view space) of GGX
-    `alpha`: level interpolated linearly in sqrt(alpha); with `parallax`, the direction is
-    corrected by the probe's distance (3 fixed-point steps toward the point x on the ray with
-    |x - probe| = distance(x - probe); Szirmay-Kalos et al. 2005), else the ray's direction."""
+    `alpha`: level interpolated linearly in sqrt(alpha); with `parallax`, along the probe
+    direction of the ray's hit on the probe's surfaces (`parallax_direction`), else along the
+    ray's direction (an infinitely distant probe)."""
     import drjit as dr
     d = _rotate(pv, R_view, T)
     if parallax:
         X = _rotate(pv, P_view, T) + T.Vector3f(*pv.origin)
-        c = X - T.Vector3f(*pv.position)
-        b = dr.dot(c, d)
-        cc = dr.dot(c, c)
-        q = T.Vector3f(d)                      # current lookup direction
-        for _ in range(PARALLAX_ITERATIONS):
-            u, v = _to_uv(q)
-            xi = T.UInt32(dr.clip(u * T.Float(pv.width), 0.0, T.Float(pv.width) - 1.0))
-            yi = T.UInt32(dr.clip(v * T.Float(pv.height), 0.0, T.Float(pv.height) - 1.0))
-            r = dr.gather(T.Float, pv.distance, yi * pv.width + xi, active)
-            disc = b * b - (cc - r * r)
-            t = -b + dr.sqrt(dr.maximum(disc, 0.0))
-            ok = dr.isfinite(r) & (disc >= 0) & (t > 0)
-            q = dr.select(ok, dr.normalize(c + t * d), d)
-        d = q
+        d = parallax_direction(T, pv, X - T.Vector3f(*pv.position), d, active)
     u, v = _to_uv(d)
     lvl = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)) * (pv.levels - 1.0), 0.0, pv.levels - 1.0)
     k0 = dr.floor(lvl)
