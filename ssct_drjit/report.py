@@ -100,6 +100,8 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
         return _bars(d, scene, metric, keys, out)
     d = d[np.isfinite(d.roughness)]
     masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
+    if {"method", "fallback"} & set(keys):
+        return _methods_vs_roughness(d, scene, metric, masks, out)
     fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.2), squeeze=False)
     for ax, mask in zip(axes[0], masks):
         dm = d[d["mask"] == mask]
@@ -121,6 +123,46 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
+_FAMILY = {"SSCT mip": "tab:blue", "SSCT gaussian": "tab:green", "SSSR": "tab:orange", "SSSR ratio": "tab:red"}
+
+
+def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
+    """A methods sweep: a line per configuration labelled as in `methods_answer_md`; colour per
+    family (SSCT MIP / Gaussian, SSSR, SSSR with the ratio resolve), solid with the probe and
+    dashed without, SSSR's rays per pixel as line weight; the legend below the panels."""
+    plt = _plt()
+    d = d.copy()
+    d["config"] = [_config_label(r) for r in d.itertuples()]
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.6 * len(masks), 4.8), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        dm = d[d["mask"] == mask]
+        for name, g in sorted(dm.groupby("config"), key=lambda kv: (not kv[0].startswith("SSCT"), kv[0])):
+            r0 = g.iloc[0]
+            fam = (f"SSSR{' ratio' if r0.resolve == 'ratio' else ''}" if r0.method == "sssr"
+                   else f"SSCT {r0['filter']}")
+            rays = int(r0.rays) if r0.method == "sssr" else 4
+            g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"))
+            ax.plot(g.roughness, g.value, label=name, color=_FAMILY.get(fam, "gray"),
+                    linestyle="-" if r0.fallback == "probe" else "--", linewidth=0.6 + 0.45 * np.log2(2 * rays),
+                    marker="o" if r0.method == "ssct" else "^", markersize=4, alpha=0.9)
+        floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
+        if floor.noise_floor.notna().any():
+            ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
+        ax.set_title(f"{scene}: {mask}")
+        ax.set_xlabel("GGX alpha")
+        if ax is axes[0][0]:
+            ax.set_ylabel(metric + "  (lower better)")
+        if metric in ("relmse", "rmse"):
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.3, 1, 1))
     path = _savefig(fig, out / f"{scene}-{metric}.png")
     plt.close(fig)
     return path
