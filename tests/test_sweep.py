@@ -324,10 +324,11 @@ def test_dashboard_address_is_printed(tmp_path):
     assert "Dask dashboard: http://" in r.stdout and "1/8 configurations done" in r.stdout
 
 
-def test_committed_filters_report_matches_its_table(tmp_path):
-    """reports/filters/README.md is what `ssct report` writes from the committed results.parquet."""
+@pytest.mark.parametrize("name", ["filters", "methods"])
+def test_committed_report_matches_its_table(tmp_path, name):
+    """reports/NAME/README.md is what `ssct report` writes from the committed results.parquet."""
     from ssct_drjit.report import sweep_report
-    committed = ROOT / "reports" / "filters"
+    committed = ROOT / "reports" / name
     sweep_report(committed, tmp_path / "rep")
     assert (tmp_path / "rep" / "README.md").read_text() == (committed / "README.md").read_text()
     assert len(pd.read_csv(tmp_path / "rep" / "results.csv")) == len(pd.read_parquet(committed / "results.parquet"))
