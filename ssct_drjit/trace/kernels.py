@@ -550,7 +550,7 @@ def ratio_resolve(idx, rays, depth, normal, roughness, samples, screen: Screen, 
     return resolved, alpha > 1e-3
 
 
-rays_frozen = dr.freeze(rays, warn_after=50)
+rays_frozen = dr.freeze(rays, warn_after=1000)   # sweeps re-record per frame and configuration: expected
 """`rays` as a frozen function. Call it with key=repr(st): Dr.Jit 1.5's freeze does not tell
 apart `Static` instances that differ only in some of their bool or int fields (measured:
 first_hit, rays, parallax, resolve were replayed from the other recording; fade, march,
