@@ -115,7 +115,10 @@ def plot(df, scene, alpha, out: Path):
             ax.plot([p[0] for p in fp], [p[1] for p in fp], "r:", lw=1, label="Pareto front")
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.set_xlabel("time per frame (s, warm median; probe bake excluded)")
+            from matplotlib.ticker import FuncFormatter, NullFormatter
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x * 1e3:g}"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.set_xlabel("time per frame (ms, warm median; probe bake excluded)")
             ax.set_ylabel(f"{m} over {mk} pixels (lower is better)")
             ax.set_title(f"{scene}, alpha {alpha}: {m}, {mk} pixels", fontsize=10)
             ax.grid(alpha=0.3, which="both")
@@ -160,6 +163,17 @@ def summary(df, metric="relmse", mask="glossy") -> str:
     return "\n".join(lines)
 
 
+def write_summary(df, out: Path, argv=None) -> None:
+    args = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--replot"]
+    text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
+            f"Command: `python bench/run_time_vs_error.py {' '.join(args)}`", ""]
+    for m_name in ("relmse", "flip-hdr"):
+        for mk in MASKS:
+            text += [f"## {m_name}, {mk} pixels", "", summary(df, m_name, mk), ""]
+    (out / "summary.md").write_text("\n".join(text))
+    print("\n".join(text))
+
+
 def main(argv=None):
     import pandas as pd
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -172,7 +186,16 @@ def main(argv=None):
                     help="take scenes, roughness, resolution and every SSCT configuration from this "
                          "sweep TOML (e.g. bench/configs/filters.toml) instead of the built-in grid")
     ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw the plots and summary.md from <output>/pareto.csv (no measuring)")
     args = ap.parse_args(argv)
+    if args.replot:
+        out = Path(args.output)
+        df = pd.read_csv(out / "pareto.csv")
+        for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
+            plot(df, scene, alpha, out)
+        write_summary(df, out, argv)
+        return
     use_variant()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -220,13 +243,7 @@ def main(argv=None):
     df.to_csv(out / "pareto.csv", index=False)
     for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
         plot(df, scene, alpha, out)
-    text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
-            f"Command: `python bench/run_time_vs_error.py {' '.join(argv or sys.argv[1:])}`", ""]
-    for m_name in ("relmse", "flip-hdr"):
-        for mk in MASKS:
-            text += [f"## {m_name}, {mk} pixels", "", summary(df, m_name, mk), ""]
-    (out / "summary.md").write_text("\n".join(text))
-    print("\n".join(text))
+    write_summary(df, out, argv)
     print(f"wrote {out / 'pareto.csv'} and plots in {out}")
 
 
