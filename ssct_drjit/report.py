@@ -87,6 +87,20 @@ def winners(metric_rows: list[dict]) -> dict[tuple, str]:
     return out
 
 
+def _roughness_axis(ax, dm, scene, mask, metric, first: bool) -> None:
+    """The reference's noise floor (dotted), title, labels, log scale for relMSE/RMSE, grid."""
+    floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
+    if floor.noise_floor.notna().any():
+        ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
+    ax.set_title(f"{scene}: {mask}")
+    ax.set_xlabel("GGX alpha")
+    if first:
+        ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+    if metric in ("relmse", "rmse"):
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+
+
 def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
     """One panel per mask: metric against roughness, a line per (filter, cone mapping, and
     every other swept key, `swept_keys`). A scene with its own roughness (a roughness map: no
@@ -111,16 +125,7 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
             ax.plot(g.roughness, g.value, label=_label(flt, cone, keys, vals), alpha=0.85,
                     linestyle="--" if flt == "gaussian" else "-",
                     marker="o" if cone == "ggx-energy" else "^", markersize=4)
-        floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
-        if floor.noise_floor.notna().any():
-            ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
-        ax.set_title(f"{scene}: {mask}")
-        ax.set_xlabel("GGX alpha")
-        if ax is axes[0][0]:
-            ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
-        if metric in ("relmse", "rmse"):
-            ax.set_yscale("log")
-        ax.grid(alpha=0.3)
+        _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
     path = _savefig(fig, out / f"{scene}-{metric}.png")
@@ -150,16 +155,7 @@ def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
             ax.plot(g.roughness, g.value, label=name, color=_FAMILY.get(fam, "gray"),
                     linestyle="-" if r0.fallback == "probe" else "--", linewidth=0.6 + 0.45 * np.log2(2 * rays),
                     marker="o" if r0.method == "ssct" else "^", markersize=4, alpha=0.9)
-        floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
-        if floor.noise_floor.notna().any():
-            ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
-        ax.set_title(f"{scene}: {mask}")
-        ax.set_xlabel("GGX alpha")
-        if ax is axes[0][0]:
-            ax.set_ylabel(metric + "  (lower better)")
-        if metric in ("relmse", "rmse"):
-            ax.set_yscale("log")
-        ax.grid(alpha=0.3)
+        _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0.3, 1, 1))

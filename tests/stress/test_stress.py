@@ -187,13 +187,19 @@ def test_bad_values_in_any_channel(layer):
         gb.check_all(g, P(flt))
 
 
-def test_bad_values_everywhere_at_once():
+def _bad_everywhere():
+    """floor_wall with 15% of every channel's pixels NaN, +-Inf or negative (seed 7)."""
     g = gb.floor_wall(16, 12, rough=0.2)
     rng = _rng(7)
     for layer in LAYERS:
         a = g.layer(layer)
         m = rng.random(a.shape) < 0.15
         a[m] = rng.choice(BAD_VALUES, size=int(m.sum()))
+    return g
+
+
+def test_bad_values_everywhere_at_once():
+    g = _bad_everywhere()
     for flt in FILTERS:
         gb.check_all(g, P(flt))
 
@@ -422,16 +428,6 @@ def _stress_probe():
 METHOD_PARAMS = [dict(method="sssr", rays=3), dict(method="sssr", rays=2, resolve="ratio"),
                  dict(fallback="probe"), dict(fallback="probe", probe_parallax=False),
                  dict(method="sssr", rays=2, resolve="ratio", fallback="probe")]
-
-
-def _bad_everywhere():
-    g = gb.floor_wall(16, 12, rough=0.2)
-    rng = _rng(7)
-    for layer in LAYERS:
-        a = g.layer(layer)
-        m = rng.random(a.shape) < 0.15
-        a[m] = rng.choice(BAD_VALUES, size=int(m.sum()))
-    return g
 
 
 @pytest.mark.parametrize("kw", METHOD_PARAMS, ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items()))
