@@ -131,3 +131,18 @@ res = 16
     bad.write_text(cfg.read_text().replace("res = 16", "res = 2"))
     with pytest.raises(SSCTError, match=r"bad.toml: \[probe\] probe res: must be >= 4"):
         load_config(bad)
+
+
+@pytest.mark.parametrize("alpha", [0.1, 0.4, 0.8])
+def test_the_ray_weights_average_to_one(alpha):
+    """Under a constant probe and nothing on screen (dome), every ray returns the same radiance,
+    so reflection / glossy albedo is the mean ray weight G1(l) / A(alpha, mu): 1 in expectation
+    (measured within 1% over 8 x 8 rays at 40x30)."""
+    from ssct_drjit.probe import Probe
+    const = Probe(radiance=np.ones((16, 32, 3), np.float32), distance=np.full((16, 32), np.inf, np.float32),
+                  position=np.zeros(3))
+    g = prepare_frame(FrameSpec("dome", alpha, (40, 30), gbuffer=CI_GBUFFER), with_reference=False).gbuffer
+    out = np.mean([trace(g, TraceParams(method="sssr", rays=8, ray_seed=s, fallback="probe"), probe=const).reflection
+                   for s in range(8)], 0)
+    ratio = out[..., 1].sum() / g.glossy_albedo[..., 1].sum()
+    assert abs(ratio - 1.0) < 0.02, ratio
