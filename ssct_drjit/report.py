@@ -304,7 +304,8 @@ def methods_html(df) -> str:
     return "".join(out)
 
 
-def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr")) -> Path:
+def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr"),
+                 plots: bool = True) -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
     of the sweep's results table as results.parquet and results.csv. `results_dir` may also be
     a report folder (its results.parquet). Returns the HTML path."""
@@ -324,7 +325,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
     sections = []
     for scene in sorted(df.scene.unique()):
         imgs = []
-        for m in metrics:
+        for m in metrics if plots else ():       # plots=False: the tables only (tests)
             p = error_vs_roughness(df, scene, m, out / "plots")
             if p:
                 imgs.append(f'<img src="plots/{html.escape(p.name)}" alt="{html.escape(scene)} {m}">')

@@ -329,6 +329,6 @@ def test_committed_report_matches_its_table(tmp_path, name):
     """reports/NAME/README.md is what `ssct report` writes from the committed results.parquet."""
     from ssct_drjit.report import sweep_report
     committed = ROOT / "reports" / name
-    sweep_report(committed, tmp_path / "rep")
+    sweep_report(committed, tmp_path / "rep", plots=False)      # the plots are not compared
     assert (tmp_path / "rep" / "README.md").read_text() == (committed / "README.md").read_text()
     assert len(pd.read_csv(tmp_path / "rep" / "results.csv")) == len(pd.read_parquet(committed / "results.parquet"))
