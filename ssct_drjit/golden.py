@@ -47,17 +47,18 @@ _FRAMES: dict = {}
 
 
 def case_frame(case, res=GOLDEN_RES):
-    """The GBuffer (and, for the cases with the probe fallback, the probe) of a case."""
+    """The GBuffer (and, for the cases with the probe fallback, the probe) of a case: one
+    GBuffer per scene and roughness, its probe rendered the first time a case needs it."""
     from .pipeline import CI_GBUFFER, CI_PROBE, FrameSpec, prepare_frame
+    from .probe import get_probe
     spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=CI_GBUFFER,
                      probe=CI_PROBE)
-    probe = case.params().fallback == "probe"
-    key = (spec, probe)
-    if key not in _FRAMES:
-        if probe and (spec, False) in _FRAMES:
-            _FRAMES.pop((spec, False))
-        _FRAMES[key] = prepare_frame(spec, with_reference=False, with_probe=probe)
-    return _FRAMES[key]
+    if spec not in _FRAMES:
+        _FRAMES[spec] = prepare_frame(spec, with_reference=False, with_probe=False)
+    f = _FRAMES[spec]
+    if case.params().fallback == "probe" and f.probe is None:
+        f.probe = get_probe(f.loaded, f.gbuffer, spec.probe)[0]
+    return f
 
 
 def case_gbuffer(case, res=GOLDEN_RES):
