@@ -140,7 +140,7 @@ def _probe_for(probe, params: TraceParams):
     if probe is None:
         raise SSCTError("fallback: 'probe' needs a probe (trace(..., probe=...), --probe FILE)")
     if isinstance(probe, (str, bytes)) or hasattr(probe, "__fspath__"):
-        probe = pr.load_probe(probe)
+        probe = _loaded_probe(probe)
     if isinstance(probe, pr.Probe):
         probe = prefiltered_probe(probe, params.precision)
     if not isinstance(probe, pr.PrefilteredProbe):
@@ -151,6 +151,24 @@ def _probe_for(probe, params: TraceParams):
 
 
 _PROBES: dict = {}
+_PROBE_FILES: dict = {}
+
+
+def _loaded_probe(path):
+    """A probe file, loaded once per (path, modification time): a path given to every `trace`
+    call would otherwise be read and GGX-convolved again on every frame."""
+    import os
+    from .. import probe as pr
+    key = os.path.realpath(os.fsdecode(path))
+    try:
+        stamp = os.stat(key).st_mtime_ns
+    except OSError:
+        return pr.load_probe(path)            # names the missing file
+    hit = _PROBE_FILES.get(key)
+    if hit is None or hit[0] != stamp:
+        _PROBE_FILES.clear()                  # one file kept: a sweep of files would hold them all
+        hit = _PROBE_FILES[key] = (stamp, pr.load_probe(path))
+    return hit[1]
 
 
 def prefiltered_probe(probe, precision: str = "float32"):
