@@ -30,11 +30,44 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "albedo": RGB,
 }
 
+# the second layer (`render_gbuffer(layers=2)`): channel "layer1.<name>[.<c>]"
+LAYER1: dict[str, tuple[str, ...]] = {
+    "depth": ("",),
+    "normal": XYZ,
+    "direct": RGB,
+}
+LAYER1_PREFIX = "layer1."
+
 NORMAL_TOLERANCE = 1e-3   # | |n| - 1 | allowed on surface pixels
 
 
-def channel_names(layer: str) -> list[str]:
-    return [layer if not c else f"{layer}.{c}" for c in LAYERS[layer]]
+def channel_names(layer: str, comps: tuple[str, ...] | None = None) -> list[str]:
+    comps = LAYERS[layer] if comps is None else comps
+    return [layer if not c else f"{layer}.{c}" for c in comps]
+
+
+@dataclass
+class Layer1:
+    """The second surface along each pixel-centre camera ray: the next hit behind layer 0
+    (what depth peeling gives a rasteriser). View space, like layer 0.
+
+    `direct` is the direct light the surface reflects toward the side its normal faces
+    (its outside): a back face (the far side of a closed object) is seen by reflected rays
+    from outside, never by the camera."""
+    depth: np.ndarray          # HxW view-space z, inf where the ray leaves the scene after layer 0
+    normal: np.ndarray         # HxWx3 unit shading normal, view space, as the scene orients it (not flipped)
+    direct: np.ndarray         # HxWx3 direct illumination reflected to the outside (no emission)
+
+    def slab_back(self, camera: Camera, depth0: np.ndarray) -> np.ndarray:
+        """HxW depth of the back of layer 0's slab where layer 1 closes it: where layer 1 is a
+        back face (normal pointing away from the camera) behind a layer-0 surface; +inf
+        elsewhere (no layer 1, or a front face of another object: the `thickness` rule then).
+        The tracer applies the same rule on the device (`trace.skips.upload`)."""
+        px, py = camera.pixel_grid()
+        d = camera.pixel_to_view(px, py, np.ones_like(depth0, dtype=np.float64))
+        back = np.sum(self.normal.astype(np.float64) * d, axis=-1) > 0
+        ok = np.isfinite(self.depth) & np.isfinite(depth0) & (depth0 > 0) & (self.depth > depth0) & back
+        return np.where(ok, self.depth, np.inf).astype(np.float32)
 
 
 @dataclass
@@ -51,6 +84,11 @@ class GBuffer:
     camera: Camera
     scene: dict = field(default_factory=dict)   # {'hash':..., 'name':..., 'overrides':{...}}
     meta: dict = field(default_factory=dict)    # sample counts, seed, timings
+    layer1: Layer1 | None = None                # the second layer (render_gbuffer(layers=2)), or None
+
+    @property
+    def layers(self) -> int:
+        return 1 if self.layer1 is None else 2
 
     @property
     def height(self) -> int:
@@ -84,6 +122,11 @@ class GBuffer:
             else:
                 for i, c in enumerate(comps):
                     out[f"{layer}.{c}"] = a[..., i]
+        if self.layer1 is not None:
+            for layer, comps in LAYER1.items():
+                a = getattr(self.layer1, layer)
+                for name, i in zip(channel_names(LAYER1_PREFIX + layer, comps), range(len(comps))):
+                    out[name] = a if comps == ("",) else a[..., i]
         return out
 
     def view_positions(self) -> np.ndarray:
@@ -156,7 +199,44 @@ def load_gbuffer(path: str | Path) -> GBuffer:
         raise SSCTError(f"{path}: header attribute 'ssct.scene'/'ssct.meta' is not JSON ({e})") from None
     if albedo_from_table:
         meta["glossy_albedo_source"] = "table"
-    return GBuffer(camera=camera, scene=scene, meta=meta, **layers)
+    layer1 = _load_layer1(path, channels, shape)
+    return GBuffer(camera=camera, scene=scene, meta=meta, layer1=layer1, **layers)
+
+
+def _load_layer1(path: Path, channels: dict, shape) -> Layer1 | None:
+    """The `layer1.*` channels of a GBuffer file (all or none), validated like layer 0's."""
+    names = {layer: channel_names(LAYER1_PREFIX + layer, comps) for layer, comps in LAYER1.items()}
+    present = [n for ns in names.values() for n in ns if n in channels]
+    if not present:
+        return None
+    arrays = {}
+    for layer, ns in names.items():
+        arrs = []
+        for name in ns:
+            if name not in channels:
+                raise SSCTError(f"{path}: channel '{name}' is missing (a second layer needs every "
+                                f"layer1.* channel; found {present[0]})")
+            a = channels[name]
+            if a.shape != shape:
+                raise SSCTError(f"{path}: channel '{name}' has shape {a.shape}, camera says {shape}")
+            if a.dtype not in (np.float32, np.float16):
+                raise SSCTError(f"{path}: channel '{name}' is {a.dtype}, expected float32 or float16")
+            nan = int(np.isnan(a).sum())
+            if nan:
+                raise SSCTError(f"{path}: channel '{name}' has {nan} NaN pixel(s)")
+            arrs.append(a.astype(np.float32))
+        arrays[layer] = arrs[0] if len(arrs) == 1 else np.stack(arrs, axis=-1)
+    d = arrays["depth"]
+    bad = int(((d <= 0) | (np.isinf(d) & (d < 0))).sum())
+    if bad:
+        raise SSCTError(f"{path}: channel 'layer1.depth' has {bad} pixel(s) <= 0 (expected > 0 or +inf)")
+    norm = np.linalg.norm(arrays["normal"], axis=-1)
+    bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[np.isfinite(d)].sum())
+    if bad:
+        raise SSCTError(f"{path}: channel 'layer1.normal' has {bad} non-unit normal(s) on surface pixels")
+    if np.isinf(arrays["direct"]).any():
+        raise SSCTError(f"{path}: channel 'layer1.direct' has Inf values")
+    return Layer1(**arrays)
 
 
 def table_glossy_albedo(camera: Camera, depth: np.ndarray, normal: np.ndarray,
@@ -213,12 +293,82 @@ def pixel_centre_sensor(camera: Camera):
     })
 
 
+def pixel_centre_rays(camera: Camera, pixels=None, spp: int = 1):
+    """Mitsuba camera rays through the centres of `pixels` (flat indices; None = all), each
+    repeated `spp` times: exactly the rays of `render_gbuffer` (origin moved by the near clip)."""
+    import drjit as dr
+    import mitsuba as mi
+    sensor = pixel_centre_sensor(camera)
+    n = camera.width * camera.height
+    idx = dr.arange(mi.UInt32, n) if pixels is None else mi.UInt32(np.asarray(pixels, np.uint32))
+    idx = dr.repeat(idx, spp) if spp > 1 else idx
+    px = mi.Float(idx % camera.width) + 0.5
+    py = mi.Float(idx // camera.width) + 0.5
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / camera.width, py / camera.height), mi.Point2f(0.5))
+    return ray
+
+
+LAYER1_REHIT = 0.05       # the re-aimed ray must hit layer 1 within this share of its offset
+
+
+def render_layer1(loaded, camera: Camera, direct_spp: int = DEFAULT_DIRECT_SPP, seed: int = 0) -> Layer1:
+    """The second layer: each pixel-centre camera ray continues through its first hit
+    (`spawn_ray`) to the next surface. Its `direct` is Mitsuba's `direct` estimate (emitter +
+    BSDF sample, MIS, `direct_spp` times, minus emission) for a ray arriving from the side
+    the surface's geometric normal faces: the continued ray itself when it arrives from that
+    side, else the continued ray mirrored about the surface's tangent plane (the outside of a
+    back face). That ray starts a small distance from the surface; where it does not hit the
+    same point again (an occluder closer than the offset) `direct` is 0."""
+    import drjit as dr
+    import mitsuba as mi
+    scene = loaded.scene
+    n = camera.width * camera.height
+    ray = pixel_centre_rays(camera)
+    si0 = scene.ray_intersect(ray)
+    ray1 = si0.spawn_ray(ray.d)
+    si1 = scene.ray_intersect(ray1, si0.is_valid())
+    hit = si0.is_valid() & si1.is_valid()
+    ng = si1.n
+    cos = dr.dot(ray1.d, ng)
+    d_in = dr.select(cos < 0, ray1.d, ray1.d - 2.0 * cos * ng)
+    offset = 1e-3 * (1.0 + dr.max(dr.abs(si1.p)))
+    ray_out = mi.Ray3f(si1.p - offset * d_in, d_in)
+    check = scene.ray_intersect(ray_out, hit)
+    rehit = hit & check.is_valid() & (dr.abs(check.t - offset) <= LAYER1_REHIT * offset)
+    integ = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1})
+    rng = mi.load_dict({"type": "independent", "sample_count": 1})
+    total = mi.Color3f(0.0)
+    for i in range(int(direct_spp)):
+        rng.seed(int(seed) * 1_000_003 + 7919 + i, n)      # one independent stream per sample
+        L, _, _ = integ.sample(scene, rng, ray_out, None, rehit)
+        total = mi.Color3f(total + mi.Color3f(L))
+        dr.eval(total)
+    emission = mi.Color3f(check.emitter(scene, rehit).eval(check, rehit))
+    direct = dr.select(rehit, dr.maximum(total / max(int(direct_spp), 1) - emission, 0.0), 0.0)
+    dr.eval(direct)
+    p_world = np.stack([np.asarray(si1.p[i], np.float64) for i in range(3)], -1)
+    n_world = np.stack([np.asarray(si1.sh_frame.n[i], np.float64) for i in range(3)], -1)
+    ok = np.asarray(hit).astype(bool)
+    shape = (camera.height, camera.width)
+    depth = np.where(ok, camera.world_to_view_points(p_world)[:, 2], np.inf).reshape(shape)
+    nv = camera.world_to_view_normals(n_world)
+    nv = nv / np.maximum(np.linalg.norm(nv, axis=-1, keepdims=True), 1e-30)
+    normal = np.where(ok[:, None], nv, 0.0).reshape(shape + (3,))
+    rgb = np.stack([np.asarray(direct[i], np.float32) for i in range(3)], -1).reshape(shape + (3,))
+    ok2 = np.isfinite(depth) & (depth > 0)
+    depth = np.where(ok2, depth, np.inf)
+    return Layer1(depth=depth.astype(np.float32),
+                  normal=np.where(ok2[..., None], normal, 0.0).astype(np.float32),
+                  direct=np.where(ok2[..., None] & np.isfinite(rgb), rgb, 0.0).astype(np.float32))
+
+
 def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DIRECT_SPP,
-                   albedo_spp: int = DEFAULT_ALBEDO_SPP, seed: int = 0) -> GBuffer:
+                   albedo_spp: int = DEFAULT_ALBEDO_SPP, seed: int = 0, layers: int = 1) -> GBuffer:
     """Render the GBuffer of a loaded scene: one camera ray through each pixel centre.
 
     Mitsuba's `aov` integrator gives depth (ray distance t), shading normal and position;
     the nested `ssct_gbuffer` integrator gives the rest. t is converted to view z here.
+    `layers` 2 adds the second layer (`render_layer1`, the `layer1.*` channels).
     """
     import time
 
@@ -228,6 +378,8 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DI
         raise SSCTError(f"--res {width}x{height}: width and height must be >= 1")
     if direct_spp < 1 or albedo_spp < 1:
         raise SSCTError("--spp must be >= 1")
+    if layers not in (1, 2):
+        raise SSCTError(f"--layers: must be 1 or 2, got {layers}")
     camera = scene_camera(loaded, width, height)
     sensor = pixel_centre_sensor(camera)
     integrator = mi.load_dict({
@@ -278,4 +430,11 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DI
         a = g.layer(layer)
         if layer != "depth" and not np.isfinite(a).all():
             raise SSCTError(f"scene {loaded.name}: Mitsuba produced non-finite '{layer}' values")
+    if layers == 2:
+        t1 = time.perf_counter()
+        g.layer1 = render_layer1(loaded, camera, direct_spp, seed)
+        # a pixel without layer 0 has no layer 1 (the aov and this ray agree on layer 0's hits)
+        g.layer1.depth[~surface] = np.inf
+        g.meta["layers"] = 2
+        g.meta["layer1_s"] = round(time.perf_counter() - t1, 4)
     return g

@@ -163,7 +163,8 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
     Properties: `furnace` (bool, False): test-only switch, L_direct := 1 for every secondary
     ray, so the estimate is the lobe's directional albedo.
     AOVs: `onscreen` (1 when x' projects inside the frame and is the surface the GBuffer
-    sees there, within `depth_tolerance` relative; needs `set_screen`), and the sample's
+    sees there, or its second layer where that closes a slab, within `depth_tolerance`
+    relative; needs `set_screen`), and the sample's
     luminance with (`onscreen_lum`) and without (`lum`) that flag.
     """
 
@@ -174,10 +175,14 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         self.direct = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1})
         self.screen = None
 
-    def set_screen(self, camera, depth):
-        """Give the camera (camera.Camera) and GBuffer depth (HxW view z) for `onscreen`."""
+    def set_screen(self, camera, depth, depth1=None):
+        """Give the camera (camera.Camera) and GBuffer depth (HxW view z) for `onscreen`;
+        `depth1` (HxW, +inf where none): a second layer's depth the tracer can hit too
+        (`gbuffer.Layer1.slab_back`), so a secondary hit there counts as on screen."""
         import numpy as np
-        self.screen = dict(
+        d1 = None if depth1 is None else mi.Float(
+            np.where(np.isfinite(depth1), depth1, -1.0).astype(np.float32).ravel())
+        self.screen = dict(depth1=d1,
             world_to_view=mi.Transform4f(np.linalg.inv(camera.to_world).tolist()),
             tan_x=float(camera.tan_half_fov_x), tan_y=float(camera.tan_half_fov_y),
             width=int(camera.width), height=int(camera.height),
@@ -204,6 +209,9 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         row = mi.UInt32(dr.clip(mi.Int32(dr.floor(v)), 0, s["height"] - 1))
         seen = dr.gather(mi.Float, s["depth"], row * s["width"] + col, inside)
         same = inside & (seen > 0) & (dr.abs(seen - z) <= self.depth_tolerance * z)
+        if s["depth1"] is not None:
+            seen1 = dr.gather(mi.Float, s["depth1"], row * s["width"] + col, inside)
+            same |= inside & (seen1 > 0) & (dr.abs(seen1 - z) <= self.depth_tolerance * z)
         return dr.select(same, 1.0, 0.0)
 
     def l_direct(self, scene, sampler, ray, medium=None, active=True):

@@ -36,12 +36,23 @@ class GBufferSettings:
     direct_spp: int = field(default=32, metadata={"help": "emitter+BSDF sample pairs of the `direct` channel"})
     albedo_spp: int = field(default=32, metadata={"help": "BSDF samples of the albedo channels"})
     seed: int = field(default=0, metadata={"help": "random seed of the GBuffer's samples"})
+    layers: int = field(default=1, metadata={"help": "depth layers: 2 adds the second surface along each camera ray (layer1.* channels)"})
 
     def validate(self) -> "GBufferSettings":
         if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:
             raise SSCTError(f"gbuffer: direct_spp and albedo_spp must be >= 1, got "
                             f"{self.direct_spp}, {self.albedo_spp}")
+        if isinstance(self.layers, bool) or self.layers not in (1, 2):
+            raise SSCTError(f"gbuffer: layers must be 1 or 2, got {self.layers!r}")
         return self
+
+    def key_dict(self) -> dict:
+        """The settings as they enter FrameSpec.key (one layer: as before layers existed, so
+        one-layer keys, and what is cached under them, stay valid)."""
+        d = asdict(self)
+        if d["layers"] == 1:
+            del d["layers"]
+        return d
 
 
 # The settings each caller starts from (one home for every default):
@@ -71,7 +82,7 @@ class FrameSpec:
     def key(self) -> str:
         """A stable hex digest of the spec (the same in every process and machine)."""
         d = json.dumps([self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
-                        asdict(self.gbuffer), asdict(self.reference), asdict(self.probe)],
+                        self.gbuffer.key_dict(), asdict(self.reference), asdict(self.probe)],
                        sort_keys=True, default=str)
         return hashlib.sha256(d.encode()).hexdigest()[:16]
 
@@ -123,7 +134,7 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
     t0 = time.perf_counter()
     loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
     g = render_gbuffer(loaded, *spec.res, direct_spp=spec.gbuffer.direct_spp,
-                       albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed)
+                       albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed, layers=spec.gbuffer.layers)
     gbuffer_s = time.perf_counter() - t0
     ref, cached, masks, reference_s = None, False, None, 0.0
     if with_reference:
@@ -168,17 +179,17 @@ def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
     precision: every level down to 1x1 (or `params.levels`), so that any cone mapping or
     quality setting can share it, in any order, on any worker. Results equal a trace that
     builds its own pre-filter (`trace`'s contract, tested)."""
-    from .prefilter import build_prefilter, max_levels
-    from .trace import TRACE_CHANNELS
+    from .prefilter import max_levels
+    from .trace import prefilter_gbuffer
     g = frame.gbuffer
     full = max_levels(g.height, g.width)
     n = full if params.levels is None else min(int(params.levels), full)
-    key = (frame.spec.key, params.filter, n, params.precision)
+    key = (frame.spec.key, params.filter, n, params.precision, params.depth_filter, params.layers)
     if key in _PREFILTERS:
         _PREFILTERS.move_to_end(key)
         return _PREFILTERS[key][0], 0.0, True
     t0 = time.perf_counter()
-    pref = build_prefilter(g, params.filter, n, channels=TRACE_CHANNELS, precision=params.precision)
+    pref = prefilter_gbuffer(g, params, n)
     _PREFILTERS[key] = (pref, time.perf_counter() - t0)
     while len(_PREFILTERS) > _PREFILTER_KEEP:
         _PREFILTERS.popitem(last=False)

@@ -53,6 +53,30 @@ coverage is below 0.5 (the footprint sees mostly sky). No NaN can appear.
 Colour and normal channels are plain averages (not edge-aware, as in the
 seed); filtered normals are not renormalised.
 
+The depth filter (`depth_filter`, one of `DEPTH_FILTERS`) chooses how depth-like channels
+(`is_depth`) are reduced. 'plain' (the default) is the above: at a silhouette a wide
+footprint reads a depth between the two surfaces, a "phantom surface" no pixel has.
+'edge' never averages across a depth discontinuity: a set of weighted taps (z_i, weight_i,
+coverage_i) gives coverage = the plain weighted mean of coverage (the sky rule, and the
+coverage component, are plain's, bitwise) and depth = the weight_i * coverage_i weighted
+mean of its *nearest cluster*: the covered taps with z_i <= z_ref * (1 + EDGE_TOLERANCE),
+z_ref the nearest covered tap's depth, EDGE_TOLERANCE = 0.1 a relative depth (z_ref = 2 m
+keeps the taps up to 2.2 m). It is stored as (depth * coverage, coverage), so the atlas
+layout and lookups of plain structure stay valid. The MIP reduces each 2x2 block so (equal
+weights, `build_mip_edge`); the Gaussian each separable pass (`build_gaussian_cascade_edge`),
+with z_ref the nearest of the 3 central taps (-1, 0, +1 at the pass's spacing; all taps where
+none of those is covered) and the band also bounded below, z_i >= z_ref / (1 + EDGE_TOLERANCE)
+(else a pass would still blend the nearer foreground of its outer taps: the 3 central taps
+keep the foreground from being dilated by the whole kernel width, 3 sigma); `sample` reduces
+its 8 trilinear taps (weights bilinear x level weight). Why: like a min-depth Hi-Z, an
+occluder never vanishes at coarse levels, but depths on one surface are still averaged;
+where the cluster holds every covered tap (no edge in the footprint) the result is plain's,
+bitwise. Side effects: the foreground grows at coarse levels, by up to one texel per MIP
+level and one tap spacing per Gaussian pass (sigma_k pixels in all at slice k), and a
+lookup whose taps touch a foreground texel with any weight reads the foreground depth; on
+steep slopes (a floor at a grazing angle) whose depth varies by more than 10% across a
+coarse texel, depth is biased toward the near side.
+
 All levels of one channel live in ONE flat Dr.Jit Float array (the atlas),
 level after level, row-major, components interleaved; lookups are manual
 bilinear `dr.gather`s (measured ~6x faster than one Texture2f per level).
@@ -86,8 +110,19 @@ from .jit_types import check_precision, jit_types, upload
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
+DEPTH_FILTERS = ("plain", "edge")   # how depth-like channels are filtered (see module doc)
+EDGE_TOLERANCE = 0.1        # edge filter: relative depth band of the nearest cluster
+EDGE_GUIDED = True          # edge lookups anchor the cluster at the tap nearest the query depth (`guide`)
 
 # --------------------------------------------------------------------------- host side
+
+
+DEPTH_CHANNELS = ("depth", "depth1")   # depth-like channels: +inf = no surface, filtered with coverage
+
+
+def is_depth(name: str) -> bool:
+    """Is `name` a depth-like channel (`DEPTH_CHANNELS`: layer 0's and layer 1's view z)?"""
+    return name in DEPTH_CHANNELS
 
 
 def sanitize_channel(name: str, a: np.ndarray) -> np.ndarray:
@@ -98,13 +133,89 @@ def sanitize_channel(name: str, a: np.ndarray) -> np.ndarray:
     Returns a new float32 array.
     """
     a = np.array(a, dtype=np.float32, copy=True)
-    if name == "depth":
+    if is_depth(name):
         a[~(a > 0)] = np.inf            # NaN, <= 0, -inf -> sky
         return a
     a[~np.isfinite(a)] = 0.0
     if name != "normal":
         np.maximum(a, 0.0, out=a)
     return a
+
+
+def check_depth_filter(depth_filter) -> str:
+    """Return `depth_filter` if it is one of DEPTH_FILTERS, else raise a one-line SSCTError."""
+    if depth_filter not in DEPTH_FILTERS:
+        raise SSCTError(f"depth_filter: unknown depth filter '{depth_filter}', "
+                        f"choose one of {', '.join(DEPTH_FILTERS)}")
+    return depth_filter
+
+
+class _NpOps:
+    """The few array operations `_nearest_cluster` needs, for numpy (host twins)."""
+    select = staticmethod(np.where)
+    minimum = staticmethod(np.minimum)
+    abs = staticmethod(np.abs)
+    inf = np.inf
+
+
+class _DrOps:
+    """The same for Dr.Jit (device builds and lookups)."""
+
+    def __init__(self):
+        import drjit as dr
+        self.select, self.minimum, self.inf = dr.select, dr.minimum, dr.inf
+        self.abs = dr.abs
+
+
+def _nearest_cluster(z, covered, wpre, wcov, ref, xp, fallback=None, guide=None):
+    """The edge filter's reduction of weighted depth taps (one list entry per tap).
+
+    z[j]: the tap's depth (pre / cov; any value where not `covered[j]`), covered[j]: the tap
+    counts (weight * coverage > 0), wpre[j] / wcov[j]: weight * pre and weight * cov.
+    z_ref = min z over the `ref` taps that are covered (none covered: over `fallback`, if
+    given); the cluster is the covered taps with z_ref / (1 + EDGE_TOLERANCE) <= z <=
+    z_ref (1 + EDGE_TOLERANCE) (the lower bound only binds where `ref` is not every tap: the
+    Gaussian's 3 central taps). Returns (num, den, full): sums of wpre and wcov over the
+    cluster (in tap order, so where the cluster holds every covered tap they are bitwise the
+    plain sums) and whether it does (`full`: then the plain result is the edge result).
+    `guide` (a lookup's query depth, e.g. the ray's z): z_ref is instead the covered tap depth
+    closest to it, so the cluster is the surface of the footprint the query is nearest to.
+    """
+    zz = [xp.select(m, zj, xp.inf) for zj, m in zip(z, covered)]
+
+    def zmin(idx):
+        out = zz[idx[0]]
+        for i in idx[1:]:
+            out = xp.minimum(out, zz[i])
+        return out
+
+    zref = zmin(ref)
+    if fallback is not None:
+        zref = xp.select(zref < xp.inf, zref, zmin(fallback))
+    if guide is not None:
+        best = xp.abs(zref - guide)
+        for zj in zz:
+            d = xp.abs(zj - guide)
+            closer = d < best
+            zref = xp.select(closer, zj, zref)
+            best = xp.select(closer, d, best)
+    hi = zref * (1.0 + EDGE_TOLERANCE)
+    num = den = full = None
+    for j in range(len(z)):
+        inn = covered[j] & (zz[j] <= hi) & (zz[j] * (1.0 + EDGE_TOLERANCE) >= zref)
+        p = xp.select(inn, wpre[j], 0.0)
+        c = xp.select(inn, wcov[j], 0.0)
+        f = inn | ~covered[j]
+        num = p if num is None else num + p
+        den = c if den is None else den + c
+        full = f if full is None else full & f
+    return num, den, full
+
+
+def _tap_depth(pre, cov, xp):
+    """pre / cov of a tap where cov > 0 (the division guarded: no 0/0), else +inf."""
+    m = cov > 0
+    return xp.select(m, pre / xp.select(m, cov, 1.0), xp.inf), m
 
 
 def max_levels(height: int, width: int) -> int:
@@ -120,7 +231,7 @@ def _as_hwc(a: np.ndarray) -> np.ndarray:
 def _planes(name: str, a: np.ndarray) -> np.ndarray:
     """HxWxC float64 planes that are filtered linearly (depth -> premultiplied + coverage)."""
     a = sanitize_channel(name, a)
-    if name == "depth":
+    if is_depth(name):
         cov = np.isfinite(a).astype(np.float64)
         return np.stack([np.where(cov > 0, a, 0.0).astype(np.float64), cov], axis=-1)
     return _as_hwc(a).astype(np.float64)
@@ -143,6 +254,36 @@ def build_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     out = [planes]
     for _ in range(levels - 1):
         out.append(mip_downsample(out[-1]))
+    return out
+
+
+def mip_downsample_edge(a: np.ndarray) -> np.ndarray:
+    """`mip_downsample` of a depth channel's HxWx2 (pre, cov) planes with the edge filter:
+    coverage = the plain mean of the in-bounds children's, depth = the mean of the children
+    within EDGE_TOLERANCE of the nearest covered child (`_nearest_cluster`, equal weights),
+    stored as (depth * coverage, coverage). Float64; the device's `_mip_edge_device` bitwise."""
+    h, w = a.shape[:2]
+    h2, w2 = (h + 1) // 2, (w + 1) // 2
+    pad = ((0, 2 * h2 - h), (0, 2 * w2 - w), (0, 0))
+    s = np.pad(np.asarray(a, dtype=np.float64), pad)
+    c = np.pad(np.ones((h, w, 1)), pad)
+    n = (c[0::2, 0::2] + c[1::2, 0::2] + c[0::2, 1::2] + c[1::2, 1::2])[..., 0]
+    taps = [s[0::2, 0::2], s[1::2, 0::2], s[0::2, 1::2], s[1::2, 1::2]]
+    pres, covs = [t[..., 0] for t in taps], [t[..., 1] for t in taps]
+    cov = (covs[0] + covs[1] + covs[2] + covs[3]) / n
+    zs = [_tap_depth(p, q, _NpOps) for p, q in zip(pres, covs)]
+    num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs], pres, covs,
+                                      [0, 1, 2, 3], _NpOps)
+    pre = np.where(full, num / n, (num / np.where(den > 0, den, 1.0)) * cov)
+    return np.stack([pre, cov], axis=-1)
+
+
+def build_mip_edge(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    """Edge-aware MIP pyramid of a depth channel's HxWx2 (pre, cov) planes (float64, the host
+    twin of `_mip_edge_device`): `levels` arrays, level 0 = the input."""
+    out = [np.asarray(planes, dtype=np.float64)]
+    for _ in range(levels - 1):
+        out.append(mip_downsample_edge(out[-1]))
     return out
 
 
@@ -260,6 +401,36 @@ def build_gaussian_cascade(planes: np.ndarray, levels: int, variance_scale: floa
     return out
 
 
+def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
+    """One pass of `_cascade_axis` on HxWx2 (pre, cov) planes with the edge filter: coverage
+    plain, depth the nearest cluster of the taps, z_ref from the 3 central taps (all taps
+    where none of those is covered). Float64, the twin of `_gaussian_edge_device`'s passes."""
+    n = x.shape[axis]
+    i = np.arange(n)
+    r = (w.size - 1) // 2
+    taps = [np.take(x, np.clip(i + j * spacing, 0, n - 1), axis) for j in range(-r, r + 1)]
+    cov = np.zeros(taps[0].shape[:-1], dtype=np.float64)
+    for wj, t in zip(w, taps):
+        cov += wj * t[..., 1]
+    zs = [_tap_depth(t[..., 0], t[..., 1], _NpOps) for t in taps]
+    num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs],
+                                      [wj * t[..., 0] for wj, t in zip(w, taps)],
+                                      [wj * t[..., 1] for wj, t in zip(w, taps)],
+                                      [r - 1, r, r + 1], _NpOps, fallback=list(range(2 * r + 1)))
+    pre = np.where(full, num, (num / np.where(den > 0, den, 1.0)) * cov)
+    return np.stack([pre, cov], axis=-1)
+
+
+def build_gaussian_cascade_edge(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    """`build_gaussian_cascade` of a depth channel's HxWx2 (pre, cov) planes with the edge
+    filter in each pass (`_cascade_axis_edge`): the host float64 twin of `_gaussian_edge_device`."""
+    out = [np.asarray(planes, dtype=np.float64)]
+    for k in range(1, levels):
+        w, spacing = cascade_step(k)
+        out.append(_cascade_axis_edge(_cascade_axis_edge(out[-1], w, spacing, 1), w, spacing, 0))
+    return out
+
+
 @dataclass(frozen=True)
 class FilterMethod:
     """A pre-filter: how to build its levels and how wide a level's texels are.
@@ -267,7 +438,9 @@ class FilterMethod:
     `device` builds the atlas on the device (`prefilter_device`); `build` is the old host
     construction (`build_prefilter_host`, the oracle: for the Gaussian the truncated
     Gaussian); `twin` is the host float64 twin of what `device` builds (for the MIP the
-    same function as `build`; for the Gaussian the cascade of `cascade_step`). The registry,
+    same function as `build`; for the Gaussian the cascade of `cascade_step`). `edge_device` /
+    `edge_twin`: the same for a depth channel's (pre, cov) planes with depth_filter 'edge'
+    (device build, host float64 twin; `build_prefilter_host` uses `edge_twin`). The registry,
     `PREFILTERS`, follows the device builders below.
     """
     name: str
@@ -276,6 +449,8 @@ class FilterMethod:
     sigma: Callable[[int], float]           # level k -> nominal blur (level-0 pixels), documentation
     twin: Callable[[np.ndarray, int], list[np.ndarray]]
     device: Callable                        # (planes, h, w, levels, types) -> atlas (types.Float)
+    edge_twin: Callable | None = None       # depth_filter 'edge': host twin on (pre, cov) planes
+    edge_device: Callable | None = None     # depth_filter 'edge': device build of (pre, cov) planes
 
 
 def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
@@ -314,6 +489,7 @@ class Prefiltered:
     tables: dict[str, object] = field(repr=False)     # offset/width/height (UInt32), inv_texel (Float)
     build_s: float = 0.0
     precision: str = "float32"                        # of host, atlas, inv_texel and every lookup
+    depth_filter: str = "plain"                       # DEPTH_FILTERS: how depth-like channels were built
     _host_cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -433,18 +609,20 @@ def _offsets(sizes) -> tuple[int, ...]:
 
 def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
                     channels: tuple[str, ...] = DEFAULT_CHANNELS,
-                    precision: str = "float32") -> Prefiltered:
+                    precision: str = "float32", depth_filter: str = "plain") -> Prefiltered:
     """Pre-filter `channels` of a GBuffer (or a dict name -> HxW / HxWxC array) on the device.
 
     `levels`: number of levels to build (None = down to 1x1, see `max_levels`;
     larger values are clamped to that). Inputs are sanitised with
     `sanitize_channel` first (to float32), uploaded as one flat array per component in
     `precision` ('float32' | 'float64', the precision of the atlas and of `sample`), and
-    filtered by `prefilter_device`.
+    filtered by `prefilter_device`. `depth_filter` ('plain' | 'edge', see module doc): how
+    the depth-like channels are filtered.
     """
     check_precision(precision)
     T = jit_types(precision)
     _check_method(method)
+    check_depth_filter(depth_filter)
     t0 = time.perf_counter()
     arrays, h, w = _host_arrays(gbuffer_or_arrays, channels)
     levels = _check_levels(levels, h, w)
@@ -454,27 +632,32 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
         a = a[..., None] if a.ndim == 2 else a
         planes[name] = [upload(T.Float, np.ascontiguousarray(a[..., c], dtype=T.numpy))
                         for c in range(a.shape[2])]
-    pref = prefilter_device(planes, h, w, method, levels, precision)
+    pref = prefilter_device(planes, h, w, method, levels, precision, depth_filter)
     pref.build_s = time.perf_counter() - t0
     return pref
 
 
 def build_prefilter_host(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
                          channels: tuple[str, ...] = DEFAULT_CHANNELS,
-                         precision: str = "float32") -> Prefiltered:
+                         precision: str = "float32", depth_filter: str = "plain") -> Prefiltered:
     """`build_prefilter` the old way, on the host (numpy, float64; the Gaussian truncated at
     ceil(3 sigma), `build_gaussian`), then uploaded: the oracle of the device build. Same
-    arguments and result type; `host` is filled from the numpy levels."""
+    arguments and result type; `host` is filled from the numpy levels. With `depth_filter`
+    'edge' the depth-like channels are built by the method's edge twin (`build_mip_edge`,
+    `build_gaussian_cascade_edge`: for the Gaussian the cascade, not the truncated Gaussian);
+    the other channels as with 'plain'."""
     check_precision(precision)
     T = jit_types(precision)
     fm = _check_method(method)
+    check_depth_filter(depth_filter)
     t0 = time.perf_counter()
     arrays, h, w = _host_arrays(gbuffer_or_arrays, channels)
     levels = _check_levels(levels, h, w)
     host, atlas, comps = {}, {}, {}
     sizes = None
     for name, a in arrays.items():
-        lv = [x.astype(T.numpy) for x in fm.build(_planes(name, a), levels)]
+        build = fm.edge_twin if (depth_filter == "edge" and is_depth(name)) else fm.build
+        lv = [x.astype(T.numpy) for x in build(_planes(name, a), levels)]
         host[name] = lv
         comps[name] = lv[0].shape[2]
         atlas[name] = T.Float(np.concatenate([x.ravel() for x in lv]))
@@ -484,7 +667,7 @@ def build_prefilter_host(gbuffer_or_arrays, method: str = "mip", levels: int | N
     pref = Prefiltered(method=method, levels=levels, height=h, width=w, channels=tuple(arrays),
                        sizes=sizes, texel_sizes=texel, sigmas=tuple(fm.sigma(k) for k in range(levels)),
                        offsets=offsets, components=comps, atlas=atlas, tables=_tables(T, sizes, offsets, texel),
-                       build_s=time.perf_counter() - t0, precision=precision)
+                       build_s=time.perf_counter() - t0, precision=precision, depth_filter=depth_filter)
     pref._host_cache.update(host)
     return pref
 
@@ -493,7 +676,7 @@ def build_prefilter_host(gbuffer_or_arrays, method: str = "mip", levels: int | N
 
 
 def prefilter_device(planes: dict[str, list], height: int, width: int, method: str, levels: int,
-                     precision: str = "float32") -> Prefiltered:
+                     precision: str = "float32", depth_filter: str = "plain") -> Prefiltered:
     """Pre-filter flat Dr.Jit planes on the device; no per-pixel host work, no host copy.
 
     `planes[name]`: a list of `jit_types(precision).Float` arrays of width height * width
@@ -502,20 +685,22 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
     formed here. `levels` is clamped to `max_levels` (None = all). Returns the same
     `Prefiltered` (atlas layout, tables) as `build_prefilter_host`; `host` reads back lazily.
     The filtering computes in Float64 in both precisions (the MIP bitwise like the host's
-    float64 `build_mip`, rounded once into the atlas).
+    float64 `build_mip`, rounded once into the atlas). `depth_filter` 'edge': the depth-like
+    channels are built by the method's `edge_device` (module doc), the others as with 'plain'.
     """
     import drjit as dr
 
     check_precision(precision)
     T = jit_types(precision)
     fm = _check_method(method)
+    check_depth_filter(depth_filter)
     h, w = int(height), int(width)
     levels = _check_levels(levels, h, w)
     t0 = time.perf_counter()
     atlas, comps = {}, {}
     for name, arrs in planes.items():
         arrs = [arrs] if dr.is_array_v(arrs) else list(arrs)
-        if name == "depth" and len(arrs) != 1:
+        if is_depth(name) and len(arrs) != 1:
             raise SSCTError(f"channels: depth takes one plane (the sanitised depth), got {len(arrs)}")
         if not 1 <= len(arrs) <= 3:
             raise SSCTError(f"channels: {name} has {len(arrs)} planes, expected 1 to 3")
@@ -525,11 +710,12 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
                                 f"got {type(a).__name__}")
             if dr.width(a) != h * w:
                 raise SSCTError(f"channels: {name} plane has {dr.width(a)} values, expected {h}x{w} = {h * w}")
-        if name == "depth":
+        if is_depth(name):
             cov = dr.isfinite(arrs[0])
             arrs = [dr.select(cov, arrs[0], 0.0), T.Float(cov)]
         comps[name] = len(arrs)
-        atlas[name] = fm.device(arrs, h, w, levels, T)
+        build = fm.edge_device if (depth_filter == "edge" and is_depth(name)) else fm.device
+        atlas[name] = build(arrs, h, w, levels, T)
     dr.eval(*atlas.values())
     dr.sync_thread()
     sizes = level_sizes(method, h, w, levels)
@@ -539,7 +725,7 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
                        sizes=sizes, texel_sizes=texel, sigmas=tuple(fm.sigma(k) for k in range(levels)),
                        offsets=offsets, components=comps, atlas=atlas,
                        tables=_tables(T, sizes, offsets, texel),
-                       build_s=time.perf_counter() - t0, precision=precision)
+                       build_s=time.perf_counter() - t0, precision=precision, depth_filter=depth_filter)
 
 
 def _f64():
@@ -661,11 +847,119 @@ def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
     return atlas
 
 
+def _mip_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware MIP atlas of a depth channel's (pre, cov) planes: level k+1's coverage is the
+    plain mean of its in-bounds 2x2 children's (the plain `_mip_device`'s, bitwise), its depth
+    the mean of the children in the nearest cluster (`mip_downsample_edge`, bitwise: Float64,
+    same order, rounded once into the atlas). One lane per texel, the two components in two
+    Float64 planes; sizes opaque: one kernel serves all levels."""
+    import drjit as dr
+    F = _f64()
+    ops = _DrOps()
+    if len(arrs) != 2:
+        raise SSCTError(f"channels: the edge depth filter takes (pre, cov) planes, got {len(arrs)}")
+    sizes = level_sizes("mip", h, w, levels)
+    offsets = _offsets(sizes)
+    total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
+    atlas = dr.empty(T.Float, 2 * total)
+    _scatter_planes(atlas, arrs)
+    if levels == 1:
+        return atlas
+    pre_p, cov_p = F.Float(arrs[0]), F.Float(arrs[1])
+    for k in range(1, levels):
+        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
+        wk_op, inv_wk = _opaque_size(wk)
+        hp_op, _ = _opaque_size(hp)
+        wp_op, _ = _opaque_size(wp)
+        lane = dr.arange(F.UInt32, hk * wk)
+        i, j = _divmod(lane, wk_op, inv_wk)
+        y0, x0 = 2 * i, 2 * j
+        my, mx = y0 + 1 < hp_op, x0 + 1 < wp_op
+        idx = [(y0, x0, F.Bool(True)), (y0 + 1, x0, my), (y0, x0 + 1, mx), (y0 + 1, x0 + 1, my & mx)]
+        pres = [dr.gather(F.Float, pre_p, yy * wp_op + xx, m) for yy, xx, m in idx]
+        covs = [dr.gather(F.Float, cov_p, yy * wp_op + xx, m) for yy, xx, m in idx]
+        n = (1.0 + F.Float(my)) * (1.0 + F.Float(mx))
+        cov = (covs[0] + covs[1] + covs[2] + covs[3]) / n
+        zs = [_tap_depth(pp, cc, ops) for pp, cc in zip(pres, covs)]
+        num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs], pres, covs,
+                                          [0, 1, 2, 3], ops)
+        pre = dr.select(full, num / n, (num / dr.select(den > 0, den, 1.0)) * cov)
+        dst = 2 * lane + dr.opaque(F.UInt32, offsets[k] * 2)
+        dr.scatter(atlas, T.Float(pre), dst)
+        dr.scatter(atlas, T.Float(cov), dst + 1)
+        pre_p, cov_p = pre, cov
+        dr.eval(pre_p, cov_p, atlas)
+    return atlas
+
+
+def _gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware Gaussian-stack atlas of a depth channel's (pre, cov) planes: the cascade of
+    `_gaussian_device` (same taps, weights, spacing, two kernels per slice, atlas precision),
+    each pass's coverage plain (bitwise `_gaussian_device`'s), its depth the nearest cluster
+    of the taps with z_ref from the 3 central ones (`_cascade_axis_edge`, the host twin).
+    Sizes, spacing, weights and offsets opaque."""
+    import drjit as dr
+    ops = _DrOps()
+    if len(arrs) != 2:
+        raise SSCTError(f"channels: the edge depth filter takes (pre, cov) planes, got {len(arrs)}")
+    hw = h * w
+    atlas = dr.empty(T.Float, levels * 2 * hw)
+    _scatter_planes(atlas, arrs)
+    dr.eval(atlas)
+    if levels == 1:
+        return atlas
+    w_op, inv_w = _opaque_size(w)
+    h_op, _ = _opaque_size(h)
+    p = dr.arange(T.UInt32, hw)
+    y, x = _divmod(p, w_op, inv_w)
+    y, x, w_u, h_u = T.UInt32(y), T.UInt32(x), T.UInt32(w_op), T.UInt32(h_op)
+    xi, yi = T.Int32(x), T.Int32(y)
+    row = y * w_u
+
+    def reduce(wo, pres, covs, r):
+        cov = T.Float(0)
+        for wj, cj in zip(wo, covs):
+            cov += wj * cj                  # the plain pass's coverage, same order
+        zs = [_tap_depth(pp, cc, ops) for pp, cc in zip(pres, covs)]
+        num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs],
+                                          [wj * pp for wj, pp in zip(wo, pres)],
+                                          [wj * cc for wj, cc in zip(wo, covs)],
+                                          [r - 1, r, r + 1], ops, fallback=list(range(2 * r + 1)))
+        return dr.select(full, num, (num / dr.select(den > 0, den, 1.0)) * cov), cov
+
+    for k in range(1, levels):
+        wts, spacing = cascade_step(k)
+        r = (wts.size - 1) // 2
+        wo = [dr.opaque(T.Float, float(v)) for v in wts]
+        step = dr.opaque(T.Int32, spacing)
+        src = dr.opaque(T.UInt32, (k - 1) * hw)
+        g = []
+        for j in range(-r, r + 1):
+            xx = T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1))
+            g.append(dr.gather(T.Vector2f, atlas, src + row + xx))
+        tmp = list(reduce(wo, [t[0] for t in g], [t[1] for t in g], r))   # (pre, cov) planes
+        dr.eval(tmp)
+        pres, covs = [], []
+        for j in range(-r, r + 1):
+            yy = T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1))
+            src_i = yy * w_u + x
+            pres.append(dr.gather(T.Float, tmp[0], src_i))
+            covs.append(dr.gather(T.Float, tmp[1], src_i))
+        out = reduce(wo, pres, covs, r)
+        dst = (p + dr.opaque(T.UInt32, k * hw)) * 2
+        for c in range(2):
+            dr.scatter(atlas, out[c], dst + c)
+        dr.eval(atlas)
+    return atlas
+
+
 PREFILTERS: dict[str, FilterMethod] = {
     "mip": FilterMethod("mip", build_mip, lambda k: float(2 ** k), lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
-                        twin=build_mip, device=_mip_device),
+                        twin=build_mip, device=_mip_device, edge_twin=build_mip_edge,
+                        edge_device=_mip_edge_device),
     "gaussian": FilterMethod("gaussian", build_gaussian, lambda k: 1.0, gaussian_sigma,
-                             twin=build_gaussian_cascade, device=_gaussian_device),
+                             twin=build_gaussian_cascade, device=_gaussian_device,
+                             edge_twin=build_gaussian_cascade_edge, edge_device=_gaussian_edge_device),
 }
 
 
@@ -693,6 +987,17 @@ def _max_level(levels):
 def _bilinear(pref: Prefiltered, name: str, vtype, k, u, v, active):
     """Bilinear sample of level `k` (UInt32 per lane) at level-0 pixel coords (u, v),
     in the pre-filter's precision (`pref.types`)."""
+    return _lerp_taps(*_bilinear_taps(pref, name, vtype, k, u, v, active))
+
+
+def _lerp_taps(c00, c10, c01, c11, fx, fy):
+    top = c00 + (c10 - c00) * fx
+    bot = c01 + (c11 - c01) * fx
+    return top + (bot - top) * fy
+
+
+def _bilinear_taps(pref: Prefiltered, name: str, vtype, k, u, v, active):
+    """The 4 texels (c00, c10, c01, c11: x then y) and fractions (fx, fy) of `_bilinear`."""
     import drjit as dr
     T = pref.types       # float32: exactly mi.Float, mi.UInt32, ...; float64: Float64, ...
     t = pref.tables
@@ -716,21 +1021,23 @@ def _bilinear(pref: Prefiltered, name: str, vtype, k, u, v, active):
     c10 = dr.gather(vtype, data, row0 + T.UInt32(x1), active)
     c01 = dr.gather(vtype, data, row1 + T.UInt32(x0), active)
     c11 = dr.gather(vtype, data, row1 + T.UInt32(x1), active)
-    top = c00 + (c10 - c00) * fx
-    bot = c01 + (c11 - c01) * fx
-    return top + (bot - top) * fy
+    return c00, c10, c01, c11, fx, fy
 
 
-def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True):
+def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True, guide=None):
     """Trilinear lookup of channel `name` at level-0 pixel coords (u, v) and continuous `mip_level`.
 
     Returns a Dr.Jit Float for depth (view-space z, +inf = sky, see module
     doc) and a Vector3f for 3-component channels, of the pre-filter's precision
     (`pref.types`; u, v and mip_level are converted to it). Lanes with `active` False
-    read nothing and return 0 (depth: +inf).
+    read nothing and return 0 (depth: +inf). A depth-like channel of a pre-filter built with
+    depth_filter 'edge' (`getattr(pref, "depth_filter", "plain")`: a `Prefiltered` or a view)
+    returns the nearest cluster of the 8 taps (module doc), the sky rule unchanged.
     """
     import drjit as dr
     T = pref.types       # float32: exactly mi.Float, mi.Vector3f, ...; float64: Float64, ...
+    if is_depth(name) and check_depth_filter(getattr(pref, "depth_filter", "plain")) == "edge":
+        return _sample_depth_edge(pref, name, u, v, mip_level, active, guide if EDGE_GUIDED else None)
     ncomp = pref.components[name]
     vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[ncomp]
     active = T.Bool(active)
@@ -747,7 +1054,49 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True):
     # s1 = 0 there and (0 - s0) * 0 adds a zero)
     s1 = _bilinear(pref, name, vtype, k1, u, v, active & (blend > 0) & (k1 != k0))
     s = s0 + (s1 - s0) * blend
-    if name == "depth":
+    if is_depth(name):
         pre, cov = s[0], s[1]
         return dr.select(active & (cov >= SKY_COVERAGE), pre / dr.maximum(cov, SKY_COVERAGE), dr.inf)
     return s
+
+
+def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None):
+    """`sample` of a depth-like channel with depth_filter 'edge': the same 8 taps (4 per level;
+    the upper level's masked where it is not blended in: weight 0) with weights W_i = bilinear
+    x level weight; coverage = the plain trilinear one (bitwise `sample`'s: the sky rule is
+    unchanged), depth = the nearest cluster of the taps (`_nearest_cluster`, weights W_i cov_i,
+    z_ref the minimum over the taps with W_i cov_i > 0), the plain result where the cluster
+    holds every weighted tap. Divisions guarded: no NaN; inactive lanes +inf."""
+    import drjit as dr
+    T = pref.types
+    vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[pref.components[name]]
+    active = T.Bool(active)
+    u, v = T.Float(u), T.Float(v)
+    top = pref.tables["max_level"] if "max_level" in pref.tables else float(pref.levels - 1)
+    lod = dr.clip(T.Float(mip_level), 0.0, top)
+    k0f = dr.floor(lod)
+    blend = lod - k0f
+    k0 = T.UInt32(k0f)
+    k1 = dr.minimum(k0 + 1, T.UInt32(top))
+    t0 = _bilinear_taps(pref, name, vtype, k0, u, v, active)
+    t1 = _bilinear_taps(pref, name, vtype, k1, u, v, active & (blend > 0) & (k1 != k0))
+    s0, s1 = _lerp_taps(*t0), _lerp_taps(*t1)
+    s = s0 + (s1 - s0) * blend
+    pre, cov = s[0], s[1]
+    plain = pre / dr.maximum(cov, SKY_COVERAGE)
+    ops = _DrOps()
+    z, covered, wpre, wcov = [], [], [], []
+    for (c00, c10, c01, c11, fx, fy), lw in ((t0, 1.0 - blend), (t1, blend)):
+        gx, gy = 1.0 - fx, 1.0 - fy
+        for c, bw in ((c00, gx * gy), (c10, fx * gy), (c01, gx * fy), (c11, fx * fy)):
+            wt = bw * lw
+            zi, _ = _tap_depth(c[0], c[1], ops)
+            wc = wt * c[1]
+            z.append(zi)
+            covered.append(wc > 0)
+            wpre.append(wt * c[0])
+            wcov.append(wc)
+    num, den, full = _nearest_cluster(z, covered, wpre, wcov, list(range(8)), ops,
+                                      guide=None if guide is None else T.Float(guide))
+    edge = dr.select(full | ~(den > 0), plain, num / dr.select(den > 0, den, 1.0))
+    return dr.select(active & (cov >= SKY_COVERAGE), edge, dr.inf)

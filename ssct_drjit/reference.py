@@ -23,7 +23,7 @@ import numpy as np
 from .errors import SSCTError
 from .files import write_text_atomic
 from .exr import read_exr, write_exr
-from .gbuffer import GBuffer, pixel_centre_sensor
+from .gbuffer import GBuffer, pixel_centre_rays
 
 REFERENCE_VERSION = 4        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
@@ -63,6 +63,7 @@ class Reference:
     radiance: np.ndarray          # HxWx3 estimate of L_glossy (0 where no glossy lobe)
     variance: np.ndarray          # HxWx3 variance of that estimate (of the mean, not per sample)
     onscreen: np.ndarray          # HxW share of the radiance whose secondary hit is on screen and visible
+                                  # (on layer 0, or on layer 1 where the GBuffer has one: `Layer1.slab_back`)
     glossy: np.ndarray            # HxW bool, pixels that were rendered
     full: np.ndarray | None       # HxWx3 Mitsuba `path` image for context (None if not rendered)
     info: dict = field(default_factory=dict)   # spp, seed, time, versions, noise level, key
@@ -83,24 +84,14 @@ def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
     payload = {"version": REFERENCE_VERSION, "scene": gbuffer.scene.get("hash"),
                "overrides": gbuffer.scene.get("overrides", {}), "camera": cam,
                "params": asdict(params), "mitsuba": mi.__version__, "variant": mi.variant()}
+    if gbuffer.layer1 is not None:
+        payload["layers"] = 2     # `onscreen` counts layer-1 hits too (one-layer keys unchanged)
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
 def default_cache_dir() -> Path:
     env = os.environ.get("SSCT_CACHE_DIR")
     return Path(env) if env else Path.home() / ".cache" / "ssct-eval" / "references"
-
-
-def _pixel_rays(mi, camera, pixels, spp):
-    """Camera rays through the centres of `pixels` (flat indices), each repeated spp times."""
-    import drjit as dr
-    sensor = pixel_centre_sensor(camera)
-    idx = dr.repeat(mi.UInt32(pixels.astype(np.uint32)), spp)
-    px = mi.Float(idx % camera.width) + 0.5
-    py = mi.Float(idx // camera.width) + 0.5
-    pos = mi.Point2f(px / camera.width, py / camera.height)
-    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    return ray
 
 
 def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = None,
@@ -118,14 +109,15 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
     props = mi.Properties()
     props["furnace"] = params.furnace
     integ = SSCTGlossyIntegrator(props)
-    integ.set_screen(cam, gbuffer.depth)
+    integ.set_screen(cam, gbuffer.depth, None if gbuffer.layer1 is None
+                     else gbuffer.layer1.slab_back(cam, gbuffer.depth))
     sampler = mi.load_dict({"type": "independent", "sample_count": params.spp_batch})
     t0 = time.perf_counter()
     batch_means, onscreen_sum, lum_sum, spp = [], np.zeros(n), np.zeros(n), 0
     max_batches = params.spp_max // params.spp_batch
     rel = np.inf
     if n:
-        ray = _pixel_rays(mi, cam, pixels, params.spp_batch)
+        ray = pixel_centre_rays(cam, pixels, params.spp_batch)
         for b in range(max_batches):
             sampler.seed(params.seed * 1_000_003 + b, n * params.spp_batch)
             L, _, aovs = integ.sample(loaded.scene, sampler, ray)
@@ -169,7 +161,8 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                 "target_rel_error": params.target_rel_error, "converged": bool(rel <= params.target_rel_error),
                 "render_s": round(render_s, 3), "full_s": round(full_s, 3),
                 "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),
-                "scene": gbuffer.scene, "params": asdict(params), "version": REFERENCE_VERSION}
+                "scene": gbuffer.scene, "params": asdict(params), "version": REFERENCE_VERSION,
+                "layers": gbuffer.layers}
     return ref
 
 
@@ -186,7 +179,7 @@ def render_fixed_spp(loaded, gbuffer: GBuffer, spp: int, seed: int = 0) -> np.nd
         integ = SSCTGlossyIntegrator(mi.Properties())
         sampler = mi.load_dict({"type": "independent", "sample_count": spp})
         sampler.seed(seed, len(pixels) * spp)
-        ray = _pixel_rays(mi, gbuffer.camera, pixels, spp)
+        ray = pixel_centre_rays(gbuffer.camera, pixels, spp)
         L, _, _ = integ.sample(loaded.scene, sampler, ray)
         L = mi.Color3f(L)
         dr.eval(L)

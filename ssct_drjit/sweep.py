@@ -200,8 +200,11 @@ def frame_spec(sweep: Sweep, c: Config):
     from .pipeline import FrameSpec, GBufferSettings
     from .probe import ProbeParams
     from .reference import ReferenceParams
+    gb = dict(sweep.gbuffer)
+    if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
+        gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
     return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
-                     gbuffer=GBufferSettings(**sweep.gbuffer), reference=ReferenceParams(**sweep.reference),
+                     gbuffer=GBufferSettings(**gb), reference=ReferenceParams(**sweep.reference),
                      probe=ProbeParams(**sweep.probe))
 
 

@@ -6,7 +6,8 @@ import pytest
 from scipy import stats
 
 from ssct_drjit.gbuffer import render_gbuffer
-from ssct_drjit.reference import ReferenceParams, _pixel_rays, get_reference, render_reference
+from ssct_drjit.gbuffer import pixel_centre_rays
+from ssct_drjit.reference import ReferenceParams, get_reference, render_reference
 from ssct_drjit.scenes import BUILTIN, load_scene
 
 
@@ -103,7 +104,7 @@ def test_gbuffer_direct_matches_reference_l_direct(mi):
     integ = SSCTGlossyIntegrator(mi.Properties())
     sampler = mi.load_dict({"type": "independent"})
     sampler.seed(17, len(pixels) * spp)
-    ray = _pixel_rays(mi, g.camera, pixels, spp)
+    ray = pixel_centre_rays(g.camera, pixels, spp)
     L, _, _ = integ.l_direct(loaded.scene, sampler, ray)
     L = np.stack([np.array(L[i]) for i in range(3)], -1).reshape(len(pixels), spp, 3)
     ours = L.mean(1)

@@ -110,16 +110,18 @@ def trace_params(args, **fixed):
         raise
 
 
-def add_gbuffer_args(p, defaults=None, seed_flag: str = "--gbuffer-seed") -> None:
-    """--spp (direct samples), --albedo-spp and the seed of `pipeline.GBufferSettings`."""
+def add_gbuffer_args(p, defaults=None, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
+    """--spp (direct samples), --albedo-spp, the seed and --layers of `pipeline.GBufferSettings`
+    (without --layers where the tracer's --layers decides what the GBuffer needs: `ssct run`)."""
     from ..pipeline import GBufferSettings
     add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
-                       rename={"direct_spp": "spp", "seed": seed_flag[2:]})
+                       rename={"direct_spp": "spp", "seed": seed_flag[2:]},
+                       skip=() if with_layers else ("layers",))
 
 
-def gbuffer_settings(args):
+def gbuffer_settings(args, **fixed):
     from ..pipeline import GBufferSettings
-    return collect(args, GBufferSettings, dest_prefix="gb_").validate()
+    return collect(args, GBufferSettings, dest_prefix="gb_", **fixed).validate()
 
 
 def add_reference_args(p, defaults=None, seed_flag: str = "--reference-seed") -> None:
@@ -134,7 +136,7 @@ def reference_params(args):
     return collect(args, ReferenceParams, dest_prefix="ref_").validate()
 
 
-def frame_spec(args, gbuffer=None, reference=None):
+def frame_spec(args, gbuffer=None, reference=None, layers: int | None = None):
     """pipeline.FrameSpec from the scene, --set, --roughness and --res flags."""
     from ..pipeline import FrameSpec
     from ..scenes import parse_overrides
@@ -142,5 +144,5 @@ def frame_spec(args, gbuffer=None, reference=None):
         raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {args.roughness}")
     return FrameSpec(scene=args.scene, roughness=args.roughness, res=tuple(args.res),
                      overrides=tuple(sorted(parse_overrides(args.overrides).items())),
-                     gbuffer=gbuffer or gbuffer_settings(args),
+                     gbuffer=gbuffer or gbuffer_settings(args, **({} if layers is None else {"layers": layers})),
                      reference=reference or reference_params(args))

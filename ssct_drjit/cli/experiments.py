@@ -19,7 +19,7 @@ def cmd_run(args) -> int:
     from ..variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
-    spec = A.frame_spec(args)
+    spec = A.frame_spec(args, layers=params.layers)      # the GBuffer has the layers the tracer reads
     page, summary = run_scene(spec, params, args.output, cache_dir=args.cache_dir, mode=args.mode)
     for r in summary["metrics"]:
         if r["mask"] == "glossy" and r["metric"] in ("relmse", "flip-hdr"):
@@ -136,7 +136,7 @@ def add_commands(sub) -> None:
     run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
     A.add_scene_args(run)
     A.add_res(run, DEFAULT_RES)
-    A.add_gbuffer_args(run, RUN_GBUFFER)
+    A.add_gbuffer_args(run, RUN_GBUFFER, with_layers=False)
     A.add_reference_args(run, RUN_REFERENCE)
     add_cache_arg(run)
     A.add_trace_args(run, with_filter=False)

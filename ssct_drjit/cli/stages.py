@@ -49,9 +49,10 @@ def cmd_gbuffer(args) -> int:
     gs = A.gbuffer_settings(args)
     loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
     t0 = time.perf_counter()
-    g = render_gbuffer(loaded, *args.res, direct_spp=gs.direct_spp, albedo_spp=gs.albedo_spp, seed=gs.seed)
+    g = render_gbuffer(loaded, *args.res, direct_spp=gs.direct_spp, albedo_spp=gs.albedo_spp, seed=gs.seed,
+                       layers=gs.layers)
     save_gbuffer(g, out)
-    print(f"wrote {out}  ({g.width}x{g.height}, {int(g.glossy_mask.sum())} glossy pixels, "
+    print(f"wrote {out}  ({g.width}x{g.height}, {g.layers} layer(s), {int(g.glossy_mask.sum())} glossy pixels, "
           f"direct {gs.direct_spp} spp, {time.perf_counter() - t0:.2f} s)")
     return 0
 
@@ -101,6 +102,9 @@ def cmd_trace(args) -> int:
     if params.fallback == "probe" and not args.probe:
         raise SSCTError("--fallback probe: needs --probe FILE (made by `ssct probe`)")
     g = load_gbuffer(args.gbuffer)
+    if params.layers == 2 and g.layer1 is None:
+        raise SSCTError(f"{args.gbuffer}: --layers 2 needs a GBuffer with a second layer "
+                        "(layer1.* channels: ssct gbuffer --layers 2)")
     probe = load_probe(args.probe) if args.probe else None
     if probe is not None:
         from ..trace import prefiltered_probe
@@ -109,6 +113,8 @@ def cmd_trace(args) -> int:
     paths = write_trace_outputs(g, result, args.output)
     how = (f"SSSR, {params.rays} ray(s) per pixel" if params.method == "sssr" else f"SSCT ({params.filter})")
     how += ", probe fallback" if params.fallback == "probe" else ""
+    how += ", 2 depth layers" if params.layers == 2 else ""
+    how += ", edge-aware depth" if params.depth_filter == "edge" else ""
     print(f"traced {int(result.traced.sum())} glossy pixels of {g.width}x{g.height} with {how}, "
           f"{int(result.hit.sum())} with a screen-space hit; {timing_line(first, warm)}")
     print("wrote " + ", ".join(str(p) for p in paths.values()))

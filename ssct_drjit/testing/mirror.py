@@ -24,6 +24,7 @@ class MirrorHits:
     u: np.ndarray            # NaN where the reflected ray misses
     v: np.ndarray
     checkable: np.ndarray    # bool (see module doc)
+    layer: np.ndarray | None = None   # int8: 0 / 1 = the hit is layer 0's / layer 1's surface, -1 = neither
 
 
 def _window_ok(depth: np.ndarray, iy, ix, r: int, rel: float) -> np.ndarray:
@@ -39,8 +40,10 @@ def _window_ok(depth: np.ndarray, iy, ix, r: int, rel: float) -> np.ndarray:
     return ok
 
 
-def exact_mirror_hits(loaded, g, traced: np.ndarray) -> MirrorHits:
-    """The exact mirror hit of every `traced` pixel of GBuffer `g` of `loaded` (see module doc)."""
+def exact_mirror_hits(loaded, g, traced: np.ndarray, depth1: np.ndarray | None = None) -> MirrorHits:
+    """The exact mirror hit of every `traced` pixel of GBuffer `g` of `loaded` (see module doc).
+    `depth1` (HxW, +inf where none, e.g. `Layer1.slab_back`): a hit on that second layer is
+    checkable too (visibility and the edge test then on depth1)."""
     import drjit as dr
     import mitsuba as mi
     cam = g.camera
@@ -76,10 +79,18 @@ def exact_mirror_hits(loaded, g, traced: np.ndarray) -> MirrorHits:
         jv = np.clip(np.floor(np.where(on, v, 0)).astype(int), 0, H - 1)
         seen = on & (np.abs(depth[jv, ju] - hv[:, 2]) <= VISIBLE_REL * hv[:, 2])
         ok = seen & _window_ok(depth, jv, ju, 2, EDGE_REL) & _window_ok(depth, iy, ix, 1, EDGE_REL)
+        layer = np.where(seen, 0, -1).astype(np.int8)
+        if depth1 is not None:
+            d1 = np.asarray(depth1, np.float64)
+            seen1 = on & ~seen & (np.abs(d1[jv, ju] - hv[:, 2]) <= VISIBLE_REL * hv[:, 2])
+            ok |= seen1 & _window_ok(d1, jv, ju, 2, EDGE_REL) & _window_ok(depth, iy, ix, 1, EDGE_REL)
+            layer = np.where(seen1, 1, layer).astype(np.int8)
     u_full[iy[valid], ix[valid]] = u[valid]
     v_full[iy[valid], ix[valid]] = v[valid]
     chk[iy, ix] = ok
-    return MirrorHits(u_full, v_full, chk)
+    lay = np.full((H, W), -1, np.int8)
+    lay[iy, ix] = layer
+    return MirrorHits(u_full, v_full, chk, lay)
 
 
 def first_hit_stats(result, exact: MirrorHits, tol_px: float = 1.0) -> dict:

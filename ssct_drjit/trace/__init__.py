@@ -26,7 +26,7 @@ from .cones import CONE_MAPPINGS, cone_ggx_energy, cone_roughness
 from .outputs import composite, composite_base, to_srgb8, write_png, write_trace_outputs
 from .params import (CONE_MAPPING_NAMES, FILTERS, GGX_ENERGY_SHARE, MAX_CONE_ANGLE, MIN_NORMAL_LENGTH,
                      MISS_UV, MODES, TraceParams, TraceResult)
-from .skips import (LEVEL_MARGIN, TRACE_CHANNELS, frame_mask, level_bound, levels_needed, skipped_pixels,
+from .skips import (LAYER1_CHANNELS, LEVEL_MARGIN, TRACE_CHANNELS, frame_mask, level_bound, levels_needed, skipped_pixels,
                     traced_mask, upload)
 
 __all__ = ["trace", "TraceParams", "prefiltered_probe", "TraceResult", "CONE_MAPPINGS", "MODES", "MISS_UV", "TRACE_CHANNELS",
@@ -49,7 +49,11 @@ def _check_prefiltered(pref, params: TraceParams, f, needed: int, cap_binds: boo
                         f"the trace uses '{params.precision}'")
     if (pref.height, pref.width) != (H, W):
         raise SSCTError(f"prefiltered: size {pref.width}x{pref.height} differs from the GBuffer's {W}x{H}")
-    missing = [c for c in TRACE_CHANNELS if c not in pref.channels]
+    if getattr(pref, "depth_filter", "plain") != params.depth_filter:
+        raise SSCTError(f"prefiltered: built with depth_filter '{getattr(pref, 'depth_filter', 'plain')}', "
+                        f"the trace uses '{params.depth_filter}'")
+    want = TRACE_CHANNELS + (LAYER1_CHANNELS if params.layers == 2 else ())
+    missing = [c for c in want if c not in pref.channels]
     if missing:
         raise SSCTError(f"prefiltered: channels {missing} are missing")
     if cap_binds and pref.levels != needed:
@@ -66,13 +70,26 @@ def _check_prefiltered(pref, params: TraceParams, f, needed: int, cap_binds: boo
         raise SSCTError("prefiltered: its depth differs from this GBuffer's (built for another frame?)")
 
 
-def prefilter_frame(f, method: str, levels: int, precision: str = "float32") -> "pf.Prefiltered":
-    """Pre-filter the traced channels of an uploaded frame (`skips.upload`) on the device."""
+def prefilter_frame(f, method: str, levels: int, precision: str = "float32",
+                    depth_filter: str = "plain") -> "pf.Prefiltered":
+    """Pre-filter the traced channels of an uploaded frame (`skips.upload`) on the device
+    (with a second layer also its slab back `depth1` and colour `direct1`)."""
     T = jit_types(precision)
     planes = {"depth": [T.Float(f.depth)],
               "normal": [T.Float(f.normal[c]) for c in range(3)],
               "direct": [T.Float(f.direct[c]) for c in range(3)]}
-    return pf.prefilter_device(planes, f.height, f.width, method, levels, precision)
+    if f.depth1 is not None:
+        planes["depth1"] = [T.Float(f.depth1)]
+        planes["direct1"] = [T.Float(f.direct1[c]) for c in range(3)]
+    return pf.prefilter_device(planes, f.height, f.width, method, levels, precision,
+                               depth_filter=depth_filter)
+
+
+def prefilter_gbuffer(gbuffer, params: TraceParams, levels: int) -> "pf.Prefiltered":
+    """The pre-filter `trace(gbuffer, params)` would build, with `levels` levels: to share
+    between the configurations of a sweep (`trace(..., prefiltered=)`)."""
+    f = upload(gbuffer, layers=params.layers)
+    return prefilter_frame(f, params.filter, levels, params.precision, params.depth_filter)
 
 
 def _ratio_resolve(idx, lanes, sto, samples, own, f, screen, T, n, n_pix, params, mode):
@@ -226,8 +243,9 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
 
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
         clock = _Clock()
-        f = upload(gbuffer, need_f0=params.min_f0 > 0)
-        dr.eval(f.depth, f.normal, f.direct, f.glossy_albedo, f.roughness, f.rough_ok, f.f0_max)
+        f = upload(gbuffer, need_f0=params.min_f0 > 0, layers=params.layers)
+        dr.eval(f.depth, f.normal, f.direct, f.glossy_albedo, f.roughness, f.rough_ok, f.f0_max,
+                f.depth1, f.direct1)
         clock.lap("upload")
 
         mask = frame_mask(f, params)
@@ -243,7 +261,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             _check_prefiltered(prefiltered, params, f, levels, cap_binds)
             pref = prefiltered
         else:
-            pref = prefilter_frame(f, params.filter, levels, params.precision)
+            pref = prefilter_frame(f, params.filter, levels, params.precision, params.depth_filter)
             dr.eval(pref.atlas)
         clock.lap("prefilter")
 
@@ -259,7 +277,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
                                 first_hit=bool(params.first_hit), march=params.march, mode=mode,
                                 method=params.method, rays=int(params.rays),
                                 fallback=pprobe is not None, parallax=bool(params.probe_parallax),
-                                resolve=params.method == "sssr" and params.resolve == "ratio")
+                                resolve=params.method == "sssr" and params.resolve == "ratio",
+                                layers=int(params.layers), depth_filter=params.depth_filter)
             need_pyr = params.first_hit or params.march == "hiz"
             pyr = hiz.min_pyramid(f.depth, H, W, params.precision) if need_pyr else None
             pview = probe_view(pprobe, cam, T) if pprobe is not None else None

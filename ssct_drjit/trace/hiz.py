@@ -73,6 +73,20 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
                       T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
 
 
+def slab(pref, u, v, mip_level, active, thickness, layers: int = 1, guide=None):
+    """The surface slab at a cone lookup: (z_front, z_back, z_layer1). z_front: the filtered
+    layer-0 depth; z_back: layer 1's filtered depth where it closes the slab (`layers` 2, a
+    finite `depth1` behind z_front), else z_front (1 + thickness), the seed's rule; z_layer1:
+    that layer-1 depth, +inf where the thickness rule applies (None with one layer).
+    `guide`: the ray's depth there (an edge-aware depth reads the footprint's surface nearest it)."""
+    z_front = pf.sample(pref, "depth", u, v, mip_level, active, guide)
+    if layers != 2:
+        return z_front, z_front * (1.0 + thickness), None
+    z1 = pf.sample(pref, "depth1", u, v, mip_level, active, guide)
+    closes = dr.isfinite(z1) & (z1 > z_front)
+    return z_front, dr.select(closes, z1, z_front * (1.0 + thickness)), dr.select(closes, z1, dr.inf)
+
+
 def _boundary_t(P, R, c_dir_x, pos, tan_half, size):
     """Ray parameter where the projection reaches screen coordinate `pos` (pixels) along the
     axis whose view coordinate is `c_dir_x` (0: x/u, 1: y/v): inf where it never does."""
@@ -84,14 +98,15 @@ def _boundary_t(P, R, c_dir_x, pos, tan_half, size):
 
 @dr.syntax
 def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_iter, mode, pref, tan_cone,
-                start_level=None, cone_levels: bool = False):
+                start_level=None, cone_levels: bool = False, layers: int = 1):
     """The first level-0 depth texel the segment P + t R, t in [t_a, t_b], crosses (see the
     module doc), starting at `start_level` (UInt32 per lane; default 0). `cone_levels`: the walk
     stops BASE_OFFSET levels finer than the cone's footprint level instead of at level 0. A level-0 texel the
     min test cannot clear is confirmed with the march's own test at the texel's exit point
     (the cone's filtered depth `pref` at its footprint): the texel's single depth would
     otherwise let a ray grazing a surface cross it. Returns (found, t_lo, t_hi, iterations):
-    the crossing texel's ray interval."""
+    the crossing texel's ray interval. `layers` 2: the slab's back is layer 1 where it closes it
+    (`slab`); the min pyramid is layer 0's (a ray in front of layer 0 is in front of layer 1)."""
     Float = type(t_a)
     UInt32 = dr.uint32_array_t(Float)
     Int32 = dr.int32_array_t(Float)
@@ -147,12 +162,12 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
         Q1 = P + t_exit * R
         u1, v1 = screen.project(Q1)
         level_f = pf.footprint_level(t_exit * tan_cone * screen.focal_px / Q1.z, pref)
-        z_f = pf.sample(pref, "depth", u1, v1, level_f, check)
-        crossing = check & (Q1.z > z_f) & (dr.minimum(z0, Q1.z) < z_f * (1.0 + thickness))
+        z_f, z_back, _ = slab(pref, u1, v1, level_f, check, thickness, layers, Q1.z)
+        crossing = check & (Q1.z > z_f) & (dr.minimum(z0, Q1.z) < z_back)
         # already behind the filtered depth where the texel is entered (a wide cone's depth
         # reaches texels outside the cleared cells): the search starts at the segment's start
         level_e = pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref)
-        z_e = pf.sample(pref, "depth", u, v, level_e, crossing)
+        z_e = pf.sample(pref, "depth", u, v, level_e, crossing, Q.z)
         behind_at_entry = Q.z > z_e
         advance = in_front | (at_texel & ~crossing)
         found |= crossing

@@ -101,9 +101,10 @@ class PrefView:
     """What `prefilter.sample` reads of a Prefiltered: the atlas and tables (Dr.Jit arrays) and
     the static layout (components, precision). Rebuilt inside the frozen function."""
 
-    def __init__(self, atlas, tables, levels, components, precision):
+    def __init__(self, atlas, tables, levels, components, precision, depth_filter="plain"):
         self.atlas, self.tables, self.levels = atlas, tables, levels
         self.components, self.precision = dict(components), precision
+        self.depth_filter = depth_filter
         self.types = jit_types(precision)
 
 
@@ -124,6 +125,8 @@ class Static:
     fallback: bool = False      # blend the probe (`probe.lookup`) by 1 - confidence
     parallax: bool = True       # probe: distance-corrected lookup direction
     resolve: bool = False       # sssr: also return each lane's sample for `ratio_resolve`
+    layers: int = 1             # 2: layer 1 closes layer 0's slab (`hiz.slab`) and can be hit
+    depth_filter: str = "plain"  # how the pre-filter's depth was filtered (`prefilter.sample` reads it)
 
 
 @dataclass
@@ -216,12 +219,12 @@ def _edge_fade(s, width):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _depth_at(pref, u, v, mip_level, active):
-    return pf.sample(pref, "depth", u, v, mip_level, active)
+def _depth_at(pref, u, v, mip_level, active, guide=None):
+    return pf.sample(pref, "depth", u, v, mip_level, active, guide)
 
 
 @dr.syntax
-def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode, pyr=None):
+def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, k, mode, pyr=None, layers=1):
     """March loop over all lanes, from t_start (0, or where a rejected candidate left off)
     with the next step step_start. Returns (t, t_prev, step, steps, hit).
     (The walk of a flagged step stops one level finer than the cone's footprint level, as the
@@ -230,7 +233,9 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
     With a min-depth pyramid `pyr` (`TraceParams.first_hit`), a step whose segment may hold
     a depth texel in front of the ray (`maybe_occluded`) is walked cell by cell
     (`hiz.first_texel`), and its earliest crossing becomes the candidate step: the
-    x1.5 step then cannot jump over an occluder, nor hand the bisection two crossings."""
+    x1.5 step then cannot jump over an occluder, nor hand the bisection two crossings.
+    `layers` 2: the slab behind a surface ends at layer 1 where layer 1 closes it (`hiz.slab`):
+    a ray passing behind it goes on, a ray entering it from behind is a candidate too."""
     # --- loop state ----------------------------------------------------------
     t = type(t_start)(t_start)                # ray parameter of the current cone position Q_N
     t_prev = type(t_start)(t_start)           # ray parameter of the previous position Q_{N-1}
@@ -249,14 +254,15 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         on_screen = screen.inside(Q, u, v) & (t <= screen.max_t)
         cone_radius_px = t * tan_cone * screen.focal_px / Q.z
         mip_level = pf.footprint_level(cone_radius_px, pref)
-        z_scene = _depth_at(pref, u, v, mip_level, on_screen)
+        z_scene, z_back, _ = hiz.slab(pref, u, v, mip_level, on_screen, k.thickness, layers, Q.z)
         z_prev = P.z + t_prev * R.z
-        hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))
+        hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)
         if pyr is not None:
             maybe, level = maybe_occluded(P, R, t_prev, pyr, screen, Q, u, v)
             flagged = on_screen & (steps > 1) & maybe
             found, s_lo, s_hi, _ = hiz.first_texel(P, R, t_prev, t, flagged, pyr, screen, k.thickness,
-                                                   k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1, cone_levels=True)
+                                                   k.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1, cone_levels=True,
+                                                   layers=layers)
             hit |= found
             t_prev = dr.select(found, s_lo, t_prev)
             t = dr.select(found, s_hi, t)
@@ -299,13 +305,39 @@ def px_per_unit(Q, R, screen):
     return screen.focal_px * dr.sqrt(dxy[0] * dxy[0] + dxy[1] * dxy[1]) / (Q.z * Q.z)
 
 
+def _past_crossing(pref, Q, u, v, mip_level, active, on1):
+    """Is Q past the surface the refinement searches: behind layer 0, or (on1) in front of layer 1."""
+    if on1 is None:
+        return Q.z > _depth_at(pref, u, v, mip_level, active, Q.z)
+    z_0 = _depth_at(pref, u, v, mip_level, active & ~on1, Q.z)
+    z_1 = pf.sample(pref, "depth1", u, v, mip_level, active & on1, Q.z)
+    return dr.select(on1, Q.z < z_1, Q.z > z_0)
+
+
+def _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1):
+    """The accept rule at a refined point (see `accept`)."""
+    if on1 is None:
+        z_scene = pf.sample(pref, "depth", u, v, mip_level, inside, Q.z)
+        good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
+        n_hit = pf.sample(pref, "normal", u, v, mip_level, good)
+        return good & (dr.dot(n_hit, R) <= 0)
+    z_0 = pf.sample(pref, "depth", u, v, mip_level, inside & ~on1, Q.z)
+    z_1 = pf.sample(pref, "depth1", u, v, mip_level, inside & on1, Q.z)
+    z_scene = dr.select(on1, z_1, z_0)
+    good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
+    n_hit = pf.sample(pref, "normal", u, v, mip_level, good & ~on1)
+    return good & (on1 | (dr.dot(n_hit, R) <= 0))
+
+
 @dr.syntax
-def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
+def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode, on1=None):
     """Binary search between Q_{N-1} and Q_N, only on lanes with a crossing (`hit`; the others
     keep i = 0): at most `refine_steps` halvings of the step, and none once the bracket left
     (+-dt around t_hit) both moves the projection by less than `refine_min_px` pixels (no
     depth texel can change the answer) and the ray's depth by less than `refine_min_dz` z
-    (a small fraction of the epsilon tolerance). Returns (t_hit, iterations)."""
+    (a small fraction of the epsilon tolerance). Returns (t_hit, iterations).
+    `on1` (layers 2): lanes whose candidate entered the slab from behind, through layer 1:
+    their search is on layer 1's depth, and "past the crossing" is in front of it."""
     UInt32 = dr.uint32_array_t(type(t))
     # --- loop state ----------------------------------------------------------
     dt = 0.5 * (t - t_prev)                   # current binary-search step (view units)
@@ -318,9 +350,8 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
         u, v = screen.project(Q)
         cone_radius_px = t_hit * tan_cone * screen.focal_px / Q.z
         mip_level = pf.footprint_level(cone_radius_px, pref)
-        z_scene = _depth_at(pref, u, v, mip_level, refining)
         dt = dt * 0.5
-        behind = Q.z > z_scene
+        behind = _past_crossing(pref, Q, u, v, mip_level, refining, on1)
         t_hit = dr.select(behind, t_hit - dt, t_hit + dt)
         i += 1
         refining = (i < k.refine_steps) & ((dt * px_per_unit(Q, R, screen) >= k.refine_min_px)
@@ -329,7 +360,7 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode):
 
 
 @dr.syntax
-def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
+def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode, on1=None):
     """Hit validation at the refined position: on screen, not sky, within epsilon (relative
     to the sampled depth), and the filtered normal does not face along the ray.
 
@@ -345,10 +376,7 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode):
         u, v = screen.project(Q)
         mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref)
         inside = screen.inside(Q, u, v)
-        z_scene = pf.sample(pref, "depth", u, v, mip_level, inside)
-        good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
-        n_hit = pf.sample(pref, "normal", u, v, mip_level, good)
-        ok = good & (dr.dot(n_hit, R) <= 0)
+        ok = _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1)
         pending = pending & False
     return ok
 
@@ -368,7 +396,7 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     """
     import mitsuba as mi
     T = jit_types(st.precision)
-    pref = PrefView(atlas, tables, None, st.components, st.precision)
+    pref = PrefView(atlas, tables, None, st.components, st.precision, st.depth_filter)
     W = screen.width
     H = screen.height
     z = T.Float(dr.gather(mi.Float, depth, idx))
@@ -408,6 +436,8 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     ok = valid & False
     t_ok = z * 0.0
     refine_iterations = T.UInt32(dr.select(valid, 0, 0))
+    two = st.layers == 2
+    on1_ok = valid & False                      # the accepted hit is on layer 1 (layers 2)
     if st.march == "hiz":
         from .skips import _exit_parameter
         t = T.Float(step_0)                    # the walk starts one initial step away (no self-hit)
@@ -417,20 +447,30 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
         if st.march == "hiz":
             hit, t_prev, t_c, it = hiz.first_texel(P, R, t, t_end, marching & (steps < k.max_steps), pyr,
                                                    screen, k.thickness, k.max_steps - steps, st.mode,
-                                                   pref, tan_cone, cone_levels=True)
+                                                   pref, tan_cone, cone_levels=True, layers=st.layers)
             steps += it
             t = dr.select(hit, t_c, t)
         else:
             t, t_prev, step, steps, hit = march(P, R, t, step, steps, tan_cone, marching, pref, screen, k,
-                                                st.mode, pyr if st.first_hit else None)
+                                                st.mode, pyr if st.first_hit else None, st.layers)
         if mark:
             mark("march", t, t_prev, step, steps, hit)
-        t_hit, iters = refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, st.mode)
+        on1 = None
+        if two:
+            # which face the candidate step entered the slab through: from behind layer 1
+            Qc = P + t * R
+            uc, vc = screen.project(Qc)
+            lc = pf.footprint_level(t * tan_cone * screen.focal_px / Qc.z, pref)
+            _, _, z_1 = hiz.slab(pref, uc, vc, lc, hit, k.thickness, 2, Qc.z)
+            on1 = hit & dr.isfinite(z_1) & (P.z + t_prev * R.z > z_1)
+        t_hit, iters = refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, st.mode, on1)
         refine_iterations += iters
         if mark:
             mark("refine", t_hit, refine_iterations)
-        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k, st.mode)
+        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k, st.mode, on1)
         t_ok = dr.select(accepted, t_hit, t_ok)
+        if two:
+            on1_ok = dr.select(accepted, on1, on1_ok)
         ok |= accepted
         marching = hit & ~accepted & (steps < k.max_steps)
         if mark:
@@ -440,7 +480,11 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
     Q = P + t_ok * R
     u, v = screen.project(Q)
     mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref)
-    direct = pf.sample(pref, "direct", u, v, mip_level, ok)
+    if two:
+        direct = (pf.sample(pref, "direct", u, v, mip_level, ok & ~on1_ok)
+                  + pf.sample(pref, "direct1", u, v, mip_level, ok & on1_ok))
+    else:
+        direct = pf.sample(pref, "direct", u, v, mip_level, ok)
     fade = (_edge_fade(u / W, k.edge_fade) * _edge_fade(v / H, k.edge_fade)) if st.fade else T.Float(1.0)
     confidence = dr.select(ok, fade, 0.0)
     radiance = confidence * direct

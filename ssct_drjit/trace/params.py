@@ -20,6 +20,8 @@ FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
 FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
+DEPTH_FILTERS = ("plain", "edge")           # prefilter.DEPTH_FILTERS: how depth is filtered
+LAYERS = (1, 2)                             # TraceParams.layers
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
 GGX_ENERGY_SHARE = 0.5           # share of the GGX NDF's projected energy inside the "ggx-energy" cone
@@ -62,6 +64,8 @@ class TraceParams:
     resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
     fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
     probe_parallax: bool = field(default=True, metadata=_doc("probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)"))
+    depth_filter: str = field(default="plain", metadata=_doc("depth pre-filter: 'plain' (averaged as the filter says, the seed) or 'edge' (a footprint's depth is the mean of its nearest surface: no average across a depth discontinuity)", DEPTH_FILTERS))
+    layers: int = field(default=1, metadata=_doc("depth layers the march reads: 1 (the seed; `thickness` behind every surface) or 2 (layer 1 closes layer 0's slab where it is a back face; needs a GBuffer with layer1.* channels)"))
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""
@@ -112,6 +116,11 @@ class TraceParams:
             raise SSCTError(f"fallback: unknown fallback '{self.fallback}', choose one of {', '.join(FALLBACKS)}")
         if not isinstance(self.probe_parallax, bool):
             raise SSCTError(f"probe_parallax: must be true or false, got {self.probe_parallax!r}")
+        if self.depth_filter not in DEPTH_FILTERS:
+            raise SSCTError(f"depth_filter: unknown depth filter '{self.depth_filter}', "
+                            f"choose one of {', '.join(DEPTH_FILTERS)}")
+        if isinstance(self.layers, bool) or self.layers not in LAYERS:
+            raise SSCTError(f"layers: must be 1 or 2, got {self.layers!r}")
         if self.precision not in PRECISIONS:
             raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):
