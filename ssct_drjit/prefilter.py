@@ -59,23 +59,27 @@ footprint reads a depth between the two surfaces, a "phantom surface" no pixel h
 'edge' never averages across a depth discontinuity: a set of weighted taps (z_i, weight_i,
 coverage_i) gives coverage = the plain weighted mean of coverage (the sky rule, and the
 coverage component, are plain's, bitwise) and depth = the weight_i * coverage_i weighted
-mean of its *nearest cluster*: the covered taps with z_i <= z_ref * (1 + EDGE_TOLERANCE),
-z_ref the nearest covered tap's depth, EDGE_TOLERANCE = 0.1 a relative depth (z_ref = 2 m
-keeps the taps up to 2.2 m). It is stored as (depth * coverage, coverage), so the atlas
-layout and lookups of plain structure stay valid. The MIP reduces each 2x2 block so (equal
-weights, `build_mip_edge`); the Gaussian each separable pass (`build_gaussian_cascade_edge`),
-with z_ref the nearest of the 3 central taps (-1, 0, +1 at the pass's spacing; all taps where
-none of those is covered) and the band also bounded below, z_i >= z_ref / (1 + EDGE_TOLERANCE)
-(else a pass would still blend the nearer foreground of its outer taps: the 3 central taps
-keep the foreground from being dilated by the whole kernel width, 3 sigma); `sample` reduces
-its 8 trilinear taps (weights bilinear x level weight). Why: like a min-depth Hi-Z, an
-occluder never vanishes at coarse levels, but depths on one surface are still averaged;
-where the cluster holds every covered tap (no edge in the footprint) the result is plain's,
-bitwise. Side effects: the foreground grows at coarse levels, by up to one texel per MIP
-level and one tap spacing per Gaussian pass (sigma_k pixels in all at slice k), and a
-lookup whose taps touch a foreground texel with any weight reads the foreground depth; on
-steep slopes (a floor at a grazing angle) whose depth varies by more than 10% across a
-coarse texel, depth is biased toward the near side.
+mean of one *cluster*: the covered taps with z_ref / (1 + EDGE_TOLERANCE) <= z_i <= z_ref
+(1 + EDGE_TOLERANCE), EDGE_TOLERANCE = 0.1 a relative depth (z_ref = 2 m keeps the taps from
+1.82 to 2.2 m), stored as (depth * coverage, coverage), so the atlas layout and lookups of
+plain structure stay valid. Where the cluster holds every covered tap (no edge in the
+footprint) the result is plain's, bitwise. z_ref (`_nearest_cluster`):
+- MIP build (`build_mip_edge`): the nearest covered child of each 2x2 block, as a min-depth
+  Hi-Z keeps it: an occluder never vanishes at coarse levels (it grows by up to one texel per
+  level instead);
+- Gaussian build (`build_gaussian_cascade_edge`), each separable pass: the centre tap's depth
+  (a bilateral filter around the texel's own surface; the nearest covered tap where the
+  centre is sky). Anchored at the nearest of the 3 central taps instead, the passes biased
+  a floor seen at a grazing angle (depth varying > 10% across the taps) toward its near side
+  and the march lost 90% of its hits on `mirror-wall` at alpha 0.4 (measured, bench/README);
+- lookups (`sample`, 8 trilinear taps, weights bilinear x level weight): with a `guide` (the
+  ray's depth where its step starts), the nearest tap depth at or behind guide / (1 +
+  EDGE_TOLERANCE) (the farthest tap where none is): the first surface of the footprint the
+  ray can still reach, so a footprint that also holds a nearer surface does not hide the one
+  the ray is about to cross; without a guide, the nearest tap.
+Side effects: at coarse MIP levels the foreground grows; a floor at a grazing angle whose
+depth varies by more than 10% across a coarse texel is split into clusters (its MIP depth is
+biased toward the near side).
 
 All levels of one channel live in ONE flat Dr.Jit Float array (the atlas),
 level after level, row-major, components interleaved; lookups are manual
@@ -112,7 +116,6 @@ DEFAULT_CHANNELS = ("depth", "normal", "direct")
 SKY_COVERAGE = 0.5          # filtered depth coverage below this reads as sky (+inf)
 DEPTH_FILTERS = ("plain", "edge")   # how depth-like channels are filtered (see module doc)
 EDGE_TOLERANCE = 0.1        # edge filter: relative depth band of the nearest cluster
-EDGE_GUIDED = True          # edge lookups anchor the cluster at the tap nearest the query depth (`guide`)
 
 # --------------------------------------------------------------------------- host side
 
@@ -155,6 +158,7 @@ class _NpOps:
     select = staticmethod(np.where)
     minimum = staticmethod(np.minimum)
     abs = staticmethod(np.abs)
+    maximum = staticmethod(np.maximum)
     inf = np.inf
 
 
@@ -164,7 +168,7 @@ class _DrOps:
     def __init__(self):
         import drjit as dr
         self.select, self.minimum, self.inf = dr.select, dr.minimum, dr.inf
-        self.abs = dr.abs
+        self.abs, self.maximum = dr.abs, dr.maximum
 
 
 def _nearest_cluster(z, covered, wpre, wcov, ref, xp, fallback=None, guide=None):
@@ -175,11 +179,12 @@ def _nearest_cluster(z, covered, wpre, wcov, ref, xp, fallback=None, guide=None)
     z_ref = min z over the `ref` taps that are covered (none covered: over `fallback`, if
     given); the cluster is the covered taps with z_ref / (1 + EDGE_TOLERANCE) <= z <=
     z_ref (1 + EDGE_TOLERANCE) (the lower bound only binds where `ref` is not every tap: the
-    Gaussian's 3 central taps). Returns (num, den, full): sums of wpre and wcov over the
+    Gaussian's centre tap). Returns (num, den, full): sums of wpre and wcov over the
     cluster (in tap order, so where the cluster holds every covered tap they are bitwise the
     plain sums) and whether it does (`full`: then the plain result is the edge result).
-    `guide` (a lookup's query depth, e.g. the ray's z): z_ref is instead the covered tap depth
-    closest to it, so the cluster is the surface of the footprint the query is nearest to.
+    `guide` (a lookup's query depth: where the ray's step starts): z_ref is instead the nearest
+    covered tap depth at or behind guide / (1 + EDGE_TOLERANCE) (the farthest tap where none
+    is), so the cluster is the first surface of the footprint the ray can still reach.
     """
     zz = [xp.select(m, zj, xp.inf) for zj, m in zip(z, covered)]
 
@@ -193,12 +198,16 @@ def _nearest_cluster(z, covered, wpre, wcov, ref, xp, fallback=None, guide=None)
     if fallback is not None:
         zref = xp.select(zref < xp.inf, zref, zmin(fallback))
     if guide is not None:
-        best = xp.abs(zref - guide)
-        for zj in zz:
-            d = xp.abs(zj - guide)
-            closer = d < best
-            zref = xp.select(closer, zj, zref)
-            best = xp.select(closer, d, best)
+        # the first surface at or behind the query: the nearest tap depth >= guide / (1 + tol)
+        # (a query just behind a surface, inside its band, keeps it); none: the farthest tap
+        lo = guide / (1.0 + EDGE_TOLERANCE)
+        first = far = None
+        for zj, m in zip(zz, covered):
+            cand = xp.select(zj >= lo, zj, xp.inf)
+            first = cand if first is None else xp.minimum(first, cand)
+            zf = xp.select(m, zj, 0.0)
+            far = zf if far is None else xp.maximum(far, zf)
+        zref = xp.select(first < xp.inf, first, xp.select(zref < xp.inf, far, zref))
     hi = zref * (1.0 + EDGE_TOLERANCE)
     num = den = full = None
     for j in range(len(z)):
@@ -403,8 +412,8 @@ def build_gaussian_cascade(planes: np.ndarray, levels: int, variance_scale: floa
 
 def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
     """One pass of `_cascade_axis` on HxWx2 (pre, cov) planes with the edge filter: coverage
-    plain, depth the nearest cluster of the taps, z_ref from the 3 central taps (all taps
-    where none of those is covered). Float64, the twin of `_gaussian_edge_device`'s passes."""
+    plain, depth the cluster of the taps around the centre tap's depth (around the nearest
+    covered tap where the centre is not covered). Float64, the twin of `_gaussian_edge_device`'s passes."""
     n = x.shape[axis]
     i = np.arange(n)
     r = (w.size - 1) // 2
@@ -416,7 +425,7 @@ def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) ->
     num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs],
                                       [wj * t[..., 0] for wj, t in zip(w, taps)],
                                       [wj * t[..., 1] for wj, t in zip(w, taps)],
-                                      [r - 1, r, r + 1], _NpOps, fallback=list(range(2 * r + 1)))
+                                      [r], _NpOps, fallback=list(range(2 * r + 1)))
     pre = np.where(full, num, (num / np.where(den > 0, den, 1.0)) * cov)
     return np.stack([pre, cov], axis=-1)
 
@@ -896,7 +905,7 @@ def _gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
     """Edge-aware Gaussian-stack atlas of a depth channel's (pre, cov) planes: the cascade of
     `_gaussian_device` (same taps, weights, spacing, two kernels per slice, atlas precision),
     each pass's coverage plain (bitwise `_gaussian_device`'s), its depth the nearest cluster
-    of the taps with z_ref from the 3 central ones (`_cascade_axis_edge`, the host twin).
+    of the taps around the centre tap's depth (`_cascade_axis_edge`, the host twin).
     Sizes, spacing, weights and offsets opaque."""
     import drjit as dr
     ops = _DrOps()
@@ -924,7 +933,7 @@ def _gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
         num, den, full = _nearest_cluster([z for z, _ in zs], [m for _, m in zs],
                                           [wj * pp for wj, pp in zip(wo, pres)],
                                           [wj * cc for wj, cc in zip(wo, covs)],
-                                          [r - 1, r, r + 1], ops, fallback=list(range(2 * r + 1)))
+                                          [r], ops, fallback=list(range(2 * r + 1)))
         return dr.select(full, num, (num / dr.select(den > 0, den, 1.0)) * cov), cov
 
     for k in range(1, levels):
@@ -1037,7 +1046,7 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True, guide=Non
     import drjit as dr
     T = pref.types       # float32: exactly mi.Float, mi.Vector3f, ...; float64: Float64, ...
     if is_depth(name) and check_depth_filter(getattr(pref, "depth_filter", "plain")) == "edge":
-        return _sample_depth_edge(pref, name, u, v, mip_level, active, guide if EDGE_GUIDED else None)
+        return _sample_depth_edge(pref, name, u, v, mip_level, active, guide)
     ncomp = pref.components[name]
     vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[ncomp]
     active = T.Bool(active)

@@ -78,11 +78,12 @@ def slab(pref, u, v, mip_level, active, thickness, layers: int = 1, guide=None):
     layer-0 depth; z_back: layer 1's filtered depth where it closes the slab (`layers` 2, a
     finite `depth1` behind z_front), else z_front (1 + thickness), the seed's rule; z_layer1:
     that layer-1 depth, +inf where the thickness rule applies (None with one layer).
-    `guide`: the ray's depth there (an edge-aware depth reads the footprint's surface nearest it)."""
+    `guide`: the ray's depth where its step starts (an edge-aware depth reads the first surface
+    of the footprint at or behind it: `prefilter._nearest_cluster`)."""
     z_front = pf.sample(pref, "depth", u, v, mip_level, active, guide)
     if layers != 2:
         return z_front, z_front * (1.0 + thickness), None
-    z1 = pf.sample(pref, "depth1", u, v, mip_level, active, guide)
+    z1 = pf.sample(pref, "depth1", u, v, mip_level, active)   # nearest cluster (a ray meets it from behind)
     closes = dr.isfinite(z1) & (z1 > z_front)
     return z_front, dr.select(closes, z1, z_front * (1.0 + thickness)), dr.select(closes, z1, dr.inf)
 
@@ -162,12 +163,12 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
         Q1 = P + t_exit * R
         u1, v1 = screen.project(Q1)
         level_f = pf.footprint_level(t_exit * tan_cone * screen.focal_px / Q1.z, pref)
-        z_f, z_back, _ = slab(pref, u1, v1, level_f, check, thickness, layers, Q1.z)
+        z_f, z_back, _ = slab(pref, u1, v1, level_f, check, thickness, layers, z0)
         crossing = check & (Q1.z > z_f) & (dr.minimum(z0, Q1.z) < z_back)
         # already behind the filtered depth where the texel is entered (a wide cone's depth
         # reaches texels outside the cleared cells): the search starts at the segment's start
         level_e = pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref)
-        z_e = pf.sample(pref, "depth", u, v, level_e, crossing, Q.z)
+        z_e = pf.sample(pref, "depth", u, v, level_e, crossing, z0)
         behind_at_entry = Q.z > z_e
         advance = in_front | (at_texel & ~crossing)
         found |= crossing

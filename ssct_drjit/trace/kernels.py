@@ -254,8 +254,8 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         on_screen = screen.inside(Q, u, v) & (t <= screen.max_t)
         cone_radius_px = t * tan_cone * screen.focal_px / Q.z
         mip_level = pf.footprint_level(cone_radius_px, pref)
-        z_scene, z_back, _ = hiz.slab(pref, u, v, mip_level, on_screen, k.thickness, layers, Q.z)
         z_prev = P.z + t_prev * R.z
+        z_scene, z_back, _ = hiz.slab(pref, u, v, mip_level, on_screen, k.thickness, layers, z_prev)
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)
         if pyr is not None:
             maybe, level = maybe_occluded(P, R, t_prev, pyr, screen, Q, u, v)
@@ -305,24 +305,25 @@ def px_per_unit(Q, R, screen):
     return screen.focal_px * dr.sqrt(dxy[0] * dxy[0] + dxy[1] * dxy[1]) / (Q.z * Q.z)
 
 
-def _past_crossing(pref, Q, u, v, mip_level, active, on1):
-    """Is Q past the surface the refinement searches: behind layer 0, or (on1) in front of layer 1."""
+def _past_crossing(pref, Q, u, v, mip_level, active, on1, z_lo):
+    """Is Q past the surface the refinement searches: behind layer 0, or (on1) in front of layer 1.
+    z_lo: the ray's depth where the candidate step started (an edge-aware depth's guide)."""
     if on1 is None:
-        return Q.z > _depth_at(pref, u, v, mip_level, active, Q.z)
-    z_0 = _depth_at(pref, u, v, mip_level, active & ~on1, Q.z)
-    z_1 = pf.sample(pref, "depth1", u, v, mip_level, active & on1, Q.z)
+        return Q.z > _depth_at(pref, u, v, mip_level, active, z_lo)
+    z_0 = _depth_at(pref, u, v, mip_level, active & ~on1, z_lo)
+    z_1 = pf.sample(pref, "depth1", u, v, mip_level, active & on1)
     return dr.select(on1, Q.z < z_1, Q.z > z_0)
 
 
-def _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1):
+def _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1, z_lo):
     """The accept rule at a refined point (see `accept`)."""
     if on1 is None:
-        z_scene = pf.sample(pref, "depth", u, v, mip_level, inside, Q.z)
+        z_scene = pf.sample(pref, "depth", u, v, mip_level, inside, z_lo)
         good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
         n_hit = pf.sample(pref, "normal", u, v, mip_level, good)
         return good & (dr.dot(n_hit, R) <= 0)
-    z_0 = pf.sample(pref, "depth", u, v, mip_level, inside & ~on1, Q.z)
-    z_1 = pf.sample(pref, "depth1", u, v, mip_level, inside & on1, Q.z)
+    z_0 = pf.sample(pref, "depth", u, v, mip_level, inside & ~on1, z_lo)
+    z_1 = pf.sample(pref, "depth1", u, v, mip_level, inside & on1)
     z_scene = dr.select(on1, z_1, z_0)
     good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)
     n_hit = pf.sample(pref, "normal", u, v, mip_level, good & ~on1)
@@ -340,6 +341,7 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode, on1=None):
     their search is on layer 1's depth, and "past the crossing" is in front of it."""
     UInt32 = dr.uint32_array_t(type(t))
     # --- loop state ----------------------------------------------------------
+    z_lo = P.z + t_prev * R.z                 # the ray's depth where the step started (edge-aware guide)
     dt = 0.5 * (t - t_prev)                   # current binary-search step (view units)
     t_hit = t_prev + dt                       # refined ray parameter, starts at the midpoint of Q_{N-1}, Q_N
     i = UInt32(dr.select(hit, 0, 0))          # refinement iterations done
@@ -351,7 +353,7 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode, on1=None):
         cone_radius_px = t_hit * tan_cone * screen.focal_px / Q.z
         mip_level = pf.footprint_level(cone_radius_px, pref)
         dt = dt * 0.5
-        behind = _past_crossing(pref, Q, u, v, mip_level, refining, on1)
+        behind = _past_crossing(pref, Q, u, v, mip_level, refining, on1, z_lo)
         t_hit = dr.select(behind, t_hit - dt, t_hit + dt)
         i += 1
         refining = (i < k.refine_steps) & ((dt * px_per_unit(Q, R, screen) >= k.refine_min_px)
@@ -360,7 +362,7 @@ def refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, mode, on1=None):
 
 
 @dr.syntax
-def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode, on1=None):
+def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode, on1=None, z_lo=None):
     """Hit validation at the refined position: on screen, not sky, within epsilon (relative
     to the sampled depth), and the filtered normal does not face along the ray.
 
@@ -376,7 +378,7 @@ def accept(P, R, t_hit, tan_cone, hit, pref, screen, k, mode, on1=None):
         u, v = screen.project(Q)
         mip_level = pf.footprint_level(t_hit * tan_cone * screen.focal_px / Q.z, pref)
         inside = screen.inside(Q, u, v)
-        ok = _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1)
+        ok = _accept_test(pref, Q, R, u, v, mip_level, inside, k, on1, z_lo)
         pending = pending & False
     return ok
 
@@ -461,13 +463,13 @@ def rays(idx, depth, normal, albedo, roughness, atlas, tables, screen: Screen, k
             Qc = P + t * R
             uc, vc = screen.project(Qc)
             lc = pf.footprint_level(t * tan_cone * screen.focal_px / Qc.z, pref)
-            _, _, z_1 = hiz.slab(pref, uc, vc, lc, hit, k.thickness, 2, Qc.z)
+            _, _, z_1 = hiz.slab(pref, uc, vc, lc, hit, k.thickness, 2, P.z + t_prev * R.z)
             on1 = hit & dr.isfinite(z_1) & (P.z + t_prev * R.z > z_1)
         t_hit, iters = refine(P, R, t, t_prev, tan_cone, hit, pref, screen, k, st.mode, on1)
         refine_iterations += iters
         if mark:
             mark("refine", t_hit, refine_iterations)
-        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k, st.mode, on1)
+        accepted = accept(P, R, t_hit, tan_cone, hit, pref, screen, k, st.mode, on1, P.z + t_prev * R.z)
         t_ok = dr.select(accepted, t_hit, t_ok)
         if two:
             on1_ok = dr.select(accepted, on1, on1_ok)
