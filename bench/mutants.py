@@ -30,6 +30,7 @@ KERNELS = "ssct_drjit/trace/kernels.py"
 PARAMS = "ssct_drjit/trace/params.py"
 PREFILTER = "ssct_drjit/prefilter.py"
 PROBE = "ssct_drjit/probe.py"
+HIZ = "ssct_drjit/trace/hiz.py"
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ MUTANTS = [
     Mutant("accept: no back-facing normal test", "dropped validation", KERNELS,
            "ok = good & (dr.dot(n_hit, R) <= 0)", "ok = good"),
     Mutant("march: no thickness test", "dropped validation", KERNELS,
-           "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_scene * (1.0 + k.thickness))",
+           "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)",
            "hit = on_screen & (Q.z > z_scene)"),
     # the probe fallback and stochastic SSR (issue 14)
     Mutant("probe: level from alpha, not sqrt(alpha)", "probe", PROBE,
@@ -102,6 +103,22 @@ MUTANTS = [
     Mutant("sssr resolve: samples not divided by their pdf", "sssr", KERNELS,
            "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f / dr.maximum(pdf, 1e-30), 0.0)",
            "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f, 0.0)"),
+    # the second depth layer and the edge-aware depth filter (issue 16)
+    Mutant("layers: the slab's back ignores layer 1", "layers", HIZ,
+           "return z_front, dr.select(closes, z1, z_front * (1.0 + thickness)), dr.select(closes, z1, dr.inf)",
+           "return z_front, z_front * (1.0 + thickness), dr.select(closes, z1, dr.inf)"),
+    Mutant("layers: no hit through layer 1 from behind", "layers", KERNELS,
+           "on1 = hit & dr.isfinite(z_1) & (P.z + t_prev * R.z > z_1)", "on1 = hit & False"),
+    Mutant("layers: layer-1 hits shaded from layer 0's direct", "layers", KERNELS,
+           '+ pf.sample(pref, "direct1", u, v, mip_level, ok & on1_ok))',
+           '+ pf.sample(pref, "direct", u, v, mip_level, ok & on1_ok))'),
+    Mutant("edge: lookups ignore the ray's depth (nearest tap)", "edge depth", PREFILTER,
+           "return _sample_depth_edge(pref, name, u, v, mip_level, active, guide)",
+           "return _sample_depth_edge(pref, name, u, v, mip_level, active, None)"),
+    Mutant("edge: EDGE_TOLERANCE 0.1 -> 0.125 (+25%)", "edge depth", PREFILTER,
+           "EDGE_TOLERANCE = 0.1        #", "EDGE_TOLERANCE = 0.125      #"),
+    Mutant("edge: Gaussian passes anchored at the nearest tap, not the centre", "edge depth", PREFILTER,
+           "[r], ops, fallback=list(range(2 * r + 1))", "list(range(2 * r + 1)), ops, fallback=None"),
 ]
 
 

@@ -304,6 +304,75 @@ def methods_html(df) -> str:
     return "".join(out)
 
 
+_LAYER_CONFIGS = ((1, "plain"), (1, "edge"), (2, "plain"), (2, "edge"))
+
+
+def _layer_label(layers, depth_filter) -> str:
+    return f"{int(layers)} layer{'s' if int(layers) > 1 else ''}, {depth_filter}"
+
+
+def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
+    """The seed's future work (Markdown): per filter, `metric` over `mask` of 1 and 2 depth
+    layers with the plain and the edge-aware depth filter, per scene and roughness (best in
+    bold), then the two effects as ratios: 2 layers / 1 (plain depth) and edge / plain (1 layer),
+    with their medians and the count of frames each improves."""
+    need = {"layers", "depth_filter"}
+    if not need <= set(df.columns):
+        return ""
+    d = df[(df.metric == metric) & (df["mask"] == mask)].copy()
+    if d.empty:
+        return ""
+    d["config"] = [_layer_label(r.layers, r.depth_filter) for r in d.itertuples()]
+    order = [_layer_label(*c) for c in _LAYER_CONFIGS if _layer_label(*c) in set(d.config)]
+    lines = [f"### {metric} over {mask} pixels", ""]
+    for flt in sorted(d["filter"].unique(), key=lambda f: f != "mip"):
+        piv = d[d["filter"] == flt].pivot_table(index=["scene", "roughness"], columns="config",
+                                                values="value", aggfunc="mean")
+        cols = [c for c in order if c in piv]
+        piv = piv[cols]
+        lines += [f"{flt}:", "", "| scene | alpha | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+        for (scene, a), row in piv.iterrows():
+            best = row.min()
+            cells = [(f"**{v:.3g}**" if v == best else f"{v:.3g}") if v == v else "-" for v in row]
+            lines.append(f"| {scene} | {a if a == a else 'scene'} | " + " | ".join(cells) + " |")
+        for num, den, what in (("2 layers, plain", "1 layer, plain", "2 layers / 1 layer (plain depth)"),
+                               ("1 layer, edge", "1 layer, plain", "edge-aware / plain depth (1 layer)")):
+            if num in piv and den in piv:
+                ratio = (piv[num] / piv[den]).dropna()
+                better = int((ratio < 1).sum())
+                lines += ["", f"{flt}, {what}: " + ", ".join(
+                    f"{s} {a if a == a else 'scene'}: {v:.2f}x" for (s, a), v in ratio.items())
+                    + f" (median {ratio.median():.2f}x; lower on {better} of {len(ratio)} frames)"]
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def layers_html(df) -> str:
+    """The layers / depth-filter tables (`layers_answer_md`) as HTML: relMSE and HDR-FLIP over
+    glossy and on-screen pixels."""
+    out = ["<h2>Depth layers and the edge-aware depth filter</h2>"]
+    for m in ("relmse", "flip-hdr"):
+        for mk in ("glossy", "onscreen"):
+            md = layers_answer_md(df, m, mk).splitlines()
+            block, title = [], None
+            for ln in md + [""]:
+                if ln.endswith(":") and not ln.startswith("|"):
+                    title = ln[:-1]
+                elif ln.startswith("|") and not ln.startswith("|---"):
+                    block.append([c.strip() for c in ln.strip("|").split("|")])
+                elif block:
+                    head = "".join(f"<th>{html.escape(c)}</th>" for c in block[0])
+                    body = "".join("<tr>" + "".join(
+                        f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**")
+                        else f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in block[1:])
+                    out.append(f"<h3>{html.escape(m)} over {mk} pixels, {html.escape(title or '')} "
+                               f"(lower is better, best in bold)</h3><table><tr>{head}</tr>{body}</table>")
+                    block = []
+                elif ln.startswith(title or "\0") and "x" in ln:
+                    out.append(f"<p>{html.escape(ln)}</p>")
+    return "".join(out)
+
+
 def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr"),
                  plots: bool = True) -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
@@ -344,13 +413,22 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
             + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
+            + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
             + "".join(sections))
     res = sorted({f"{int(w)}x{int(h)}" for w, h in zip(df.width, df.height)}) if "width" in df else []
     methods = bool({"method", "fallback"} & set(swept_keys(df)))
+    layers = bool({"layers", "depth_filter"} & set(swept_keys(df)))
     answer = (("## Methods\n\n" + "\n".join(methods_answer_md(df, m, mk) for m in metrics
                                               for mk in ("glossy", "onscreen", "offscreen"))
-               + "\n## MIP against Gaussian (SSCT)\n\n") if methods else "") + filter_answer_md(df)
-    title = "SSCT, its probe fallback and stochastic SSR" if methods else "MIP against Gaussian"
+               + "\n## MIP against Gaussian (SSCT)\n\n") if methods else "")
+    if layers:
+        answer += ("## Depth layers and the edge-aware depth filter\n\n"
+                   + "\n".join(layers_answer_md(df, m, mk) for m in metrics
+                               for mk in ("glossy", "onscreen", "offscreen"))
+                   + "\n## MIP against Gaussian (SSCT)\n\n")
+    answer += filter_answer_md(df)
+    title = ("SSCT, its probe fallback and stochastic SSR" if methods else
+             "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
     readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"
               f"{len(df)} rows at {', '.join(res) or '?'}; code {info.get('code_version', '?')}. "
               "Generated by `ssct report`; plots in plots/, every row in results.parquet (compact, "

@@ -165,6 +165,10 @@ def load_config(path: str | Path) -> Sweep:
         ProbeParams(**cfg.get("probe", {})).validate()
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [probe] {e}") from None
+    try:
+        GBufferSettings(**cfg.get("gbuffer", {})).validate()
+    except (SSCTError, TypeError) as e:
+        raise SSCTError(f"{path}: [gbuffer] {e}") from None
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
                  probe=cfg.get("probe", {}))

@@ -12,7 +12,8 @@ made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REF
 on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
 end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
-ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
+ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`), with the edge-aware depth filter
+(both filters, '-edge') and with two depth layers ('-layers2'; every CI GBuffer has both). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
 metric over the references of seeds 0..4 (the spread a CI run at another seed may show, plus
 float headroom), rounded up to 4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
 The tracer's own outputs are checked much more tightly by `golden`.
@@ -68,7 +69,9 @@ MARCHES = ("seed", "hiz")         # TraceParams.march values with thresholds
 # resolve, probe), each at the medium bucket (or the scene's own), MIP, the seed march; the
 # probe case also on `dome`, whose reflections are all off screen
 METHODS = {"ssct": {}, "probe": {"fallback": "probe"},
-           "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"}}
+           "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"},
+           "edge": {"depth_filter": "edge"}, "layers2": {"layers": 2}}
+METHOD_FILTERS = {"edge": ("mip", "gaussian")}    # methods cased with both pre-filters (else MIP only)
 METHOD_BUCKET = "medium"
 PROBE_SCENES = ("dome",)          # scenes with probe cases only
 
@@ -129,7 +132,9 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
         for b, a in bk:
             for method in METHODS:
                 if method != "ssct" and (method == "probe" or s not in PROBE_SCENES):
-                    out.append(Case(s, b, None if a is None else float(a), "mip", "seed", method))
+                    for f in METHOD_FILTERS.get(method, ("mip",)):
+                        if f in filters:
+                            out.append(Case(s, b, None if a is None else float(a), f, "seed", method))
     return out
 
 

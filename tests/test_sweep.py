@@ -35,6 +35,24 @@ def test_filters_config_parses():
     assert {dict(c.quality)["march"] for c in full.configs} == {"seed", "hiz"}     # the march axis
 
 
+def test_layers_config_gives_every_frame_two_layers(tmp_path):
+    """bench/configs/layers.toml: layers and depth_filter are [quality] axes (row columns); every
+    frame has its second layer, so 1- and 2-layer configurations share frame, reference and
+    masks; without a [gbuffer] layers key a sweep with a 2-layer configuration adds it too."""
+    from ssct_drjit.sweep import frame_spec
+    sw = load_config(ROOT / "bench" / "configs" / "layers.toml")
+    assert {(dict(c.quality)["layers"], dict(c.quality)["depth_filter"]) for c in sw.configs} == {
+        (1, "plain"), (1, "edge"), (2, "plain"), (2, "edge")}
+    assert {frame_spec(sw, c).gbuffer.layers for c in sw.configs} == {2}
+    p = tmp_path / "c.toml"
+    p.write_text("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nlayers=[1, 2]\n")
+    sw = load_config(p)
+    specs = {frame_spec(sw, c) for c in sw.configs}
+    assert len(specs) == 1 and specs.pop().gbuffer.layers == 2
+    p.write_text("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n")
+    assert frame_spec(load_config(p), load_config(p).configs[0]).gbuffer.layers == 1
+
+
 @pytest.mark.parametrize("text,match", [
     ("version = 2\n[grid]\nscenes=['spheres']\nfilters=['mip']\n", "'version' must be 1"),
     ("version = 1\n[grid]\nscenes=['nope']\nfilters=['mip']\n", "scene 'nope'"),
@@ -45,6 +63,9 @@ def test_filters_config_parses():
     ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughnes=[0.1]\n", "unknown \\[grid\\] key 'roughnes'"),
     ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nmarch='linear'\n", "march"),
     ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughness=[1.5]\n", "roughness must lie in"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nlayers=3\n", "layers: must be 1 or 2"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\ndepth_filter='bilateral'\n", "depth_filter"),
+    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[gbuffer]\nlayers=3\n", "layers must be 1 or 2"),
 ])
 def test_bad_configs(tmp_path, text, match):
     p = tmp_path / "c.toml"
