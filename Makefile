@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: methods-report setup run test test-all report llvm clean
+.PHONY: methods-report layers-report setup run test test-all report llvm clean
 
 setup: $(VENV)/.installed
 
@@ -48,6 +48,13 @@ methods-report: setup
 	$(BIN)/ssct sweep bench/configs/methods.toml -o results/methods $(if $(WORKERS),--workers $(WORKERS))
 	$(BIN)/ssct report results/methods -o reports/methods
 	$(BIN)/python bench/run_time_vs_error.py --config bench/configs/methods.toml -o bench/results/methods
+
+# the committed layers report (issue 16): 1 and 2 depth layers x plain and edge-aware depth, on
+# every built-in scene with on-screen reflections, then reports/layers; the 512x384 frame times after it
+layers-report: setup
+	$(BIN)/ssct sweep bench/configs/layers.toml -o results/layers $(if $(WORKERS),--workers $(WORKERS))
+	$(BIN)/ssct report results/layers -o reports/layers
+	$(BIN)/python bench/layers_time.py -o bench/results/layers
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
