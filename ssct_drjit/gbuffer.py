@@ -161,31 +161,12 @@ def load_gbuffer(path: str | Path) -> GBuffer:
     for layer in LAYERS:
         if layer == "glossy_albedo" and albedo_from_table:
             continue
-        arrays = []
         for name in channel_names(layer):
             if name not in channels:
                 raise SSCTError(f"{path}: channel '{name}' is missing")
-            a = channels[name]
-            if a.shape != shape:
-                raise SSCTError(f"{path}: channel '{name}' has shape {a.shape}, "
-                                f"camera says {shape}")
-            if a.dtype not in (np.float32, np.float16) or (layer == "depth" and a.dtype != np.float32):
-                want = "float32" if layer == "depth" else "float32 or float16"
-                raise SSCTError(f"{path}: channel '{name}' is {a.dtype}, expected {want}")
-            nan = int(np.isnan(a).sum())
-            if nan:
-                raise SSCTError(f"{path}: channel '{name}' has {nan} NaN pixel(s)")
-            arrays.append(a.astype(np.float32))
-        layers[layer] = arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
+        layers[layer] = _read_layer(path, channels, channel_names(layer), shape, float32=layer == "depth")
     depth = layers["depth"]
-    bad = int(((depth <= 0) | (np.isinf(depth) & (depth < 0))).sum())
-    if bad:
-        raise SSCTError(f"{path}: channel 'depth' has {bad} pixel(s) <= 0 (expected > 0 or +inf)")
-    surface = np.isfinite(depth)
-    norm = np.linalg.norm(layers["normal"], axis=-1)
-    bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[surface].sum())
-    if bad:
-        raise SSCTError(f"{path}: channel 'normal' has {bad} non-unit normal(s) on surface pixels")
+    _check_geometry(path, "", depth, layers["normal"])
     if albedo_from_table:
         layers["glossy_albedo"] = table_glossy_albedo(camera, depth, layers["normal"],
                                                       layers["roughness"], layers["f0"])
@@ -203,6 +184,35 @@ def load_gbuffer(path: str | Path) -> GBuffer:
     return GBuffer(camera=camera, scene=scene, meta=meta, layer1=layer1, **layers)
 
 
+def _read_layer(path: Path, channels: dict, names: list[str], shape, float32: bool = False) -> np.ndarray:
+    """The channels `names` of a file as one float32 HxW (or HxWxC) array: shape, dtype
+    (float16 allowed unless `float32`) and NaN checked, errors naming file and channel."""
+    arrays = []
+    for name in names:
+        a = channels[name]
+        if a.shape != shape:
+            raise SSCTError(f"{path}: channel '{name}' has shape {a.shape}, camera says {shape}")
+        if a.dtype not in (np.float32, np.float16) or (float32 and a.dtype != np.float32):
+            want = "float32" if float32 else "float32 or float16"
+            raise SSCTError(f"{path}: channel '{name}' is {a.dtype}, expected {want}")
+        nan = int(np.isnan(a).sum())
+        if nan:
+            raise SSCTError(f"{path}: channel '{name}' has {nan} NaN pixel(s)")
+        arrays.append(a.astype(np.float32))
+    return arrays[0] if len(arrays) == 1 else np.stack(arrays, axis=-1)
+
+
+def _check_geometry(path: Path, prefix: str, depth: np.ndarray, normal: np.ndarray) -> None:
+    """Depth > 0 or +inf; unit normals where depth is finite (channel names with `prefix`)."""
+    bad = int(((depth <= 0) | (np.isinf(depth) & (depth < 0))).sum())
+    if bad:
+        raise SSCTError(f"{path}: channel '{prefix}depth' has {bad} pixel(s) <= 0 (expected > 0 or +inf)")
+    norm = np.linalg.norm(normal, axis=-1)
+    bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[np.isfinite(depth)].sum())
+    if bad:
+        raise SSCTError(f"{path}: channel '{prefix}normal' has {bad} non-unit normal(s) on surface pixels")
+
+
 def _load_layer1(path: Path, channels: dict, shape) -> Layer1 | None:
     """The `layer1.*` channels of a GBuffer file (all or none), validated like layer 0's."""
     names = {layer: channel_names(LAYER1_PREFIX + layer, comps) for layer, comps in LAYER1.items()}
@@ -211,29 +221,12 @@ def _load_layer1(path: Path, channels: dict, shape) -> Layer1 | None:
         return None
     arrays = {}
     for layer, ns in names.items():
-        arrs = []
         for name in ns:
             if name not in channels:
                 raise SSCTError(f"{path}: channel '{name}' is missing (a second layer needs every "
                                 f"layer1.* channel; found {present[0]})")
-            a = channels[name]
-            if a.shape != shape:
-                raise SSCTError(f"{path}: channel '{name}' has shape {a.shape}, camera says {shape}")
-            if a.dtype not in (np.float32, np.float16):
-                raise SSCTError(f"{path}: channel '{name}' is {a.dtype}, expected float32 or float16")
-            nan = int(np.isnan(a).sum())
-            if nan:
-                raise SSCTError(f"{path}: channel '{name}' has {nan} NaN pixel(s)")
-            arrs.append(a.astype(np.float32))
-        arrays[layer] = arrs[0] if len(arrs) == 1 else np.stack(arrs, axis=-1)
-    d = arrays["depth"]
-    bad = int(((d <= 0) | (np.isinf(d) & (d < 0))).sum())
-    if bad:
-        raise SSCTError(f"{path}: channel 'layer1.depth' has {bad} pixel(s) <= 0 (expected > 0 or +inf)")
-    norm = np.linalg.norm(arrays["normal"], axis=-1)
-    bad = int((np.abs(norm - 1) > NORMAL_TOLERANCE)[np.isfinite(d)].sum())
-    if bad:
-        raise SSCTError(f"{path}: channel 'layer1.normal' has {bad} non-unit normal(s) on surface pixels")
+        arrays[layer] = _read_layer(path, channels, ns, shape)
+    _check_geometry(path, LAYER1_PREFIX, arrays["depth"], arrays["normal"])
     if np.isinf(arrays["direct"]).any():
         raise SSCTError(f"{path}: channel 'layer1.direct' has Inf values")
     return Layer1(**arrays)

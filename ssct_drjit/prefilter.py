@@ -808,6 +808,18 @@ def _mip_device(arrs: list, h: int, w: int, levels: int, T):
     return atlas
 
 
+def _texel_grid(h: int, w: int, T):
+    """One lane per texel of an h x w slice: (lane, x, y, x and y as Int32, y * w, w, h), the
+    sizes opaque (every slice and resolution reuses the kernels)."""
+    import drjit as dr
+    w_op, inv_w = _opaque_size(w)
+    h_op, _ = _opaque_size(h)
+    p = dr.arange(T.UInt32, h * w)
+    y, x = _divmod(p, w_op, inv_w)
+    y, x, w_u, h_u = T.UInt32(y), T.UInt32(x), T.UInt32(w_op), T.UInt32(h_op)
+    return p, x, y, T.Int32(x), T.Int32(y), y * w_u, w_u, h_u
+
+
 def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
     """Gaussian-stack atlas of C planes: slice 0 = the input, slice k >= 1 = slice k - 1
     blurred along x then y by `cascade_step(k)`: 2 GAUSS_TAPS + 1 taps every 2^(k-2) pixels,
@@ -825,13 +837,7 @@ def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
     dr.eval(atlas)
     if levels == 1:
         return atlas
-    w_op, inv_w = _opaque_size(w)
-    h_op, _ = _opaque_size(h)
-    p = dr.arange(T.UInt32, hw)
-    y, x = _divmod(p, w_op, inv_w)
-    y, x, w_u, h_u = T.UInt32(y), T.UInt32(x), T.UInt32(w_op), T.UInt32(h_op)
-    xi, yi = T.Int32(x), T.Int32(y)
-    row = y * w_u
+    p, x, y, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
     for k in range(1, levels):
         wts, spacing = cascade_step(k)
         r = (wts.size - 1) // 2
@@ -917,13 +923,7 @@ def _gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
     dr.eval(atlas)
     if levels == 1:
         return atlas
-    w_op, inv_w = _opaque_size(w)
-    h_op, _ = _opaque_size(h)
-    p = dr.arange(T.UInt32, hw)
-    y, x = _divmod(p, w_op, inv_w)
-    y, x, w_u, h_u = T.UInt32(y), T.UInt32(x), T.UInt32(w_op), T.UInt32(h_op)
-    xi, yi = T.Int32(x), T.Int32(y)
-    row = y * w_u
+    p, x, y, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
 
     def reduce(wo, pres, covs, r):
         cov = T.Float(0)
