@@ -315,7 +315,7 @@ def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
     """The seed's future work (Markdown): per filter, `metric` over `mask` of 1 and 2 depth
     layers with the plain and the edge-aware depth filter, per scene and roughness (best in
     bold), then the two effects as ratios: 2 layers / 1 (plain depth) and edge / plain (1 layer),
-    with their medians and the count of frames each improves."""
+    with their medians and the counts of frames each lowers or raises by more than 1%."""
     need = {"layers", "depth_filter"}
     if not need <= set(df.columns):
         return ""
@@ -323,7 +323,9 @@ def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
     if d.empty:
         return ""
     d["config"] = [_layer_label(r.layers, r.depth_filter) for r in d.itertuples()]
+    d["roughness"] = d["roughness"].fillna(-1.0)      # a scene's own roughness (pivots drop NaN)
     order = [_layer_label(*c) for c in _LAYER_CONFIGS if _layer_label(*c) in set(d.config)]
+    alpha = lambda a: "scene" if a < 0 else a        # noqa: E731
     lines = [f"### {metric} over {mask} pixels", ""]
     for flt in sorted(d["filter"].unique(), key=lambda f: f != "mip"):
         piv = d[d["filter"] == flt].pivot_table(index=["scene", "roughness"], columns="config",
@@ -334,15 +336,16 @@ def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
         for (scene, a), row in piv.iterrows():
             best = row.min()
             cells = [(f"**{v:.3g}**" if v == best else f"{v:.3g}") if v == v else "-" for v in row]
-            lines.append(f"| {scene} | {a if a == a else 'scene'} | " + " | ".join(cells) + " |")
+            lines.append(f"| {scene} | {alpha(a)} | " + " | ".join(cells) + " |")
         for num, den, what in (("2 layers, plain", "1 layer, plain", "2 layers / 1 layer (plain depth)"),
                                ("1 layer, edge", "1 layer, plain", "edge-aware / plain depth (1 layer)")):
             if num in piv and den in piv:
                 ratio = (piv[num] / piv[den]).dropna()
-                better = int((ratio < 1).sum())
+                better, worse = int((ratio < 0.99).sum()), int((ratio > 1.01).sum())
                 lines += ["", f"{flt}, {what}: " + ", ".join(
-                    f"{s} {a if a == a else 'scene'}: {v:.2f}x" for (s, a), v in ratio.items())
-                    + f" (median {ratio.median():.2f}x; lower on {better} of {len(ratio)} frames)"]
+                    f"{s} {alpha(a)}: {v:.2f}x" for (s, a), v in ratio.items())
+                    + f" (median {ratio.median():.2f}x; more than 1% lower on {better}, higher on "
+                    f"{worse} of {len(ratio)} frames)"]
         lines.append("")
     return "\n".join(lines) + "\n"
 

@@ -157,7 +157,8 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
     meta, entries = th.load(out)
     assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip{m}" for b in th.BUCKETS
                                                       for m in ("", "-hiz")] + [
-        "mirror-wall-medium-mip-probe", "mirror-wall-medium-mip-sssr"]
+        "mirror-wall-medium-mip-probe", "mirror-wall-medium-mip-sssr", "mirror-wall-medium-mip-edge",
+        "mirror-wall-medium-mip-layers2"]
     assert meta["sigmas"] == 2 and meta["seeds"] == [0, 1, 2] and meta["code_version"]
     for e in entries:        # threshold = mean + 2 sd + noise floor, rounded up
         for m in th.METRICS:
