@@ -48,10 +48,14 @@ _FRAMES: dict = {}
 
 def case_frame(case, res=GOLDEN_RES):
     """The GBuffer (and, for the cases with the probe fallback, the probe) of a case: one
-    GBuffer per scene and roughness, its probe rendered the first time a case needs it."""
+    GBuffer per scene, roughness and layer count (2 for the '-layers2' cases), its probe
+    rendered the first time a case needs it."""
+    from dataclasses import replace
+
     from .pipeline import CI_GBUFFER, CI_PROBE, FrameSpec, prepare_frame
     from .probe import get_probe
-    spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=CI_GBUFFER,
+    gb = replace(CI_GBUFFER, layers=case.params().layers)    # the second layer only where traced
+    spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=gb,
                      probe=CI_PROBE)
     if spec not in _FRAMES:
         _FRAMES[spec] = prepare_frame(spec, with_reference=False, with_probe=False)

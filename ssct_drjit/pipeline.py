@@ -59,7 +59,7 @@ class GBufferSettings:
 RUN_GBUFFER = GBufferSettings()                      # `ssct run`, sweeps without [gbuffer], bench/
 RUN_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=1024, full_spp=32)   # `ssct run`: ~15 s at 320x240
 SWEEP_REFERENCE = ReferenceParams()                  # sweeps without [reference]: 2% noise, <= 4096 spp
-CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16, layers=2)   # tests/thresholds.toml's cases (1- and 2-layer)
+CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16)          # tests/thresholds.toml's cases (layers 2 where a case traces two)
 CI_PROBE = ProbeParams(res=32, spp=8)                # 64x32 probes of the CI cases
 CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
                                seed=0, full_spp=0)   # quick; cached per machine

@@ -13,7 +13,7 @@ on disk), scored by `pipeline.score` with default parameters and the filter, the
 the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
 end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
 ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`), with the edge-aware depth filter
-(both filters, '-edge') and with two depth layers ('-layers2'; every CI GBuffer has both). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
+(both filters, '-edge') and with two depth layers ('-layers2', on GBuffers with both layers). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
 metric over the references of seeds 0..4 (the spread a CI run at another seed may show, plus
 float headroom), rounded up to 4 significant digits. The CI run uses seed 0, or $SSCT_CI_REFERENCE_SEED.
 The tracer's own outputs are checked much more tightly by `golden`.
@@ -141,17 +141,19 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
 _FRAMES: dict = {}     # FrameSpec -> pipeline.Frame, per process
 
 
-def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, seed: int | None = None):
+def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, seed: int | None = None,
+               layers: int = 1):
     """The pipeline.Frame of one scene and roughness at the CI settings (reference seed `seed`,
     default `reference_params().seed`), made once per process (the reference also lives in the
-    on-disk cache)."""
+    on-disk cache). `layers` 2: the GBuffer with its second layer (the '-layers2' cases; the
+    reference's glossy radiance, which the thresholds score, is the one-layer frame's)."""
     from dataclasses import replace
 
     from .pipeline import FrameSpec, prepare_frame
     from .pipeline import CI_PROBE
     rp = reference_params() if seed is None else replace(reference_params(), seed=int(seed))
-    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
-                     reference=rp, probe=CI_PROBE)
+    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res),
+                     gbuffer=replace(gbuffer_settings(), layers=int(layers)), reference=rp, probe=CI_PROBE)
     if spec not in _FRAMES:
         _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
     return _FRAMES[spec]
@@ -167,7 +169,7 @@ def measure_case(case: Case, res=CI_RES, cache_dir=None, seed: int | None = None
                  mode: str = "symbolic") -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
     from .pipeline import score
-    f = case_frame(case.scene, case.roughness, res, cache_dir, seed)
+    f = case_frame(case.scene, case.roughness, res, cache_dir, seed, layers=case.params().layers)
     s = score(f, case.params(), metrics=METRICS, masks=(MASK,), warm=0, mode=mode)
     return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
             "rows": s.rows, "base": f.base, "values": {r.metric: r.value for r in s.rows}}
@@ -184,7 +186,8 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
     for i, c in enumerate(todo):
         first = measure_case(c, res, cache_dir, seed=seeds[0])     # traced once: the GBuffer is seed-0's
         per_seed = [first["rows"]] + [
-            evaluate_result(case_frame(c.scene, c.roughness, res, cache_dir, k), first["result"], METRICS, (MASK,))
+            evaluate_result(case_frame(c.scene, c.roughness, res, cache_dir, k, layers=c.params().layers),
+                            first["result"], METRICS, (MASK,))
             for k in seeds[1:]]
         for j, r in enumerate(first["rows"]):
             vals = [rows[j].value for rows in per_seed]

@@ -127,9 +127,9 @@ def test_only_the_read_channels_are_built(monkeypatch):
     seen = []
     real = pf.prefilter_device
 
-    def spy(planes, height, width, method, levels, precision="float32"):
+    def spy(planes, height, width, method, levels, precision="float32", depth_filter="plain"):
         seen.append(tuple(planes))
-        return real(planes, height, width, method, levels, precision)
+        return real(planes, height, width, method, levels, precision, depth_filter)
     monkeypatch.setattr(pf, "prefilter_device", spy)
     res = trace(box_scene(24, 16), TraceParams())
     assert seen == [("depth", "normal", "direct")] and res.traced.any()
