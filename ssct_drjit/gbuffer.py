@@ -423,11 +423,19 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DI
         a = g.layer(layer)
         if layer != "depth" and not np.isfinite(a).all():
             raise SSCTError(f"scene {loaded.name}: Mitsuba produced non-finite '{layer}' values")
-    if layers == 2:
-        t1 = time.perf_counter()
-        g.layer1 = render_layer1(loaded, camera, direct_spp, seed)
-        # a pixel without layer 0 has no layer 1 (the aov and this ray agree on layer 0's hits)
-        g.layer1.depth[~surface] = np.inf
-        g.meta["layers"] = 2
-        g.meta["layer1_s"] = round(time.perf_counter() - t1, 4)
+    return with_layer1(loaded, g, direct_spp, seed) if layers == 2 else g
+
+
+def with_layer1(loaded, g: GBuffer, direct_spp: int | None = None, seed: int | None = None) -> GBuffer:
+    """`g` (a one-layer GBuffer of `loaded`) with its second layer (`render_layer1`, the samples
+    and seed of `g` unless given): what `render_gbuffer(..., layers=2)` returns. Modifies `g`."""
+    import time
+    t1 = time.perf_counter()
+    spp = int(g.meta.get("direct_spp", DEFAULT_DIRECT_SPP)) if direct_spp is None else int(direct_spp)
+    sd = int(g.meta.get("seed", 0)) if seed is None else int(seed)
+    g.layer1 = render_layer1(loaded, g.camera, spp, sd)
+    # a pixel without layer 0 has no layer 1 (the aov and this ray agree on layer 0's hits)
+    g.layer1.depth[~g.surface_mask] = np.inf
+    g.meta["layers"] = 2
+    g.meta["layer1_s"] = round(time.perf_counter() - t1, 4)
     return g

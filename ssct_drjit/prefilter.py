@@ -820,6 +820,15 @@ def _texel_grid(h: int, w: int, T):
     return p, x, y, T.Int32(x), T.Int32(y), y * w_u, w_u, h_u
 
 
+def _cascade_taps(k: int, hw: int, T):
+    """Slice k's pass as opaque kernel inputs: (tap radius, weights, tap spacing, first texel
+    of slice k - 1 in the atlas)."""
+    import drjit as dr
+    wts, spacing = cascade_step(k)
+    return ((wts.size - 1) // 2, [dr.opaque(T.Float, float(v)) for v in wts],
+            dr.opaque(T.Int32, spacing), dr.opaque(T.UInt32, (k - 1) * hw))
+
+
 def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
     """Gaussian-stack atlas of C planes: slice 0 = the input, slice k >= 1 = slice k - 1
     blurred along x then y by `cascade_step(k)`: 2 GAUSS_TAPS + 1 taps every 2^(k-2) pixels,
@@ -839,11 +848,7 @@ def _gaussian_device(arrs: list, h: int, w: int, levels: int, T):
         return atlas
     p, x, y, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
     for k in range(1, levels):
-        wts, spacing = cascade_step(k)
-        r = (wts.size - 1) // 2
-        wo = [dr.opaque(T.Float, float(v)) for v in wts]
-        step = dr.opaque(T.Int32, spacing)
-        src = dr.opaque(T.UInt32, (k - 1) * hw)
+        r, wo, step, src = _cascade_taps(k, hw, T)
         acc = V(0)
         for j in range(-r, r + 1):
             xx = T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1))
@@ -937,11 +942,7 @@ def _gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
         return dr.select(full, num, (num / dr.select(den > 0, den, 1.0)) * cov), cov
 
     for k in range(1, levels):
-        wts, spacing = cascade_step(k)
-        r = (wts.size - 1) // 2
-        wo = [dr.opaque(T.Float, float(v)) for v in wts]
-        step = dr.opaque(T.Int32, spacing)
-        src = dr.opaque(T.UInt32, (k - 1) * hw)
+        r, wo, step, src = _cascade_taps(k, hw, T)
         g = []
         for j in range(-r, r + 1):
             xx = T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1))
@@ -1041,22 +1042,14 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True, guide=Non
     (`pref.types`; u, v and mip_level are converted to it). Lanes with `active` False
     read nothing and return 0 (depth: +inf). A depth-like channel of a pre-filter built with
     depth_filter 'edge' (`getattr(pref, "depth_filter", "plain")`: a `Prefiltered` or a view)
-    returns the nearest cluster of the 8 taps (module doc), the sky rule unchanged.
+    returns one cluster of the 8 taps (module doc), the sky rule unchanged: the nearest, or
+    with `guide` (view z where the querying ray's step starts; ignored by 'plain') the first
+    surface at or behind it.
     """
     import drjit as dr
-    T = pref.types       # float32: exactly mi.Float, mi.Vector3f, ...; float64: Float64, ...
     if is_depth(name) and check_depth_filter(getattr(pref, "depth_filter", "plain")) == "edge":
         return _sample_depth_edge(pref, name, u, v, mip_level, active, guide)
-    ncomp = pref.components[name]
-    vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[ncomp]
-    active = T.Bool(active)
-    u, v = T.Float(u), T.Float(v)
-    top = pref.tables["max_level"] if "max_level" in pref.tables else float(pref.levels - 1)
-    lod = dr.clip(T.Float(mip_level), 0.0, top)
-    k0f = dr.floor(lod)
-    blend = lod - k0f
-    k0 = T.UInt32(k0f)
-    k1 = dr.minimum(k0 + 1, T.UInt32(top))
+    vtype, active, u, v, blend, k0, k1 = _lookup_setup(pref, name, u, v, mip_level, active)
     s0 = _bilinear(pref, name, vtype, k0, u, v, active)
     # the upper level only where it is blended in: a mirror's cone (level 0) and the last
     # level read one level, and masked gathers touch no memory (the result is the same:
@@ -1069,13 +1062,9 @@ def sample(pref: Prefiltered, name: str, u, v, mip_level, active=True, guide=Non
     return s
 
 
-def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None):
-    """`sample` of a depth-like channel with depth_filter 'edge': the same 8 taps (4 per level;
-    the upper level's masked where it is not blended in: weight 0) with weights W_i = bilinear
-    x level weight; coverage = the plain trilinear one (bitwise `sample`'s: the sky rule is
-    unchanged), depth = the nearest cluster of the taps (`_nearest_cluster`, weights W_i cov_i,
-    z_ref the minimum over the taps with W_i cov_i > 0), the plain result where the cluster
-    holds every weighted tap. Divisions guarded: no NaN; inactive lanes +inf."""
+def _lookup_setup(pref, name: str, u, v, mip_level, active):
+    """What both lookups start from: (vector type, active, u, v, blend, k0, k1) in the
+    pre-filter's precision, k0 / k1 the two levels around the clamped continuous level."""
     import drjit as dr
     T = pref.types
     vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[pref.components[name]]
@@ -1086,7 +1075,20 @@ def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None
     k0f = dr.floor(lod)
     blend = lod - k0f
     k0 = T.UInt32(k0f)
-    k1 = dr.minimum(k0 + 1, T.UInt32(top))
+    return vtype, active, u, v, blend, k0, dr.minimum(k0 + 1, T.UInt32(top))
+
+
+def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None):
+    """`sample` of a depth-like channel with depth_filter 'edge': the same 8 taps (4 per level;
+    the upper level's masked where it is not blended in: weight 0) with weights W_i = bilinear
+    x level weight; coverage = the plain trilinear one (bitwise `sample`'s: the sky rule is
+    unchanged), depth = one cluster of the taps (`_nearest_cluster`, weights W_i cov_i: z_ref the
+    nearest tap with W_i cov_i > 0, or with a `guide` the first at or behind it), the plain
+    result where the cluster holds every weighted tap. Divisions guarded: no NaN; inactive
+    lanes +inf."""
+    import drjit as dr
+    T = pref.types
+    vtype, active, u, v, blend, k0, k1 = _lookup_setup(pref, name, u, v, mip_level, active)
     t0 = _bilinear_taps(pref, name, vtype, k0, u, v, active)
     t1 = _bilinear_taps(pref, name, vtype, k1, u, v, active & (blend > 0) & (k1 != k0))
     s0, s1 = _lerp_taps(*t0), _lerp_taps(*t1)

@@ -145,18 +145,29 @@ def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, 
                layers: int = 1):
     """The pipeline.Frame of one scene and roughness at the CI settings (reference seed `seed`,
     default `reference_params().seed`), made once per process (the reference also lives in the
-    on-disk cache). `layers` 2: the GBuffer with its second layer (the '-layers2' cases; the
-    reference's glossy radiance, which the thresholds score, is the one-layer frame's)."""
+    on-disk cache). `layers` 2 (the '-layers2' cases): the same frame, its GBuffer with the
+    second layer added (`gbuffer.with_layer1`); its reference stays the one-layer frame's, whose
+    glossy radiance, what the thresholds score, is the same."""
+    import copy
     from dataclasses import replace
 
+    from .gbuffer import with_layer1
     from .pipeline import FrameSpec, prepare_frame
     from .pipeline import CI_PROBE
     rp = reference_params() if seed is None else replace(reference_params(), seed=int(seed))
-    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res),
-                     gbuffer=replace(gbuffer_settings(), layers=int(layers)), reference=rp, probe=CI_PROBE)
+    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
+                     reference=rp, probe=CI_PROBE)
     if spec not in _FRAMES:
         _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
-    return _FRAMES[spec]
+    if int(layers) == 1:
+        return _FRAMES[spec]
+    key = (spec, "layers2")
+    if key not in _FRAMES:
+        f = _FRAMES[spec]
+        g = copy.copy(f.gbuffer)
+        g.meta = dict(g.meta)
+        _FRAMES[key] = replace(f, gbuffer=with_layer1(f.loaded, g))
+    return _FRAMES[key]
 
 
 def case_inputs(scene: str, roughness: float | None, res=CI_RES, cache_dir=None):
