@@ -359,6 +359,8 @@ def layers_html(df) -> str:
             md = layers_answer_md(df, m, mk).splitlines()
             block, title = [], None
             for ln in md + [""]:
+                if ln.startswith("|---"):
+                    continue                      # the Markdown separator row
                 if ln.endswith(":") and not ln.startswith("|"):
                     title = ln[:-1]
                 elif ln.startswith("|") and not ln.startswith("|---"):
