@@ -146,6 +146,7 @@ def test_reference_agrees_with_itself_at_another_seed():
     assert p_bias < per_test, "the test cannot see a 50% bias"
 
 
+@pytest.mark.slow       # ~95 s: renders the references of 3 seeds x 4 frames into an empty cache
 def test_update_command_writes_a_readable_file_atomically(tmp_path):
     """`ssct thresholds update` through the CLI's own parser."""
     from ssct_drjit.cli import build_parser
