@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: methods-report layers-report setup run test test-all report llvm clean
+.PHONY: methods-report layers-report setup run test test-all test-isa report llvm clean
 
 setup: $(VENV)/.installed
 
@@ -33,6 +33,15 @@ test: setup
 
 test-all: setup
 	$(BIN)/python -m pytest -q -m ''
+
+# the default tests once per LLVM target this CPU runs ($SSCT_LLVM_TARGET: instruction set and
+# vector width, ssct_drjit/llvm_target.py), so a tolerance too tight for another CPU fails here;
+# TARGETS="avx2 sse42-fma" picks some, PYTEST_ARGS="-m ''" runs the slow tests too
+TARGETS ?= $(shell $(BIN)/python -c "from ssct_drjit.llvm_target import available; print(*available())" 2>/dev/null)
+PYTEST_ARGS ?=
+test-isa: setup
+	@set -e; for t in $(TARGETS); do echo "== SSCT_LLVM_TARGET=$$t"; \
+	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(PYTEST_ARGS); done
 
 # the committed filters report: the headline sweep (hours on 2 cores; resumable; WORKERS=N runs it
 # on N local Dask workers), then reports/filters/{index.html,plots/,README.md,results.parquet}

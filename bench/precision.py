@@ -12,8 +12,8 @@ relative reflection difference on pixels that hit in both (|a - b| / max(|b|, 1e
 frame's largest float64 reflection), per channel, max over channels; b = the float64
 reflection before its float32 cast), the largest hit-position difference (level-0 pixels)
 and the number of pixels whose step count differs. Plus the stress case "depth ranges from
-1e-4 to 1e6 in one frame" (tests/stress/test_stress.py `depth_range`, rebuilt here with
-tests/stress/gbuffers.py at its own 16x12 and at --res).
+1e-4 to 1e6 in one frame" (tests/stress/test_stress.py's case, tests/synthetic.py
+`depth_range`, at its own 16x12 and at --res).
 GBuffers: direct and albedo `--spp` samples (the differences measured do not depend on noise).
 """
 from __future__ import annotations
@@ -21,8 +21,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-import numpy as np
 
 import ssct_drjit
 
@@ -34,19 +32,10 @@ from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "stress"))
-import gbuffers as gb  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from synthetic import depth_range  # noqa: E402
 
 ROUGHNESS = 0.1
-
-
-def depth_range(W=16, H=12):
-    """tests/stress/test_stress.py's case: depths from 1e-4 to 1e6 (log-spaced per column, noisy)."""
-    g = gb.floor_wall(W, H, near=1e-5, far=1e7)
-    col = np.logspace(-4, 6, W)
-    g.depth[:] = (col[None, :] * (1 + 0.3 * np.random.default_rng(2).random((H, W)))).astype(np.float32)
-    g.depth[0, 0], g.depth[-1, -1] = 1e-4, 1e6
-    return g
 
 
 def row(label, flt, c):

@@ -9,17 +9,19 @@ confidence, hit_u, hit_v (float32) and steps (uint16).
 
 Comparison (`compare`): a pixel is *matched* when it is traced in both, hits in both or misses
 in both, its hit moved by at most `HIT_PX` and its step count is equal; other traced pixels are
-*flipped* (float noise can flip a near-tangent crossing). Matched pixels must agree within
-|a - b| <= atol + rtol max(|a|, |b|) in reflection and confidence; at most `max_flips` pixels may
-flip. The tolerances (`measure_tolerance`) come from the measured float32 noise between Dr.Jit's
-loop modes (symbolic / evaluated) and thread counts (1 / all), times a safety factor, with
-floors; they are stored with the outputs.
+*flipped* (float noise can flip a near-tangent crossing). Per case, three robust quantities are
+compared with the case's allowance: the flipped pixels, the matched pixels whose reflection or
+confidence changed by more than each of `LEVELS` (relative), and the frame's mean reflection
+ratio. The allowances (`measure_tolerance`) are MARGIN x the largest of each quantity measured
+between Dr.Jit's loop modes, thread counts and LLVM targets (instruction sets and vector
+widths: `llvm_target`), plus floors; they are stored with the outputs, per case.
 """
 from __future__ import annotations
 
 import datetime as _dt
 import io
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,10 +33,12 @@ from .errors import SSCTError
 GOLDEN_RES = (64, 48)                   # W, H
 HIT_PX = 0.25                           # a hit that moves further than this (pixels) is a flip
 CHANNELS = ("reflection", "confidence", "hit_u", "hit_v", "steps")
-SAFETY = 10.0                           # tolerance = SAFETY x the measured noise, at least the floors
-RTOL_FLOOR = 1e-5                       # ~170 float32 ulps
+LEVELS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)  # relative changes counted per case (1e-5: ~170 float32 ulps)
+MARGIN = 2.0                            # allowance = MARGIN x the largest measured count, plus the floors
+PX_FLOOR = 1                            # pixels per level and case beyond the measured ones
+FLIP_FLOOR = 2                          # flipped pixels per case beyond the measured ones
+RATIO_FLOOR = 1e-5                      # |mean reflection ratio - 1| always allowed
 ATOL = 1e-6                             # radiance units; the scenes' reflections are O(0.01 .. 1)
-FLIP_FLOOR = 2                          # pixels per case
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "golden.npz"
 
 
@@ -85,17 +89,22 @@ class Diff:
     case: str
     traced: int                   # pixels traced in either
     flipped: int                  # hit status, position (> HIT_PX) or step count changed
-    over: int                     # matched pixels outside the value tolerance
+    over: int                     # matched pixels beyond the finest level, LEVELS[0]
     max_rel: float                # largest |a - b| / max(|a|, |b|, atol) over matched pixels
     mean_ratio: float             # sum(new reflection) / sum(golden reflection) over matched pixels
     max_flips: int
     ok: bool
+    over_by_level: tuple = ()     # matched pixels beyond each of LEVELS
+    allowed_over: tuple = ()      # the case's allowance per level
+    ratio_tol: float = 0.0        # allowed |mean_ratio - 1|
 
     def line(self) -> str:
         state = "ok" if self.ok else "CHANGED"
-        return (f"{self.case}: {state}: {self.over} of {self.traced} traced px over tolerance "
+        worst = [f"{n} > {lv:g} (allowed {a})" for lv, n, a in zip(LEVELS, self.over_by_level, self.allowed_over)
+                 if n > a] or [f"{self.over} > {LEVELS[0]:g}"]
+        return (f"{self.case}: {state}: of {self.traced} traced px {', '.join(worst)} "
                 f"(max rel {self.max_rel:.3g}), {self.flipped} flipped (allowed {self.max_flips}), "
-                f"reflection x{self.mean_ratio:.5f}")
+                f"reflection x{self.mean_ratio:.5f} (allowed +-{self.ratio_tol:.2g})")
 
 
 def _stats(new: dict, old: dict):
@@ -114,45 +123,101 @@ def _stats(new: dict, old: dict):
     return traced, flipped, matched, rel, absd, (sa / sb if sb > 0 else (1.0 if sa == 0 else np.inf))
 
 
+def counts(new: dict, old: dict) -> dict:
+    """The compared quantities of one case: flipped pixels, matched pixels beyond each of
+    LEVELS (relative, and more than ATOL apart), |mean ratio - 1| and the largest relative change."""
+    traced, flipped, matched, rel, absd, ratio = _stats(new, old)
+    beyond = matched & (absd > ATOL)
+    return {"traced": int(traced.sum()), "flips": int(flipped.sum()),
+            "over": [int((beyond & (rel > lv)).sum()) for lv in LEVELS],
+            "ratio": float(abs(ratio - 1.0)) if np.isfinite(ratio) else float("inf"),
+            "max_rel": float(rel[matched].max()) if matched.any() else 0.0}
+
+
+def allowance(measured: list[dict]) -> dict:
+    """A case's tolerance from its counts under every measured target and mode: MARGIN x the
+    largest, plus the floors."""
+    worst = lambda f: max((m[f] for m in measured), default=0)  # noqa: E731
+    over = [max((m["over"][i] for m in measured), default=0) for i in range(len(LEVELS))]
+    return {"flips": int(math.ceil(MARGIN * worst("flips"))) + FLIP_FLOOR,
+            "over": [int(math.ceil(MARGIN * n)) + PX_FLOOR for n in over],
+            "ratio": max(RATIO_FLOOR, MARGIN * worst("ratio"))}
+
+
 def compare(case_id: str, new: dict, old: dict, tol: dict) -> Diff:
+    """`new` against the golden `old` within the case's measured allowance (`tol['cases']`;
+    the floors alone for a case that has none)."""
     if new["reflection"].shape != old["reflection"].shape:
         return Diff(case_id, int(new["reflection"].shape[0] * new["reflection"].shape[1]), -1, -1,
-                    float("inf"), float("nan"), tol["max_flips"], False)
-    traced, flipped, matched, rel, absd, ratio = _stats(new, old)
-    over = matched & (rel > tol["rtol"]) & (absd > ATOL)
-    n_over, n_flip = int(over.sum()), int(flipped.sum())
-    max_rel = float(rel[matched].max()) if matched.any() else 0.0
-    return Diff(case_id, int(traced.sum()), n_flip, n_over, max_rel, float(ratio), int(tol["max_flips"]),
-                n_over == 0 and n_flip <= tol["max_flips"])
+                    float("inf"), float("nan"), 0, False)
+    allow = tol.get("cases", {}).get(case_id) or allowance([])
+    c = counts(new, old)
+    _, _, _, _, _, ratio = _stats(new, old)
+    ok = (c["flips"] <= allow["flips"] and all(n <= a for n, a in zip(c["over"], allow["over"]))
+          and c["ratio"] <= allow["ratio"])
+    return Diff(case_id, c["traced"], c["flips"], c["over"][0], c["max_rel"], float(ratio), allow["flips"],
+                ok, tuple(c["over"]), tuple(allow["over"]), allow["ratio"])
 
 
-def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None) -> tuple[dict, dict[str, dict]]:
-    """Trace every case symbolic (all threads), evaluated and with one Dr.Jit thread; the
-    largest per-pixel relative difference and flip count between them give the tolerance.
-    Returns (tolerance, the symbolic outputs by case id: what the golden file stores)."""
+def _target_outputs(target: str, case_list, res) -> dict[str, dict]:
+    """The outputs of every case traced in a fresh process compiling for `target`."""
+    import subprocess
+    import sys
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "outputs.npz"
+        env = {**os.environ, "SSCT_LLVM_TARGET": target}
+        r = subprocess.run([sys.executable, "-m", "ssct_drjit.golden", str(out), f"{res[0]}x{res[1]}",
+                            *[c.id for c in case_list]], env=env, capture_output=True, text=True)
+        if r.returncode != 0:
+            tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
+            raise SSCTError(f"golden outputs under target {target} failed: {tail[0]}")
+        return load(out)[1]
+
+
+def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None,
+                      targets=None) -> tuple[dict, dict[str, dict]]:
+    """Trace every case symbolic (all threads: the stored outputs), evaluated, with one Dr.Jit
+    thread, and in fresh processes under every other LLVM target this CPU runs
+    (`llvm_target.available()`); each case's allowance is MARGIN x its largest difference
+    from the stored outputs, plus floors. Returns (tolerance, the stored outputs by case id)."""
     import drjit as dr
+    from . import llvm_target
     case_list = list(case_list or cases())
-    worst_rel, worst_flip, per_mode, outputs = 0.0, 0, {}, {}
+    here = llvm_target.requested()
+    targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
     n0 = dr.thread_count()
+    outputs, per_case = {}, {c.id: {} for c in case_list}
     for i, c in enumerate(case_list):
         base = outputs[c.id] = trace_case(c, res, "symbolic")
-        others = {"evaluated": trace_case(c, res, "evaluated")}
+        per_case[c.id]["evaluated"] = counts(trace_case(c, res, "evaluated"), base)
         dr.set_thread_count(1)
         try:
-            others["1 thread"] = trace_case(c, res, "symbolic")
+            per_case[c.id]["1 thread"] = counts(trace_case(c, res, "symbolic"), base)
         finally:
             dr.set_thread_count(n0)
-        for name, o in others.items():
-            traced, flipped, matched, rel, _, _ = _stats(o, base)
-            r = float(rel[matched].max()) if matched.any() else 0.0
-            worst_rel, worst_flip = max(worst_rel, r), max(worst_flip, int(flipped.sum()))
-            m = per_mode.setdefault(name, {"max_rel": 0.0, "max_flips": 0})
-            m["max_rel"], m["max_flips"] = max(m["max_rel"], r), max(m["max_flips"], int(flipped.sum()))
         if progress:
-            progress(i + 1, len(case_list), c)
-    return ({"rtol": max(RTOL_FLOOR, SAFETY * worst_rel), "max_flips": max(FLIP_FLOOR, int(SAFETY * worst_flip)),
-             "measured": per_mode, "safety": SAFETY, "rtol_floor": RTOL_FLOOR, "flip_floor": FLIP_FLOOR,
-             "hit_px": HIT_PX, "atol": ATOL}, outputs)
+            progress(i + 1, len(case_list) + len(targets), c)
+    for j, t in enumerate(targets):
+        other = _target_outputs(t, case_list, res)
+        for c in case_list:
+            per_case[c.id][f"target {t}"] = counts(other[c.id], outputs[c.id])
+        if progress:
+            progress(len(case_list) + j + 1, len(case_list) + len(targets), f"target {t}")
+    summary = {}
+    for cid, by_source in per_case.items():
+        for src, m in by_source.items():
+            s = summary.setdefault(src, {"max_rel": 0.0, "max_flips": 0, "max_over": [0] * len(LEVELS),
+                                         "max_ratio": 0.0, "cases_differing": 0})
+            s["max_rel"], s["max_flips"] = max(s["max_rel"], m["max_rel"]), max(s["max_flips"], m["flips"])
+            s["max_over"] = [max(a, b) for a, b in zip(s["max_over"], m["over"])]
+            s["max_ratio"] = max(s["max_ratio"], m["ratio"])
+            s["cases_differing"] += int(m["flips"] > 0 or m["over"][0] > 0)
+    tol = {"levels": list(LEVELS), "margin": MARGIN, "px_floor": PX_FLOOR, "flip_floor": FLIP_FLOOR,
+           "ratio_floor": RATIO_FLOOR, "hit_px": HIT_PX, "atol": ATOL, "base_target": llvm_target.describe(),
+           "sources": sorted(summary), "measured": summary,
+           "cases": {cid: allowance(list(by.values())) for cid, by in per_case.items()}}
+    return tol, outputs
 
 
 def save(path, outputs: dict[str, dict], meta: dict) -> Path:
@@ -248,3 +313,18 @@ def write_artifacts(out_dir, new: dict, old: dict) -> list[Path]:
             write_exr(out / "golden_old.exr", {**rgb(old["reflection"]), "confidence": old["confidence"]}),
             write_exr(out / "golden_diff.exr", {**rgb(new["reflection"] - old["reflection"]),
                                                 "flipped": flipped.astype(np.float32)})]
+
+
+def dump(path, case_list=None, res=GOLDEN_RES, mode: str = "symbolic") -> Path:
+    """Trace every case in this process (its $SSCT_LLVM_TARGET) and save the outputs."""
+    case_list = list(case_list or cases())
+    return save(path, {c.id: trace_case(c, res, mode) for c in case_list}, {"res": f"{res[0]}x{res[1]}"})
+
+
+if __name__ == "__main__":          # python -m ssct_drjit.golden OUT.npz [CASE_ID ...]: a target's outputs
+    import sys
+    from .variant import use_variant
+    use_variant()
+    w, h = (int(v) for v in sys.argv[2].split("x"))
+    ids = set(sys.argv[3:])
+    dump(sys.argv[1], [c for c in cases() if not ids or c.id in ids], (w, h))

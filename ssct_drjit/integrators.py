@@ -53,6 +53,11 @@ def glossy_roughness(bsdf, si, active):
     return dr.select(active & dr.isfinite(out), out, 0)
 
 
+def _direct_integrator():
+    """Mitsuba's `direct`: one emitter and one BSDF sample per call, combined with MIS."""
+    return mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1}, parallel=False)
+
+
 class SSCTGBufferIntegrator(mi.SamplingIntegrator):
     """GBuffer channels Mitsuba's `aov` integrator lacks.
 
@@ -67,9 +72,19 @@ class SSCTGBufferIntegrator(mi.SamplingIntegrator):
         self.direct_samples = int(props.get("direct_samples", 64))
         self.albedo_samples = int(props.get("albedo_samples", 64))
         self.seed = int(props.get("seed", 0))
-        # one emitter and one BSDF sample per call, combined with MIS; we loop over calls
-        self.direct = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1})
-        self.rng = mi.load_dict({"type": "independent", "sample_count": 1})
+        self._helpers = None
+
+    def helpers(self):
+        """(direct, rng): Mitsuba's `direct` integrator (one emitter and one BSDF sample per
+        call, combined with MIS; `sample` loops over calls) and a sampler. Made on first use,
+        never in the constructor: `mi.load_file` builds plugins on its worker threads in
+        parallel, and a scene load nested inside one of them (this constructor) raced with the
+        outer load ('failed to instantiate emitter plugin ...: basic_string::_M_create', or a
+        segmentation fault in `mi.render`)."""
+        if self._helpers is None:
+            self._helpers = (_direct_integrator(),
+                             mi.load_dict({"type": "independent", "sample_count": 1}, parallel=False))
+        return self._helpers
 
     def aov_names(self):
         return GBUFFER_AOVS
@@ -80,7 +95,8 @@ class SSCTGBufferIntegrator(mi.SamplingIntegrator):
 
     @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        rng = self.rng.clone()
+        direct_integrator, rng = self.helpers()
+        rng = rng.clone()
         rng.seed(self.seed, dr.width(ray.d))
         ray = mi.Ray3f(ray)
         active = mi.Bool(active)
@@ -94,7 +110,7 @@ class SSCTGBufferIntegrator(mi.SamplingIntegrator):
         total = mi.Spectrum(0.0)                  # sum of emission + direct estimates
         i = mi.UInt32(0)                          # sample index
         while dr.hint(i < n_direct, label="gbuffer_direct"):
-            L, _, _ = self.direct.sample(scene, rng, ray, medium, active)
+            L, _, _ = direct_integrator.sample(scene, rng, ray, medium, active)
             total += L
             i += 1
         direct = dr.maximum(total / dr.maximum(self.direct_samples, 1) - emission, 0.0)
@@ -172,7 +188,7 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         super().__init__(props)
         self.furnace = bool(props.get("furnace", False))
         self.depth_tolerance = float(props.get("depth_tolerance", 0.01))
-        self.direct = mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1})
+        self._direct = None                      # made on first use (see SSCTGBufferIntegrator.helpers)
         self.screen = None
 
     def set_screen(self, camera, depth, depth1=None):
@@ -219,7 +235,9 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         one BSDF sample (MIS) of Mitsuba's `direct`, minus x''s emission. Returns (L, si, hit)."""
         si = scene.ray_intersect(ray, active)
         hit = mi.Bool(active) & si.is_valid()
-        L, _, _ = self.direct.sample(scene, sampler, ray, medium, hit)
+        if self._direct is None:
+            self._direct = _direct_integrator()
+        L, _, _ = self._direct.sample(scene, sampler, ray, medium, hit)
         emission = mi.Spectrum(si.emitter(scene, hit).eval(si, hit))
         return dr.select(hit, dr.maximum(mi.Spectrum(L) - emission, 0.0), 0.0), si, hit
 

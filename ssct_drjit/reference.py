@@ -77,11 +77,26 @@ def noise_level(mean, var) -> float:
     return float(np.sqrt(np.mean(var))) / max(mu, REL_ERROR_EPS)
 
 
+# the modules a reference's pixels depend on (besides the scene, camera and parameters)
+REFERENCE_SOURCES = ("reference.py", "integrators.py", "gbuffer.py", "camera.py", "exr.py")
+
+
+def code_hash() -> str:
+    """Hash of the reference code (`REFERENCE_SOURCES`): a change to it renders references again."""
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in REFERENCE_SOURCES:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
-    """Hash of everything that changes the reference image."""
+    """Hash of everything that changes the reference image: the scene's content, the camera,
+    the parameters, the reference code, Mitsuba's version and the variant. Not the LLVM target:
+    instruction sets move a reference by float rounding, far below its stated noise."""
     import mitsuba as mi
     cam = json.loads(gbuffer.camera.to_json())
-    payload = {"version": REFERENCE_VERSION, "scene": gbuffer.scene.get("hash"),
+    payload = {"version": REFERENCE_VERSION, "code": code_hash(), "scene": gbuffer.scene.get("hash"),
                "overrides": gbuffer.scene.get("overrides", {}), "camera": cam,
                "params": asdict(params), "mitsuba": mi.__version__, "variant": mi.variant()}
     if gbuffer.layer1 is not None:

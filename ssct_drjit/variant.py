@@ -39,6 +39,9 @@ def use_variant(requested: str | None = None):
         except Exception as e:  # noqa: BLE001 - mitsuba raises plain errors
             raise SSCTError(f"variant '{name}' is not available here ({e}); "
                             f"use --variant {DEFAULT_VARIANT}") from None
+        if name.startswith("llvm"):
+            from . import llvm_target
+            llvm_target.apply()          # $SSCT_LLVM_TARGET, before any kernel of ours
         # CompressLoops breaks evaluated @dr.syntax loops (measured): keep it off.
         dr.set_flag(dr.JitFlag.CompressLoops, False)
         import importlib

@@ -13,6 +13,7 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
+from ssct_drjit.trace import params as trace_params  # noqa: E402
 
 METHODS = list(pf.PREFILTERS)
 REL = 1e-5
@@ -263,7 +264,33 @@ def test_unknown_depth_filter_is_rejected():
                            precision=p.precision, types=p.types, depth_filter="bilateral")
     with pytest.raises(SSCTError, match=msg):
         pf.sample(view, "depth", T.Float([1.0]), T.Float([1.0]), T.Float([0.0]))
-    assert pf.DEPTH_FILTERS == ("plain", "edge") and pf.EDGE_TOLERANCE == 0.1
+    # the names the message lists are the ones that build, and TraceParams accepts the same ones
+    for name in pf.DEPTH_FILTERS:
+        assert pf.build_prefilter(d, "mip", channels=("depth",), depth_filter=name).depth_filter == name
+    assert trace_params.DEPTH_FILTERS == pf.DEPTH_FILTERS
+    with pytest.raises(SSCTError, match=msg):
+        trace_params.TraceParams(depth_filter="bilateral").validate()
+
+
+BAND = 1.0 + pf.EDGE_TOLERANCE
+
+
+@pytest.mark.parametrize("z, blends", [(1.05, True), (1.09, True), (1.11, False), (1.3, False),
+                                       (BAND * (1 - 1e-4), True), (BAND * (1 + 1e-4), False)])
+def test_the_edge_band_is_ten_percent(z, blends):
+    """Two surfaces 1 | z: within 10% of each other (module doc, README) they are one surface
+    and the edge filter averages them as plain does; beyond it keeps the near one alone. In
+    the MIP build (2x2 -> 1x1) and in a level-0 lookup halfway between the two texels; the
+    band's end is EDGE_TOLERANCE to a hair (1e-4 relative)."""
+    d = np.array([[1.0, z], [1.0, z]], np.float32)
+    edge = pf.build_prefilter({"depth": d}, "mip", channels=("depth",), depth_filter="edge")
+    plain = pf.build_prefilter({"depth": d}, "mip", channels=("depth",))
+    mean = (1.0 + np.float64(d[0, 1])) / 2                  # the numpy twin of plain's average
+    want = mean if blends else 1.0
+    np.testing.assert_allclose(depth_levels(plain)[1][0], mean, rtol=REL)
+    np.testing.assert_allclose(depth_levels(edge)[1][0], want, rtol=REL)
+    np.testing.assert_allclose(sample_at(plain, [1.0], [1.0], [0.0]), mean, rtol=REL)
+    np.testing.assert_allclose(sample_at(edge, [1.0], [1.0], [0.0]), want, rtol=REL)
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -167,3 +167,53 @@ def test_integrator_is_usable_from_a_scene_file(mi, tmp_path):
     assert {"glossy_albedo.R", "roughness", "f0.B", "direct.G"} <= set(names)
     rough = np.array(bmp)[..., names.index("roughness")]
     assert np.isclose(rough[4, 4], 0.3) and rough[0, 0] == 0
+
+
+_LOOP_SCENE = """<scene version="3.0.0">
+  <integrator type="ssct_gbuffer"><integer name="direct_samples" value="2"/></integrator>
+  <sensor type="perspective"><float name="fov" value="40"/>
+    <transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/><rfilter type="box"/></film>
+  </sensor>
+  <shape type="sphere"><bsdf type="roughconductor"><float name="alpha" value="0.3"/></bsdf></shape>
+  SHAPES
+  <emitter type="constant"/>
+</scene>"""
+
+
+def test_plugin_constructors_load_nothing_while_the_scene_loads(mi, tmp_path):
+    """`mi.load_file` builds plugins on worker threads in parallel; the package's integrators
+    make their helper plugins on first use, never inside the constructor (a nested load there
+    raced with the outer one: a corrupted heap, then a segfault in `mi.render`)."""
+    xml = tmp_path / "s.xml"
+    xml.write_text(_LOOP_SCENE.replace("SHAPES", ""))
+    scene = mi.load_file(str(xml))
+    integ = scene.integrator()
+    assert integ._helpers is None
+    mi.render(scene, spp=1)
+    assert integ._helpers is not None
+    from ssct_drjit.integrators import SSCTGlossyIntegrator
+    assert SSCTGlossyIntegrator(mi.Properties())._direct is None
+
+
+def test_integrator_from_a_scene_file_in_a_loop_in_fresh_processes(tmp_path):
+    """The crash reproduced only now and then: 2 fresh processes x 15 parallel loads (with 30
+    other plugins built beside ours) and renders each, any crash or wrong image a failure."""
+    import subprocess
+    import sys
+    shapes = "".join(f'<shape type="sphere"><point name="center" x="{i - 15}" y="2" z="-3"/>'
+                     '<float name="radius" value="0.2"/><bsdf type="diffuse"/>'
+                     '<emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>'
+                     for i in range(30))
+    xml = tmp_path / "s.xml"
+    xml.write_text(_LOOP_SCENE.replace("SHAPES", shapes))
+    code = (f"import numpy as np, ssct_drjit\nmi = ssct_drjit.use_variant()\n"
+            f"for _ in range(15):\n"
+            f"    s = mi.load_file({str(xml)!r}); mi.render(s, spp=1)\n"
+            f"    b = s.sensors()[0].film().bitmap(); names = [f.name for f in b.struct_()]\n"
+            f"    r = np.array(b)[..., names.index('roughness')]\n"
+            f"    assert np.isclose(r[4, 4], 0.3) and r[0, 0] == 0, r\n"
+            f"print('ok')\n")
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0 and r.stdout.strip() == "ok", (r.returncode, r.stderr[-2000:])

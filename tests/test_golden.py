@@ -36,7 +36,12 @@ def test_golden_file_covers_every_case():
     assert set(GOLDEN) == {c.id for c in CASES}, sorted(set(GOLDEN) ^ {c.id for c in CASES})
     assert META["res"] == f"{golden.GOLDEN_RES[0]}x{golden.GOLDEN_RES[1]}"
     tol = META["tolerance"]
-    assert tol["rtol"] >= golden.RTOL_FLOOR and tol["max_flips"] >= golden.FLIP_FLOOR
+    assert set(tol["cases"]) == set(GOLDEN), "every case has its measured allowance"
+    assert any(s.startswith("target ") for s in tol["sources"]), \
+        "the allowances were measured across LLVM targets (ssct thresholds update --golden-only)"
+    for cid, a in tol["cases"].items():
+        assert a["flips"] >= golden.FLIP_FLOOR and a["ratio"] >= golden.RATIO_FLOOR, cid
+        assert len(a["over"]) == len(golden.LEVELS) and min(a["over"]) >= golden.PX_FLOOR, cid
     assert os.path.getsize(golden.DEFAULT_PATH) < 4 * 2 ** 20        # small enough for the repo
 
 
@@ -61,6 +66,15 @@ def test_compare_sees_a_two_percent_scale_and_a_moved_hit():
     scaled = {**old, "reflection": old["reflection"] * np.float32(0.98)}
     d = golden.compare(case.id, scaled, old, META["tolerance"])
     assert not d.ok and d.over > 0 and abs(d.mean_ratio - 0.98) < 1e-4
+    # one pixel changed by 5% in the steadiest case: beyond its allowance at that level
+    steady = min(CASES, key=lambda c: sum(META["tolerance"]["cases"][c.id]["over"]))
+    old = GOLDEN[steady.id]
+    allow = META["tolerance"]["cases"][steady.id]["over"][golden.LEVELS.index(1e-2)]
+    lit = np.argwhere((old["confidence"] > 0) & (old["reflection"].max(-1) > 1e-3))[: allow + 1]
+    bumped = old["reflection"].copy()
+    bumped[lit[:, 0], lit[:, 1]] *= np.float32(1.05)
+    d = golden.compare(steady.id, {**old, "reflection": bumped}, old, META["tolerance"])
+    assert len(lit) == allow + 1 and not d.ok, d.line()
     hit = old["confidence"] > 0
     moved = {**old, "hit_u": np.where(hit, old["hit_u"] + 1.0, old["hit_u"]).astype(np.float32)}
     d = golden.compare(case.id, moved, old, META["tolerance"])

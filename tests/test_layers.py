@@ -19,7 +19,7 @@ from ssct_drjit.scenes import load_scene
 from ssct_drjit.testing.mirror import exact_mirror_hits
 from ssct_drjit.trace import TraceParams, trace
 
-from cli_helpers import assert_one_line_error, run_cli  # noqa: E402
+from cli_helpers import assert_one_line_error, assert_wrote_gbuffer, assert_wrote_trace, run_cli  # noqa: E402
 
 BOX_MIRROR_XML = """<scene version="3.0.0">
   <sensor type="perspective">
@@ -172,13 +172,16 @@ def test_cli_gbuffer_layers_and_trace(box_mirror, tmp_path):
     path, _, _ = box_mirror
     r = run_cli("gbuffer", str(path), "--res", "48x36", "--spp", "2", "--albedo-spp", "2",
                 "--layers", "2", "-o", "g2.exr", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert "2 layer(s)" in r.stdout
+    g2 = assert_wrote_gbuffer(r, tmp_path, "g2.exr", 48, 36, layers=2)
+    assert np.isfinite(g2.layer1.depth).sum() > 20              # the box's exit faces
     r = run_cli("trace", "g2.exr", "--layers", "2", "--warm-frames", "0", "-o", "out", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    ch, params = assert_wrote_trace(r, tmp_path, "out", 48, 36)
+    assert params["layers"] == 2 and ", 2 depth layers," in r.stdout
+    # what the command traced is the two-layer trace of the file it read
+    np.testing.assert_array_equal(ch["confidence"], trace(g2, TraceParams(layers=2)).confidence)
     r = run_cli("gbuffer", str(path), "--res", "48x36", "--spp", "2", "--albedo-spp", "2",
                 "-o", "g1.exr", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    assert_wrote_gbuffer(r, tmp_path, "g1.exr", 48, 36, layers=1)
     (tmp_path / "bad").mkdir()
     r = run_cli("trace", "g1.exr", "--layers", "2", "-o", "bad/out", cwd=tmp_path)
     assert_one_line_error(r, "g1.exr: --layers 2 needs a GBuffer with a second layer", tmp_path / "bad")

@@ -58,3 +58,46 @@ def test_this_machine_is_configured():
     assert path and os.path.isfile(path), path
     major = _llvm.llvm_major(path)
     assert major is None or major >= _llvm.MIN_MAJOR, path
+
+
+# --------------------------------------------------------------------------- LLVM targets
+
+def test_target_names_and_errors():
+    from ssct_drjit import SSCTError, llvm_target
+    assert llvm_target.parse("host") is None
+    assert llvm_target.parse("avx2").width == 8 and llvm_target.parse("avx2-w4").width == 4
+    t = llvm_target.parse("znver3:+avx2,+fma:8")
+    assert (t.cpu, t.features, t.width) == ("znver3", "+avx2,+fma", 8)
+    for bad in ("avx9", "znver3:+avx2:7", "::8"):
+        with pytest.raises(SSCTError, match=r"\$SSCT_LLVM_TARGET="):
+            llvm_target.parse(bad)
+    assert llvm_target.available({"avx2", "fma"}) == ["host", "avx2", "avx2-w4"]
+    assert llvm_target.available(set()) == ["host"]
+
+
+@pytest.mark.parametrize("name", ["avx2-w4", "sse42-fma"])
+def test_a_named_target_compiles_the_kernels(name):
+    """$SSCT_LLVM_TARGET reaches Dr.Jit before the first kernel, and kernels run under it."""
+    import subprocess
+    import sys
+    from ssct_drjit import llvm_target
+    if name not in llvm_target.available():
+        pytest.skip(f"this CPU cannot run target {name}")
+    code = ("import ssct_drjit, drjit as dr; ssct_drjit.use_variant()\n"
+            "from ssct_drjit import llvm_target; import mitsuba as mi\n"
+            "x = dr.arange(mi.Float, 37); print(llvm_target.describe(), dr.sum(dr.sqrt(x) * x)[0])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**__import__("os").environ, "SSCT_LLVM_TARGET": name})
+    assert r.returncode == 0, r.stderr[-2000:]
+    want = llvm_target.parse(name)
+    assert r.stdout.startswith(f"{name} ({want.cpu}, width {want.width})"), r.stdout
+    import numpy as np
+    got = float(r.stdout.split()[-1])
+    assert np.isclose(got, float((np.sqrt(np.arange(37.0)) * np.arange(37.0)).sum()), rtol=1e-5)
+
+
+def test_a_target_this_cpu_lacks_is_refused_in_one_line(monkeypatch):
+    from ssct_drjit import SSCTError, llvm_target
+    monkeypatch.setattr(llvm_target, "host_flags", lambda: {"sse4_2"})
+    with pytest.raises(SSCTError, match="this CPU lacks avx2, fma"):
+        llvm_target.apply("avx2")

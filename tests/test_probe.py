@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ssct_drjit import SSCTError, use_variant
-from cli_helpers import assert_one_line_error, run_cli
+from cli_helpers import assert_one_line_error, assert_wrote_gbuffer, assert_wrote_trace, run_cli
 
 mi = use_variant()
 
@@ -115,16 +115,18 @@ def test_probe_file_round_trip_and_bad_files(dome_probe, tmp_path):
 def test_probe_cli_and_trace_with_it(tmp_path):
     r = run_cli("probe", "dome", "--res", "16", "--spp", "2", "-o", "p.exr", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "32x16 equirect" in r.stdout
+    probe = pr.load_probe(tmp_path / "p.exr")                  # checks channels, 2:1 and finiteness
+    assert (probe.width, probe.height) == (32, 16) and probe.radiance.max() > 0
+    at = ", ".join(f"{c:.3f}" for c in probe.position)
+    assert f"wrote p.exr  (32x16 equirect at ({at}), 2 rays per texel;" in r.stdout, r.stdout
     r = run_cli("gbuffer", "dome", "--res", "16x12", "--spp", "2", "--albedo-spp", "2", "-o", "g.exr", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    assert_wrote_gbuffer(r, tmp_path, "g.exr", 16, 12, layers=1)
     r = run_cli("trace", "g.exr", "--probe", "p.exr", "--method", "sssr", "--rays", "2",
                 "--warm-frames", "0", "-o", "out", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    ch, params = assert_wrote_trace(r, tmp_path, "out", 16, 12)
     assert "SSSR, 2 ray(s) per pixel, probe fallback" in r.stdout
-    from ssct_drjit.exr import read_exr
-    ch, _ = read_exr(tmp_path / "out" / "reflection.exr")
-    assert np.isfinite(ch["R"]).all() and ch["R"].max() > 0, "the probe lights the off-screen reflections"
+    assert (params["method"], params["rays"], params["fallback"]) == ("sssr", 2, "probe")
+    assert ch["R"].max() > 0, "the probe lights the off-screen reflections"
 
 
 @pytest.mark.parametrize("args, match", [
@@ -138,7 +140,7 @@ def test_probe_bad_arguments_are_one_line_errors(tmp_path, args, match):
 
 def test_fallback_without_a_probe_is_a_one_line_error(tmp_path):
     r = run_cli("gbuffer", "dome", "--res", "8x6", "--spp", "1", "--albedo-spp", "1", "-o", "g.exr", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    assert_wrote_gbuffer(r, tmp_path, "g.exr", 8, 6, layers=1)
     out = tmp_path / "out"
     out.mkdir()
     assert_one_line_error(run_cli("trace", "g.exr", "--fallback", "probe", "-o", "out", cwd=tmp_path),

@@ -19,8 +19,7 @@ from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.scenes import BUILTIN, MARCH_SCENES, load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, levels_needed, trace  # noqa: E402
 from scene_cache import builtin_gbuffer  # noqa: E402
-
-from test_trace import _camera, _gbuffer, box_scene, plane_and_wall  # noqa: E402
+from synthetic import box_scene, camera, facing_wall, plane_and_wall  # noqa: E402
 
 OUTPUTS = ("reflection", "confidence", "hit_u", "hit_v", "steps", "refine_iterations")
 
@@ -224,10 +223,7 @@ def test_lanes_without_a_crossing_do_not_refine(mode):
     assert (it[res.traced & ~res.hit] == 0).any()            # misses without any candidate
     assert (it <= p.refine_steps * (p.max_rejections + 1)).all()
     # a wall reflecting every ray toward the camera: no crossing, no refinement at all
-    cam = _camera(16, 16)
-    wall = _gbuffer(cam, np.full((16, 16), 4.0), np.tile([0.0, 0.0, -1.0], (16, 16, 1)),
-                    np.ones((16, 16, 3)), np.ones((16, 16, 3)), np.zeros((16, 16)))
-    res = trace(wall, p, mode=mode)
+    res = trace(facing_wall(16, 16), p, mode=mode)
     assert res.traced.all() and not res.refine_iterations.any()
 
 
@@ -257,7 +253,7 @@ def test_rays_beyond_the_far_clip_stop():
     z > far, never hit it, and take fewer steps than with the wall inside the clip."""
     inside = plane_and_wall(32, 32)
     beyond = plane_and_wall(32, 32)
-    beyond.camera = _camera(32, 32, far=3.0)
+    beyond.camera = camera(32, 32, far=3.0)
     beyond.depth = np.where(beyond.depth < 3.0, beyond.depth, np.inf).astype(np.float32)
     p = TraceParams(max_steps=100)
     a, b = trace(inside, p), trace(beyond, p)

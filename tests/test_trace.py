@@ -9,95 +9,12 @@ from ssct_drjit import SSCTError
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit.camera import Camera  # noqa: E402
-from ssct_drjit.gbuffer import GBuffer  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.trace import (CONE_MAPPINGS, TraceParams, composite, trace,  # noqa: E402
                               write_trace_outputs)
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
-
-WALL_Z = 5.0
-FLOOR_Y = -1.0
-
-
-# --------------------------------------------------------------------------- synthetic GBuffers
-# All built directly in view space: to_world = identity is a camera at the origin
-# looking along +z with x left, y up. Pixel (px, py) looks along
-# d = ((1 - 2 px / W) tan_x, (1 - 2 py / H) tan_y, 1), so the ray parameter is the depth.
-
-
-def wall_texture(x, y):
-    """Smooth RGB texture of the wall as a function of view-space (x, y)."""
-    return np.stack([0.5 + 0.4 * np.sin(1.3 * x) * np.cos(1.1 * y),
-                     0.5 + 0.3 * np.cos(0.9 * x + 0.5 * y),
-                     0.3 + 0.2 * np.sin(0.7 * y)], axis=-1)
-
-
-def _camera(W, H, fov=60.0, far=100.0):
-    return Camera(np.eye(4), fov, 0.05, far, W, H)
-
-
-def _gbuffer(cam, depth, normal, direct, glossy, rough):
-    z3 = np.zeros(depth.shape + (3,), np.float32)
-    return GBuffer(depth=depth.astype(np.float32), normal=normal.astype(np.float32), emission=z3,
-                   direct=direct.astype(np.float32), glossy_albedo=glossy.astype(np.float32),
-                   f0=z3, albedo=z3, roughness=rough.astype(np.float32), camera=cam)
-
-
-def _pixel_dirs(cam):
-    px, py = cam.pixel_grid()
-    return (1 - 2 * px / cam.width) * cam.tan_half_fov_x, (1 - 2 * py / cam.height) * cam.tan_half_fov_y
-
-
-def plane_and_wall(W=64, H=64, rough=0.0):
-    """A glossy floor y = -1 in front of a textured diffuse wall z = 5."""
-    cam = _camera(W, H)
-    dx, dy = _pixel_dirs(cam)
-    with np.errstate(divide="ignore"):
-        t_floor = np.where(dy < 0, FLOOR_Y / dy, np.inf)
-    floor = t_floor < WALL_Z
-    depth = np.where(floor, t_floor, WALL_Z)
-    normal = np.where(floor[..., None], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0])
-    direct = np.where(floor[..., None], [0.1, 0.15, 0.2], wall_texture(dx * depth, dy * depth))
-    glossy = np.where(floor[..., None], [0.5, 0.6, 0.7], 0.0)
-    return _gbuffer(cam, depth, normal, direct, glossy, np.where(floor, rough, 0.0))
-
-
-BOXES = [  # (lo, hi, rgb, glossy albedo) in view space
-    ((-50, -1.5, 0.1), (50, -1.0, 60), (0.3, 0.3, 0.35), 0.6),      # floor, top face y = -1
-    ((-50, -1.5, 6.0), (50, 2.0, 7.0), (0.9, 0.7, 0.5), 0.0),       # back wall, sky above y = 2
-    ((-0.6, -1.0, 2.5), (0.6, 0.1, 3.4), (0.2, 0.8, 0.3), 0.3),     # cube
-    ((1.3, -1.0, 3.6), (2.3, 0.9, 4.4), (0.8, 0.2, 0.2), 0.4),      # pillar
-]
-
-
-def box_scene(W=48, H=32, rough_scale=0.5):
-    """Floor, a wall with sky above it and two boxes: depth discontinuities, sky, varying roughness."""
-    cam = _camera(W, H, fov=70.0)
-    dx, dy = _pixel_dirs(cam)
-    d = np.stack([dx, dy, np.ones_like(dx)], axis=-1)
-    depth = np.full(dx.shape, np.inf)
-    normal = np.zeros(d.shape)
-    direct = np.zeros(d.shape)
-    glossy = np.zeros(d.shape)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for lo, hi, rgb, ga in BOXES:
-            lo, hi = np.array(lo, float), np.array(hi, float)
-            t1, t2 = lo / d, hi / d
-            tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
-            t_in, axis = tmin.max(-1), tmin.argmax(-1)
-            hit = (t_in <= tmax.min(-1)) & (t_in > 0) & (t_in < depth)
-            depth = np.where(hit, t_in, depth)
-            n = np.zeros(d.shape)
-            np.put_along_axis(n, axis[..., None], -np.sign(np.take_along_axis(d, axis[..., None], -1)), -1)
-            p = d * t_in[..., None]
-            tex = 0.75 + 0.25 * np.sin(2.0 * p[..., 0] + 1.5 * p[..., 1] + 0.7 * p[..., 2])
-            normal = np.where(hit[..., None], n, normal)
-            direct = np.where(hit[..., None], np.array(rgb) * tex[..., None], direct)
-            glossy = np.where(hit[..., None], ga, glossy)
-    p = d * np.where(np.isfinite(depth), depth, 0)[..., None]
-    rough = rough_scale * 0.5 * (1 + np.sin(1.7 * p[..., 0] + p[..., 2]))
-    return _gbuffer(cam, depth, normal, direct, glossy, np.where(glossy.max(-1) > 0, rough, 0))
+from synthetic import (FLOOR_Y, WALL_Z, box_scene, camera, facing_wall, make, pixel_dirs,  # noqa: E402
+                       plane_and_wall, texture)
 
 
 SCENES = {"plane_wall": lambda: plane_and_wall(32, 32, rough=0.25), "boxes": box_scene}
@@ -173,7 +90,7 @@ def test_mirror_reflects_the_wall_at_the_analytic_mirror_point():
            & (uv[..., 1] < seam_v - 1.5))
     assert sel.sum() > 500
     assert res.hit[sel].all()
-    want = wall_texture(Q[..., 0], Q[..., 1]) * g.glossy_albedo
+    want = texture(Q[..., 0], Q[..., 1]) * g.glossy_albedo
     err = res.reflection[sel] - want[sel]
     rel_mse = np.mean(err ** 2) / np.mean(want[sel] ** 2)
     assert rel_mse < 1e-3
@@ -187,10 +104,7 @@ def test_mirror_reflects_the_wall_at_the_analytic_mirror_point():
 def test_rays_toward_the_camera_stop_early():
     """A wall facing the camera reflects every ray back toward the camera: nothing is hit
     and every ray leaves the screen / passes the near plane within a few steps."""
-    cam = _camera(32, 32)
-    depth = np.full((32, 32), 4.0)
-    normal = np.tile([0.0, 0.0, -1.0], (32, 32, 1))
-    g = _gbuffer(cam, depth, normal, np.ones((32, 32, 3)), np.ones((32, 32, 3)), np.zeros((32, 32)))
+    g = facing_wall(32, 32)
     p = TraceParams()
     res = trace(g, p)
     assert res.traced.all() and not res.hit.any()
@@ -202,14 +116,14 @@ def test_rays_toward_the_vanishing_point_are_bounded_by_max_distance():
     """A glossy floor under an empty sky: rays near the horizon creep toward the vanishing
     point; geometric steps and max_distance stop them long before max_steps."""
     W = H = 32
-    cam = _camera(W, H, far=1e4)
-    dx, dy = _pixel_dirs(cam)
+    cam = camera(W, H, far=1e4)
+    dx, dy = pixel_dirs(cam)
     with np.errstate(divide="ignore"):
         depth = np.where(dy < 0, FLOOR_Y / dy, np.inf)
     floor = np.isfinite(depth)
     normal = np.where(floor[..., None], [0.0, 1.0, 0.0], 0.0)
     glossy = np.where(floor[..., None], 0.5, 0.0)
-    g = _gbuffer(cam, depth, normal, np.ones((H, W, 3)), glossy, np.zeros((H, W)))
+    g = make(cam, depth, normal, np.ones((H, W, 3)), glossy, np.zeros((H, W)))
     for max_distance, bound in ((None, 60), (20.0, 30)):
         p = TraceParams(max_steps=100, max_distance=max_distance)
         res = trace(g, p)
@@ -241,8 +155,7 @@ def hostile_gbuffers(draw):
     direct = sprinkle(rng.uniform(0, 5, (H, W, 3)), [np.nan, np.inf, -3.0], 0.2)
     glossy = sprinkle(rng.uniform(0, 1, (H, W, 3)), [np.nan, np.inf, -1.0, 0.0], 0.2)
     rough = sprinkle(rng.uniform(-0.5, 1.5, (H, W)), [np.nan, np.inf, -np.inf, 0.0], 0.2)
-    g = _gbuffer(_camera(W, H, fov=draw(st.sampled_from([30.0, 90.0]))),
-                 depth, normal, direct, glossy, rough)
+    g = make(camera(W, H, fov=draw(st.sampled_from([30.0, 90.0]))), depth, normal, direct, glossy, rough)
     g.emission[:] = sprinkle(rng.uniform(0, 1, (H, W, 3)), [np.nan], 0.1)
     return g, draw(st.sampled_from(list(PREFILTERS))), draw(st.sampled_from(list(CONE_MAPPINGS)))
 
@@ -275,13 +188,28 @@ def test_bad_parameters_raise_ssct_error():
         trace(g, TraceParams(), mode="scalar")
 
 
+STAGES = ("upload", "mask", "prefilter", "trace", "readback")
+TIMING_KEYS = {*(f"{s}_s" for s in STAGES), *(f"{s}_kernel_s" for s in STAGES), "wall_s", "host_other_s",
+               "kernel_exec_s", "jit_compile_s", "jit_codegen_s", "compile_s", "kernels", "kernels_compiled",
+               "prefilter_shared", "traced_pixels", "frozen"}
+PROFILE_KEYS = {"march_kernel_s", "refine_kernel_s", "shade_kernel_s"}   # with trace(..., profile=True)
+
+
 def test_outputs_and_timings(tmp_path):
     from ssct_drjit.exr import read_exr
     g = plane_and_wall(16, 16, rough=0.2)
     res = trace(g, TraceParams())
-    for k in ("prefilter_s", "trace_s", "kernel_exec_s", "jit_compile_s"):
-        assert res.timings[k] >= 0
-    assert res.timings["kernels"] >= 1
+    t = res.timings
+    assert set(t) == TIMING_KEYS, set(t) ^ TIMING_KEYS          # what trace's docstring names, no more
+    assert all(np.isfinite(t[k]) for k in t if k.endswith("_s"))
+    assert t["traced_pixels"] == res.traced.sum() > 0
+    assert t["frozen"] and not t["prefilter_shared"]
+    assert 1 <= t["kernels"] and 0 <= t["kernels_compiled"] <= t["kernels"]
+    # the per-stage kernel times split the call's kernel time: each within its stage, and the
+    # stages that ran device work (the pre-filter build, the march) took some
+    assert sum(t[f"{s}_kernel_s"] for s in STAGES) == pytest.approx(t["kernel_exec_s"], rel=1e-9)
+    assert all(t[f"{s}_kernel_s"] <= t[f"{s}_s"] for s in STAGES), t
+    assert t["prefilter_kernel_s"] > 0 and t["trace_kernel_s"] > 0
     paths = write_trace_outputs(g, res, tmp_path / "out")
     assert all(p.is_file() for p in paths.values())
     ch, _ = read_exr(paths["reflection.exr"])
@@ -330,12 +258,17 @@ def test_timings_name_every_stage_and_add_up():
     res = trace(g, TraceParams())
     outside = time.perf_counter() - t0
     t = res.timings
-    stages = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s")
-    assert all(t[k] >= 0 for k in stages)
+    stages = [f"{s}_s" for s in STAGES]
+    assert all(0 < t[k] < np.inf for k in stages), t          # every stage ran (and synced)
     # the stages lie inside the call, and the call inside what the caller measured
     assert sum(t[k] for k in stages) <= t["wall_s"] <= outside
-    assert t["host_other_s"] >= 0
+    assert t["host_other_s"] == pytest.approx(t["wall_s"] - sum(t[k] for k in stages), rel=1e-9, abs=1e-12)
+    assert t["host_other_s"] > 0                              # argument checks, result assembly
     assert t["compile_s"] == pytest.approx(t["jit_compile_s"] + t["jit_codegen_s"])
     assert 0 < t["kernel_exec_s"] <= t["wall_s"]
     prof = trace(box_scene(48, 32), TraceParams(), profile=True).timings
+    assert set(prof) == TIMING_KEYS | PROFILE_KEYS, set(prof) ^ (TIMING_KEYS | PROFILE_KEYS)
     assert prof["march_kernel_s"] > 0 and prof["refine_kernel_s"] > 0 and prof["shade_kernel_s"] > 0
+    # the phases are timed apart from the trace stage's other kernels: together, the call's kernel time
+    parts = [f"{s}_kernel_s" for s in STAGES] + sorted(PROFILE_KEYS)
+    assert sum(prof[k] for k in parts) == pytest.approx(prof["kernel_exec_s"], rel=1e-9)

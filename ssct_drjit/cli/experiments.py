@@ -69,7 +69,9 @@ def cmd_thresholds_update(args) -> int:
 
     def progress(i, n, c):
         if not os.environ.get("CI"):
-            print(f"  [{i}/{n}] {c.id}", file=sys.stderr)
+            print(f"  [{i}/{n}] {getattr(c, 'id', c)}", file=sys.stderr)
+    if args.golden_only:
+        return _golden_update(args, progress)
     old = {th.entry_case(e).id: e for e in th.load(args.output)[1]} if Path(args.output).is_file() else {}
     path = th.update(args.output, sigmas=args.sigmas, seeds=args.seeds, scenes=args.scene or None,
                      filters=args.filter or None, res=args.res, cache_dir=args.cache_dir,
@@ -85,17 +87,28 @@ def cmd_thresholds_update(args) -> int:
             parts.append(f"{m} {e[k]:.4g}" + ("" if was is None else f" (was {was:.4g}, {e[k] / was - 1:+.1%})"
                                               if was else f" (was {was})"))
         print(f"  {cid}: " + ", ".join(parts) + ("" if cid in old else "  [new]"))
-    if not args.no_golden:
-        cases = th.cases(args.scene or None, args.filter or None)
-        gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress)
-        meta, _ = golden.load(gpath)
-        tol = meta["tolerance"]
-        print(f"wrote {gpath} ({len(cases)} cases at {meta['res']}; tolerance rtol {tol['rtol']:.3g}, "
-              f"{tol['max_flips']} flipped px, from measured noise {json.dumps(tol['measured'])})")
-        changed = [d for d in diffs if not d.ok]
-        for d in changed:
-            print("  " + d.line())
-        print(f"  golden outputs changed in {len(changed)} of {len(diffs)} cases that existed before")
+    return 0 if args.no_golden else _golden_update(args, progress)
+
+
+def _golden_update(args, progress) -> int:
+    """Re-record the golden outputs and their per-case allowances (measured across loop modes,
+    thread counts and every LLVM target this CPU runs), and print what changed."""
+    from .. import golden
+    from .. import thresholds as th
+    cases = th.cases(args.scene or None, args.filter or None)
+    gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress)
+    meta, _ = golden.load(gpath)
+    tol = meta["tolerance"]
+    print(f"wrote {gpath} ({len(cases)} cases at {meta['res']}, base {tol['base_target']}; allowances "
+          f"{tol['margin']:g} x the largest count measured per case, from {', '.join(tol['sources'])})")
+    for src, m in tol["measured"].items():
+        print(f"  {src}: {m['cases_differing']} cases differ; max flips {m['max_flips']}, max px beyond "
+              + ", ".join(f"{lv:g}: {n}" for lv, n in zip(tol["levels"], m["max_over"]))
+              + f"; max |ratio-1| {m['max_ratio']:.2g}; max rel {m['max_rel']:.3g}")
+    changed = [d for d in diffs if not d.ok]
+    for d in changed:
+        print("  " + d.line())
+    print(f"  golden outputs changed in {len(changed)} of {len(diffs)} cases that existed before")
     return 0
 
 
@@ -173,6 +186,8 @@ def add_commands(sub) -> None:
     up.add_argument("--golden", default=str(golden.DEFAULT_PATH),
                     help=f"golden-output file ({golden.DEFAULT_PATH.name} in tests/)")
     up.add_argument("--no-golden", action="store_true", help="leave the golden outputs as they are")
+    up.add_argument("--golden-only", action="store_true",
+                    help="re-record the golden outputs and their allowances only (no reference renders)")
     up.add_argument("--scene", action="append", help="built-in scene (repeatable; default: all)")
     up.add_argument("--filter", action="append", help="pre-filter (repeatable; default: all)")
     A.add_res(up, th.CI_RES)

@@ -1,8 +1,6 @@
-"""Synthetic GBuffers for the stress suite, and the invariants every trace must keep.
-
-Every GBuffer is built directly in view space (camera at the origin, to_world = identity,
-x left, y up, z forward), like tests/test_trace.py. Pixel (px, py) looks along
-d = ((1 - 2 px / W) tan_x, (1 - 2 py / H) tan_y, 1), so a point's depth is its ray parameter.
+"""The invariants every trace of the stress suite must keep (`check_all`): sane outputs,
+bitwise repeatable, mirror-symmetric. The synthetic GBuffers themselves are tests/synthetic.py's
+(view space, camera at the origin, x left, y up, z forward).
 """
 from __future__ import annotations
 
@@ -10,7 +8,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from ssct_drjit.camera import Camera
 from ssct_drjit.gbuffer import LAYERS, GBuffer
 from ssct_drjit import prefilter as pf
 from ssct_drjit.trace import MISS_UV, trace
@@ -30,50 +27,6 @@ MIRROR_RTOL = 1e-3             # reflection / confidence on common hits, relativ
 MIRROR_ATOL = 1e-5             # ... plus absolute, in units of the radiance bound
 MIRROR_UV_TOL = 1e-2           # hit positions (level-0 pixels): u' = W - u, v' = v
 BOUND_RTOL = 1e-5              # filtering/bilinear rounding over the radiance bound
-
-
-def camera(W, H, fov=60.0, near=0.05, far=100.0):
-    return Camera(np.eye(4), float(fov), float(near), float(far), int(W), int(H))
-
-
-def make(cam, depth, normal, direct, glossy, rough, f0=None, emission=None, albedo=None,
-         dtype=np.float32):
-    """A GBuffer from arrays (cast to `dtype`; float16 gives a half-precision GBuffer)."""
-    z3 = np.zeros(np.shape(depth) + (3,))
-
-    def a(x):
-        with np.errstate(over="ignore"):          # float16: values above 65504 become inf on purpose
-            return np.asarray(z3 if x is None else x).astype(dtype)
-    with np.errstate(over="ignore"):
-        return GBuffer(depth=np.asarray(depth).astype(dtype), normal=a(normal), emission=a(emission),
-                       direct=a(direct), glossy_albedo=a(glossy), f0=a(f0), albedo=a(albedo),
-                       roughness=np.asarray(rough).astype(dtype), camera=cam)
-
-
-def pixel_dirs(cam):
-    px, py = cam.pixel_grid()
-    return (1 - 2 * px / cam.width) * cam.tan_half_fov_x, (1 - 2 * py / cam.height) * cam.tan_half_fov_y
-
-
-def texture(x, y):
-    return np.stack([0.5 + 0.4 * np.sin(1.3 * x) * np.cos(1.1 * y),
-                     0.5 + 0.3 * np.cos(0.9 * x + 0.5 * y),
-                     0.3 + 0.2 * np.sin(0.7 * y)], axis=-1)
-
-
-def floor_wall(W=16, H=12, fov=60.0, rough=0.1, floor_y=-1.0, wall_z=5.0, near=0.05, far=100.0):
-    """A glossy floor y = floor_y in front of a textured wall z = wall_z (glossy too, 0.2)."""
-    cam = camera(W, H, fov, near, far)
-    dx, dy = pixel_dirs(cam)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_floor = np.where(dy < 0, floor_y / dy, np.inf)
-    floor = t_floor < wall_z
-    depth = np.where(floor, t_floor, wall_z)
-    normal = np.where(floor[..., None], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0])
-    direct = np.where(floor[..., None], [0.1, 0.15, 0.2], texture(dx * depth, dy * depth))
-    glossy = np.where(floor[..., None], [0.5, 0.6, 0.7], 0.2)
-    return make(cam, depth, normal, direct, glossy, np.where(floor, rough, 0.3 * rough),
-                f0=np.full(depth.shape + (3,), 0.04))
 
 
 def mirrored(g: GBuffer) -> GBuffer:

@@ -1,11 +1,11 @@
 """Stress suite of the tracer: hostile geometry, hostile values, odd sizes and parameters.
 
-Every case traces with both pre-filters and checks (gbuffers.check_all): every output
-finite; reflection within [0, max direct x max glossy albedo]; confidence in [0, 1];
-bitwise identical on a second run; mirroring the GBuffer left-right mirrors the output
-(tolerance and why: gbuffers.MIRROR_*). Invalid input follows the rule in trace.py's
-module doc and README "Invalid GBuffer input"; cases below check that rule, not only
-that nothing crashes.
+Every case (a GBuffer of tests/synthetic.py, or one built here from its parts) traces with
+both pre-filters and checks (gbuffers.check_all): every output finite; reflection within
+[0, max direct x max glossy albedo]; confidence in [0, 1]; bitwise identical on a second run;
+mirroring the GBuffer left-right mirrors the output (tolerance and why: gbuffers.MIRROR_*).
+Invalid input follows the rule in trace.py's module doc and README "Invalid GBuffer input";
+cases below check that rule, not only that nothing crashes.
 """
 import math
 
@@ -25,6 +25,7 @@ from ssct_drjit.prefilter import PREFILTERS, max_levels  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
 import gbuffers as gb  # noqa: E402
+import synthetic as syn  # noqa: E402
 
 FILTERS = list(PREFILTERS)
 
@@ -42,48 +43,45 @@ def _rng(seed=0):
 
 def grazing_floor(W=16, H=12):
     """Camera a hair above a glossy floor: view and normal nearly perpendicular everywhere."""
-    return gb.floor_wall(W, H, fov=60.0, floor_y=-0.002, wall_z=40.0)
+    return syn.floor_wall(W, H, fov=60.0, floor_y=-0.002, wall_z=40.0)
 
 
 def grazing_side_wall(W=16, H=12):
     """A wall x = 1 seen along its length (normal -x, view nearly parallel to it)."""
-    cam = gb.camera(W, H, 60.0)
-    dx, dy = gb.pixel_dirs(cam)
+    cam = syn.camera(W, H, 60.0)
+    dx, dy = syn.pixel_dirs(cam)
     with np.errstate(divide="ignore"):
         t = np.where(dx > 0, 1.0 / dx, np.inf)
     wall = t < 30
     depth = np.where(wall, t, 30.0)
     normal = np.where(wall[..., None], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0])
-    direct = gb.texture(dx * depth, dy * depth)
-    return gb.make(cam, depth, normal, direct, np.full(depth.shape + (3,), 0.7), np.full(depth.shape, 0.05))
+    direct = syn.texture(dx * depth, dy * depth)
+    return syn.make(cam, depth, normal, direct, np.full(depth.shape + (3,), 0.7), np.full(depth.shape, 0.05))
 
 
 def toward_camera(W=16, H=12):
     """A wall facing the camera: every mirror ray heads back toward the camera / near plane."""
-    cam = gb.camera(W, H)
-    depth = np.full((H, W), 3.0)
-    normal = np.tile([0.0, 0.0, -1.0], (H, W, 1))
-    return gb.make(cam, depth, normal, np.ones((H, W, 3)), np.full((H, W, 3), 0.5), np.full((H, W), 0.1))
+    return syn.facing_wall(W, H, depth=3.0, glossy=0.5, rough=0.1)
 
 
 def parallel_to_image_plane(W=16, H=12):
     """Normals chosen so that every mirror direction is (+-1, 0, 0): R.z = 0 exactly in the
     maths; the depth steps from 3 (right half) to 2 (left half), so rays crossing it can hit."""
-    cam = gb.camera(W, H)
-    dx, dy = gb.pixel_dirs(cam)
+    cam = syn.camera(W, H)
+    dx, dy = syn.pixel_dirs(cam)
     depth = np.where(dx > 0, 2.0, 3.0)
     V = np.stack([dx, dy, np.ones_like(dx)], -1)
     V /= np.linalg.norm(V, axis=-1, keepdims=True)
     R = np.where((dx > 0)[..., None], [-1.0, 0, 0], [1.0, 0, 0])
     N = R - V
     N /= np.linalg.norm(N, axis=-1, keepdims=True)
-    direct = gb.texture(dx * depth, dy * depth)
-    return gb.make(cam, depth, N, direct, np.full((H, W, 3), 0.6), np.full((H, W), 0.02))
+    direct = syn.texture(dx * depth, dy * depth)
+    return syn.make(cam, depth, N, direct, np.full((H, W, 3), 0.6), np.full((H, W), 0.02))
 
 
 def on_near_plane(W=16, H=12):
     """Every surface point exactly on the near plane (depth = near_clip), normals mixed."""
-    g = gb.floor_wall(W, H, near=0.5)
+    g = syn.floor_wall(W, H, near=0.5)
     g.depth[:] = np.float32(0.5)
     g.normal[::2] = [0.0, 0.0, -1.0]
     return g
@@ -92,7 +90,7 @@ def on_near_plane(W=16, H=12):
 def discontinuities(W=17, H=13):
     """A wall at 8 with depth jumps: a checkerboard region (1 / 10), a one-pixel column at 2,
     a one-pixel row at 1.5 and an isolated one-pixel speck at 0.3."""
-    g = gb.floor_wall(W, H, wall_z=8.0, rough=0.15)
+    g = syn.floor_wall(W, H, wall_z=8.0, rough=0.15)
     yy, xx = np.mgrid[0:H, 0:W]
     box = (xx < W // 3) & (yy < H // 2)
     g.depth[box] = np.where((xx + yy)[box] % 2 == 0, 1.0, 10.0)
@@ -105,7 +103,7 @@ def discontinuities(W=17, H=13):
 
 def sky_zero_negative(W=16, H=12):
     """A floor with sky (+inf), zero, negative and -inf depth sprinkled into it."""
-    g = gb.floor_wall(W, H, rough=0.1)
+    g = syn.floor_wall(W, H, rough=0.1)
     r = _rng(1).random((H, W))
     g.depth[r < 0.1] = np.inf
     g.depth[(r >= 0.1) & (r < 0.2)] = 0.0
@@ -115,20 +113,11 @@ def sky_zero_negative(W=16, H=12):
     return g
 
 
-def depth_range(W=16, H=12):
-    """Depths from 1e-4 to 1e6 in one frame (log-spaced per column, noisy)."""
-    g = gb.floor_wall(W, H, near=1e-5, far=1e7)
-    col = np.logspace(-4, 6, W)
-    g.depth[:] = (col[None, :] * (1 + 0.3 * _rng(2).random((H, W)))).astype(np.float32)
-    g.depth[0, 0], g.depth[-1, -1] = 1e-4, 1e6
-    return g
-
-
 GEOMETRY = {
     "grazing-floor": grazing_floor, "grazing-side-wall": grazing_side_wall,
     "toward-camera": toward_camera, "parallel-to-image-plane": parallel_to_image_plane,
     "on-near-plane": on_near_plane, "discontinuities": discontinuities,
-    "sky-zero-negative-depth": sky_zero_negative, "depth-1e-4-to-1e6": depth_range,
+    "sky-zero-negative-depth": sky_zero_negative, "depth-1e-4-to-1e6": syn.depth_range,
 }
 
 
@@ -178,7 +167,7 @@ TRACED_LAYERS = ("depth", "normal", "direct", "glossy_albedo", "roughness")
 def test_bad_values_in_any_channel(layer):
     """NaN, +-Inf and negatives in one channel at a time (20% of the pixels). The channels the
     tracer does not read (emission, f0, albedo) are shown to be ignored in test_invalid_input_rule."""
-    g = gb.floor_wall(16, 12, rough=0.2)
+    g = syn.floor_wall(16, 12, rough=0.2)
     a = g.layer(layer)
     rng = _rng(TRACED_LAYERS.index(layer))      # a fixed seed per channel (hash() of a str changes per process)
     m = rng.random(a.shape) < 0.2
@@ -189,7 +178,7 @@ def test_bad_values_in_any_channel(layer):
 
 def _bad_everywhere():
     """floor_wall with 15% of every channel's pixels NaN, +-Inf or negative (seed 7)."""
-    g = gb.floor_wall(16, 12, rough=0.2)
+    g = syn.floor_wall(16, 12, rough=0.2)
     rng = _rng(7)
     for layer in LAYERS:
         a = g.layer(layer)
@@ -207,27 +196,27 @@ def test_bad_values_everywhere_at_once():
 def test_invalid_input_rule():
     """The documented rule (README 'Invalid GBuffer input'): a NaN/Inf or negative colour
     counts as 0; NaN/+-inf roughness -> not traced; roughness < 0 -> 0 and > 1 -> 1."""
-    g = gb.floor_wall(16, 12, rough=0.2)
+    g = syn.floor_wall(16, 12, rough=0.2)
     base = trace(g, P("mip"))
     # colours: NaN / Inf / negative == 0
     for layer in ("direct", "glossy_albedo"):
-        h = gb.floor_wall(16, 12, rough=0.2)
-        z = gb.floor_wall(16, 12, rough=0.2)
+        h = syn.floor_wall(16, 12, rough=0.2)
+        z = syn.floor_wall(16, 12, rough=0.2)
         h.layer(layer)[3:6, 2:9] = [np.nan, np.inf, -5.0]
         z.layer(layer)[3:6, 2:9] = 0.0
         gb.assert_identical(trace(h, P("mip")), trace(z, P("mip")), f"{layer} sanitised vs 0")
     # roughness: non-finite -> not traced; clamped to [0, 1] otherwise
-    h = gb.floor_wall(16, 12, rough=0.2)
+    h = syn.floor_wall(16, 12, rough=0.2)
     h.roughness[-3:, :4] = [np.nan, np.inf, -np.inf, np.nan]
     res = trace(h, P("mip"))
     assert not res.traced[-3:, :4].any() and res.traced[-3:, 4:].all()
     for value, same_as in ((-0.5, 0.0), (-1e30, 0.0), (1.5, 1.0), (1e30, 1.0)):
-        a, b = gb.floor_wall(16, 12), gb.floor_wall(16, 12)
+        a, b = syn.floor_wall(16, 12), syn.floor_wall(16, 12)
         a.roughness[:], b.roughness[:] = value, same_as
         for flt in FILTERS:
             gb.assert_identical(trace(a, P(flt)), trace(b, P(flt)), f"roughness {value} vs {same_as}")
     # the tracer does not read f0, emission or albedo at all
-    h = gb.floor_wall(16, 12, rough=0.2)
+    h = syn.floor_wall(16, 12, rough=0.2)
     h.f0[:] = [[-1.0, 5.0, np.nan]]
     h.emission[:] = np.nan
     h.albedo[:] = -np.inf
@@ -239,7 +228,7 @@ ROUGHNESS_EXTREMES = (0.0, 1.0, 1.5, 1e30, -0.5, -1e30, 1e-30, 0.02)
 
 def test_roughness_extremes():
     """Roughness 0, 1, above 1 and negative side by side (column bands of one GBuffer)."""
-    g = gb.floor_wall(16, 12)
+    g = syn.floor_wall(16, 12)
     band = np.arange(16) * len(ROUGHNESS_EXTREMES) // 16
     g.roughness[:] = np.array(ROUGHNESS_EXTREMES, np.float32)[band][None, :]
     for flt in FILTERS:
@@ -254,7 +243,7 @@ def test_short_long_and_denormal_normals():
     """Normals scaled per row by NORMAL_SCALES (float32 denormals included): shorter than
     MIN_NORMAL_LENGTH (1e-6) -> not traced, else traced like a unit normal (an overflowing
     squared length, 1e20 and up, normalises to 0 in float32: the mirror direction is then V)."""
-    g = gb.floor_wall(16, 12, rough=0.1)
+    g = syn.floor_wall(16, 12, rough=0.1)
     rows = np.arange(12) * len(NORMAL_SCALES) // 12
     g.normal[:] = (g.normal.astype(np.float64) * np.array(NORMAL_SCALES)[rows][:, None, None]).astype(np.float32)
     n = np.linalg.norm(g.normal.astype(np.float64), axis=-1)
@@ -265,7 +254,7 @@ def test_short_long_and_denormal_normals():
 
 
 def test_f0_outside_unit_interval():
-    g = gb.floor_wall(16, 12, rough=0.1)
+    g = syn.floor_wall(16, 12, rough=0.1)
     g.f0[:] = np.array([-1.0, 2.0, 1e30, np.nan], np.float32)[np.arange(16) % 4][None, :, None]
     for flt in FILTERS:
         gb.check_all(g, P(flt))
@@ -273,14 +262,14 @@ def test_f0_outside_unit_interval():
 
 def test_float16_gbuffer():
     """Arrays stored as float16 then given to the tracer: same as their float32 values."""
-    g32 = gb.floor_wall(16, 12, rough=0.15)
+    g32 = syn.floor_wall(16, 12, rough=0.15)
     g32.depth[0, :4] = [1e6, 70000.0, np.nan, -1.0]      # 1e6 / 7e4 overflow half -> inf (sky)
     g32.direct[1, :3] = [1e5, -3.0, np.nan]
-    g16 = gb.make(g32.camera, g32.depth, g32.normal, g32.direct, g32.glossy_albedo, g32.roughness,
-                  g32.f0, dtype=np.float16)
+    g16 = syn.make(g32.camera, g32.depth, g32.normal, g32.direct, g32.glossy_albedo, g32.roughness,
+                   g32.f0, dtype=np.float16)
     assert g16.depth.dtype == np.float16
-    back = gb.make(g32.camera, g16.depth, g16.normal, g16.direct, g16.glossy_albedo, g16.roughness,
-                   g16.f0, dtype=np.float32)
+    back = syn.make(g32.camera, g16.depth, g16.normal, g16.direct, g16.glossy_albedo, g16.roughness,
+                    g16.f0, dtype=np.float32)
     for flt in FILTERS:
         res = gb.check_all(g16, P(flt))
         gb.assert_identical(res, trace(back, P(flt)), "float16 vs its float32 values")
@@ -294,7 +283,7 @@ SIZES = [(1, 1), (1, 7), (16, 1), (2, 3), (13, 9), (31, 17)]   # (W, H)
 
 @pytest.mark.parametrize("W,H", SIZES, ids=[f"{w}x{h}" for w, h in SIZES])
 def test_resolutions(W, H):
-    g = gb.floor_wall(W, H, rough=0.2)
+    g = syn.floor_wall(W, H, rough=0.2)
     g.roughness[:] = 0.3                                  # wide cones: every MIP level is read
     for flt in FILTERS:
         res = gb.check_all(g, P(flt))
@@ -303,7 +292,7 @@ def test_resolutions(W, H):
 
 @pytest.mark.parametrize("fov", [1.0, 170.0])
 def test_fields_of_view(fov):
-    g = gb.floor_wall(16, 12, fov=fov, rough=0.1, floor_y=-0.01 if fov < 10 else -1.0,
+    g = syn.floor_wall(16, 12, fov=fov, rough=0.1, floor_y=-0.01 if fov < 10 else -1.0,
                       wall_z=5.0 if fov > 10 else 2.0)
     for flt in FILTERS:
         res = gb.check_all(g, P(flt))
@@ -326,7 +315,7 @@ def test_parameter_extremes(kw):
 
 
 def test_growth_one_takes_equal_steps_and_still_hits():
-    g = gb.floor_wall(16, 12, rough=0.0)
+    g = syn.floor_wall(16, 12, rough=0.0)
     res = trace(g, P("mip", growth=1.0, initial_step_px=0.5, max_steps=100))
     assert res.hit.any()
 
@@ -341,7 +330,7 @@ def test_rejected_parameters_name_themselves(kw, word):
     """max_steps = 0 (no march at all) and epsilon = 0 (no hit can pass a strict test) are
     configuration mistakes, not useful settings: rejected before any work, naming the field."""
     with pytest.raises(SSCTError, match=f"^{word}: "):
-        trace(gb.floor_wall(4, 3), TraceParams(**kw))
+        trace(syn.floor_wall(4, 3), TraceParams(**kw))
 
 
 # --------------------------------------------------------------------------- numpy reference
@@ -349,8 +338,8 @@ def test_rejected_parameters_name_themselves(kw, word):
 
 NUMPY_CASES = {"grazing-floor": grazing_floor, "parallel-to-image-plane": parallel_to_image_plane,
                "discontinuities": discontinuities, "sky-zero-negative-depth": sky_zero_negative,
-               "odd-31x17": lambda: gb.floor_wall(31, 17, rough=0.3),
-               "fov-170": lambda: gb.floor_wall(16, 12, fov=170.0)}
+               "odd-31x17": lambda: syn.floor_wall(31, 17, rough=0.3),
+               "fov-170": lambda: syn.floor_wall(16, 12, fov=170.0)}
 
 
 @pytest.mark.parametrize("flt", FILTERS)
@@ -395,9 +384,9 @@ def random_gbuffers(draw):
     direct = sprinkle(rng.uniform(0, 4, (H, W, 3)), [np.nan, np.inf, -2.0, 1e30])
     glossy = sprinkle(rng.uniform(0, 1.2, (H, W, 3)), [np.nan, np.inf, -1.0, 0.0])
     rough = sprinkle(rng.uniform(-0.5, 1.5, (H, W)), [np.nan, np.inf, -np.inf, 0.0, 1.0])
-    cam = gb.camera(W, H, fov, near=1e-5 if draw(st.booleans()) else 0.05, far=1e7)
+    cam = syn.camera(W, H, fov, near=1e-5 if draw(st.booleans()) else 0.05, far=1e7)
     dtype = draw(st.sampled_from([np.float32, np.float16]))
-    g = gb.make(cam, depth, normal, direct, glossy, rough, dtype=dtype)
+    g = syn.make(cam, depth, normal, direct, glossy, rough, dtype=dtype)
     params = TraceParams(filter=draw(st.sampled_from(FILTERS)),
                          growth=draw(st.sampled_from([1.0, 1.5])),
                          max_steps=draw(st.sampled_from([1, 16])),
