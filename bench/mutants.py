@@ -8,7 +8,8 @@ Per mutant: the golden-output check (`tests/test_golden.py`) and the error thres
 (`tests/test_thresholds.py`) run in full (which cases fail: the caught counts), then, unless
 `--quick`, the rest of the default test run with `-x` (the first other test that fails, and the
 wall time to it, or of the whole run when none fails). The CI references are rendered once into
-a cache shared by every run (`$SSCT_TEST_CACHE_DIR`); they do not depend on the tracer.
+the tests' cache shared by every run ($SSCT_TEST_CACHE_DIR, else .cache/test-references); they
+do not depend on the tracer.
 Writes <out>/mutants.md and mutants.json.
 """
 from __future__ import annotations
@@ -206,7 +207,8 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     mutants = [m for m in MUTANTS if not args.only or any(s in m.name for s in args.only)]
-    cache = Path(tempfile.mkdtemp(prefix="mutant-cache-"))
+    # the tests' own reference cache (its keys hold the reference code, which no mutant touches)
+    cache = Path(os.environ.get("SSCT_TEST_CACHE_DIR") or ROOT / ".cache" / "test-references")
     t0 = time.perf_counter()
     print(f"{len(mutants)} mutants (+ the unmutated code); references cached in {cache}", file=sys.stderr)
     rows = run(mutants, args.quick, cache, progress=lambda s: print(s, file=sys.stderr, flush=True))

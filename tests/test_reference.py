@@ -17,6 +17,7 @@ def sidak_t(n_tests, dof, alpha=0.01):
     return stats.t.ppf(1 - per_test / 2, dof)
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 @pytest.mark.parametrize("name", list(BUILTIN))
 def test_furnace_equals_glossy_albedo(mi, name):
     """L_direct := 1 turns the reference into the lobe's directional albedo, which the GBuffer
@@ -47,6 +48,7 @@ def test_furnace_equals_glossy_albedo(mi, name):
             assert (np.abs(d.mean(0)) < 4.5 * se).all(), (name, mat, d.mean(0), se)
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_halving_and_variance_prediction(mi):
     loaded = load_scene("spheres")
     g = render_gbuffer(loaded, 32, 32, direct_spp=1, albedo_spp=1)
@@ -66,6 +68,7 @@ def test_halving_and_variance_prediction(mi):
         assert abs(predicted / rmse - 1) < 0.3, (predicted, rmse)
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_cache_second_call_is_fast_and_identical(mi, tmp_path):
     loaded = load_scene("mirror-wall", roughness=0.05)
     g = render_gbuffer(loaded, 32, 24, direct_spp=1, albedo_spp=1)

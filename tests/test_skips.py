@@ -163,6 +163,7 @@ def test_shared_prefilter_gives_identical_results_and_is_validated():
         trace(other, p, prefiltered=shared)
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_sweep_shares_one_prefilter_per_filter(tmp_path):
     import pandas as pd
     from ssct_drjit.sweep import load_config, run_sweep

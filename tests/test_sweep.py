@@ -78,6 +78,7 @@ def _key(df):
     return list(zip(df.config_id, df.metric, df["mask"]))
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path):
     out = tmp_path / "results"
     env = {**os.environ, "SSCT_CACHE_DIR": str(tmp_path / "cache"), "CI": "1"}
@@ -109,6 +110,7 @@ def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path):
     assert "8 already done" in r.stdout
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_groups_share_gbuffer_and_reference(tmp_path, mi):
     sweep = load_config(TINY)
     sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall" and c.roughness == 0.05]
@@ -121,6 +123,7 @@ def test_groups_share_gbuffer_and_reference(tmp_path, mi):
     assert len(list((tmp_path / "cache").rglob("reference.exr"))) == 1
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_report_from_a_sweep(tmp_path, mi):
     import subprocess
     sweep = load_config(TINY)
@@ -214,6 +217,7 @@ def _dask_env(tmp_path, cache):
     return {**os.environ, "SSCT_CACHE_DIR": str(tmp_path / cache), "CI": "1"}
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_dask_sweep_gives_the_same_rows_as_in_process(tmp_path, mi):
     """tiny.toml in this process and on a LocalCluster of 2 workers, each with its own empty
     reference cache (so the workers render GBuffers and references themselves)."""
@@ -251,6 +255,7 @@ def _start_and_wait(tmp_path, cmd, env, rows_wanted=1):
     return proc, rows
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_a_killed_worker_costs_no_row(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(out), "--workers", "2"]
@@ -268,6 +273,7 @@ def test_a_killed_worker_costs_no_row(tmp_path):
     assert len(df) == len(expected) and set(_key(df)) == expected        # every row, none twice
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_interrupted_dask_sweep_resumes(tmp_path):
     """Ctrl-C once the cluster's workers are up (tasks running): exit 130, no half-written row
     file, and the same command resumes with exactly the missing configurations."""

@@ -115,6 +115,7 @@ def z_test(a, va, b, vb, dof, alpha=0.01):
     return float(p.min()), 1 - (1 - alpha) ** (1 / max(n, 1)), n
 
 
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_reference_agrees_with_itself_at_another_seed():
     """mirror-wall at GGX alpha 0.3, 16 batches of 32 samples, seeds 1 and 2.
 
