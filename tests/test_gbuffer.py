@@ -149,26 +149,6 @@ def test_cli_writes_a_gbuffer(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["g.exr"]
 
 
-def test_integrator_is_usable_from_a_scene_file(mi, tmp_path):
-    xml = tmp_path / "s.xml"
-    xml.write_text("""<scene version="3.0.0">
-  <integrator type="ssct_gbuffer"><integer name="direct_samples" value="2"/></integrator>
-  <sensor type="perspective"><float name="fov" value="40"/>
-    <transform name="to_world"><lookat origin="0,0,5" target="0,0,0" up="0,1,0"/></transform>
-    <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/><rfilter type="box"/></film>
-  </sensor>
-  <shape type="sphere"><bsdf type="roughconductor"><float name="alpha" value="0.3"/></bsdf></shape>
-  <emitter type="constant"/>
-</scene>""")
-    scene = mi.load_file(str(xml))
-    mi.render(scene, spp=1)
-    bmp = scene.sensors()[0].film().bitmap()
-    names = [f.name for f in bmp.struct_()]
-    assert {"glossy_albedo.R", "roughness", "f0.B", "direct.G"} <= set(names)
-    rough = np.array(bmp)[..., names.index("roughness")]
-    assert np.isclose(rough[4, 4], 0.3) and rough[0, 0] == 0
-
-
 _LOOP_SCENE = """<scene version="3.0.0">
   <integrator type="ssct_gbuffer"><integer name="direct_samples" value="2"/></integrator>
   <sensor type="perspective"><float name="fov" value="40"/>
@@ -179,6 +159,20 @@ _LOOP_SCENE = """<scene version="3.0.0">
   SHAPES
   <emitter type="constant"/>
 </scene>"""
+
+
+def test_integrator_is_usable_from_a_scene_file(mi, tmp_path):
+    xml = tmp_path / "s.xml"
+    xml.write_text(_LOOP_SCENE.replace("SHAPES", ""))
+    scene = mi.load_file(str(xml))
+    mi.render(scene, spp=1)
+    bmp = scene.sensors()[0].film().bitmap()
+    names = [f.name for f in bmp.struct_()]
+    assert {"glossy_albedo.R", "roughness", "f0.B", "direct.G"} <= set(names)
+    rough = np.array(bmp)[..., names.index("roughness")]
+    assert np.isclose(rough[4, 4], 0.3) and rough[0, 0] == 0
+
+
 
 
 def test_plugin_constructors_load_nothing_while_the_scene_loads(mi, tmp_path):
