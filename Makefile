@@ -37,10 +37,13 @@ test-all: setup
 # the default tests once per LLVM target this CPU runs ($SSCT_LLVM_TARGET: instruction set and
 # vector width, ssct_drjit/llvm_target.py), so a tolerance too tight for another CPU fails here;
 # TARGETS="avx2 sse42-fma" picks some, PYTEST_ARGS="-m ''" runs the slow tests too
-TARGETS ?= $(shell $(BIN)/python -c "from ssct_drjit.llvm_target import available; print(*available())" 2>/dev/null)
+TARGETS ?=
 PYTEST_ARGS ?=
 test-isa: setup
-	@set -e; for t in $(TARGETS); do echo "== SSCT_LLVM_TARGET=$$t"; \
+	@set -e; targets="$(TARGETS)"; \
+	[ -n "$$targets" ] || targets="$$($(BIN)/python -c 'from ssct_drjit.llvm_target import available; print(*available())')"; \
+	[ -n "$$targets" ] || { echo "test-isa: no LLVM target found"; exit 1; }; \
+	for t in $$targets; do echo "== SSCT_LLVM_TARGET=$$t"; \
 	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(PYTEST_ARGS); done
 
 # the committed filters report: the headline sweep (hours on 2 cores; resumable; WORKERS=N runs it
