@@ -41,6 +41,7 @@ class Mutant:
     path: str
     old: str
     new: str
+    count: int = 1          # occurrences of `old` the mutant replaces (all of them)
 
 
 def _default(field_name: str, old: str, new: str, pct: str) -> Mutant:
@@ -84,9 +85,9 @@ MUTANTS = [
            "mip_level = pf.footprint_level(1.25 * t_ok * tan_cone * screen.focal_px / Q.z, pref)"),
     Mutant("accept: no epsilon test", "dropped validation", KERNELS,
            "good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)",
-           "good = inside & dr.isfinite(z_scene)"),
+           "good = inside & dr.isfinite(z_scene)", 2),      # layer 0's and layer 1's acceptance
     Mutant("accept: no back-facing normal test", "dropped validation", KERNELS,
-           "ok = good & (dr.dot(n_hit, R) <= 0)", "ok = good"),
+           "return good & (dr.dot(n_hit, R) <= 0)", "return good"),     # the one-layer accept
     Mutant("march: no thickness test", "dropped validation", KERNELS,
            "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)",
            "hit = on_screen & (Q.z > z_scene)"),
@@ -138,8 +139,8 @@ def apply(dest: Path, m: Mutant) -> None:
     p = dest / m.path
     text = p.read_text()
     n = text.count(m.old)
-    if n != 1:
-        raise SystemExit(f"mutant '{m.name}': {m.path} holds the original text {n} times, not once")
+    if n != m.count:
+        raise SystemExit(f"mutant '{m.name}': {m.path} holds the original text {n} times, not {m.count}")
     p.write_text(text.replace(m.old, m.new))
 
 
