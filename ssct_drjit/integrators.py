@@ -198,7 +198,8 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         import numpy as np
         d1 = None if depth1 is None else mi.Float(
             np.where(np.isfinite(depth1), depth1, -1.0).astype(np.float32).ravel())
-        self.screen = dict(depth1=d1,
+        self.screen = dict(depth1=d1, origin=mi.Point3f(*[float(c) for c in camera.origin]),
+            near=float(camera.near_clip),
             world_to_view=mi.Transform4f(np.linalg.inv(camera.to_world).tolist()),
             tan_x=float(camera.tan_half_fov_x), tan_y=float(camera.tan_half_fov_y),
             width=int(camera.width), height=int(camera.height),
@@ -206,13 +207,57 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
 
     def aov_names(self):
         # on-screen flag, and the luminance of the sample with and without that flag (for the
-        # radiance-weighted on-screen share the reference driver reports)
-        return ["onscreen", "onscreen_lum", "lum"]
+        # radiance-weighted on-screen share the reference driver reports); the camera-visibility
+        # flag of an independent test (a shadow ray from the camera), to check the first
+        return ["onscreen", "onscreen_lum", "lum", "onscreen_ray"]
 
     def to_string(self):
         return f"SSCTGlossyIntegrator[furnace={self.furnace}]"
 
     def _onscreen(self, si2, hit):
+        """1 where the secondary hit x' is the surface the GBuffer shows at x''s projection: the
+        depth at the nearest pixel or at one of the 2x2 pixels around it (a bilinear lookup's
+        texels: at a silhouette or seam the nearest one may show the other surface), or the
+        depth of the plane through them (1/z interpolated bilinearly: exact on a plane, even at
+        grazing angles where every pixel's depth is far off), is within `depth_tolerance` x z
+        of x''s (layer 1 too where the GBuffer has it). Measured against a shadow ray from the
+        camera (`_onscreen_ray`): tests/test_budget.py."""
+        if self.screen is None:
+            return mi.Float(0.0)
+        s = self.screen
+        p = s["world_to_view"] @ si2.p
+        z = p.z
+        W, H = s["width"], s["height"]
+        u = 0.5 * (1.0 - p.x / (z * s["tan_x"])) * W
+        v = 0.5 * (1.0 - p.y / (z * s["tan_y"])) * H
+        inside = hit & (z > 0) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        tol = self.depth_tolerance * z
+        col = mi.Int32(dr.clip(mi.Int32(dr.floor(u)), 0, W - 1))
+        row = mi.Int32(dr.clip(mi.Int32(dr.floor(v)), 0, H - 1))
+        x0 = mi.Int32(dr.floor(u - 0.5))
+        y0 = mi.Int32(dr.floor(v - 0.5))
+        fx, fy = u - 0.5 - mi.Float(x0), v - 0.5 - mi.Float(y0)
+        same = mi.Bool(False)
+        for name in ("depth", "depth1"):
+            buf = s[name]
+            if buf is None:
+                continue
+            seen = dr.gather(mi.Float, buf, mi.UInt32(row * W + col), inside)
+            same |= inside & (seen > 0) & (dr.abs(seen - z) <= tol)
+            inv, valid = mi.Float(0.0), mi.Bool(inside)
+            for dy, dx, w in ((0, 0, (1 - fx) * (1 - fy)), (0, 1, fx * (1 - fy)),
+                              (1, 0, (1 - fx) * fy), (1, 1, fx * fy)):
+                idx = (mi.UInt32(dr.clip(y0 + dy, 0, H - 1) * W + dr.clip(x0 + dx, 0, W - 1)))
+                d = dr.gather(mi.Float, buf, idx, inside)
+                same |= inside & (d > 0) & (dr.abs(d - z) <= tol)
+                valid &= d > 0
+                inv += w * dr.rcp(dr.maximum(d, 1e-30))
+            same |= valid & (dr.abs(dr.rcp(inv) - z) <= tol)
+        return dr.select(same, 1.0, 0.0)
+
+    def _onscreen_ray(self, scene, si2, hit):
+        """1 where the secondary hit x' is in the frame and seen from the camera: a shadow ray
+        from the camera's origin to x' is unoccluded (independent of the GBuffer's depth)."""
         if self.screen is None:
             return mi.Float(0.0)
         s = self.screen
@@ -220,15 +265,13 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         z = p.z
         u = 0.5 * (1.0 - p.x / (z * s["tan_x"])) * s["width"]
         v = 0.5 * (1.0 - p.y / (z * s["tan_y"])) * s["height"]
-        inside = hit & (z > 0) & (u >= 0) & (u < s["width"]) & (v >= 0) & (v < s["height"])
-        col = mi.UInt32(dr.clip(mi.Int32(dr.floor(u)), 0, s["width"] - 1))
-        row = mi.UInt32(dr.clip(mi.Int32(dr.floor(v)), 0, s["height"] - 1))
-        seen = dr.gather(mi.Float, s["depth"], row * s["width"] + col, inside)
-        same = inside & (seen > 0) & (dr.abs(seen - z) <= self.depth_tolerance * z)
-        if s["depth1"] is not None:
-            seen1 = dr.gather(mi.Float, s["depth1"], row * s["width"] + col, inside)
-            same |= inside & (seen1 > 0) & (dr.abs(seen1 - z) <= self.depth_tolerance * z)
-        return dr.select(same, 1.0, 0.0)
+        inside = hit & (z > s["near"]) & (u >= 0) & (u < s["width"]) & (v >= 0) & (v < s["height"])
+        to_hit = si2.p - s["origin"]
+        dist = dr.norm(to_hit)
+        shadow = mi.Ray3f(s["origin"], to_hit / dist)
+        shadow.maxt = dist * (1.0 - 1e-4)           # stop short of x' itself
+        blocked = scene.ray_test(shadow, inside)
+        return dr.select(inside & ~blocked, 1.0, 0.0)
 
     def l_direct(self, scene, sampler, ray, medium=None, active=True):
         """L_direct at the surface x' that `ray` hits, toward the ray's origin: one emitter and
@@ -260,7 +303,7 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         result = dr.select(lobe, weight * L_direct, 0.0)
         onscreen = self._onscreen(si2, hit)
         lum = mi.luminance(result) if hasattr(mi, "luminance") else dr.mean(result)
-        return result, surface, [onscreen, lum * onscreen, lum]
+        return result, surface, [onscreen, lum * onscreen, lum, self._onscreen_ray(scene, si2, hit)]
 
 
 def register():

@@ -125,7 +125,6 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
     `progress(spp, noise_level)` follows the reference's convergence. `with_reference=False`
     makes the GBuffer only (reference, masks: None); `with_probe` defaults to `with_reference`."""
     from .gbuffer import render_gbuffer
-    from .metrics import standard_masks
     from .reference import get_reference
     from .scenes import load_scene
     from .trace import composite_base
@@ -141,7 +140,7 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
         t1 = time.perf_counter()
         ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir, progress=progress)
         reference_s = time.perf_counter() - t1
-        masks = standard_masks(ref.glossy, ref.onscreen)
+        masks = frame_masks(ref)
     probe, probe_s = None, 0.0
     if with_reference if with_probe is None else with_probe:
         from .probe import get_probe
@@ -152,6 +151,14 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
                  scene_name=loaded.name, content_hash=loaded.content_hash,
                  overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, reference_s=reference_s,
                  reference_cached=cached, probe=probe, probe_s=probe_s, loaded=loaded)
+
+
+def frame_masks(ref) -> dict[str, np.ndarray]:
+    """all / glossy / onscreen / offscreen of a reference, the screen masks from its rungs
+    (`budget.screen_masks`: on screen where R1 carries >= 90% of R0's energy; black pixels in
+    neither)."""
+    from .budget import screen_masks
+    return {"all": np.ones_like(ref.glossy), **screen_masks(ref.glossy, ref.radiance, ref.rung1())}
 
 
 @dataclass

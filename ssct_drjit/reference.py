@@ -25,7 +25,7 @@ from .files import write_text_atomic
 from .exr import read_exr, write_exr
 from .gbuffer import GBuffer, pixel_centre_rays
 
-REFERENCE_VERSION = 4        # bump when the reference's definition or storage changes
+REFERENCE_VERSION = 5        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 
 
@@ -67,6 +67,15 @@ class Reference:
     glossy: np.ndarray            # HxW bool, pixels that were rendered
     full: np.ndarray | None       # HxWx3 Mitsuba `path` image for context (None if not rendered)
     info: dict = field(default_factory=dict)   # spp, seed, time, versions, noise level, key
+    screen: np.ndarray | None = None           # HxWx3 R1: the same samples, only those whose secondary
+                                               # hit is the surface a GBuffer pixel shows (`onscreen`)
+    screen_variance: np.ndarray | None = None  # HxWx3 variance of `screen` (of the mean)
+    screen_ray: np.ndarray | None = None       # HxWx3 the same, visibility by a shadow ray from the
+                                               # camera instead of the GBuffer (an independent check)
+
+    def rung1(self) -> np.ndarray:
+        """R1 (`screen`), or onscreen x radiance for a reference stored without it."""
+        return self.screen if self.screen is not None else self.radiance * self.onscreen[..., None]
 
 
 def noise_level(mean, var) -> float:
@@ -128,7 +137,8 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                      else gbuffer.layer1.slab_back(cam, gbuffer.depth))
     sampler = mi.load_dict({"type": "independent", "sample_count": params.spp_batch})
     t0 = time.perf_counter()
-    batch_means, onscreen_sum, lum_sum, spp = [], np.zeros(n), np.zeros(n), 0
+    batch_means, screen_means, ray_means = [], [], []
+    onscreen_sum, lum_sum, spp = np.zeros(n), np.zeros(n), 0
     max_batches = params.spp_max // params.spp_batch
     rel = np.inf
     if n:
@@ -138,6 +148,10 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
             L, _, aovs = integ.sample(loaded.scene, sampler, ray)
             L = _to_numpy3(L, n, params.spp_batch)
             batch_means.append(L.mean(axis=1))
+            on = np.array(aovs[0], dtype=np.float64).reshape(n, params.spp_batch, 1)
+            on_ray = np.array(aovs[3], dtype=np.float64).reshape(n, params.spp_batch, 1)
+            screen_means.append((L * on).mean(axis=1))
+            ray_means.append((L * on_ray).mean(axis=1))
             onscreen_sum += np.array(aovs[1], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
             lum_sum += np.array(aovs[2], dtype=np.float64).reshape(n, params.spp_batch).sum(1)
             spp += params.spp_batch
@@ -149,12 +163,14 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                     progress(spp, rel)
                 if rel <= params.target_rel_error:
                     break
-    radiance = np.zeros((H * W, 3))
-    variance = np.zeros((H * W, 3))
+    radiance, variance, screen, screen_var, screen_ray = (np.zeros((H * W, 3)) for _ in range(5))
     onscreen = np.zeros(H * W)
     if n:
         radiance[pixels] = np.mean(batch_means, axis=0)
         variance[pixels] = np.var(batch_means, axis=0, ddof=1) / len(batch_means)
+        screen[pixels] = np.mean(screen_means, axis=0)
+        screen_var[pixels] = np.var(screen_means, axis=0, ddof=1) / len(screen_means)
+        screen_ray[pixels] = np.mean(ray_means, axis=0)
         # radiance-weighted: the share of the pixel's reference radiance whose secondary hit is
         # on screen and visible (1 where the reference is black: nothing is missing there)
         onscreen[pixels] = np.where(lum_sum > 0, onscreen_sum / np.maximum(lum_sum, 1e-30), 1.0)
@@ -168,7 +184,10 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
         full_s = 0.0
     ref = Reference(radiance=radiance.reshape(H, W, 3).astype(np.float32),
                     variance=variance.reshape(H, W, 3).astype(np.float32),
-                    onscreen=onscreen.reshape(H, W).astype(np.float32), glossy=glossy, full=full)
+                    onscreen=onscreen.reshape(H, W).astype(np.float32), glossy=glossy, full=full,
+                    screen=screen.reshape(H, W, 3).astype(np.float32),
+                    screen_variance=screen_var.reshape(H, W, 3).astype(np.float32),
+                    screen_ray=screen_ray.reshape(H, W, 3).astype(np.float32))
     ref.info = {"spp": spp, "batches": len(batch_means), "spp_batch": params.spp_batch,
                 "seed": params.seed, "glossy_pixels": int(n), "pixels": int(H * W),
                 "noise_level": None if not np.isfinite(rel) else rel,       # see noise_level()
@@ -231,14 +250,22 @@ def render_full(loaded, camera, params: ReferenceParams) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- storage + cache
+SCREEN_CHANNELS = ("screen", "screen_variance", "screen_ray")   # Reference fields stored as <name>.R/G/B
+
+
 def save_reference(ref: Reference, outdir: str | Path) -> dict[str, Path]:
-    """reference.exr (R,G,B, variance.R/G/B, onscreen, glossy), full.exr, reference.json."""
+    """reference.exr (R,G,B, variance.R/G/B, onscreen, glossy, screen.R/G/B, screen_variance.R/G/B,
+    screen_ray.R/G/B), full.exr, reference.json."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     ch = {c: ref.radiance[..., i] for i, c in enumerate("RGB")}
     ch.update({f"variance.{c}": ref.variance[..., i] for i, c in enumerate("RGB")})
     ch["onscreen"] = ref.onscreen
     ch["glossy"] = ref.glossy.astype(np.float32)
+    for name in SCREEN_CHANNELS:
+        a = getattr(ref, name)
+        if a is not None:
+            ch.update({f"{name}.{c}": a[..., i] for i, c in enumerate("RGB")})
     attrs = {"ssct.reference": json.dumps(ref.info)}
     paths = {"reference.exr": write_exr(out / "reference.exr", ch, attrs)}
     if ref.full is not None:
@@ -264,8 +291,15 @@ def load_reference(path: str | Path) -> Reference:
         fch, _ = read_exr(folder / "full.exr")
         full = np.stack([fch[c] for c in "RGB"], -1).astype(np.float32)
     info = json.loads(str(header.get("ssct.reference", "{}")))
+    extra = {}
+    for name in SCREEN_CHANNELS:
+        have = [f"{name}.{c}" in ch for c in "RGB"]
+        if any(have) and not all(have):
+            raise SSCTError(f"{exr}: channel '{name}.{'RGB'[have.index(False)]}' is missing")
+        if all(have):
+            extra[name] = np.stack([ch[f"{name}.{c}"] for c in "RGB"], -1).astype(np.float32)
     return Reference(radiance=rgb, variance=var, onscreen=ch["onscreen"].astype(np.float32),
-                     glossy=ch["glossy"] > 0.5, full=full, info=info)
+                     glossy=ch["glossy"] > 0.5, full=full, info=info, **extra)
 
 
 class ReferenceResult(NamedTuple):

@@ -476,6 +476,57 @@ def _slider(ref: str, others: tuple[str, ...]) -> str:
     return "".join(out)
 
 
+_PART_COLOURS = {"screen": "#8c8c8c", "march": "#4c72b0", "cone": "#dd8452", "fade": "#55a868"}
+
+
+def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glossy") -> str:
+    """'Where the error comes from': per filter a stacked bar of the relMSE parts (R0 -> R4,
+    budget.PARTS; a negative part, which lowers the error, is drawn hatched) and a table of both
+    additive forms and each rung against R0 and the rung above."""
+    from .budget import PART_LABELS, PARTS, RUNG_LABELS, RUNGS
+    if not rows:
+        return ""
+    filters = list(dict.fromkeys(r["filter"] for r in rows))
+    val = {(r["filter"], r["kind"], r["name"], r.get("against"), r["mask"], r["metric"]): r["value"] for r in rows}
+    out = [f"<h2>Where the error comes from ({html.escape(mask)} pixels)</h2>",
+           "<p><small>Rungs: " + "; ".join(html.escape(RUNG_LABELS[k]) for k in RUNGS) + ". Each part is the "
+           "relMSE (against R0) gained from one rung to the next, so the parts add up to SSCT's relMSE; "
+           "'energy' is the signed luminance change over the mask as a share of R0's. Masks: on screen where "
+           "R1 carries at least 90% of R0's energy, off screen the other lit pixels.</small></p>"]
+    for f in filters:
+        parts = [(p, val.get((f, "part", p, a, mask, "relmse"), float("nan"))) for p, a, _ in PARTS]
+        total = val.get((f, "part", "total", "reference", mask, "relmse"), float("nan"))
+        span = sum(abs(v) for _, v in parts if np.isfinite(v)) or 1.0
+        segs = "".join(
+            f'<span title="{html.escape(PART_LABELS[p])}: {v:+.4g}" style="display:inline-block;height:18px;'
+            f'width:{100 * abs(v) / span:.2f}%;background:{_PART_COLOURS[p]};'
+            + ('background-image:repeating-linear-gradient(45deg,#fff8 0 3px,transparent 3px 6px);' if v < 0 else "")
+            + '"></span>' for p, v in parts if np.isfinite(v))
+        out.append(f"<h3>{html.escape(f)}: relMSE {total:.4g}</h3><div style='width:640px;border:1px solid #ccc'>"
+                   f"{segs}</div>")
+        trs = []
+        for p, a, b in PARTS:
+            trs.append(f"<tr><td><span style='color:{_PART_COLOURS[p]}'>&#9632;</span> {html.escape(PART_LABELS[p])}</td>"
+                       f"<td>{_fmt(val.get((f, 'part', p, a, mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'part', p, a, mask, 'energy')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, 'reference', mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, 'reference', mask, 'flip-hdr')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'flip-hdr')))}</td></tr>")
+        trs.append(f"<tr class=win><td>total (R0-R4)</td><td>{_fmt(total)}</td>"
+                   f"<td>{_fmt(val.get((f, 'part', 'total', 'reference', mask, 'energy')))}</td><td></td><td></td><td></td><td></td></tr>")
+        out.append("<table><tr><th>part</th><th>relMSE share</th><th>energy</th><th>relMSE of the lower rung vs R0</th>"
+                   "<th>... vs the rung above</th><th>HDR-FLIP vs R0</th><th>... vs the rung above</th></tr>"
+                   + "".join(trs) + "</table>")
+        i = (info or {}).get(f)
+        if i:
+            out.append(f"<p><small>R2: {i['exact_runs']} runs, {i['exact_rays']} rays per pixel, its noise floor "
+                       f"{_fmt(i['exact_noise_floor'])} against the cone part {_fmt(i['cone_relmse_vs_exact'])} "
+                       f"({'converged' if i['exact_converged'] else 'NOT converged: more rays needed'}); the "
+                       f"reference's noise floor {_fmt(i['reference_noise_floor'])}.</small></p>")
+    return "".join(out)
+
+
 def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict],
                crops: dict[str, str] | None = None, slider: tuple[str, ...] | None = None) -> Path:
     """The one-scene page of `ssct run`: images (name -> relative path; click to enlarge), an
@@ -526,6 +577,7 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
             + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
             + f"{summary.get('reference', {}).get('spp')} spp, noise level "
             + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
-            + figs + "<h2>Errors against the path-traced reference</h2>" + table
+            + figs + budget_section(summary.get("budget", []), summary.get("budget_info"))
+            + "<h2>Errors against the path-traced reference</h2>" + table
             + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
     return write_text_atomic(out / "index.html", page)

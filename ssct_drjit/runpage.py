@@ -25,10 +25,11 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     from .prefilter import PREFILTERS
     from .reference import save_reference
     from .report import scene_page, write_colorbar, write_heatmap
+    from .budget import cone_rung
     from .trace import write_png, write_trace_outputs
     out = Path(out)
     quiet = bool(os.environ.get("CI")) if quiet is None else quiet
-    stages = tqdm(total=2 + len(PREFILTERS), desc=f"ssct run {spec.scene}", unit="stage", disable=quiet)
+    stages = tqdm(total=3 + len(PREFILTERS), desc=f"ssct run {spec.scene}", unit="stage", disable=quiet)
     ref_bar = tqdm(total=spec.reference.spp_max, desc="  reference", unit="spp", leave=False, disable=quiet)
 
     def progress(spp, rel):
@@ -57,7 +58,7 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     write_colorbar(out / "relerr_colorbar.png", "viridis", "|SSCT - ref| / (ref + 0.01), max over RGB")
     write_png(out / "reference" / "composite.png", frame.base + ref.radiance)
     images["reference composite"] = "reference/composite.png"
-    metric_rows, runs = [], []
+    metric_rows, runs, cones, results = [], [], {}, {}
     flips, composites = {}, {"reference": frame.base + ref.radiance}
     for name in PREFILTERS:
         stages.set_postfix_str(f"trace {name}")
@@ -79,23 +80,58 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
         images[f"HDR-FLIP {name}"] = f"{name}/flip.png"
         images[f"relative error {name}"] = f"{name}/relerr.png"
         flips[name], composites[name] = fmap, frame.base + result.reflection
+        cones[name], results[name] = cone_rung(g, replace(params, filter=name), mode=mode), result
         metric_rows += [{"filter": name, **r.to_dict()} for r in s.rows]
         runs.append({"filter": name, "traced": int(result.traced.sum()), "hits": int(result.hit.sum()),
                      "first_call": {k: round(v, 4) for k, v in first.items() if isinstance(v, (int, float))},
                      "warm": {k: round(v, 4) for k, v in warm.items()}})
         stages.update()
+    stages.set_postfix_str("error budget")
+    budget_rows, budget_info = write_budget(out, frame, params, cones, results, images)
     stages.set_postfix_str("report")
     crops = worst_crops(out, composites, flips, ref.glossy)
     summary = {"scene": frame.scene_name, "hash": frame.content_hash, "overrides": frame.overrides,
                "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
                "reference": {k: ref.info.get(k) for k in ("spp", "noise_level", "cache_key")},
-               "timings": timings, "metrics": metric_rows}
+               "timings": timings, "metrics": metric_rows, "budget": budget_rows, "budget_info": budget_info}
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    stages.update()
     page = scene_page(out, summary, images, metric_rows, crops=crops,
                       slider=("reference/composite.png", "mip/composite.png", "gaussian/composite.png"))
     stages.update()
     stages.close()
     return page, summary
+
+
+def write_budget(out: Path, frame, params, cones: dict, results: dict, images: dict) -> tuple[list, dict]:
+    """The rungs of every filter's trace (budget.py): R1 as reference/screen.exr, R2 (shared)
+    as exact/exact.exr, R3 as <filter>/cone.exr (R, G, B; variances where estimated), PNGs of
+    each added to `images`. Returns (budget rows with a 'filter' key, info per filter)."""
+    from . import budget as B
+    from .exr import write_exr
+    from .trace import write_png
+    ref = frame.reference
+    rgb = lambda a: {c: np.asarray(a[..., i], np.float32) for i, c in enumerate("RGB")}  # noqa: E731
+    var = lambda a: {f"variance.{c}": np.asarray(a[..., i], np.float32) for i, c in enumerate("RGB")}  # noqa: E731
+    exact = B.exact_integral(frame.gbuffer, params, cones=list(cones.values()), mask=frame.masks["glossy"])
+    r1 = ref.rung1()
+    write_exr(out / "reference" / "screen.exr", {**rgb(r1), **(var(ref.screen_variance)
+                                                                if ref.screen_variance is not None else {})})
+    write_exr(out / "exact" / "exact.exr", {**rgb(exact.radiance), **var(exact.variance)},
+              {"ssct.exact": json.dumps({"runs": exact.runs, "rays": exact.rays, "method": "sssr, no fade"})})
+    for path, img in (("reference/screen.png", r1), ("exact/exact.png", exact.radiance)):
+        write_png(out / path, img)
+    images[B.RUNG_LABELS["screen"]] = "reference/screen.png"
+    images[B.RUNG_LABELS["exact"]] = "exact/exact.png"
+    rows, info = [], {}
+    for name, cone in cones.items():
+        write_exr(out / name / "cone.exr", rgb(cone))
+        write_png(out / name / "cone.png", cone)
+        images[f"{B.RUNG_LABELS['cone']} ({name})"] = f"{name}/cone.png"
+        b = B.frame_budget(ref, exact, cone, results[name].reflection, frame.masks, frame.base)
+        rows += [{"filter": name, **r} for r in b.rows]
+        info[name] = b.info
+    return rows, info
 
 
 def worst_crops(out: Path, composites: dict, flips: dict, glossy) -> dict[str, str]:

@@ -168,7 +168,12 @@ def cmd_metrics(args) -> int:
     if all(f"variance.{c}" in rch for c in "RGB"):
         variance = np.stack([rch[f"variance.{c}"] for c in "RGB"], -1)
     glossy = rch["glossy"] > 0.5 if "glossy" in rch else np.ones(ref.shape[:2], bool)
-    masks = standard_masks(glossy, rch.get("onscreen"))
+    if all(f"screen.{c}" in rch for c in "RGB"):          # a reference with R1: the budget's masks
+        from ..budget import screen_masks
+        screen = np.stack([rch[f"screen.{c}"] for c in "RGB"], -1)
+        masks = {"all": np.ones_like(glossy), **screen_masks(glossy, ref, screen)}
+    else:
+        masks = standard_masks(glossy, rch.get("onscreen"))
     if args.mask:
         if args.mask not in masks:
             raise SSCTError(f"--mask {args.mask}: this reference has masks {', '.join(masks)}")

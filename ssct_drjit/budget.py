@@ -1,0 +1,180 @@
+"""Where SSCT's error comes from: rungs between the reference and SSCT, each an HxWx3 image of
+glossy radiance over the same pixels, and the parts between consecutive rungs.
+
+- R0 `reference`: the path-traced glossy reference.
+- R1 `screen`: the same samples, only those whose secondary hit is the surface a GBuffer
+  pixel inside the frame shows (`Reference.screen`); R0 - R1 is what no screen-space method sees.
+- R2 `exact`: the lobe integrated with exact rays on the GBuffer as SSCT sees it: stochastic
+  SSR (GGX visible-normal directions, level-0 lookups) with no edge fade, resolve or fallback,
+  averaged over runs of `EXACT_RAYS` rays with independent seeds until its noise is below
+  `EXACT_NOISE_SHARE` of the cone part (or `EXACT_MAX_RUNS`). SSSR's weights are the GGX
+  sample weights of the lobe (F G2 / G1), so its mean over many rays is the lobe's integral
+  of the GBuffer colour the rays hit.
+- R3 `cone`: SSCT with its cone and pre-filter, no edge fade (`edge_fade` 0) or fallback.
+- R4 `ssct`: SSCT as traced (edge fade, and the probe fallback where it is on).
+
+Parts: `screen` R0->R1, `march` R1->R2 (march, GBuffer radiance), `cone` R2->R3 (one filtered
+lookup for the lobe: what the pre-filter controls), `fade` R3->R4. Two additive forms, each
+summing exactly to the total R0->R4: `energy` (signed luminance sum of R_b - R_a over the mask
+/ R0's) and `relmse` (relMSE(R_b, R0) - relMSE(R_a, R0): squared-error shares that telescope).
+Each rung is also scored against R0 and against the rung above it (relMSE, HDR-FLIP).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+RUNGS = ("reference", "screen", "exact", "cone", "ssct")           # R0 .. R4
+RUNG_LABELS = {"reference": "R0 reference", "screen": "R1 screen-visible reference",
+               "exact": "R2 exact screen-space integral", "cone": "R3 SSCT, no edge fade",
+               "ssct": "R4 SSCT as traced"}
+PARTS = (("screen", "reference", "screen"), ("march", "screen", "exact"),
+         ("cone", "exact", "cone"), ("fade", "cone", "ssct"))      # (part, from rung, to rung)
+PART_LABELS = {"screen": "screen limit (R0-R1)", "march": "march and GBuffer radiance (R1-R2)",
+               "cone": "cone and pre-filter (R2-R3)", "fade": "edge fade and fallback (R3-R4)"}
+METRICS = ("relmse", "flip-hdr")
+EXACT_RAYS = 64                # SSSR directions per run of R2 (trace.MAX_RAYS)
+EXACT_MIN_RUNS = 4             # runs always drawn (the noise estimate needs a few)
+EXACT_MAX_RUNS = 32            # at most this many runs (2048 rays per pixel)
+EXACT_NOISE_SHARE = 0.1        # R2 converged: its relMSE noise floor <= this x the cone part
+ONSCREEN_SHARE = 0.9           # mask 'onscreen': R1 carries >= 90% of R0's energy at the pixel
+BLACK = 1e-6                   # a reference luminance at or below this is black (in no screen mask)
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    return rgb @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def screen_masks(glossy: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> dict[str, np.ndarray]:
+    """glossy / onscreen (R1 >= ONSCREEN_SHARE x R0 in luminance) / offscreen (the rest); pixels
+    whose reference is black are in neither screen mask: there is nothing to see or miss."""
+    glossy = np.asarray(glossy, bool)
+    l0, l1 = luminance(r0.astype(np.float64)), luminance(r1.astype(np.float64))
+    lit = glossy & (l0 > BLACK)
+    on = lit & (l1 >= ONSCREEN_SHARE * l0)
+    return {"glossy": glossy, "onscreen": on, "offscreen": lit & ~on}
+
+
+@dataclass
+class Exact:
+    """R2 and how converged it is."""
+    radiance: np.ndarray          # HxWx3 mean over the runs
+    variance: np.ndarray          # HxWx3 variance of that mean (spread of the run means)
+    runs: int
+    rays: int                     # rays per pixel in all
+    seconds: float = 0.0
+
+
+def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None) -> Exact:
+    """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...) with `params`' march
+    and layers, no edge fade, resolve or fallback. Stops after `runs` runs when given; else once
+    its relMSE noise floor over `mask` is <= EXACT_NOISE_SHARE x the smallest relMSE of the
+    `cones` (R3 images) against it, within [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs."""
+    import time
+
+    from .metrics import relmse
+    from .prefilter import max_levels
+    from .trace import prefilter_gbuffer, trace
+    t0 = time.perf_counter()
+    p = replace(params, method="sssr", rays=EXACT_RAYS, resolve="none", fallback="none", edge_fade=0.0,
+                filter="mip", depth_filter="plain", levels=None).validate()
+    pref = prefilter_gbuffer(gbuffer, p, max_levels(gbuffer.height, gbuffer.width))
+    mask = gbuffer.glossy_mask if mask is None else np.asarray(mask, bool)
+    means = []
+    while len(means) < (runs or EXACT_MAX_RUNS):
+        r = trace(gbuffer, replace(p, ray_seed=len(means)), prefiltered=pref)
+        means.append(r.reflection.astype(np.float64))
+        if runs is None and len(means) >= EXACT_MIN_RUNS and mask.any():
+            mean = np.mean(means, axis=0)
+            floor = noise_floor(np.var(means, axis=0, ddof=1) / len(means), mean, mask)
+            cone = min((relmse(c, mean, mask)[0] for c in cones), default=0.0)
+            if floor <= EXACT_NOISE_SHARE * cone:
+                break
+    mean = np.mean(means, axis=0)
+    var = np.var(means, axis=0, ddof=1) / len(means) if len(means) > 1 else np.zeros_like(mean)
+    return Exact(mean, var, len(means), len(means) * EXACT_RAYS, time.perf_counter() - t0)
+
+
+def noise_floor(variance, ref, mask) -> float:
+    """The relMSE a noise-free image would score against one with this variance (metrics'
+    relMSE denominator)."""
+    from .metrics import RELMSE_EPS
+    m = np.asarray(mask, bool)
+    if not m.any():
+        return 0.0
+    return float((np.asarray(variance) / (ref.astype(np.float64) ** 2 + RELMSE_EPS)).mean(-1)[m].mean())
+
+
+@dataclass
+class Budget:
+    """The rungs of one traced configuration and the rows that split its error."""
+    rungs: dict[str, np.ndarray]
+    rows: list[dict] = field(default_factory=list)   # {'kind', 'name', 'against', 'mask', 'metric', 'value'}
+    info: dict = field(default_factory=dict)
+
+    def value(self, kind: str, name: str, mask: str, metric: str, against: str = "reference") -> float:
+        for r in self.rows:
+            if (r["kind"], r["name"], r["mask"], r["metric"]) == (kind, name, mask, metric) and \
+                    (kind == "part" or r["against"] == against):
+                return r["value"]
+        raise KeyError((kind, name, mask, metric, against))
+
+
+def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.ndarray | None = None,
+          metrics=METRICS) -> list[dict]:
+    """Rows of the budget: each rung against R0 and against the rung above it (every metric),
+    and each part in its additive forms (`energy`, `relmse`); the parts of a form sum to its
+    `total` row."""
+    from .metrics import evaluate
+    rows = []
+    r0 = rungs["reference"]
+    for i, name in enumerate(RUNGS[1:], 1):
+        for against in dict.fromkeys(("reference", RUNGS[i - 1])):
+            for r in evaluate(rungs[name], rungs[against], masks, list(metrics), base=base):
+                rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
+                             "metric": r.metric, "value": r.value})
+    rel = {(r["name"], r["mask"]): r["value"] for r in rows
+           if r["kind"] == "rung" and r["against"] == "reference" and r["metric"] == "relmse"}
+    l0 = luminance(r0.astype(np.float64))
+    for mname, m in masks.items():
+        m = np.asarray(m, bool)
+        e0 = float(l0[m].sum())
+        for part, a, b in PARTS:
+            d = luminance(rungs[b].astype(np.float64) - rungs[a].astype(np.float64))
+            rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "energy",
+                         "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
+            ra = 0.0 if a == "reference" else rel[(a, mname)]
+            rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "relmse",
+                         "value": rel[(b, mname)] - ra})
+        d = luminance(rungs["ssct"].astype(np.float64) - r0.astype(np.float64))
+        rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
+                     "metric": "energy", "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
+        rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
+                     "metric": "relmse", "value": rel[("ssct", mname)]})
+    return rows
+
+
+def cone_rung(gbuffer, params, prefiltered=None, mode: str = "symbolic") -> np.ndarray:
+    """R3 of a configuration: `params` with no edge fade and no fallback (HxWx3)."""
+    from .trace import trace
+    return trace(gbuffer, replace(params, edge_fade=0.0, fallback="none"), mode=mode,
+                 prefiltered=prefiltered).reflection
+
+
+def frame_budget(reference, exact: Exact, cone: np.ndarray, ssct: np.ndarray, masks=None,
+                 base=None) -> Budget:
+    """The budget of one configuration: R0, R1 from `reference`, R2 `exact` (shared by the
+    configurations of a frame), R3 `cone`, R4 `ssct` (its reflection)."""
+    rungs = {"reference": reference.radiance, "screen": reference.rung1(), "exact": exact.radiance,
+             "cone": cone, "ssct": ssct}
+    masks = masks or screen_masks(reference.glossy, reference.radiance, reference.rung1())
+    rows = split(rungs, masks, base)
+    cone_vs_exact = [r["value"] for r in rows if r["kind"] == "rung" and r["name"] == "cone"
+                     and r["against"] == "exact" and r["metric"] == "relmse" and r["mask"] == "glossy"][0]
+    floor = noise_floor(exact.variance, exact.radiance, masks["glossy"])
+    info = {"exact_runs": exact.runs, "exact_rays": exact.rays, "exact_s": round(exact.seconds, 3),
+            "exact_noise_floor": floor, "cone_relmse_vs_exact": cone_vs_exact,
+            "exact_converged": bool(floor <= EXACT_NOISE_SHARE * cone_vs_exact),
+            "reference_noise_floor": noise_floor(reference.variance, reference.radiance, masks["glossy"])}
+    return Budget(rungs, rows, info)
