@@ -58,42 +58,88 @@ def screen_masks(glossy: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> dict[str
 
 @dataclass
 class Exact:
-    """R2 and how converged it is."""
-    radiance: np.ndarray          # HxWx3 mean over the runs
-    variance: np.ndarray          # HxWx3 variance of that mean (spread of the run means)
+    """R2 and how converged it is: the sums over its SSSR runs (each EXACT_RAYS rays)."""
+    total: np.ndarray             # HxWx3 sum of the run means
+    total_sq: np.ndarray          # HxWx3 sum of their squares
     runs: int
-    rays: int                     # rays per pixel in all
     seconds: float = 0.0
+    key: tuple = ()               # what R2 depends on (gbuffer identity aside): `exact_params`
+
+    @property
+    def rays(self) -> int:
+        return self.runs * EXACT_RAYS
+
+    @property
+    def radiance(self) -> np.ndarray:
+        return self.total / max(self.runs, 1)
+
+    @property
+    def variance(self) -> np.ndarray:
+        """Variance of the mean, from the spread of the run means (0 with one run)."""
+        if self.runs < 2:
+            return np.zeros_like(self.total)
+        m = self.radiance
+        return np.maximum(self.total_sq / self.runs - m * m, 0.0) * self.runs / (self.runs - 1) / self.runs
 
 
-def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None) -> Exact:
-    """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...) with `params`' march
-    and layers, no edge fade, resolve or fallback. Stops after `runs` runs when given; else once
-    its relMSE noise floor over `mask` is <= EXACT_NOISE_SHARE x the smallest relMSE of the
-    `cones` (R3 images) against it, within [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs."""
+def exact_params(params):
+    """The SSSR parameters of R2 for a configuration: its march, thickness, epsilon, layers and
+    step settings; no edge fade, resolve or fallback; level-0 lookups (filter-independent)."""
+    return replace(params, method="sssr", rays=EXACT_RAYS, resolve="none", fallback="none", edge_fade=0.0,
+                   filter="mip", depth_filter="plain", levels=None, cone_mapping="ggx-energy",
+                   min_f0=0.0, max_roughness=None, ray_seed=0).validate()
+
+
+def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None,
+                   prior: Exact | None = None) -> Exact:
+    """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...; `exact_params`). Stops
+    after `runs` runs when given; else once its relMSE noise floor over `mask` is <=
+    EXACT_NOISE_SHARE x the smallest relMSE of the `cones` (R3 images) against it, within
+    [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs. `prior` (an Exact of the same key) is continued."""
     import time
 
     from .metrics import relmse
     from .prefilter import max_levels
     from .trace import prefilter_gbuffer, trace
-    t0 = time.perf_counter()
-    p = replace(params, method="sssr", rays=EXACT_RAYS, resolve="none", fallback="none", edge_fade=0.0,
-                filter="mip", depth_filter="plain", levels=None).validate()
-    pref = prefilter_gbuffer(gbuffer, p, max_levels(gbuffer.height, gbuffer.width))
+    p = exact_params(params)
+    key = tuple(sorted(p.to_dict().items(), key=lambda kv: kv[0]))
+    if prior is not None and prior.key == key:
+        ex = Exact(prior.total.copy(), prior.total_sq.copy(), prior.runs, prior.seconds, key)
+    else:
+        shape = (gbuffer.height, gbuffer.width, 3)
+        ex = Exact(np.zeros(shape), np.zeros(shape), 0, 0.0, key)
     mask = gbuffer.glossy_mask if mask is None else np.asarray(mask, bool)
-    means = []
-    while len(means) < (runs or EXACT_MAX_RUNS):
-        r = trace(gbuffer, replace(p, ray_seed=len(means)), prefiltered=pref)
-        means.append(r.reflection.astype(np.float64))
-        if runs is None and len(means) >= EXACT_MIN_RUNS and mask.any():
-            mean = np.mean(means, axis=0)
-            floor = noise_floor(np.var(means, axis=0, ddof=1) / len(means), mean, mask)
-            cone = min((relmse(c, mean, mask)[0] for c in cones), default=0.0)
-            if floor <= EXACT_NOISE_SHARE * cone:
-                break
-    mean = np.mean(means, axis=0)
-    var = np.var(means, axis=0, ddof=1) / len(means) if len(means) > 1 else np.zeros_like(mean)
-    return Exact(mean, var, len(means), len(means) * EXACT_RAYS, time.perf_counter() - t0)
+
+    def done() -> bool:
+        if runs is not None:
+            return ex.runs >= runs
+        if ex.runs < EXACT_MIN_RUNS:
+            return False
+        if ex.runs >= EXACT_MAX_RUNS or not mask.any():
+            return True
+        cone = min((relmse(c, ex.radiance, mask)[0] for c in cones), default=0.0)
+        return noise_floor(ex.variance, ex.radiance, mask) <= EXACT_NOISE_SHARE * cone
+
+    t0, pref = time.perf_counter(), None
+    while not done():
+        if pref is None:
+            pref = prefilter_gbuffer(gbuffer, p, max_levels(gbuffer.height, gbuffer.width))
+        r = trace(gbuffer, replace(p, ray_seed=ex.runs), prefiltered=pref).reflection.astype(np.float64)
+        ex.total += r
+        ex.total_sq += r * r
+        ex.runs += 1
+    ex.seconds += time.perf_counter() - t0
+    return ex
+
+
+def frame_exact(gbuffer, params, mask=None) -> Exact:
+    """R2 of a frame for every configuration that shares its march settings (sweeps): converged
+    against the cone parts of SSCT with those settings and each pre-filter (seed defaults
+    otherwise), so it depends on nothing but the frame and `exact_params(params)`."""
+    from .trace.params import FILTERS
+    base = replace(exact_params(params), method="ssct", rays=1)
+    cones = [cone_rung(gbuffer, replace(base, filter=f)) for f in FILTERS]
+    return exact_integral(gbuffer, params, cones=cones, mask=mask)
 
 
 def noise_floor(variance, ref, mask) -> float:

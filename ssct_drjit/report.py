@@ -252,6 +252,89 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
     return "\n".join(lines)
 
 
+BUDGET_PARTS = ("screen", "march", "cone", "fade")
+
+
+def _budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
+    """(scene, roughness, filter) -> the budget columns of the relMSE rows (seed march, SSCT,
+    default quality), or None when the table has no budget."""
+    if "budget_cone_relmse" not in df:
+        return None
+    d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
+           & df["budget_cone_relmse"].notna()]
+    for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
+                 ("depth_filter", "plain")):
+        if k in d:
+            d = d[d[k] == v]
+    if d.empty:
+        return None
+    cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
+    return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols].mean()
+
+
+def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
+    """The error budget in words and tables: per roughness (median over scenes) the relMSE of
+    each part (budget.py) and which dominates; the filter answer on the cone-and-pre-filter part
+    (Gaussian / MIP, within the noise of R2 and the reference) beside the answer on the total."""
+    t = _budget_table(df, cone, mask)
+    if t is None:
+        return ""
+    lines = [f"## Where the error comes from ({mask} pixels, relMSE parts that add up to the total)", "",
+             "Rungs: R0 reference, R1 screen-visible reference, R2 exact screen-space integral (converged "
+             "SSSR), R3 SSCT without edge fade, R4 SSCT. Parts: screen R0-R1, march R1-R2, cone and "
+             "pre-filter R2-R3, fade R3-R4.", "",
+             "| alpha | filter | screen | march | cone | fade | total | largest part |", "|---|---|---|---|---|---|---|---|"]
+    for (a, f), h in t.groupby(level=["roughness", "filter"], dropna=False):
+        med = {p: h[f"budget_{p}_relmse"].median() for p in (*BUDGET_PARTS, "total")}
+        top = max(BUDGET_PARTS, key=lambda p: med[p])
+        lines.append(f"| {a if a == a else 'scene'} | {f} | " + " | ".join(f"{med[p]:.4g}" for p in BUDGET_PARTS)
+                     + f" | {med['total']:.4g} | {top} |")
+    lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total; "
+              "'within the noise' where the filters differ by less than R2's and the reference's noise floors:", "",
+              "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | on the cone part | on the total |",
+              "|---|---|---|---|---|---|---|"]
+    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
+        h = h.droplevel([0, 1])
+        if not {"mip", "gaussian"} <= set(h.index):
+            continue
+        m, g = h.loc["mip"], h.loc["gaussian"]
+        floor = max(m.budget_exact_noise_floor, g.budget_exact_noise_floor) + max(m.noise_floor, g.noise_floor)
+        lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
+                     f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
+                     f"{_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor)} | "
+                     f"{_verdict(m.budget_total_relmse, g.budget_total_relmse, max(m.noise_floor, g.noise_floor))} |")
+    return "\n".join(lines) + "\n"
+
+
+def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glossy") -> Path | None:
+    """Gaussian / MIP of each relMSE part and the total against roughness (median over scenes,
+    the band: the smallest and largest scene), one panel per part."""
+    t = _budget_table(df, cone, mask)
+    if t is None:
+        return None
+    plt = _plt()
+    parts = (*BUDGET_PARTS[2:], "total")
+    fig, axes = plt.subplots(1, len(parts), figsize=(4.2 * len(parts), 3.2), squeeze=False)
+    for ax, p in zip(axes[0], parts):
+        col = f"budget_{p}_relmse"
+        r = t[col].unstack("filter")
+        if not {"mip", "gaussian"} <= set(r.columns):
+            continue
+        ratio = (r["gaussian"] / r["mip"]).replace([np.inf, -np.inf], np.nan).dropna()
+        by = ratio.groupby(level="roughness")
+        a = np.array(sorted(k for k in by.groups if k == k and k > 0))
+        ax.set_title(f"{p}: Gaussian / MIP relMSE")
+        if not len(a):
+            continue
+        ax.fill_between(a, by.min().reindex(a), by.max().reindex(a), alpha=0.25, label="scenes' range")
+        ax.plot(a, by.median().reindex(a), "o-", label="median over scenes")
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("GGX alpha")
+        ax.legend(fontsize=7)
+    return _savefig(fig, out / "budget_ratio.png")
+
+
 def _config_label(r) -> str:
     """'SSCT mip', 'SSCT gaussian + probe', 'SSSR 4 rays ratio + probe', ... of a row."""
     fb = " + probe" if getattr(r, "fallback", "none") == "probe" else ""
@@ -378,6 +461,16 @@ def layers_html(df) -> str:
     return "".join(out)
 
 
+def _budget_html(df, out: Path, plots: bool) -> str:
+    md = budget_answer_md(df)
+    if not md:
+        return ""
+    img = budget_ratio_plot(df, out / "plots") if plots else None
+    pre = f"<pre>{html.escape(md)}</pre>"
+    return ("<h2>Where the error comes from</h2>"
+            + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + pre)
+
+
 def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr"),
                  plots: bool = True) -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
@@ -417,6 +510,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
             + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
+            + _budget_html(df, out, plots)
             + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
             + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
             + "".join(sections))
@@ -431,7 +525,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
                                for mk in ("glossy", "onscreen", "offscreen"))
                    + "\n## MIP against Gaussian (SSCT)\n\n")
-    answer += filter_answer_md(df)
+    budget = budget_answer_md(df)
+    answer += (budget + "\n" if budget else "") + filter_answer_md(df)
     title = ("SSCT, its probe fallback and stochastic SSR" if methods else
              "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
     readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"

@@ -247,12 +247,42 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
              "metric_parameters": json.dumps(r.parameters, default=str)} for r in s.rows]
 
 
+_EXACT: dict = {}      # (frame key, R2 parameters) -> budget.Exact of this process (continued as needed)
+
+
+def budget_columns(frame, params, result) -> dict[str, dict]:
+    """mask -> the error budget's columns of one configuration (budget.py): `budget_<part>_relmse`
+    and `budget_<part>_energy` for every part and the total, R2's rays and whether it is converged
+    for this configuration's cone part. R2 is made once per frame and march settings
+    (`budget.frame_exact`), the same in every process and order."""
+    from . import budget as B
+    cone = B.cone_rung(frame.gbuffer, params)
+    key = (frame.spec.key, tuple(sorted(B.exact_params(params).to_dict().items())))
+    if key not in _EXACT:
+        _EXACT[key] = B.frame_exact(frame.gbuffer, params, frame.masks["glossy"])
+        while len(_EXACT) > 4:
+            _EXACT.pop(next(iter(_EXACT)))
+    ex = _EXACT[key]
+    b = B.frame_budget(frame.reference, ex, cone, result.reflection, frame.masks, frame.base)
+    out: dict[str, dict] = {}
+    for r in b.rows:
+        if r["kind"] == "part":
+            out.setdefault(r["mask"], {})[f"budget_{r['name']}_{r['metric']}"] = r["value"]
+    for cols in out.values():
+        cols.update(budget_exact_rays=ex.rays, budget_exact_converged=b.info["exact_converged"],
+                    budget_exact_noise_floor=b.info["exact_noise_floor"])
+    return out
+
+
 def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str,
                  charge_frame: bool) -> list[dict]:
-    """Trace and score one configuration on its prepared frame: its rows (a task)."""
+    """Trace and score one configuration on its prepared frame: its rows (a task), with the
+    error budget's columns on the rows of the budget's masks."""
     from .pipeline import score
     s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
-    return config_rows(sweep_name, c, frame, s, version, charge_frame)
+    rows = config_rows(sweep_name, c, frame, s, version, charge_frame)
+    cols = budget_columns(frame, s.params, s.result)
+    return [{**r, **cols.get(r["mask"], {})} for r in rows]
 
 
 def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import numpy as np
 import pytest
 
 from ssct_drjit import SSCTError
@@ -121,6 +122,28 @@ def test_groups_share_gbuffer_and_reference(tmp_path, mi):
     assert len(list((tmp_path / "cache").rglob("reference.exr"))) == 1
 
 
+def test_rows_carry_the_error_budget(tmp_path, mi):
+    """Every row of a budget mask carries the parts (budget.py) and they add up to the total;
+    R2 is made once per frame, so both filters' rows share its screen and march parts."""
+    sweep = load_config(TINY)
+    sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall" and c.roughness == 0.05]
+    run_sweep(sweep, tmp_path / "r", progress=False)
+    df = pd.read_parquet(tmp_path / "r" / "results.parquet")
+    g = df[df["mask"] == "glossy"]
+    assert len(g) and g["budget_exact_rays"].min() >= 64
+    for form in ("relmse", "energy"):
+        parts = sum(g[f"budget_{p}_{form}"] for p in ("screen", "march", "cone", "fade"))
+        assert np.allclose(parts, g[f"budget_total_{form}"], rtol=1e-9, atol=1e-12)
+    rel = g[g.metric == "relmse"]
+    assert np.allclose(rel["budget_total_relmse"], rel["value"], rtol=1e-9)
+    assert rel["budget_march_relmse"].nunique() == 1 and rel["budget_screen_relmse"].nunique() == 1
+    from ssct_drjit.report import sweep_report
+    sweep_report(tmp_path / "r", tmp_path / "rep")
+    readme = (tmp_path / "rep" / "README.md").read_text()
+    assert "Where the error comes from" in readme and "on the cone part" in readme
+    assert (tmp_path / "rep" / "plots" / "budget_ratio.png").is_file()
+
+
 def test_report_from_a_sweep(tmp_path, mi):
     import subprocess
     sweep = load_config(TINY)
@@ -132,7 +155,7 @@ def test_report_from_a_sweep(tmp_path, mi):
     page = (tmp_path / "rep" / "index.html").read_text()
     assert "mirror-wall" in page and "lower is better" in page
     plots = sorted(p.name for p in (tmp_path / "rep" / "plots").iterdir())
-    assert plots == ["mirror-wall-flip-hdr.png", "mirror-wall-relmse.png"]
+    assert plots == ["budget_ratio.png", "mirror-wall-flip-hdr.png", "mirror-wall-relmse.png"]
     for p in plots:
         assert f'plots/{p}' in page
     missing = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "report", str(tmp_path / "nope"),
