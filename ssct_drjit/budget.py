@@ -168,15 +168,16 @@ class Budget:
 
 
 def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.ndarray | None = None,
-          metrics=METRICS) -> list[dict]:
+          metrics=METRICS, order=RUNGS, parts=PARTS) -> list[dict]:
     """Rows of the budget: each rung against R0 and against the rung above it (every metric),
     and each part in its additive forms (`energy`, `relmse`); the parts of a form sum to its
-    `total` row."""
+    `total` row (R0 against the last rung of `order`; `parts`: (name, from, to) along it)."""
     from .metrics import evaluate
     rows = []
     r0 = rungs["reference"]
-    for i, name in enumerate(RUNGS[1:], 1):
-        for against in dict.fromkeys(("reference", RUNGS[i - 1])):
+    last = order[-1]
+    for i, name in enumerate(order[1:], 1):
+        for against in dict.fromkeys(("reference", order[i - 1])):
             for r in evaluate(rungs[name], rungs[against], masks, list(metrics), base=base):
                 rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
                              "metric": r.metric, "value": r.value})
@@ -186,18 +187,18 @@ def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.n
     for mname, m in masks.items():
         m = np.asarray(m, bool)
         e0 = float(l0[m].sum())
-        for part, a, b in PARTS:
+        for part, a, b in parts:
             d = luminance(rungs[b].astype(np.float64) - rungs[a].astype(np.float64))
             rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "energy",
                          "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
             ra = 0.0 if a == "reference" else rel[(a, mname)]
             rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "relmse",
                          "value": rel[(b, mname)] - ra})
-        d = luminance(rungs["ssct"].astype(np.float64) - r0.astype(np.float64))
+        d = luminance(rungs[last].astype(np.float64) - r0.astype(np.float64))
         rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
                      "metric": "energy", "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
         rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
-                     "metric": "relmse", "value": rel[("ssct", mname)]})
+                     "metric": "relmse", "value": rel[(last, mname)]})
     return rows
 
 
@@ -224,3 +225,18 @@ def frame_budget(reference, exact: Exact, cone: np.ndarray, ssct: np.ndarray, ma
             "exact_converged": bool(floor <= EXACT_NOISE_SHARE * cone_vs_exact),
             "reference_noise_floor": noise_floor(reference.variance, reference.radiance, masks["glossy"])}
     return Budget(rungs, rows, info)
+
+
+def external_budget(test: np.ndarray, reference, exact: np.ndarray | None = None, masks=None,
+                    base=None) -> list[dict]:
+    """Rows of another implementation's reflection image (HxWx3, the same glossy quantity) on a
+    run's rungs: R0 -> R1 (screen limit: the same for every screen-space method) -> [R2] -> the
+    image (its method error), as `split` rows."""
+    rungs = {"reference": reference.radiance, "screen": reference.rung1(), "test": np.asarray(test, np.float64)}
+    order, parts = ("reference", "screen", "test"), (("screen", "reference", "screen"), ("method", "screen", "test"))
+    if exact is not None:
+        rungs["exact"] = exact
+        order = ("reference", "screen", "exact", "test")
+        parts = (("screen", "reference", "screen"), ("march", "screen", "exact"), ("method", "exact", "test"))
+    masks = masks or screen_masks(reference.glossy, reference.radiance, reference.rung1())
+    return split(rungs, masks, base, order=order, parts=parts)

@@ -166,3 +166,20 @@ def test_run_writes_the_rungs_and_the_budget(tmp_path):
     assert {"R", "G", "B", "variance.B"} <= set(ch)
     html = page.read_text()
     assert "Where the error comes from" in html and "cone and pre-filter (R2-R3)" in html
+    # another implementation's image on the run's rungs: here SSCT's own, so its total and the
+    # screen and march parts are the run's
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "budget", str(tmp_path / "mip" / "reflection.exr"),
+                        "--run", str(tmp_path), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    ext = {(x["name"], x["mask"], x["metric"]): x["value"] for x in json.loads(r.stdout) if x["kind"] == "part"}
+    own = {(x["name"], x["mask"], x["metric"]): x["value"] for x in s["budget"]
+           if x["kind"] == "part" and x["filter"] == "mip"}
+    for k in (("total", "glossy", "relmse"), ("screen", "glossy", "relmse"), ("march", "onscreen", "energy")):
+        assert ext[k] == pytest.approx(own[k], rel=1e-5, abs=1e-7), k
+    assert ext[("method", "glossy", "relmse")] == pytest.approx(
+        own[("cone", "glossy", "relmse")] + own[("fade", "glossy", "relmse")], rel=1e-5, abs=1e-7)
+    bad = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "budget", str(tmp_path / "mip" / "reflection.exr"),
+                          "--run", str(tmp_path / "nope")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "is missing (a folder written by `ssct run`)" in bad.stderr, bad.stderr

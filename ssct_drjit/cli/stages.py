@@ -200,6 +200,48 @@ def cmd_metrics(args) -> int:
     return 0
 
 
+def cmd_budget(args) -> int:
+    """Another implementation's reflection image on a run's rungs (budget.external_budget)."""
+    import numpy as np
+    from ..budget import PART_LABELS, external_budget
+    from ..exr import read_exr
+    from ..gbuffer import load_gbuffer
+    from ..reference import load_reference
+    from ..trace import composite_base
+    run = Path(args.run)
+    for need in ("reference/reference.exr", "gbuffer.exr"):
+        if not (run / need).is_file():
+            raise SSCTError(f"--run {run}: {need} is missing (a folder written by `ssct run`)")
+    ref = load_reference(run / "reference")
+    ch, _ = read_exr(args.test)
+    for c in "RGB":
+        if c not in ch:
+            raise SSCTError(f"{args.test}: channel '{c}' is missing")
+    test = np.stack([ch[c] for c in "RGB"], -1).astype(np.float64)
+    if test.shape != ref.radiance.shape:
+        raise SSCTError(f"{args.test} is {test.shape[1]}x{test.shape[0]} but the run is "
+                        f"{ref.radiance.shape[1]}x{ref.radiance.shape[0]}")
+    if not np.isfinite(test).all():
+        raise SSCTError(f"{args.test}: {int((~np.isfinite(test)).any(-1).sum())} NaN/Inf pixel(s)")
+    exact = None
+    if (run / "exact" / "exact.exr").is_file():
+        ech, _ = read_exr(run / "exact" / "exact.exr")
+        exact = np.stack([ech[c] for c in "RGB"], -1).astype(np.float64)
+    rows = external_budget(test, ref, exact, base=composite_base(load_gbuffer(run / "gbuffer.exr")))
+    if args.json:
+        print(json.dumps(rows, indent=2, default=str))
+        return 0
+    labels = {**PART_LABELS, "method": "this method (the rung above -> the image)", "total": "total (R0 -> the image)"}
+    print(f"{Path(args.test).name} on the rungs of {run.name}: relMSE parts (they add up to the total) and energy")
+    for mask in ("glossy", "onscreen", "offscreen"):
+        for r in rows:
+            if r["kind"] == "part" and r["mask"] == mask and r["metric"] == "relmse":
+                e = next(x["value"] for x in rows if x["kind"] == "part" and x["mask"] == mask
+                         and x["name"] == r["name"] and x["metric"] == "energy")
+                print(f"  {mask:9s} {labels.get(r['name'], r['name']):45s} relMSE {r['value']:10.4g}  energy {e:+.4f}")
+    return 0
+
+
 def add_cache_arg(p) -> None:
     p.add_argument("--cache-dir", default=None,
                    help="reference cache folder (default $SSCT_CACHE_DIR or ~/.cache/ssct-eval/references)")
@@ -267,3 +309,8 @@ def add_commands(sub) -> None:
                          "metrics (PSNR, SSIM, FLIP, CIEDE2000), i.e. judge the composite")
     me.add_argument("--json", action="store_true", help="print JSON rows")
     me.set_defaults(func=cmd_metrics)
+    bu = sub.add_parser("budget", help="another implementation's reflection image on a run's error budget")
+    bu.add_argument("test", help="its reflection image (.exr with R,G,B: the glossy contribution, linear)")
+    bu.add_argument("--run", required=True, metavar="OUTDIR", help="a folder written by `ssct run`")
+    bu.add_argument("--json", action="store_true", help="print JSON rows")
+    bu.set_defaults(func=cmd_budget)
