@@ -558,6 +558,15 @@ def _fmt(v) -> str:
     return f"{v:.3g}" if isinstance(v, (int, float)) else html.escape(str(v))
 
 
+def _slider_name(path: str) -> str:
+    """'mip/composite.png' -> 'mip'; a rung's composite names its rung ('mip/cone_composite.png'
+    -> 'mip R3 cone')."""
+    folder, _, name = path.rpartition("/")
+    rung = {"screen_composite.png": "R1 screen", "exact_composite.png": "R2 exact",
+            "cone_composite.png": "R3 cone"}.get(name)
+    return f"{folder} {rung}".strip() if rung and folder not in ("reference", "exact") else (rung or folder)
+
+
 def _slider(ref: str, others: tuple[str, ...]) -> str:
     """Reference under a filter's composite; the range input moves the split (no server, no JS file)."""
     out = []
@@ -567,7 +576,7 @@ def _slider(ref: str, others: tuple[str, ...]) -> str:
             f'<div class=top><img src="{html.escape(other)}" alt="{html.escape(other)}"></div>'
             '<input type=range min=0 max=100 value=50 '
             'oninput="this.previousElementSibling.style.width=this.value+\'%\'"></div>'
-            f'<figcaption>left: {html.escape(other.split("/")[0])}, right: reference (drag)</figcaption></figure>')
+            f'<figcaption>left: {html.escape(_slider_name(other))}, right: reference (drag)</figcaption></figure>')
     return "".join(out)
 
 
@@ -608,7 +617,7 @@ def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glos
                        f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'relmse')))}</td>"
                        f"<td>{_fmt(val.get((f, 'rung', b, 'reference', mask, 'flip-hdr')))}</td>"
                        f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'flip-hdr')))}</td></tr>")
-        trs.append(f"<tr class=win><td>total (R0-R4)</td><td>{_fmt(total)}</td>"
+        trs.append(f"<tr class=total><td>total (R0-R4)</td><td>{_fmt(total)}</td>"
                    f"<td>{_fmt(val.get((f, 'part', 'total', 'reference', mask, 'energy')))}</td><td></td><td></td><td></td><td></td></tr>")
         out.append("<table><tr><th>part</th><th>relMSE share</th><th>energy</th><th>relMSE of the lower rung vs R0</th>"
                    "<th>... vs the rung above</th><th>HDR-FLIP vs R0</th><th>... vs the rung above</th></tr>"

@@ -97,7 +97,9 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
     stages.update()
     page = scene_page(out, summary, images, metric_rows, crops=crops,
-                      slider=("reference/composite.png", "mip/composite.png", "gaussian/composite.png"))
+                      slider=("reference/composite.png", "reference/screen_composite.png",
+                              "exact/exact_composite.png", *[f"{n}/{k}" for n in PREFILTERS
+                                                             for k in ("cone_composite.png", "composite.png")]))
     stages.update()
     stages.close()
     return page, summary
@@ -121,12 +123,14 @@ def write_budget(out: Path, frame, params, cones: dict, results: dict, images: d
               {"ssct.exact": json.dumps({"runs": exact.runs, "rays": exact.rays, "method": "sssr, no fade"})})
     for path, img in (("reference/screen.png", r1), ("exact/exact.png", exact.radiance)):
         write_png(out / path, img)
+        write_png(out / path.replace(".png", "_composite.png"), frame.base + img)
     images[B.RUNG_LABELS["screen"]] = "reference/screen.png"
     images[B.RUNG_LABELS["exact"]] = "exact/exact.png"
     rows, info = [], {}
     for name, cone in cones.items():
         write_exr(out / name / "cone.exr", rgb(cone))
         write_png(out / name / "cone.png", cone)
+        write_png(out / name / "cone_composite.png", frame.base + cone)
         images[f"{B.RUNG_LABELS['cone']} ({name})"] = f"{name}/cone.png"
         b = B.frame_budget(ref, exact, cone, results[name].reflection, frame.masks, frame.base)
         rows += [{"filter": name, **r} for r in b.rows]

@@ -105,7 +105,9 @@ def test_run_page_renders_in_headless_chromium(tmp_path):
              f"--user-data-dir={tmp_path / 'profile'}"]
     dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
     assert "class=\"win\"" in dom.stdout or "class=win" in dom.stdout, dom.stderr[-500:]
-    assert dom.stdout.count('type="range"') == 2 and "flip_colorbar.png" in dom.stdout
+    # a slider per filter's composite and cone rung (R3), and for R1 and R2
+    assert dom.stdout.count('type="range"') == 6 and "flip_colorbar.png" in dom.stdout
+    assert "Where the error comes from" in dom.stdout
     shot = tmp_path / "page.png"
     subprocess.run(flags + ["--window-size=1200,1600", f"--screenshot={shot}", page.as_uri()],
                    capture_output=True, text=True, timeout=120)
