@@ -606,7 +606,7 @@ def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glos
             f'width:{100 * abs(v) / span:.2f}%;background:{_PART_COLOURS[p]};'
             + ('background-image:repeating-linear-gradient(45deg,#fff8 0 3px,transparent 3px 6px);' if v < 0 else "")
             + '"></span>' for p, v in parts if np.isfinite(v))
-        out.append(f"<h3>{html.escape(f)}: relMSE {total:.4g}</h3><div style='width:640px;border:1px solid #ccc'>"
+        out.append(f"<h3>{html.escape(f)}: relMSE {total:.4g}</h3><div style='width:640px;display:flex;border:1px solid #ccc'>"
                    f"{segs}</div>")
         trs = []
         for p, a, b in PARTS:
