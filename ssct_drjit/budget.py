@@ -1,0 +1,242 @@
+"""Where SSCT's error comes from: rungs between the reference and SSCT, each an HxWx3 image of
+glossy radiance over the same pixels, and the parts between consecutive rungs.
+
+- R0 `reference`: the path-traced glossy reference.
+- R1 `screen`: the same samples, only those whose secondary hit is the surface a GBuffer
+  pixel inside the frame shows (`Reference.screen`); R0 - R1 is what no screen-space method sees.
+- R2 `exact`: the lobe integrated with exact rays on the GBuffer as SSCT sees it: stochastic
+  SSR (GGX visible-normal directions, level-0 lookups) with no edge fade, resolve or fallback,
+  averaged over runs of `EXACT_RAYS` rays with independent seeds until its noise is below
+  `EXACT_NOISE_SHARE` of the cone part (or `EXACT_MAX_RUNS`). SSSR's weights are the GGX
+  sample weights of the lobe (F G2 / G1), so its mean over many rays is the lobe's integral
+  of the GBuffer colour the rays hit.
+- R3 `cone`: SSCT with its cone and pre-filter, no edge fade (`edge_fade` 0) or fallback.
+- R4 `ssct`: SSCT as traced (edge fade, and the probe fallback where it is on).
+
+Parts: `screen` R0->R1, `march` R1->R2 (march, GBuffer radiance), `cone` R2->R3 (one filtered
+lookup for the lobe: what the pre-filter controls), `fade` R3->R4. Two additive forms, each
+summing exactly to the total R0->R4: `energy` (signed luminance sum of R_b - R_a over the mask
+/ R0's) and `relmse` (relMSE(R_b, R0) - relMSE(R_a, R0): squared-error shares that telescope).
+Each rung is also scored against R0 and against the rung above it (relMSE, HDR-FLIP).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+RUNGS = ("reference", "screen", "exact", "cone", "ssct")           # R0 .. R4
+RUNG_LABELS = {"reference": "R0 reference", "screen": "R1 screen-visible reference",
+               "exact": "R2 exact screen-space integral", "cone": "R3 SSCT, no edge fade",
+               "ssct": "R4 SSCT as traced"}
+PARTS = (("screen", "reference", "screen"), ("march", "screen", "exact"),
+         ("cone", "exact", "cone"), ("fade", "cone", "ssct"))      # (part, from rung, to rung)
+PART_LABELS = {"screen": "screen limit (R0-R1)", "march": "march and GBuffer radiance (R1-R2)",
+               "cone": "cone and pre-filter (R2-R3)", "fade": "edge fade and fallback (R3-R4)"}
+METRICS = ("relmse", "flip-hdr")
+EXACT_RAYS = 64                # SSSR directions per run of R2 (trace.MAX_RAYS)
+EXACT_MIN_RUNS = 4             # runs always drawn (the noise estimate needs a few)
+EXACT_MAX_RUNS = 32            # at most this many runs (2048 rays per pixel)
+EXACT_NOISE_SHARE = 0.1        # R2 converged: its relMSE noise floor <= this x the cone part
+ONSCREEN_SHARE = 0.9           # mask 'onscreen': R1 carries >= 90% of R0's energy at the pixel
+BLACK = 1e-6                   # a reference luminance at or below this is black (in no screen mask)
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    return rgb @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def screen_masks(glossy: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> dict[str, np.ndarray]:
+    """glossy / onscreen (R1 >= ONSCREEN_SHARE x R0 in luminance) / offscreen (the rest); pixels
+    whose reference is black are in neither screen mask: there is nothing to see or miss."""
+    glossy = np.asarray(glossy, bool)
+    l0, l1 = luminance(r0.astype(np.float64)), luminance(r1.astype(np.float64))
+    lit = glossy & (l0 > BLACK)
+    on = lit & (l1 >= ONSCREEN_SHARE * l0)
+    return {"glossy": glossy, "onscreen": on, "offscreen": lit & ~on}
+
+
+@dataclass
+class Exact:
+    """R2 and how converged it is: the sums over its SSSR runs (each EXACT_RAYS rays)."""
+    total: np.ndarray             # HxWx3 sum of the run means
+    total_sq: np.ndarray          # HxWx3 sum of their squares
+    runs: int
+    seconds: float = 0.0
+    key: tuple = ()               # what R2 depends on (gbuffer identity aside): `exact_params`
+
+    @property
+    def rays(self) -> int:
+        return self.runs * EXACT_RAYS
+
+    @property
+    def radiance(self) -> np.ndarray:
+        return self.total / max(self.runs, 1)
+
+    @property
+    def variance(self) -> np.ndarray:
+        """Variance of the mean, from the spread of the run means (0 with one run)."""
+        if self.runs < 2:
+            return np.zeros_like(self.total)
+        m = self.radiance
+        return np.maximum(self.total_sq / self.runs - m * m, 0.0) * self.runs / (self.runs - 1) / self.runs
+
+
+def exact_params(params):
+    """The SSSR parameters of R2 for a configuration: its march, thickness, epsilon, layers and
+    step settings; no edge fade, resolve or fallback; level-0 lookups (filter-independent)."""
+    return replace(params, method="sssr", rays=EXACT_RAYS, resolve="none", fallback="none", edge_fade=0.0,
+                   filter="mip", depth_filter="plain", levels=None, cone_mapping="ggx-energy",
+                   min_f0=0.0, max_roughness=None, ray_seed=0).validate()
+
+
+def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None,
+                   prior: Exact | None = None) -> Exact:
+    """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...; `exact_params`). Stops
+    after `runs` runs when given; else once its relMSE noise floor over `mask` is <=
+    EXACT_NOISE_SHARE x the smallest relMSE of the `cones` (R3 images) against it, within
+    [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs. `prior` (an Exact of the same key) is continued."""
+    import time
+
+    from .metrics import relmse
+    from .prefilter import max_levels
+    from .trace import prefilter_gbuffer, trace
+    p = exact_params(params)
+    key = tuple(sorted(p.to_dict().items(), key=lambda kv: kv[0]))
+    if prior is not None and prior.key == key:
+        ex = Exact(prior.total.copy(), prior.total_sq.copy(), prior.runs, prior.seconds, key)
+    else:
+        shape = (gbuffer.height, gbuffer.width, 3)
+        ex = Exact(np.zeros(shape), np.zeros(shape), 0, 0.0, key)
+    mask = gbuffer.glossy_mask if mask is None else np.asarray(mask, bool)
+
+    def done() -> bool:
+        if runs is not None:
+            return ex.runs >= runs
+        if ex.runs < EXACT_MIN_RUNS:
+            return False
+        if ex.runs >= EXACT_MAX_RUNS or not mask.any():
+            return True
+        cone = min((relmse(c, ex.radiance, mask)[0] for c in cones), default=0.0)
+        return noise_floor(ex.variance, ex.radiance, mask) <= EXACT_NOISE_SHARE * cone
+
+    t0, pref = time.perf_counter(), None
+    while not done():
+        if pref is None:
+            pref = prefilter_gbuffer(gbuffer, p, max_levels(gbuffer.height, gbuffer.width))
+        r = trace(gbuffer, replace(p, ray_seed=ex.runs), prefiltered=pref).reflection.astype(np.float64)
+        ex.total += r
+        ex.total_sq += r * r
+        ex.runs += 1
+    ex.seconds += time.perf_counter() - t0
+    return ex
+
+
+def frame_exact(gbuffer, params, mask=None) -> Exact:
+    """R2 of a frame for every configuration that shares its march settings (sweeps): converged
+    against the cone parts of SSCT with those settings and each pre-filter (seed defaults
+    otherwise), so it depends on nothing but the frame and `exact_params(params)`."""
+    from .trace.params import FILTERS
+    base = replace(exact_params(params), method="ssct", rays=1)
+    cones = [cone_rung(gbuffer, replace(base, filter=f)) for f in FILTERS]
+    return exact_integral(gbuffer, params, cones=cones, mask=mask)
+
+
+def noise_floor(variance, ref, mask) -> float:
+    """The relMSE a noise-free image would score against one with this variance (metrics'
+    relMSE denominator)."""
+    from .metrics import RELMSE_EPS
+    m = np.asarray(mask, bool)
+    if not m.any():
+        return 0.0
+    return float((np.asarray(variance) / (ref.astype(np.float64) ** 2 + RELMSE_EPS)).mean(-1)[m].mean())
+
+
+@dataclass
+class Budget:
+    """The rungs of one traced configuration and the rows that split its error."""
+    rungs: dict[str, np.ndarray]
+    rows: list[dict] = field(default_factory=list)   # {'kind', 'name', 'against', 'mask', 'metric', 'value'}
+    info: dict = field(default_factory=dict)
+
+    def value(self, kind: str, name: str, mask: str, metric: str, against: str = "reference") -> float:
+        for r in self.rows:
+            if (r["kind"], r["name"], r["mask"], r["metric"]) == (kind, name, mask, metric) and \
+                    (kind == "part" or r["against"] == against):
+                return r["value"]
+        raise KeyError((kind, name, mask, metric, against))
+
+
+def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.ndarray | None = None,
+          metrics=METRICS, order=RUNGS, parts=PARTS) -> list[dict]:
+    """Rows of the budget: each rung against R0 and against the rung above it (every metric),
+    and each part in its additive forms (`energy`, `relmse`); the parts of a form sum to its
+    `total` row (R0 against the last rung of `order`; `parts`: (name, from, to) along it)."""
+    from .metrics import evaluate
+    rows = []
+    r0 = rungs["reference"]
+    last = order[-1]
+    for i, name in enumerate(order[1:], 1):
+        for against in dict.fromkeys(("reference", order[i - 1])):
+            for r in evaluate(rungs[name], rungs[against], masks, list(metrics), base=base):
+                rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
+                             "metric": r.metric, "value": r.value})
+    rel = {(r["name"], r["mask"]): r["value"] for r in rows
+           if r["kind"] == "rung" and r["against"] == "reference" and r["metric"] == "relmse"}
+    l0 = luminance(r0.astype(np.float64))
+    for mname, m in masks.items():
+        m = np.asarray(m, bool)
+        e0 = float(l0[m].sum())
+        for part, a, b in parts:
+            d = luminance(rungs[b].astype(np.float64) - rungs[a].astype(np.float64))
+            rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "energy",
+                         "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
+            ra = 0.0 if a == "reference" else rel[(a, mname)]
+            rows.append({"kind": "part", "name": part, "against": a, "mask": mname, "metric": "relmse",
+                         "value": rel[(b, mname)] - ra})
+        d = luminance(rungs[last].astype(np.float64) - r0.astype(np.float64))
+        rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
+                     "metric": "energy", "value": float(d[m].sum()) / e0 if e0 > 0 else float("nan")})
+        rows.append({"kind": "part", "name": "total", "against": "reference", "mask": mname,
+                     "metric": "relmse", "value": rel[(last, mname)]})
+    return rows
+
+
+def cone_rung(gbuffer, params, prefiltered=None, mode: str = "symbolic") -> np.ndarray:
+    """R3 of a configuration: `params` with no edge fade and no fallback (HxWx3)."""
+    from .trace import trace
+    return trace(gbuffer, replace(params, edge_fade=0.0, fallback="none"), mode=mode,
+                 prefiltered=prefiltered).reflection
+
+
+def frame_budget(reference, exact: Exact, cone: np.ndarray, ssct: np.ndarray, masks=None,
+                 base=None) -> Budget:
+    """The budget of one configuration: R0, R1 from `reference`, R2 `exact` (shared by the
+    configurations of a frame), R3 `cone`, R4 `ssct` (its reflection)."""
+    rungs = {"reference": reference.radiance, "screen": reference.rung1(), "exact": exact.radiance,
+             "cone": cone, "ssct": ssct}
+    masks = masks or screen_masks(reference.glossy, reference.radiance, reference.rung1())
+    rows = split(rungs, masks, base)
+    cone_vs_exact = [r["value"] for r in rows if r["kind"] == "rung" and r["name"] == "cone"
+                     and r["against"] == "exact" and r["metric"] == "relmse" and r["mask"] == "glossy"][0]
+    floor = noise_floor(exact.variance, exact.radiance, masks["glossy"])
+    info = {"exact_runs": exact.runs, "exact_rays": exact.rays, "exact_s": round(exact.seconds, 3),
+            "exact_noise_floor": floor, "cone_relmse_vs_exact": cone_vs_exact,
+            "exact_converged": bool(floor <= EXACT_NOISE_SHARE * cone_vs_exact),
+            "reference_noise_floor": noise_floor(reference.variance, reference.radiance, masks["glossy"])}
+    return Budget(rungs, rows, info)
+
+
+def external_budget(test: np.ndarray, reference, exact: np.ndarray | None = None, masks=None,
+                    base=None) -> list[dict]:
+    """Rows of another implementation's reflection image (HxWx3, the same glossy quantity) on a
+    run's rungs: R0 -> R1 (screen limit: the same for every screen-space method) -> [R2] -> the
+    image (its method error), as `split` rows."""
+    rungs = {"reference": reference.radiance, "screen": reference.rung1(), "test": np.asarray(test, np.float64)}
+    order, parts = ("reference", "screen", "test"), (("screen", "reference", "screen"), ("method", "screen", "test"))
+    if exact is not None:
+        rungs["exact"] = exact
+        order = ("reference", "screen", "exact", "test")
+        parts = (("screen", "reference", "screen"), ("march", "screen", "exact"), ("method", "exact", "test"))
+    masks = masks or screen_masks(reference.glossy, reference.radiance, reference.rung1())
+    return split(rungs, masks, base, order=order, parts=parts)
