@@ -13,6 +13,7 @@ A `Frame` pickles without its loaded Mitsuba scene, so it travels between proces
 """
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import time
@@ -147,6 +148,7 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
         t2 = time.perf_counter()
         probe, _ = get_probe(loaded, g, spec.probe, cache_dir=cache_dir)
         probe_s = time.perf_counter() - t2
+    gc.collect()      # the render's Mitsuba plugins sit in reference cycles: free them here, not in a later recording
     return Frame(spec=spec, gbuffer=g, reference=ref, masks=masks, base=composite_base(g),
                  scene_name=loaded.name, content_hash=loaded.content_hash,
                  overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, reference_s=reference_s,

@@ -10,6 +10,8 @@ params (no Dr.Jit), cones, skips, kernels, outputs.
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import sys
 import time
 from dataclasses import replace
@@ -301,9 +303,11 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
                     marks[name] = marks.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
                 out = kernels.rays(*args, mark=mark)
             elif mode == "symbolic":
-                out = kernels.rays_frozen(*args, key=repr(st))
+                with _no_gc():
+                    out = kernels.rays_frozen(*args, key=repr(st))
             else:
-                out = kernels.rays(*args)
+                with _no_gc():
+                    out = kernels.rays(*args)
             if params.method == "sssr":
                 out = kernels.average_rays(out[:6], sto.ray_id, int(params.rays)) + tuple(out[6:])
             refl, conf, hu, hv, steps, riter = out[:6]
@@ -392,6 +396,22 @@ def timing_line(first: dict, warm: dict | None) -> str:
         s += (f"; warm frame {1e3 * warm['wall_s']:.1f} ms = {ratio:.2f}x its kernels "
               f"({1e3 * warm['kernel_exec_s']:.1f} ms; ms per stage: {parts})")
     return s
+
+
+@contextlib.contextmanager
+def _no_gc():
+    """Python's cyclic garbage collector off while the march is recorded: a collection there
+    frees other objects' Dr.Jit variables (Mitsuba plugins in reference cycles, e.g. an
+    integrator of an earlier reference) in the middle of a frozen function's recording, and
+    Dr.Jit aborts (seen once in a full test run, inside `first_texel`). The garbage is
+    collected at the next collection after the phase."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 class _CallableModule(type(sys.modules[__name__])):
