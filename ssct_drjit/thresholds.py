@@ -38,7 +38,8 @@ CI_RES = (32, 24)                 # W, H
 METRICS = ("relmse", "flip-hdr")
 MASK = "glossy"
 DEFAULT_SIGMAS = 6.0              # threshold = mean + 6 sd + REL_FLOOR mean over the reference seeds
-REL_FLOOR = 0.003                 # headroom for float noise across machines where the seeds agree
+REL_FLOOR = 0.003                 # headroom for float noise where the seeds and targets agree
+TARGET_MARGIN = 2.0               # ... at least 2 x the case's largest change across LLVM targets
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)   # reference seeds of the baseline
 SEED_ENV = "SSCT_CI_REFERENCE_SEED"   # the CI run's reference seed (default: reference_params().seed)
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "thresholds.toml"
@@ -229,15 +230,16 @@ def pooled_rel_sd(rows: list[dict]) -> dict[str, float]:
 
 
 def threshold_of(mean: float, sd: float, sigmas: float = DEFAULT_SIGMAS, metric: str | None = None,
-                 rel_sd_floor: float = 0.0) -> float:
-    """mean + sigmas max(sd, rel_sd_floor mean) + REL_FLOOR mean: the spread of the metric over
+                 rel_sd_floor: float = 0.0, rel_floor: float = REL_FLOOR) -> float:
+    """mean + sigmas max(sd, rel_sd_floor mean) + rel_floor mean: the spread of the metric over
     reference seeds (6 sd: a run checks ~180 values), no smaller than the pooled relative spread
-    (`pooled_rel_sd`), plus a small relative floor,
+    (`pooled_rel_sd`), plus a relative floor (REL_FLOOR, or TARGET_MARGIN x the case's measured
+    change across LLVM targets where larger: `target_changes`),
     rounded up to 4 significant digits, capped at the metric's range (HDR-FLIP <= 1: a cap there
     means the entry guards nothing). (The reference's noise floor is not added: it is a bias
     already inside every seed's value, not a spread; for HDR-FLIP it is ~0.05, far wider than
     the seeds' spread of ~0.001.)"""
-    x = min(mean + sigmas * max(sd, rel_sd_floor * abs(mean)) + REL_FLOOR * abs(mean),
+    x = min(mean + sigmas * max(sd, rel_sd_floor * abs(mean)) + rel_floor * abs(mean),
             METRIC_MAX.get(metric, math.inf))
     if not math.isfinite(x) or x <= 0:
         return x
@@ -263,14 +265,18 @@ def _fmt(x) -> str:
     return f"{x:.6g}" if ("e" in f"{x:.6g}" or "." in f"{x:.6g}") else f"{x:.6g}.0"
 
 
-def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, version: str, date: str) -> str:
+def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, version: str, date: str,
+                changes: dict | None = None) -> str:
     rp = reference_params()
+    changes = changes or {}
     pooled = pooled_rel_sd(rows)
     lines = [
         "# CI metric thresholds of the SSCT tracer (tests/test_thresholds.py checks every entry).",
         f"# Written by: {command}",
         f"# Date: {date}; code version: {version}",
-        f"# threshold = mean + {sigmas} max(sd, pooled relative sd x mean) + {REL_FLOOR} mean over the references",
+        f"# threshold = mean + {sigmas} max(sd, pooled relative sd x mean) + max({REL_FLOOR}, {TARGET_MARGIN} x <metric>_targets)",
+        "# mean over the references (<metric>_targets: the largest relative change of the CI value under",
+        f"# the other LLVM targets this machine ran: {', '.join(sorted({t for c in changes.values() for t in c.get('_targets', [])})) or 'none'})",
         f"# of seeds {list(seeds)} (pooled relative sd: the median over cases, in [meta]), rounded up",
         "# to 4 significant digits and capped at the metric's range (HDR-FLIP 1.0: such an entry guards",
         "# nothing); <metric>_baseline and <metric>_sd are the mean and spread the CI run is compared with.",
@@ -298,13 +304,17 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
         lines += ["[[threshold]]", f"scene = {_fmt(scene)}", f"bucket = {_fmt(bucket)}",
                   f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}",
                   f"march = {_fmt(march)}"] + ([f"method = {_fmt(method)}"] if method != "ssct" else [])
+        cid = Case(scene, bucket, rs[0]["roughness"], flt, march, method).id
         for r in rs:
             k = _key(r["metric"])
-            lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric'], pooled[r['metric']]))}"
+            ch = float(changes.get(cid, {}).get(r["metric"], 0.0))
+            floor = max(REL_FLOOR, TARGET_MARGIN * ch)
+            lines.append(f"{k} = {_fmt(threshold_of(r['mean'], r['sd'], sigmas, r['metric'], pooled[r['metric']], floor))}"
                          f"    # seeds: {', '.join(f'{v:.5g}' for v in r['values'])}; reference noise "
                          f"{'-' if r['noise_floor'] is None else format(r['noise_floor'], '.3g')}")
             lines.append(f"{k}_baseline = {_fmt(float(r['mean']))}")
             lines.append(f"{k}_sd = {_fmt(float(r['sd']))}")
+            lines.append(f"{k}_targets = {_fmt(ch)}")
         lines.append(f"pixels = {rs[0]['pixels']}")
         lines.append("")
     return "\n".join(lines)
@@ -312,18 +322,63 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
 
 def update(path: str | Path = DEFAULT_PATH, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS,
            scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
-           command: str | None = None, progress=None) -> Path:
-    """Measure the baseline over `seeds` and write the thresholds TOML (temporary file, then rename)."""
+           command: str | None = None, progress=None, targets=None) -> Path:
+    """Measure the baseline over `seeds` and the CI values' change under every other LLVM target
+    (`targets`, default: all this CPU runs), and write the thresholds TOML (temporary file, then
+    rename)."""
     from .sweep import code_version
     seeds = [int(k) for k in seeds]
     if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")
     path = Path(path)
     rows = measure(scenes, filters, roughness_values, res, cache_dir, progress, seeds=seeds)
+    changes = target_changes(rows, scenes, filters, roughness_values, res, cache_dir, targets)
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
-    text = render_toml(rows, sigmas, seeds, res, command or "ssct thresholds update", code_version(), date)
+    text = render_toml(rows, sigmas, seeds, res, command or "ssct thresholds update", code_version(), date,
+                       changes)
     tomllib.loads(text)                       # never write a file we cannot read back
     return write_text_atomic(path, text)
+
+
+def ci_values(case_list, res=CI_RES, cache_dir=None) -> dict[str, dict[str, float]]:
+    """case id -> metric -> the CI run's value (reference seed `reference_params().seed`)."""
+    return {c.id: measure_case(c, res, cache_dir)["values"] for c in case_list}
+
+
+def target_changes(rows, scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
+                   targets=None) -> dict[str, dict]:
+    """case id -> metric -> the largest relative change of the CI value under the other LLVM
+    targets (each in a fresh process, `python -m ssct_drjit.thresholds`), against this process's
+    values in `rows` (their first seed's); '_targets' lists the targets measured."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    from . import llvm_target
+    here = llvm_target.requested()
+    targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
+    mine = {}
+    for r in rows:
+        cid = Case(r["scene"], r["bucket"], r["roughness"], r["filter"], r.get("march", "seed"),
+                   r.get("method", "ssct")).id
+        mine.setdefault(cid, {})[r["metric"]] = float(r["values"][0])
+    out = {cid: {"_targets": targets} for cid in mine}
+    for t in targets:
+        with tempfile.TemporaryDirectory() as d:
+            f = Path(d) / "values.json"
+            args = [sys.executable, "-m", "ssct_drjit.thresholds", str(f), f"{res[0]}x{res[1]}"]
+            env = {**os.environ, "SSCT_LLVM_TARGET": t, **({"SSCT_CACHE_DIR": str(cache_dir)} if cache_dir else {})}
+            r = subprocess.run(args + list(mine), env=env, capture_output=True, text=True)
+            if r.returncode != 0:
+                tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
+                raise SSCTError(f"CI values under target {t} failed: {tail[0]}")
+            theirs = json.loads(f.read_text())
+        for cid, by_metric in mine.items():
+            for m, v in by_metric.items():
+                rel = abs(theirs[cid][m] - v) / abs(v) if v else 0.0
+                out[cid][m] = max(out[cid].get(m, 0.0), rel)
+    return out
 
 
 def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
@@ -350,3 +405,13 @@ def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
 def entry_case(e: dict) -> Case:
     return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"),
                 e.get("method", "ssct"))
+
+
+if __name__ == "__main__":     # python -m ssct_drjit.thresholds OUT.json WxH CASE_ID ...: this target's CI values
+    import json
+    import sys
+    from .variant import use_variant
+    use_variant()
+    w, h = (int(v) for v in sys.argv[2].split("x"))
+    ids = set(sys.argv[3:])
+    Path(sys.argv[1]).write_text(json.dumps(ci_values([c for c in cases() if c.id in ids], (w, h))))
