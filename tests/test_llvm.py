@@ -99,5 +99,6 @@ def test_a_named_target_compiles_the_kernels(name):
 def test_a_target_this_cpu_lacks_is_refused_in_one_line(monkeypatch):
     from ssct_drjit import SSCTError, llvm_target
     monkeypatch.setattr(llvm_target, "host_flags", lambda: {"sse4_2"})
+    monkeypatch.setattr(llvm_target, "_applied", None)       # as in a process that set no target yet
     with pytest.raises(SSCTError, match="this CPU lacks avx2, fma"):
         llvm_target.apply("avx2")
