@@ -90,12 +90,11 @@ def exact_params(params):
                    min_f0=0.0, max_roughness=None, ray_seed=0).validate()
 
 
-def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None,
-                   prior: Exact | None = None) -> Exact:
+def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None) -> Exact:
     """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...; `exact_params`). Stops
     after `runs` runs when given; else once its relMSE noise floor over `mask` is <=
     EXACT_NOISE_SHARE x the smallest relMSE of the `cones` (R3 images) against it, within
-    [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs. `prior` (an Exact of the same key) is continued."""
+    [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs."""
     import time
 
     from .metrics import relmse
@@ -103,11 +102,8 @@ def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None
     from .trace import prefilter_gbuffer, trace
     p = exact_params(params)
     key = tuple(sorted(p.to_dict().items(), key=lambda kv: kv[0]))
-    if prior is not None and prior.key == key:
-        ex = Exact(prior.total.copy(), prior.total_sq.copy(), prior.runs, prior.seconds, key)
-    else:
-        shape = (gbuffer.height, gbuffer.width, 3)
-        ex = Exact(np.zeros(shape), np.zeros(shape), 0, 0.0, key)
+    shape = (gbuffer.height, gbuffer.width, 3)
+    ex = Exact(np.zeros(shape), np.zeros(shape), 0, 0.0, key)
     mask = gbuffer.glossy_mask if mask is None else np.asarray(mask, bool)
 
     def done() -> bool:

@@ -130,7 +130,7 @@ def counts(new: dict, old: dict) -> dict:
     beyond = matched & (absd > ATOL)
     return {"traced": int(traced.sum()), "flips": int(flipped.sum()),
             "over": [int((beyond & (rel > lv)).sum()) for lv in LEVELS],
-            "ratio": float(abs(ratio - 1.0)) if np.isfinite(ratio) else float("inf"),
+            "ratio": float(abs(ratio - 1.0)) if np.isfinite(ratio) else float("inf"), "mean_ratio": float(ratio),
             "max_rel": float(rel[matched].max()) if matched.any() else 0.0}
 
 
@@ -152,7 +152,7 @@ def compare(case_id: str, new: dict, old: dict, tol: dict) -> Diff:
                     float("inf"), float("nan"), 0, False)
     allow = tol.get("cases", {}).get(case_id) or allowance([])
     c = counts(new, old)
-    _, _, _, _, _, ratio = _stats(new, old)
+    ratio = c["mean_ratio"]
     ok = (c["flips"] <= allow["flips"] and all(n <= a for n, a in zip(c["over"], allow["over"]))
           and c["ratio"] <= allow["ratio"])
     return Diff(case_id, c["traced"], c["flips"], c["over"][0], c["max_rel"], float(ratio), allow["flips"],

@@ -256,7 +256,8 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     for this configuration's cone part. R2 is made once per frame and march settings
     (`budget.frame_exact`), the same in every process and order."""
     from . import budget as B
-    cone = B.cone_rung(frame.gbuffer, params)
+    from .pipeline import shared_prefilter
+    cone = B.cone_rung(frame.gbuffer, params, prefiltered=shared_prefilter(frame, params)[0])
     key = (frame.spec.key, tuple(sorted(B.exact_params(params).to_dict().items())))
     if key not in _EXACT:
         _EXACT[key] = B.frame_exact(frame.gbuffer, params, frame.masks["glossy"])
