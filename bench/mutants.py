@@ -27,7 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-KERNELS = "ssct_drjit/trace/kernels.py"
+SCREEN = "ssct_drjit/trace/screen.py"
+SSCT = "ssct_drjit/trace/ssct.py"
+MARCH = "ssct_drjit/trace/march.py"
+GGX = "ssct_drjit/trace/ggx.py"
+RESOLVE = "ssct_drjit/trace/resolve.py"
 PARAMS = "ssct_drjit/trace/params.py"
 PREFILTER = "ssct_drjit/prefilter.py"
 PROBE = "ssct_drjit/probe.py"
@@ -54,12 +58,12 @@ _TYPES = {"max_steps": "int", "growth": "float", "refine_steps": "int", "thickne
           "epsilon": "float", "edge_fade": "float", "initial_step_px": "float",
           "max_cone_angle": "float", "max_rejections": "int"}
 
-_SHADE = "reflection = radiance * glossy_albedo"
+_SHADE = "return (finite3(reflection, T),"
 _LEVEL = "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)"
 
 
 def _scale(f: str) -> Mutant:
-    return Mutant(f"reflection x {f}", "radiance scale", KERNELS, _SHADE, _SHADE.replace("= ", f"= {f} * ", 1))
+    return Mutant(f"reflection x {f}", "radiance scale", SCREEN, _SHADE, _SHADE.replace("(reflection", f"({f} * reflection", 1))
 
 
 def _level_bias(b: str) -> Mutant:
@@ -80,15 +84,15 @@ MUTANTS = [
     _level_bias("1"), _level_bias("0.25"),
     Mutant("GGX_ENERGY_SHARE 0.5 -> 0.625", "cone mapping", PARAMS,
            "GGX_ENERGY_SHARE = 0.5 ", "GGX_ENERGY_SHARE = 0.625 "),
-    Mutant("cone radius x 1.25 at lookups", "cone mapping", KERNELS,
-           "mip_level = pf.footprint_level(t_ok * tan_cone * screen.focal_px / Q.z, pref)",
-           "mip_level = pf.footprint_level(1.25 * t_ok * tan_cone * screen.focal_px / Q.z, pref)"),
-    Mutant("accept: no epsilon test", "dropped validation", KERNELS,
-           "good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < k.epsilon * z_scene)",
+    Mutant("cone radius x 1.25 at the hit's lookup", "cone mapping", SSCT,
+           "footprint(s.P, R, hit.t, tan_cone, pref, screen)",
+           "footprint(s.P, R, hit.t, 1.25 * tan_cone, pref, screen)"),
+    Mutant("accept: no epsilon test", "dropped validation", MARCH,
+           "good = inside & dr.isfinite(z_scene) & (dr.abs(Q.z - z_scene) < opaque.epsilon * z_scene)",
            "good = inside & dr.isfinite(z_scene)", 2),      # layer 0's and layer 1's acceptance
-    Mutant("accept: no back-facing normal test", "dropped validation", KERNELS,
+    Mutant("accept: no back-facing normal test", "dropped validation", MARCH,
            "return good & (dr.dot(n_hit, R) <= 0)", "return good"),     # the one-layer accept
-    Mutant("march: no thickness test", "dropped validation", KERNELS,
+    Mutant("march: no thickness test", "dropped validation", MARCH,
            "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)",
            "hit = on_screen & (Q.z > z_scene)"),
     # the probe fallback and stochastic SSR (issue 14)
@@ -97,23 +101,23 @@ MUTANTS = [
            "lvl = dr.clip(dr.maximum(alpha, 0.0) * (pv.levels - 1.0)"),
     Mutant("default probe_parallax True -> False", "probe", PARAMS,
            "probe_parallax: bool = field(default=True,", "probe_parallax: bool = field(default=False,"),
-    Mutant("probe: blend by confidence, not 1 - confidence", "probe", KERNELS,
-           "radiance += (1.0 - confidence) * lookup(", "radiance += confidence * lookup("),
-    Mutant("sssr: weight without G1(l)", "sssr", KERNELS,
-           "g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + _smith_lambda(r_l, alpha)), 0.0)",
+    Mutant("probe: blend by confidence, not 1 - confidence", "probe", SSCT,
+           "radiance += (1.0 - conf) * probe_radiance(", "radiance += conf * probe_radiance("),
+    Mutant("sssr: weight without G1(l)", "sssr", GGX,
+           "g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + smith_lambda(r_l, alpha)), 0.0)",
            "g1 = dr.select(r_l.z > 0, 1.0, 0.0)"),
-    Mutant("sssr resolve: samples not divided by their pdf", "sssr", KERNELS,
+    Mutant("sssr resolve: samples not divided by their pdf", "sssr", RESOLVE,
            "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f / dr.maximum(pdf, 1e-30), 0.0)",
            "w = dr.select(use & (n_l > 0) & dr.isfinite(f), f, 0.0)"),
     # the second depth layer and the edge-aware depth filter (issue 16)
     Mutant("layers: the slab's back ignores layer 1", "layers", HIZ,
            "return z_front, dr.select(closes, z1, z_front * (1.0 + thickness)), dr.select(closes, z1, dr.inf)",
            "return z_front, z_front * (1.0 + thickness), dr.select(closes, z1, dr.inf)"),
-    Mutant("layers: no hit through layer 1 from behind", "layers", KERNELS,
+    Mutant("layers: no hit through layer 1 from behind", "layers", MARCH,
            "on1 = hit & dr.isfinite(z_1) & (P.z + t_prev * R.z > z_1)", "on1 = hit & False"),
-    Mutant("layers: layer-1 hits shaded from layer 0's direct", "layers", KERNELS,
-           '+ pf.sample(pref, "direct1", u, v, mip_level, ok & on1_ok))',
-           '+ pf.sample(pref, "direct", u, v, mip_level, ok & on1_ok))'),
+    Mutant("layers: layer-1 hits shaded from layer 0's direct", "layers", SCREEN,
+           '+ pf.sample(pref, "direct1", u, v, mip_level, ok & on1))',
+           '+ pf.sample(pref, "direct", u, v, mip_level, ok & on1))'),
     Mutant("edge: lookups ignore the ray's depth (nearest tap)", "edge depth", PREFILTER,
            "return _sample_depth_edge(pref, name, u, v, mip_level, active, guide)",
            "return _sample_depth_edge(pref, name, u, v, mip_level, active, None)"),

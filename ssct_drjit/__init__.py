@@ -21,7 +21,7 @@ def load_gbuffer(path):
 
 # The stages' entry points, imported on first use (nothing heavy before a variant is chosen):
 # `from ssct_drjit import load_scene, render_gbuffer, trace, TraceParams, get_reference, evaluate`.
-# `trace` is the stage's package, and calling it runs `trace.trace` (see trace/__init__.py).
+# `trace` is the stage's package, and calling it runs `trace.trace` (see trace/__init__.py; trace/frame.py runs a frame).
 _LAZY = {"load_scene": "scenes", "render_gbuffer": "gbuffer", "TraceParams": "trace",
          "get_reference": "reference", "ReferenceParams": "reference", "evaluate": "metrics",
          "render_probe": "probe", "load_probe": "probe", "ProbeParams": "probe"}

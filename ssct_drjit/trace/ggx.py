@@ -1,0 +1,111 @@
+"""GGX on Dr.Jit: Smith's Lambda, visible-normal sampling (Heitz 2018), the NDF, the density of
+a sampled reflection and the albedo table's lookup; local frames have z along the normal.
+Stochastic SSR draws its directions here and the ratio resolve weighs them."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+
+@dataclass
+class Stochastic:
+    """Per-lane inputs of stochastic SSR: which of its pixel's `rays` directions a lane traces,
+    the seed (opaque), and the GGX albedo table without Fresnel, A(alpha, mu) (brdf_table)."""
+    ray_id: object      # UInt32 per lane, 0 .. rays - 1
+    seed: object        # UInt32 scalar (opaque)
+    albedo_table: object   # Float, brdf_table.N_ALPHA x N_MU, row-major
+
+
+_TABLES: dict = {}
+
+
+def albedo_table(T):
+    """brdf_table's A(alpha, mu) (GGX albedo without Fresnel) on the device, once per precision."""
+    from ..brdf_table import table
+    key = T.numpy
+    if key not in _TABLES:
+        _TABLES[key] = T.Float(np.ascontiguousarray(table()[0]).ravel().astype(T.numpy))
+    return _TABLES[key]
+
+
+def tangent_frame(N, T):
+    """Two unit tangents (t, b) with (t, b, N) right-handed: the local frame of a lobe."""
+    up = dr.select(dr.abs(N.z) < 0.999, T.Vector3f(0, 0, 1), T.Vector3f(1, 0, 0))
+    t_axis = dr.normalize(dr.cross(up, N))
+    return t_axis, dr.cross(N, t_axis)
+
+
+def smith_lambda(w, alpha):
+    """Smith's Lambda of GGX for a local direction w (z = normal)."""
+    tan2 = dr.maximum(w.x * w.x + w.y * w.y, 0.0) / dr.maximum(w.z * w.z, 1e-20)
+    return 0.5 * (dr.sqrt(1.0 + alpha * alpha * tan2) - 1.0)
+
+
+def sample_vndf(wo, alpha, u1, u2, T):
+    """GGX visible normal for the local view direction wo (z up), Heitz 2018, isotropic alpha."""
+    Vh = dr.normalize(T.Vector3f(alpha * wo.x, alpha * wo.y, wo.z))
+    lensq = Vh.x * Vh.x + Vh.y * Vh.y
+    inv = dr.rsqrt(dr.maximum(lensq, 1e-30))
+    T1 = dr.select(lensq > 0, T.Vector3f(-Vh.y * inv, Vh.x * inv, 0.0), T.Vector3f(1.0, 0.0, 0.0))
+    T2 = dr.cross(Vh, T1)
+    r = dr.sqrt(u1)
+    phi = 2.0 * dr.pi * u2
+    t1 = r * dr.cos(phi)
+    t2 = r * dr.sin(phi)
+    s = 0.5 * (1.0 + Vh.z)
+    t2 = (1.0 - s) * dr.sqrt(dr.maximum(1.0 - t1 * t1, 0.0)) + s * t2
+    Nh = t1 * T1 + t2 * T2 + dr.sqrt(dr.maximum(1.0 - t1 * t1 - t2 * t2, 0.0)) * Vh
+    return dr.normalize(T.Vector3f(alpha * Nh.x, alpha * Nh.y, dr.maximum(Nh.z, 1e-6)))
+
+
+def albedo_lookup(table, alpha, mu, T):
+    """Bilinear lookup of brdf_table's A(alpha, mu) (nodes at sqrt(alpha) and mu, uniform)."""
+    from ..brdf_table import N_ALPHA, N_MU
+    x = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)), 0.0, 1.0) * (N_ALPHA - 1)
+    y = dr.clip(mu, 0.0, 1.0) * (N_MU - 1)
+    x0 = dr.minimum(dr.floor(x), N_ALPHA - 2.0)
+    y0 = dr.minimum(dr.floor(y), N_MU - 2.0)
+    fx, fy = x - x0, y - y0
+    i = T.UInt32(x0) * N_MU + T.UInt32(y0)
+    g = lambda k: dr.gather(T.Float, table, k)   # noqa: E731
+    top = g(i) * (1.0 - fy) + g(i + 1) * fy
+    bot = g(i + N_MU) * (1.0 - fy) + g(i + N_MU + 1) * fy
+    return top * (1.0 - fx) + bot * fx
+
+
+def sample_reflection(V, N, alpha, pix, sto: Stochastic, T):
+    """One GGX sample per lane: (R, weight). R = V reflected about a visible normal sampled for
+    wo = -V (exactly the mirror direction at alpha 0); weight = G1(R) / A(alpha, mu): Mitsuba's
+    GGX sample weight without Fresnel over its mean, so glossy_albedo * weight * L averages to
+    the lobe's integral (the lobe's Fresnel variation aside). 0 below the surface; at alpha 0
+    exactly the seed's mirror direction and weight 1 (a delta lobe)."""
+    import mitsuba as mi
+    t_axis, b_axis = tangent_frame(N, T)
+    wo = -V
+    wo_l = T.Vector3f(dr.dot(wo, t_axis), dr.dot(wo, b_axis), dr.dot(wo, N))
+    stream = mi.UInt32(sto.seed) * 128 + mi.UInt32(sto.ray_id) * 2      # (pixel, seed, ray) -> 2 numbers
+    u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
+    u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
+    m_l = sample_vndf(wo_l, alpha, T.Float(u1), T.Float(u2), T)
+    m = dr.select(alpha > 0, t_axis * m_l.x + b_axis * m_l.y + N * m_l.z, N)   # alpha 0: the mirror
+    R = V - 2.0 * dr.dot(V, m) * m
+    r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
+    g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + smith_lambda(r_l, alpha)), 0.0)
+    norm = albedo_lookup(sto.albedo_table, alpha, wo_l.z, T)
+    weight = dr.select(alpha > 0, dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0), 1.0)
+    return R, weight, vndf_pdf(wo_l, m_l, alpha)
+
+
+def ggx_d(cos_m, alpha):
+    """GGX normal distribution D(m) for cos(theta_m)."""
+    a2 = alpha * alpha
+    c2 = cos_m * cos_m
+    return a2 / (dr.pi * dr.square(c2 * (a2 - 1.0) + 1.0))
+
+
+def vndf_pdf(wo_l, m_l, alpha):
+    """Density of the reflected direction of a visible-normal sample: G1(wo) D(m) / (4 n.wo)."""
+    g1_o = 1.0 / (1.0 + smith_lambda(wo_l, alpha))
+    return g1_o * ggx_d(m_l.z, alpha) / (4.0 * dr.maximum(wo_l.z, 1e-6))

@@ -1,0 +1,61 @@
+"""Screen Space Cone Tracing (Hermanns & Franke): one cone per pixel.
+
+Per traced pixel: the mirror direction R = V - 2 dot(V, N) N; the cone's half-angle
+`cone_angle` from the pixel's GGX alpha (`cones.CONE_MAPPINGS`); the march from the first step
+(moving the projection by `initial_step_px`) with lookups at the cone's footprint; at the
+accepted hit, the pre-filtered colour at the footprint's `mip_level`, faded toward the screen
+edge, times the pixel's glossy albedo; the probe where the fade leaves confidence below 1.
+"""
+from __future__ import annotations
+
+import drjit as dr
+
+from ..jit_types import jit_types
+from .cones import CONE_MAPPINGS
+from .fallback import probe_radiance
+from .march import find_hit
+from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, footprint, hit_colour,
+                     initial_step, lane_outputs, prefiltered_view, surface)
+
+
+def prepare(idx, params, T):
+    """One lane per traced pixel; no per-lane inputs."""
+    return idx, None
+
+
+def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape,
+           extra=None, mark=None, key: str = "") -> tuple:
+    """The reflection of each lane's pixel (`screen.lane_outputs`). `key`: repr(shape), for
+    `frozen`; `mark`: see `march.find_hit`."""
+    T = jit_types(shape.precision)
+    pref = prefiltered_view(frame, shape)
+    s = surface(frame, screen, T)
+    R = s.V - 2.0 * dr.dot(s.V, s.N) * s.N
+    cone_angle = CONE_MAPPINGS[shape.cone_mapping](s.alpha, opaque.max_cone_angle)
+    tan_cone = dr.tan(cone_angle)
+    step_0 = initial_step(s.P, R, screen, opaque, T)
+    valid = (s.P.z < screen.far) & dr.isfinite(step_0)
+
+    hit = find_hit(s.P, R, step_0, tan_cone, valid, pref, frame.pyramid, screen, opaque, shape, mark)
+
+    _, u, v, mip_level = footprint(s.P, R, hit.t, tan_cone, pref, screen)
+    direct = hit_colour(pref, u, v, mip_level, hit.ok, hit.on1, shape.layers)
+    conf = confidence(u, v, hit.ok, screen, opaque, shape, T)
+    radiance = conf * direct
+    if shape.fallback:
+        radiance += (1.0 - conf) * probe_radiance(T, frame.probe, s.P, R, s.alpha, valid, shape.parallax)
+    out = lane_outputs(radiance * s.glossy_albedo, conf, u, v, hit.ok, hit.steps, hit.refine_iterations, T)
+    if mark:
+        mark("shade", *out)
+    return out
+
+
+def finish(out, idx, lanes, extra, f, screen, T, params, mode) -> tuple:
+    """Per-pixel outputs from the lanes' (one lane per pixel: the same)."""
+    return out
+
+
+frozen = dr.freeze(kernel, warn_after=1000)   # sweeps re-record per frame and configuration: expected
+"""`kernel` as a frozen function. Call it with key=repr(shape): Dr.Jit 1.5's freeze does not
+tell apart `KernelShape`s that differ only in some of their bool or int fields, while a
+different string always makes a new recording."""

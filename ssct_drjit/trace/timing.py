@@ -1,0 +1,75 @@
+"""Timing a trace: wall time and Dr.Jit kernel history per stage, warm-frame medians, and the
+one-line summary the CLI prints."""
+from __future__ import annotations
+
+import contextlib
+import gc
+import time
+
+import drjit as dr
+
+
+def kernel_stats(history) -> dict:
+    """Kernels launched, their execution time and the JIT's compile and codegen time (seconds)."""
+    jit = [h for h in history if h.get("type") == dr.KernelType.JIT]
+    return {"kernels": len(jit),
+            "kernel_exec_s": sum(h.get("execution_time", 0.0) for h in history) / 1e3,
+            "jit_compile_s": sum(h.get("backend_time", 0.0) for h in jit) / 1e3,
+            "jit_codegen_s": sum(h.get("codegen_time", 0.0) for h in jit) / 1e3,
+            "kernels_compiled": sum(1 for h in jit if not h.get("cache_hit", 0))}
+
+
+class StageClock:
+    """Wall time and kernel history per stage; each stage ends with a device sync (`lap`)."""
+
+    def __init__(self):
+        self.t = time.perf_counter()
+        self.wall, self.kern, self.marks = {}, {}, {}
+        self.history = []
+        dr.kernel_history_clear()
+
+    def lap(self, name):
+        dr.sync_thread()
+        now = time.perf_counter()
+        self.wall[name] = self.wall.get(name, 0.0) + now - self.t
+        h = dr.kernel_history()
+        dr.kernel_history_clear()
+        self.kern[name] = self.kern.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
+        self.history += h
+        self.t = time.perf_counter()
+
+    def mark(self, name, *xs):
+        """Evaluate a phase's results inside a stage and charge its kernels to `name` (profiling)."""
+        dr.eval(*xs)
+        dr.sync_thread()
+        h = dr.kernel_history()
+        self.history += h
+        dr.kernel_history_clear()
+        self.marks[name] = self.marks.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
+
+
+def timing_line(first: dict, warm: dict | None) -> str:
+    """'first call 0.81 s (compile 0.70 s); warm frame 21.3 ms = 1.4x its kernels (15.2 ms): ...'."""
+    s = f"first call {first['wall_s']:.3f} s (compile {first['compile_s']:.3f} s)"
+    if warm:
+        parts = ", ".join(f"{k[:-2]} {1e3 * warm[k]:.1f}" for k in
+                          ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s") if k in warm)
+        ratio = warm["wall_s"] / warm["kernel_exec_s"] if warm["kernel_exec_s"] > 0 else float("inf")
+        s += (f"; warm frame {1e3 * warm['wall_s']:.1f} ms = {ratio:.2f}x its kernels "
+              f"({1e3 * warm['kernel_exec_s']:.1f} ms; ms per stage: {parts})")
+    return s
+
+
+@contextlib.contextmanager
+def no_gc():
+    """Python's cyclic garbage collector off while a method kernel is recorded: a collection
+    there frees other objects' Dr.Jit variables (Mitsuba plugins in reference cycles, e.g. an
+    earlier reference's integrator) in the middle of a frozen function's recording, and Dr.Jit
+    aborts. The garbage is collected at the next collection after the phase."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
