@@ -1,4 +1,4 @@
-"""float32 against float64 (issue 6): how far one trace's outputs move with the precision.
+"""float32 against float64: how far one trace's outputs move with the precision.
 
 `compare(a, b)` takes two `TraceResult`s of the same GBuffer and parameters, `a` traced in
 float32 and `b` in float64 (`TraceParams.precision`), and returns the figures that
