@@ -29,7 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 KERNELS = "ssct_drjit/trace/kernels.py"
 PARAMS = "ssct_drjit/trace/params.py"
-PREFILTER = "ssct_drjit/prefilter.py"
+LOOKUP = "ssct_drjit/prefilter/lookup.py"
+CLUSTER = "ssct_drjit/prefilter/cluster.py"
+GAUSSIAN = "ssct_drjit/prefilter/gaussian.py"
 PROBE = "ssct_drjit/probe.py"
 HIZ = "ssct_drjit/trace/hiz.py"
 
@@ -63,7 +65,7 @@ def _scale(f: str) -> Mutant:
 
 
 def _level_bias(b: str) -> Mutant:
-    return Mutant(f"filter level + {b}", "level bias", PREFILTER, _LEVEL, _LEVEL.replace(")), 0.0", f")) + {b}, 0.0"))
+    return Mutant(f"filter level + {b}", "level bias", LOOKUP, _LEVEL, _LEVEL.replace(")), 0.0", f")) + {b}, 0.0"))
 
 
 MUTANTS = [
@@ -114,12 +116,12 @@ MUTANTS = [
     Mutant("layers: layer-1 hits shaded from layer 0's direct", "layers", KERNELS,
            '+ pf.sample(pref, "direct1", u, v, mip_level, ok & on1_ok))',
            '+ pf.sample(pref, "direct", u, v, mip_level, ok & on1_ok))'),
-    Mutant("edge: lookups ignore the ray's depth (nearest tap)", "edge depth", PREFILTER,
+    Mutant("edge: lookups ignore the ray's depth (nearest tap)", "edge depth", LOOKUP,
            "return _sample_depth_edge(pref, name, u, v, mip_level, active, guide)",
            "return _sample_depth_edge(pref, name, u, v, mip_level, active, None)"),
-    Mutant("edge: EDGE_TOLERANCE 0.1 -> 0.125 (+25%)", "edge depth", PREFILTER,
+    Mutant("edge: EDGE_TOLERANCE 0.1 -> 0.125 (+25%)", "edge depth", CLUSTER,
            "EDGE_TOLERANCE = 0.1        #", "EDGE_TOLERANCE = 0.125      #"),
-    Mutant("edge: Gaussian passes anchored at the nearest tap, not the centre", "edge depth", PREFILTER,
+    Mutant("edge: Gaussian passes anchored at the nearest tap, not the centre", "edge depth", GAUSSIAN,
            "[r], ops, fallback=list(range(2 * r + 1))", "list(range(2 * r + 1)), ops, fallback=None"),
 ]
 

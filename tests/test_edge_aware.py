@@ -13,6 +13,8 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
+from ssct_drjit.jit_types import jit_types  # noqa: E402
+from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
 from ssct_drjit.trace import params as trace_params  # noqa: E402
 
 METHODS = list(pf.PREFILTERS)
@@ -170,12 +172,12 @@ def test_device_edge_build_equals_its_host_twin(method, precision, tol, shape, d
     d = data(*shape, seed=21)
     dev = pf.build_prefilter({"depth": d}, method, channels=("depth",), precision=precision,
                              depth_filter="edge")
-    host = pf.build_prefilter_host({"depth": d}, method, channels=("depth",), precision=precision,
+    host = hp.build_prefilter_host({"depth": d}, method, channels=("depth",), precision=precision,
                                    depth_filter="edge")
     assert host.depth_filter == "edge" and dev.sizes == host.sizes and dev.offsets == host.offsets
-    twin = pf.PREFILTERS[method].edge_twin
-    assert twin is {"mip": pf.build_mip_edge, "gaussian": pf.build_gaussian_cascade_edge}[method]
-    want = twin(pf._planes("depth", d), dev.levels)
+    twin = hp.HOST_BUILDS[method].edge_twin
+    assert twin is {"mip": hp.build_mip_edge, "gaussian": hp.build_gaussian_cascade_edge}[method]
+    want = twin(hp.planes("depth", d), dev.levels)
     assert _rel_diff(list(dev.host["depth"]), want) <= tol
     assert _rel_diff(list(dev.host["depth"]), list(host.host["depth"])) <= tol
     if method == "mip":       # Float64, rounded once: the host's float64 levels rounded
@@ -254,8 +256,8 @@ def test_unknown_depth_filter_is_rejected():
     with pytest.raises(SSCTError, match=msg):
         pf.build_prefilter(d, "mip", channels=("depth",), depth_filter="bilateral")
     with pytest.raises(SSCTError, match=msg):
-        pf.build_prefilter_host(d, "gaussian", channels=("depth",), depth_filter="bilateral")
-    T = pf.jit_types("float32")
+        hp.build_prefilter_host(d, "gaussian", channels=("depth",), depth_filter="bilateral")
+    T = jit_types("float32")
     with pytest.raises(SSCTError, match=msg):
         pf.prefilter_device({"depth": [T.Float(np.ones(20, np.float32))]}, 4, 5, "mip", None,
                             depth_filter="bilateral")

@@ -12,6 +12,8 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
+from ssct_drjit.jit_types import jit_types  # noqa: E402
+from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
 from ssct_drjit.testing import numpy_tracer  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import NpPrefiltered, np_footprint_level, np_gaussian  # noqa: E402
 
@@ -138,7 +140,7 @@ def test_gaussian_sigmas_match_bilinear_mip_variance():
     n = 129
     delta = np.zeros((n, n, 1))
     delta[n // 2, n // 2] = 1.0
-    levels = pf.build_gaussian(delta, 5)
+    levels = hp.build_gaussian(delta, 5)
     x = np.arange(n) - n // 2
     for k in range(1, 5):
         prof = levels[k][:, :, 0].sum(axis=0)
@@ -195,7 +197,7 @@ def _rel_diff(a, b):
 def test_device_mip_equals_host_mip(shape, precision, tol):
     arrays = random_arrays(*shape, seed=11)
     dev = pf.build_prefilter(arrays, "mip", precision=precision)
-    host = pf.build_prefilter_host(arrays, "mip", precision=precision)
+    host = hp.build_prefilter_host(arrays, "mip", precision=precision)
     assert dev.sizes == host.sizes and dev.offsets == host.offsets and dev.levels == host.levels
     assert dev.components == host.components == {"depth": 2, "normal": 3, "direct": 3}
     for name in arrays:
@@ -214,11 +216,11 @@ def test_device_build_equals_its_host_twin(shape, precision, tol, method):
     dev = pf.build_prefilter(arrays, method, precision=precision)
     assert dev.sizes == pf.level_sizes(method, *shape, dev.levels)
     if method == "gaussian":
-        assert pf.PREFILTERS[method].twin is pf.build_gaussian_cascade
+        assert hp.HOST_BUILDS[method].twin is hp.build_gaussian_cascade
         assert dev.sizes == (shape,) * dev.levels
         assert dev.offsets == tuple(k * shape[0] * shape[1] for k in range(dev.levels))
     for name, a in arrays.items():
-        want = pf.PREFILTERS[method].twin(pf._planes(name, a), dev.levels)
+        want = hp.HOST_BUILDS[method].twin(hp.planes(name, a), dev.levels)
         # the Gaussian computes in the atlas precision: ~1 ulp per pass, 2 passes per slice
         t = tol * 4 if (method == "gaussian" and precision == "float32") else tol
         assert _rel_diff(_host_levels(dev, name), want) <= t
@@ -230,7 +232,7 @@ def test_numpy_twin_gaussian_is_the_same_cascade():
     for shape in [(23, 37, 2), (1, 9, 3), (9, 1, 1), (30, 41, 1)]:
         x = rng.uniform(0, 1, shape)
         n = pf.max_levels(*shape[:2])
-        assert _rel_diff(np_gaussian(x, n), pf.build_gaussian_cascade(x, n)) < 1e-13
+        assert _rel_diff(np_gaussian(x, n), hp.build_gaussian_cascade(x, n)) < 1e-13
     for v, r in [(1.0, pf.GAUSS_TAPS_FIRST), (3.0, pf.GAUSS_TAPS)]:
         np.testing.assert_allclose(numpy_tracer._np_gauss_weights(v, r), pf.discrete_gaussian(v, r),
                                    rtol=1e-10, atol=1e-15)
@@ -304,7 +306,7 @@ def _bound_images(h=96, w=128, seed=7):
 def _gaussian_errors(levels_of, img):
     """(interior, all) max abs difference / range of slices k >= 1 against build_gaussian."""
     h, w = img.shape
-    ref = pf.build_gaussian(img[..., None].astype(np.float64), len(levels_of))
+    ref = hp.build_gaussian(img[..., None].astype(np.float64), len(levels_of))
     scale = float(img.max() - img.min())
     inner, full = 0.0, 0.0
     for k in range(1, len(levels_of)):
@@ -335,7 +337,7 @@ def test_the_stated_bound_catches_a_10_percent_variance_error(scale):
     noise, depth = _bound_images()
     cov = np.isfinite(depth).astype(np.float32)
     for name, img in [("noise", noise), ("coverage", cov)]:
-        lv = pf.build_gaussian_cascade(img[..., None].astype(np.float64), 8, variance_scale=scale)
+        lv = hp.build_gaussian_cascade(img[..., None].astype(np.float64), 8, variance_scale=scale)
         inner, _ = _gaussian_errors([x[..., 0] for x in lv], img)
         assert inner > BOUND_INTERIOR[name] * 1.1, (name, inner)
 
@@ -369,7 +371,7 @@ def test_device_depth_is_premultiplied_with_coverage(method, precision):
 @pytest.mark.parametrize("method", METHODS)
 def test_prefilter_device_takes_flat_planes(method):
     arrays = random_arrays(13, 17, seed=15)
-    T = pf.jit_types("float32")
+    T = jit_types("float32")
     planes = {"depth": [T.Float(pf.sanitize_channel("depth", arrays["depth"]).ravel())],
               "normal": [T.Float(np.ascontiguousarray(arrays["normal"][..., c]).ravel()) for c in range(3)]}
     p = pf.prefilter_device(planes, 13, 17, method, None)
@@ -407,9 +409,9 @@ def test_host_levels_are_read_back_lazily():
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_host_path_is_the_old_construction(precision):
     arrays = random_arrays(20, 14, seed=17)
-    p = pf.build_prefilter_host(arrays, "gaussian", levels=4, precision=precision)
+    p = hp.build_prefilter_host(arrays, "gaussian", levels=4, precision=precision)
     for name, a in arrays.items():
-        want = pf.build_gaussian(pf._planes(name, a), 4)
+        want = hp.build_gaussian(hp.planes(name, a), 4)
         assert _rel_diff(_host_levels(p, name), want) < (1e-6 if precision == "float32" else 1e-15)
         flat = np.concatenate([x.ravel() for x in p.host[name]])
         np.testing.assert_array_equal(np.array(p.atlas[name]), flat)

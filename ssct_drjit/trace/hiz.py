@@ -41,35 +41,20 @@ class MinPyramid:
     top: object            # opaque UInt32: levels - 1
 
 
+def _min_2x2(taps, my, mx):
+    """The minimum of a 2x2 block's in-bounds children (`prefilter.reduce_levels`)."""
+    (c00, c10, c01, c11), = taps
+    c10, c01, c11 = (dr.select(m, c, dr.inf) for c, m in ((c10, my), (c01, mx), (c11, my & mx)))
+    return [dr.minimum(dr.minimum(c00, c10), dr.minimum(c01, c11))]
+
+
 def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> MinPyramid:
     """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1."""
     T = jit_types(precision)
     levels = pf.max_levels(height, width)
     sizes = pf.level_sizes("mip", height, width, levels)
-    offsets = pf._offsets(sizes)
-    total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
-    atlas = dr.empty(T.Float, total)
-    dr.scatter(atlas, T.Float(depth), dr.arange(T.UInt32, height * width))
-    dr.eval(atlas)
-    for k in range(1, levels):
-        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
-        w_op, inv_w = pf._opaque_size(wk)
-        lane = dr.arange(T.UInt32, hk * wk)
-        i, j = pf._divmod(lane, w_op, inv_w)
-        i, j = T.UInt32(i), T.UInt32(j)
-        hp_u, wp_u = dr.opaque(T.UInt32, hp), dr.opaque(T.UInt32, wp)
-        base = dr.opaque(T.UInt32, offsets[k - 1])
-        y0, x0 = 2 * i, 2 * j
-        my, mx = y0 + 1 < hp_u, x0 + 1 < wp_u
-
-        def tap(y, x, m):
-            return dr.select(m, dr.gather(T.Float, atlas, base + y * wp_u + x, m), dr.inf)
-
-        d = dr.minimum(dr.minimum(tap(y0, x0, True), tap(y0 + 1, x0, my)),
-                       dr.minimum(tap(y0, x0 + 1, mx), tap(y0 + 1, x0 + 1, my & mx)))
-        dr.scatter(atlas, d, lane + dr.opaque(T.UInt32, offsets[k]))
-        dr.eval(atlas)
-    return MinPyramid(atlas, T.UInt32([o for o in offsets]), T.UInt32([s[1] for s in sizes]),
+    atlas = pf.reduce_levels([T.Float(depth)], height, width, levels, _min_2x2, T.Float)
+    return MinPyramid(atlas, T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
                       T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
 
 

@@ -174,7 +174,7 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     Wf, Hf = o(W), o(H)
     tan_cone = D.Float(dr.tan(CONE_MAPPINGS[params.cone_mapping](T.Float(f.roughness),
                                                                 dr.opaque(T.Float, params.max_cone_angle))))
-    iy, ix = pf._divmod(dr.arange(D.UInt32, H * W), dr.opaque(D.UInt32, W), o(1.0 / W))
+    iy, ix = pf.divmod_opaque(dr.arange(D.UInt32, H * W), dr.opaque(D.UInt32, W), o(1.0 / W))
     ix, iy = D.Float(ix) + 0.5, D.Float(iy) + 0.5
     z = D.Float(dr.select(mask, f.depth, 1.0))
     P = D.Vector3f((1.0 - 2.0 * ix / Wf) * tx * z, (1.0 - 2.0 * iy / Hf) * ty * z, z)

@@ -1,0 +1,112 @@
+"""Level geometry of the pre-filter atlases, and `reduce_levels`, the one per-level 2x2 reduction.
+
+An atlas holds every level of one channel in one flat Dr.Jit array, level after level,
+row-major, the C components of a texel interleaved; sizes are (rows, columns) in texels and
+offsets count texels from the atlas start. A pyramid (`level_sizes("mip", ...)`) halves each
+level, rounded up, down to 1x1 (`max_levels`): texel (i, j) of level k covers level-0 pixels
+[j 2^k, (j + 1) 2^k) x [i 2^k, (i + 1) 2^k). The Gaussian stack keeps every slice at full size.
+
+`reduce_levels` builds a pyramid on the device: each texel of level k+1 reduces the in-bounds
+texels of its 2x2 block of level k (2 or 1 of them on an odd last row or column). The MIP's
+mean, the edge-aware MIP's cluster mean and the Hi-Z's minimum are its reductions. Sizes and
+offsets enter the kernels as opaque values: one kernel serves every level and resolution.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from ..jit_types import jit_types
+
+
+def max_levels(height: int, width: int) -> int:
+    """Number of MIP levels down to 1x1: 1 + ceil(log2(max(h, w)))."""
+    return 1 + math.ceil(math.log2(max(height, width, 1)))
+
+
+def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
+    """(h_k, w_k) of each level: halving (rounded up) for the MIP, full size for the Gaussian."""
+    if method == "gaussian":
+        return ((height, width),) * levels
+    sizes = [(height, width)]
+    for _ in range(levels - 1):
+        h, w = sizes[-1]
+        sizes.append(((h + 1) // 2, (w + 1) // 2))
+    return tuple(sizes)
+
+
+def level_offsets(sizes) -> tuple[int, ...]:
+    """First texel of each level in an atlas that stores the levels of `sizes` one after another."""
+    out, o = [], 0
+    for hh, ww in sizes:
+        out.append(o)
+        o += hh * ww
+    return tuple(out)
+
+
+def divmod_opaque(i, n, inv_n):
+    """(i // n, i % n) for UInt32 i and an opaque UInt32 n with Float64 inv_n = 1 / n: the
+    quotient is floor((i + 1/2) / n), whose fraction lies >= 1/(2n) from an integer, so the
+    float64 product cannot round across one (for i < 2^32). No integer division in the kernel."""
+    import drjit as dr
+    F = jit_types("float64")
+    q = F.UInt32(dr.floor((F.Float(i) + 0.5) * inv_n))
+    return q, i - q * n
+
+
+def opaque_size(n: int):
+    """An opaque size and its float64 inverse (sizes stay out of the kernels' source)."""
+    import drjit as dr
+    F = jit_types("float64")
+    return dr.opaque(F.UInt32, n), dr.opaque(F.Float, 1.0 / n)
+
+
+def scatter_planes(atlas, arrs: list, offset: int = 0):
+    """Write C planes into `atlas` from texel `offset` on, components interleaved (one kernel)."""
+    import drjit as dr
+    F = jit_types("float64")
+    C = len(arrs)
+    lane = dr.arange(F.UInt32, dr.width(arrs[0])) * C + dr.opaque(F.UInt32, offset * C)
+    for c, a in enumerate(arrs):
+        dr.scatter(atlas, type(atlas)(a), lane + c)
+
+
+def reduce_levels(planes: list, height: int, width: int, levels: int,
+                  reduce_2x2: Callable, atlas_type):
+    """A pyramid atlas of `atlas_type` (a Dr.Jit Float type) from C level-0 planes.
+
+    `planes`: C flat arrays of height * width texels (row-major), of the type the reduction
+    computes in. Level 0 is the planes; each level k+1 (sizes `level_sizes("mip", ...)`) is
+    `reduce_2x2(taps, my, mx)`, one lane per texel: taps[c] lists plane c's four children
+    at (2i, 2j), (2i + 1, 2j), (2i, 2j + 1), (2i + 1, 2j + 1) of level k (a child outside the
+    level reads 0), my / mx (Bool) say whether the block has its second row / column; it
+    returns level k+1's C planes, which the next level reduces in turn and which are
+    rounded once into the atlas (components interleaved, `level_offsets`).
+    """
+    import drjit as dr
+    F = jit_types("float64")
+    C = len(planes)
+    sizes = level_sizes("mip", height, width, levels)
+    offsets = level_offsets(sizes)
+    total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
+    atlas = dr.empty(atlas_type, C * total)
+    scatter_planes(atlas, planes)
+    dr.eval(atlas)
+    for k in range(1, levels):
+        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
+        wk_op, inv_wk = opaque_size(wk)
+        hp_op, _ = opaque_size(hp)
+        wp_op, _ = opaque_size(wp)
+        lane = dr.arange(F.UInt32, hk * wk)
+        i, j = divmod_opaque(lane, wk_op, inv_wk)
+        y0, x0 = 2 * i, 2 * j
+        my, mx = y0 + 1 < hp_op, x0 + 1 < wp_op
+        children = ((y0, x0, True), (y0 + 1, x0, my), (y0, x0 + 1, mx), (y0 + 1, x0 + 1, my & mx))
+        taps = [[dr.gather(type(p), p, yy * wp_op + xx, m) for yy, xx, m in children] for p in planes]
+        planes = list(reduce_2x2(taps, my, mx))
+        dr.eval(planes)
+        dst = lane * C + dr.opaque(F.UInt32, offsets[k] * C)
+        for c, p in enumerate(planes):
+            dr.scatter(atlas, atlas_type(p), dst + c)
+        dr.eval(atlas)
+    return atlas
