@@ -1,28 +1,52 @@
 """A plain numpy reference of the SSCT tracer (tests and bench only; slow, obviously correct).
 
-It re-implements, without Dr.Jit, exactly the algorithm documented in
-`ssct_drjit.trace` and `ssct_drjit.prefilter`: the same sanitisation, the same
-pre-filters (written differently: separable pair averages for the MIP
-pyramid, edge-padded shifted sums for the Gaussian cascade), the same
-trilinear lookup and footprint rule, the same march / refinement / hit tests
-and edge fade. All rays advance in lock-step (one numpy array lane per
-traced pixel; lanes that stopped keep their state), in the precision of
-`TraceParams.precision` wherever the Dr.Jit code computes in it: float32 (`F32`,
-the default) or float64. Sanitisation is float32 in both, like the Dr.Jit tracer's.
+It re-implements, without Dr.Jit, the algorithm of `ssct_drjit.trace` (method 'ssct', one
+depth layer, no fallback) and `ssct_drjit.prefilter` (depth_filter 'plain'): the same
+sanitisation, the same pre-filters (written differently: separable pair averages for the MIP
+pyramid, edge-padded shifted sums for the Gaussian cascade), the same trilinear lookup and
+footprint rule, the same march / min-depth pyramid walk / refinement / hit tests and edge
+fade. All rays advance in lock-step (one numpy array lane per traced pixel; lanes that
+stopped keep their state), in the precision of `TraceParams.precision` wherever the Dr.Jit
+code computes in it: float32 (`F32`, the default) or float64. Sanitisation is float32 in
+both, like the Dr.Jit tracer's. Units: view units for distances and the ray parameter t,
+level-0 pixels for screen positions, radians for angles.
+
+Which TraceParams fields it follows: `FOLLOWED`, `ONLY` and `UNUSED` (every field is in one);
+`np_trace` raises SSCTError for a setting it does not follow. Its constants are the tracer's
+and the pre-filter's (`trace.params`, `trace.hiz`, `prefilter`).
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import SSCTError
+from ..prefilter import GAUSS_TAPS, GAUSS_TAPS_FIRST, SKY_COVERAGE
+from ..trace.hiz import BASE_OFFSET, PROBE_PX
+from ..trace.params import (GGX_ENERGY_SHARE, MAX_SUB_STEPS, MIN_NORMAL_LENGTH, MISS_UV, REFINE_MIN_DEPTH,
+                            REFINE_MIN_PX, TraceParams, TraceResult)
+
 F32 = np.float32                 # the default arithmetic dtype (TraceParams.precision 'float32')
-SKY_COVERAGE = 0.5
-MIN_NORMAL_LENGTH = 1e-6
-MISS_UV = -1.0
-GGX_ENERGY_SHARE = 0.5
-REFINE_MIN_PX = 1.0 / 256.0     # trace.params.REFINE_MIN_PX (a test checks they agree)
-REFINE_MIN_DEPTH = 1.0 / 256.0  # trace.params.REFINE_MIN_DEPTH
+
+# What the twin does with each TraceParams field:
+FOLLOWED = ("max_steps", "growth", "refine_steps", "thickness", "epsilon", "edge_fade", "cone_mapping",
+            "max_distance", "initial_step_px", "filter", "max_cone_angle", "levels", "max_rejections",
+            "min_f0", "max_roughness", "precision", "first_hit", "march")   # any valid value, as `trace` does
+ONLY = {"method": "ssct", "rays": 1, "resolve": "none", "fallback": "none",   # this value only; any
+        "depth_filter": "plain", "layers": 1}                                 # other raises SSCTError
+UNUSED = {"ray_seed": "method 'sssr'",               # not read: `trace` reads it only with this setting,
+          "probe_parallax": "fallback 'probe'"}      # which the twin refuses
+
+
+def check_followed(p: TraceParams) -> TraceParams:
+    """Return `p` if the twin follows every setting of it (`ONLY`), else raise SSCTError naming
+    the first field it does not follow."""
+    for name, value in ONLY.items():
+        if getattr(p, name) != value:
+            raise SSCTError(f"{name}: the numpy twin traces {name}={value!r} only, got {getattr(p, name)!r}")
+    return p
 
 
 # --------------------------------------------------------------------------- sanitisation
@@ -80,9 +104,6 @@ def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
-GAUSS_TAPS_FIRST, GAUSS_TAPS = 3, 5   # prefilter.GAUSS_TAPS_FIRST / GAUSS_TAPS (tap radii)
-
-
 def _np_gauss_weights(variance: float, radius: int) -> np.ndarray:
     """Weights exp(-j^2 / 2 s^2), |j| <= radius, normalised, with s chosen (Newton's method on
     the variance, written apart from prefilter's bisection) so that sum j^2 w_j = variance."""
@@ -127,8 +148,6 @@ def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
 
 
 # --------------------------------------------------------------------------- min-depth pyramid (trace.hiz)
-PROBE_PX = 1.0 / 1024.0          # trace.hiz.PROBE_PX
-MAX_SUB_STEPS = 64               # trace.params.MAX_SUB_STEPS
 
 
 def np_min_pyramid(depth: np.ndarray, F=F32) -> list[np.ndarray]:
@@ -248,10 +267,10 @@ def np_trace(g, params=None):
     """Reference SSCT of GBuffer `g` with `trace.TraceParams` `params`; returns a `trace.TraceResult`.
 
     The arithmetic runs in `params.precision` (float32 or float64); outputs are float32 like
-    `trace`'s, and precision 'float64' also fills `reflection64` (uncast).
+    `trace`'s, and precision 'float64' also fills `reflection64` (uncast). A setting the twin
+    does not follow (`ONLY`) raises SSCTError.
     """
-    from ..trace import TraceParams, TraceResult
-    p = (params or TraceParams()).validate()
+    p = check_followed((params or TraceParams()).validate())
     F = np.dtype(p.precision).type
     cam = g.camera
     H, W = g.height, g.width
@@ -287,9 +306,10 @@ def np_trace(g, params=None):
         err = np.seterr(all="ignore")
         try:
             pyr = np_min_pyramid(depth_img, F) if (p.first_hit or p.march == "hiz") else None
-            res = _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t,
-                           depth_img.ravel()[idx].astype(F), normal_img.reshape(-1, 3)[idx].astype(F),
-                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle, F, pyr)
+            frame = NpFrame(W, H, tx, ty, near, far, focal, max_t, pref, pyr, F)
+            res = _np_rays(p, frame, idx, depth_img.ravel()[idx].astype(F),
+                           normal_img.reshape(-1, 3)[idx].astype(F),
+                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle)
         finally:
             np.seterr(**err)
         refl[idx], conf[idx], hu[idx], hv[idx], steps_out[idx] = res
@@ -302,9 +322,28 @@ def np_trace(g, params=None):
                        reflection64=refl.reshape(H, W, 3).astype(np.float64) if F is np.float64 else None)
 
 
-def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle,
-             F=F32, pyr=None):
-    """The rays of `np_trace`, in dtype F (np.float32, or np.float64 for precision 'float64')."""
+@dataclass(frozen=True)
+class NpFrame:
+    """What every ray of one `np_trace` call shares."""
+    width: int                  # W, pixels
+    height: int                 # H, pixels
+    tan_x: float                # tan of the horizontal half field of view
+    tan_y: float                # tan of the vertical half field of view
+    near: float                 # near clip distance (view units)
+    far: float                  # far clip distance (view units)
+    focal_px: float             # W / (2 tan_x): pixels per view unit at z = 1
+    max_t: float                # bound on the ray parameter t (view units)
+    pref: NpPrefiltered         # depth, normal and direct, pre-filtered
+    pyramid: list | None        # `np_min_pyramid` levels, where the march walks them
+    F: type = F32               # arithmetic dtype (np.float32, or np.float64 for precision 'float64')
+
+
+def _np_rays(p, frame: NpFrame, idx, depth, normal, albedo, cone_angle):
+    """The rays of `np_trace` from the traced pixels `idx` (flat indices) with their sanitised
+    depth, normal, glossy albedo and cone half-angle, in dtype `frame.F`."""
+    W, H, tx, ty = frame.width, frame.height, frame.tan_x, frame.tan_y
+    near, far, focal, max_t = frame.near, frame.far, frame.focal_px, frame.max_t
+    pref, pyr, F = frame.pref, frame.pyramid, frame.F
     n = idx.size
     px = (idx % W).astype(F) + F(0.5)
     py = (idx // W).astype(F) + F(0.5)
@@ -385,8 +424,8 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             z1 = (P[:, 2] + t_exit * R[:, 2]).astype(F)
             d = _pyr_fetch(pyr, level, cy, cx)
             in_front = np.maximum(z0, z1) < d
-            if cone_levels:                  # hiz.BASE_OFFSET = 1 level finer than the cone's
-                base = np.minimum(np.maximum(np.floor(level_at(t, Q)) - F(1.0), 0).astype(np.int64), top)
+            if cone_levels:                  # BASE_OFFSET levels finer than the cone's
+                base = np.minimum(np.maximum(np.floor(level_at(t, Q)) - F(BASE_OFFSET), 0).astype(np.int64), top)
             else:
                 base = np.zeros(n, np.int64)
             at_texel = level <= base
