@@ -103,21 +103,18 @@ def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
     C = len(arrs)
     hw = h * w
     atlas = dr.empty(T.Float, levels * C * hw)
-    scatter_planes(atlas, arrs)
+    scatter_planes(atlas, arrs, T)
     dr.eval(atlas)
     if levels == 1:
         return atlas
-    p, x, y, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
+    _, x, _, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
     for k in range(1, levels):
         r, wo, step, src = _cascade_taps(k, hw, T)
         along_x = [src + row + T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1)) for j in range(-r, r + 1)]
         tmp = blur_x(atlas, along_x, wo, r)             # one plane per component
         dr.eval(tmp)
         along_y = [T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1)) * w_u + x for j in range(-r, r + 1)]
-        out = blur_y(tmp, along_y, wo, r)
-        dst = (p + dr.opaque(T.UInt32, k * hw)) * C
-        for c in range(C):
-            dr.scatter(atlas, out[c], dst + c)
+        scatter_planes(atlas, blur_y(tmp, along_y, wo, r), T, k * hw)
         dr.eval(atlas)
     return atlas
 

@@ -61,19 +61,17 @@ def opaque_size(n: int):
     return dr.opaque(F.UInt32, n), dr.opaque(F.Float, 1.0 / n)
 
 
-def scatter_planes(atlas, arrs: list, offset: int = 0):
-    """Write C planes into `atlas` from texel `offset` on, components interleaved (one kernel)."""
+def scatter_planes(atlas, arrs: list, T, offset: int = 0):
+    """Write C <= 3 planes (flat, one value per texel) into the T.Float `atlas` from texel
+    `offset` on, components interleaved: one C-vector scatter, one kernel."""
     import drjit as dr
-    F = jit_types("float64")
-    C = len(arrs)
-    lane = dr.arange(F.UInt32, dr.width(arrs[0])) * C + dr.opaque(F.UInt32, offset * C)
-    for c, a in enumerate(arrs):
-        dr.scatter(atlas, type(atlas)(a), lane + c)
+    V = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[len(arrs)]
+    lane = dr.arange(T.UInt32, dr.width(arrs[0])) + dr.opaque(T.UInt32, offset)
+    dr.scatter(atlas, V(*[T.Float(a) for a in arrs]), lane)
 
 
-def reduce_levels(planes: list, height: int, width: int, levels: int,
-                  reduce_2x2: Callable, atlas_type):
-    """A pyramid atlas of `atlas_type` (a Dr.Jit Float type) from C level-0 planes.
+def reduce_levels(planes: list, height: int, width: int, levels: int, reduce_2x2: Callable, T):
+    """A pyramid atlas (T.Float, `T` a `jit_types` namespace) from C <= 3 level-0 planes.
 
     `planes`: C flat arrays of height * width texels (row-major), of the type the reduction
     computes in. Level 0 is the planes; each level k+1 (sizes `level_sizes("mip", ...)`) is
@@ -89,9 +87,8 @@ def reduce_levels(planes: list, height: int, width: int, levels: int,
     sizes = level_sizes("mip", height, width, levels)
     offsets = level_offsets(sizes)
     total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
-    atlas = dr.empty(atlas_type, C * total)
-    scatter_planes(atlas, planes)
-    dr.eval(atlas)
+    atlas = dr.empty(T.Float, C * total)
+    scatter_planes(atlas, planes, T)
     for k in range(1, levels):
         (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
         wk_op, inv_wk = opaque_size(wk)
@@ -104,9 +101,6 @@ def reduce_levels(planes: list, height: int, width: int, levels: int,
         children = ((y0, x0, True), (y0 + 1, x0, my), (y0, x0 + 1, mx), (y0 + 1, x0 + 1, my & mx))
         taps = [[dr.gather(type(p), p, yy * wp_op + xx, m) for yy, xx, m in children] for p in planes]
         planes = list(reduce_2x2(taps, my, mx))
-        dr.eval(planes)
-        dst = lane * C + dr.opaque(F.UInt32, offsets[k] * C)
-        for c, p in enumerate(planes):
-            dr.scatter(atlas, atlas_type(p), dst + c)
-        dr.eval(atlas)
+        scatter_planes(atlas, planes, T, offsets[k])
+        dr.eval(*planes, atlas)             # one kernel per level
     return atlas

@@ -52,11 +52,11 @@ def _cluster_mean_2x2(taps, my, mx):
 def mip_device(arrs: list, h: int, w: int, levels: int, T):
     """MIP atlas (T.Float, components interleaved) of C flat planes of h * w texels (T.Float)."""
     F = jit_types("float64")
-    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _mean_2x2, T.Float)
+    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _mean_2x2, T)
 
 
 def mip_edge_device(arrs: list, h: int, w: int, levels: int, T):
     """Edge-aware MIP atlas (T.Float) of a depth channel's two flat planes (pre, cov)."""
     check_depth_planes(arrs)
     F = jit_types("float64")
-    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _cluster_mean_2x2, T.Float)
+    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _cluster_mean_2x2, T)

@@ -53,7 +53,7 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
     T = jit_types(precision)
     levels = pf.max_levels(height, width)
     sizes = pf.level_sizes("mip", height, width, levels)
-    atlas = pf.reduce_levels([T.Float(depth)], height, width, levels, _min_2x2, T.Float)
+    atlas = pf.reduce_levels([T.Float(depth)], height, width, levels, _min_2x2, T)
     return MinPyramid(atlas, T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
                       T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
 
