@@ -14,8 +14,8 @@ import drjit as dr  # noqa: E402
 from ssct_drjit import prefilter as pf  # noqa: E402
 from ssct_drjit.jit_types import jit_types  # noqa: E402
 from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
-from ssct_drjit.testing import numpy_tracer  # noqa: E402
-from ssct_drjit.testing.numpy_tracer import NpPrefiltered, np_footprint_level, np_gaussian  # noqa: E402
+from ssct_drjit.testing import numpy_twin_prefilter as twin  # noqa: E402
+from ssct_drjit.testing.numpy_twin_prefilter import NpPrefiltered, np_footprint_level, np_gaussian  # noqa: E402
 
 METHODS = list(pf.PREFILTERS)
 
@@ -228,13 +228,12 @@ def test_device_build_equals_its_host_twin(shape, precision, tol, method):
 
 def test_numpy_twin_gaussian_is_the_same_cascade():
     rng = np.random.default_rng(13)
-    assert (numpy_tracer.GAUSS_TAPS_FIRST, numpy_tracer.GAUSS_TAPS) == (pf.GAUSS_TAPS_FIRST, pf.GAUSS_TAPS)
     for shape in [(23, 37, 2), (1, 9, 3), (9, 1, 1), (30, 41, 1)]:
         x = rng.uniform(0, 1, shape)
         n = pf.max_levels(*shape[:2])
         assert _rel_diff(np_gaussian(x, n), hp.build_gaussian_cascade(x, n)) < 1e-13
     for v, r in [(1.0, pf.GAUSS_TAPS_FIRST), (3.0, pf.GAUSS_TAPS)]:
-        np.testing.assert_allclose(numpy_tracer._np_gauss_weights(v, r), pf.discrete_gaussian(v, r),
+        np.testing.assert_allclose(twin._np_gauss_weights(v, r), pf.discrete_gaussian(v, r),
                                    rtol=1e-10, atol=1e-15)
 
 
