@@ -1,40 +1,52 @@
 """A plain numpy reference of the SSCT tracer (tests and bench only; slow, obviously correct).
 
-It re-implements, without Dr.Jit, exactly the algorithm documented in
-`ssct_drjit.trace` and `ssct_drjit.prefilter`: the same sanitisation, the same
-pre-filters (written differently: separable pair averages for the MIP
-pyramid, edge-padded shifted sums for the Gaussian cascade), the same
-trilinear lookup and footprint rule, the same march / refinement / hit tests
-and edge fade. All rays advance in lock-step (one numpy array lane per
-traced pixel; lanes that stopped keep their state), in the precision of
-`TraceParams.precision` wherever the Dr.Jit code computes in it: float32 (`F32`,
-the default) or float64. Sanitisation is float32 in both, like the Dr.Jit tracer's.
+It re-implements, without Dr.Jit, the algorithm of `ssct_drjit.trace` (method 'ssct', one
+depth layer, no fallback) and `ssct_drjit.prefilter` (depth_filter 'plain'): the same
+sanitisation, pre-filters, trilinear lookup and footprint rule (`numpy_twin_prefilter`,
+written apart from the package's), the same march / min-depth pyramid walk / refinement /
+hit tests and edge fade. All rays advance in lock-step (one numpy array lane per traced pixel; lanes that
+stopped keep their state), in the precision of `TraceParams.precision` wherever the Dr.Jit
+code computes in it: float32 (`F32`, the default) or float64. Sanitisation is float32 in
+both, like the Dr.Jit tracer's. Units: view units for distances and the ray parameter t,
+level-0 pixels for screen positions, radians for angles.
+
+Which TraceParams fields it follows: `FOLLOWED`, `ONLY` and `UNUSED` (every field is in one);
+`np_trace` raises SSCTError for a setting it does not follow. Its constants are the tracer's
+and the pre-filter's (`trace.params`, `trace.hiz`, `prefilter`), not declared again.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-F32 = np.float32                 # the default arithmetic dtype (TraceParams.precision 'float32')
-SKY_COVERAGE = 0.5
-MIN_NORMAL_LENGTH = 1e-6
-MISS_UV = -1.0
-GGX_ENERGY_SHARE = 0.5
-REFINE_MIN_PX = 1.0 / 256.0     # trace.params.REFINE_MIN_PX (a test checks they agree)
-REFINE_MIN_DEPTH = 1.0 / 256.0  # trace.params.REFINE_MIN_DEPTH
+from ..errors import SSCTError
+from ..trace.hiz import BASE_OFFSET, PROBE_PX
+from ..trace.params import (GGX_ENERGY_SHARE, MAX_SUB_STEPS, MIN_NORMAL_LENGTH, MISS_UV, REFINE_MIN_DEPTH,
+                            REFINE_MIN_PX, TraceParams, TraceResult)
+from .numpy_twin_prefilter import F32, NpPrefiltered, np_footprint_level, np_num_levels, np_sanitize
+
+# What the twin does with each TraceParams field:
+FOLLOWED = ("max_steps", "growth", "refine_steps", "thickness", "epsilon", "edge_fade", "cone_mapping",
+            "max_distance", "initial_step_px", "filter", "max_cone_angle", "levels", "max_rejections",
+            "min_f0", "max_roughness", "precision", "first_hit", "march")   # any valid value, as `trace` does
+ONLY = {"method": "ssct", "rays": 1, "resolve": "none", "fallback": "none",   # this value only; any
+        "depth_filter": "plain", "layers": 1}                                 # other raises SSCTError
+UNUSED = {"ray_seed": "method 'sssr'",               # not read: `trace` reads it only with this setting,
+          "probe_parallax": "fallback 'probe'"}      # which the twin refuses
 
 
-# --------------------------------------------------------------------------- sanitisation
+def check_followed(p: TraceParams) -> TraceParams:
+    """Return `p` if the twin follows every setting of it (`ONLY`), else raise SSCTError naming
+    the first field it does not follow."""
+    for name, value in ONLY.items():
+        if getattr(p, name) != value:
+            raise SSCTError(f"{name}: the numpy twin traces {name}={value!r} only, got {getattr(p, name)!r}")
+    return p
 
 
-def np_sanitize(name: str, a) -> np.ndarray:
-    """depth: NaN / <= 0 -> +inf; others: non-finite -> 0, colours clamped >= 0."""
-    a = np.asarray(a, dtype=F32)
-    if name == "depth":
-        return np.where(a > 0, a, np.inf).astype(F32)
-    a = np.where(np.isfinite(a), a, 0).astype(F32)
-    return a if name == "normal" else np.maximum(a, 0).astype(F32)
+# --------------------------------------------------------------------------- traced mask
 
 
 def np_traced_mask(g) -> np.ndarray:
@@ -46,89 +58,7 @@ def np_traced_mask(g) -> np.ndarray:
             & (length > MIN_NORMAL_LENGTH))
 
 
-# --------------------------------------------------------------------------- pre-filters
-
-
-def np_num_levels(h: int, w: int) -> int:
-    n, levels = max(h, w), 1
-    while n > 1:
-        n = (n + 1) // 2
-        levels += 1
-    return levels
-
-
-def np_planes(name: str, a) -> np.ndarray:
-    """float64 HxWxC planes; depth -> (depth * coverage, coverage)."""
-    a = np_sanitize(name, a)
-    if name == "depth":
-        cov = np.isfinite(a)
-        return np.stack([np.where(cov, a, 0), cov], -1).astype(np.float64)
-    return (a[..., None] if a.ndim == 2 else a).astype(np.float64)
-
-
-def _pair_mean(x: np.ndarray, axis: int) -> np.ndarray:
-    """Average texel 2i with texel min(2i+1, n-1) along `axis` (one texel on an odd edge)."""
-    n = x.shape[axis]
-    i = np.arange((n + 1) // 2)
-    return 0.5 * (np.take(x, 2 * i, axis) + np.take(x, np.minimum(2 * i + 1, n - 1), axis))
-
-
-def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
-    out = [planes]
-    for _ in range(levels - 1):
-        out.append(_pair_mean(_pair_mean(out[-1], 0), 1))
-    return out
-
-
-GAUSS_TAPS_FIRST, GAUSS_TAPS = 3, 5   # prefilter.GAUSS_TAPS_FIRST / GAUSS_TAPS (tap radii)
-
-
-def _np_gauss_weights(variance: float, radius: int) -> np.ndarray:
-    """Weights exp(-j^2 / 2 s^2), |j| <= radius, normalised, with s chosen (Newton's method on
-    the variance, written apart from prefilter's bisection) so that sum j^2 w_j = variance."""
-    j2 = np.arange(-radius, radius + 1, dtype=np.float64) ** 2
-    s2 = float(variance)
-    for _ in range(60):
-        w = np.exp(-0.5 * j2 / s2)
-        w /= w.sum()
-        var = float((w * j2).sum())
-        # d var / d s2 = (E[j^4] - E[j^2]^2) / (2 s2^2)
-        dvar = (float((w * j2 * j2).sum()) - var * var) / (2.0 * s2 * s2)
-        s2 = max(s2 - (var - variance) / dvar, 1e-6)
-    w = np.exp(-0.5 * j2 / s2)
-    return w / w.sum()
-
-
-def _np_blur_axis(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
-    """Taps every `spacing` texels along `axis`, shifted slices of the edge-padded array."""
-    n = x.shape[axis]
-    r = (w.size - 1) // 2
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (r * spacing, r * spacing)
-    xp = np.pad(x, pad, mode="edge")
-    out = np.zeros_like(x)
-    for t, wt in enumerate(w):
-        out = out + wt * np.take(xp, np.arange(t * spacing, t * spacing + n), axis)
-    return out
-
-
-def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
-    """Slice k >= 1 = slice k - 1 blurred along x, then y, with the residual variance
-    4^(k-1) - 4^(k-2) (1 for k = 1), taps every 2^(k-2) texels (1 for k <= 2), each pass
-    clamping to the edge on its own input."""
-    out = [planes]
-    for k in range(1, levels):
-        if k == 1:
-            w, spacing = _np_gauss_weights(1.0, GAUSS_TAPS_FIRST), 1
-        else:
-            w, spacing = _np_gauss_weights(3.0, GAUSS_TAPS), 2 ** (k - 2)
-        out.append(_np_blur_axis(_np_blur_axis(out[-1], w, spacing, 1), w, spacing, 0))
-    return out
-
-
 # --------------------------------------------------------------------------- min-depth pyramid (trace.hiz)
-PROBE_PX = 1.0 / 1024.0          # trace.hiz.PROBE_PX
-MAX_SUB_STEPS = 64               # trace.params.MAX_SUB_STEPS
 
 
 def np_min_pyramid(depth: np.ndarray, F=F32) -> list[np.ndarray]:
@@ -152,82 +82,6 @@ def _pyr_fetch(pyr, level, cy, cx):
     return out
 
 
-NP_PREFILTERS = {
-    "mip": (np_mip, lambda k: 2.0 ** k),
-    "gaussian": (np_gaussian, lambda k: 1.0),
-}
-
-
-class NpPrefiltered:
-    """Pre-filtered channels: `data[name][k]` is level k (h_k x w_k x C, dtype of `precision`)."""
-
-    def __init__(self, arrays: dict, method: str, levels: int | None, precision: str = "float32"):
-        F = self.F = np.dtype(precision).type
-        build, texel = NP_PREFILTERS[method]
-        h, w = np.shape(next(iter(arrays.values())))[:2]
-        top = np_num_levels(h, w)
-        self.levels = top if levels is None else min(int(levels), top)
-        self.method = method
-        self.texel = [texel(k) for k in range(self.levels)]
-        self.data = {n: [x.astype(F) for x in build(np_planes(n, a), self.levels)]
-                     for n, a in arrays.items()}
-
-    def _bilinear(self, name, k, u, v):
-        """Bilinear sample of level k (scalar int) at level-0 pixel coords (dtype F); (N, C)."""
-        F = self.F
-        img = self.data[name][k]
-        h, w = img.shape[:2]
-        inv = F(1.0 / self.texel[k])
-        x = u * inv - F(0.5)
-        y = v * inv - F(0.5)
-        x0f, y0f = np.floor(x), np.floor(y)
-        fx, fy = (x - x0f)[:, None], (y - y0f)[:, None]
-        x0 = np.clip(x0f, 0, w - 1).astype(int)
-        x1 = np.clip(x0f + 1, 0, w - 1).astype(int)
-        y0 = np.clip(y0f, 0, h - 1).astype(int)
-        y1 = np.clip(y0f + 1, 0, h - 1).astype(int)
-        c00, c10, c01, c11 = img[y0, x0], img[y0, x1], img[y1, x0], img[y1, x1]
-        top = c00 + (c10 - c00) * fx
-        bot = c01 + (c11 - c01) * fx
-        return top + (bot - top) * fy
-
-    def sample(self, name, u, v, lod, active=None):
-        """Trilinear lookup; depth -> (N,) view z with +inf for sky / inactive, others (N, C)."""
-        F = self.F
-        u = np.asarray(u, F).ravel()
-        v = np.asarray(v, F).ravel()
-        n = u.size
-        active = np.ones(n, bool) if active is None else np.asarray(active, bool).ravel()
-        ok = active & np.isfinite(u) & np.isfinite(v)
-        u, v = np.where(ok, u, 0).astype(F), np.where(ok, v, 0).astype(F)
-        lod = np.clip(np.where(ok, np.asarray(lod, F).ravel(), 0), 0, self.levels - 1).astype(F)
-        k0 = np.floor(lod).astype(int)
-        blend = (lod - k0.astype(F))[:, None]
-        k1 = np.minimum(k0 + 1, self.levels - 1)
-        c = self.data[name][0].shape[2]
-        s0 = np.zeros((n, c), F)
-        s1 = np.zeros((n, c), F)
-        for k in np.unique(np.concatenate([k0, k1])):
-            m0, m1 = k0 == k, k1 == k
-            if m0.any():
-                s0[m0] = self._bilinear(name, k, u[m0], v[m0])
-            if m1.any():
-                s1[m1] = self._bilinear(name, k, u[m1], v[m1])
-        s = s0 + (s1 - s0) * blend
-        if name == "depth":
-            pre, cov = s[:, 0], s[:, 1]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                z = pre / np.maximum(cov, F(SKY_COVERAGE))
-            return np.where(ok & (cov >= SKY_COVERAGE), z, np.inf).astype(F)
-        return np.where(ok[:, None], s, 0).astype(F)
-
-
-def np_footprint_level(radius_px, levels: int, F=F32):
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lvl = np.log2(np.maximum(F(2.0) * radius_px, F(1.0)))
-    return np.clip(lvl, 0, levels - 1).astype(F)
-
-
 # --------------------------------------------------------------------------- cone mappings
 
 
@@ -248,10 +102,10 @@ def np_trace(g, params=None):
     """Reference SSCT of GBuffer `g` with `trace.TraceParams` `params`; returns a `trace.TraceResult`.
 
     The arithmetic runs in `params.precision` (float32 or float64); outputs are float32 like
-    `trace`'s, and precision 'float64' also fills `reflection64` (uncast).
+    `trace`'s, and precision 'float64' also fills `reflection64` (uncast). A setting the twin
+    does not follow (`ONLY`) raises SSCTError.
     """
-    from ..trace import TraceParams, TraceResult
-    p = (params or TraceParams()).validate()
+    p = check_followed((params or TraceParams()).validate())
     F = np.dtype(p.precision).type
     cam = g.camera
     H, W = g.height, g.width
@@ -287,9 +141,10 @@ def np_trace(g, params=None):
         err = np.seterr(all="ignore")
         try:
             pyr = np_min_pyramid(depth_img, F) if (p.first_hit or p.march == "hiz") else None
-            res = _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t,
-                           depth_img.ravel()[idx].astype(F), normal_img.reshape(-1, 3)[idx].astype(F),
-                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle, F, pyr)
+            frame = NpFrame(W, H, tx, ty, near, far, focal, max_t, pref, pyr, F)
+            res = _np_rays(p, frame, idx, depth_img.ravel()[idx].astype(F),
+                           normal_img.reshape(-1, 3)[idx].astype(F),
+                           albedo_img.reshape(-1, 3)[idx].astype(F), cone_angle)
         finally:
             np.seterr(**err)
         refl[idx], conf[idx], hu[idx], hv[idx], steps_out[idx] = res
@@ -302,9 +157,28 @@ def np_trace(g, params=None):
                        reflection64=refl.reshape(H, W, 3).astype(np.float64) if F is np.float64 else None)
 
 
-def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal, albedo, cone_angle,
-             F=F32, pyr=None):
-    """The rays of `np_trace`, in dtype F (np.float32, or np.float64 for precision 'float64')."""
+@dataclass(frozen=True)
+class NpFrame:
+    """What every ray of one `np_trace` call shares."""
+    width: int                  # W, pixels
+    height: int                 # H, pixels
+    tan_x: float                # tan of the horizontal half field of view
+    tan_y: float                # tan of the vertical half field of view
+    near: float                 # near clip distance (view units)
+    far: float                  # far clip distance (view units)
+    focal_px: float             # W / (2 tan_x): pixels per view unit at z = 1
+    max_t: float                # bound on the ray parameter t (view units)
+    pref: NpPrefiltered         # depth, normal and direct, pre-filtered
+    pyramid: list | None        # `np_min_pyramid` levels, where the march walks them
+    F: type = F32               # arithmetic dtype (np.float32, or np.float64 for precision 'float64')
+
+
+def _np_rays(p, frame: NpFrame, idx, depth, normal, albedo, cone_angle):
+    """The rays of `np_trace` from the traced pixels `idx` (flat indices) with their sanitised
+    depth, normal, glossy albedo and cone half-angle, in dtype `frame.F`."""
+    W, H, tx, ty = frame.width, frame.height, frame.tan_x, frame.tan_y
+    near, far, focal, max_t = frame.near, frame.far, frame.focal_px, frame.max_t
+    pref, pyr, F = frame.pref, frame.pyramid, frame.F
     n = idx.size
     px = (idx % W).astype(F) + F(0.5)
     py = (idx // W).astype(F) + F(0.5)
@@ -385,8 +259,8 @@ def _np_rays(p, pref, idx, W, H, tx, ty, near, far, focal, max_t, depth, normal,
             z1 = (P[:, 2] + t_exit * R[:, 2]).astype(F)
             d = _pyr_fetch(pyr, level, cy, cx)
             in_front = np.maximum(z0, z1) < d
-            if cone_levels:                  # hiz.BASE_OFFSET = 1 level finer than the cone's
-                base = np.minimum(np.maximum(np.floor(level_at(t, Q)) - F(1.0), 0).astype(np.int64), top)
+            if cone_levels:                  # BASE_OFFSET levels finer than the cone's
+                base = np.minimum(np.maximum(np.floor(level_at(t, Q)) - F(BASE_OFFSET), 0).astype(np.int64), top)
             else:
                 base = np.zeros(n, np.int64)
             at_texel = level <= base
