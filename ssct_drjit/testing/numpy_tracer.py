@@ -283,7 +283,7 @@ def _np_rays(p, frame: NpFrame, idx, depth, normal, albedo, cone_angle):
         return found, t_lo, t_hi, it
 
     def maybe_occluded(t_a, t_b):
-        """trace.kernels.maybe_occluded: 4 cells of the level as long as the segment."""
+        """trace.march.maybe_occluded: 4 cells of the level as long as the segment."""
         Qa = (P + t_a[:, None] * R).astype(F)
         Qb = (P + t_b[:, None] * R).astype(F)
         ua, va = project(Qa)
@@ -371,7 +371,7 @@ def _np_rays(p, frame: NpFrame, idx, depth, normal, albedo, cone_angle):
     marching = valid.copy()
     ok = np.zeros(n, bool)
     t_ok = np.zeros(n, F)
-    if p.march == "hiz":                     # trace.kernels.rays: the walk starts one step away
+    if p.march == "hiz":                     # trace.march.find_hit: the walk starts one step away
         t = step0.copy()
         t_end = np.full(n, max_t, F)
         for c, tan_half in ((0, tx), (1, ty)):

@@ -64,7 +64,7 @@ def slab(pref, u, v, mip_level, active, thickness, layers: int = 1, guide=None):
     finite `depth1` behind z_front), else z_front (1 + thickness), the seed's rule; z_layer1:
     that layer-1 depth, +inf where the thickness rule applies (None with one layer).
     `guide`: the ray's depth where its step starts (an edge-aware depth reads the first surface
-    of the footprint at or behind it: `prefilter._nearest_cluster`)."""
+    of the footprint at or behind it: `prefilter.cluster.nearest_cluster`)."""
     z_front = pf.sample(pref, "depth", u, v, mip_level, active, guide)
     if layers != 2:
         return z_front, z_front * (1.0 + thickness), None
