@@ -32,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import pandas as pd                                                       # noqa: E402
 
 from ssct_drjit.distributed import distributed_sweep, local_threads       # noqa: E402
-from ssct_drjit.sweep import load_config, run_sweep                        # noqa: E402
+from ssct_drjit.sweep import run_sweep                                    # noqa: E402
+from ssct_drjit.sweep_plan import build_table, load_config               # noqa: E402
 from ssct_drjit.variant import use_variant                                 # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +115,6 @@ def main(argv=None):
     stream = ts.data
     client.close()
     cluster.close()
-    from ssct_drjit.sweep import build_table
     dask = pd.read_parquet(build_table(work / "dask", sweep))
 
     def span(prefix):

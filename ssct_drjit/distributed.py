@@ -1,5 +1,6 @@
-"""Sweeps on a Dask cluster: one task per frame (GBuffer + reference, the expensive part) and
-one per configuration's scoring, which depends on its frame's task.
+"""Sweeps on a Dask cluster: the plan of `sweep_plan` run as one task per frame (GBuffer +
+reference, the expensive part) and one per configuration's scoring, which depends on its
+frame's task.
 
 - `workers=N`: a `dask.distributed.LocalCluster` of N worker processes on this machine, each
   with one task at a time and cores/N Dr.Jit threads.
@@ -19,6 +20,7 @@ import os
 from pathlib import Path
 
 from .errors import SSCTError
+from .sweep_plan import code_version, frame_spec, plan, prepare_outdir, score_config, write_rows
 
 # A scoring task is small next to its frame; frames go first so every worker has work early.
 FRAME_PRIORITY = 10
@@ -41,7 +43,6 @@ def prepare_task(spec, cache_dir, variant, threads):
 
 
 def score_task(frame, config, sweep_name, metrics, masks, version, charge_frame, variant, threads):
-    from .sweep import score_config
     _worker_setup(variant, threads)
     return score_config(frame, config, sweep_name, metrics, masks, version, charge_frame)
 
@@ -104,10 +105,9 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
     `client`: an open `dask.distributed.Client` to use (left open; bench/ reads its task
     stream), with `threads` Dr.Jit threads per worker."""
     from tqdm import tqdm
-    from .sweep import _start, code_version, frame_spec, plan, write_rows
     if client is None and scheduler is None and (workers is None or int(workers) < 1):
         raise SSCTError(f"--workers: must be >= 1, got {workers}")
-    out = _start(sweep, outdir)
+    out = prepare_outdir(sweep, outdir)
     todo = plan(sweep, out, limit)
     if not todo:
         return 0

@@ -265,7 +265,7 @@ def load(path=DEFAULT_PATH) -> tuple[dict, dict[str, dict]]:
 def update(path=DEFAULT_PATH, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, list[Diff]]:
     """Measure the tolerance, trace every case, write the file; returns the diffs against the
     previous file (empty when there was none) so the caller can say what changed."""
-    from .sweep import code_version
+    from .sweep_plan import code_version
     case_list = list(case_list or cases())
     tol, outputs = measure_tolerance(case_list, res, progress)
     old = {}

@@ -36,7 +36,7 @@ def swept_keys(df) -> list[str]:
     """Configuration columns beyond filter and cone mapping that take more than one value in
     the table (e.g. march, max_roughness, growth, resolution): every report line keeps them
     apart instead of averaging over them."""
-    from .sweep import QUALITY_KEYS
+    from .sweep_plan import QUALITY_KEYS
     keys = [k for k in (*QUALITY_KEYS, "width", "height") if k in df.columns]
     return [k for k in keys if df[k].astype(str).nunique() > 1]
 
@@ -480,7 +480,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
     results_dir, out = Path(results_dir), Path(out_dir)
     pq = results_dir / "results.parquet"
     if (results_dir / "rows").is_dir():       # rebuild: a sweep still running or killed has rows only
-        from .sweep import build_table
+        from .sweep_plan import build_table
         pq = build_table(results_dir)
     if not pq.is_file() and (results_dir / "results.csv").is_file():
         pq = results_dir / "results.csv"

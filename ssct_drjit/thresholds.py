@@ -326,7 +326,7 @@ def update(path: str | Path = DEFAULT_PATH, sigmas: float = DEFAULT_SIGMAS, seed
     """Measure the baseline over `seeds` and the CI values' change under every other LLVM target
     (`targets`, default: all this CPU runs), and write the thresholds TOML (temporary file, then
     rename)."""
-    from .sweep import code_version
+    from .sweep_plan import code_version
     seeds = [int(k) for k in seeds]
     if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")

@@ -31,7 +31,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from ..sweep import load_config, run_sweep, status
+    from ..sweep import run_sweep
+    from ..sweep_plan import load_config, status
     if args.workers is not None and args.scheduler is not None:
         raise SSCTError("--workers and --scheduler: give one (a local cluster, or an existing one)")
     sweep = load_config(args.config)

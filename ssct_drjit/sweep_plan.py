@@ -1,0 +1,356 @@
+"""Sweep planning: a versioned TOML experiment config -> the configurations to run, how each is
+scored, and the rows and table they are written to. The in-process executor (`sweep.run_sweep`)
+and the Dask executor (`distributed.distributed_sweep`) both run what this module plans.
+
+One row per (scene, roughness, resolution, filter, cone mapping, quality settings, metric,
+mask). Each configuration's rows are written as one file (`rows/<config_id>.json`, via a
+temporary file and a rename) the moment it finishes, so a killed sweep, run again, computes
+only the configurations that have no file, and the final table (Parquet + CSV, rebuilt from
+the row files) has neither duplicates nor gaps. A configuration's group (scene, roughness,
+resolution) names its frame (`frame_spec`): one GBuffer and reference shared by every
+configuration of the group.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import subprocess
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .errors import SSCTError
+from .files import read_toml, write_text_atomic
+from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, GBufferSettings
+from .trace.params import TraceParams
+
+CONFIG_VERSION = 1
+GRID_KEYS = ("scenes", "roughness", "filters", "cone_mappings", "res")
+# [quality] keys: every TraceParams field that is not a [grid] axis (declared once, in TraceParams)
+QUALITY_KEYS = tuple(k for k in TraceParams.field_names() if k not in ("filter", "cone_mapping"))
+
+
+@dataclass(frozen=True)
+class Config:
+    """One SSCT configuration of a sweep (hashable; `config_id` names its row file)."""
+    scene: str
+    roughness: float | None          # None: the scene's own roughness (e.g. a roughness map)
+    res: tuple[int, int]
+    filter: str
+    cone_mapping: str
+    quality: tuple[tuple[str, object], ...]
+
+    @property
+    def group(self) -> tuple:
+        return (self.scene, self.roughness, self.res)
+
+    @property
+    def config_id(self) -> str:
+        key = json.dumps([self.scene, self.roughness, list(self.res), self.filter,
+                          self.cone_mapping, list(self.quality)], sort_keys=True)
+        return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+@dataclass
+class Sweep:
+    name: str
+    path: Path
+    configs: list[Config]
+    metrics: tuple[str, ...]
+    masks: tuple[str, ...]
+    gbuffer: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)
+    probe: dict = field(default_factory=dict)
+
+
+def _parse_res(text, where):
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+        assert w >= 1 and h >= 1
+        return (w, h)
+    except (ValueError, AssertionError):
+        raise SSCTError(f"{where}: resolution '{text}' is not WxH") from None
+
+
+def load_config(path: str | Path) -> Sweep:
+    """Parse and validate a sweep TOML (see bench/configs/*.toml for the format)."""
+    from .metrics import METRICS
+    from .prefilter import PREFILTERS
+    from .scenes import BUILTIN
+    from .trace import CONE_MAPPINGS
+    path = Path(path)
+    cfg = read_toml(path, "no such sweep config")
+    if cfg.get("version") != CONFIG_VERSION:
+        raise SSCTError(f"{path}: 'version' must be {CONFIG_VERSION}, got {cfg.get('version')!r}")
+    grid = cfg.get("grid", {})
+    for k in grid:
+        if k not in GRID_KEYS:
+            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(GRID_KEYS)})")
+    for key in ("scenes", "filters"):
+        if not grid.get(key):
+            raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
+    scenes = []
+    for s in grid["scenes"]:
+        if s in BUILTIN:
+            scenes.append(s)
+        else:
+            p = (path.parent / s).resolve()
+            if not p.is_file():
+                raise SSCTError(f"{path}: scene '{s}' is neither built-in nor a file ({p})")
+            scenes.append(str(p))
+    roughness = [None if (isinstance(r, str) and r == "scene") else float(r)
+                 for r in grid.get("roughness", ["scene"])]
+    for r in roughness:
+        if r is not None and not (0.0 <= r <= 1.0):
+            raise SSCTError(f"{path}: [grid] roughness must lie in [0, 1] (a GGX alpha) or be 'scene', got {r}")
+    for f in grid["filters"]:
+        if f not in PREFILTERS:
+            raise SSCTError(f"{path}: unknown filter '{f}' (choose from {', '.join(PREFILTERS)})")
+    cones = grid.get("cone_mappings", ["ggx-energy"])
+    for c in cones:
+        if c not in CONE_MAPPINGS:
+            raise SSCTError(f"{path}: unknown cone mapping '{c}' (choose from {', '.join(CONE_MAPPINGS)})")
+    res = [_parse_res(r, path) for r in grid.get("res", ["64x64"])]
+    quality = cfg.get("quality", {})
+    for k in quality:
+        if k not in QUALITY_KEYS:
+            raise SSCTError(f"{path}: unknown [quality] key '{k}' (known: {', '.join(QUALITY_KEYS)})")
+    q_lists = {k: (v if isinstance(v, list) else [v]) for k, v in quality.items()}
+    q_keys = sorted(q_lists)
+    metrics = tuple(cfg.get("metrics", DEFAULT_METRICS))
+    for m in metrics:
+        if m not in METRICS:
+            raise SSCTError(f"{path}: unknown metric '{m}' (choose from {', '.join(METRICS)})")
+    masks = tuple(cfg.get("masks", DEFAULT_MASKS))
+    from .reference import ReferenceParams
+    from .probe import ProbeParams
+    known = {"reference": set(ReferenceParams.__dataclass_fields__) - {"furnace"},
+             "gbuffer": set(GBufferSettings.__dataclass_fields__),
+             "probe": set(ProbeParams.__dataclass_fields__)}
+    for section, keys in known.items():
+        for k in cfg.get(section, {}):
+            if k not in keys:
+                raise SSCTError(f"{path}: unknown [{section}] key '{k}' (known: {', '.join(sorted(keys))})")
+    for k in cfg:
+        if k not in {"version", "name", "grid", "quality", "metrics", "masks", "gbuffer", "reference", "probe"}:
+            raise SSCTError(f"{path}: unknown top-level key '{k}'")
+    configs, seen = [], set()
+    defaults = TraceParams()
+    for scene, r, wh, flt, cone, *qv in itertools.product(
+            scenes, roughness, res, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
+        if scene in BUILTIN and not BUILTIN[scene].roughness_keys:
+            if r is not roughness[0]:
+                continue          # e.g. roughness-map: its own roughness, one configuration
+            r = None
+        q = dict(zip(q_keys, qv))
+        # keys that do not act on this configuration take their default (e.g. rays for
+        # method 'ssct'), so the product grid holds each distinct configuration once
+        for k in irrelevant_keys(q):
+            if k in q:
+                q[k] = getattr(defaults, k)
+        if q.get("method") == "sssr":        # rays read level 0 of any filter, with no cone
+            flt, cone = grid["filters"][0], cones[0]
+        q = tuple(q.items())
+        if (scene, r, wh, flt, cone, q) in seen:
+            continue
+        seen.add((scene, r, wh, flt, cone, q))
+        try:
+            TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
+        except SSCTError as e:
+            raise SSCTError(f"{path}: [quality] {e}") from None
+        configs.append(Config(scene, r, wh, flt, cone, q))
+    if "at" in cfg.get("probe", {}):
+        cfg["probe"]["at"] = tuple(cfg["probe"]["at"])
+    try:
+        ProbeParams(**cfg.get("probe", {})).validate()
+    except (SSCTError, TypeError) as e:
+        raise SSCTError(f"{path}: [probe] {e}") from None
+    try:
+        GBufferSettings(**cfg.get("gbuffer", {})).validate()
+    except (SSCTError, TypeError) as e:
+        raise SSCTError(f"{path}: [gbuffer] {e}") from None
+    return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
+                 masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
+                 probe=cfg.get("probe", {}))
+
+
+def irrelevant_keys(q: dict) -> set[str]:
+    """[quality] keys without effect on a configuration: the SSSR keys for method 'ssct', the
+    probe's for fallback 'none'. (For 'sssr', the [grid] filter and cone mapping have none
+    either: `load_config` keeps the first of each.)"""
+    out = set()
+    if q.get("method", "ssct") == "ssct":
+        out |= {"rays", "ray_seed", "resolve"}
+    if q.get("fallback", "none") == "none":
+        out.add("probe_parallax")
+    return out
+
+
+def code_version() -> str:
+    """git describe of the package's checkout, else the package version."""
+    from . import __version__
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, cwd=Path(__file__).parent, timeout=5)
+        if out.returncode == 0 and out.stdout.strip():
+            return f"{__version__}+{out.stdout.strip()}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return __version__
+
+
+def frame_spec(sweep: Sweep, c: Config):
+    """The pipeline.FrameSpec of a configuration's group (its [gbuffer], [reference] and [probe] settings)."""
+    from .pipeline import FrameSpec, GBufferSettings
+    from .probe import ProbeParams
+    from .reference import ReferenceParams
+    gb = dict(sweep.gbuffer)
+    if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
+        gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
+    return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
+                     gbuffer=GBufferSettings(**gb), reference=ReferenceParams(**sweep.reference),
+                     probe=ProbeParams(**sweep.probe))
+
+
+def config_params(c: Config) -> TraceParams:
+    """The TraceParams a configuration traces with: its filter, cone mapping and [quality] values."""
+    return TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
+
+
+def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> list[dict]:
+    """The tidy rows of one scored configuration (`s`: pipeline.Score). The frame's GBuffer and
+    reference times are charged to one configuration of the group (`charge_frame`)."""
+    params, result, warm, first = s.params, s.result, s.warm, s.first
+    ref = frame.reference
+    base = {
+        "sweep": sweep_name, "config_id": c.config_id,
+        "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
+        "roughness": float("nan") if c.roughness is None else c.roughness,
+        "width": c.res[0], "height": c.res[1], "filter": c.filter, "cone_mapping": c.cone_mapping,
+        **{k: v for k, v in asdict(params).items() if k in QUALITY_KEYS},
+        "levels_built": result.levels, "traced_pixels": int(result.traced.sum()),
+        "hit_pixels": int(result.hit.sum()),
+        "gbuffer_s": frame.gbuffer_s if charge_frame else 0.0,
+        "reference_s": frame.reference_s if charge_frame else 0.0,
+        "reference_cached": frame.reference_cached, "trace_wall_s": s.wall_s, "score_s": s.score_s,
+        "probe_s": frame.probe_s if charge_frame else 0.0, "probe_prefilter_s": s.probe_prefilter_s,
+        # the warm frame's timings; the first call (recording, compile) apart
+        **{k: float(v) for k, v in warm.items()},
+        "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
+        # one pre-filter per (frame, filter, levels): its build is charged to its first user
+        "prefilter_s": s.prefilter_s, "prefilter_shared": s.prefilter_shared,
+        "levels_needed": result.levels_needed, "levels_full": result.levels_full,
+        "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
+        "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
+    }
+    return [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
+             "metric_parameters": json.dumps(r.parameters, default=str)} for r in s.rows]
+
+
+_EXACT: dict = {}      # (frame key, R2 parameters) -> budget.Exact of this process (continued as needed)
+
+
+def budget_columns(frame, params, result) -> dict[str, dict]:
+    """mask -> the error budget's columns of one configuration (budget.py): `budget_<part>_relmse`
+    and `budget_<part>_energy` for every part and the total, R2's rays and whether it is converged
+    for this configuration's cone part. R2 is made once per frame and march settings
+    (`budget.frame_exact`), the same in every process and order."""
+    from . import budget as B
+    from .pipeline import shared_prefilter
+    cone = B.cone_rung(frame.gbuffer, params, prefiltered=shared_prefilter(frame, params)[0])
+    key = (frame.spec.key, tuple(sorted(B.exact_params(params).to_dict().items())))
+    if key not in _EXACT:
+        _EXACT[key] = B.frame_exact(frame.gbuffer, params, frame.masks["glossy"])
+        while len(_EXACT) > 4:
+            _EXACT.pop(next(iter(_EXACT)))
+    ex = _EXACT[key]
+    b = B.frame_budget(frame.reference, ex, cone, result.reflection, frame.masks, frame.base)
+    out: dict[str, dict] = {}
+    for r in b.rows:
+        if r["kind"] == "part":
+            out.setdefault(r["mask"], {})[f"budget_{r['name']}_{r['metric']}"] = r["value"]
+    for cols in out.values():
+        cols.update(budget_exact_rays=ex.rays, budget_exact_converged=b.info["exact_converged"],
+                    budget_exact_noise_floor=b.info["exact_noise_floor"])
+    return out
+
+
+def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str,
+                 charge_frame: bool) -> list[dict]:
+    """Trace and score one configuration on its prepared frame: its rows (a task), with the
+    error budget's columns on the rows of the budget's masks."""
+    from .pipeline import score
+    s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
+    rows = config_rows(sweep_name, c, frame, s, version, charge_frame)
+    cols = budget_columns(frame, s.params, s.result)
+    return [{**r, **cols.get(r["mask"], {})} for r in rows]
+
+
+def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
+    """The configurations without a row file, in config order (at most `limit`), each with
+    whether it is the first of its group here (the one charged with the frame's times)."""
+    done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
+    todo = [c for c in sweep.configs if c.config_id not in done]
+    if limit is not None:
+        todo = todo[:max(0, int(limit))]
+    seen, out = set(), []
+    for c in todo:
+        out.append((c, c.group not in seen))
+        seen.add(c.group)
+    return out
+
+
+def write_rows(outdir, c: Config, rows: list[dict]) -> Path:
+    """One configuration's rows, as one file written atomically (a resumed sweep skips it)."""
+    return write_text_atomic(Path(outdir) / "rows" / f"{c.config_id}.json",
+                             json.dumps(rows, default=_json_default))
+
+
+def prepare_outdir(sweep: Sweep, outdir) -> Path:
+    """The results folder with its rows/ folder and a copy of the sweep's config (config.toml)."""
+    out = Path(outdir)
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.toml", sweep.path.read_text())
+    return out
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return str(o)
+
+
+def build_table(outdir: str | Path, sweep: Sweep | None = None):
+    """results.parquet and results.csv from the row files (atomic writes). Returns the path."""
+    import pandas as pd
+    out = Path(outdir)
+    frames = []
+    for p in sorted((out / "rows").glob("*.json")):
+        frames.append(pd.DataFrame(json.loads(p.read_text())))
+    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if sweep is not None and not df.empty:   # only this config's configurations
+        df = df[df["config_id"].isin({c.config_id for c in sweep.configs})]
+    if not df.empty:
+        order = [k for k in ("scene", "roughness", "width", "height", "filter", "cone_mapping",
+                             *QUALITY_KEYS, "metric", "mask") if k in df]
+        df = df.sort_values(order, kind="stable", na_position="first").reset_index(drop=True)
+    pq = out / "results.parquet"
+    tmp = out / ".results.parquet.tmp"
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, pq)
+    tmp = out / ".results.csv.tmp"
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, out / "results.csv")
+    return pq
+
+
+def status(sweep: Sweep, outdir) -> tuple[int, int]:
+    """(configurations with a row file in `outdir`, configurations of the sweep)."""
+    done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
+    return sum(c.config_id in done for c in sweep.configs), len(sweep.configs)
