@@ -55,7 +55,7 @@ def _tabulate(specular_reflectance: float, strata: int = N_STRATA) -> np.ndarray
     si.n = mi.Normal3f(0, 0, 1)
     si.sh_frame = mi.Frame3f(si.n)
     si.wi = mi.Vector3f(dr.sqrt(dr.maximum(1 - mu * mu, 0)), 0, mu)
-    from .integrators import glossy_context
+    from .lobes import glossy_context
     out = np.zeros((N_ALPHA, N_MU))
     for i, alpha in enumerate(alpha_nodes()):
         bsdf = mi.load_dict({"type": "roughconductor", "distribution": "ggx", "material": "none",

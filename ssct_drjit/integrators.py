@@ -19,6 +19,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .lobes import diffuse_context, glossy_context, glossy_flags
+
 GBUFFER_AOVS = [
     "emission.R", "emission.G", "emission.B",
     "direct.R", "direct.G", "direct.B",
@@ -27,19 +29,6 @@ GBUFFER_AOVS = [
     "f0.R", "f0.G", "f0.B",
     "albedo.R", "albedo.G", "albedo.B",
 ]
-
-
-def glossy_context() -> "mi.BSDFContext":
-    """BSDF context restricted to the glossy and delta (mirror) reflection lobes."""
-    ctx = mi.BSDFContext()
-    ctx.type_mask = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.DeltaReflection
-    return ctx
-
-
-def diffuse_context() -> "mi.BSDFContext":
-    ctx = mi.BSDFContext()
-    ctx.type_mask = mi.BSDFFlags.DiffuseReflection
-    return ctx
 
 
 def glossy_roughness(bsdf, si, active):
@@ -119,8 +108,7 @@ class SSCTGBufferIntegrator(mi.SamplingIntegrator):
         # --- albedos: mean bsdf.sample weight of a lobe-restricted context
         bsdf = si.bsdf(ray)
         glossy_ctx, diffuse_ctx = glossy_context(), diffuse_context()
-        glossy_bits = int(mi.BSDFFlags.GlossyReflection) | int(mi.BSDFFlags.DeltaReflection)
-        has_glossy = surface & ((bsdf.flags() & glossy_bits) != 0)
+        has_glossy = surface & ((bsdf.flags() & glossy_flags()) != 0)
         n_albedo = mi.UInt32(self.albedo_samples)
         wi_camera = mi.Vector3f(si.wi)
         wi_normal = mi.Vector3f(0, 0, 1)

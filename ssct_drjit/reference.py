@@ -87,7 +87,7 @@ def noise_level(mean, var) -> float:
 
 
 # the modules a reference's pixels depend on (besides the scene, camera and parameters)
-REFERENCE_SOURCES = ("reference.py", "integrators.py", "gbuffer.py", "camera.py", "exr.py")
+REFERENCE_SOURCES = ("reference.py", "integrators.py", "lobes.py", "gbuffer.py", "camera.py", "exr.py")
 
 
 def code_hash() -> str:

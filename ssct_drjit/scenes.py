@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import SSCTError
+from .lobes import glossy_flags
 
 SCENE_FORMAT_VERSION = 2   # bump when a built-in scene changes
 
@@ -567,12 +568,6 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     if overrides:
         apply_overrides(loaded, overrides)
     return loaded
-
-
-def glossy_flags() -> int:
-    """BSDF flag bits of a glossy or mirror reflection lobe."""
-    import mitsuba as mi
-    return int(mi.BSDFFlags.GlossyReflection) | int(mi.BSDFFlags.DeltaReflection)
 
 
 def _owner_bsdf(loaded: LoadedScene, node):
