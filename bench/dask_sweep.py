@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pandas as pd                                                       # noqa: E402
 
+from ssct_drjit.cli.args import add_res                                   # noqa: E402
 from ssct_drjit.distributed import distributed_sweep, local_threads       # noqa: E402
 from ssct_drjit.sweep import run_sweep                                    # noqa: E402
 from ssct_drjit.sweep_plan import build_table, load_config               # noqa: E402
@@ -78,12 +79,12 @@ def schedule(frame_s: list[float], score_s: list[list[float]], workers: int) -> 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=str(ROOT / "bench" / "configs" / "filters.toml"))
-    ap.add_argument("--res", default="128x96")
+    add_res(ap, (128, 96))
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
-    w, h = (int(v) for v in args.res.split("x"))
+    w, h = args.res
     use_variant()
     sweep, n_frames, n_groups = subset(load_config(args.config), (w, h), args.frames)
     out = Path(args.output)
@@ -140,11 +141,11 @@ def main(argv=None):
     est = {n: schedule(full_frames, full_scores, n) for n in (1, 8, 64)}
 
     head = (f"`python bench/dask_sweep.py --config {Path(args.config).relative_to(ROOT) if Path(args.config).is_relative_to(ROOT) else args.config} "
-            f"--res {args.res} --frames {args.frames} --workers {args.workers}`, {platform.machine()}, "
+            f"--res {w}x{h} --frames {args.frames} --workers {args.workers}`, {platform.machine()}, "
             f"{os.cpu_count()} cores")
     lines = [head, "",
              f"Subset: {n_frames} of the sweep's {n_groups} frames, {len(sweep.configs)} configurations, "
-             f"{args.res}, empty reference caches.", "",
+             f"{w}x{h}, empty reference caches.", "",
              "| run | wall (s) | reference phase (s) | speed-up, whole | speed-up, reference phase |",
              "|---|---|---|---|---|",
              f"| in-process | {local_wall:.1f} | {local_ref:.1f} | 1 | 1 |",

@@ -24,7 +24,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant  # noqa: E402
+from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
+from ssct_drjit.gbuffer import GBufferSettings  # noqa: E402
 
+TIMING_GBUFFER = GBufferSettings(direct_spp=1, albedo_spp=1)   # the timed frames: geometry and masks matter, not noise
 MARCHES = {"seed as written": {"first_hit": False}, "seed (first hit)": {}, "hiz": {"march": "hiz"}}
 
 
@@ -43,29 +46,31 @@ def bilinear(img, u, v):
 def main(argv=None):
     import pandas as pd
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--res", default="160x120")
-    ap.add_argument("--time-res", default="512x384")
+    add_res(ap, (160, 120))
+    ap.add_argument("--time-res", type=res_type, default=(512, 384), metavar="WxH",
+                    help="resolution of the timed frames (512x384)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     mi = use_variant()
-    from ssct_drjit.gbuffer import render_gbuffer
-    from ssct_drjit.scenes import BUILTIN, load_scene
+    from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame
+    from ssct_drjit.prefilter import PREFILTERS
+    from ssct_drjit.scenes import BUILTIN
     from ssct_drjit.testing.mirror import exact_mirror_hits, first_hit_stats
     from ssct_drjit.trace import TraceParams, trace
-    w, h = (int(x) for x in args.res.split("x"))
-    tw, th = (int(x) for x in args.time_res.split("x"))
+    res, time_res = f"{args.res[0]}x{args.res[1]}", f"{args.time_res[0]}x{args.time_res[1]}"
     rows = []
     for scene in [s for s in BUILTIN if BUILTIN[s].roughness_keys]:
-        loaded = load_scene(scene, roughness=0.0)
-        g = render_gbuffer(loaded, w, h, direct_spp=16, albedo_spp=16)
-        gt = render_gbuffer(loaded, tw, th, direct_spp=1, albedo_spp=1)
+        frame = prepare_frame(FrameSpec(scene, 0.0, args.res, gbuffer=CI_GBUFFER), with_reference=False)
+        loaded, g = frame.loaded, frame.gbuffer
+        gt = prepare_frame(FrameSpec(scene, 0.0, args.time_res, gbuffer=TIMING_GBUFFER),
+                           with_reference=False).gbuffer
         exact = exact_mirror_hits(loaded, g, trace(g, TraceParams()).traced)
         m = exact.checkable
         want = (np.asarray(g.glossy_albedo, np.float64)[m]
                 * bilinear(np.asarray(g.direct, np.float64), exact.u[m], exact.v[m]))
         for name, kw in MARCHES.items():
-            for flt in ("mip", "gaussian"):
+            for flt in PREFILTERS:
                 p = TraceParams(filter=flt, edge_fade=0.0, **kw)
                 r = trace(g, p)
                 st = first_hit_stats(r, exact)
@@ -85,8 +90,8 @@ def main(argv=None):
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     df.to_csv(out / "first_hit.csv", index=False)
-    lines = [f"`python bench/first_hit.py --res {args.res} --time-res {args.time_res} --repeats {args.repeats}`"
-             f" ({mi.variant()}); accuracy at {args.res}, alpha 0; time at {args.time_res}", "",
+    lines = [f"`python bench/first_hit.py --res {res} --time-res {time_res} --repeats {args.repeats}`"
+             f" ({mi.variant()}); accuracy at {res}, alpha 0; time at {time_res}", "",
              "| scene | march | filter | checkable px | within 1 px | > 1 px (false) | missed | relMSE vs exact mirror | frame ms (kernels) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

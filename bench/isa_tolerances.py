@@ -35,6 +35,7 @@ def child(out: Path) -> None:
     from ssct_drjit.scenes import MARCH_SCENES
     from ssct_drjit.testing.numpy_tracer import np_trace
     from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace
+    from ssct_drjit.trace.params import MARCHES
     import test_trace_scenes as tts
     from scene_cache import builtin_gbuffer
     metrics = {c.id: th.measure_case(c)["values"] for c in th.cases()}
@@ -43,7 +44,7 @@ def child(out: Path) -> None:
         g = builtin_gbuffer(scene, tts.W, tts.H, tts.ROUGHNESS)
         for method in PREFILTERS:
             for mapping in CONE_MAPPINGS:
-                for march in ("seed", "hiz"):
+                for march in MARCHES:
                     p = TraceParams(filter=method, cone_mapping=mapping, march=march)
                     got, want = trace(g, p), np_trace(g, p)
                     mismatch, both, rel, duv = tts.compare_tracers(got, want)

@@ -19,30 +19,31 @@ import argparse
 import json
 import statistics
 import sys
-import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ssct_drjit.cli.args import add_res  # noqa: E402
 
 CONFIGS = ((1, "plain"), (1, "edge"), (2, "plain"), (2, "edge"))
 STAGES = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s", "host_other_s")
 
 
 def measure(scenes, res, repeats: int, progress=print) -> dict:
-    import ssct_drjit  # noqa: F401
-    from ssct_drjit.gbuffer import render_gbuffer
-    from ssct_drjit.scenes import load_scene
+    from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame
+    from ssct_drjit.prefilter import PREFILTERS
     from ssct_drjit.trace import TraceParams, trace
+    settings = replace(CI_GBUFFER, layers=2)
     rows, gbuffers = [], []
     for scene in scenes:
-        loaded = load_scene(scene)
-        t0 = time.perf_counter()
-        g = render_gbuffer(loaded, *res, direct_spp=16, albedo_spp=16, layers=2)
-        wall = time.perf_counter() - t0
-        gbuffers.append({"scene": scene, "width": res[0], "height": res[1], "gbuffer_wall_s": wall,
+        frame = prepare_frame(FrameSpec(scene, None, tuple(res), gbuffer=settings), with_reference=False)
+        g = frame.gbuffer
+        gbuffers.append({"scene": scene, "width": res[0], "height": res[1],
+                         "gbuffer_wall_s": frame.gbuffer_s - frame.scene_s,      # the render, not the scene load
                          "layer0_render_s": g.meta["render_s"], "layer1_s": g.meta["layer1_s"],
-                         "direct_spp": 16})
-        for flt in ("mip", "gaussian"):
+                         "direct_spp": settings.direct_spp})
+        for flt in PREFILTERS:
             params = {c: TraceParams(filter=flt, layers=c[0], depth_filter=c[1]) for c in CONFIGS}
             first = {c: trace(g, p).timings for c, p in params.items()}
             warm = {c: [] for c in CONFIGS}
@@ -77,7 +78,7 @@ def table(res: dict) -> str:
                    f"{r['warm_wall_s'] / b['warm_wall_s']:.2f} | "
                    f"{r['warm_kernel_exec_s'] / max(b['warm_kernel_exec_s'], 1e-12):.2f} |")
     out += ["", "| scene | GBuffer with 2 layers (wall) | of which layer 0 (Mitsuba aov + ssct_gbuffer) | "
-            "layer 1 (ray casts + direct, 16 spp) |", "|---|---|---|---|"]
+            f"layer 1 (ray casts + direct, {res['gbuffers'][0]['direct_spp']} spp) |", "|---|---|---|---|"]
     for g in res["gbuffers"]:
         out.append(f"| {g['scene']} | {g['gbuffer_wall_s']:.2f} s | {g['layer0_render_s']:.2f} s | "
                    f"{g['layer1_s']:.2f} s |")
@@ -87,12 +88,11 @@ def table(res: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="+", default=["spheres", "cbox-glossy", "veach-plates", "mirror-wall"])
-    ap.add_argument("--res", default="512x384")
+    add_res(ap, (512, 384))
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("-o", "--output", default="bench/results/layers")
     a = ap.parse_args(argv)
-    w, h = (int(x) for x in a.res.lower().split("x"))
-    res = measure(a.scenes, (w, h), a.repeats)
+    res = measure(a.scenes, a.res, a.repeats)
     out = Path(a.output)
     out.mkdir(parents=True, exist_ok=True)
     (out / "time.json").write_text(json.dumps(res, indent=1))

@@ -26,10 +26,12 @@ import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit.gbuffer import render_gbuffer  # noqa: E402
+from ssct_drjit.cli.args import add_res  # noqa: E402
+from ssct_drjit.gbuffer import GBufferSettings  # noqa: E402
+from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.precision import REL_FLOOR, compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
-from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -45,16 +47,16 @@ def row(label, flt, c):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--res", default="128x96", help="WxH of the built-in scenes' GBuffers")
+    add_res(ap, (128, 96))
     ap.add_argument("--spp", type=int, default=8, help="direct and albedo samples of the GBuffers")
     a = ap.parse_args(argv)
-    W, H = (int(x) for x in a.res.lower().split("x"))
+    W, H = a.res
+    gbuffer = GBufferSettings(direct_spp=a.spp, albedo_spp=a.spp)
     frames = []
     for name, spec in BUILTIN.items():
         rough = ROUGHNESS if spec.roughness_keys else None
         frames.append((f"{name}" + (f" a={ROUGHNESS}" if rough else ""),
-                       render_gbuffer(load_scene(name, roughness=rough), W, H,
-                                      direct_spp=a.spp, albedo_spp=a.spp)))
+                       prepare_frame(FrameSpec(name, rough, (W, H), gbuffer=gbuffer), with_reference=False).gbuffer))
     frames.append(("depth 1e-4..1e6 (stress, 16x12)", depth_range()))
     frames.append((f"depth 1e-4..1e6 (stress recipe, {W}x{H})", depth_range(W, H)))
 

@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
+from ssct_drjit.cli.args import add_res                   # noqa: E402
 from ssct_drjit.metrics import metric                      # noqa: E402
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
@@ -179,7 +180,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", nargs="+", default=["spheres", "mirror-wall", "corridor"])
     ap.add_argument("--roughness", nargs="+", type=float, default=[0.05, 0.2])
-    ap.add_argument("--res", default="320x240")
+    add_res(ap, (320, 240))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--target-rel-error", type=float, default=0.02)
     ap.add_argument("--config", default=None,
@@ -208,10 +209,9 @@ def main(argv=None):
             groups.setdefault(frame_spec(sweep, c), []).append(
                 {"filter": c.filter, "cone_mapping": c.cone_mapping, **dict(c.quality)})
     else:
-        w, h = (int(v) for v in args.res.split("x"))
         grid = SSCT_GRID
         for name, a in itertools.product(args.scenes, args.roughness):
-            groups[FrameSpec(name, a, (w, h), gbuffer=RUN_GBUFFER, reference=reference)] = grid
+            groups[FrameSpec(name, a, args.res, gbuffer=RUN_GBUFFER, reference=reference)] = grid
     rows = []
     for spec, configs in groups.items():
         frame = prepare_frame(spec)

@@ -34,12 +34,20 @@ mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
 from ssct_drjit.camera import Camera  # noqa: E402
-from ssct_drjit.gbuffer import GBuffer, render_gbuffer  # noqa: E402
-from ssct_drjit.scenes import BUILTIN, load_scene  # noqa: E402
+from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
+from ssct_drjit.gbuffer import GBuffer, GBufferSettings  # noqa: E402
+from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
+from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TRACE_CHANNELS, TraceParams, levels_needed, trace  # noqa: E402
 
 TARGET = 1.3
 OUT = ("reflection", "confidence", "hit_u", "hit_v", "steps")
+GBUFFER = GBufferSettings(direct_spp=4, albedo_spp=8)   # cheap: the skips act on geometry and masks, not on noise
+
+
+def scene_frame(scene: str, roughness, W: int, H: int):
+    """A built-in scene's frame at W x H, GBuffer only (`.gbuffer`; `.loaded`: its Mitsuba scene)."""
+    return prepare_frame(FrameSpec(scene, roughness, (W, H), gbuffer=GBUFFER), with_reference=False)
 
 
 def room(W, H):
@@ -129,7 +137,7 @@ def section_pixels(args, W, H):
     print(f"(room 100%: kernel {ref['kernel'] * 1e3:.1f} ms, wall {ref['wall'] * 1e3:.1f} ms)")
     for scene in args.scenes:
         rough = 0.1 if BUILTIN[scene].roughness_keys else None
-        g = render_gbuffer(load_scene(scene, roughness=rough), W, H, direct_spp=4, albedo_spp=8)
+        g = scene_frame(scene, rough, W, H).gbuffer
         t = timed(lambda x: trace(x, p), {"skip": g, "all": trace_all_surfaces(g)}, args.reps)
         a, b = t["skip"], t["all"]
         share = a["result"].traced.sum() / b["result"].traced.sum()
@@ -150,7 +158,7 @@ def section_cutoffs(args, W, H):
     iy, ix = np.indices(base.depth.shape)
     dim = (ix // 8 + iy // 8) % 4 == 0                       # a quarter of the room is dim (f0 0.02)
     g = replace(base, f0=np.where(dim[..., None], 0.02, base.f0).astype(np.float32))
-    rm = render_gbuffer(load_scene("roughness-map"), W, H, direct_spp=4, albedo_spp=8)
+    rm = scene_frame("roughness-map", None, W, H).gbuffer
     cases = [("room, 1/4 dim", g, "min_f0=0.04", TraceParams(min_f0=0.04)),
              ("room", base, "max_roughness=0.2", TraceParams(max_roughness=0.2)),
              ("roughness-map", rm, "max_roughness=0.25", TraceParams(max_roughness=0.25))]
@@ -168,8 +176,7 @@ def section_levels(args, W, H):
     print("\n## 3. pre-filter levels (host build + upload, median of reps; trace identical with the full pyramid)")
     print("| frame | filter | levels needed / full | build needed | build full | ratio | max |diff| |")
     print("|---|---|---|---|---|---|---|")
-    frames = {"spheres a=0.05": render_gbuffer(load_scene("spheres", roughness=0.05), W, H,
-                                               direct_spp=4, albedo_spp=8),
+    frames = {"spheres a=0.05": scene_frame("spheres", 0.05, W, H).gbuffer,
               "room (a 0.05..0.25)": room(W, H)}
     for fname, g in frames.items():
         for method in pf.PREFILTERS:
@@ -194,8 +201,8 @@ def section_references(args, rm_unused=None):
     from ssct_drjit.reference import ReferenceParams, get_reference, render_reference
     W, H = args.ref_res
     print(f"\n## 4. references (res {W}x{H}, {args.ref_spp} spp fixed: 4 batches, target never reached)")
-    loaded = load_scene("spheres", roughness=0.1)
-    g = render_gbuffer(loaded, W, H, direct_spp=4, albedo_spp=8)
+    frame = scene_frame("spheres", 0.1, W, H)
+    loaded, g = frame.loaded, frame.gbuffer
     rp = ReferenceParams(target_rel_error=1e-9, spp_batch=args.ref_spp // 4, spp_max=args.ref_spp,
                          min_batches=4, full_spp=0)
     g_all = replace(g, f0=np.where(g.surface_mask[..., None], np.maximum(g.f0, 1.0), g.f0).astype(np.float32))
@@ -234,14 +241,14 @@ def section_references(args, rm_unused=None):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--res", default="256x192", help="WxH of the trace frames (default 256x192)")
-    ap.add_argument("--ref-res", default="64x48", help="WxH of the reference frames (default 64x48)")
+    add_res(ap, (256, 192))
+    ap.add_argument("--ref-res", type=res_type, default=(64, 48), metavar="WxH",
+                    help="resolution of the reference frames (64x48)")
     ap.add_argument("--ref-spp", type=int, default=64, help="reference samples per pixel (4 batches)")
     ap.add_argument("--reps", type=int, default=5, help="timed repetitions per variant (median)")
     ap.add_argument("--scenes", nargs="*", default=["spheres", "corridor"], help="built-in scenes for section 1")
     args = ap.parse_args(argv)
-    W, H = (int(v) for v in args.res.lower().split("x"))
-    args.ref_res = tuple(int(v) for v in args.ref_res.lower().split("x"))
+    W, H = args.res
     print(f"# bench/skips.py  {' '.join(sys.argv[1:])}  (variant {mi.variant()})")
     rows = section_pixels(args, W, H)
     section_cutoffs(args, W, H)

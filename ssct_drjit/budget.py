@@ -40,6 +40,7 @@ EXACT_MAX_RUNS = 32            # at most this many runs (2048 rays per pixel)
 EXACT_NOISE_SHARE = 0.1        # R2 converged: its relMSE noise floor <= this x the cone part
 ONSCREEN_SHARE = 0.9           # mask 'onscreen': R1 carries >= 90% of R0's energy at the pixel
 BLACK = 1e-6                   # a reference luminance at or below this is black (in no screen mask)
+SCREEN_MASKS = ("glossy", "onscreen", "offscreen")   # the masks of `screen_masks`, in report order
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -53,7 +54,7 @@ def screen_masks(glossy: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> dict[str
     l0, l1 = luminance(r0.astype(np.float64)), luminance(r1.astype(np.float64))
     lit = glossy & (l0 > BLACK)
     on = lit & (l1 >= ONSCREEN_SHARE * l0)
-    return {"glossy": glossy, "onscreen": on, "offscreen": lit & ~on}
+    return dict(zip(SCREEN_MASKS, (glossy, on, lit & ~on)))
 
 
 @dataclass

@@ -6,7 +6,7 @@ Geometry is in view space (Mitsuba camera space: x left, y up, z forward, see ca
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -249,8 +249,34 @@ def table_glossy_albedo(camera: Camera, depth: np.ndarray, normal: np.ndarray,
 
 
 # --------------------------------------------------------------------------- rendering
-DEFAULT_DIRECT_SPP = 64     # emitter+BSDF (MIS) sample pairs per pixel for `direct`
-DEFAULT_ALBEDO_SPP = 64     # bsdf.sample draws per pixel for each albedo
+@dataclass(frozen=True)
+class GBufferSettings:
+    """Monte Carlo samples per pixel of the GBuffer's `direct` and albedo channels, their seed and
+    the depth layers. The field defaults are `render_gbuffer`'s and the `ssct_gbuffer`
+    integrator's; the commands start from `pipeline.RUN_GBUFFER`."""
+    direct_spp: int = field(default=64, metadata={"help": "emitter+BSDF sample pairs of the `direct` channel"})
+    albedo_spp: int = field(default=64, metadata={"help": "BSDF samples of the albedo channels"})
+    seed: int = field(default=0, metadata={"help": "random seed of the GBuffer's samples"})
+    layers: int = field(default=1, metadata={"help": "depth layers: 2 adds the second surface along each camera ray (layer1.* channels)"})
+
+    def validate(self) -> "GBufferSettings":
+        if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:
+            raise SSCTError(f"gbuffer: direct_spp and albedo_spp must be >= 1, got "
+                            f"{self.direct_spp}, {self.albedo_spp}")
+        if isinstance(self.layers, bool) or self.layers not in (1, 2):
+            raise SSCTError(f"gbuffer: layers must be 1 or 2, got {self.layers!r}")
+        return self
+
+    def key_dict(self) -> dict:
+        """The settings as they enter `pipeline.FrameSpec.key`: `layers` only when it is 2, so a
+        one-layer frame's key (and the references cached under it) does not depend on the field."""
+        d = asdict(self)
+        if d["layers"] == 1:
+            del d["layers"]
+        return d
+
+
+DEFAULT_GBUFFER = GBufferSettings()
 GEOMETRY_AOVS = "dd:depth,nn:sh_normal,pp:position"
 
 
@@ -304,7 +330,8 @@ def pixel_centre_rays(camera: Camera, pixels=None, spp: int = 1):
 LAYER1_REHIT = 0.05       # the re-aimed ray must hit layer 1 within this share of its offset
 
 
-def render_layer1(loaded, camera: Camera, direct_spp: int = DEFAULT_DIRECT_SPP, seed: int = 0) -> Layer1:
+def render_layer1(loaded, camera: Camera, direct_spp: int = DEFAULT_GBUFFER.direct_spp,
+                  seed: int = DEFAULT_GBUFFER.seed) -> Layer1:
     """The second layer: each pixel-centre camera ray continues through its first hit
     (`spawn_ray`) to the next surface. Its `direct` is Mitsuba's `direct` estimate (emitter +
     BSDF sample, MIS, `direct_spp` times, minus emission) for a ray arriving from the side
@@ -355,8 +382,9 @@ def render_layer1(loaded, camera: Camera, direct_spp: int = DEFAULT_DIRECT_SPP, 
                   direct=np.where(ok2[..., None] & np.isfinite(rgb), rgb, 0.0).astype(np.float32))
 
 
-def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_DIRECT_SPP,
-                   albedo_spp: int = DEFAULT_ALBEDO_SPP, seed: int = 0, layers: int = 1) -> GBuffer:
+def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_GBUFFER.direct_spp,
+                   albedo_spp: int = DEFAULT_GBUFFER.albedo_spp, seed: int = DEFAULT_GBUFFER.seed,
+                   layers: int = DEFAULT_GBUFFER.layers) -> GBuffer:
     """Render the GBuffer of a loaded scene: one camera ray through each pixel centre.
 
     Mitsuba's `aov` integrator gives depth (ray distance t), shading normal and position;
@@ -431,8 +459,8 @@ def with_layer1(loaded, g: GBuffer, direct_spp: int | None = None, seed: int | N
     and seed of `g` unless given): what `render_gbuffer(..., layers=2)` returns. Modifies `g`."""
     import time
     t1 = time.perf_counter()
-    spp = int(g.meta.get("direct_spp", DEFAULT_DIRECT_SPP)) if direct_spp is None else int(direct_spp)
-    sd = int(g.meta.get("seed", 0)) if seed is None else int(seed)
+    spp = int(g.meta.get("direct_spp", DEFAULT_GBUFFER.direct_spp)) if direct_spp is None else int(direct_spp)
+    sd = int(g.meta.get("seed", DEFAULT_GBUFFER.seed)) if seed is None else int(seed)
     g.layer1 = render_layer1(loaded, g.camera, spp, sd)
     # a pixel without layer 0 has no layer 1 (the aov and this ray agree on layer 0's hits)
     g.layer1.depth[~g.surface_mask] = np.inf

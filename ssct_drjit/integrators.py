@@ -19,6 +19,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .gbuffer import DEFAULT_GBUFFER
 from .lobes import diffuse_context, glossy_context, glossy_flags
 
 GBUFFER_AOVS = [
@@ -50,17 +51,17 @@ def _direct_integrator():
 class SSCTGBufferIntegrator(mi.SamplingIntegrator):
     """GBuffer channels Mitsuba's `aov` integrator lacks.
 
-    Properties: `direct_samples` (int, 64): emitter+BSDF samples (MIS, Mitsuba's
-    `direct` integrator) for `direct`; `albedo_samples` (int, 64): `bsdf.sample`
-    draws for each albedo; `seed` (int, 0).
+    Properties (defaults: `gbuffer.DEFAULT_GBUFFER`): `direct_samples` (int): emitter+BSDF
+    samples (MIS, Mitsuba's `direct` integrator) for `direct`; `albedo_samples` (int):
+    `bsdf.sample` draws for each albedo; `seed` (int).
     The image (RGB) it returns is emission + direct.
     """
 
     def __init__(self, props):
         super().__init__(props)
-        self.direct_samples = int(props.get("direct_samples", 64))
-        self.albedo_samples = int(props.get("albedo_samples", 64))
-        self.seed = int(props.get("seed", 0))
+        self.direct_samples = int(props.get("direct_samples", DEFAULT_GBUFFER.direct_spp))
+        self.albedo_samples = int(props.get("albedo_samples", DEFAULT_GBUFFER.albedo_spp))
+        self.seed = int(props.get("seed", DEFAULT_GBUFFER.seed))
         self._helpers = None
 
     def helpers(self):

@@ -8,8 +8,10 @@ scene -> GBuffer -> path-traced reference -> (pre-filter) -> trace -> metrics.
 - `score(frame, params)` traces the frame with one `TraceParams` (first call, then warm
   frames) and scores the reflection against the reference: a `Score`.
 
-Every default of the chain lives here (GBuffer samples, reference settings, metrics, masks).
-A `Frame` pickles without its loaded Mitsuba scene, so it travels between processes.
+The settings each caller starts from live here (`RUN_GBUFFER`, `RUN_REFERENCE`, `CI_*`, the
+metrics and masks scored); each stage's own defaults are the fields of its parameter dataclass
+(`gbuffer.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
+`trace.TraceParams`). A `Frame` pickles without its loaded Mitsuba scene, so it travels between processes.
 """
 from __future__ import annotations
 
@@ -22,42 +24,20 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .budget import SCREEN_MASKS
 from .errors import SSCTError
+from .gbuffer import GBufferSettings
 from .probe import ProbeParams
 from .reference import ReferenceParams
 
 DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
-DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
+DEFAULT_MASKS = SCREEN_MASKS             # every score: the glossy pixels, on and off screen
 DEFAULT_RES = (320, 240)                 # W, H of `ssct run`
 
 
-@dataclass(frozen=True)
-class GBufferSettings:
-    """Monte Carlo samples of the GBuffer's `direct` and albedo channels, and their seed."""
-    direct_spp: int = field(default=32, metadata={"help": "emitter+BSDF sample pairs of the `direct` channel"})
-    albedo_spp: int = field(default=32, metadata={"help": "BSDF samples of the albedo channels"})
-    seed: int = field(default=0, metadata={"help": "random seed of the GBuffer's samples"})
-    layers: int = field(default=1, metadata={"help": "depth layers: 2 adds the second surface along each camera ray (layer1.* channels)"})
-
-    def validate(self) -> "GBufferSettings":
-        if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:
-            raise SSCTError(f"gbuffer: direct_spp and albedo_spp must be >= 1, got "
-                            f"{self.direct_spp}, {self.albedo_spp}")
-        if isinstance(self.layers, bool) or self.layers not in (1, 2):
-            raise SSCTError(f"gbuffer: layers must be 1 or 2, got {self.layers!r}")
-        return self
-
-    def key_dict(self) -> dict:
-        """The settings as they enter FrameSpec.key (one layer: as before layers existed, so
-        one-layer keys, and what is cached under them, stay valid)."""
-        d = asdict(self)
-        if d["layers"] == 1:
-            del d["layers"]
-        return d
-
-
-# The settings each caller starts from (one home for every default):
-RUN_GBUFFER = GBufferSettings()                      # `ssct run`, sweeps without [gbuffer], bench/
+# The settings each caller starts from:
+RUN_GBUFFER = GBufferSettings(direct_spp=32, albedo_spp=32)   # `ssct run`, `ssct gbuffer`, sweeps without [gbuffer], FrameSpec
+REFERENCE_GBUFFER = GBufferSettings(direct_spp=1, albedo_spp=16)   # `ssct reference`: geometry and the glossy mask only
 RUN_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=1024, full_spp=32)   # `ssct run`: ~15 s at 320x240
 SWEEP_REFERENCE = ReferenceParams()                  # sweeps without [reference]: 2% noise, <= 4096 spp
 CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16)          # tests/thresholds.toml's cases (layers 2 where a case traces two)
@@ -75,7 +55,7 @@ class FrameSpec:
     roughness: float | None = None
     res: tuple[int, int] = DEFAULT_RES
     overrides: tuple[tuple[str, str], ...] = ()
-    gbuffer: GBufferSettings = GBufferSettings()
+    gbuffer: GBufferSettings = RUN_GBUFFER
     reference: ReferenceParams = ReferenceParams()
     probe: ProbeParams = ProbeParams()
 
@@ -106,6 +86,7 @@ class Frame:
     content_hash: str
     overrides: dict = field(default_factory=dict)
     gbuffer_s: float = 0.0        # wall seconds to load the scene and render the GBuffer
+    scene_s: float = 0.0          # of which loading the scene
     reference_s: float = 0.0      # wall seconds to get the reference (render, or load when cached)
     reference_cached: bool = False
     probe: object = None          # probe.Probe at the camera (fallback 'probe'), None if not made
@@ -133,6 +114,7 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
     spec.reference.validate()
     t0 = time.perf_counter()
     loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
+    scene_s = time.perf_counter() - t0
     g = render_gbuffer(loaded, *spec.res, direct_spp=spec.gbuffer.direct_spp,
                        albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed, layers=spec.gbuffer.layers)
     gbuffer_s = time.perf_counter() - t0
@@ -151,7 +133,7 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
     gc.collect()      # the render's Mitsuba plugins sit in reference cycles: free them here, not in a later recording
     return Frame(spec=spec, gbuffer=g, reference=ref, masks=masks, base=composite_base(g),
                  scene_name=loaded.name, content_hash=loaded.content_hash,
-                 overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, reference_s=reference_s,
+                 overrides=dict(loaded.overrides), gbuffer_s=gbuffer_s, scene_s=scene_s, reference_s=reference_s,
                  reference_cached=cached, probe=probe, probe_s=probe_s, loaded=loaded)
 
 

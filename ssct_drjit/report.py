@@ -12,10 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
+from .budget import SCREEN_MASKS
 from .files import write_text_atomic
+from .metrics import HIGHER_IS_BETTER
 
 LOWER_BETTER = "&darr; lower is better"
 HIGHER_BETTER = "&uarr; higher is better"
+REPORT_METRICS = ("relmse", "flip-hdr")   # plotted per scene and tabulated per method / layer configuration
+
+
+def _direction(metric: str) -> str:
+    """'  (higher better)' or '  (lower better)': an axis label's suffix."""
+    return "  (higher better)" if metric in HIGHER_IS_BETTER else "  (lower better)"
 
 
 def _plt():
@@ -79,7 +87,7 @@ def winners(metric_rows: list[dict]) -> dict[tuple, str]:
         vals = {f: r["value"] for f, r in fr.items() if r.get("value") == r.get("value")}
         if len(vals) < 2:
             continue
-        higher = next(iter(fr.values())).get("higher_is_better", key[1] in ("psnr", "ssim"))
+        higher = next(iter(fr.values())).get("higher_is_better", key[1] in HIGHER_IS_BETTER)
         best = max(vals, key=vals.get) if higher else min(vals, key=vals.get)
         floors = [r.get("noise_floor") for r in fr.values() if r.get("noise_floor") is not None]
         spread = max(vals.values()) - min(vals.values())
@@ -95,7 +103,7 @@ def _roughness_axis(ax, dm, scene, mask, metric, first: bool) -> None:
     ax.set_title(f"{scene}: {mask}")
     ax.set_xlabel("GGX alpha")
     if first:
-        ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+        ax.set_ylabel(metric + _direction(metric))
     if metric in ("relmse", "rmse"):
         ax.set_yscale("log")
     ax.grid(alpha=0.3)
@@ -113,7 +121,7 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
     if not np.isfinite(d.roughness).any():
         return _bars(d, scene, metric, keys, out)
     d = d[np.isfinite(d.roughness)]
-    masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
+    masks = [m for m in SCREEN_MASKS if m in set(d["mask"])]
     if {"method", "fallback"} & set(keys):
         return _methods_vs_roughness(d, scene, metric, masks, out)
     fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.2), squeeze=False)
@@ -167,7 +175,7 @@ def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
 def _bars(d, scene, metric, keys, out: Path) -> Path:
     """A scene without an alpha axis: one bar per (filter, cone mapping, swept keys) and mask."""
     plt = _plt()
-    masks = [m for m in ("glossy", "onscreen", "offscreen") if m in set(d["mask"])]
+    masks = [m for m in SCREEN_MASKS if m in set(d["mask"])]
     fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.4), squeeze=False)
     for ax, mask in zip(axes[0], masks):
         g = d[d["mask"] == mask].groupby(["filter", "cone_mapping", *keys]).value.mean()
@@ -176,7 +184,7 @@ def _bars(d, scene, metric, keys, out: Path) -> Path:
         ax.set_xticks(range(len(g)), labels, rotation=60, ha="right", fontsize=7)
         ax.set_title(f"{scene}: {mask} (its own roughness)")
         if ax is axes[0][0]:
-            ax.set_ylabel(metric + ("  (higher better)" if metric in ("psnr", "ssim") else "  (lower better)"))
+            ax.set_ylabel(metric + _direction(metric))
         ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     path = _savefig(fig, out / f"{scene}-{metric}.png")
@@ -192,14 +200,14 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
         return "<p>(no rows)</p>"
     keys = swept_keys(df)
     piv = d.pivot_table(index=["filter", "cone_mapping", *keys], columns="metric", values="value", aggfunc="mean")
-    head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in ('psnr', 'ssim') else LOWER_BETTER}</small></th>"
+    head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in HIGHER_IS_BETTER else LOWER_BETTER}</small></th>"
                    for m in piv.columns)
     body = []
     for idx, row in piv.iterrows():
         cells = []
         for m in piv.columns:
             col = piv[m]
-            best = col.max() if m in ("psnr", "ssim") else col.min()
+            best = col.max() if m in HIGHER_IS_BETTER else col.min()
             v = row[m]
             txt = f"{v:.4g}"
             cells.append(f"<td><b>{txt}</b></td>" if v == best else f"<td>{txt}</td>")
@@ -373,7 +381,7 @@ def methods_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
 def methods_html(df) -> str:
     """The methods tables (`methods_answer_md`) as HTML, relMSE and HDR-FLIP over glossy pixels."""
     out = ["<h2>Methods: SSCT, probe fallback, stochastic SSR</h2>"]
-    for m in ("relmse", "flip-hdr"):
+    for m in REPORT_METRICS:
         md = methods_answer_md(df, m, "glossy").splitlines()
         rows = [ln for ln in md if ln.startswith("|") and not ln.startswith("|---")]
         if not rows:
@@ -437,7 +445,7 @@ def layers_html(df) -> str:
     """The layers / depth-filter tables (`layers_answer_md`) as HTML: relMSE and HDR-FLIP over
     glossy and on-screen pixels."""
     out = ["<h2>Depth layers and the edge-aware depth filter</h2>"]
-    for m in ("relmse", "flip-hdr"):
+    for m in REPORT_METRICS:
         for mk in ("glossy", "onscreen"):
             md = layers_answer_md(df, m, mk).splitlines()
             block, title = [], None
@@ -471,7 +479,7 @@ def _budget_html(df, out: Path, plots: bool) -> str:
             + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + pre)
 
 
-def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse", "flip-hdr"),
+def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=REPORT_METRICS,
                  plots: bool = True) -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
     of the sweep's results table as results.parquet and results.csv. `results_dir` may also be
@@ -518,12 +526,12 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=("relmse"
     methods = bool({"method", "fallback"} & set(swept_keys(df)))
     layers = bool({"layers", "depth_filter"} & set(swept_keys(df)))
     answer = (("## Methods\n\n" + "\n".join(methods_answer_md(df, m, mk) for m in metrics
-                                              for mk in ("glossy", "onscreen", "offscreen"))
+                                              for mk in SCREEN_MASKS)
                + "\n## MIP against Gaussian (SSCT)\n\n") if methods else "")
     if layers:
         answer += ("## Depth layers and the edge-aware depth filter\n\n"
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
-                               for mk in ("glossy", "onscreen", "offscreen"))
+                               for mk in SCREEN_MASKS)
                    + "\n## MIP against Gaussian (SSCT)\n\n")
     budget = budget_answer_md(df)
     answer += (budget + "\n" if budget else "") + filter_answer_md(df)
@@ -651,7 +659,7 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
     cells: dict[tuple, dict] = {}
     for r in metric_rows:
         cells.setdefault((r["filter"], r["mask"]), {})[r["metric"]] = r
-    head = "".join(f"<th>{html.escape(m)} {'&uarr;' if m in ('psnr', 'ssim') else '&darr;'}</th>" for m in metrics)
+    head = "".join(f"<th>{html.escape(m)} {'&uarr;' if m in HIGHER_IS_BETTER else '&darr;'}</th>" for m in metrics)
     rows = []
     for (flt, mask), by_metric in cells.items():
         tds = []

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import write_text_atomic
-from .pipeline import FrameSpec, prepare_frame, score
+from .pipeline import DEFAULT_MASKS, FrameSpec, prepare_frame, score
 
 
 def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symbolic",
@@ -48,7 +48,7 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
                "reference" + (" (cached)" if frame.reference_cached else ""): round(frame.reference_s, 3)}
     stages.update()
 
-    masks = ("glossy", "onscreen", "offscreen")
+    masks = DEFAULT_MASKS
     images = {}
     if ref.full is not None:
         write_png(out / "reference" / "full.png", ref.full)

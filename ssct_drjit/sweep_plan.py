@@ -17,12 +17,15 @@ import itertools
 import json
 import os
 import subprocess
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
-from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, GBufferSettings
+from .gbuffer import GBufferSettings
+from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec
+from .probe import ProbeParams
+from .reference import ReferenceParams
 from .trace.params import TraceParams
 
 CONFIG_VERSION = 1
@@ -123,8 +126,6 @@ def load_config(path: str | Path) -> Sweep:
         if m not in METRICS:
             raise SSCTError(f"{path}: unknown metric '{m}' (choose from {', '.join(METRICS)})")
     masks = tuple(cfg.get("masks", DEFAULT_MASKS))
-    from .reference import ReferenceParams
-    from .probe import ProbeParams
     known = {"reference": set(ReferenceParams.__dataclass_fields__) - {"furnace"},
              "gbuffer": set(GBufferSettings.__dataclass_fields__),
              "probe": set(ProbeParams.__dataclass_fields__)}
@@ -167,7 +168,7 @@ def load_config(path: str | Path) -> Sweep:
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [probe] {e}") from None
     try:
-        GBufferSettings(**cfg.get("gbuffer", {})).validate()
+        replace(RUN_GBUFFER, **cfg.get("gbuffer", {})).validate()
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [gbuffer] {e}") from None
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
@@ -200,16 +201,13 @@ def code_version() -> str:
     return __version__
 
 
-def frame_spec(sweep: Sweep, c: Config):
+def frame_spec(sweep: Sweep, c: Config) -> FrameSpec:
     """The pipeline.FrameSpec of a configuration's group (its [gbuffer], [reference] and [probe] settings)."""
-    from .pipeline import FrameSpec, GBufferSettings
-    from .probe import ProbeParams
-    from .reference import ReferenceParams
     gb = dict(sweep.gbuffer)
     if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
         gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
     return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
-                     gbuffer=GBufferSettings(**gb), reference=ReferenceParams(**sweep.reference),
+                     gbuffer=replace(RUN_GBUFFER, **gb), reference=replace(SWEEP_REFERENCE, **sweep.reference),
                      probe=ProbeParams(**sweep.probe))
 
 

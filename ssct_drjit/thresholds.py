@@ -10,7 +10,7 @@ the built-in scene at `CI_RES`, its roughness keys set to the bucket's GGX alpha
 without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their own roughness),
 made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
 on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
-the reference's glossy mask; once per march (`MARCHES`, ids of 'hiz' cases
+the reference's glossy mask; once per march (`trace.params.MARCHES`, ids of 'hiz' cases
 end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
 ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`), with the edge-aware depth filter
 (both filters, '-edge') and with two depth layers ('-layers2', on GBuffers with both layers). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
@@ -65,7 +65,6 @@ def gbuffer_settings():
     return CI_GBUFFER
 
 
-MARCHES = ("seed", "hiz")         # TraceParams.march values with thresholds
 # the other methods' cases: SSCT with the probe fallback, and stochastic SSR (2 rays, ratio
 # resolve, probe), each at the medium bucket (or the scene's own), MIP, the seed march; the
 # probe case also on `dome`, whose reflections are all off screen
@@ -101,9 +100,10 @@ class Case:
 def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None = None,
           marches=None) -> list[Case]:
     """Every (scene, bucket, filter, march) to threshold; defaults: all built-in scenes, all
-    filters, `BUCKETS`, `MARCHES`."""
+    filters, `BUCKETS`, every march (`trace.params.MARCHES`)."""
     from .prefilter import PREFILTERS
     from .scenes import BUILTIN, MARCH_SCENES
+    from .trace.params import MARCHES
     every_scene = not scenes
     scenes = list(scenes or MARCH_SCENES)
     filters = list(filters or PREFILTERS)
@@ -383,6 +383,7 @@ def target_changes(rows, scenes=None, filters=None, roughness_values=None, res=C
 
 def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
     """(meta, entries) of a thresholds TOML; entries' roughness is None for the scene's own."""
+    from .trace.params import MARCHES
     path = Path(path)
     d = read_toml(path, "no thresholds file (write one with `ssct thresholds update`)")
     entries = []

@@ -92,8 +92,9 @@ def add_trace_args(p, with_filter: bool = True) -> None:
     """Every `TraceParams` field as a flag (`--filter` unless the command runs every filter),
     plus the Dr.Jit loop mode."""
     from ..trace import TraceParams
+    from ..trace.params import MODES
     add_dataclass_args(p, TraceParams, skip=() if with_filter else ("filter",), group="tracer")
-    p.add_argument("--mode", choices=("symbolic", "evaluated"), default="symbolic",
+    p.add_argument("--mode", choices=MODES, default=MODES[0],
                    help="Dr.Jit loop mode (symbolic: one kernel per frame)")
 
 
@@ -110,17 +111,19 @@ def trace_params(args, **fixed):
         raise
 
 
-def add_gbuffer_args(p, defaults=None, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
-    """--spp (direct samples), --albedo-spp, the seed and --layers of `pipeline.GBufferSettings`
-    (without --layers where the tracer's --layers decides what the GBuffer needs: `ssct run`)."""
-    from ..pipeline import GBufferSettings
+def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
+    """--spp (direct samples), --albedo-spp, the seed and --layers of `gbuffer.GBufferSettings`,
+    defaulting to `defaults` (without --layers where the tracer's --layers decides what the
+    GBuffer needs: `ssct run`)."""
+    from ..gbuffer import GBufferSettings
     add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
                        rename={"direct_spp": "spp", "seed": seed_flag[2:]},
                        skip=() if with_layers else ("layers",))
 
 
 def gbuffer_settings(args, **fixed):
-    from ..pipeline import GBufferSettings
+    """GBufferSettings from the flags of `add_gbuffer_args` (and `fixed` values), validated."""
+    from ..gbuffer import GBufferSettings
     return collect(args, GBufferSettings, dest_prefix="gb_", **fixed).validate()
 
 

@@ -123,10 +123,9 @@ def cmd_trace(args) -> int:
 
 def cmd_reference(args) -> int:
     from tqdm import tqdm
-    from ..pipeline import GBufferSettings, prepare_frame
+    from ..pipeline import REFERENCE_GBUFFER, prepare_frame
     from ..reference import save_reference
-    # the reference needs the GBuffer's geometry and glossy mask only, not a converged `direct`
-    spec = A.frame_spec(args, gbuffer=GBufferSettings(direct_spp=1, albedo_spp=16))
+    spec = A.frame_spec(args, gbuffer=REFERENCE_GBUFFER)
     bar = tqdm(total=spec.reference.spp_max, desc="reference", unit="spp",
                disable=True if os.environ.get("CI") else None)
 
@@ -203,7 +202,7 @@ def cmd_metrics(args) -> int:
 def cmd_budget(args) -> int:
     """Another implementation's reflection image on a run's rungs (budget.external_budget)."""
     import numpy as np
-    from ..budget import PART_LABELS, external_budget
+    from ..budget import PART_LABELS, SCREEN_MASKS, external_budget
     from ..exr import read_exr
     from ..gbuffer import load_gbuffer
     from ..reference import load_reference
@@ -233,7 +232,7 @@ def cmd_budget(args) -> int:
         return 0
     labels = {**PART_LABELS, "method": "this method (the rung above -> the image)", "total": "total (R0 -> the image)"}
     print(f"{Path(args.test).name} on the rungs of {run.name}: relMSE parts (they add up to the total) and energy")
-    for mask in ("glossy", "onscreen", "offscreen"):
+    for mask in SCREEN_MASKS:
         for r in rows:
             if r["kind"] == "part" and r["mask"] == mask and r["metric"] == "relmse":
                 e = next(x["value"] for x in rows if x["kind"] == "part" and x["mask"] == mask
@@ -249,6 +248,7 @@ def add_cache_arg(p) -> None:
 
 def add_commands(sub) -> None:
     from ..metrics import METRICS
+    from ..pipeline import RUN_GBUFFER
     sc = sub.add_parser("scene", help="list built-in scenes or describe one")
     scs = sc.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
     scs.add_parser("list", help="the built-in scenes").set_defaults(func=cmd_scene_list)
@@ -261,7 +261,7 @@ def add_commands(sub) -> None:
     gb = sub.add_parser("gbuffer", help="render a scene's GBuffer to one multi-channel EXR")
     A.add_scene_args(gb)
     A.add_res(gb, (128, 128))
-    A.add_gbuffer_args(gb, seed_flag="--seed")
+    A.add_gbuffer_args(gb, RUN_GBUFFER, seed_flag="--seed")
     gb.add_argument("-o", "--output", required=True, help="output .exr path (overwritten)")
     gb.set_defaults(func=cmd_gbuffer)
 
