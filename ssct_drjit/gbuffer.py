@@ -6,7 +6,7 @@ Geometry is in view space (Mitsuba camera space: x left, y up, z forward, see ca
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,7 @@ import numpy as np
 from .camera import Camera
 from .errors import SSCTError
 from .exr import read_exr, write_exr
+from .gbuffer_settings import DEFAULT_GBUFFER, DEPTH_LAYERS
 
 RGB = ("R", "G", "B")
 XYZ = ("X", "Y", "Z")
@@ -249,34 +250,6 @@ def table_glossy_albedo(camera: Camera, depth: np.ndarray, normal: np.ndarray,
 
 
 # --------------------------------------------------------------------------- rendering
-@dataclass(frozen=True)
-class GBufferSettings:
-    """Monte Carlo samples per pixel of the GBuffer's `direct` and albedo channels, their seed and
-    the depth layers. The field defaults are `render_gbuffer`'s and the `ssct_gbuffer`
-    integrator's; the commands start from `pipeline.RUN_GBUFFER`."""
-    direct_spp: int = field(default=64, metadata={"help": "emitter+BSDF sample pairs of the `direct` channel"})
-    albedo_spp: int = field(default=64, metadata={"help": "BSDF samples of the albedo channels"})
-    seed: int = field(default=0, metadata={"help": "random seed of the GBuffer's samples"})
-    layers: int = field(default=1, metadata={"help": "depth layers: 2 adds the second surface along each camera ray (layer1.* channels)"})
-
-    def validate(self) -> "GBufferSettings":
-        if int(self.direct_spp) < 1 or int(self.albedo_spp) < 1:
-            raise SSCTError(f"gbuffer: direct_spp and albedo_spp must be >= 1, got "
-                            f"{self.direct_spp}, {self.albedo_spp}")
-        if isinstance(self.layers, bool) or self.layers not in (1, 2):
-            raise SSCTError(f"gbuffer: layers must be 1 or 2, got {self.layers!r}")
-        return self
-
-    def key_dict(self) -> dict:
-        """The settings as they enter `pipeline.FrameSpec.key`: `layers` only when it is 2, so a
-        one-layer frame's key (and the references cached under it) does not depend on the field."""
-        d = asdict(self)
-        if d["layers"] == 1:
-            del d["layers"]
-        return d
-
-
-DEFAULT_GBUFFER = GBufferSettings()
 GEOMETRY_AOVS = "dd:depth,nn:sh_normal,pp:position"
 
 
@@ -399,7 +372,7 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_GB
         raise SSCTError(f"--res {width}x{height}: width and height must be >= 1")
     if direct_spp < 1 or albedo_spp < 1:
         raise SSCTError("--spp must be >= 1")
-    if layers not in (1, 2):
+    if layers not in DEPTH_LAYERS:
         raise SSCTError(f"--layers: must be 1 or 2, got {layers}")
     camera = scene_camera(loaded, width, height)
     sensor = pixel_centre_sensor(camera)

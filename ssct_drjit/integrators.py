@@ -19,7 +19,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from .gbuffer import DEFAULT_GBUFFER
+from .gbuffer_settings import DEFAULT_GBUFFER
 from .lobes import diffuse_context, glossy_context, glossy_flags
 
 GBUFFER_AOVS = [
@@ -51,7 +51,7 @@ def _direct_integrator():
 class SSCTGBufferIntegrator(mi.SamplingIntegrator):
     """GBuffer channels Mitsuba's `aov` integrator lacks.
 
-    Properties (defaults: `gbuffer.DEFAULT_GBUFFER`): `direct_samples` (int): emitter+BSDF
+    Properties (defaults: `gbuffer_settings.DEFAULT_GBUFFER`): `direct_samples` (int): emitter+BSDF
     samples (MIS, Mitsuba's `direct` integrator) for `direct`; `albedo_samples` (int):
     `bsdf.sample` draws for each albedo; `seed` (int).
     The image (RGB) it returns is emission + direct.

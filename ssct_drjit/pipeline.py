@@ -10,7 +10,7 @@ scene -> GBuffer -> path-traced reference -> (pre-filter) -> trace -> metrics.
 
 The settings each caller starts from live here (`RUN_GBUFFER`, `RUN_REFERENCE`, `CI_*`, the
 metrics and masks scored); each stage's own defaults are the fields of its parameter dataclass
-(`gbuffer.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
+(`gbuffer_settings.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
 `trace.TraceParams`). A `Frame` pickles without its loaded Mitsuba scene, so it travels between processes.
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 
 from .budget import SCREEN_MASKS
 from .errors import SSCTError
-from .gbuffer import GBufferSettings
+from .gbuffer_settings import GBufferSettings
 from .probe import ProbeParams
 from .reference import ReferenceParams
 

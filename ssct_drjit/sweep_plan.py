@@ -22,7 +22,7 @@ from pathlib import Path
 
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
-from .gbuffer import GBufferSettings
+from .gbuffer_settings import GBufferSettings
 from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec
 from .probe import ProbeParams
 from .reference import ReferenceParams

@@ -112,10 +112,10 @@ def trace_params(args, **fixed):
 
 
 def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
-    """--spp (direct samples), --albedo-spp, the seed and --layers of `gbuffer.GBufferSettings`,
+    """--spp (direct samples), --albedo-spp, the seed and --layers of `gbuffer_settings.GBufferSettings`,
     defaulting to `defaults` (without --layers where the tracer's --layers decides what the
     GBuffer needs: `ssct run`)."""
-    from ..gbuffer import GBufferSettings
+    from ..gbuffer_settings import GBufferSettings
     add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
                        rename={"direct_spp": "spp", "seed": seed_flag[2:]},
                        skip=() if with_layers else ("layers",))
@@ -123,7 +123,7 @@ def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers
 
 def gbuffer_settings(args, **fixed):
     """GBufferSettings from the flags of `add_gbuffer_args` (and `fixed` values), validated."""
-    from ..gbuffer import GBufferSettings
+    from ..gbuffer_settings import GBufferSettings
     return collect(args, GBufferSettings, dest_prefix="gb_", **fixed).validate()
 
 

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from ..errors import SSCTError
+from ..gbuffer_settings import DEPTH_LAYERS as LAYERS   # TraceParams.layers
 from ..jit_types import PRECISIONS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
@@ -21,7 +22,6 @@ RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
 FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
 DEPTH_FILTERS = ("plain", "edge")           # prefilter.DEPTH_FILTERS: how depth is filtered
-LAYERS = (1, 2)                             # TraceParams.layers
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
 GGX_ENERGY_SHARE = 0.5           # share of the GGX NDF's projected energy inside the "ggx-energy" cone
