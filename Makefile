@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: methods-report layers-report setup run test test-all test-isa report llvm clean
+.PHONY: methods-report layers-report setup run test test-all test-isa mutants report llvm clean
 
 setup: $(VENV)/.installed
 
@@ -45,6 +45,12 @@ test-isa: setup
 	[ -n "$$targets" ] || { echo "test-isa: no LLVM target found"; exit 1; }; \
 	for t in $$targets; do echo "== SSCT_LLVM_TARGET=$$t"; \
 	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(PYTEST_ARGS); done
+
+# what the CI checks catch (bench/results/mutants.md): each mutant of the tracer against the golden
+# and threshold checks; MUTANTS_ARGS= (empty) also runs the rest of the default tests per mutant
+MUTANTS_ARGS ?= --quick
+mutants: setup
+	$(BIN)/python bench/mutants.py $(MUTANTS_ARGS) -o bench/results
 
 # the committed filters report: the headline sweep (hours on 2 cores; resumable; WORKERS=N runs it
 # on N local Dask workers), then reports/filters/{index.html,plots/,README.md,results.parquet}

@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         f.unlink()
         print(f"  {t}: {runs[t]['target']} ({times[t]:.0f} s)", file=sys.stderr)
     host = runs[llvm_target.HOST]
-    _, entries = th.load(th.DEFAULT_PATH)
+    _, entries = th.load(ROOT / th.REPO_FILE)
     margin = {}                                   # smallest (threshold / CI value - 1) per metric
     for e in entries:
         cid = th.entry_case(e).id
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
              "| target | threshold metrics: max rel change vs host (relMSE / HDR-FLIP) | numpy comparison: "
              "max ill-conditioned px per combination (allowed max(2, 0.5%)) | max ill rel | hit flags differing | "
              "golden: cases differing / max flips / max px > 1e-3 | process s |", "|---|---|---|---|---|---|---|"]
-    meta, _ = golden.load(golden.DEFAULT_PATH)
+    meta, _ = golden.load(ROOT / golden.REPO_FILE)
     gsum = meta["tolerance"]["measured"]
     rows = {}
     for t, run in runs.items():

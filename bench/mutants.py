@@ -2,7 +2,7 @@
 temporary copy of the repository, which then runs the checks.
 
     python bench/mutants.py [--only NAME ...] [--quick] [-o bench/results]
-    ssct bench mutants [--quick]
+    make mutants                      # --quick, into bench/results
 
 Per mutant: the golden-output check (`tests/test_golden.py`) and the error thresholds
 (`tests/test_thresholds.py`) run in full (which cases fail: the caught counts), then, unless
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from ssct_drjit import golden, thresholds as th
     n_golden = len(golden.cases())
-    n_th = len(th.load()[1])
+    n_th = len(th.load(ROOT / th.REPO_FILE)[1])
     cmd = "python bench/mutants.py" + (" --quick" if args.quick else "") + \
         (" --only " + " ".join(repr(s) for s in args.only) if args.only else "")
     base = rows[0]

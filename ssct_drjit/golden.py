@@ -1,5 +1,5 @@
-"""Golden outputs: the tracer's own outputs per CI case, stored compactly in the repo
-(`tests/golden.npz`) and compared on every CI run. SSCT is deterministic, so any behavioural
+"""Golden outputs: the tracer's own outputs per CI case, stored compactly in one file (the
+repository keeps it at `REPO_FILE`, tests/golden.npz) and compared on every CI run. SSCT is deterministic, so any behavioural
 change to the tracer shows up here, named per case, long before an error metric moves.
 
 A case is a `thresholds.Case` (built-in scene, roughness bucket, filter, march), traced with
@@ -39,7 +39,7 @@ PX_FLOOR = 1                            # pixels per level and case beyond the m
 FLIP_FLOOR = 2                          # flipped pixels per case beyond the measured ones
 RATIO_FLOOR = 1e-5                      # |mean reflection ratio - 1| always allowed
 ATOL = 1e-6                             # radiance units; the scenes' reflections are O(0.01 .. 1)
-DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "golden.npz"
+REPO_FILE = Path("tests") / "golden.npz"   # where the repository keeps them, relative to its root
 
 
 def cases():
@@ -239,7 +239,7 @@ def save(path, outputs: dict[str, dict], meta: dict) -> Path:
     return path
 
 
-def load(path=DEFAULT_PATH) -> tuple[dict, dict[str, dict]]:
+def load(path) -> tuple[dict, dict[str, dict]]:
     """(meta, {case id: {channel: array}})."""
     path = Path(path)
     if not path.is_file():
@@ -262,7 +262,7 @@ def load(path=DEFAULT_PATH) -> tuple[dict, dict[str, dict]]:
     return meta, out
 
 
-def update(path=DEFAULT_PATH, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, list[Diff]]:
+def update(path, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, list[Diff]]:
     """Measure the tolerance, trace every case, write the file; returns the diffs against the
     previous file (empty when there was none) so the caller can say what changed."""
     from .sweep_plan import code_version

@@ -1,5 +1,6 @@
 """CI metric thresholds: per scene, filter and roughness bucket, the largest relMSE and HDR-FLIP
-the tracer may score at the CI resolution (`tests/thresholds.toml`).
+the tracer may score at the CI resolution (one TOML file; the repository keeps it at
+`REPO_FILE`, tests/thresholds.toml).
 
 The file is written from a measured baseline plus a stated margin by `ssct thresholds update`
 (`update`), reviewed by hand and committed; `tests/test_thresholds.py` measures the same cases
@@ -42,7 +43,7 @@ REL_FLOOR = 0.003                 # headroom for float noise where the seeds and
 TARGET_MARGIN = 2.0               # ... at least 2 x the case's largest change across LLVM targets
 DEFAULT_SEEDS = (0, 1, 2, 3, 4)   # reference seeds of the baseline
 SEED_ENV = "SSCT_CI_REFERENCE_SEED"   # the CI run's reference seed (default: reference_params().seed)
-DEFAULT_PATH = Path(__file__).resolve().parents[1] / "tests" / "thresholds.toml"
+REPO_FILE = Path("tests") / "thresholds.toml"   # where the repository keeps them, relative to its root
 
 
 def reference_params():
@@ -320,7 +321,7 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
     return "\n".join(lines)
 
 
-def update(path: str | Path = DEFAULT_PATH, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS,
+def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS,
            scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
            command: str | None = None, progress=None, targets=None) -> Path:
     """Measure the baseline over `seeds` and the CI values' change under every other LLVM target
@@ -381,7 +382,7 @@ def target_changes(rows, scenes=None, filters=None, roughness_values=None, res=C
     return out
 
 
-def load(path: str | Path = DEFAULT_PATH) -> tuple[dict, list[dict]]:
+def load(path: str | Path) -> tuple[dict, list[dict]]:
     """(meta, entries) of a thresholds TOML; entries' roughness is None for the scene's own."""
     from .trace.params import MARCHES
     path = Path(path)

@@ -19,7 +19,8 @@ from ssct_drjit import golden  # noqa: E402
 pytestmark = pytest.mark.golden
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "thresholds"
-META, GOLDEN = golden.load(golden.DEFAULT_PATH)
+GOLDEN_FILE = ROOT / golden.REPO_FILE
+META, GOLDEN = golden.load(GOLDEN_FILE)
 LOOP_MODE = os.environ.get("SSCT_TEST_LOOP_MODE", "symbolic")
 CASES = golden.cases()
 
@@ -42,7 +43,7 @@ def test_golden_file_covers_every_case():
     for cid, a in tol["cases"].items():
         assert a["flips"] >= golden.FLIP_FLOOR and a["ratio"] >= golden.RATIO_FLOOR, cid
         assert len(a["over"]) == len(golden.LEVELS) and min(a["over"]) >= golden.PX_FLOOR, cid
-    assert os.path.getsize(golden.DEFAULT_PATH) < 4 * 2 ** 20        # small enough for the repo
+    assert os.path.getsize(GOLDEN_FILE) < 4 * 2 ** 20        # small enough for the repo
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])

@@ -23,7 +23,8 @@ from ssct_drjit.metrics import flip_map  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "thresholds"
-META, ENTRIES = th.load(th.DEFAULT_PATH)
+THRESHOLDS = ROOT / th.REPO_FILE
+META, ENTRIES = th.load(THRESHOLDS)
 
 
 def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():

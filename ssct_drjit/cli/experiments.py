@@ -56,6 +56,15 @@ def cmd_report(args) -> int:
     return 0
 
 
+def repo_file(given: str | None, default: Path, flag: str) -> Path:
+    """`given`, else `default` (relative to the current directory), which must exist there."""
+    if given is not None:
+        return Path(given)
+    if not default.is_file():
+        raise SSCTError(f"{default}: no such file in {Path.cwd()} (run from the repository root, or give {flag})")
+    return default
+
+
 def cmd_thresholds_update(args) -> int:
     """Re-measure the error thresholds (over reference seeds) and the golden outputs, write
     both, and print what changed against the files they replace."""
@@ -71,9 +80,13 @@ def cmd_thresholds_update(args) -> int:
     def progress(i, n, c):
         if not os.environ.get("CI"):
             print(f"  [{i}/{n}] {getattr(c, 'id', c)}", file=sys.stderr)
+    if not args.golden_only:
+        args.output = repo_file(args.output, th.REPO_FILE, "-o")
+    if not args.no_golden:
+        args.golden = repo_file(args.golden, golden.REPO_FILE, "--golden")
     if args.golden_only:
         return _golden_update(args, progress)
-    old = {th.entry_case(e).id: e for e in th.load(args.output)[1]} if Path(args.output).is_file() else {}
+    old = {th.entry_case(e).id: e for e in th.load(args.output)[1]} if args.output.is_file() else {}
     path = th.update(args.output, sigmas=args.sigmas, seeds=args.seeds, scenes=args.scene or None,
                      filters=args.filter or None, res=args.res, cache_dir=args.cache_dir,
                      command=command, progress=progress)
@@ -114,13 +127,7 @@ def _golden_update(args, progress) -> int:
 
 
 def cmd_bench(args) -> int:
-    if args.what == "mutants":
-        import runpy
-        script = Path(__file__).resolve().parents[2] / "bench" / "mutants.py"
-        if not script.is_file():
-            raise SSCTError(f"{script}: the mutation bench lives in the repository's bench/ folder")
-        mod = runpy.run_path(str(script))
-        return int(mod["main"](["--quick"] if args.quick else []) or 0)
+    """A frame's anatomy (`frame_bench`) at each resolution, as a Markdown table (and JSON)."""
     import platform
     from ..frame_bench import anatomy_table, frame_anatomy
     from ..variant import use_variant
@@ -175,17 +182,17 @@ def add_commands(sub) -> None:
     rp.add_argument("-o", "--output", required=True, help="report folder (index.html, plots/; overwritten)")
     rp.set_defaults(func=cmd_report)
 
-    t = sub.add_parser("thresholds", help="CI metric thresholds (tests/thresholds.toml)")
+    t = sub.add_parser("thresholds", help=f"CI metric thresholds ({th.REPO_FILE}) and golden outputs ({golden.REPO_FILE})")
     ts = t.add_subparsers(dest="thresholds_command", required=True, metavar="ACTION")
     up = ts.add_parser("update", help="measure the baseline and write the thresholds TOML")
-    up.add_argument("-o", "--output", default=str(th.DEFAULT_PATH),
-                    help=f"TOML path ({th.DEFAULT_PATH.name} in tests/)")
+    up.add_argument("-o", "--output", default=None,
+                    help=f"TOML path (default {th.REPO_FILE}, relative to the current directory)")
     up.add_argument("--sigmas", type=float, default=th.DEFAULT_SIGMAS,
                     help=f"threshold = mean + SIGMAS sd + noise floor over the seeds ({th.DEFAULT_SIGMAS})")
     up.add_argument("--seeds", type=int, nargs="+", default=list(th.DEFAULT_SEEDS),
                     help=f"reference seeds of the baseline ({' '.join(map(str, th.DEFAULT_SEEDS))})")
-    up.add_argument("--golden", default=str(golden.DEFAULT_PATH),
-                    help=f"golden-output file ({golden.DEFAULT_PATH.name} in tests/)")
+    up.add_argument("--golden", default=None,
+                    help=f"golden-output file (default {golden.REPO_FILE}, relative to the current directory)")
     up.add_argument("--no-golden", action="store_true", help="leave the golden outputs as they are")
     up.add_argument("--golden-only", action="store_true",
                     help="re-record the golden outputs and their allowances only (no reference renders)")
@@ -197,9 +204,6 @@ def add_commands(sub) -> None:
 
     b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
                                      "compile) beside Mitsuba's path tracer on the same camera")
-    b.add_argument("what", nargs="?", choices=("frame", "mutants"), default="frame",
-                   help="frame: the anatomy (default); mutants: bench/mutants.py, what the CI checks catch")
-    b.add_argument("--quick", action="store_true", help="mutants: golden and threshold checks only")
     b.add_argument("--scene", default="spheres", help="built-in scene (spheres)")
     A.add_res(b, [(256, 192), (512, 384), (1280, 720)], multiple=True)
     b.add_argument("--repeats", type=int, default=5, help="warm frames per configuration (5; median)")
