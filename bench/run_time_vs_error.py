@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
 from ssct_drjit.cli.args import add_res                   # noqa: E402
-from ssct_drjit.metrics import metric                      # noqa: E402
+from ssct_drjit.metrics import HEADLINE_METRICS, metric    # noqa: E402
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
 from ssct_drjit.trace import TraceParams                   # noqa: E402
@@ -39,6 +39,7 @@ SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb i
     for n in (1, 2, 4, 8) for r in ("none", "ratio") for fb in ("none", "probe")]
 MC_SPP = [1, 2, 4, 8, 16, 32, 64]
 MASKS = ("glossy", "onscreen")
+METRICS = HEADLINE_METRICS                                # relMSE and HDR-FLIP: the rows of each plot
 
 
 def series(p) -> str:
@@ -63,7 +64,7 @@ def timed(fn, repeats):
 def errors(test, ref, mask, mask_name, variance, base):
     """relMSE on the glossy contribution, HDR-FLIP on the composite (emission + direct + it)."""
     return {m: metric(m, test, ref, mask, mask_name, variance=variance, base=base).value
-            for m in ("relmse", "flip-hdr")}
+            for m in METRICS}
 
 
 def pareto_front(points):
@@ -93,7 +94,7 @@ def plot(df, scene, alpha, out: Path):
     d = df[(df.scene == scene) & ((df.roughness == alpha) | (df.roughness.isna() & (alpha != alpha)))]
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     for col, mk in enumerate(MASKS):
-        for row, m in enumerate(("relmse", "flip-hdr")):
+        for row, m in enumerate(METRICS):
             ax = axes[row, col]
             dm = d[d["mask"] == mk]
             mc = dm[dm.method == "mitsuba-mc"].sort_values("time_s")
@@ -168,7 +169,7 @@ def write_summary(df, out: Path, argv=None) -> None:
     args = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--replot"]
     text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
             f"Command: `python bench/run_time_vs_error.py {' '.join(args)}`", ""]
-    for m_name in ("relmse", "flip-hdr"):
+    for m_name in METRICS:
         for mk in MASKS:
             text += [f"## {m_name}, {mk} pixels", "", summary(df, m_name, mk), ""]
     (out / "summary.md").write_text("\n".join(text))
@@ -220,7 +221,7 @@ def main(argv=None):
         for cfg in configs:
             # warm median over --repeats frames after a first (compiling) call
             p = TraceParams(**cfg)
-            s = score(frame, p, metrics=("relmse", "flip-hdr"), masks=MASKS, warm=args.repeats,
+            s = score(frame, p, metrics=METRICS, masks=MASKS, warm=args.repeats,
                       share_prefilter=False)
             for mk in MASKS:
                 rows.append({"scene": scene, "roughness": alpha, **p.to_dict(), "mask": mk,

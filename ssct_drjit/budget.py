@@ -25,6 +25,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .metrics import HEADLINE_METRICS
+
 RUNGS = ("reference", "screen", "exact", "cone", "ssct")           # R0 .. R4
 RUNG_LABELS = {"reference": "R0 reference", "screen": "R1 screen-visible reference",
                "exact": "R2 exact screen-space integral", "cone": "R3 SSCT, no edge fade",
@@ -33,7 +35,7 @@ PARTS = (("screen", "reference", "screen"), ("march", "screen", "exact"),
          ("cone", "exact", "cone"), ("fade", "cone", "ssct"))      # (part, from rung, to rung)
 PART_LABELS = {"screen": "screen limit (R0-R1)", "march": "march and GBuffer radiance (R1-R2)",
                "cone": "cone and pre-filter (R2-R3)", "fade": "edge fade and fallback (R3-R4)"}
-METRICS = ("relmse", "flip-hdr")
+METRICS = HEADLINE_METRICS     # each rung scored against R0 and the rung above
 EXACT_RAYS = 64                # SSSR directions per run of R2 (trace.MAX_RAYS)
 EXACT_MIN_RUNS = 4             # runs always drawn (the noise estimate needs a few)
 EXACT_MAX_RUNS = 32            # at most this many runs (2048 rays per pixel)

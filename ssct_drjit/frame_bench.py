@@ -60,10 +60,11 @@ ssct_drjit.use_variant(sys.argv[4])
 from ssct_drjit.gbuffer import render_gbuffer
 from ssct_drjit.scenes import load_scene
 from ssct_drjit.trace import TraceParams, trace
+from ssct_drjit.trace.params import FILTERS
 w, h = int(sys.argv[2]), int(sys.argv[3])
 g = render_gbuffer(load_scene(sys.argv[1]), w, h, direct_spp=1, albedo_spp=1)
 out = []
-for flt in ("mip", "gaussian"):
+for flt in FILTERS:
     t = trace(g, TraceParams(filter=flt)).timings
     out.append({"filter": flt, "first_wall_s": t["wall_s"], "first_compile_s": t["compile_s"],
                 "kernels_compiled": t["kernels_compiled"]})
@@ -87,14 +88,17 @@ def cold_first_calls(scene: str, res, variant: str) -> list[dict]:
 
 
 def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (1280, 720)),
-                  filters=("mip", "gaussian"), repeats: int = 5, numpy_res=(256, 192),
+                  filters=None, repeats: int = 5, numpy_res=(256, 192),
                   gbuffer_spp: int = 4, progress=None) -> dict:
-    """Measure; returns {'frames': [...], 'baselines': [...], 'numpy': {...}} (seconds)."""
+    """Measure `filters` (default: every pre-filter, `trace.params.FILTERS`) at each resolution;
+    returns {'frames': [...], 'baselines': [...], 'numpy': {...}} (seconds)."""
     from .gbuffer import render_gbuffer
     from .reference import render_fixed_spp
     from .scenes import load_scene
     from .testing.numpy_tracer import np_trace
     from .trace import TraceParams, trace
+    from .trace.params import FILTERS
+    filters = FILTERS if filters is None else filters
 
     say = progress or (lambda s: None)
     loaded = load_scene(scene)

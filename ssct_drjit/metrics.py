@@ -170,6 +170,9 @@ METRICS: dict[str, Callable] = {
     "flip-hdr": flip_hdr, "flip-ldr": flip_ldr, "ciede2000": ciede2000,
 }
 HIGHER_IS_BETTER = {"psnr", "ssim"}
+# what every summary leads with: the error of the glossy contribution and what a viewer sees
+# (HDR-FLIP on the composite); the CI thresholds, the error budget and the reports use these
+HEADLINE_METRICS = ("relmse", "flip-hdr")
 
 
 PERCEPTUAL = {"psnr", "ssim", "flip-hdr", "flip-ldr", "ciede2000"}

@@ -14,11 +14,10 @@ import numpy as np
 
 from .budget import SCREEN_MASKS
 from .files import write_text_atomic
-from .metrics import HIGHER_IS_BETTER
+from .metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 
 LOWER_BETTER = "&darr; lower is better"
 HIGHER_BETTER = "&uarr; higher is better"
-REPORT_METRICS = ("relmse", "flip-hdr")   # plotted per scene and tabulated per method / layer configuration
 
 
 def _direction(metric: str) -> str:
@@ -381,7 +380,7 @@ def methods_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
 def methods_html(df) -> str:
     """The methods tables (`methods_answer_md`) as HTML, relMSE and HDR-FLIP over glossy pixels."""
     out = ["<h2>Methods: SSCT, probe fallback, stochastic SSR</h2>"]
-    for m in REPORT_METRICS:
+    for m in HEADLINE_METRICS:
         md = methods_answer_md(df, m, "glossy").splitlines()
         rows = [ln for ln in md if ln.startswith("|") and not ln.startswith("|---")]
         if not rows:
@@ -445,7 +444,7 @@ def layers_html(df) -> str:
     """The layers / depth-filter tables (`layers_answer_md`) as HTML: relMSE and HDR-FLIP over
     glossy and on-screen pixels."""
     out = ["<h2>Depth layers and the edge-aware depth filter</h2>"]
-    for m in REPORT_METRICS:
+    for m in HEADLINE_METRICS:
         for mk in ("glossy", "onscreen"):
             md = layers_answer_md(df, m, mk).splitlines()
             block, title = [], None
@@ -479,7 +478,7 @@ def _budget_html(df, out: Path, plots: bool) -> str:
             + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + pre)
 
 
-def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=REPORT_METRICS,
+def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_METRICS,
                  plots: bool = True) -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
     of the sweep's results table as results.parquet and results.csv. `results_dir` may also be

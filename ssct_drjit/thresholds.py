@@ -32,11 +32,12 @@ import numpy as np
 
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
+from .metrics import HEADLINE_METRICS
 
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
 CI_RES = (32, 24)                 # W, H
-METRICS = ("relmse", "flip-hdr")
+METRICS = HEADLINE_METRICS        # the metrics with a threshold per case
 MASK = "glossy"
 DEFAULT_SIGMAS = 6.0              # threshold = mean + 6 sd + REL_FLOOR mean over the reference seeds
 REL_FLOOR = 0.003                 # headroom for float noise where the seeds and targets agree

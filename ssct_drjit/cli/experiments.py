@@ -15,6 +15,7 @@ from .stages import add_cache_arg
 
 def cmd_run(args) -> int:
     """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
+    from ..metrics import HEADLINE_METRICS
     from ..runpage import run_scene
     from ..variant import use_variant
     use_variant(args.variant)
@@ -22,7 +23,7 @@ def cmd_run(args) -> int:
     spec = A.frame_spec(args, layers=params.layers)      # the GBuffer has the layers the tracer reads
     page, summary = run_scene(spec, params, args.output, cache_dir=args.cache_dir, mode=args.mode)
     for r in summary["metrics"]:
-        if r["mask"] == "glossy" and r["metric"] in ("relmse", "flip-hdr"):
+        if r["mask"] == "glossy" and r["metric"] in HEADLINE_METRICS:
             print(f"{r['filter']:9s} {r['metric']:9s} glossy {r['value']:.4g}  "
                   f"(reference noise {r['noise_floor']:.2g})")
     print(f"timings (s): {json.dumps(summary['timings'])}")
