@@ -323,8 +323,9 @@ def dump(path, case_list=None, res=GOLDEN_RES, mode: str = "symbolic") -> Path:
 
 if __name__ == "__main__":          # python -m ssct_drjit.golden OUT.npz [CASE_ID ...]: a target's outputs
     import sys
+    from .pipeline import parse_res
     from .variant import use_variant
     use_variant()
-    w, h = (int(v) for v in sys.argv[2].split("x"))
+    w, h = parse_res(sys.argv[2])
     ids = set(sys.argv[3:])
     dump(sys.argv[1], [c for c in cases() if not ids or c.id in ids], (w, h))

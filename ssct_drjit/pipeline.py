@@ -9,9 +9,10 @@ scene -> GBuffer -> path-traced reference -> (pre-filter) -> trace -> metrics.
   frames) and scores the reflection against the reference: a `Score`.
 
 The settings each caller starts from live here (`RUN_GBUFFER`, `RUN_REFERENCE`, `CI_*`, the
-metrics and masks scored); each stage's own defaults are the fields of its parameter dataclass
-(`gbuffer_settings.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
-`trace.TraceParams`). A `Frame` pickles without its loaded Mitsuba scene, so it travels between processes.
+metrics and masks scored, `parse_res`); each stage's own defaults are the fields of its parameter
+dataclass (`gbuffer_settings.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
+`trace.TraceParams`). A `Frame` pickles without its loaded Mitsuba scene, so it travels between
+processes.
 """
 from __future__ import annotations
 
@@ -33,6 +34,18 @@ from .reference import ReferenceParams
 DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
 DEFAULT_MASKS = SCREEN_MASKS             # every score: the glossy pixels, on and off screen
 DEFAULT_RES = (320, 240)                 # W, H of `ssct run`
+MAX_PIXELS = 16384 * 16384               # the largest frame a resolution may name
+
+
+def parse_res(text) -> tuple[int, int]:
+    """'WxH' -> (W, H) pixels, both integers >= 1; ValueError saying what is wrong otherwise."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise ValueError("expected WxH, e.g. 64x64") from None
+    if w < 1 or h < 1 or w * h > MAX_PIXELS:
+        raise ValueError("width and height must be >= 1")
+    return w, h
 
 
 # The settings each caller starts from:

@@ -23,7 +23,7 @@ from pathlib import Path
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
 from .gbuffer_settings import GBufferSettings
-from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec
+from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec, parse_res
 from .probe import ProbeParams
 from .reference import ReferenceParams
 from .trace.params import TraceParams
@@ -69,10 +69,8 @@ class Sweep:
 
 def _parse_res(text, where):
     try:
-        w, h = (int(v) for v in str(text).lower().split("x"))
-        assert w >= 1 and h >= 1
-        return (w, h)
-    except (ValueError, AssertionError):
+        return parse_res(text)
+    except ValueError:
         raise SSCTError(f"{where}: resolution '{text}' is not WxH") from None
 
 

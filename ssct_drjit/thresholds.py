@@ -413,8 +413,9 @@ def entry_case(e: dict) -> Case:
 if __name__ == "__main__":     # python -m ssct_drjit.thresholds OUT.json WxH CASE_ID ...: this target's CI values
     import json
     import sys
+    from .pipeline import parse_res
     from .variant import use_variant
     use_variant()
-    w, h = (int(v) for v in sys.argv[2].split("x"))
+    w, h = parse_res(sys.argv[2])
     ids = set(sys.argv[3:])
     Path(sys.argv[1]).write_text(json.dumps(ci_values([c for c in cases() if c.id in ids], (w, h))))

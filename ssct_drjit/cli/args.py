@@ -10,14 +10,12 @@ from ..errors import SSCTError
 
 
 def res_type(text: str) -> tuple[int, int]:
-    """'WxH' -> (W, H) pixels."""
+    """'WxH' -> (W, H) pixels (`pipeline.parse_res`), as an argparse type."""
+    from ..pipeline import parse_res
     try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--res '{text}': expected WxH, e.g. 64x64") from None
-    if w < 1 or h < 1 or w * h > 16384 * 16384:
-        raise argparse.ArgumentTypeError(f"--res '{text}': width and height must be >= 1")
-    return w, h
+        return parse_res(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--res '{text}': {e}") from None
 
 
 def add_res(p, default: tuple[int, int], multiple: bool = False) -> None:
@@ -112,9 +110,9 @@ def trace_params(args, **fixed):
 
 
 def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
-    """--spp (direct samples), --albedo-spp, the seed and --layers of `gbuffer_settings.GBufferSettings`,
-    defaulting to `defaults` (without --layers where the tracer's --layers decides what the
-    GBuffer needs: `ssct run`)."""
+    """--spp (direct samples), --albedo-spp, the seed and --layers of
+    `gbuffer_settings.GBufferSettings`, defaulting to `defaults` (without --layers where the
+    tracer's --layers decides what the GBuffer needs: `ssct run`)."""
     from ..gbuffer_settings import GBufferSettings
     add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
                        rename={"direct_spp": "spp", "seed": seed_flag[2:]},

@@ -183,7 +183,8 @@ def add_commands(sub) -> None:
     rp.add_argument("-o", "--output", required=True, help="report folder (index.html, plots/; overwritten)")
     rp.set_defaults(func=cmd_report)
 
-    t = sub.add_parser("thresholds", help=f"CI metric thresholds ({th.REPO_FILE}) and golden outputs ({golden.REPO_FILE})")
+    t = sub.add_parser("thresholds",
+                       help=f"CI metric thresholds ({th.REPO_FILE}) and golden outputs ({golden.REPO_FILE})")
     ts = t.add_subparsers(dest="thresholds_command", required=True, metavar="ACTION")
     up = ts.add_parser("update", help="measure the baseline and write the thresholds TOML")
     up.add_argument("-o", "--output", default=None,
