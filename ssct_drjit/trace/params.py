@@ -13,6 +13,8 @@ import numpy as np
 from ..errors import SSCTError
 from ..gbuffer_settings import DEPTH_LAYERS as LAYERS   # TraceParams.layers
 from ..jit_types import PRECISIONS
+from ..prefilter.channels import DEPTH_FILTERS      # TraceParams.depth_filter  # noqa: F401
+from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
@@ -20,8 +22,7 @@ METHODS = ("ssct", "sssr")                  # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
-FILTERS = ("mip", "gaussian")               # prefilter.PREFILTERS' names
-DEPTH_FILTERS = ("plain", "edge")           # prefilter.DEPTH_FILTERS: how depth is filtered
+FILTERS = tuple(PREFILTERS)                 # TraceParams.filter: the pre-filters' names
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
 GGX_ENERGY_SHARE = 0.5           # share of the GGX NDF's projected energy inside the "ggx-energy" cone
