@@ -1,0 +1,320 @@
+"""Self-contained HTML pages (open from disk, no server): `sweep_report` writes a sweep's
+index.html, README.md (the answers of `tables`), plots and results table; `scene_page` is the
+one-scene page of `ssct run`, with the reference slider and the error budget (`budget_section`).
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..budget import SCREEN_MASKS
+from ..files import write_text_atomic
+from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
+from .plots import budget_ratio_plot, error_vs_roughness
+from .tables import budget_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
+
+
+LOWER_BETTER = "&darr; lower is better"
+HIGHER_BETTER = "&uarr; higher is better"
+
+
+def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
+    """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness,
+    best in bold."""
+    d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
+    if d.empty:
+        return "<p>(no rows)</p>"
+    keys = swept_keys(df)
+    piv = d.pivot_table(index=["filter", "cone_mapping", *keys], columns="metric", values="value", aggfunc="mean")
+    head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in HIGHER_IS_BETTER else LOWER_BETTER}</small></th>"
+                   for m in piv.columns)
+    body = []
+    for idx, row in piv.iterrows():
+        cells = []
+        for m in piv.columns:
+            col = piv[m]
+            best = col.max() if m in HIGHER_IS_BETTER else col.min()
+            v = row[m]
+            txt = f"{v:.4g}"
+            cells.append(f"<td><b>{txt}</b></td>" if v == best else f"<td>{txt}</td>")
+        idx = idx if isinstance(idx, tuple) else (idx,)
+        names = "".join(f"<td>{html.escape(str(v))}</td>" for v in idx)
+        body.append(f"<tr>{names}{''.join(cells)}</tr>")
+    key_heads = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
+    return (f"<table><tr><th>filter</th><th>cone mapping</th>{key_heads}{head}</tr>{''.join(body)}</table>"
+            f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
+
+
+def methods_html(df) -> str:
+    """The methods tables (`methods_answer_md`) as HTML, relMSE and HDR-FLIP over glossy pixels."""
+    out = ["<h2>Methods: SSCT, probe fallback, stochastic SSR</h2>"]
+    for m in HEADLINE_METRICS:
+        md = methods_answer_md(df, m, "glossy").splitlines()
+        rows = [ln for ln in md if ln.startswith("|") and not ln.startswith("|---")]
+        if not rows:
+            continue
+        cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in rows]
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in cells[0])
+        body = "".join("<tr>" + "".join(
+            f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**") else f"<td>{html.escape(c)}</td>"
+            for c in r) + "</tr>" for r in cells[1:])
+        out.append(f"<h3>{m}, glossy pixels (lower is better, best in bold)</h3><table><tr>{head}</tr>{body}</table>")
+    return "".join(out)
+
+
+def layers_html(df) -> str:
+    """The layers / depth-filter tables (`layers_answer_md`) as HTML: relMSE and HDR-FLIP over
+    glossy and on-screen pixels."""
+    out = ["<h2>Depth layers and the edge-aware depth filter</h2>"]
+    for m in HEADLINE_METRICS:
+        for mk in ("glossy", "onscreen"):
+            md = layers_answer_md(df, m, mk).splitlines()
+            block, title = [], None
+            for ln in md + [""]:
+                if ln.startswith("|---"):
+                    continue                      # the Markdown separator row
+                if ln.endswith(":") and not ln.startswith("|"):
+                    title = ln[:-1]
+                elif ln.startswith("|") and not ln.startswith("|---"):
+                    block.append([c.strip() for c in ln.strip("|").split("|")])
+                elif block:
+                    head = "".join(f"<th>{html.escape(c)}</th>" for c in block[0])
+                    body = "".join("<tr>" + "".join(
+                        f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**")
+                        else f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in block[1:])
+                    out.append(f"<h3>{html.escape(m)} over {mk} pixels, {html.escape(title or '')} "
+                               f"(lower is better, best in bold)</h3><table><tr>{head}</tr>{body}</table>")
+                    block = []
+                elif ln.startswith(title or "\0") and "x" in ln:
+                    out.append(f"<p>{html.escape(ln)}</p>")
+    return "".join(out)
+
+
+def _budget_html(df, out: Path, plots: bool) -> str:
+    md = budget_answer_md(df)
+    if not md:
+        return ""
+    img = budget_ratio_plot(df, out / "plots") if plots else None
+    pre = f"<pre>{html.escape(md)}</pre>"
+    return ("<h2>Where the error comes from</h2>"
+            + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + pre)
+
+
+def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_METRICS,
+                 plots: bool = True) -> Path:
+    """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
+    of the sweep's results table as results.parquet and results.csv. `results_dir` may also be
+    a report folder (its results.parquet). Returns the HTML path."""
+    import pandas as pd
+    results_dir, out = Path(results_dir), Path(out_dir)
+    pq = results_dir / "results.parquet"
+    if (results_dir / "rows").is_dir():       # rebuild: a sweep still running or killed has rows only
+        from ..sweep_plan import build_table
+        pq = build_table(results_dir)
+    if not pq.is_file() and (results_dir / "results.csv").is_file():
+        pq = results_dir / "results.csv"
+    if not pq.is_file():
+        from ..errors import SSCTError
+        raise SSCTError(f"{pq}: no results table (run `ssct sweep` first)")
+    df = pd.read_parquet(pq) if pq.suffix == ".parquet" else pd.read_csv(pq)
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    sections = []
+    for scene in sorted(df.scene.unique()):
+        imgs = []
+        for m in metrics if plots else ():       # plots=False: the tables only (tests)
+            p = error_vs_roughness(df, scene, m, out / "plots")
+            if p:
+                imgs.append(f'<img src="plots/{html.escape(p.name)}" alt="{html.escape(scene)} {m}">')
+        d = df[df.scene == scene]
+        note = ""
+        if "below_noise" in d and d.below_noise.any():
+            note = f"<p class=warn>{int(d.below_noise.sum())} rows are below the reference's noise floor.</p>"
+        sections.append(f"<h2>{html.escape(scene)}</h2>{note}{''.join(imgs)}")
+    meta = df.iloc[0] if len(df) else {}
+    info = {k: str(meta[k]) for k in ("sweep", "code_version", "mitsuba", "variant") if k in meta}
+    page = (_HEAD.format(title=html.escape(f"ssct sweep {info.get('sweep', '')}"))
+            + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
+            + f"<p>{len(df)} rows, {df.config_id.nunique() if len(df) else 0} configurations; "
+            + html.escape(json.dumps(info)) + "</p>"
+            + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
+               f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
+            + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
+            + _budget_html(df, out, plots)
+            + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
+            + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
+            + "".join(sections))
+    res = sorted({f"{int(w)}x{int(h)}" for w, h in zip(df.width, df.height)}) if "width" in df else []
+    methods = bool({"method", "fallback"} & set(swept_keys(df)))
+    layers = bool({"layers", "depth_filter"} & set(swept_keys(df)))
+    answer = (("## Methods\n\n" + "\n".join(methods_answer_md(df, m, mk) for m in metrics
+                                              for mk in SCREEN_MASKS)
+               + "\n## MIP against Gaussian (SSCT)\n\n") if methods else "")
+    if layers:
+        answer += ("## Depth layers and the edge-aware depth filter\n\n"
+                   + "\n".join(layers_answer_md(df, m, mk) for m in metrics
+                               for mk in SCREEN_MASKS)
+                   + "\n## MIP against Gaussian (SSCT)\n\n")
+    budget = budget_answer_md(df)
+    answer += (budget + "\n" if budget else "") + filter_answer_md(df)
+    title = ("SSCT, its probe fallback and stochastic SSR" if methods else
+             "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
+    readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"
+              f"{len(df)} rows at {', '.join(res) or '?'}; code {info.get('code_version', '?')}. "
+              "Generated by `ssct report`; plots in plots/, every row in results.parquet (compact, "
+              "committed) and results.csv (the same rows as text; `ssct report` on this folder "
+              "writes it again), index.html for the page.\n\n" + answer + "\n")
+    write_text_atomic(out / "README.md", readme)
+    df.to_parquet(out / ".results.parquet.tmp", index=False)
+    os.replace(out / ".results.parquet.tmp", out / "results.parquet")
+    df.to_csv(out / "results.csv.tmp", index=False)
+    os.replace(out / "results.csv.tmp", out / "results.csv")
+    return write_text_atomic(out / "index.html", page)
+
+
+_HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
+         "body{{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}}"
+         "img{{max-width:100%;margin:0 .5em .5em 0}} table{{border-collapse:collapse;margin:.5em 0}}"
+         "td,th{{border:1px solid #ccc;padding:.25em .6em;text-align:right}} .warn{{color:#a60}}"
+         "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:320px}} "
+         "tr.win td{{background:#f4f8ff}} .cmp{{position:relative;display:inline-block;width:320px}}"
+         ".cmp img{{width:320px;display:block;margin:0}} .cmp .top{{position:absolute;top:0;left:0;width:50%;"
+         "overflow:hidden}} .cmp .top img{{max-width:none}} .cmp input{{width:320px}} "
+         "figure.crop img{{width:auto;image-rendering:pixelated}}"
+         "</style>")
+
+
+def _fmt(v) -> str:
+    return f"{v:.3g}" if isinstance(v, (int, float)) else html.escape(str(v))
+
+
+def _slider_name(path: str) -> str:
+    """'mip/composite.png' -> 'mip'; a rung's composite names its rung ('mip/cone_composite.png'
+    -> 'mip R3 cone')."""
+    folder, _, name = path.rpartition("/")
+    rung = {"screen_composite.png": "R1 screen", "exact_composite.png": "R2 exact",
+            "cone_composite.png": "R3 cone"}.get(name)
+    return f"{folder} {rung}".strip() if rung and folder not in ("reference", "exact") else (rung or folder)
+
+
+def _slider(ref: str, others: tuple[str, ...]) -> str:
+    """Reference under a filter's composite; the range input moves the split (no server, no JS file)."""
+    out = []
+    for other in others:
+        out.append(
+            f'<figure><div class=cmp><img src="{html.escape(ref)}" alt="reference">'
+            f'<div class=top><img src="{html.escape(other)}" alt="{html.escape(other)}"></div>'
+            '<input type=range min=0 max=100 value=50 '
+            'oninput="this.previousElementSibling.style.width=this.value+\'%\'"></div>'
+            f'<figcaption>left: {html.escape(_slider_name(other))}, right: reference (drag)</figcaption></figure>')
+    return "".join(out)
+
+
+_PART_COLOURS = {"screen": "#8c8c8c", "march": "#4c72b0", "cone": "#dd8452", "fade": "#55a868"}
+
+
+def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glossy") -> str:
+    """'Where the error comes from': per filter a stacked bar of the relMSE parts (R0 -> R4,
+    budget.PARTS; a negative part, which lowers the error, is drawn hatched) and a table of both
+    additive forms and each rung against R0 and the rung above."""
+    from ..budget import PART_LABELS, PARTS, RUNG_LABELS, RUNGS
+    if not rows:
+        return ""
+    filters = list(dict.fromkeys(r["filter"] for r in rows))
+    val = {(r["filter"], r["kind"], r["name"], r.get("against"), r["mask"], r["metric"]): r["value"] for r in rows}
+    out = [f"<h2>Where the error comes from ({html.escape(mask)} pixels)</h2>",
+           "<p><small>Rungs: " + "; ".join(html.escape(RUNG_LABELS[k]) for k in RUNGS) + ". Each part is the "
+           "relMSE (against R0) gained from one rung to the next, so the parts add up to SSCT's relMSE; "
+           "'energy' is the signed luminance change over the mask as a share of R0's. Masks: on screen where "
+           "R1 carries at least 90% of R0's energy, off screen the other lit pixels.</small></p>"]
+    for f in filters:
+        parts = [(p, val.get((f, "part", p, a, mask, "relmse"), float("nan"))) for p, a, _ in PARTS]
+        total = val.get((f, "part", "total", "reference", mask, "relmse"), float("nan"))
+        span = sum(abs(v) for _, v in parts if np.isfinite(v)) or 1.0
+        segs = "".join(
+            f'<span title="{html.escape(PART_LABELS[p])}: {v:+.4g}" style="display:inline-block;height:18px;'
+            f'width:{100 * abs(v) / span:.2f}%;background:{_PART_COLOURS[p]};'
+            + ('background-image:repeating-linear-gradient(45deg,#fff8 0 3px,transparent 3px 6px);' if v < 0 else "")
+            + '"></span>' for p, v in parts if np.isfinite(v))
+        out.append(f"<h3>{html.escape(f)}: relMSE {total:.4g}</h3><div style='width:640px;display:flex;border:1px solid #ccc'>"
+                   f"{segs}</div>")
+        trs = []
+        for p, a, b in PARTS:
+            trs.append(f"<tr><td><span style='color:{_PART_COLOURS[p]}'>&#9632;</span> {html.escape(PART_LABELS[p])}</td>"
+                       f"<td>{_fmt(val.get((f, 'part', p, a, mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'part', p, a, mask, 'energy')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, 'reference', mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'relmse')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, 'reference', mask, 'flip-hdr')))}</td>"
+                       f"<td>{_fmt(val.get((f, 'rung', b, a, mask, 'flip-hdr')))}</td></tr>")
+        trs.append(f"<tr class=total><td>total (R0-R4)</td><td>{_fmt(total)}</td>"
+                   f"<td>{_fmt(val.get((f, 'part', 'total', 'reference', mask, 'energy')))}</td><td></td><td></td><td></td><td></td></tr>")
+        out.append("<table><tr><th>part</th><th>relMSE share</th><th>energy</th><th>relMSE of the lower rung vs R0</th>"
+                   "<th>... vs the rung above</th><th>HDR-FLIP vs R0</th><th>... vs the rung above</th></tr>"
+                   + "".join(trs) + "</table>")
+        i = (info or {}).get(f)
+        if i:
+            out.append(f"<p><small>R2: {i['exact_runs']} runs, {i['exact_rays']} rays per pixel, its noise floor "
+                       f"{_fmt(i['exact_noise_floor'])} against the cone part {_fmt(i['cone_relmse_vs_exact'])} "
+                       f"({'converged' if i['exact_converged'] else 'NOT converged: more rays needed'}); the "
+                       f"reference's noise floor {_fmt(i['reference_noise_floor'])}.</small></p>")
+    return "".join(out)
+
+
+def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict],
+               crops: dict[str, str] | None = None, slider: tuple[str, ...] | None = None) -> Path:
+    """The one-scene page of `ssct run`: images (name -> relative path; click to enlarge), an
+    image comparison slider (reference against each composite), matched crops of the worst
+    region, and a metrics table with a winner row per mask."""
+    figs = "".join(f'<figure><a href="{html.escape(p)}"><img src="{html.escape(p)}" alt="{html.escape(k)}"></a>'
+                   f'<figcaption>{html.escape(k)}</figcaption></figure>' for k, p in images.items())
+    # the colour bars of the FLIP and relative-error maps, right under them
+    figs += ('<p><img src="flip_colorbar.png" alt="FLIP colour bar" style="width:320px">'
+             '<img src="relerr_colorbar.png" alt="relative error colour bar" style="width:320px"></p>')
+    if slider:
+        figs += "<h2>Compare with the reference</h2>" + _slider(slider[0], slider[1:])
+    if crops:
+        figs += ("<h2>Where the error is largest (HDR-FLIP, matched crops, x4)</h2>"
+                 + "".join(f'<figure class=crop><img src="{html.escape(p)}" alt="{html.escape(k)}">'
+                           f'<figcaption>{html.escape(k)}</figcaption></figure>' for k, p in crops.items()))
+    metrics = list(dict.fromkeys(r["metric"] for r in metric_rows))
+    cells: dict[tuple, dict] = {}
+    for r in metric_rows:
+        cells.setdefault((r["filter"], r["mask"]), {})[r["metric"]] = r
+    head = "".join(f"<th>{html.escape(m)} {'&uarr;' if m in HIGHER_IS_BETTER else '&darr;'}</th>" for m in metrics)
+    rows = []
+    for (flt, mask), by_metric in cells.items():
+        tds = []
+        for m in metrics:
+            r = by_metric.get(m)
+            if r is None:
+                tds.append("<td></td>")
+                continue
+            floor = "" if r.get("noise_floor") is None else f"<br><small>noise {r['noise_floor']:.3g}</small>"
+            warn = " class=warn title='below the reference noise'" if r.get("below_noise") else ""
+            tds.append(f"<td{warn}>{r['value']:.4g}{floor}</td>")
+        px = next(iter(by_metric.values()))["pixels"]
+        rows.append(f"<tr><td>{html.escape(flt)}</td><td>{html.escape(mask)}</td><td>{px}</td>{''.join(tds)}</tr>")
+    win = winners(metric_rows)
+    for mask in dict.fromkeys(r["mask"] for r in metric_rows):
+        tds = "".join(f"<td><b>{html.escape(win.get((mask, m), '-'))}</b></td>" for m in metrics)
+        rows.append(f"<tr class=win><td>winner</td><td>{html.escape(mask)}</td><td></td>{tds}</tr>")
+    table = (f"<table><tr><th>filter</th><th>mask</th><th>pixels</th>{head}</tr>" + "".join(rows) + "</table>"
+             "<p><small>&darr; lower is better, &uarr; higher is better; 'noise': the same metric between "
+             "the reference and itself with its own noise added again. relMSE, RMSE, SMAPE compare the "
+             "glossy contribution; PSNR, SSIM, FLIP, CIEDE2000 the composites (emission + direct + "
+             "reflection).</small></p>")
+    timing = "".join(f"<li>{html.escape(k)}: {html.escape(str(v))}</li>" for k, v in summary.get("timings", {}).items())
+    page = (_HEAD.format(title=html.escape(f"ssct run {summary['scene']}"))
+            + f"<h1>{html.escape(summary['scene'])}</h1>"
+            + f"<p>{summary['res'][0]}x{summary['res'][1]}, {summary['glossy_pixels']} glossy pixels, "
+            + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
+            + f"{summary.get('reference', {}).get('spp')} spp, noise level "
+            + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
+            + figs + budget_section(summary.get("budget", []), summary.get("budget_info"))
+            + "<h2>Errors against the path-traced reference</h2>" + table
+            + f"<h2>Timings (s)</h2><ul>{timing}</ul>")
+    return write_text_atomic(out / "index.html", page)

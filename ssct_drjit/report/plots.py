@@ -1,0 +1,186 @@
+"""Matplotlib plots of a sweep (PNG, written atomically): a metric against GGX alpha per scene and
+mask, bars for a scene with its own roughness, the budget's Gaussian / MIP ratios; and the run
+page's heat maps (linear values in a colour map) and their colour bars.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..budget import SCREEN_MASKS
+from ..metrics import HIGHER_IS_BETTER
+from .tables import BUDGET_PARTS, budget_table, config_label, swept_keys
+
+
+def _direction(metric: str) -> str:
+    """'  (higher better)' or '  (lower better)': an axis label's suffix."""
+    return "  (higher better)" if metric in HIGHER_IS_BETTER else "  (lower better)"
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _savefig(fig, path: Path) -> Path:
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+    return path
+
+
+def _label(flt, cone, keys, values) -> str:
+    extra = ", ".join(f"{k}={v}" for k, v in zip(keys, values))
+    return f"{flt} / {cone}" + (f" ({extra})" if extra else "")
+
+
+def write_heatmap(path: Path, values, cmap: str, vmin: float, vmax: float) -> Path:
+    """An HxW scalar map as a PNG in a colour map, on its linear values (no sRGB curve)."""
+    plt = _plt()
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
+    plt.imsave(tmp, np.clip(np.nan_to_num(np.asarray(values, float)), vmin, vmax), cmap=cmap, vmin=vmin, vmax=vmax)
+    os.replace(tmp, path)
+    return path
+
+
+def write_colorbar(path: Path, cmap: str, label: str, vmin: float = 0.0, vmax: float = 1.0) -> Path:
+    """A horizontal colour bar for `write_heatmap` images."""
+    plt = _plt()
+    import matplotlib as mpl
+    fig, ax = plt.subplots(figsize=(4.0, 0.55))
+    fig.colorbar(mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(vmin, vmax), cmap=cmap), cax=ax,
+                 orientation="horizontal", label=label)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    p = _savefig(fig, path)
+    plt.close(fig)
+    return p
+
+
+def _roughness_axis(ax, dm, scene, mask, metric, first: bool) -> None:
+    """The reference's noise floor (dotted), title, labels, log scale for relMSE/RMSE, grid."""
+    floor = dm.groupby("roughness", as_index=False).noise_floor.mean()
+    if floor.noise_floor.notna().any():
+        ax.plot(floor.roughness, floor.noise_floor, "k:", label="reference noise")
+    ax.set_title(f"{scene}: {mask}")
+    ax.set_xlabel("GGX alpha")
+    if first:
+        ax.set_ylabel(metric + _direction(metric))
+    if metric in ("relmse", "rmse"):
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+
+
+def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
+    """One panel per mask: metric against roughness, a line per (filter, cone mapping, and
+    every other swept key, `swept_keys`). A scene with its own roughness (a roughness map: no
+    alpha axis) gets one bar per line instead."""
+    plt = _plt()
+    d = df[(df.scene == scene) & (df.metric == metric)]
+    if d.empty:
+        return None
+    keys = swept_keys(df)
+    if not np.isfinite(d.roughness).any():
+        return _bars(d, scene, metric, keys, out)
+    d = d[np.isfinite(d.roughness)]
+    masks = [m for m in SCREEN_MASKS if m in set(d["mask"])]
+    if {"method", "fallback"} & set(keys):
+        return _methods_vs_roughness(d, scene, metric, masks, out)
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.2), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        dm = d[d["mask"] == mask]
+        for key, g in dm.groupby(["filter", "cone_mapping", *keys]):
+            flt, cone, *vals = key
+            g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"), floor=("noise_floor", "mean"))
+            ax.plot(g.roughness, g.value, label=_label(flt, cone, keys, vals), alpha=0.85,
+                    linestyle="--" if flt == "gaussian" else "-",
+                    marker="o" if cone == "ggx-energy" else "^", markersize=4)
+        _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
+_FAMILY = {"SSCT mip": "tab:blue", "SSCT gaussian": "tab:green", "SSSR": "tab:orange", "SSSR ratio": "tab:red"}
+
+
+def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
+    """A methods sweep: a line per configuration labelled as in `methods_answer_md`; colour per
+    family (SSCT MIP / Gaussian, SSSR, SSSR with the ratio resolve), solid with the probe and
+    dashed without, SSSR's rays per pixel as line weight; the legend below the panels."""
+    plt = _plt()
+    d = d.copy()
+    d["config"] = [config_label(r) for r in d.itertuples()]
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.6 * len(masks), 4.8), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        dm = d[d["mask"] == mask]
+        for name, g in sorted(dm.groupby("config"), key=lambda kv: (not kv[0].startswith("SSCT"), kv[0])):
+            r0 = g.iloc[0]
+            fam = (f"SSSR{' ratio' if r0.resolve == 'ratio' else ''}" if r0.method == "sssr"
+                   else f"SSCT {r0['filter']}")
+            rays = int(r0.rays) if r0.method == "sssr" else 4
+            g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"))
+            ax.plot(g.roughness, g.value, label=name, color=_FAMILY.get(fam, "gray"),
+                    linestyle="-" if r0.fallback == "probe" else "--", linewidth=0.6 + 0.45 * np.log2(2 * rays),
+                    marker="o" if r0.method == "ssct" else "^", markersize=4, alpha=0.9)
+        _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.3, 1, 1))
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
+def _bars(d, scene, metric, keys, out: Path) -> Path:
+    """A scene without an alpha axis: one bar per (filter, cone mapping, swept keys) and mask."""
+    plt = _plt()
+    masks = [m for m in SCREEN_MASKS if m in set(d["mask"])]
+    fig, axes = plt.subplots(1, len(masks), figsize=(4.2 * len(masks), 3.4), squeeze=False)
+    for ax, mask in zip(axes[0], masks):
+        g = d[d["mask"] == mask].groupby(["filter", "cone_mapping", *keys]).value.mean()
+        labels = [_label(k[0], k[1], keys, k[2:]) for k in g.index]
+        ax.bar(range(len(g)), g.values, color=["#4477aa" if k[0] == "mip" else "#ee6677" for k in g.index])
+        ax.set_xticks(range(len(g)), labels, rotation=60, ha="right", fontsize=7)
+        ax.set_title(f"{scene}: {mask} (its own roughness)")
+        if ax is axes[0][0]:
+            ax.set_ylabel(metric + _direction(metric))
+        ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    path = _savefig(fig, out / f"{scene}-{metric}.png")
+    plt.close(fig)
+    return path
+
+
+def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glossy") -> Path | None:
+    """Gaussian / MIP of each relMSE part and the total against roughness (median over scenes,
+    the band: the smallest and largest scene), one panel per part."""
+    t = budget_table(df, cone, mask)
+    if t is None:
+        return None
+    plt = _plt()
+    parts = (*BUDGET_PARTS[2:], "total")
+    fig, axes = plt.subplots(1, len(parts), figsize=(4.2 * len(parts), 3.2), squeeze=False)
+    for ax, p in zip(axes[0], parts):
+        col = f"budget_{p}_relmse"
+        r = t[col].unstack("filter")
+        if not {"mip", "gaussian"} <= set(r.columns):
+            continue
+        ratio = (r["gaussian"] / r["mip"]).replace([np.inf, -np.inf], np.nan).dropna()
+        by = ratio.groupby(level="roughness")
+        a = np.array(sorted(k for k in by.groups if k == k and k > 0))
+        ax.set_title(f"{p}: Gaussian / MIP relMSE")
+        if not len(a):
+            continue
+        ax.fill_between(a, by.min().reindex(a), by.max().reindex(a), alpha=0.25, label="scenes' range")
+        ax.plot(a, by.median().reindex(a), "o-", label="median over scenes")
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("GGX alpha")
+        ax.legend(fontsize=7)
+    return _savefig(fig, out / "budget_ratio.png")

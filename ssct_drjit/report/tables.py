@@ -1,0 +1,212 @@
+"""Sweep answers as Markdown tables, from a sweep's tidy table (one row per frame, configuration,
+mask and metric): the filter answer, the error budget's parts, the methods and the depth layers,
+and the per-mask winners of a run. Differences within the reference's noise floor are called
+"within the noise".
+"""
+from __future__ import annotations
+
+from ..metrics import HIGHER_IS_BETTER
+
+
+def swept_keys(df) -> list[str]:
+    """Configuration columns beyond filter and cone mapping that take more than one value in
+    the table (e.g. march, max_roughness, growth, resolution): every report line keeps them
+    apart instead of averaging over them."""
+    from ..sweep_plan import QUALITY_KEYS
+    keys = [k for k in (*QUALITY_KEYS, "width", "height") if k in df.columns]
+    return [k for k in keys if df[k].astype(str).nunique() > 1]
+
+
+def winners(metric_rows: list[dict]) -> dict[tuple, str]:
+    """(mask, metric) -> the filter with the better value, or 'within the noise' when the two
+    filters differ by less than the larger reference noise floor of the two."""
+    by: dict[tuple, dict] = {}
+    for r in metric_rows:
+        by.setdefault((r["mask"], r["metric"]), {})[r["filter"]] = r
+    out = {}
+    for key, fr in by.items():
+        vals = {f: r["value"] for f, r in fr.items() if r.get("value") == r.get("value")}
+        if len(vals) < 2:
+            continue
+        higher = next(iter(fr.values())).get("higher_is_better", key[1] in HIGHER_IS_BETTER)
+        best = max(vals, key=vals.get) if higher else min(vals, key=vals.get)
+        floors = [r.get("noise_floor") for r in fr.values() if r.get("noise_floor") is not None]
+        spread = max(vals.values()) - min(vals.values())
+        out[key] = "within the noise" if floors and spread <= max(floors) else best
+    return out
+
+
+def _verdict(mip, gauss, floor) -> str:
+    if not (mip == mip and gauss == gauss):
+        return "-"
+    if floor == floor and abs(mip - gauss) <= floor:
+        return "within the noise"
+    return "Gaussian" if gauss < mip else "MIP"
+
+
+def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> str:
+    """The filter question in words and tables (Markdown): per swept key value (e.g. march), per
+    roughness (median over scenes, share of scenes the Gaussian wins) and per scene, on- and
+    off-screen, with the reference noise floor; differences within the larger noise floor of the
+    two are marked "within the noise"."""
+    keys = swept_keys(df)
+    d = df[(df.metric == metric) & (df.cone_mapping == cone) & df["mask"].isin(["onscreen", "offscreen"])]
+    lines = []
+    groups = d.groupby(keys) if keys else [((), d)]
+    for gkey, g in groups:
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        title = ", ".join(f"{k} = {v}" for k, v in zip(keys, gkey)) or "all configurations"
+        piv = g.pivot_table(index=["scene", "roughness", "mask"], columns="filter", values="value", aggfunc="mean")
+        fl = g.groupby(["scene", "roughness", "mask"]).noise_floor.max()
+        if not {"mip", "gaussian"} <= set(piv.columns):
+            continue
+        piv = piv.assign(floor=fl)
+        piv["verdict"] = [_verdict(r.mip, r.gaussian, r.floor) for r in piv.itertuples()]
+        lines += [f"### {title}", "", f"{metric}, cone mapping {cone}; per roughness, median over scenes:", "",
+                  "| alpha | mask | MIP | Gaussian | Gaussian better | within the noise | scenes |", "|---|---|---|---|---|---|---|"]
+        for (a, mask), h in piv.groupby(level=["roughness", "mask"]):
+            n = len(h)
+            lines.append(f"| {a if a == a else 'scene'} | {mask} | {h.mip.median():.4g} | {h.gaussian.median():.4g} | "
+                         f"{(h.verdict == 'Gaussian').sum()} | {(h.verdict == 'within the noise').sum()} | {n} |")
+        lines += ["", "Per scene:", "", "| scene | alpha | mask | MIP | Gaussian | noise floor | better |",
+                  "|---|---|---|---|---|---|---|"]
+        for (scene, a, mask), r in piv.iterrows():
+            lines.append(f"| {scene} | {a if a == a else 'scene'} | {mask} | {r.mip:.4g} | {r.gaussian:.4g} | "
+                         f"{r.floor:.2g} | {r.verdict} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+BUDGET_PARTS = ("screen", "march", "cone", "fade")
+
+
+def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
+    """(scene, roughness, filter) -> the budget columns of the relMSE rows (seed march, SSCT,
+    default quality), or None when the table has no budget."""
+    if "budget_cone_relmse" not in df:
+        return None
+    d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
+           & df["budget_cone_relmse"].notna()]
+    for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
+                 ("depth_filter", "plain")):
+        if k in d:
+            d = d[d[k] == v]
+    if d.empty:
+        return None
+    cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
+    return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols].mean()
+
+
+def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
+    """The error budget in words and tables: per roughness (median over scenes) the relMSE of
+    each part (budget.py) and which dominates; the filter answer on the cone-and-pre-filter part
+    (Gaussian / MIP, within the noise of R2 and the reference) beside the answer on the total."""
+    t = budget_table(df, cone, mask)
+    if t is None:
+        return ""
+    lines = [f"## Where the error comes from ({mask} pixels, relMSE parts that add up to the total)", "",
+             "Rungs: R0 reference, R1 screen-visible reference, R2 exact screen-space integral (converged "
+             "SSSR), R3 SSCT without edge fade, R4 SSCT. Parts: screen R0-R1, march R1-R2, cone and "
+             "pre-filter R2-R3, fade R3-R4.", "",
+             "| alpha | filter | screen | march | cone | fade | total | largest part |", "|---|---|---|---|---|---|---|---|"]
+    for (a, f), h in t.groupby(level=["roughness", "filter"], dropna=False):
+        med = {p: h[f"budget_{p}_relmse"].median() for p in (*BUDGET_PARTS, "total")}
+        top = max(BUDGET_PARTS, key=lambda p: med[p])
+        lines.append(f"| {a if a == a else 'scene'} | {f} | " + " | ".join(f"{med[p]:.4g}" for p in BUDGET_PARTS)
+                     + f" | {med['total']:.4g} | {top} |")
+    lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total; "
+              "'within the noise' where the filters differ by less than R2's and the reference's noise floors:", "",
+              "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | on the cone part | on the total |",
+              "|---|---|---|---|---|---|---|"]
+    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
+        h = h.droplevel([0, 1])
+        if not {"mip", "gaussian"} <= set(h.index):
+            continue
+        m, g = h.loc["mip"], h.loc["gaussian"]
+        floor = max(m.budget_exact_noise_floor, g.budget_exact_noise_floor) + max(m.noise_floor, g.noise_floor)
+        lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
+                     f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
+                     f"{_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor)} | "
+                     f"{_verdict(m.budget_total_relmse, g.budget_total_relmse, max(m.noise_floor, g.noise_floor))} |")
+    return "\n".join(lines) + "\n"
+
+
+def config_label(r) -> str:
+    """'SSCT mip', 'SSCT gaussian + probe', 'SSSR 4 rays ratio + probe', ... of a row."""
+    fb = " + probe" if getattr(r, "fallback", "none") == "probe" else ""
+    if getattr(r, "method", "ssct") == "sssr":
+        res = " ratio" if getattr(r, "resolve", "none") == "ratio" else ""
+        return f"SSSR {int(r.rays)} rays{res}{fb}"
+    return f"SSCT {r.filter}{fb}"
+
+
+def methods_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
+    """SSCT with and without the probe fallback against stochastic SSR (Markdown): per scene
+    and roughness, `metric` over `mask` of every configuration, the best in bold, and the
+    probe's effect on SSCT (with / without, per filter)."""
+    d = df[(df.metric == metric) & (df["mask"] == mask)].copy()
+    if d.empty:
+        return ""
+    d["config"] = [config_label(r) for r in d.itertuples()]
+    order = sorted(d.config.unique(), key=lambda c: (not c.startswith("SSCT"), "probe" in c, c))
+    piv = d.pivot_table(index=["scene", "roughness"], columns="config", values="value", aggfunc="mean")[order]
+    lines = [f"### {metric} over {mask} pixels", "", "| scene | alpha | " + " | ".join(order) + " |",
+             "|---|---|" + "---|" * len(order)]
+    for (scene, a), row in piv.iterrows():
+        best = row.min()
+        cells = [(f"**{v:.3g}**" if v == best else f"{v:.3g}") if v == v else "-" for v in row]
+        lines.append(f"| {scene} | {a if a == a else 'scene'} | " + " | ".join(cells) + " |")
+    for flt in ("mip", "gaussian"):
+        a_, b_ = f"SSCT {flt}", f"SSCT {flt} + probe"
+        if a_ in piv and b_ in piv:
+            ratio = piv[b_] / piv[a_]
+            lines += ["", f"SSCT {flt}: with the probe / without, per scene and alpha: "
+                      + ", ".join(f"{s} {a}: {v:.2f}x" for (s, a), v in ratio.items()),
+                      f"(median {ratio.median():.2f}x)"]
+    return "\n".join(lines) + "\n"
+
+
+_LAYER_CONFIGS = ((1, "plain"), (1, "edge"), (2, "plain"), (2, "edge"))
+
+
+def _layer_label(layers, depth_filter) -> str:
+    return f"{int(layers)} layer{'s' if int(layers) > 1 else ''}, {depth_filter}"
+
+
+def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
+    """The seed's future work (Markdown): per filter, `metric` over `mask` of 1 and 2 depth
+    layers with the plain and the edge-aware depth filter, per scene and roughness (best in
+    bold), then the two effects as ratios: 2 layers / 1 (plain depth) and edge / plain (1 layer),
+    with their medians and the counts of frames each lowers or raises by more than 1%."""
+    need = {"layers", "depth_filter"}
+    if not need <= set(df.columns):
+        return ""
+    d = df[(df.metric == metric) & (df["mask"] == mask)].copy()
+    if d.empty:
+        return ""
+    d["config"] = [_layer_label(r.layers, r.depth_filter) for r in d.itertuples()]
+    d["roughness"] = d["roughness"].fillna(-1.0)      # a scene's own roughness (pivots drop NaN)
+    order = [_layer_label(*c) for c in _LAYER_CONFIGS if _layer_label(*c) in set(d.config)]
+    alpha = lambda a: "scene" if a < 0 else a        # noqa: E731
+    lines = [f"### {metric} over {mask} pixels", ""]
+    for flt in sorted(d["filter"].unique(), key=lambda f: f != "mip"):
+        piv = d[d["filter"] == flt].pivot_table(index=["scene", "roughness"], columns="config",
+                                                values="value", aggfunc="mean")
+        cols = [c for c in order if c in piv]
+        piv = piv[cols]
+        lines += [f"{flt}:", "", "| scene | alpha | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+        for (scene, a), row in piv.iterrows():
+            best = row.min()
+            cells = [(f"**{v:.3g}**" if v == best else f"{v:.3g}") if v == v else "-" for v in row]
+            lines.append(f"| {scene} | {alpha(a)} | " + " | ".join(cells) + " |")
+        for num, den, what in (("2 layers, plain", "1 layer, plain", "2 layers / 1 layer (plain depth)"),
+                               ("1 layer, edge", "1 layer, plain", "edge-aware / plain depth (1 layer)")):
+            if num in piv and den in piv:
+                ratio = (piv[num] / piv[den]).dropna()
+                better, worse = int((ratio < 0.99).sum()), int((ratio > 1.01).sum())
+                lines += ["", f"{flt}, {what}: " + ", ".join(
+                    f"{s} {alpha(a)}: {v:.2f}x" for (s, a), v in ratio.items())
+                    + f" (median {ratio.median():.2f}x; more than 1% lower on {better}, higher on "
+                    f"{worse} of {len(ratio)} frames)"]
+        lines.append("")
+    return "\n".join(lines) + "\n"
