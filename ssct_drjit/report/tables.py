@@ -1,7 +1,7 @@
 """Sweep answers as Markdown tables, from a sweep's tidy table (one row per frame, configuration,
 mask and metric): the filter answer, the error budget's parts, the methods and the depth layers,
-and the per-mask winners of a run. Differences within the reference's noise floor are called
-"within the noise".
+and the per-mask winners of a run. Differences within the noise floors (the reference's, and in
+the budget also R2's) are called "within the noise".
 """
 from __future__ import annotations
 
