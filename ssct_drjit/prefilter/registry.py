@@ -81,10 +81,10 @@ class Prefiltered:
         1 / texel size)."""
         import drjit as dr
         T = jit_types(precision)
-        fm = PREFILTERS[method]
+        filter_method = PREFILTERS[method]
         levels = len(sizes)
         offsets = level_offsets(sizes)
-        texel = tuple(fm.texel_size(k) for k in range(levels))
+        texel = tuple(filter_method.texel_size(k) for k in range(levels))
         tables = {
             "max_level": dr.opaque(T.Float, float(levels - 1)),   # levels - 1, opaque: not in the code
             "offset": T.UInt32([int(o) for o in offsets]),
@@ -94,7 +94,7 @@ class Prefiltered:
         }
         return cls(method=method, levels=levels, height=sizes[0][0], width=sizes[0][1],
                    channels=tuple(atlas), sizes=tuple(sizes), texel_sizes=texel,
-                   sigmas=tuple(fm.sigma(k) for k in range(levels)), offsets=offsets,
+                   sigmas=tuple(filter_method.sigma(k) for k in range(levels)), offsets=offsets,
                    components=components, atlas=atlas, tables=tables, build_s=build_s,
                    precision=precision, depth_filter=depth_filter)
 
@@ -179,15 +179,15 @@ def _check_levels(levels, h: int, w: int) -> int:
 
 def _check_build(method: str, precision: str, depth_filter: str):
     check_precision(precision)
-    fm = check_method(method)
+    filter_method = check_method(method)
     check_depth_filter(depth_filter)
-    return jit_types(precision), fm
+    return jit_types(precision), filter_method
 
 
 def host_inputs(gbuffer_or_arrays, method: str, levels, channels, precision: str, depth_filter: str):
     """Validated arguments of a build from host arrays (a GBuffer, or a dict name -> HxW /
     HxWxC array): (types, FilterMethod, name -> array, h, w, levels clamped to `max_levels`)."""
-    T, fm = _check_build(method, precision, depth_filter)
+    T, filter_method = _check_build(method, precision, depth_filter)
     if isinstance(gbuffer_or_arrays, dict):
         missing = [c for c in channels if c not in gbuffer_or_arrays]
         if missing:
@@ -199,7 +199,7 @@ def host_inputs(gbuffer_or_arrays, method: str, levels, channels, precision: str
     if len(shapes) != 1:
         raise SSCTError(f"channels: all channels must share one HxW size, got {sorted(shapes)}")
     h, w = shapes.pop()
-    return T, fm, arrays, h, w, _check_levels(levels, h, w)
+    return T, filter_method, arrays, h, w, _check_levels(levels, h, w)
 
 
 def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None = None,
@@ -241,7 +241,7 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
     """
     import drjit as dr
 
-    T, fm = _check_build(method, precision, depth_filter)
+    T, filter_method = _check_build(method, precision, depth_filter)
     h, w = int(height), int(width)
     levels = _check_levels(levels, h, w)
     t0 = time.perf_counter()
@@ -262,7 +262,7 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
             cov = dr.isfinite(arrs[0])
             arrs = [dr.select(cov, arrs[0], 0.0), T.Float(cov)]
         comps[name] = len(arrs)
-        build = fm.edge_device if (depth_filter == "edge" and is_depth(name)) else fm.device
+        build = filter_method.edge_device if (depth_filter == "edge" and is_depth(name)) else filter_method.device
         atlas[name] = build(arrs, h, w, levels, T)
     dr.eval(*atlas.values())
     dr.sync_thread()
