@@ -44,7 +44,9 @@ def glossy_roughness(bsdf, si, active):
 
 
 def _direct_integrator():
-    """Mitsuba's `direct`: one emitter and one BSDF sample per call, combined with MIS."""
+    """Mitsuba's `direct`: one emitter and one BSDF sample per call, combined with MIS. (Not
+    its `emitter_samples` > 1: with one BSDF sample beside them its expectation moved, 3.0x
+    at 4 on `spheres`, tests/test_reference.py.)"""
     return mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1}, parallel=False)
 
 
@@ -166,7 +168,9 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
     per call; rays that leave the scene contribute 0 (the GBuffer's `direct` is 0 on sky).
 
     Properties: `furnace` (bool, False): test-only switch, L_direct := 1 for every secondary
-    ray, so the estimate is the lobe's directional albedo.
+    ray, so the estimate is the lobe's directional albedo. `direct_samples` (int, 1): calls of
+    `direct` at x' averaged (each one emitter + one BSDF sample): less noise at x' for the
+    price of three rays each, the same expectation.
     AOVs: `onscreen` (1 when x' projects inside the frame and is the surface the GBuffer
     sees there, or its second layer where that closes a slab, within `depth_tolerance`
     relative; needs `set_screen`), and the sample's
@@ -177,6 +181,7 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         super().__init__(props)
         self.furnace = bool(props.get("furnace", False))
         self.depth_tolerance = float(props.get("depth_tolerance", 0.01))
+        self.direct_samples = int(props.get("direct_samples", 1))
         self._direct = None                      # made on first use (see SSCTGBufferIntegrator.helpers)
         self.screen = None
 
@@ -201,7 +206,7 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         return ["onscreen", "onscreen_lum", "lum", "onscreen_ray"]
 
     def to_string(self):
-        return f"SSCTGlossyIntegrator[furnace={self.furnace}]"
+        return f"SSCTGlossyIntegrator[furnace={self.furnace}, direct_samples={self.direct_samples}]"
 
     def _onscreen(self, si2, hit):
         """1 where the secondary hit x' is the surface the GBuffer shows at x''s projection: the
@@ -263,13 +268,17 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         return dr.select(inside & ~blocked, 1.0, 0.0)
 
     def l_direct(self, scene, sampler, ray, medium=None, active=True):
-        """L_direct at the surface x' that `ray` hits, toward the ray's origin: one emitter and
-        one BSDF sample (MIS) of Mitsuba's `direct`, minus x''s emission. Returns (L, si, hit)."""
+        """L_direct at the surface x' that `ray` hits, toward the ray's origin: the mean of
+        `direct_samples` calls of Mitsuba's `direct` (one emitter and one BSDF sample each, MIS),
+        minus x''s emission. Returns (L, si, hit)."""
         si = scene.ray_intersect(ray, active)
         hit = mi.Bool(active) & si.is_valid()
         if self._direct is None:
             self._direct = _direct_integrator()
-        L, _, _ = self._direct.sample(scene, sampler, ray, medium, hit)
+        L = mi.Spectrum(0.0)
+        for _ in range(self.direct_samples):      # unrolled: a handful of calls
+            L += mi.Spectrum(self._direct.sample(scene, sampler, ray, medium, hit)[0])
+        L = L / self.direct_samples
         emission = mi.Spectrum(si.emitter(scene, hit).eval(si, hit))
         return dr.select(hit, dr.maximum(mi.Spectrum(L) - emission, 0.0), 0.0), si, hit
 

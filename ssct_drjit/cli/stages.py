@@ -141,7 +141,7 @@ def cmd_reference(args) -> int:
     paths = save_reference(ref, args.output)
     i = ref.info
     print(f"{'cached' if frame.reference_cached else 'rendered'} reference: {i['glossy_pixels']} glossy px, "
-          f"{i['spp']} spp, noise level {i['noise_level']}, "
+          f"{i['spp']} spp (mean {i.get('spp_mean', i['spp'])}), noise level {i['noise_level']}, "
           f"{time.perf_counter() - t0:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 
