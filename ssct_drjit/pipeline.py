@@ -55,8 +55,11 @@ RUN_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=1024, full_spp=32
 SWEEP_REFERENCE = ReferenceParams()                  # sweeps without [reference]: 2% noise, <= 4096 spp
 CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16)          # tests/thresholds.toml's cases (layers 2 where a case traces two)
 CI_PROBE = ProbeParams(res=32, spp=8)                # 64x32 probes of the CI cases
+# quick; cached per machine. The estimator and allocation tests/thresholds.toml was measured with
+# (uniform batches of independent samples, one `direct` call: issue 25 made them the non-defaults)
 CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
-                               seed=0, full_spp=0)   # quick; cached per machine
+                               seed=0, full_spp=0, adaptive=False, sampler="independent",
+                               direct_samples=1)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,10 @@ THRESHOLDS = ROOT / th.REPO_FILE
 META, ENTRIES = th.load(THRESHOLDS)
 
 
+# the reference fields added by issue 25, at the values that reproduce the reference before them
+PRE_ISSUE_25 = {"adaptive": False, "sampler": "independent", "direct_samples": 1}
+
+
 def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():
     """The file is not stale: every built-in scene x filter x bucket has an entry, and it was
     measured with the settings the CI run uses."""
@@ -37,7 +41,12 @@ def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():
     assert META["res"] == f"{th.CI_RES[0]}x{th.CI_RES[1]}"
     assert META["gbuffer_spp"] == th.gbuffer_settings().direct_spp and META["mask"] == th.MASK
     from dataclasses import asdict
-    assert META["reference"] == asdict(th.reference_params())
+    # a file from before a ReferenceParams field existed was measured with its value's equivalent
+    # (the CI_REFERENCE comment); every recorded field must match
+    params = asdict(th.reference_params())
+    assert META["reference"] == {k: params[k] for k in META["reference"]}, (META["reference"], params)
+    assert set(params) - set(META["reference"]) <= set(PRE_ISSUE_25), set(params) - set(META["reference"])
+    assert all(params[k] == v for k, v in PRE_ISSUE_25.items() if k not in META["reference"])
     assert len(META["seeds"]) >= 2 and th.reference_params().seed in META["seeds"]
     for e in ENTRIES:
         for m in th.METRICS:
