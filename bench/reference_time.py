@@ -4,7 +4,6 @@ scrambled low-discrepancy batches, `direct_samples` calls of `direct` averaged),
 
     python bench/reference_time.py [--res 128x96] [--target 0.03] [--scenes ...]
                                    [--variants old new] [-o bench/results]
-    python bench/reference_time.py --probe      # the probe bake, per-sample calls against batched
 
 Each built-in scene at roughness 0.1 (veach-plates and roughness-map keep their own), the same
 GBuffer for every variant, variants alternating in order scene by scene so a change in the
@@ -83,13 +82,9 @@ def main(argv=None):
     ap.add_argument("--variants", nargs="*", default=["old", "new"], choices=list(VARIANTS))
     ap.add_argument("-o", "--out", default=str(ROOT / "bench" / "results"))
     ap.add_argument("--name", default="reference_time")
-    ap.add_argument("--probe", action="store_true",
-                    help="time the probe bake instead: one Mitsuba call per sample against batched")
     args = ap.parse_args(argv)
     import ssct_drjit
     mi = ssct_drjit.use_variant()
-    if args.probe:
-        return probe_time()
     from ssct_drjit import reference as new
     from ssct_drjit.gbuffer import render_gbuffer
     from ssct_drjit.pipeline import parse_res
@@ -129,23 +124,6 @@ def main(argv=None):
     (out / f"{args.name}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     (out / f"{args.name}.md").write_text(table(rows, meta))
     print(table(rows, meta))
-
-
-def probe_time(repeats: int = 2):
-    """render_probe (res 128, spp 16, spheres) with one sample per Mitsuba call (PROBE_CALL_RAYS
-    1, the version-1 bake) and batched, interleaved; prints seconds per repeat."""
-    from ssct_drjit import probe as pr
-    from ssct_drjit.scenes import load_scene
-    loaded = load_scene("spheres")
-    batched_rays, seconds = pr.PROBE_CALL_RAYS, {}
-    for _ in range(repeats):
-        for name, rays in (("one call per sample", 1), ("batched", batched_rays)):
-            pr.PROBE_CALL_RAYS = rays
-            t = time.perf_counter()
-            pr.render_probe(loaded, pr.ProbeParams(res=128, spp=16))
-            seconds.setdefault(name, []).append(round(time.perf_counter() - t, 3))
-    pr.PROBE_CALL_RAYS = batched_rays
-    print(f"probe bake seconds {seconds}, load average {os.getloadavg()[0]:.1f}")
 
 
 def table(rows, meta) -> str:

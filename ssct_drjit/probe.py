@@ -33,8 +33,7 @@ import numpy as np
 
 from .errors import SSCTError
 
-PROBE_VERSION = 2               # 2: several samples per Mitsuba call (other random numbers)
-PROBE_CALL_RAYS = 1 << 22       # rays of one Mitsuba call of the probe bake at most
+PROBE_VERSION = 1
 PROBE_LEVELS = 7               # GGX levels of the pre-filtered probe, alpha_k = (k / 6)^2
 PREFILTER_SAMPLES = 512        # GGX importance samples per texel and level
 PARALLAX_STEPS = 32            # march points of the parallax correction (t from 0.01 to 1000 x |origin - probe|)
@@ -82,8 +81,7 @@ class Probe:
 
 
 def texel_directions(height: int, width: int, jitter: np.ndarray | None = None) -> np.ndarray:
-    """HxWx3 world directions of the texel centres (or of centre + jitter - 0.5, jitter [...x]HxWx2:
-    then [...x]HxWx3)."""
+    """HxWx3 world directions of the texel centres (or of centre + jitter - 0.5, jitter HxWx2)."""
     y, x = np.mgrid[0:height, 0:width].astype(np.float64)
     if jitter is not None:
         x, y = x + jitter[..., 0], y + jitter[..., 1]
@@ -106,13 +104,6 @@ def dir_to_equirect(d) -> tuple[np.ndarray, np.ndarray]:
     return u - np.floor(u), np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi
 
 
-def _rays_from(origin, d):
-    """Mitsuba rays from one world point along directions `d` (N x 3)."""
-    import mitsuba as mi
-    return mi.Ray3f(mi.Point3f(*[mi.Float(np.full(len(d), c, np.float32)) for c in origin]),
-                    mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)]))
-
-
 def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Probe:
     """Render the probe of a loaded scene at `position` (world; default: params.at, else the
     scene camera's origin): `params.spp` jittered rays per texel, one emitter + one BSDF sample
@@ -131,18 +122,19 @@ def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Pr
     integ = SSCTGlossyIntegrator(mi.Properties())
     sampler = mi.load_dict({"type": "independent", "sample_count": 1})
     total = np.zeros((H * W, 3))
-    # several samples per texel in one Mitsuba call (measured 5x faster than one call each);
-    # the jitter stream is the per-sample one of version 1, the sampler's seeds are per call
-    per_call = max(1, min(spp, PROBE_CALL_RAYS // (H * W)))
-    for k, s in enumerate(range(0, spp, per_call)):
-        m = min(per_call, spp - s)
-        d = texel_directions(H, W, rng.random((m, H, W, 2))).reshape(-1, 3)
-        sampler.seed(dr.opaque(mi.UInt32, params.seed * 1_000_003 + k), m * H * W)
-        L, _, _ = integ.l_direct(loaded.scene, sampler, _rays_from(p, d))
+    for s in range(spp):
+        d = texel_directions(H, W, rng.random((H, W, 2))).reshape(-1, 3)
+        ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.full(H * W, c, np.float32)) for c in p]),
+                       mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)]))
+        sampler.seed(params.seed * 1_000_003 + s, H * W)
+        L, _, _ = integ.l_direct(loaded.scene, sampler, ray)
         L = mi.Color3f(L)
         dr.eval(L)
-        total += np.stack([np.array(L[i], np.float64) for i in range(3)], -1).reshape(m, H * W, 3).sum(0)
-    si = loaded.scene.ray_intersect(_rays_from(p, texel_directions(H, W).reshape(-1, 3)))
+        total += np.stack([np.array(L[i], np.float64) for i in range(3)], -1)
+    d = texel_directions(H, W).reshape(-1, 3)
+    ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.full(H * W, c, np.float32)) for c in p]),
+                   mi.Vector3f(*[mi.Float(d[:, i].astype(np.float32)) for i in range(3)]))
+    si = loaded.scene.ray_intersect(ray)
     dist = np.where(np.array(si.is_valid()), np.array(si.t, np.float64), np.inf)
     radiance = (total / spp).reshape(H, W, 3).astype(np.float32)
     info = {"version": PROBE_VERSION, "params": {k: v for k, v in asdict(params).items() if k != "at"},

@@ -150,20 +150,3 @@ def test_fallback_without_a_probe_is_a_one_line_error(tmp_path):
     with pytest.raises(SSCTError, match="fallback: 'probe' needs a probe"):
         from ssct_drjit.gbuffer import load_gbuffer
         trace(load_gbuffer(tmp_path / "g.exr"), TraceParams(fallback="probe"))
-
-
-def test_batched_bake_matches_one_call_per_sample(monkeypatch):
-    """The bake draws several samples per Mitsuba call (PROBE_CALL_RAYS); with one call per
-    sample (the version-1 bake) the same jitter gives the same image within noise: no shift in
-    the mean, and the two differ by as much as two batched bakes of different seeds do."""
-    loaded = load_scene("spheres")                  # a small light: noisy direct light at every hit
-    params = pr.ProbeParams(res=32, spp=8, seed=4)
-    batched = pr.render_probe(loaded, params).radiance.astype(np.float64)
-    other = pr.render_probe(loaded, pr.ProbeParams(res=32, spp=8, seed=5)).radiance.astype(np.float64)
-    monkeypatch.setattr(pr, "PROBE_CALL_RAYS", 1)
-    single = pr.render_probe(loaded, params).radiance.astype(np.float64)
-    d = (batched - single).ravel()
-    assert np.abs(d).max() > 0                       # other random numbers, not the same bake
-    assert abs(d.mean()) < 4 * d.std() / np.sqrt(d.size), (d.mean(), d.std())
-    ratio = np.sqrt(np.mean(d ** 2) / np.mean((batched - other) ** 2))
-    assert 0.8 < ratio < 1.25, ratio                # the same noise (measured 1.00: the hits' direct noise dominates)
