@@ -261,10 +261,22 @@ def test_dask_sweep_gives_the_same_rows_as_in_process(tmp_path, mi):
 
 
 def _workers_of(pid):
+    """The sweep's Dask worker processes (children that have exited meanwhile are left out:
+    a zombie or vanished child has no command line to read)."""
     import psutil
-    kids = psutil.Process(pid).children(recursive=True)
-    return [k for k in kids if "spawn_main" in " ".join(k.cmdline()) and
-            "resource_tracker" not in " ".join(k.cmdline())]
+    try:
+        kids = psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    workers = []
+    for k in kids:
+        try:
+            cmd = " ".join(k.cmdline())
+        except (psutil.NoSuchProcess, psutil.ZombieProcess, psutil.AccessDenied):
+            continue
+        if "spawn_main" in cmd and "resource_tracker" not in cmd:
+            workers.append(k)
+    return workers
 
 
 def _start_and_wait(tmp_path, cmd, env, rows_wanted=1):
