@@ -72,8 +72,12 @@ def test_odd_sizes_build(method, shape):
             assert (hk, wk) == (h, w)
             h, w = (h + 1) // 2, (w + 1) // 2
         assert p.sizes[-1] == (1, 1)
-    else:
+    elif method == "gaussian":
         assert all(s == shape for s in p.sizes)
+    else:                       # the pyramid: full size to slice 2, then MIP level k - 2's
+        mip = pf.level_sizes("mip", *shape, p.levels)
+        assert p.sizes == tuple(shape if k < 3 else mip[k - 2] for k in range(p.levels))
+        assert p.texel_sizes == tuple(1.0 if k < 3 else 2.0 ** (k - 2) for k in range(p.levels))
     for name in arrays:
         for lv in p.host[name]:
             assert np.isfinite(lv).all()
@@ -221,8 +225,8 @@ def test_device_build_equals_its_host_twin(shape, precision, tol, method):
         assert dev.offsets == tuple(k * shape[0] * shape[1] for k in range(dev.levels))
     for name, a in arrays.items():
         want = hp.HOST_BUILDS[method].twin(hp.planes(name, a), dev.levels)
-        # the Gaussian computes in the atlas precision: ~1 ulp per pass, 2 passes per slice
-        t = tol * 4 if (method == "gaussian" and precision == "float32") else tol
+        # the Gaussians compute in the atlas precision: ~1 ulp per pass, 2 passes per slice
+        t = tol * 4 if (method != "mip" and precision == "float32") else tol
         assert _rel_diff(_host_levels(dev, name), want) <= t
 
 
@@ -427,3 +431,96 @@ def test_device_levels_cap(method, precision):
         assert dr.width(p.atlas["normal"]) == 3 * sum(h * w for h, w in p.sizes)
         for k in range(n):
             np.testing.assert_array_equal(p.host["normal"][k], full.host["normal"][k])
+
+
+# --------------------------------------------------------------------------- Gaussian pyramid
+
+
+def test_numpy_twin_gaussian_pyramid_is_the_same_build():
+    rng = np.random.default_rng(14)
+    for shape in [(23, 37, 2), (1, 9, 3), (9, 1, 1), (30, 41, 1), (96, 128, 1)]:
+        x = rng.uniform(0, 1, shape)
+        n = pf.max_levels(*shape[:2])
+        assert _rel_diff(twin.np_gaussian_pyramid(x, n), hp.build_gaussian_pyramid(x, n)) < 1e-13
+    np.testing.assert_allclose(twin._np_gauss_weights(12.0, pf.PYRAMID_TAPS, half=True),
+                               pf.discrete_gaussian(12.0, pf.PYRAMID_TAPS, half=True), rtol=1e-10, atol=1e-15)
+
+
+def test_pyramid_slices_below_3_are_the_stack_slices():
+    arrays = random_arrays(40, 64, seed=15)
+    a = pf.build_prefilter(arrays, "gaussian-pyramid", precision="float64")
+    b = pf.build_prefilter(arrays, "gaussian", precision="float64")
+    for name in arrays:
+        for k in range(pf.PYRAMID_FULL_SLICES):
+            np.testing.assert_array_equal(a.host[name][k], b.host[name][k])
+
+
+def test_half_offset_weights_have_the_requested_variance():
+    w = pf.discrete_gaussian(12.0, pf.PYRAMID_TAPS, half=True)
+    j = np.arange(-pf.PYRAMID_TAPS + 1, pf.PYRAMID_TAPS + 1) - 0.5
+    assert w.size == 2 * pf.PYRAMID_TAPS and w.sum() == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(w, w[::-1], rtol=1e-14)           # symmetric about the pair's centre
+    assert float((w * j * j).sum()) == pytest.approx(12.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_device_pyramid_slice_is_a_gaussian_of_sigma_k(precision):
+    """An impulse far from the edges: slice k's texels, at their centres (j + 1/2) s_k
+    (s_k its texel width), sample a kernel of mass 1 (sum x s_k), zero mean and variance
+    sigma_k^2 (pixels^2) along x and y: the decimated passes add their residual variance."""
+    n, levels = 1025, 8
+    rows = np.zeros((1, n), np.float32)
+    p0 = n // 2
+    rows[0, p0] = 1.0
+    for img in (rows, rows.T.copy()):
+        p = pf.build_prefilter({"direct": np.repeat(img[..., None], 3, -1)}, "gaussian-pyramid", levels=levels,
+                               channels=("direct",), precision=precision)
+        for k in range(1, levels):
+            assert pf.pyramid_support(k) < n // 2
+            s = p.texel_sizes[k]
+            prof = np.asarray(p.host["direct"][k][..., 0], np.float64).ravel()
+            x = (np.arange(prof.size) + 0.5) * s - (p0 + 0.5)            # texel centre - impulse, pixels
+            mass = prof.sum() * s
+            assert mass == pytest.approx(1.0, abs=2e-6)
+            assert (prof * x).sum() * s == pytest.approx(0.0, abs=1e-4 * s)
+            assert (prof * x * x).sum() * s == pytest.approx(pf.gaussian_sigma(k) ** 2, rel=1e-5)
+
+
+def _truncated_gaussian_at(n_out: int, s: float, n: int, sigma: float) -> np.ndarray:
+    """n_out x n matrix: the Gaussian of `sigma` truncated at ceil(3 sigma), clamp to the edge,
+    evaluated at the texel centres (j + 1/2) s (pixel i's centre is i + 1/2)."""
+    m = np.zeros((n_out, n))
+    r = math.ceil(3 * sigma)
+    for j in range(n_out):
+        c = (j + 0.5) * s - 0.5                                   # in pixel-index units
+        i = np.arange(math.floor(c) - r, math.ceil(c) + r + 1)
+        w = np.exp(-0.5 * ((i - c) / sigma) ** 2)
+        w = np.where(np.abs(i - c) <= r, w, 0.0)
+        np.add.at(m[j], np.clip(i, 0, n - 1), w / w.sum())
+    return m
+
+
+# The stated difference between the device pyramid and the truncated Gaussian at the pyramid's
+# texel centres (max abs difference over the signal range, interior texels: the stack's rule).
+PYRAMID_BOUND_INTERIOR = {"noise": 0.0025, "coverage": 0.007}   # measured 0.0017 / 0.0055 (the stack
+                                                                 # on this image: 0.0010 / 0.0036)
+
+
+def test_device_pyramid_stays_within_the_stated_bound_of_the_truncated_gaussian():
+    noise, depth = _bound_images(192, 256)
+    p = pf.build_prefilter({"direct": np.repeat(noise[..., None], 3, -1), "depth": depth}, "gaussian-pyramid",
+                           channels=("direct", "depth"))
+    cov = np.isfinite(depth).astype(np.float32)
+    h, w = noise.shape
+    for name, img, lv in [("noise", noise, [x[..., 0] for x in p.host["direct"]]),
+                          ("coverage", cov, [x[..., 1] for x in p.host["depth"]])]:
+        inner, checked = 0.0, 0
+        for k in range(1, p.levels):
+            (hk, wk), s, sig = p.sizes[k], p.texel_sizes[k], pf.gaussian_sigma(k)
+            ref = _truncated_gaussian_at(hk, s, h, sig) @ img.astype(np.float64) @ _truncated_gaussian_at(wk, s, w, sig).T
+            e = np.abs(np.asarray(lv[k], np.float64) - ref) / float(img.max() - img.min())
+            m = math.ceil((3 * sig + pf.pyramid_support(k)) / s)
+            if 2 * m < min(hk, wk):
+                inner, checked = max(inner, e[m:-m, m:-m].max()), checked + 1
+        assert checked >= 4
+        assert 1e-4 < inner <= PYRAMID_BOUND_INTERIOR[name], (name, inner)

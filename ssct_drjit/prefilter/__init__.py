@@ -1,8 +1,10 @@
 """The `prefilter` stage: pre-filtered GBuffer channels that a cone samples at its footprint.
 
 Two methods share one registry and dispatcher (`PREFILTERS`, `build_prefilter`), so the same
-cone code drives both: 'mip', a 2x2 box pyramid (`mip`), and 'gaussian', a stack of
-full-resolution slices blurred with sigma_k = 2^(k-1) level-0 pixels (`gaussian`). Every
+cone code drives all: 'mip', a 2x2 box pyramid (`mip`), 'gaussian', a stack of
+full-resolution slices blurred with sigma_k = 2^(k-1) level-0 pixels (`gaussian`), and
+'gaussian-pyramid', the same slices with slice k >= 3 stored on MIP level k - 2's grid
+(texels sigma_k / 2 wide; about half the stack's build). Every
 channel's levels live in one flat Dr.Jit array (`levels`), built on the device and sampled
 trilinearly at a continuous level (`lookup`); depth-like channels are filtered with a
 coverage channel (`channels`), and with depth_filter 'edge' never across a depth
@@ -16,9 +18,10 @@ Nothing here imports Dr.Jit before it is called.
 from .channels import (DEFAULT_CHANNELS, DEPTH_CHANNELS, DEPTH_FILTERS, SKY_COVERAGE, check_depth_filter,
                        is_depth, sanitize_channel)
 from .cluster import EDGE_TOLERANCE
-from .gaussian import (GAUSS_TAPS, GAUSS_TAPS_FIRST, cascade_step, cascade_support, discrete_gaussian,
-                       gaussian_sigma)
-from .levels import divmod_opaque, level_offsets, level_sizes, max_levels, reduce_levels
+from .gaussian import (GAUSS_TAPS, GAUSS_TAPS_FIRST, PYRAMID_TAPS, cascade_step, cascade_support,
+                       discrete_gaussian, gaussian_sigma, pyramid_step, pyramid_support)
+from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, max_levels,
+                     pyramid_texel_size, reduce_levels)
 from .lookup import footprint_level, sample
 from .registry import (PREFILTERS, FilterMethod, Prefiltered, build_prefilter, check_method, host_inputs,
                        prefilter_device)
@@ -28,4 +31,5 @@ __all__ = ["DEFAULT_CHANNELS", "DEPTH_CHANNELS", "DEPTH_FILTERS", "SKY_COVERAGE"
            "build_prefilter", "prefilter_device", "check_method", "host_inputs", "check_depth_filter",
            "is_depth", "sanitize_channel", "max_levels", "level_sizes", "level_offsets", "reduce_levels",
            "divmod_opaque", "footprint_level", "sample", "gaussian_sigma", "discrete_gaussian",
-           "cascade_step", "cascade_support"]
+           "cascade_step", "cascade_support", "PYRAMID_TAPS", "PYRAMID_FULL_SLICES", "pyramid_step",
+           "pyramid_support", "pyramid_texel_size"]

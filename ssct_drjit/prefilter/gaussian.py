@@ -31,10 +31,13 @@ from typing import Callable
 import numpy as np
 
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
-from .levels import divmod_opaque, opaque_size, scatter_planes
+from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, opaque_size,
+                     scatter_planes)
 
 GAUSS_TAPS_FIRST = 3        # tap radius of slice 1 (sigma 1, spacing 1: +-3 sigma)
 GAUSS_TAPS = 5              # tap radius of slices k >= 2 (residual sigma sqrt(3) taps: +-2.9 sigma)
+PYRAMID_TAPS = 10           # pyramid slices above the full-size ones: 2 x 10 taps at +-0.5 .. +-9.5
+                            # source texels (residual sigma sqrt(12) = 3.46 texels: +-2.7 sigma)
 
 
 def gaussian_sigma(k: int) -> float:
@@ -42,10 +45,14 @@ def gaussian_sigma(k: int) -> float:
     return 0.0 if k == 0 else float(2 ** (k - 1))
 
 
-def discrete_gaussian(variance: float, radius: int) -> np.ndarray:
-    """2 radius + 1 normalised weights exp(-j^2 / (2 s^2)) whose variance sum j^2 w_j is exactly
-    `variance` (s found by bisection: truncation at `radius` would otherwise shrink it)."""
+def discrete_gaussian(variance: float, radius: int, half: bool = False) -> np.ndarray:
+    """2 radius + 1 normalised weights exp(-j^2 / (2 s^2)), j = -radius .. radius, whose variance
+    sum j^2 w_j is exactly `variance` (s found by bisection: truncation at `radius` would
+    otherwise shrink it). `half`: 2 radius weights at the half-integer offsets j - 1/2,
+    j = -radius + 1 .. radius (a tap pair straddling the centre: a pass that halves the grid)."""
     j = np.arange(-radius, radius + 1, dtype=np.float64)
+    if half:
+        j = j[1:] - 0.5
     lo, hi = 1e-3, 10.0 * math.sqrt(variance) + 1.0
     for _ in range(100):
         s = 0.5 * (lo + hi)
@@ -72,6 +79,29 @@ def cascade_support(k: int) -> int:
     return 0 if k == 0 else GAUSS_TAPS_FIRST + GAUSS_TAPS * (2 ** (k - 1) - 1)
 
 
+def pyramid_step(k: int) -> tuple[np.ndarray, tuple[int, ...], int]:
+    """(weights, tap offsets in source texels, decimation) of the separable pass that makes
+    Gaussian-pyramid slice k >= 1 from slice k - 1. Below PYRAMID_FULL_SLICES: the stack's
+    `cascade_step(k)` at full size (decimation 1, output texel x reads x + offset). Above:
+    residual variance 3 * 4^(k-2) pixels^2 = 12 source texels^2 (the source's texels are
+    2^(k-3) pixels wide), 2 PYRAMID_TAPS taps at the half-integer offsets around the output
+    texel's centre, which lies between source texels 2x and 2x + 1 (decimation 2, output
+    texel x reads 2x + offset)."""
+    if k < PYRAMID_FULL_SLICES:
+        w, spacing = cascade_step(k)
+        r = (w.size - 1) // 2
+        return w, tuple(j * spacing for j in range(-r, r + 1)), 1
+    return (discrete_gaussian(12.0, PYRAMID_TAPS, half=True),
+            tuple(range(-PYRAMID_TAPS + 1, PYRAMID_TAPS + 1)), 2)
+
+
+def pyramid_support(k: int) -> int:
+    """Half-width (level-0 pixels, rounded up) of Gaussian-pyramid slice k's kernel."""
+    if k < PYRAMID_FULL_SLICES:
+        return cascade_support(k)
+    return pyramid_support(k - 1) + math.ceil((PYRAMID_TAPS - 0.5) * 2 ** (k - 3))
+
+
 def _texel_grid(h: int, w: int, T):
     """One lane per texel of an h x w slice: (lane, x, y, x and y as Int32, y * w, w, h), the
     sizes opaque (every slice and resolution reuses the kernels)."""
@@ -96,9 +126,10 @@ def _cascade_taps(k: int, hw: int, T):
 def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_y: Callable):
     """Gaussian-stack atlas (T.Float) of C flat planes: slice 0 = the planes, slice k >= 1 =
     blur_y(blur_x(slice k - 1)) with `cascade_step(k)`'s taps, clamped to the edge.
-    blur_x(atlas, idx, wo, r) reduces the atlas texels at idx[j] (tap j - r along x, from
+    blur_x(atlas, idx, wo, centre) reduces the atlas texels at idx[j] (tap j - r along x, from
     slice k - 1) with weights wo into C planes (evaluated: the first kernel); blur_y(tmp, idx,
-    wo, r) reduces those planes at idx[j] (along y) into slice k's C planes (the second)."""
+    wo, centre) reduces those planes at idx[j] (along y) into slice k's C planes (the second);
+    `centre` = [r], the index of the centre tap."""
     import drjit as dr
     C = len(arrs)
     hw = h * w
@@ -111,45 +142,77 @@ def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
     for k in range(1, levels):
         r, wo, step, src = _cascade_taps(k, hw, T)
         along_x = [src + row + T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1)) for j in range(-r, r + 1)]
-        tmp = blur_x(atlas, along_x, wo, r)             # one plane per component
+        tmp = blur_x(atlas, along_x, wo, [r])            # one plane per component
         dr.eval(tmp)
         along_y = [T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1)) * w_u + x for j in range(-r, r + 1)]
-        scatter_planes(atlas, blur_y(tmp, along_y, wo, r), T, k * hw)
+        scatter_planes(atlas, blur_y(tmp, along_y, wo, [r]), T, k * hw)
         dr.eval(atlas)
     return atlas
 
 
-def gaussian_device(arrs: list, h: int, w: int, levels: int, T):
-    """Gaussian-stack atlas of C flat planes (T.Float): each tap a weighted sum, one C-vector
-    gather per tap along x, one gather per component along y."""
+def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_y: Callable):
+    """Gaussian-pyramid atlas (T.Float) of C flat planes: slice 0 = the planes, slice k >= 1
+    (sizes `level_sizes("gaussian-pyramid", ...)`) = slice k - 1 passed along x, then y, with
+    `pyramid_step(k)`'s taps, each pass clamping to the edge of its input. The x pass writes
+    h_{k-1} x w_k scratch planes, the y pass slice k; blur_x / blur_y as in `_cascade`, with
+    `centre` the tap(s) at the output texel's centre. Sizes and weights are opaque: the
+    slices above the full-size ones share two kernels."""
     import drjit as dr
     C = len(arrs)
+    sizes = level_sizes("gaussian-pyramid", h, w, levels)
+    offsets = level_offsets(sizes)
+    atlas = dr.empty(T.Float, C * (offsets[-1] + sizes[-1][0] * sizes[-1][1]))
+    scatter_planes(atlas, arrs, T)
+    dr.eval(atlas)
+    for k in range(1, levels):
+        (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
+        wts, offs, dec = pyramid_step(k)
+        wo = [dr.opaque(T.Float, float(v)) for v in wts]
+        centre = [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)]
+        src = dr.opaque(T.UInt32, offsets[k - 1])
+        wp_op = T.UInt32(opaque_size(wp)[0])
+        hp_op = T.UInt32(opaque_size(hp)[0])
+        _, _, y, xi, _, _, _, _ = _texel_grid(hp, wk, T)          # x pass: h_{k-1} x w_k lanes
+        row = src + y * wp_op
+        along_x = [row + T.UInt32(dr.clip(dec * xi + o, 0, T.Int32(wp_op) - 1)) for o in offs]
+        tmp = blur_x(atlas, along_x, wo, centre)
+        dr.eval(tmp)
+        _, x, _, _, yi, _, w_u, _ = _texel_grid(hk, wk, T)         # y pass: h_k x w_k lanes
+        along_y = [T.UInt32(dr.clip(dec * yi + o, 0, T.Int32(hp_op) - 1)) * w_u + x for o in offs]
+        scatter_planes(atlas, blur_y(tmp, along_y, wo, centre), T, offsets[k])
+        dr.eval(atlas)
+    return atlas
+
+
+def _plain_blurs(C: int, T):
+    """(blur_x, blur_y) of the plain builds: each tap a weighted sum, one C-vector gather per
+    tap along x, one gather per component along y."""
+    import drjit as dr
     V = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[C]
 
-    def blur_x(atlas, idx, wo, r):
+    def blur_x(atlas, idx, wo, centre):
         acc = V(0)
         for j, i in enumerate(idx):
             acc += wo[j] * dr.gather(V, atlas, i)
         return [acc[c] for c in range(C)] if C > 1 else [acc]
 
-    def blur_y(tmp, idx, wo, r):
+    def blur_y(tmp, idx, wo, centre):
         out = [T.Float(0)] * C
         for j, i in enumerate(idx):
             out = [o + wo[j] * dr.gather(T.Float, t, i) for o, t in zip(out, tmp)]
         return out
 
-    return _cascade(arrs, h, w, levels, T, blur_x, blur_y)
+    return blur_x, blur_y
 
 
-def gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
-    """Edge-aware Gaussian-stack atlas of a depth channel's two flat planes (pre, cov): each
-    pass's coverage the plain weighted sum (bitwise `gaussian_device`'s), its depth the
-    nearest cluster of the taps around the centre tap's depth (`cluster.nearest_cluster`)."""
+def _edge_blurs(T):
+    """(blur_x, blur_y) of the edge-aware builds of a depth channel's (pre, cov) planes: each
+    pass's coverage the plain weighted sum (bitwise `_plain_blurs`'), its depth the nearest
+    cluster of the taps around the centre tap(s)' depth (`cluster.nearest_cluster`)."""
     import drjit as dr
-    check_depth_planes(arrs)
     ops = DrOps()
 
-    def reduce(wo, pres, covs, r):
+    def reduce(wo, pres, covs, centre):
         cov = T.Float(0)
         for wj, cj in zip(wo, covs):
             cov += wj * cj                  # the plain pass's coverage, same order
@@ -157,15 +220,37 @@ def gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
         num, den, full = nearest_cluster([z for z, _ in zs], [m for _, m in zs],
                                          [wj * pp for wj, pp in zip(wo, pres)],
                                          [wj * cc for wj, cc in zip(wo, covs)],
-                                         [r], ops, fallback=list(range(2 * r + 1)))
+                                         centre, ops, fallback=list(range(len(wo))))
         return [dr.select(full, num, (num / dr.select(den > 0, den, 1.0)) * cov), cov]
 
-    def blur_x(atlas, idx, wo, r):
+    def blur_x(atlas, idx, wo, centre):
         g = [dr.gather(T.Vector2f, atlas, i) for i in idx]
-        return reduce(wo, [t[0] for t in g], [t[1] for t in g], r)
+        return reduce(wo, [t[0] for t in g], [t[1] for t in g], centre)
 
-    def blur_y(tmp, idx, wo, r):
+    def blur_y(tmp, idx, wo, centre):
         return reduce(wo, [dr.gather(T.Float, tmp[0], i) for i in idx],
-                      [dr.gather(T.Float, tmp[1], i) for i in idx], r)
+                      [dr.gather(T.Float, tmp[1], i) for i in idx], centre)
 
-    return _cascade(arrs, h, w, levels, T, blur_x, blur_y)
+    return blur_x, blur_y
+
+
+def gaussian_device(arrs: list, h: int, w: int, levels: int, T):
+    """Gaussian-stack atlas of C flat planes (T.Float), `_plain_blurs` passes."""
+    return _cascade(arrs, h, w, levels, T, *_plain_blurs(len(arrs), T))
+
+
+def gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware Gaussian-stack atlas of a depth channel's two flat planes (pre, cov)."""
+    check_depth_planes(arrs)
+    return _cascade(arrs, h, w, levels, T, *_edge_blurs(T))
+
+
+def pyramid_device(arrs: list, h: int, w: int, levels: int, T):
+    """Gaussian-pyramid atlas of C flat planes (T.Float), `_plain_blurs` passes."""
+    return _pyramid(arrs, h, w, levels, T, *_plain_blurs(len(arrs), T))
+
+
+def pyramid_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware Gaussian-pyramid atlas of a depth channel's two flat planes (pre, cov)."""
+    check_depth_planes(arrs)
+    return _pyramid(arrs, h, w, levels, T, *_edge_blurs(T))

@@ -4,7 +4,9 @@ An atlas holds every level of one channel in one flat Dr.Jit array, level after 
 row-major, the C components of a texel interleaved; sizes are (rows, columns) in texels and
 offsets count texels from the atlas start. A pyramid (`level_sizes("mip", ...)`) halves each
 level, rounded up, down to 1x1 (`max_levels`): texel (i, j) of level k covers level-0 pixels
-[j 2^k, (j + 1) 2^k) x [i 2^k, (i + 1) 2^k). The Gaussian stack keeps every slice at full size.
+[j 2^k, (j + 1) 2^k) x [i 2^k, (i + 1) 2^k). The Gaussian stack keeps every slice at full size;
+the Gaussian pyramid keeps slices 0 .. PYRAMID_FULL_SLICES - 1 at full size and slice k above
+them on the grid of MIP level k - 2 (texels 2^(k-2) pixels wide: half its sigma).
 
 `reduce_levels` builds a pyramid on the device: each texel of level k+1 reduces the in-bounds
 texels of its 2x2 block of level k (2 or 1 of them on an odd last row or column). The MIP's
@@ -24,15 +26,27 @@ def max_levels(height: int, width: int) -> int:
     return 1 + math.ceil(math.log2(max(height, width, 1)))
 
 
+PYRAMID_FULL_SLICES = 3      # Gaussian pyramid: slices kept at full size (sigma 0, 1, 2 pixels)
+
+
 def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
-    """(h_k, w_k) of each level: halving (rounded up) for the MIP, full size for the Gaussian."""
+    """(h_k, w_k) of each level: halving (rounded up) for the MIP, full size for the Gaussian
+    stack, and for the Gaussian pyramid full size up to slice 2, then MIP level k - 2's."""
     if method == "gaussian":
         return ((height, width),) * levels
     sizes = [(height, width)]
     for _ in range(levels - 1):
         h, w = sizes[-1]
         sizes.append(((h + 1) // 2, (w + 1) // 2))
+    if method == "gaussian-pyramid":
+        full = min(levels, PYRAMID_FULL_SLICES)
+        return ((height, width),) * full + tuple(sizes[k - 2] for k in range(full, levels))
     return tuple(sizes)
+
+
+def pyramid_texel_size(k: int) -> float:
+    """Texel width (level-0 pixels) of Gaussian-pyramid slice k: 1 up to slice 2, else 2^(k-2)."""
+    return 1.0 if k < PYRAMID_FULL_SLICES else float(2 ** (k - 2))
 
 
 def level_offsets(sizes) -> tuple[int, ...]:

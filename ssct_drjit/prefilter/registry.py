@@ -3,8 +3,8 @@
 
 `build_prefilter` sanitises host arrays (`channels.sanitize_channel`), uploads one flat plane
 per component and hands them to `prefilter_device`, which forms depth's (pre, cov) planes
-and runs the method's device build ('mip': `mip`, 'gaussian': `gaussian`; their edge-aware
-variants for depth-like channels with depth_filter 'edge'). The atlas is stored in the
+and runs the method's device build ('mip': `mip`; 'gaussian' and 'gaussian-pyramid':
+`gaussian`; their edge-aware variants for depth-like channels with depth_filter 'edge'). The atlas is stored in the
 build's precision ('float32' or 'float64', `jit_types`), and `lookup.sample` computes in it.
 No host copy is made: `Prefiltered.host` reads levels back from the atlas on first access.
 """
@@ -20,8 +20,8 @@ import numpy as np
 from ..errors import SSCTError
 from ..jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
-from .gaussian import gaussian_device, gaussian_edge_device, gaussian_sigma
-from .levels import level_offsets, level_sizes, max_levels
+from .gaussian import gaussian_device, gaussian_edge_device, gaussian_sigma, pyramid_device, pyramid_edge_device
+from .levels import level_offsets, level_sizes, max_levels, pyramid_texel_size
 from .mip import mip_device, mip_edge_device
 
 
@@ -42,6 +42,8 @@ PREFILTERS: dict[str, FilterMethod] = {
                         device=mip_device, edge_device=mip_edge_device),
     "gaussian": FilterMethod("gaussian", lambda k: 1.0, gaussian_sigma,
                              device=gaussian_device, edge_device=gaussian_edge_device),
+    "gaussian-pyramid": FilterMethod("gaussian-pyramid", pyramid_texel_size, gaussian_sigma,
+                                     device=pyramid_device, edge_device=pyramid_edge_device),
 }
 
 

@@ -6,7 +6,8 @@ coverage, coverage)) and a level count, and returns the levels as arrays, level 
 input. Per method (`HOST_BUILDS`): `build`, the reference construction (the MIP; the
 Gaussian truncated at ceil(3 sigma) with one clamp to the edge, through dense blur matrices
 or direct convolution); `twin`, what the device build computes, in float64 (the MIP; the
-Gaussian cascade of `prefilter.cascade_step`); `edge_twin`, the same for a depth channel with
+Gaussian cascade of `prefilter.cascade_step`; for the Gaussian pyramid, whose slices above
+2 sit between the full-size grid's pixels, `build` is the twin too); `edge_twin`, the same for a depth channel with
 depth_filter 'edge' (`prefilter.cluster.nearest_cluster` on numpy). `build_prefilter_host`
 makes a `prefilter.Prefiltered` from them.
 """
@@ -20,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from ..prefilter import (DEFAULT_CHANNELS, Prefiltered, cascade_step, gaussian_sigma, host_inputs,
-                         is_depth, sanitize_channel)
+                         is_depth, pyramid_step, sanitize_channel)
 from ..prefilter.cluster import NpOps, nearest_cluster, tap_depth
 
 
@@ -194,6 +195,49 @@ def build_gaussian_cascade_edge(planes: np.ndarray, levels: int) -> list[np.ndar
     return out
 
 
+# --------------------------------------------------------------------------- Gaussian pyramid
+
+
+def _pyramid_axis(x: np.ndarray, k: int, axis: int, edge: bool = False) -> np.ndarray:
+    """One pass of `pyramid_step(k)` along `axis`: output texel i reads source texels
+    dec * i + offset (clamped to the edge), float64; `edge`: the edge filter's reduction."""
+    w, offs, dec = pyramid_step(k)
+    n = x.shape[axis]
+    i = np.arange(-(-n // dec))
+    taps = [np.take(x, np.clip(dec * i + o, 0, n - 1), axis) for o in offs]
+    if not edge:
+        out = np.zeros_like(taps[0], dtype=np.float64)
+        for wj, t in zip(w, taps):
+            out += wj * t
+        return out
+    centre = [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)]
+    cov = np.zeros(taps[0].shape[:-1], dtype=np.float64)
+    for wj, t in zip(w, taps):
+        cov += wj * t[..., 1]
+    zs = [tap_depth(t[..., 0], t[..., 1], NpOps) for t in taps]
+    num, den, full = nearest_cluster([z for z, _ in zs], [m for _, m in zs],
+                                     [wj * t[..., 0] for wj, t in zip(w, taps)],
+                                     [wj * t[..., 1] for wj, t in zip(w, taps)],
+                                     centre, NpOps, fallback=list(range(len(w))))
+    pre = np.where(full, num, (num / np.where(den > 0, den, 1.0)) * cov)
+    return np.stack([pre, cov], axis=-1)
+
+
+def build_gaussian_pyramid(planes: np.ndarray, levels: int, edge: bool = False) -> list[np.ndarray]:
+    """The device's Gaussian pyramid on the host (float64): slice k >= 1 = slice k - 1 passed
+    along x, then y, with `pyramid_step(k)` (`edge`: a depth channel's (pre, cov) planes with
+    the edge filter). The test oracle of the 'gaussian-pyramid' device builds."""
+    out = [np.asarray(planes, dtype=np.float64)]
+    for k in range(1, levels):
+        out.append(_pyramid_axis(_pyramid_axis(out[-1], k, 1, edge), k, 0, edge))
+    return out
+
+
+def build_gaussian_pyramid_edge(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    """`build_gaussian_pyramid` with the edge filter: the twin of `pyramid_edge_device`."""
+    return build_gaussian_pyramid(planes, levels, edge=True)
+
+
 # --------------------------------------------------------------------------- registry
 
 
@@ -212,6 +256,8 @@ HOST_BUILDS: dict[str, HostMethod] = {
     "mip": HostMethod(build=build_mip, twin=build_mip, edge_twin=build_mip_edge),
     "gaussian": HostMethod(build=build_gaussian, twin=build_gaussian_cascade,
                            edge_twin=build_gaussian_cascade_edge),
+    "gaussian-pyramid": HostMethod(build=build_gaussian_pyramid, twin=build_gaussian_pyramid,
+                                   edge_twin=build_gaussian_pyramid_edge),
 }
 
 

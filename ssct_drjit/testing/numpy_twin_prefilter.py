@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..prefilter import GAUSS_TAPS, GAUSS_TAPS_FIRST, SKY_COVERAGE
+from ..prefilter import GAUSS_TAPS, GAUSS_TAPS_FIRST, PYRAMID_FULL_SLICES, PYRAMID_TAPS, SKY_COVERAGE
 
 F32 = np.float32                 # the default arithmetic dtype (TraceParams.precision 'float32')
 
@@ -62,10 +62,12 @@ def np_mip(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
-def _np_gauss_weights(variance: float, radius: int) -> np.ndarray:
+def _np_gauss_weights(variance: float, radius: int, half: bool = False) -> np.ndarray:
     """Weights exp(-j^2 / 2 s^2), |j| <= radius, normalised, with s chosen (Newton's method on
-    the variance, written apart from prefilter's bisection) so that sum j^2 w_j = variance."""
-    j2 = np.arange(-radius, radius + 1, dtype=np.float64) ** 2
+    the variance, written apart from prefilter's bisection) so that sum j^2 w_j = variance.
+    `half`: at j = -radius + 1/2 .. radius - 1/2 (2 radius weights)."""
+    j = np.arange(-radius, radius + 1, dtype=np.float64)
+    j2 = (j[1:] - 0.5) ** 2 if half else j ** 2
     s2 = float(variance)
     for _ in range(60):
         w = np.exp(-0.5 * j2 / s2)
@@ -105,9 +107,36 @@ def np_gaussian(planes: np.ndarray, levels: int) -> list[np.ndarray]:
     return out
 
 
+def _np_halve_axis(x: np.ndarray, w: np.ndarray, axis: int) -> np.ndarray:
+    """Taps at the half-integer offsets around texel pair (2i, 2i + 1), ceil(n / 2) outputs
+    along `axis`: shifted slices of the edge-padded array taken every second texel."""
+    n = x.shape[axis]
+    r = w.size // 2
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (r - 1, r + 1)
+    xp = np.pad(x, pad, mode="edge")
+    m = (n + 1) // 2
+    out = 0.0
+    for t, wt in enumerate(w):
+        out = out + wt * np.take(xp, np.arange(t, t + 2 * m, 2), axis)
+    return out
+
+
+def np_gaussian_pyramid(planes: np.ndarray, levels: int) -> list[np.ndarray]:
+    """`np_gaussian`'s slices 0 .. 2; slice k >= 3 = slice k - 1 blurred and halved along x,
+    then y: residual variance 3 * 4^(k-2) pixels^2, i.e. 12 texels^2 of slice k - 1, with
+    2 PYRAMID_TAPS weights at the half-integer offsets around each output texel's centre."""
+    out = np_gaussian(planes, min(levels, PYRAMID_FULL_SLICES))
+    w = _np_gauss_weights(12.0, PYRAMID_TAPS, half=True)
+    for _ in range(PYRAMID_FULL_SLICES, levels):
+        out.append(_np_halve_axis(_np_halve_axis(out[-1], w, 1), w, 0))
+    return out
+
+
 NP_PREFILTERS = {
     "mip": (np_mip, lambda k: 2.0 ** k),
     "gaussian": (np_gaussian, lambda k: 1.0),
+    "gaussian-pyramid": (np_gaussian_pyramid, lambda k: 1.0 if k < PYRAMID_FULL_SLICES else 2.0 ** (k - 2)),
 }
 
 
