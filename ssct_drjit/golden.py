@@ -277,8 +277,11 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, l
         if old_meta.get("res") != f"{res[0]}x{res[1]}":
             old = {}                      # another resolution: nothing to compare or keep
     diffs = [compare(cid, o, old[cid], tol) for cid, o in outputs.items() if cid in old]
-    # cases not re-measured (e.g. `--scene` given) keep their golden outputs
-    outputs = {**{cid: o for cid, o in old.items() if cid not in outputs}, **outputs}
+    # cases not re-measured (e.g. `--scene` given) keep their golden outputs and allowances
+    kept = [cid for cid in old if cid not in outputs]
+    outputs = {**{cid: old[cid] for cid in kept}, **outputs}
+    old_cases = old_meta.get("tolerance", {}).get("cases", {}) if old else {}
+    tol["cases"] = {**{cid: old_cases[cid] for cid in kept if cid in old_cases}, **tol["cases"]}
     from .trace import TraceParams
     meta = {"res": f"{res[0]}x{res[1]}", "tolerance": tol, "code_version": code_version(),
             "params": TraceParams().to_dict(),

@@ -80,3 +80,21 @@ def test_compare_sees_a_two_percent_scale_and_a_moved_hit():
     moved = {**old, "hit_u": np.where(hit, old["hit_u"] + 1.0, old["hit_u"]).astype(np.float32)}
     d = golden.compare(case.id, moved, old, META["tolerance"])
     assert d.flipped == int(hit.sum()) and (d.ok == (d.flipped <= d.max_flips))
+
+
+def test_an_update_of_some_cases_keeps_the_others_outputs_and_allowances(tmp_path, monkeypatch):
+    """`ssct thresholds update --golden-only --filter F` re-measures F's cases only: the other
+    cases keep their outputs and their measured allowances (not the floors)."""
+    import numpy as np
+    a, b = CASES[0], CASES[1]
+    path = tmp_path / "golden.npz"
+    golden.save(path, {a.id: GOLDEN[a.id], b.id: GOLDEN[b.id]},
+                {**META, "tolerance": {**META["tolerance"], "cases": {
+                    a.id: META["tolerance"]["cases"][a.id], b.id: {"marker": 1}}}})
+    new_tol = {**META["tolerance"], "cases": {a.id: META["tolerance"]["cases"][a.id]}}
+    monkeypatch.setattr(golden, "measure_tolerance", lambda cl, res, progress: (new_tol, {a.id: GOLDEN[a.id]}))
+    golden.update(path, case_list=[a])
+    meta, out = golden.load(path)
+    assert set(out) == {a.id, b.id}
+    assert all(np.array_equal(out[b.id][k], GOLDEN[b.id][k]) for k in GOLDEN[b.id])
+    assert meta["tolerance"]["cases"][b.id] == {"marker": 1}
