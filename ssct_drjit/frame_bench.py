@@ -175,9 +175,13 @@ def anatomy_table(res: dict) -> str:
         out.append(f"| {w}x{h} {flt}: warm wall / kernels | {f['warm_wall_s'] / max(f['warm_kernel_exec_s'], 1e-12):.2f} |")
         if (w, h) in path1:
             out.append(f"| {w}x{h} {flt}: warm frame / Mitsuba path 1 spp | {f['warm_wall_s'] / path1[(w, h)]:.2f} |")
-        if flt == "gaussian" and (w, h, "mip") in by:
-            out.append(f"| {w}x{h}: Gaussian frame / MIP frame | "
-                       f"{f['warm_wall_s'] / by[(w, h, 'mip')]['warm_wall_s']:.2f} |")
+        name, sep, variant = flt.partition(", ")          # e.g. 'gaussian, march as written'
+        base = (w, h, "mip" + sep + variant if name != "mip" else None)
+        if base in by:
+            m = by[base]
+            out.append(f"| {w}x{h}: {flt} frame / mip frame | {f['warm_wall_s'] / m['warm_wall_s']:.2f} |")
+            out.append(f"| {w}x{h}: {flt} pre-filter / mip pre-filter | "
+                       f"{f['warm_prefilter_s'] / max(m['warm_prefilter_s'], 1e-12):.2f} |")
     n = res.get("numpy")
     if n and (n["width"], n["height"], n["filter"]) in by:
         d = by[(n["width"], n["height"], n["filter"])]

@@ -1,4 +1,5 @@
-"""The Gaussian pre-filter: a stack of full-resolution slices, its tap weights and device builds.
+"""The Gaussian pre-filters: a stack of full-resolution slices, the same slices on a pyramid,
+their tap weights and device builds.
 
 Slice 0 is the HxW input; slice k >= 1 is blurred with variance sigma_k^2, sigma_k = 2^(k-1)
 level-0 pixels (`gaussian_sigma`): the variance of bilinear-sampled MIP level k (a box of
@@ -18,6 +19,20 @@ range (96x128, 8 slices): 0.0012 on uniform noise and 0.0031 on a binary sky-cov
 for texels at least 3 sigma + `cascade_support(k)` from every edge, up to 0.12 and 0.053 in
 that border band, where each pass repeats the blurred edge texel; a 10% variance error
 raises the interior figures to >= 0.020 (`tests/test_prefilter.py`).
+
+The pyramid ('gaussian-pyramid', `pyramid_step`): the same slices 0 .. 2; slice k >= 3 is
+stored on MIP level k - 2's grid (texels s_k = 2^(k-2) = sigma_k / 2 pixels wide, centred at
+(j + 1/2) s_k), made from slice k - 1 by a pass along x, then y, that halves the grid: output
+texel j reads source texels 2j - 9 .. 2j + 10 with weights at the half-integer offsets around
+its centre, variance 12 source texels^2 (= 3 * 4^(k-2) pixels^2), so slice k's variance at
+its texel centres is 4^(k-1) again. Sampling a Gaussian of sigma every sigma / 2 aliases by
+exp(-2 pi^2) of its spectrum; the bilinear lookup between texel centres adds up to s_k^2 / 4
+of variance (sigma +3%), the full-size slices' 1/4 pixel^2 at sigma 1. Build: slices 1 and 2
+at full size (14 + 22 gathers per pixel and plane), then 20 taps over 3/4 of slice k - 1's
+texels, a quarter as many per slice (20 in all): 56 gathers per pixel and plane against the
+stack's 190 at 10 slices (bench/README.md has the times; slices 1 and 2 are most of them).
+Against the truncated Gaussian evaluated at its texel centres (192x256), interior texels:
+0.0017 on uniform noise and 0.0055 on the sky-coverage mask (the stack: 0.0010 / 0.0036).
 
 The device builds compute in the atlas precision (float32: within rounding of the host
 float64 twin `build_gaussian_cascade`; float64: bitwise), two kernels per slice (x pass into

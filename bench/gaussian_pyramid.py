@@ -1,0 +1,84 @@
+"""Can the Gaussian pyramid replace the Gaussian stack? Reads a sweep of both (and MIP).
+
+    ssct sweep bench/configs/gaussian-pyramid.toml -o results/gaussian-pyramid
+    python bench/gaussian_pyramid.py results/gaussian-pyramid [-o bench/results/gaussian_pyramid.md]
+
+Per scene, roughness and mask (glossy, onscreen, offscreen): relMSE against the reference of
+MIP, the stack and the pyramid, the pyramid - stack difference, and the verdict: "same" where
+it is within the reference noise floor of the row, else which one is lower. The budget's
+cone-and-pre-filter part (`budget_cone_relmse`, the part the filter controls) likewise. No
+numbers are kept here: all come from the sweep's rows. Their costs: `ssct bench` (frame_time.md).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+FILTERS = ("mip", "gaussian", "gaussian-pyramid")
+
+
+def _verdict(stack: float, pyr: float, floor: float) -> str:
+    if not (stack == stack and pyr == pyr):
+        return "-"
+    if floor == floor and abs(pyr - stack) <= floor:
+        return "same"
+    return "pyramid" if pyr < stack else "stack"
+
+
+def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
+    d = df[(df.metric == metric) & df["filter"].isin(FILTERS)]
+    missing = [f for f in FILTERS if f not in set(d["filter"])]
+    if missing:
+        raise SystemExit(f"gaussian_pyramid: the sweep has no rows of filter {', '.join(missing)}")
+    idx = ["scene", "roughness", "mask"]
+    piv = d.pivot_table(index=idx, columns="filter", values="value", aggfunc="mean")
+    floor = d.groupby(idx).noise_floor.max()
+    cone = d.pivot_table(index=idx, columns="filter", values="budget_cone_relmse", aggfunc="mean")
+    out = [f"{metric} against the reference; `same`: |pyramid - stack| <= the row's reference noise floor.", "",
+           "| scene | alpha | mask | MIP | stack | pyramid | pyramid - stack | noise floor | lower | "
+           "cone part: stack | pyramid | lower |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    verdicts, cone_verdicts = [], []
+    for key, r in piv.iterrows():
+        fl = float(floor.loc[key])
+        v = _verdict(r["gaussian"], r["gaussian-pyramid"], fl)
+        c = cone.loc[key] if key in cone.index else None
+        cs, cp = (float(c["gaussian"]), float(c["gaussian-pyramid"])) if c is not None else (float("nan"),) * 2
+        cv = _verdict(cs, cp, fl)
+        verdicts.append((key[2], v))
+        cone_verdicts.append((key[2], cv))
+        a = key[1] if key[1] == key[1] else "scene"
+        out.append(f"| {key[0]} | {a} | {key[2]} | {r['mip']:.4g} | {r['gaussian']:.4g} | {r['gaussian-pyramid']:.4g} | "
+                   f"{r['gaussian-pyramid'] - r['gaussian']:+.2g} | {fl:.2g} | {v} | {cs:.4g} | {cp:.4g} | {cv} |")
+    out += ["", "| mask | rows | same | pyramid lower | stack lower | cone part: same | pyramid lower | stack lower |",
+            "|---|---|---|---|---|---|---|---|"]
+    for mask in sorted({m for m, _ in verdicts}):
+        vs = [v for m, v in verdicts if m == mask]
+        cs = [v for m, v in cone_verdicts if m == mask]
+        out.append(f"| {mask} | {len(vs)} | {vs.count('same')} | {vs.count('pyramid')} | {vs.count('stack')} | "
+                   f"{cs.count('same')} | {cs.count('pyramid')} | {cs.count('stack')} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", help="the sweep's output folder (results.parquet)")
+    ap.add_argument("-o", "--output", help="also write the tables to this Markdown file")
+    ap.add_argument("--metric", default="relmse")
+    args = ap.parse_args(argv)
+    pq = Path(args.results) / "results.parquet"
+    if not pq.is_file():
+        print(f"gaussian_pyramid: {pq}: no results table (run the sweep first)", file=sys.stderr)
+        return 2
+    text = tables(pd.read_parquet(pq), args.metric)
+    cmd = "python bench/gaussian_pyramid.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    print(text)
+    if args.output:
+        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
