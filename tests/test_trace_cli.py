@@ -48,8 +48,8 @@ def test_run_writes_the_report(tmp_path):
     names = {p.name for p in out.iterdir()}
     assert {"index.html", "summary.json", "gbuffer.exr", "mip", "gaussian"} <= names
     summary = json.loads((out / "summary.json").read_text())
-    assert [row["filter"] for row in summary["runs"]] == ["mip", "gaussian"]
-    for f in ("mip", "gaussian"):
+    assert [row["filter"] for row in summary["runs"]] == ["mip", "gaussian", "gaussian-pyramid"]
+    for f in ("mip", "gaussian", "gaussian-pyramid"):
         assert {"reflection.exr", "composite.exr", "reflection.png", "composite.png"} <= \
             {p.name for p in (out / f).iterdir()}
     assert {"reference", "mip", "gaussian"} <= names
@@ -61,6 +61,7 @@ def test_run_writes_the_report(tmp_path):
                 "mip/relerr.png", "flip_colorbar.png", "relerr_colorbar.png"):
         assert img in page and (out / img).is_file(), img
     assert "relmse" in page and "flip-hdr" in page
+    assert "no scene overrides" in page and " spp" in page and "{}" not in page
     assert page.count("<tr class=win>") == 3                # a winner row per mask
     import matplotlib.image as mpimg
     flip = mpimg.imread(out / "gaussian" / "flip.png")[..., :3]
@@ -106,7 +107,8 @@ def test_run_page_renders_in_headless_chromium(tmp_path):
     dom = subprocess.run(flags + ["--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
     assert "class=\"win\"" in dom.stdout or "class=win" in dom.stdout, dom.stderr[-500:]
     # a slider per filter's composite and cone rung (R3), and for R1 and R2
-    assert dom.stdout.count('type="range"') == 6 and "flip_colorbar.png" in dom.stdout
+    from ssct_drjit.prefilter import PREFILTERS
+    assert dom.stdout.count('type="range"') == 2 + 2 * len(PREFILTERS) and "flip_colorbar.png" in dom.stdout
     assert "Where the error comes from" in dom.stdout
     shot = tmp_path / "page.png"
     subprocess.run(flags + ["--window-size=1200,1600", f"--screenshot={shot}", page.as_uri()],

@@ -264,6 +264,21 @@ def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glos
     return "".join(out)
 
 
+def _overrides_text(overrides) -> str:
+    """'no scene overrides', or 'floor-bsdf.alpha = 0.3, ...' (the scene keys the run set)."""
+    items = overrides.items() if isinstance(overrides, dict) else (overrides or [])
+    pairs = [f"{k} = {v}" for k, v in items]
+    return "scene overrides " + ", ".join(pairs) if pairs else "no scene overrides"
+
+
+def _spp_text(ref: dict) -> str:
+    """'256 spp', or with adaptive batches 'up to 1024 spp per pixel (mean 312)'."""
+    spp, mean = ref.get("spp"), ref.get("spp_mean")
+    if mean is None or spp is None or abs(float(mean) - float(spp)) < 0.5:
+        return f"{spp} spp"
+    return f"up to {spp} spp per pixel (mean {float(mean):.0f})"
+
+
 def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: list[dict],
                crops: dict[str, str] | None = None, slider: tuple[str, ...] | None = None) -> Path:
     """The one-scene page of `ssct run`: images (name -> relative path; click to enlarge), an
@@ -311,8 +326,8 @@ def scene_page(out: Path, summary: dict, images: dict[str, str], metric_rows: li
     page = (_HEAD.format(title=html.escape(f"ssct run {summary['scene']}"))
             + f"<h1>{html.escape(summary['scene'])}</h1>"
             + f"<p>{summary['res'][0]}x{summary['res'][1]}, {summary['glossy_pixels']} glossy pixels, "
-            + f"overrides {html.escape(json.dumps(summary.get('overrides', {})))}; reference "
-            + f"{summary.get('reference', {}).get('spp')} spp, noise level "
+            + f"{html.escape(_overrides_text(summary.get('overrides')))}; reference "
+            + f"{html.escape(_spp_text(summary.get('reference', {})))}, noise level "
             + f"{_fmt(summary.get('reference', {}).get('noise_level'))}</p>"
             + figs + budget_section(summary.get("budget", []), summary.get("budget_info"))
             + "<h2>Errors against the path-traced reference</h2>" + table
