@@ -176,7 +176,8 @@ def test_device_edge_build_equals_its_host_twin(method, precision, tol, shape, d
                                    depth_filter="edge")
     assert host.depth_filter == "edge" and dev.sizes == host.sizes and dev.offsets == host.offsets
     twin = hp.HOST_BUILDS[method].edge_twin
-    assert twin is {"mip": hp.build_mip_edge, "gaussian": hp.build_gaussian_cascade_edge}[method]
+    assert twin is {"mip": hp.build_mip_edge, "gaussian": hp.build_gaussian_cascade_edge,
+                    "gaussian-pyramid": hp.build_gaussian_pyramid_edge}[method]
     want = twin(hp.planes("depth", d), dev.levels)
     assert _rel_diff(list(dev.host["depth"]), want) <= tol
     assert _rel_diff(list(dev.host["depth"]), list(host.host["depth"])) <= tol
