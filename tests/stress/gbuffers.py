@@ -21,7 +21,9 @@ from ssct_drjit.trace import MISS_UV, trace
 # averages columns (2j, 2j+1) of level k, and on an odd width the lone last column sits on the
 # right only. So for `mip` with a width W that is not a power of two the mirror check uses
 # levels <= 1 + (number of trailing zero bits of W) (`mirror_params`); the Gaussian stack is
-# symmetric at every size (clamp-to-edge, centred kernels).
+# symmetric at every size (clamp-to-edge, centred kernels). The Gaussian pyramid's slice k >= 3
+# sits on MIP level k - 2's grid, each made from the level below by pairs, so it is symmetric
+# for levels <= 3 + (trailing zero bits of W).
 MIRROR_MAX_FLIPS = 0.02        # share of traced pixels whose hit flag may differ (ties), >= 1 pixel
 MIRROR_RTOL = 1e-3             # reflection / confidence on common hits, relative ...
 MIRROR_ATOL = 1e-5             # ... plus absolute, in units of the radiance bound
@@ -91,10 +93,11 @@ def assert_mirrored(g: GBuffer, res, res_m):
 
 
 def mirror_params(params, W: int):
-    """`params` with `levels` capped so that the MIP pyramid is mirror-symmetric (see above)."""
-    if params.filter != "mip" or W & (W - 1) == 0:
+    """`params` with `levels` capped so that the MIP pyramid or the Gaussian pyramid is
+    mirror-symmetric (see above)."""
+    if params.filter not in ("mip", "gaussian-pyramid") or W & (W - 1) == 0:
         return params
-    even_levels = 1 + ((W & -W).bit_length() - 1)
+    even_levels = (1 if params.filter == "mip" else 3) + ((W & -W).bit_length() - 1)
     return replace(params, levels=min(params.levels or even_levels, even_levels))
 
 
