@@ -38,10 +38,12 @@ REL_TOL = 1e-4
 # tracers, Dr.Jit with fused multiply-adds: the bisection can start from brackets a few ulps
 # apart, with the same effect (measured 0.002 px, 5.5e-3 relative, 1 pixel of 1138).
 # veach-plates' smallest light (radius 1/30, radiance 900, on black) changes the reflection by
-# ~1e4 x per pixel: there 0.008 px is 2.2e-2 relative (1-2 pixels of ~180 hits at 64x64).
+# ~1e4 x per pixel: there 0.008 px is 2.2e-2 relative (1-2 pixels of ~180 hits at 64x64; 3 with
+# the Gaussian pyramid and the hiz march under every LLVM target, at most 2.8e-3 relative,
+# 0.004 px; its worst elsewhere: spheres, 4 of 1169 hits, 1.3e-2 relative, 0.006 px).
 ILL_UV_TOL = 2.0 / 256.0
 ILL_REL_TOL = 5e-2
-MIN_ILL_ALLOWED = 2
+MIN_ILL_ALLOWED = 3
 MAX_ILL_FRACTION = 0.005
 
 
