@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     lines = ["`python bench/isa_tolerances.py` on this machine: every LLVM target it runs, each in a fresh "
              "process; host = " + host["target"] + ".", "",
              "| target | threshold metrics: max rel change vs host (relMSE / HDR-FLIP) | numpy comparison: "
-             "max ill-conditioned px per combination (allowed max(2, 0.5%)) | max ill rel | hit flags differing | "
+             "max ill-conditioned px per combination (allowed max(3, 0.5%)) | max ill rel | hit flags differing | "
              "golden: cases differing / max flips / max px > 1e-3 | process s |", "|---|---|---|---|---|---|---|"]
     meta, _ = golden.load(ROOT / golden.REPO_FILE)
     gsum = meta["tolerance"]["measured"]
