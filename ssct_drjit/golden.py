@@ -220,6 +220,23 @@ def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None,
     return tol, outputs
 
 
+def merge_measured(old: dict, new: dict) -> dict:
+    """The per-source summary of two sets of cases (`measure_tolerance`'s "measured"): maxima of
+    the maxima, sums of `cases_differing` (exact when the sets are disjoint, an upper bound
+    where a re-measured case was in both)."""
+    out = {}
+    for src in sorted(set(old) | set(new)):
+        a, b = old.get(src), new.get(src)
+        if a is None or b is None:
+            out[src] = dict(a or b)
+            continue
+        out[src] = {"max_rel": max(a["max_rel"], b["max_rel"]), "max_flips": max(a["max_flips"], b["max_flips"]),
+                    "max_over": [max(x, y) for x, y in zip(a["max_over"], b["max_over"])],
+                    "max_ratio": max(a["max_ratio"], b["max_ratio"]),
+                    "cases_differing": a["cases_differing"] + b["cases_differing"]}
+    return out
+
+
 def save(path, outputs: dict[str, dict], meta: dict) -> Path:
     """One compressed .npz (case/channel arrays + a JSON 'meta'), written to a temporary name
     and renamed."""
@@ -280,8 +297,12 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, l
     # cases not re-measured (e.g. `--scene` given) keep their golden outputs and allowances
     kept = [cid for cid in old if cid not in outputs]
     outputs = {**{cid: old[cid] for cid in kept}, **outputs}
-    old_cases = old_meta.get("tolerance", {}).get("cases", {}) if old else {}
+    old_tol = old_meta.get("tolerance", {}) if old else {}
+    old_cases = old_tol.get("cases", {})
     tol["cases"] = {**{cid: old_cases[cid] for cid in kept if cid in old_cases}, **tol["cases"]}
+    if kept:
+        tol["measured"] = merge_measured(old_tol.get("measured", {}), tol["measured"])
+        tol["sources"] = sorted(tol["measured"])
     from .trace import TraceParams
     meta = {"res": f"{res[0]}x{res[1]}", "tolerance": tol, "code_version": code_version(),
             "params": TraceParams().to_dict(),

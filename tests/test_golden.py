@@ -91,10 +91,16 @@ def test_an_update_of_some_cases_keeps_the_others_outputs_and_allowances(tmp_pat
     golden.save(path, {a.id: GOLDEN[a.id], b.id: GOLDEN[b.id]},
                 {**META, "tolerance": {**META["tolerance"], "cases": {
                     a.id: META["tolerance"]["cases"][a.id], b.id: {"marker": 1}}}})
-    new_tol = {**META["tolerance"], "cases": {a.id: META["tolerance"]["cases"][a.id]}}
+    one = {"max_rel": 0.5, "max_flips": 1, "max_over": [9, 0, 0, 0, 0], "max_ratio": 0.0, "cases_differing": 1}
+    new_tol = {**META["tolerance"], "cases": {a.id: META["tolerance"]["cases"][a.id]},
+               "measured": {"target x": one}}
     monkeypatch.setattr(golden, "measure_tolerance", lambda cl, res, progress: (new_tol, {a.id: GOLDEN[a.id]}))
     golden.update(path, case_list=[a])
     meta, out = golden.load(path)
     assert set(out) == {a.id, b.id}
     assert all(np.array_equal(out[b.id][k], GOLDEN[b.id][k]) for k in GOLDEN[b.id])
     assert meta["tolerance"]["cases"][b.id] == {"marker": 1}
+    # the summary per source covers both sets (the old file's sources kept, the new one added)
+    assert set(meta["tolerance"]["measured"]) == set(META["tolerance"]["measured"]) | {"target x"}
+    assert meta["tolerance"]["measured"]["target x"] == one
+    assert meta["tolerance"]["sources"] == sorted(meta["tolerance"]["measured"])
