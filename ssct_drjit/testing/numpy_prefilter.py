@@ -165,14 +165,10 @@ def build_gaussian_cascade(planes: np.ndarray, levels: int, variance_scale: floa
     return out
 
 
-def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
-    """One pass of `_cascade_axis` on HxWx2 (pre, cov) planes with the edge filter: coverage
-    plain, depth the cluster of the taps around the centre tap's depth (around the nearest
-    covered tap where the centre is not covered). Float64, the twin of `gaussian_edge_device`'s passes."""
-    n = x.shape[axis]
-    i = np.arange(n)
-    r = (w.size - 1) // 2
-    taps = [np.take(x, np.clip(i + j * spacing, 0, n - 1), axis) for j in range(-r, r + 1)]
+def _edge_taps(taps: list, w: np.ndarray, centre: list[int]) -> np.ndarray:
+    """The edge filter's reduction of one pass's (pre, cov) taps: coverage plain, depth the
+    cluster of the taps around the `centre` taps' depth (around the nearest covered tap where
+    none of them is covered). Float64, the twin of `prefilter.gaussian._edge_blurs`."""
     cov = np.zeros(taps[0].shape[:-1], dtype=np.float64)
     for wj, t in zip(w, taps):
         cov += wj * t[..., 1]
@@ -180,9 +176,19 @@ def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) ->
     num, den, full = nearest_cluster([z for z, _ in zs], [m for _, m in zs],
                                      [wj * t[..., 0] for wj, t in zip(w, taps)],
                                      [wj * t[..., 1] for wj, t in zip(w, taps)],
-                                     [r], NpOps, fallback=list(range(2 * r + 1)))
+                                     centre, NpOps, fallback=list(range(len(w))))
     pre = np.where(full, num, (num / np.where(den > 0, den, 1.0)) * cov)
     return np.stack([pre, cov], axis=-1)
+
+
+def _cascade_axis_edge(x: np.ndarray, w: np.ndarray, spacing: int, axis: int) -> np.ndarray:
+    """One pass of `_cascade_axis` on HxWx2 (pre, cov) planes with the edge filter
+    (`_edge_taps` around the centre tap): the twin of `gaussian_edge_device`'s passes."""
+    n = x.shape[axis]
+    i = np.arange(n)
+    r = (w.size - 1) // 2
+    taps = [np.take(x, np.clip(i + j * spacing, 0, n - 1), axis) for j in range(-r, r + 1)]
+    return _edge_taps(taps, w, [r])
 
 
 def build_gaussian_cascade_edge(planes: np.ndarray, levels: int) -> list[np.ndarray]:
@@ -210,17 +216,7 @@ def _pyramid_axis(x: np.ndarray, k: int, axis: int, edge: bool = False) -> np.nd
         for wj, t in zip(w, taps):
             out += wj * t
         return out
-    centre = [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)]
-    cov = np.zeros(taps[0].shape[:-1], dtype=np.float64)
-    for wj, t in zip(w, taps):
-        cov += wj * t[..., 1]
-    zs = [tap_depth(t[..., 0], t[..., 1], NpOps) for t in taps]
-    num, den, full = nearest_cluster([z for z, _ in zs], [m for _, m in zs],
-                                     [wj * t[..., 0] for wj, t in zip(w, taps)],
-                                     [wj * t[..., 1] for wj, t in zip(w, taps)],
-                                     centre, NpOps, fallback=list(range(len(w))))
-    pre = np.where(full, num, (num / np.where(den > 0, den, 1.0)) * cov)
-    return np.stack([pre, cov], axis=-1)
+    return _edge_taps(taps, w, [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)])
 
 
 def build_gaussian_pyramid(planes: np.ndarray, levels: int, edge: bool = False) -> list[np.ndarray]:
