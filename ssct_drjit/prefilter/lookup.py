@@ -154,3 +154,35 @@ def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None
                                      guide=None if guide is None else T.Float(guide))
     edge = dr.select(full | ~(den > 0), plain, num / dr.select(den > 0, den, 1.0))
     return dr.select(active & (cov >= SKY_COVERAGE), edge, dr.inf)
+
+
+def sample_bilateral(pref: Prefiltered, name: str, u, v, mip_level, z_ref, active=True):
+    """`sample` of a colour channel that keeps to the surface at view depth `z_ref`: the same 8
+    taps (4 per level, the upper level's only where it is blended in), each weighted by its
+    trilinear weight x the depth channel's coverage at that texel x whether the texel's
+    depth (pre / cov) lies within EDGE_TOLERANCE of z_ref, then normalised. Where no tap
+    qualifies, the plain trilinear sample. Returns the channel's vector type; inactive lanes 0.
+    The colour and depth atlases share the level layout (one pre-filter method)."""
+    import drjit as dr
+    from .cluster import EDGE_TOLERANCE
+    T = pref.types
+    vtype, active, u, v, blend, k0, k1 = _lookup_setup(pref, name, u, v, mip_level, active)
+    upper = active & (blend > 0) & (k1 != k0)
+    c0 = _bilinear_taps(pref, name, vtype, k0, u, v, active)
+    c1 = _bilinear_taps(pref, name, vtype, k1, u, v, upper)
+    d0 = _bilinear_taps(pref, "depth", T.Vector2f, k0, u, v, active)
+    d1 = _bilinear_taps(pref, "depth", T.Vector2f, k1, u, v, upper)
+    plain = _lerp_taps(*c0) + (_lerp_taps(*c1) - _lerp_taps(*c0)) * blend
+    z_ref = T.Float(z_ref)
+    band = EDGE_TOLERANCE * dr.abs(z_ref)
+    acc, wsum = vtype(0), T.Float(0)
+    for (cs, ds, lw) in ((c0, d0, 1.0 - blend), (c1, d1, blend)):
+        fx, fy = cs[4], cs[5]
+        gx, gy = 1.0 - fx, 1.0 - fy
+        for c, d, bw in zip(cs[:4], ds[:4], (gx * gy, fx * gy, gx * fy, fx * fy)):
+            z, covered = tap_depth(d[0], d[1], DrOps())
+            w = dr.select(covered & (dr.abs(z - z_ref) <= band), bw * lw * d[1], 0.0)
+            acc += w * c
+            wsum += w
+    out = dr.select(wsum > 0, acc / dr.select(wsum > 0, wsum, 1.0), plain)
+    return dr.select(active, out, 0.0)

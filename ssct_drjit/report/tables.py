@@ -137,6 +137,8 @@ def config_label(r) -> str:
     if getattr(r, "method", "ssct") == "sssr":
         res = " ratio" if getattr(r, "resolve", "none") == "ratio" else ""
         return f"SSSR {int(r.rays)} rays{res}{fb}"
+    if getattr(r, "method", "ssct") == "ssct-bilateral":
+        return f"SSCT bilateral {r.filter}{fb}"
     return f"SSCT {r.filter}{fb}"
 
 

@@ -5,8 +5,8 @@ f, screen, T, params, mode)` (per-lane outputs -> per-pixel ones). Adding a meth
 its file and an entry here (and its name to params.METHODS)."""
 from __future__ import annotations
 
-from . import sssr, ssct
+from . import sssr, ssct, ssct_bilateral
 from .params import METHODS as METHOD_NAMES
 
-METHODS = {"ssct": ssct, "sssr": sssr}
+METHODS = {"ssct": ssct, "sssr": sssr, "ssct-bilateral": ssct_bilateral}
 assert tuple(METHODS) == METHOD_NAMES

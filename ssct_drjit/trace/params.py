@@ -18,7 +18,7 @@ from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
-METHODS = ("ssct", "sssr")                  # TraceParams.method
+METHODS = ("ssct", "sssr", "ssct-bilateral")   # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
@@ -59,7 +59,7 @@ class TraceParams:
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
     first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
     march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
-    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups", METHODS))
+    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth", METHODS))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
     resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
@@ -105,8 +105,8 @@ class TraceParams:
             raise SSCTError(f"method: unknown method '{self.method}', choose one of {', '.join(METHODS)}")
         if isinstance(self.rays, bool) or not (1 <= int(self.rays) <= MAX_RAYS) or int(self.rays) != self.rays:
             raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
-        if self.method == "ssct" and int(self.rays) != 1:
-            raise SSCTError(f"rays: only method 'sssr' samples several directions; 'ssct' traces one cone (got rays={self.rays})")
+        if self.method != "sssr" and int(self.rays) != 1:
+            raise SSCTError(f"rays: only method 'sssr' samples several directions; '{self.method}' traces one cone (got rays={self.rays})")
         if self.resolve not in RESOLVES:
             raise SSCTError(f"resolve: unknown resolve '{self.resolve}', choose one of {', '.join(RESOLVES)}")
         if self.resolve != "none" and self.method != "sssr":

@@ -197,8 +197,9 @@ def footprint(P, R, t, tan_cone, pref, screen: Screen):
     return Q, u, v, mip_level
 
 
-def hit_colour(pref, u, v, mip_level, ok, on1, layers: int):
-    """The pre-filtered colour at an accepted hit (layer 1's where the hit is on it)."""
+def hit_colour(pref, u, v, mip_level, ok, on1, layers: int, z_hit=None):
+    """The pre-filtered colour at an accepted hit (layer 1's where the hit is on it); `z_hit`
+    unused (the signature of `ssct.cone`'s colour)."""
     if layers == 2:
         return (pf.sample(pref, "direct", u, v, mip_level, ok & ~on1)
                 + pf.sample(pref, "direct1", u, v, mip_level, ok & on1))

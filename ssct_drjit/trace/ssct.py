@@ -27,6 +27,13 @@ def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kern
            extra=None, mark=None, key: str = "") -> tuple:
     """The reflection of each lane's pixel (`screen.lane_outputs`). `key`: repr(shape), for
     `frozen`; `mark`: see `march.find_hit`."""
+    return cone(frame, screen, opaque, shape, mark, hit_colour)
+
+
+def cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape, mark,
+         colour) -> tuple:
+    """One cone per lane, its hit shaded by `colour(pref, u, v, mip_level, ok, on1, layers,
+    z_hit)` (the pre-filtered colour at the footprint; z_hit: the ray's view z at the hit)."""
     T = jit_types(shape.precision)
     pref = prefiltered_view(frame, shape)
     s = surface(frame, screen, T)
@@ -38,8 +45,8 @@ def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kern
 
     hit = find_hit(s.P, R, step_0, tan_cone, valid, pref, frame.pyramid, screen, opaque, shape, mark)
 
-    _, u, v, mip_level = footprint(s.P, R, hit.t, tan_cone, pref, screen)
-    direct = hit_colour(pref, u, v, mip_level, hit.ok, hit.on1, shape.layers)
+    Q, u, v, mip_level = footprint(s.P, R, hit.t, tan_cone, pref, screen)
+    direct = colour(pref, u, v, mip_level, hit.ok, hit.on1, shape.layers, Q.z)
     conf = confidence(u, v, hit.ok, screen, opaque, shape, T)
     radiance = conf * direct
     if shape.fallback:

@@ -1,0 +1,81 @@
+"""Cone variants against plain SSCT on the error budget (issue 26). Reads a sweep of methods.
+
+    ssct sweep bench/configs/cone-variants.toml -o results/cone-variants
+    python bench/cone_variants.py results/cone-variants [-o bench/results/cone_variants.md]
+
+Per scene and roughness (glossy pixels): the cone-and-pre-filter part of the budget
+(`budget_cone_relmse`, R2 -> R3) and the total relMSE of SSCT with MIP and with the Gaussian,
+and of each variant with each filter; the variant's part over the better SSCT's. The issue's
+target: a variant that halves the part against the better of MIP and Gaussian SSCT at alpha
+0.05-0.3 on at least 5 of the 7 built-in scenes with a roughness axis. All numbers come from
+the sweep's rows; costs: `ssct bench` / bench/run_time_vs_error.py.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+
+def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
+    d = df[(df.metric == "relmse") & (df["mask"] == mask) & df["budget_cone_relmse"].notna()]
+    if d.empty:
+        raise SystemExit("cone_variants: the sweep has no budget rows")
+    variants = [m for m in sorted(d["method"].unique()) if m != "ssct"]
+    idx = ["scene", "roughness"]
+    cone = d.pivot_table(index=idx, columns=["method", "filter"], values="budget_cone_relmse", aggfunc="mean")
+    total = d.pivot_table(index=idx, columns=["method", "filter"], values="value", aggfunc="mean")
+    floor = d.groupby(idx).noise_floor.max()
+    filters = sorted(d["filter"].unique())
+    head = ["scene", "alpha", *[f"cone: SSCT {f}" for f in filters]]
+    for v in variants:
+        head += [f"{v} {f}" for f in filters] + [f"{v} best / SSCT best"]
+    head += ["total: SSCT best", *[f"{v} best" for v in variants], "noise floor"]
+    out = [f"relMSE over {mask} pixels: the cone-and-pre-filter part (R2 -> R3) and the total.", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    wins = {v: set() for v in variants}
+    scenes = {v: set() for v in variants}
+    for key in cone.index:
+        base = min(cone.loc[key][("ssct", f)] for f in filters)
+        cells = [key[0], f"{key[1]:g}" if key[1] == key[1] else "scene",
+                 *[f"{cone.loc[key][('ssct', f)]:.4g}" for f in filters]]
+        for v in variants:
+            best = min(cone.loc[key][(v, f)] for f in filters)
+            cells += [f"{cone.loc[key][(v, f)]:.4g}" for f in filters] + [f"{best / base:.2f}"]
+            if key[1] == key[1] and 0.05 <= key[1] <= 0.3:
+                scenes[v].add(key[0])
+                if best <= 0.5 * base:
+                    wins[v].add(key[0])
+        cells += [f"{min(total.loc[key][('ssct', f)] for f in filters):.4g}",
+                  *[f"{min(total.loc[key][(v, f)] for f in filters):.4g}" for v in variants],
+                  f"{float(floor.loc[key]):.2g}"]
+        out.append("| " + " | ".join(cells) + " |")
+    out.append("")
+    for v in variants:
+        out.append(f"- {v}: halves the cone part against the better SSCT at some alpha in 0.05-0.3 on "
+                   f"{len(wins[v])} of {len(scenes[v])} scenes ({', '.join(sorted(wins[v])) or 'none'}).")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", help="the sweep's output folder (results.parquet)")
+    ap.add_argument("-o", "--output", help="also write the tables to this Markdown file")
+    ap.add_argument("--mask", default="glossy")
+    args = ap.parse_args(argv)
+    pq = Path(args.results) / "results.parquet"
+    if not pq.is_file():
+        print(f"cone_variants: {pq}: no results table (run the sweep first)", file=sys.stderr)
+        return 2
+    text = tables(pd.read_parquet(pq), args.mask)
+    cmd = "python bench/cone_variants.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    print(text)
+    if args.output:
+        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
