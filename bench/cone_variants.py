@@ -21,6 +21,7 @@ import pandas as pd
 
 def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
     d = df[(df.metric == "relmse") & (df["mask"] == mask) & df["budget_cone_relmse"].notna()]
+    d = d.assign(roughness=d["roughness"].fillna(-1.0))      # a scene's own roughness: 'scene'
     if d.empty:
         raise SystemExit("cone_variants: the sweep has no budget rows")
     variants = [m for m in sorted(d["method"].unique()) if m != "ssct"]
@@ -39,12 +40,12 @@ def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
     scenes = {v: set() for v in variants}
     for key in cone.index:
         base = min(cone.loc[key][("ssct", f)] for f in filters)
-        cells = [key[0], f"{key[1]:g}" if key[1] == key[1] else "scene",
+        cells = [key[0], f"{key[1]:g}" if key[1] >= 0 else "scene",
                  *[f"{cone.loc[key][('ssct', f)]:.4g}" for f in filters]]
         for v in variants:
             best = min(cone.loc[key][(v, f)] for f in filters)
             cells += [f"{cone.loc[key][(v, f)]:.4g}" for f in filters] + [f"{best / base:.2f}"]
-            if key[1] == key[1] and 0.05 <= key[1] <= 0.3:
+            if 0.05 <= key[1] <= 0.3:
                 scenes[v].add(key[0])
                 if best <= 0.5 * base:
                     wins[v].add(key[0])

@@ -30,6 +30,7 @@ def _verdict(stack: float, pyr: float, floor: float) -> str:
 
 def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
     d = df[(df.metric == metric) & df["filter"].isin(FILTERS)]
+    d = d.assign(roughness=d["roughness"].fillna(-1.0))      # a scene's own roughness: 'scene'
     missing = [f for f in FILTERS if f not in set(d["filter"])]
     if missing:
         raise SystemExit(f"gaussian_pyramid: the sweep has no rows of filter {', '.join(missing)}")
@@ -49,16 +50,19 @@ def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
         cv = _verdict(cs, cp, fl)
         verdicts.append((key[2], v))
         cone_verdicts.append((key[2], cv))
-        a = key[1] if key[1] == key[1] else "scene"
+        a = key[1] if key[1] >= 0 else "scene"
         out.append(f"| {key[0]} | {a} | {key[2]} | {r['mip']:.4g} | {r['gaussian']:.4g} | {r['gaussian-pyramid']:.4g} | "
                    f"{r['gaussian-pyramid'] - r['gaussian']:+.2g} | {fl:.2g} | {v} | {cs:.4g} | {cp:.4g} | {cv} |")
-    out += ["", "| mask | rows | same | pyramid lower | stack lower | cone part: same | pyramid lower | stack lower |",
-            "|---|---|---|---|---|---|---|---|"]
+    ratio = (piv["gaussian-pyramid"] / piv["gaussian"]).rename("ratio").reset_index()
+    out += ["", "| mask | rows | same | pyramid lower | stack lower | cone part: same | pyramid lower | stack lower | "
+            "pyramid / stack: median, min, max |", "|---|---|---|---|---|---|---|---|---|"]
     for mask in sorted({m for m, _ in verdicts}):
         vs = [v for m, v in verdicts if m == mask]
         cs = [v for m, v in cone_verdicts if m == mask]
+        r = ratio[ratio["mask"] == mask]["ratio"].dropna()
         out.append(f"| {mask} | {len(vs)} | {vs.count('same')} | {vs.count('pyramid')} | {vs.count('stack')} | "
-                   f"{cs.count('same')} | {cs.count('pyramid')} | {cs.count('stack')} |")
+                   f"{cs.count('same')} | {cs.count('pyramid')} | {cs.count('stack')} | "
+                   f"{r.median():.3f}, {r.min():.3f}, {r.max():.3f} |")
     return "\n".join(out)
 
 
