@@ -183,3 +183,21 @@ def test_run_writes_the_rungs_and_the_budget(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "budget", str(tmp_path / "mip" / "reflection.exr"),
                           "--run", str(tmp_path / "nope")], capture_output=True, text=True)
     assert bad.returncode == 2 and "is missing (a folder written by `ssct run`)" in bad.stderr, bad.stderr
+
+
+def test_the_filter_verdict_on_the_cone_part_ignores_r2s_noise():
+    """R2 is the frame's, shared by both filters: it cancels in the difference of their cone
+    parts, so a difference above the reference's noise floor is a verdict however noisy R2 is."""
+    import pandas as pd
+    from ssct_drjit.report.tables import budget_answer_md
+    rows = []
+    for flt, cone in (("mip", 0.030), ("gaussian", 0.028)):
+        r = {"scene": "s", "roughness": 0.1, "filter": flt, "cone_mapping": "ggx-energy", "metric": "relmse",
+             "mask": "glossy", "method": "ssct", "march": "seed", "fallback": "none", "layers": 1,
+             "depth_filter": "plain", "noise_floor": 0.001, "budget_exact_noise_floor": 0.01,
+             "budget_screen_relmse": 0.01, "budget_march_relmse": 0.005, "budget_cone_relmse": cone,
+             "budget_fade_relmse": 0.0}
+        r["budget_total_relmse"] = r["value"] = 0.015 + cone
+        rows.append(r)
+    line = [ln for ln in budget_answer_md(pd.DataFrame(rows)).splitlines() if ln.startswith("| s | 0.1 |")][0]
+    assert line.endswith("| Gaussian | Gaussian |"), line

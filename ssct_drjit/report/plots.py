@@ -159,7 +159,8 @@ def _bars(d, scene, metric, keys, out: Path) -> Path:
 
 def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glossy") -> Path | None:
     """Gaussian / MIP of each relMSE part and the total against roughness (median over scenes,
-    the band: the smallest and largest scene), one panel per part."""
+    the band: the smallest and largest scene; grey: the noise of the ratio, R2's and the
+    reference's floors over MIP's part, median over scenes), one panel per part."""
     t = budget_table(df, cone, mask)
     if t is None:
         return None
@@ -179,8 +180,16 @@ def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glos
             continue
         ax.fill_between(a, by.min().reindex(a), by.max().reindex(a), alpha=0.25, label="scenes' range")
         ax.plot(a, by.median().reindex(a), "o-", label="median over scenes")
+        # the noise of a ratio near 1: the two floors (R2's, the reference's) over MIP's part
+        floor = (t["budget_exact_noise_floor"] + t["noise_floor"]).unstack("filter")["mip"]
+        rel = (floor / r["mip"].abs()).replace([np.inf, -np.inf], np.nan).groupby(level="roughness").median()
+        rel = rel.reindex(a).fillna(0.0).clip(upper=1.0)
+        ax.fill_between(a, 1.0 - rel, 1.0 + rel, color="0.6", alpha=0.5, label="noise (median over scenes)")
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xscale("log")
+        ax.set_xticks(a)
+        ax.set_xticklabels([f"{x:g}" for x in a])
+        ax.minorticks_off()
         ax.set_xlabel("GGX alpha")
         ax.legend(fontsize=7)
     return _savefig(fig, out / "budget_ratio.png")

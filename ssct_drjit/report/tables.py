@@ -100,7 +100,8 @@ def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
 def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
     """The error budget in words and tables: per roughness (median over scenes) the relMSE of
     each part (budget.py) and which dominates; the filter answer on the cone-and-pre-filter part
-    (Gaussian / MIP, within the noise of R2 and the reference) beside the answer on the total."""
+    (Gaussian / MIP; the difference of the two parts is that of their R3s, R2 being the frame's,
+    so only the reference's noise floor bounds it) beside the answer on the total."""
     t = budget_table(df, cone, mask)
     if t is None:
         return ""
@@ -115,7 +116,8 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         lines.append(f"| {a if a == a else 'scene'} | {f} | " + " | ".join(f"{med[p]:.4g}" for p in BUDGET_PARTS)
                      + f" | {med['total']:.4g} | {top} |")
     lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total; "
-              "'within the noise' where the filters differ by less than R2's and the reference's noise floors:", "",
+              "'within the noise' where the filters differ by less than the reference's noise floor (R2 is the "
+              "frame's, the same for both filters: it cancels in their difference, not in their ratio):", "",
               "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | on the cone part | on the total |",
               "|---|---|---|---|---|---|---|"]
     for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
@@ -123,7 +125,9 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         if not {"mip", "gaussian"} <= set(h.index):
             continue
         m, g = h.loc["mip"], h.loc["gaussian"]
-        floor = max(m.budget_exact_noise_floor, g.budget_exact_noise_floor) + max(m.noise_floor, g.noise_floor)
+        # R2 is the frame's, shared by both filters: it cancels in the difference of their cone
+        # parts (R3_G - R2) - (R3_M - R2), which only the reference's noise can blur
+        floor = max(m.noise_floor, g.noise_floor)
         lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
                      f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
                      f"{_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor)} | "
