@@ -12,7 +12,6 @@ the sweep's rows; costs: `ssct bench` / bench/run_time_vs_error.py.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -60,23 +59,7 @@ def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
     return "\n".join(out)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("results", help="the sweep's output folder (results.parquet)")
-    ap.add_argument("-o", "--output", help="also write the tables to this Markdown file")
-    ap.add_argument("--mask", default="glossy")
-    args = ap.parse_args(argv)
-    pq = Path(args.results) / "results.parquet"
-    if not pq.is_file():
-        print(f"cone_variants: {pq}: no results table (run the sweep first)", file=sys.stderr)
-        return 2
-    text = tables(pd.read_parquet(pq), args.mask)
-    cmd = "python bench/cone_variants.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(text)
-    if args.output:
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from sweep_tables import main
+    sys.exit(main("cone_variants", __doc__, tables, ("mask", "glossy")))

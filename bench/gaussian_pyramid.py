@@ -11,7 +11,6 @@ numbers are kept here: all come from the sweep's rows. Their costs: `ssct bench`
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -66,23 +65,7 @@ def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
     return "\n".join(out)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("results", help="the sweep's output folder (results.parquet)")
-    ap.add_argument("-o", "--output", help="also write the tables to this Markdown file")
-    ap.add_argument("--metric", default="relmse")
-    args = ap.parse_args(argv)
-    pq = Path(args.results) / "results.parquet"
-    if not pq.is_file():
-        print(f"gaussian_pyramid: {pq}: no results table (run the sweep first)", file=sys.stderr)
-        return 2
-    text = tables(pd.read_parquet(pq), args.metric)
-    cmd = "python bench/gaussian_pyramid.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(text)
-    if args.output:
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from sweep_tables import main
+    sys.exit(main("gaussian_pyramid", __doc__, tables, ("metric", "relmse")))
