@@ -29,24 +29,26 @@ def max_levels(height: int, width: int) -> int:
 PYRAMID_FULL_SLICES = 3      # Gaussian pyramid: slices kept at full size (sigma 0, 1, 2 pixels)
 
 
-def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
-    """(h_k, w_k) of each level: halving (rounded up) for the MIP, full size for the Gaussian
-    stack, and for the Gaussian pyramid full size up to slice 2, then MIP level k - 2's."""
-    if method == "gaussian":
-        return ((height, width),) * levels
-    sizes = [(height, width)]
-    for _ in range(levels - 1):
-        h, w = sizes[-1]
-        sizes.append(((h + 1) // 2, (w + 1) // 2))
-    if method == "gaussian-pyramid":
-        full = min(levels, PYRAMID_FULL_SLICES)
-        return ((height, width),) * full + tuple(sizes[k - 2] for k in range(full, levels))
-    return tuple(sizes)
-
-
 def pyramid_texel_size(k: int) -> float:
     """Texel width (level-0 pixels) of Gaussian-pyramid slice k: 1 up to slice 2, else 2^(k-2)."""
     return 1.0 if k < PYRAMID_FULL_SLICES else float(2 ** (k - 2))
+
+
+# level k -> its texels' width in level-0 pixels, per pre-filter (`registry.PREFILTERS` reads
+# these): the one declaration of each method's grid, from which `level_sizes` follows
+TEXEL_SIZES: dict[str, Callable[[int], float]] = {
+    "mip": lambda k: float(2 ** k),
+    "gaussian": lambda k: 1.0,
+    "gaussian-pyramid": pyramid_texel_size,
+}
+
+
+def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
+    """(h_k, w_k) of each level: the image in texels of `TEXEL_SIZES[method](k)` pixels, rounded
+    up (the MIP's halving, rounded up at each level, is the same: ceil(ceil(n / 2) / 2) =
+    ceil(n / 4)); full size for the Gaussian stack, MIP level k - 2's for pyramid slice k >= 3."""
+    texel = TEXEL_SIZES[method]
+    return tuple((-(-height // int(texel(k))), -(-width // int(texel(k)))) for k in range(levels))
 
 
 def level_offsets(sizes) -> tuple[int, ...]:

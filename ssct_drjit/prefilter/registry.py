@@ -21,7 +21,7 @@ from ..errors import SSCTError
 from ..jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
 from .gaussian import gaussian_device, gaussian_edge_device, gaussian_sigma, pyramid_device, pyramid_edge_device
-from .levels import level_offsets, level_sizes, max_levels, pyramid_texel_size
+from .levels import TEXEL_SIZES, level_offsets, level_sizes, max_levels
 from .mip import mip_device, mip_edge_device
 
 
@@ -31,18 +31,18 @@ class FilterMethod:
     ((planes, h, w, levels, types) -> atlas of types.Float; `edge_device` for a depth
     channel's (pre, cov) planes with depth_filter 'edge')."""
     name: str
-    texel_size: Callable[[int], float]      # level k -> texel width in level-0 pixels
+    texel_size: Callable[[int], float]      # level k -> texel width in level-0 pixels (`levels.TEXEL_SIZES`)
     sigma: Callable[[int], float]           # level k -> nominal blur (level-0 pixels), documentation
     device: Callable
     edge_device: Callable
 
 
 PREFILTERS: dict[str, FilterMethod] = {
-    "mip": FilterMethod("mip", lambda k: float(2 ** k), lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
+    "mip": FilterMethod("mip", TEXEL_SIZES["mip"], lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
                         device=mip_device, edge_device=mip_edge_device),
-    "gaussian": FilterMethod("gaussian", lambda k: 1.0, gaussian_sigma,
+    "gaussian": FilterMethod("gaussian", TEXEL_SIZES["gaussian"], gaussian_sigma,
                              device=gaussian_device, edge_device=gaussian_edge_device),
-    "gaussian-pyramid": FilterMethod("gaussian-pyramid", pyramid_texel_size, gaussian_sigma,
+    "gaussian-pyramid": FilterMethod("gaussian-pyramid", TEXEL_SIZES["gaussian-pyramid"], gaussian_sigma,
                                      device=pyramid_device, edge_device=pyramid_edge_device),
 }
 

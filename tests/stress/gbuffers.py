@@ -23,7 +23,8 @@ from ssct_drjit.trace import MISS_UV, trace
 # levels <= 1 + (number of trailing zero bits of W) (`mirror_params`); the Gaussian stack is
 # symmetric at every size (clamp-to-edge, centred kernels). The Gaussian pyramid's slice k >= 3
 # sits on MIP level k - 2's grid, each made from the level below by pairs, so it is symmetric
-# for levels <= 3 + (trailing zero bits of W).
+# for levels <= 3 + (trailing zero bits of W). `mirror_params` reads both rules off the levels'
+# texel sizes.
 MIRROR_MAX_FLIPS = 0.02        # share of traced pixels whose hit flag may differ (ties), >= 1 pixel
 MIRROR_RTOL = 1e-3             # reflection / confidence on common hits, relative ...
 MIRROR_ATOL = 1e-5             # ... plus absolute, in units of the radiance bound
@@ -93,11 +94,14 @@ def assert_mirrored(g: GBuffer, res, res_m):
 
 
 def mirror_params(params, W: int):
-    """`params` with `levels` capped so that the MIP pyramid or the Gaussian pyramid is
-    mirror-symmetric (see above)."""
-    if params.filter not in ("mip", "gaussian-pyramid") or W & (W - 1) == 0:
+    """`params` with `levels` capped so that the pre-filter is mirror-symmetric (see above):
+    the levels whose texels (`levels.TEXEL_SIZES`) tile W exactly or span it in one (a level
+    is built from the ones below it, so the first that does neither ends the symmetric ones)."""
+    from ssct_drjit.prefilter.levels import TEXEL_SIZES
+    texel = TEXEL_SIZES[params.filter]
+    even_levels = next((k for k in range(64) if W % int(texel(k)) and texel(k) < W), None)
+    if even_levels is None:
         return params
-    even_levels = (1 if params.filter == "mip" else 3) + ((W & -W).bit_length() - 1)
     return replace(params, levels=min(params.levels or even_levels, even_levels))
 
 
