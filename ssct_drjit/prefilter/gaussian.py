@@ -110,6 +110,12 @@ def pyramid_step(k: int) -> tuple[np.ndarray, tuple[int, ...], int]:
             tuple(range(-PYRAMID_TAPS + 1, PYRAMID_TAPS + 1)), 2)
 
 
+def centre_taps(offsets: tuple[int, ...], decimation: int) -> list[int]:
+    """The taps of a `pyramid_step` pass at its output texel's centre: the one at offset 0, or
+    with decimation 2 the pair at offsets 0 and 1 that straddles it (the edge filter's z_ref)."""
+    return [offsets.index(0)] if decimation == 1 else [offsets.index(0), offsets.index(1)]
+
+
 def pyramid_support(k: int) -> int:
     """Half-width (level-0 pixels, rounded up) of Gaussian-pyramid slice k's kernel."""
     if k < PYRAMID_FULL_SLICES:
@@ -183,7 +189,7 @@ def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
         (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
         wts, offs, dec = pyramid_step(k)
         wo = [dr.opaque(T.Float, float(v)) for v in wts]
-        centre = [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)]
+        centre = centre_taps(offs, dec)
         src = dr.opaque(T.UInt32, offsets[k - 1])
         wp_op = T.UInt32(opaque_size(wp)[0])
         hp_op = T.UInt32(opaque_size(hp)[0])

@@ -121,6 +121,16 @@ def _lookup_setup(pref, name: str, u, v, mip_level, active):
     return vtype, active, u, v, blend, k0, dr.minimum(k0 + 1, T.UInt32(top))
 
 
+def _trilinear_taps(t0, t1, blend):
+    """The 8 taps of a trilinear lookup (`_bilinear_taps` of the two levels) with their weights,
+    bilinear x level weight, in tap order: [(value, weight), ...]."""
+    out = []
+    for (c00, c10, c01, c11, fx, fy), lw in ((t0, 1.0 - blend), (t1, blend)):
+        gx, gy = 1.0 - fx, 1.0 - fy
+        out += [(c, bw * lw) for c, bw in ((c00, gx * gy), (c10, fx * gy), (c01, gx * fy), (c11, fx * fy))]
+    return out
+
+
 def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None):
     """`sample` of a depth-like channel with depth_filter 'edge': the same 8 taps (4 per level;
     the upper level's masked where it is not blended in: weight 0) with weights W_i = bilinear
@@ -140,16 +150,13 @@ def _sample_depth_edge(pref, name: str, u, v, mip_level, active=True, guide=None
     plain = pre / dr.maximum(cov, SKY_COVERAGE)
     ops = DrOps()
     z, covered, wpre, wcov = [], [], [], []
-    for (c00, c10, c01, c11, fx, fy), lw in ((t0, 1.0 - blend), (t1, blend)):
-        gx, gy = 1.0 - fx, 1.0 - fy
-        for c, bw in ((c00, gx * gy), (c10, fx * gy), (c01, gx * fy), (c11, fx * fy)):
-            wt = bw * lw
-            zi, _ = tap_depth(c[0], c[1], ops)
-            wc = wt * c[1]
-            z.append(zi)
-            covered.append(wc > 0)
-            wpre.append(wt * c[0])
-            wcov.append(wc)
+    for c, wt in _trilinear_taps(t0, t1, blend):
+        zi, _ = tap_depth(c[0], c[1], ops)
+        wc = wt * c[1]
+        z.append(zi)
+        covered.append(wc > 0)
+        wpre.append(wt * c[0])
+        wcov.append(wc)
     num, den, full = nearest_cluster(z, covered, wpre, wcov, list(range(8)), ops,
                                      guide=None if guide is None else T.Float(guide))
     edge = dr.select(full | ~(den > 0), plain, num / dr.select(den > 0, den, 1.0))
@@ -172,17 +179,16 @@ def sample_bilateral(pref: Prefiltered, name: str, u, v, mip_level, z_ref, activ
     c1 = _bilinear_taps(pref, name, vtype, k1, u, v, upper)
     d0 = _bilinear_taps(pref, "depth", T.Vector2f, k0, u, v, active)
     d1 = _bilinear_taps(pref, "depth", T.Vector2f, k1, u, v, upper)
-    plain = _lerp_taps(*c0) + (_lerp_taps(*c1) - _lerp_taps(*c0)) * blend
+    s0 = _lerp_taps(*c0)
+    plain = s0 + (_lerp_taps(*c1) - s0) * blend
     z_ref = T.Float(z_ref)
     band = EDGE_TOLERANCE * dr.abs(z_ref)
+    ops = DrOps()
     acc, wsum = vtype(0), T.Float(0)
-    for (cs, ds, lw) in ((c0, d0, 1.0 - blend), (c1, d1, blend)):
-        fx, fy = cs[4], cs[5]
-        gx, gy = 1.0 - fx, 1.0 - fy
-        for c, d, bw in zip(cs[:4], ds[:4], (gx * gy, fx * gy, gx * fy, fx * fy)):
-            z, covered = tap_depth(d[0], d[1], DrOps())
-            w = dr.select(covered & (dr.abs(z - z_ref) <= band), bw * lw * d[1], 0.0)
-            acc += w * c
-            wsum += w
+    for (c, _), (d, wt) in zip(_trilinear_taps(c0, c1, blend), _trilinear_taps(d0, d1, blend)):
+        z, covered = tap_depth(d[0], d[1], ops)
+        w = dr.select(covered & (dr.abs(z - z_ref) <= band), wt * d[1], 0.0)
+        acc += w * c
+        wsum += w
     out = dr.select(wsum > 0, acc / dr.select(wsum > 0, wsum, 1.0), plain)
     return dr.select(active, out, 0.0)

@@ -23,6 +23,7 @@ import numpy as np
 from ..prefilter import (DEFAULT_CHANNELS, Prefiltered, cascade_step, gaussian_sigma, host_inputs,
                          is_depth, pyramid_step, sanitize_channel)
 from ..prefilter.cluster import NpOps, nearest_cluster, tap_depth
+from ..prefilter.gaussian import centre_taps
 
 
 def planes(name: str, a: np.ndarray) -> np.ndarray:
@@ -216,7 +217,7 @@ def _pyramid_axis(x: np.ndarray, k: int, axis: int, edge: bool = False) -> np.nd
         for wj, t in zip(w, taps):
             out += wj * t
         return out
-    return _edge_taps(taps, w, [offs.index(0)] if dec == 1 else [offs.index(0), offs.index(1)])
+    return _edge_taps(taps, w, centre_taps(offs, dec))
 
 
 def build_gaussian_pyramid(planes: np.ndarray, levels: int, edge: bool = False) -> list[np.ndarray]:
