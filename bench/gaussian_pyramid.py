@@ -52,6 +52,15 @@ def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
         a = key[1] if key[1] >= 0 else "scene"
         out.append(f"| {key[0]} | {a} | {key[2]} | {r['mip']:.4g} | {r['gaussian']:.4g} | {r['gaussian-pyramid']:.4g} | "
                    f"{r['gaussian-pyramid'] - r['gaussian']:+.2g} | {fl:.2g} | {v} | {cs:.4g} | {cp:.4g} | {cv} |")
+    def against_mip(x, m, fl):
+        return "same" if abs(x - m) <= fl else ("lower" if x < m else "higher")
+    differ = [(key, against_mip(r["gaussian"], r["mip"], float(floor.loc[key])),
+               against_mip(r["gaussian-pyramid"], r["mip"], float(floor.loc[key]))) for key, r in piv.iterrows()]
+    differ = [d for d in differ if d[1] != d[2]]
+    out += ["", f"Against MIP (lower / higher / within the row's noise floor) the pyramid's verdict is the "
+            f"stack's on {len(piv) - len(differ)} of {len(piv)} rows; the others (scene, alpha, mask: stack, "
+            "pyramid): " + ("; ".join(f"{k[0]} {k[1] if k[1] >= 0 else 'scene'} {k[2]}: {a}, {b}" for k, a, b in differ)
+                            or "none")]
     ratio = (piv["gaussian-pyramid"] / piv["gaussian"]).rename("ratio").reset_index()
     out += ["", "| mask | rows | same | pyramid lower | stack lower | cone part: same | pyramid lower | stack lower | "
             "pyramid / stack: median, min, max |", "|---|---|---|---|---|---|---|---|---|"]
