@@ -201,3 +201,15 @@ def test_the_filter_verdict_on_the_cone_part_ignores_r2s_noise():
         rows.append(r)
     line = [ln for ln in budget_answer_md(pd.DataFrame(rows)).splitlines() if ln.startswith("| s | 0.1 |")][0]
     assert line.endswith("| Gaussian | Gaussian |"), line
+
+
+def test_the_report_page_shows_the_budget_as_tables():
+    """The budget's Markdown becomes HTML headings, paragraphs and tables on the report page."""
+    from ssct_drjit.report.pages import md_html
+    page = md_html("## Title\n\nSome words:\n\n| a | b |\n|---|---|\n| 1 | **2** |\n\nAfter.")
+    assert page == ("<h3>Title</h3><p>Some words:</p><table><tr><th>a</th><th>b</th></tr>"
+                    "<tr><td>1</td><td><b>2</b></td></tr></table><p>After.</p>")
+    from pathlib import Path
+    html = (Path(__file__).resolve().parents[1] / "reports" / "filters" / "index.html").read_text()
+    section = html[html.index("<h2>Where the error comes from</h2>"):]
+    assert "<pre>" not in section and "<table>" in section and "| alpha |" not in section

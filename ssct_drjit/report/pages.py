@@ -5,7 +5,6 @@ one-scene page of `ssct run`, with the reference slider and the error budget (`b
 from __future__ import annotations
 
 import html
-import json
 import os
 from pathlib import Path
 
@@ -49,6 +48,38 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
             f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
 
 
+def _md_table_html(cells: list[list[str]]) -> str:
+    """An HTML table of Markdown table cells (first row the header; `**x**` cells bold)."""
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cells[0])
+    body = "".join("<tr>" + "".join(
+        f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**") else f"<td>{html.escape(c)}</td>"
+        for c in r) + "</tr>" for r in cells[1:])
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _md_cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def md_html(md: str) -> str:
+    """The Markdown the report tables write (`#` headings, paragraphs, pipe tables) as HTML."""
+    out, table = [], []
+    for ln in md.splitlines() + [""]:
+        if ln.startswith("|"):
+            if not ln.startswith("|---"):
+                table.append(_md_cells(ln))
+            continue
+        if table:
+            out.append(_md_table_html(table))
+            table = []
+        if ln.startswith("#"):
+            level = min(len(ln) - len(ln.lstrip("#")) + 1, 4)     # '## x' under the page's h2: h3
+            out.append(f"<h{level}>{html.escape(ln.lstrip('#').strip())}</h{level}>")
+        elif ln.strip():
+            out.append(f"<p>{html.escape(ln)}</p>")
+    return "".join(out)
+
+
 def methods_html(df) -> str:
     """The methods tables (`methods_answer_md`) as HTML, relMSE and HDR-FLIP over glossy pixels."""
     out = ["<h2>Methods: SSCT, probe fallback, stochastic SSR</h2>"]
@@ -57,12 +88,8 @@ def methods_html(df) -> str:
         rows = [ln for ln in md if ln.startswith("|") and not ln.startswith("|---")]
         if not rows:
             continue
-        cells = [[c.strip() for c in ln.strip("|").split("|")] for ln in rows]
-        head = "".join(f"<th>{html.escape(c)}</th>" for c in cells[0])
-        body = "".join("<tr>" + "".join(
-            f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**") else f"<td>{html.escape(c)}</td>"
-            for c in r) + "</tr>" for r in cells[1:])
-        out.append(f"<h3>{m}, glossy pixels (lower is better, best in bold)</h3><table><tr>{head}</tr>{body}</table>")
+        out.append(f"<h3>{m}, glossy pixels (lower is better, best in bold)</h3>"
+                   + _md_table_html([_md_cells(ln) for ln in rows]))
     return "".join(out)
 
 
@@ -80,14 +107,10 @@ def layers_html(df) -> str:
                 if ln.endswith(":") and not ln.startswith("|"):
                     title = ln[:-1]
                 elif ln.startswith("|") and not ln.startswith("|---"):
-                    block.append([c.strip() for c in ln.strip("|").split("|")])
+                    block.append(_md_cells(ln))
                 elif block:
-                    head = "".join(f"<th>{html.escape(c)}</th>" for c in block[0])
-                    body = "".join("<tr>" + "".join(
-                        f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**")
-                        else f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in block[1:])
                     out.append(f"<h3>{html.escape(m)} over {mk} pixels, {html.escape(title or '')} "
-                               f"(lower is better, best in bold)</h3><table><tr>{head}</tr>{body}</table>")
+                               f"(lower is better, best in bold)</h3>" + _md_table_html(block))
                     block = []
                 elif ln.startswith(title or "\0") and "x" in ln:
                     out.append(f"<p>{html.escape(ln)}</p>")
@@ -99,9 +122,12 @@ def _budget_html(df, out: Path, plots: bool) -> str:
     if not md:
         return ""
     img = budget_ratio_plot(df, out / "plots") if plots else None
-    pre = f"<pre>{html.escape(md)}</pre>"
+    body = md_html(md.split("\n", 1)[1])         # its own first heading is the section's h2
     return ("<h2>Where the error comes from</h2>"
-            + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + pre)
+            + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + body)
+
+
+_INFO_LABELS = {"code_version": "code", "mitsuba": "Mitsuba", "variant": "variant"}
 
 
 def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_METRICS,
@@ -139,7 +165,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     page = (_HEAD.format(title=html.escape(f"ssct sweep {info.get('sweep', '')}"))
             + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
             + f"<p>{len(df)} rows, {df.config_id.nunique() if len(df) else 0} configurations; "
-            + html.escape(json.dumps(info)) + "</p>"
+            + html.escape(", ".join(f"{_INFO_LABELS[k]} {v}" for k, v in info.items() if k in _INFO_LABELS)) + "</p>"
             + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
