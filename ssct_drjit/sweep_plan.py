@@ -175,12 +175,15 @@ def load_config(path: str | Path) -> Sweep:
 
 
 def irrelevant_keys(q: dict) -> set[str]:
-    """[quality] keys without effect on a configuration: the SSSR keys for the one-cone methods, the
+    """[quality] keys without effect on a configuration: the SSSR keys for the one-cone methods, sub_cones for all
+    but 'ssct-subcones', the
     probe's for fallback 'none'. (For 'sssr', the [grid] filter and cone mapping have none
     either: `load_config` keeps the first of each.)"""
     out = set()
     if q.get("method", "ssct") != "sssr":
         out |= {"rays", "ray_seed", "resolve"}
+    if q.get("method", "ssct") != "ssct-subcones":
+        out.add("sub_cones")
     if q.get("fallback", "none") == "none":
         out.add("probe_parallax")
     return out

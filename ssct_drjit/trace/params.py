@@ -18,10 +18,11 @@ from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
-METHODS = ("ssct", "sssr", "ssct-bilateral")   # TraceParams.method
+METHODS = ("ssct", "sssr", "ssct-bilateral", "ssct-subcones")   # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
+MAX_SUB_CONES = 16                          # TraceParams.sub_cones: at most this many sub-cones per pixel
 FILTERS = tuple(PREFILTERS)                 # TraceParams.filter: the pre-filters' names
 CONE_MAPPING_NAMES = ("ggx-energy", "roughness")   # cones.CONE_MAPPINGS' names
 MAX_CONE_ANGLE = math.pi / 4     # both cone mappings are clamped to this half-angle (radians)
@@ -59,8 +60,9 @@ class TraceParams:
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
     first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
     march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
-    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth", METHODS))
+    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth; 'ssct-subcones': the lobe split into `sub_cones` narrower cones along a GGX quadrature", METHODS))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
+    sub_cones: int = field(default=4, metadata=_doc("ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
     resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
     fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
@@ -107,6 +109,9 @@ class TraceParams:
             raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
         if self.method != "sssr" and int(self.rays) != 1:
             raise SSCTError(f"rays: only method 'sssr' samples several directions; '{self.method}' traces one cone (got rays={self.rays})")
+        if isinstance(self.sub_cones, bool) or not (1 <= int(self.sub_cones) <= MAX_SUB_CONES) \
+                or int(self.sub_cones) != self.sub_cones:
+            raise SSCTError(f"sub_cones: must be an integer in [1, {MAX_SUB_CONES}], got {self.sub_cones!r}")
         if self.resolve not in RESOLVES:
             raise SSCTError(f"resolve: unknown resolve '{self.resolve}', choose one of {', '.join(RESOLVES)}")
         if self.resolve != "none" and self.method != "sssr":

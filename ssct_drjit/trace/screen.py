@@ -74,7 +74,7 @@ class KernelShape:
     march: str          # 'seed' (x growth steps) or 'hiz' (the min-depth pyramid walk)
     mode: str           # Dr.Jit loop mode
     method: str = "ssct"        # methods.METHODS' key
-    rays: int = 1               # sssr: lanes per pixel (adjacent lanes)
+    rays: int = 1               # adjacent lanes per pixel: sssr's rays, ssct-subcones' sub-cones
     fallback: bool = False      # blend the probe by 1 - confidence (`fallback.probe_radiance`)
     parallax: bool = True       # probe: distance-corrected lookup direction
     resolve: bool = False       # sssr: also return each lane's sample for the ratio resolve

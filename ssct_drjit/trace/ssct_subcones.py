@@ -1,0 +1,121 @@
+"""SSCT with the lobe split into sub-cones (issue 26, item 2): 'ssct-subcones'.
+
+Each traced pixel has `sub_cones` = k adjacent lanes. Lane i traces one sub-cone along a fixed
+GGX quadrature direction: the visible normal of `ggx.sample_vndf` at the i-th point of a
+Fibonacci spiral on the VNDF's disk, u1 = (i + 1/2) / k, u2 = frac(1/2 + i / phi) (the same
+points for every pixel, in the frame the view direction fixes: no noise). The sub-cone's
+solid angle is its share of the lobe, Omega_i = 1 / (k p(R_i)) (filtered importance
+sampling; p the reflected direction's density, `ggx.vndf_pdf`), its half-angle
+acos(1 - Omega_i / 2 pi) (clamped to max_cone_angle), and it is traced as SSCT traces its
+one cone: march at the sub-cone's footprint, the pre-filtered colour at the hit's
+`mip_level`, the edge fade and the probe. The pixel's reflection is the sub-cones' radiance
+weighted by the sample weight w_i = G1(R_i) / A(alpha, mu) and normalised by sum w_i
+(E[w] = 1), times the glossy albedo; its confidence is the same weighted mean. A mirror pixel
+(alpha 0) traces sub-cone 0 only, along the mirror direction, as SSCT. hit_u / hit_v and the
+probe's lookup are sub-cone 0's and the pixel's alpha; steps and refinements are summed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+
+from ..jit_types import jit_types
+from .fallback import probe_radiance
+from .ggx import albedo_lookup, albedo_table, sample_vndf, smith_lambda, tangent_frame, vndf_pdf
+from .march import find_hit
+from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, finite, footprint, hit_colour,
+                     initial_step, lane_outputs, prefiltered_view, surface)
+
+INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0      # 1 / golden ratio: the spiral's angle step (turns)
+
+
+@dataclass
+class SubCones:
+    """Per-lane inputs: which of its pixel's k sub-cones a lane traces, and the GGX albedo table."""
+    cone_id: object        # UInt32 per lane, 0 .. k - 1
+    albedo_table: object   # Float, brdf_table's A(alpha, mu)
+
+
+def prepare(idx, params, T):
+    """`sub_cones` adjacent lanes per traced pixel, and which sub-cone each lane traces."""
+    k = int(params.sub_cones)
+    return dr.repeat(idx, k), SubCones(dr.arange(T.UInt32, dr.width(idx) * k) % k, albedo_table(T))
+
+
+def quadrature_point(cone_id, k: int, T):
+    """(u1, u2) of sub-cone `cone_id` of k: the Fibonacci spiral on the unit square."""
+    i = T.Float(cone_id)
+    u2 = 0.5 + i * INV_PHI
+    return (i + 0.5) / k, u2 - dr.floor(u2)
+
+
+def sub_cone(V, N, alpha, cone_id, k: int, table, max_cone_angle, T):
+    """(direction R, weight G1 / A, tan of the half-angle) of each lane's sub-cone."""
+    t_axis, b_axis = tangent_frame(N, T)
+    wo_l = T.Vector3f(dr.dot(-V, t_axis), dr.dot(-V, b_axis), dr.dot(-V, N))
+    u1, u2 = quadrature_point(cone_id, k, T)
+    m_l = sample_vndf(wo_l, alpha, u1, u2, T)
+    rough = alpha > 0
+    m = dr.select(rough, t_axis * m_l.x + b_axis * m_l.y + N * m_l.z, N)
+    R = V - 2.0 * dr.dot(V, m) * m
+    r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
+    g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + smith_lambda(r_l, alpha)), 0.0)
+    norm = albedo_lookup(table, alpha, wo_l.z, T)
+    weight = dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0)
+    pdf = vndf_pdf(wo_l, m_l, alpha)
+    omega = 1.0 / dr.maximum(k * pdf, 1e-12)                     # the sub-cone's solid angle (sr)
+    cos_angle = dr.clip(1.0 - omega / (2.0 * dr.pi), -1.0, 1.0)
+    cone_angle = dr.minimum(dr.acos(cos_angle), max_cone_angle)
+    tan_cone = dr.select(rough & dr.isfinite(pdf), dr.tan(cone_angle), 0.0)
+    weight = dr.select(rough, weight, dr.select(cone_id == 0, 1.0, 0.0))   # a mirror: sub-cone 0 alone
+    return R, finite(weight), tan_cone
+
+
+def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape,
+           sub: SubCones = None, mark=None, key: str = "") -> tuple:
+    """Per lane: `screen.lane_outputs` of its sub-cone (reflection = radiance x weight x glossy
+    albedo), then its weight. `key`: repr(shape), for `frozen`."""
+    T = jit_types(shape.precision)
+    pref = prefiltered_view(frame, shape)
+    s = surface(frame, screen, T)
+    R, weight, tan_cone = sub_cone(s.V, s.N, s.alpha, sub.cone_id, shape.rays, sub.albedo_table,
+                                   opaque.max_cone_angle, T)
+    step_0 = initial_step(s.P, R, screen, opaque, T)
+    valid = (s.P.z < screen.far) & dr.isfinite(step_0) & (weight > 0)
+
+    hit = find_hit(s.P, R, step_0, tan_cone, valid, pref, frame.pyramid, screen, opaque, shape, mark)
+
+    Q, u, v, mip_level = footprint(s.P, R, hit.t, tan_cone, pref, screen)
+    direct = hit_colour(pref, u, v, mip_level, hit.ok, hit.on1, shape.layers)
+    conf = confidence(u, v, hit.ok, screen, opaque, shape, T)
+    radiance = conf * direct
+    if shape.fallback:
+        radiance += (1.0 - conf) * probe_radiance(T, frame.probe, s.P, R, s.alpha, valid, shape.parallax)
+    out = lane_outputs(radiance * weight * s.glossy_albedo, conf, u, v, hit.ok, hit.steps,
+                       hit.refine_iterations, T)
+    out += (T.Float(weight),)
+    if mark:
+        mark("shade", *out)
+    return out
+
+
+def finish(out, idx, lanes, sub: SubCones, f, screen, T, params, mode) -> tuple:
+    """Per-pixel outputs: weighted sums over the pixel's k lanes divided by the summed weight
+    (outside the frozen function, as `sssr.average_rays`); hit position of sub-cone 0."""
+    import mitsuba as mi
+    k = int(params.sub_cones)
+    refl, conf, u, v, steps, riter, weight = out
+    dr.eval(refl, conf, u, v, steps, riter, weight)
+    first = sub.cone_id == 0
+    w_sum = dr.block_sum(weight, k)
+    inv = dr.select(w_sum > 0, 1.0 / dr.select(w_sum > 0, w_sum, 1.0), 0.0)
+    refl = type(refl)(*(dr.block_sum(refl[i], k) * inv for i in range(3)))
+    conf = dr.clip(dr.block_sum(conf * mi.Float(weight), k) * mi.Float(inv), 0.0, 1.0)
+    return (refl, conf, dr.block_sum(dr.select(first, u, 0.0), k), dr.block_sum(dr.select(first, v, 0.0), k),
+            dr.block_sum(steps, k), dr.block_sum(riter, k))
+
+
+frozen = dr.freeze(kernel, warn_after=1000)   # sweeps re-record per frame and configuration: expected
+"""`kernel` as a frozen function; call it with key=repr(shape) (see `ssct.frozen`)."""
