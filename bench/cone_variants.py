@@ -18,12 +18,25 @@ from pathlib import Path
 import pandas as pd
 
 
+def variant_name(r) -> str:
+    """A row's method, with its sub-cone count for 'ssct-subcones' ('ssct-subcones-4')."""
+    if r.method == "ssct-subcones":
+        return f"ssct-subcones-{int(r.sub_cones)}"
+    return r.method
+
+
+def _variant_order(name: str):
+    head, _, k = name.rpartition("-")
+    return (head, int(k)) if k.isdigit() else (name, 0)
+
+
 def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
     d = df[(df.metric == "relmse") & (df["mask"] == mask) & df["budget_cone_relmse"].notna()]
     d = d.assign(roughness=d["roughness"].fillna(-1.0))      # a scene's own roughness: 'scene'
     if d.empty:
         raise SystemExit("cone_variants: the sweep has no budget rows")
-    variants = [m for m in sorted(d["method"].unique()) if m != "ssct"]
+    d = d.assign(method=[variant_name(r) for r in d.itertuples()])
+    variants = sorted((m for m in d["method"].unique() if m != "ssct"), key=_variant_order)
     idx = ["scene", "roughness"]
     cone = d.pivot_table(index=idx, columns=["method", "filter"], values="budget_cone_relmse", aggfunc="mean")
     total = d.pivot_table(index=idx, columns=["method", "filter"], values="value", aggfunc="mean")

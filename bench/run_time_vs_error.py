@@ -36,7 +36,9 @@ from ssct_drjit.trace import TraceParams                   # noqa: E402
 
 SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
     {"method": "sssr", "rays": n, "resolve": r, "fallback": fb}
-    for n in (1, 2, 4, 8) for r in ("none", "ratio") for fb in ("none", "probe")]
+    for n in (1, 2, 4, 8) for r in ("none", "ratio") for fb in ("none", "probe")] + [
+    {"method": "ssct-subcones", "sub_cones": k, "filter": f, "fallback": fb}
+    for k in (2, 4, 8) for f in ("mip", "gaussian") for fb in ("none", "probe")]
 MC_SPP = [1, 2, 4, 8, 16, 32, 64]
 MASKS = ("glossy", "onscreen")
 METRICS = HEADLINE_METRICS                                # relMSE and HDR-FLIP: the rows of each plot
@@ -47,7 +49,14 @@ def series(p) -> str:
     fb = " + probe" if p.fallback == "probe" else ""
     if p.method == "sssr":
         return f"SSSR{' ratio' if p.resolve == 'ratio' else ''}{fb}"
+    if p.method == "ssct-subcones":
+        return f"SSCT sub-cones {p.filter}{fb}"
     return f"SSCT {p.filter}{fb}"
+
+
+def lanes(p) -> int:
+    """Lanes per pixel: SSSR's rays, the sub-cones of ssct-subcones, 1 for SSCT."""
+    return {"sssr": int(p.rays), "ssct-subcones": int(p.sub_cones)}.get(p.method, 1)
 
 
 def timed(fn, repeats):
@@ -81,12 +90,16 @@ def pareto_front(points):
 STYLE = {"SSCT mip": ("tab:blue", "o", "--"), "SSCT mip + probe": ("tab:blue", "o", "-"),
          "SSCT gaussian": ("tab:green", "s", "--"), "SSCT gaussian + probe": ("tab:green", "s", "-"),
          "SSSR": ("tab:orange", "^", "--"), "SSSR + probe": ("tab:orange", "^", "-"),
-         "SSSR ratio": ("tab:red", "v", "--"), "SSSR ratio + probe": ("tab:red", "v", "-")}
+         "SSSR ratio": ("tab:red", "v", "--"), "SSSR ratio + probe": ("tab:red", "v", "-"),
+         "SSCT sub-cones mip": ("tab:purple", "D", "--"), "SSCT sub-cones mip + probe": ("tab:purple", "D", "-"),
+         "SSCT sub-cones gaussian": ("tab:brown", "P", "--"),
+         "SSCT sub-cones gaussian + probe": ("tab:brown", "P", "-")}
 
 
 def plot(df, scene, alpha, out: Path):
     """2 x 2 panels: relMSE and HDR-FLIP (rows) over all glossy and over on-screen pixels
-    (columns), time per frame on x; SSSR series are lines over their rays per pixel, Mitsuba's
+    (columns), time per frame on x; SSSR and sub-cone series are lines over their rays or
+    sub-cones per pixel, Mitsuba's
     over its spp; the dotted red line is the Pareto front of every point in the panel."""
     import matplotlib
     matplotlib.use("Agg")
@@ -103,11 +116,11 @@ def plot(df, scene, alpha, out: Path):
                 ax.annotate(f"{int(r.spp)}", (r.time_s, r[m]), fontsize=7, xytext=(3, 3), textcoords="offset points")
             for name, g in dm[dm.method != "mitsuba-mc"].groupby("series"):
                 color, marker, ls = STYLE.get(name, ("gray", "x", ":"))
-                g = g.sort_values(["rays", "time_s"])
-                if name.startswith("SSSR"):
+                g = g.sort_values(["lanes", "time_s"])
+                if name.startswith("SSSR") or "sub-cones" in name:
                     ax.plot(g.time_s, g[m], color=color, marker=marker, ls=ls, ms=5, label=name)
                     for _, r in g.iterrows():
-                        ax.annotate(f"{int(r.rays)}", (r.time_s, r[m]), fontsize=7, color=color,
+                        ax.annotate(f"{int(r.lanes)}", (r.time_s, r[m]), fontsize=7, color=color,
                                     xytext=(3, -9), textcoords="offset points")
                 else:
                     ax.scatter(g.time_s, g[m], color=color, marker=marker, s=36, label=name,
@@ -137,31 +150,44 @@ def _fmt_t(t):
 
 
 def summary(df, metric="relmse", mask="glossy") -> str:
-    """Per scene and roughness: the best SSCT and SSSR configurations, SSSR at SSCT's time,
+    """Per scene and roughness: the best SSCT, sub-cone and SSSR configurations, SSSR at SSCT's
+    time, the best SSSR with the ratio resolve within the best sub-cone configuration's time,
     and the Mitsuba spp (and time) that reaches each one's error."""
-    lines = [f"| scene | alpha | best SSCT ({metric}, time) | SSSR within SSCT's time | best SSSR | "
-             f"Mitsuba MC reaches SSCT at | ... reaches best SSSR at |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [f"| scene | alpha | best SSCT ({metric}, time) | SSSR within SSCT's time | best sub-cones | "
+             f"SSSR ratio within its time | best SSSR | Mitsuba MC reaches SSCT at | ... sub-cones at | "
+             f"... best SSSR at |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     d = df[df["mask"] == mask]
     for (scene, alpha), g in d.groupby(["scene", "roughness"], dropna=False):
-        ss, sr = g[g.method == "ssct"], g[g.method == "sssr"]
+        ss, sr, sc = g[g.method == "ssct"], g[g.method == "sssr"], g[g.method == "ssct-subcones"]
         mc = g[g.method == "mitsuba-mc"].sort_values("spp")
         if not len(ss) or not len(sr) or not len(mc):
             continue
         bc = ss.loc[ss[metric].idxmin()]
         br = sr.loc[sr[metric].idxmin()]
-        fast = sr[sr.time_s <= bc.time_s * 1.1]
-        eq = fast.loc[fast[metric].idxmin()] if len(fast) else None
+        bs = sc.loc[sc[metric].idxmin()] if len(sc) else None
+
+        def best_within(rows, t):
+            fast = rows[rows.time_s <= t * 1.1]
+            return fast.loc[fast[metric].idxmin()] if len(fast) else None
 
         def mc_at(err):
             hit = mc[mc[metric] <= err]
             return (f"{int(hit.iloc[0].spp)} spp, {_fmt_t(hit.iloc[0].time_s)}" if len(hit)
                     else f"> 64 spp ({mc.iloc[-1][metric]:.3f} at 64)")
-        lab = lambda r: r.series + (f", {int(r.rays)} rays" if r.method == "sssr" else "")  # noqa: E731
+
+        def lab(r):
+            return r.series + (f", {int(r.lanes)} {'rays' if r.method == 'sssr' else 'sub-cones'}"
+                               if r.method != "ssct" else "")
+
+        def cell(r, none="none that fast"):
+            return f"{r[metric]:.3f} {lab(r)}, {_fmt_t(r.time_s)}" if r is not None else none
+        eq = best_within(sr, bc.time_s)
+        ratio = best_within(sr[sr.resolve == "ratio"], bs.time_s) if bs is not None else None
         lines.append(
-            f"| {scene} | {alpha} | {bc[metric]:.3f} {lab(bc)}, {_fmt_t(bc.time_s)} | "
-            + (f"{eq[metric]:.3f} {lab(eq)}, {_fmt_t(eq.time_s)}" if eq is not None else "none that fast")
-            + f" | {br[metric]:.3f} {lab(br)}, {_fmt_t(br.time_s)} | {mc_at(bc[metric])} | {mc_at(br[metric])} |")
+            f"| {scene} | {alpha} | {cell(bc)} | {cell(eq)} | {cell(bs, 'not run')} | "
+            f"{cell(ratio) if bs is not None else '-'} | {cell(br)} | {mc_at(bc[metric])} | "
+            f"{mc_at(bs[metric]) if bs is not None else '-'} | {mc_at(br[metric])} |")
     return "\n".join(lines)
 
 
@@ -225,7 +251,7 @@ def main(argv=None):
                       share_prefilter=False)
             for mk in MASKS:
                 rows.append({"scene": scene, "roughness": alpha, **p.to_dict(), "mask": mk,
-                             "series": series(p), "spp": np.nan,
+                             "series": series(p), "lanes": lanes(p), "spp": np.nan,
                              "time_s": s.warm["wall_s"], "kernel_s": s.warm.get("kernel_exec_s"),
                              "prefilter_s": s.warm.get("prefilter_s"),
                              "first_call_s": s.first.get("wall_s"),

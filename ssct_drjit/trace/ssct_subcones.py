@@ -1,6 +1,6 @@
 """SSCT with the lobe split into sub-cones (issue 26, item 2): 'ssct-subcones'.
 
-Each traced pixel has `sub_cones` = k adjacent lanes. Lane i traces one sub-cone along a fixed
+Each traced pixel has `sub_cones` = k lanes (sub-cone-major: `prepare`). Its lane i traces one sub-cone along a fixed
 GGX quadrature direction: the visible normal of `ggx.sample_vndf` at the i-th point of a
 Fibonacci spiral on the VNDF's disk, u1 = (i + 1/2) / k, u2 = frac(1/2 + i / phi) (the same
 points for every pixel, in the frame the view direction fixes: no noise). The sub-cone's
@@ -39,9 +39,12 @@ class SubCones:
 
 
 def prepare(idx, params, T):
-    """`sub_cones` adjacent lanes per traced pixel, and which sub-cone each lane traces."""
+    """`sub_cones` lanes per traced pixel, sub-cone-major: lanes [i n, (i + 1) n) trace sub-cone
+    i of the n traced pixels in order, so that a SIMD packet holds neighbouring pixels' same
+    sub-cone (coherent marches), and which sub-cone each lane traces."""
     k = int(params.sub_cones)
-    return dr.repeat(idx, k), SubCones(dr.arange(T.UInt32, dr.width(idx) * k) % k, albedo_table(T))
+    n = dr.width(idx)
+    return dr.tile(idx, k), SubCones(dr.arange(T.UInt32, n * k) // max(n, 1), albedo_table(T))
 
 
 def quadrature_point(cone_id, k: int, T):
@@ -106,15 +109,23 @@ def finish(out, idx, lanes, sub: SubCones, f, screen, T, params, mode) -> tuple:
     (outside the frozen function, as `sssr.average_rays`); hit position of sub-cone 0."""
     import mitsuba as mi
     k = int(params.sub_cones)
+    n = dr.width(idx)
     refl, conf, u, v, steps, riter, weight = out
-    dr.eval(refl, conf, u, v, steps, riter, weight)
-    first = sub.cone_id == 0
-    w_sum = dr.block_sum(weight, k)
+    wconf = conf * mi.Float(weight)
+    dr.eval(refl, wconf, u, v, steps, riter, weight)
+    pix = dr.arange(T.UInt32, n)
+
+    def total(x):
+        """Sum over the k sub-cones of each pixel (lanes i n + pixel)."""
+        acc = dr.gather(type(x), x, pix)
+        for i in range(1, k):
+            acc += dr.gather(type(x), x, pix + i * n)
+        return acc
+    w_sum = total(weight)
     inv = dr.select(w_sum > 0, 1.0 / dr.select(w_sum > 0, w_sum, 1.0), 0.0)
-    refl = type(refl)(*(dr.block_sum(refl[i], k) * inv for i in range(3)))
-    conf = dr.clip(dr.block_sum(conf * mi.Float(weight), k) * mi.Float(inv), 0.0, 1.0)
-    return (refl, conf, dr.block_sum(dr.select(first, u, 0.0), k), dr.block_sum(dr.select(first, v, 0.0), k),
-            dr.block_sum(steps, k), dr.block_sum(riter, k))
+    refl = type(refl)(*(total(refl[c]) * inv for c in range(3)))
+    conf = dr.clip(total(wconf) * mi.Float(inv), 0.0, 1.0)
+    return refl, conf, dr.gather(mi.Float, u, pix), dr.gather(mi.Float, v, pix), total(steps), total(riter)
 
 
 frozen = dr.freeze(kernel, warn_after=1000)   # sweeps re-record per frame and configuration: expected
