@@ -123,3 +123,24 @@ def box_scene(W=48, H=32, rough_scale=0.5):
     p = d * np.where(np.isfinite(depth), depth, 0)[..., None]
     rough = rough_scale * 0.5 * (1 + np.sin(1.7 * p[..., 0] + p[..., 2]))
     return make(cam, depth, normal, direct, glossy, np.where(glossy.max(-1) > 0, rough, 0))
+
+
+def half_occluded(W=64, H=48, rough=0.3, z_occ=3.0, z_wall=6.0):
+    """A mirror-white glossy floor y = -1 (glossy albedo 1, direct 0, roughness `rough`)
+    before a red board z = z_occ that fills the left half of the view (x > 0) and a blue wall
+    z = z_wall behind the right half: the lobe of a floor pixel on the centre column, in
+    front of the board, is half occluded by the board (red share 0.5 by symmetry), the rest
+    reaches the wall."""
+    cam = camera(W, H)
+    dx, dy = pixel_dirs(cam)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(dy < 0, FLOOR_Y / dy, np.inf)
+    left = dx > 0
+    z_back = np.where(left, z_occ, z_wall)
+    floor = t_floor < z_back
+    depth = np.where(floor, t_floor, z_back)
+    normal = np.where(floor[..., None], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0])
+    colour = np.where(left[..., None], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    direct = np.where(floor[..., None], 0.0, colour)
+    glossy = np.where(floor, 1.0, 0.0)[..., None] * np.ones(3)
+    return make(cam, depth, normal, direct, glossy, np.where(floor, rough, 0.0))

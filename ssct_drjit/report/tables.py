@@ -143,6 +143,8 @@ def config_label(r) -> str:
         return f"SSSR {int(r.rays)} rays{res}{fb}"
     if getattr(r, "method", "ssct") == "ssct-bilateral":
         return f"SSCT bilateral {r.filter}{fb}"
+    if getattr(r, "method", "ssct") == "ssct-coverage":
+        return f"SSCT coverage {r.filter}{fb}"
     if getattr(r, "method", "ssct") == "ssct-subcones":
         return f"SSCT {int(r.sub_cones)} sub-cones {r.filter}{fb}"
     return f"SSCT {r.filter}{fb}"

@@ -5,9 +5,9 @@ f, screen, T, params, mode)` (per-lane outputs -> per-pixel ones). Adding a meth
 its file and an entry here (and its name to params.METHODS)."""
 from __future__ import annotations
 
-from . import sssr, ssct, ssct_bilateral, ssct_subcones
+from . import sssr, ssct, ssct_bilateral, ssct_coverage, ssct_subcones
 from .params import METHODS as METHOD_NAMES
 
 METHODS = {"ssct": ssct, "sssr": sssr, "ssct-bilateral": ssct_bilateral,
-           "ssct-subcones": ssct_subcones}
+           "ssct-subcones": ssct_subcones, "ssct-coverage": ssct_coverage}
 assert tuple(METHODS) == METHOD_NAMES

@@ -18,7 +18,7 @@ from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
-METHODS = ("ssct", "sssr", "ssct-bilateral", "ssct-subcones")   # TraceParams.method
+METHODS = ("ssct", "sssr", "ssct-bilateral", "ssct-subcones", "ssct-coverage")   # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
@@ -60,7 +60,7 @@ class TraceParams:
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
     first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
     march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
-    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth; 'ssct-subcones': the lobe split into `sub_cones` narrower cones along a GGX quadrature", METHODS))
+    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth; 'ssct-subcones': the lobe split into `sub_cones` narrower cones along a GGX quadrature; 'ssct-coverage': the cone's occupancy accumulated front to back along its axis (no single hit)", METHODS))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     sub_cones: int = field(default=4, metadata=_doc("ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
@@ -127,6 +127,8 @@ class TraceParams:
                             f"choose one of {', '.join(DEPTH_FILTERS)}")
         if isinstance(self.layers, bool) or self.layers not in LAYERS:
             raise SSCTError(f"layers: must be 1 or 2, got {self.layers!r}")
+        if self.method == "ssct-coverage" and self.layers != 1:
+            raise SSCTError(f"layers: method 'ssct-coverage' reads one depth layer, got layers={self.layers}")
         if self.precision not in PRECISIONS:
             raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):
