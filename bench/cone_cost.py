@@ -4,8 +4,8 @@
                               [--res 512x384] [--repeats 5] [-o bench/results/cone_cost.md]
 
 Per scene and pre-filter: the warm frame's median wall time of `trace` (upload, mask,
-pre-filter, method kernel, readback: the whole call) of SSCT, ssct-bilateral and
-ssct-subcones with 2, 4 and 8 sub-cones, their kernel time, the pre-filter's share and the
+pre-filter, method kernel, readback: the whole call) of SSCT, ssct-bilateral,
+ssct-coverage and ssct-subcones with 2, 4 and 8 sub-cones, their kernel time, the pre-filter's share and the
 first call's compile time, and each variant's frame over SSCT's with the same pre-filter (the
 issue's target: <= 2x at 512x384). Default parameters otherwise (seed march, first hit).
 """
@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ssct_drjit import use_variant                        # noqa: E402
 from ssct_drjit.cli.args import add_res                   # noqa: E402
 
-VARIANTS = [("ssct", {}), ("ssct-bilateral", {}),
+VARIANTS = [("ssct", {}), ("ssct-bilateral", {}), ("ssct-coverage", {}),
             *[(f"ssct-subcones-{k}", {"method": "ssct-subcones", "sub_cones": k}) for k in (2, 4, 8)]]
 
 

@@ -194,20 +194,27 @@ def sample_bilateral(pref: Prefiltered, name: str, u, v, mip_level, z_ref, activ
     return dr.select(active, out, 0.0)
 
 
-def texel(pref: Prefiltered, name: str, k, u, v, active=True):
-    """The texel of level `k` (UInt32 per lane) that holds level-0 pixel coords (u, v), clamped
-    to the level's edge: no interpolation. Returns the channel's vector type in the pre-filter's
-    precision; for a depth-like channel the texel's view z (pre / cov, +inf where its coverage
-    is below SKY_COVERAGE). Inactive lanes read nothing (0; depth +inf)."""
+
+def level_info(pref: Prefiltered, k, active=True) -> tuple:
+    """(offset, width, height, 1 / texel size) of level `k` (UInt32 per lane), for `texel`."""
     import drjit as dr
     T = pref.types
     t = pref.tables
     active = T.Bool(active)
+    return (dr.gather(T.UInt32, t["offset"], k, active), dr.gather(T.UInt32, t["width"], k, active),
+            dr.gather(T.UInt32, t["height"], k, active), dr.gather(T.Float, t["inv_texel"], k, active))
+
+
+def texel(pref: Prefiltered, name: str, level: tuple, u, v, active=True):
+    """The texel of a level (`level_info`) that holds level-0 pixel coords (u, v), clamped to
+    the level's edge: no interpolation. Returns the channel's vector type in the pre-filter's
+    precision; for a depth-like channel the texel's view z (pre / cov, +inf where its coverage
+    is below SKY_COVERAGE). Inactive lanes read nothing (0; depth +inf)."""
+    import drjit as dr
+    T = pref.types
+    offset, w, h, inv = level
+    active = T.Bool(active)
     vtype = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[pref.components[name]]
-    offset = dr.gather(T.UInt32, t["offset"], k, active)
-    w = dr.gather(T.UInt32, t["width"], k, active)
-    h = dr.gather(T.UInt32, t["height"], k, active)
-    inv = dr.gather(T.Float, t["inv_texel"], k, active)
     x = dr.clip(T.Int32(dr.floor(T.Float(u) * inv)), 0, T.Int32(w) - 1)
     y = dr.clip(T.Int32(dr.floor(T.Float(v) * inv)), 0, T.Int32(h) - 1)
     c = dr.gather(vtype, pref.atlas[name], T.UInt32(y) * w + T.UInt32(x) + offset, active)

@@ -61,7 +61,7 @@ def probe_footprint(pref, P, R, t, z_lo, z_hi, tan_cone, screen: Screen, thickne
     on = T.Bool(active) & screen.inside(Q, u, v)
     radius = dr.maximum(t * tan_cone * screen.focal_px / Q.z, 0.5)
     level = pf.footprint_level(radius, pref)
-    k = T.UInt32(dr.maximum(dr.floor(level) - COVERAGE_FINER, 0.0))
+    k = pf.level_info(pref, T.UInt32(dr.maximum(dr.floor(level) - COVERAGE_FINER, 0.0)), on)
     count = T.Float(0.0)
     front = T.Float(0.0)
     colour = T.Vector3f(0.0)
