@@ -38,7 +38,8 @@ SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb i
     {"method": "sssr", "rays": n, "resolve": r, "fallback": fb}
     for n in (1, 2, 4, 8) for r in ("none", "ratio") for fb in ("none", "probe")] + [
     {"method": "ssct-subcones", "sub_cones": k, "filter": f, "fallback": fb}
-    for k in (2, 4, 8) for f in ("mip", "gaussian") for fb in ("none", "probe")]
+    for k in (2, 4, 8) for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
+    {"method": "ssct-coverage", "filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")]
 MC_SPP = [1, 2, 4, 8, 16, 32, 64]
 MASKS = ("glossy", "onscreen")
 METRICS = HEADLINE_METRICS                                # relMSE and HDR-FLIP: the rows of each plot
@@ -51,6 +52,8 @@ def series(p) -> str:
         return f"SSSR{' ratio' if p.resolve == 'ratio' else ''}{fb}"
     if p.method == "ssct-subcones":
         return f"SSCT sub-cones {p.filter}{fb}"
+    if p.method == "ssct-coverage":
+        return f"SSCT coverage {p.filter}{fb}"
     return f"SSCT {p.filter}{fb}"
 
 
@@ -93,7 +96,10 @@ STYLE = {"SSCT mip": ("tab:blue", "o", "--"), "SSCT mip + probe": ("tab:blue", "
          "SSSR ratio": ("tab:red", "v", "--"), "SSSR ratio + probe": ("tab:red", "v", "-"),
          "SSCT sub-cones mip": ("tab:purple", "D", "--"), "SSCT sub-cones mip + probe": ("tab:purple", "D", "-"),
          "SSCT sub-cones gaussian": ("tab:brown", "P", "--"),
-         "SSCT sub-cones gaussian + probe": ("tab:brown", "P", "-")}
+         "SSCT sub-cones gaussian + probe": ("tab:brown", "P", "-"),
+         "SSCT coverage mip": ("tab:cyan", "*", "--"), "SSCT coverage mip + probe": ("tab:cyan", "*", "-"),
+         "SSCT coverage gaussian": ("tab:olive", "X", "--"),
+         "SSCT coverage gaussian + probe": ("tab:olive", "X", "-")}
 
 
 def plot(df, scene, alpha, out: Path):
@@ -150,16 +156,17 @@ def _fmt_t(t):
 
 
 def summary(df, metric="relmse", mask="glossy") -> str:
-    """Per scene and roughness: the best SSCT, sub-cone and SSSR configurations, SSSR at SSCT's
-    time, the best SSSR with the ratio resolve within the best sub-cone configuration's time,
-    and the Mitsuba spp (and time) that reaches each one's error."""
-    lines = [f"| scene | alpha | best SSCT ({metric}, time) | SSSR within SSCT's time | best sub-cones | "
-             f"SSSR ratio within its time | best SSSR | Mitsuba MC reaches SSCT at | ... sub-cones at | "
+    """Per scene and roughness: the best SSCT, cone-variant (ssct-subcones, ssct-coverage) and
+    SSSR configurations, SSSR at SSCT's time, the best SSSR with the ratio resolve within the
+    best variant's time, and the Mitsuba spp (and time) that reaches each one's error."""
+    lines = [f"| scene | alpha | best SSCT ({metric}, time) | SSSR within SSCT's time | best cone variant | "
+             f"SSSR ratio within its time | best SSSR | Mitsuba MC reaches SSCT at | ... the variant at | "
              f"... best SSSR at |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     d = df[df["mask"] == mask]
     for (scene, alpha), g in d.groupby(["scene", "roughness"], dropna=False):
-        ss, sr, sc = g[g.method == "ssct"], g[g.method == "sssr"], g[g.method == "ssct-subcones"]
+        ss, sr = g[g.method == "ssct"], g[g.method == "sssr"]
+        sc = g[g.method.isin(["ssct-subcones", "ssct-coverage"])]
         mc = g[g.method == "mitsuba-mc"].sort_values("spp")
         if not len(ss) or not len(sr) or not len(mc):
             continue
@@ -178,7 +185,7 @@ def summary(df, metric="relmse", mask="glossy") -> str:
 
         def lab(r):
             return r.series + (f", {int(r.lanes)} {'rays' if r.method == 'sssr' else 'sub-cones'}"
-                               if r.method != "ssct" else "")
+                               if r.method in ("sssr", "ssct-subcones") else "")
 
         def cell(r, none="none that fast"):
             return f"{r[metric]:.3f} {lab(r)}, {_fmt_t(r.time_s)}" if r is not None else none
