@@ -116,6 +116,10 @@ def plot(df, scene, alpha, out: Path):
         for row, m in enumerate(METRICS):
             ax = axes[row, col]
             dm = d[d["mask"] == mk]
+            if not (dm[m] > 0).any():          # e.g. veach-plates: no pixel reflects an on-screen point
+                ax.text(0.5, 0.5, f"no {mk} pixels", ha="center", va="center", transform=ax.transAxes)
+                ax.set_title(f"{scene}, alpha {alpha}: {m}, {mk} pixels", fontsize=10)
+                continue
             mc = dm[dm.method == "mitsuba-mc"].sort_values("time_s")
             ax.plot(mc.time_s, mc[m], "k-o", ms=4, label="Mitsuba MC (1..64 spp)")
             for _, r in mc.iterrows():
@@ -163,7 +167,7 @@ def summary(df, metric="relmse", mask="glossy") -> str:
              f"SSSR ratio within its time | best SSSR | Mitsuba MC reaches SSCT at | ... the variant at | "
              f"... best SSSR at |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    d = df[df["mask"] == mask]
+    d = df[(df["mask"] == mask) & df[metric].notna()]
     for (scene, alpha), g in d.groupby(["scene", "roughness"], dropna=False):
         ss, sr = g[g.method == "ssct"], g[g.method == "sssr"]
         sc = g[g.method.isin(["ssct-subcones", "ssct-coverage"])]
