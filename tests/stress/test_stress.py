@@ -416,14 +416,17 @@ def _stress_probe():
 
 METHOD_PARAMS = [dict(method="sssr", rays=3), dict(method="sssr", rays=2, resolve="ratio"),
                  dict(fallback="probe"), dict(fallback="probe", probe_parallax=False),
-                 dict(method="sssr", rays=2, resolve="ratio", fallback="probe")]
+                 dict(method="sssr", rays=2, resolve="ratio", fallback="probe"),
+                 dict(method="ssct-bilateral"), dict(method="ssct-coverage"),
+                 dict(method="ssct-coverage", fallback="probe"), dict(method="ssct-subcones", sub_cones=3),
+                 dict(method="ssct-subcones", sub_cones=2, fallback="probe")]
 
 
 @pytest.mark.parametrize("kw", METHOD_PARAMS, ids=lambda kw: "-".join(f"{k}={v}" for k, v in kw.items()))
 @pytest.mark.parametrize("case", ["bad-values-everywhere", "grazing-floor", "depth-1e-4-to-1e6",
                                   "sky-zero-negative-depth"])
 def test_methods_and_the_probe_fallback_stay_finite(case, kw):
-    """Stochastic SSR, its resolve and the probe fallback on bad input and extreme geometry:
+    """Stochastic SSR, its resolve, the SSCT variants and the probe fallback on bad input and extreme geometry:
     finite, non-negative, confidence in [0, 1], nothing on untraced pixels, the same twice."""
     g = _bad_everywhere() if case == "bad-values-everywhere" else (
         grazing_floor() if case == "grazing-floor" else GEOMETRY[case]())
