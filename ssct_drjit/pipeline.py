@@ -43,8 +43,10 @@ def parse_res(text) -> tuple[int, int]:
         w, h = (int(v) for v in str(text).lower().split("x"))
     except ValueError:
         raise ValueError("expected WxH, e.g. 64x64") from None
-    if w < 1 or h < 1 or w * h > MAX_PIXELS:
+    if w < 1 or h < 1:
         raise ValueError("width and height must be >= 1")
+    if w * h > MAX_PIXELS:
+        raise ValueError(f"{w * h} pixels, more than the {MAX_PIXELS} (16384 x 16384) a frame may have")
     return w, h
 
 
@@ -125,9 +127,9 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
     from .gbuffer import render_gbuffer
     from .reference import get_reference
     from .scenes import load_scene
+    from .preflight import check_spec
     from .trace import composite_base
-    spec.gbuffer.validate()
-    spec.reference.validate()
+    check_spec(spec, reference=with_reference)
     t0 = time.perf_counter()
     loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
     scene_s = time.perf_counter() - t0

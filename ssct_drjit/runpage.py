@@ -27,9 +27,11 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     from .report import scene_page, write_colorbar, write_heatmap
     from .budget import cone_rung
     from .trace import write_png, write_trace_outputs
+    from .preflight import check_spec, scene_label
+    check_spec(spec, filters=tuple(PREFILTERS))
     out = Path(out)
     quiet = bool(os.environ.get("CI")) if quiet is None else quiet
-    stages = tqdm(total=3 + len(PREFILTERS), desc=f"ssct run {spec.scene}", unit="stage", disable=quiet)
+    stages = tqdm(total=3 + len(PREFILTERS), desc=f"ssct run {scene_label(spec.scene)}", unit="stage", disable=quiet)
     ref_bar = tqdm(total=spec.reference.spp_max, desc="  reference", unit="spp", leave=False, disable=quiet)
 
     def progress(spp, rel):
@@ -90,7 +92,7 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     budget_rows, budget_info = write_budget(out, frame, params, cones, results, images)
     stages.set_postfix_str("report")
     crops = worst_crops(out, composites, flips, ref.glossy)
-    summary = {"scene": frame.scene_name, "hash": frame.content_hash, "overrides": frame.overrides,
+    summary = {"scene": scene_label(frame.scene_name), "hash": frame.content_hash, "overrides": frame.overrides,
                "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
                "reference": {k: ref.info.get(k) for k in ("spp", "spp_mean", "noise_level", "cache_key")},
                "timings": timings, "metrics": metric_rows, "budget": budget_rows, "budget_info": budget_info}

@@ -70,8 +70,11 @@ class Sweep:
 def _parse_res(text, where):
     try:
         return parse_res(text)
-    except ValueError:
-        raise SSCTError(f"{where}: resolution '{text}' is not WxH") from None
+    except ValueError as e:
+        raise SSCTError(f"{where}: [grid] res '{text}': {e}") from None
+
+
+TOP_LEVEL = ("version", "name", "metrics", "masks", "grid", "quality", "gbuffer", "reference", "probe")
 
 
 def load_config(path: str | Path) -> Sweep:
@@ -84,6 +87,10 @@ def load_config(path: str | Path) -> Sweep:
     cfg = read_toml(path, "no such sweep config")
     if cfg.get("version") != CONFIG_VERSION:
         raise SSCTError(f"{path}: 'version' must be {CONFIG_VERSION}, got {cfg.get('version')!r}")
+    for k, v in cfg.items():
+        if k not in TOP_LEVEL:
+            what = f"section [{k}]" if isinstance(v, dict) else f"top-level key '{k}'"
+            raise SSCTError(f"{path}: unknown {what} (known: {', '.join(TOP_LEVEL)})")
     grid = cfg.get("grid", {})
     for k in grid:
         if k not in GRID_KEYS:
@@ -131,9 +138,6 @@ def load_config(path: str | Path) -> Sweep:
         for k in cfg.get(section, {}):
             if k not in keys:
                 raise SSCTError(f"{path}: unknown [{section}] key '{k}' (known: {', '.join(sorted(keys))})")
-    for k in cfg:
-        if k not in {"version", "name", "grid", "quality", "metrics", "masks", "gbuffer", "reference", "probe"}:
-            raise SSCTError(f"{path}: unknown top-level key '{k}'")
     configs, seen = [], set()
     defaults = TraceParams()
     for scene, r, wh, flt, cone, *qv in itertools.product(
@@ -169,9 +173,20 @@ def load_config(path: str | Path) -> Sweep:
         replace(RUN_GBUFFER, **cfg.get("gbuffer", {})).validate()
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [gbuffer] {e}") from None
+    _check_memory(path, res, grid["filters"], q_lists, cfg.get("reference", {}))
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
                  probe=cfg.get("probe", {}))
+
+
+def _check_memory(path, res, filters, q_lists: dict, reference: dict) -> None:
+    """Every resolution's frame must fit this machine (`preflight.check_memory`), before any runs."""
+    from .preflight import check_memory
+    layers = max(int(v) for v in q_lists.get("layers", [1]))
+    lanes = max(int(v) for v in q_lists.get("rays", [1]) + q_lists.get("sub_cones", [1]))
+    for w, h in res:
+        check_memory((w, h), tuple(filters), layers, int(reference.get("spp_batch", SWEEP_REFERENCE.spp_batch)),
+                     lanes, what=f"{path}: [grid] res {w}x{h}")
 
 
 def irrelevant_keys(q: dict) -> set[str]:
@@ -353,3 +368,131 @@ def status(sweep: Sweep, outdir) -> tuple[int, int]:
     """(configurations with a row file in `outdir`, configurations of the sweep)."""
     done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
     return sum(c.config_id in done for c in sweep.configs), len(sweep.configs)
+
+
+def _reference_cached(specs, cache_dir, variant=None) -> dict:
+    """FrameSpec -> is its reference in the cache (the key `reference.cache_key` computes from the
+    scene's hash, overrides, camera and parameters), each scene loaded once."""
+    from types import SimpleNamespace
+
+    from .gbuffer import scene_camera
+    from .reference import cache_key, default_cache_dir
+    from .scenes import load_scene
+    root = Path(cache_dir or default_cache_dir())
+    loaded, out = {}, {}
+    for spec in specs:
+        if spec.scene not in loaded:
+            loaded[spec.scene] = load_scene(spec.scene, None, None, variant)
+        ld = loaded[spec.scene]
+        overrides = {k: str(spec.roughness) for k in ld.roughness_keys} if spec.roughness is not None else {}
+        overrides.update(dict(spec.overrides))
+        g = SimpleNamespace(camera=scene_camera(ld, *spec.res),
+                            scene={"hash": ld.content_hash, "overrides": overrides},
+                            layer1=object() if spec.gbuffer.layers == 2 else None)
+        key = cache_key(g, spec.reference)
+        out[spec] = (root / key[:2] / key / "reference.json").is_file()
+    return out
+
+
+def _row_rates(outdir) -> dict | None:
+    """Seconds per stage from the rows already in `outdir`, as (fixed, per level-0 pixel):
+    medians per pixel of a configuration's score, and of a frame's GBuffer and reference where
+    its first configuration was charged with them; None without rows."""
+    import statistics
+    rows = []
+    for p in sorted((Path(outdir) / "rows").glob("*.json")):
+        try:
+            rows.append(json.loads(p.read_text())[0])
+        except (OSError, ValueError, IndexError, KeyError):
+            continue
+    if not rows:
+        return None
+
+    def per_px(key, charged=False):
+        v = [r[key] / (r["width"] * r["height"]) for r in rows
+             if isinstance(r.get(key), (int, float)) and (not charged or r[key] > 0)]
+        return (0.0, statistics.median(v) if v else 0.0)
+    return {"score": per_px("score_s"), "gbuffer": per_px("gbuffer_s", True),
+            "reference": per_px("reference_s", True), "source": f"{len(rows)} earlier rows"}
+
+
+CALIBRATION_PIXELS = (24 * 18, 64 * 48)     # the two calibration frames' sizes (at most)
+
+
+def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
+    """Seconds per stage as (fixed, per level-0 pixel), fitted through two calibration frames:
+    the sweep's first configuration to run at CALIBRATION_PIXELS (its aspect): a frame (scene
+    load, GBuffer, probe), its reference (rendered into the cache when it is not there; a
+    cached one costs ~0), one scored configuration with its error budget."""
+    import math
+    import time
+
+    from .pipeline import prepare_frame
+    w, h = c.res
+    sizes = []
+    for target in CALIBRATION_PIXELS:
+        s = min(1.0, math.sqrt(target / (w * h)))
+        sizes.append((max(2, round(w * s)), max(2, round(h * s))))
+    sizes = list(dict.fromkeys(sizes))      # a frame smaller than both: one calibration at its size
+    pts, t_start = [], time.perf_counter()
+    for res in sizes:
+        spec = replace(frame_spec(sweep, c), res=res)
+        t0 = time.perf_counter()
+        frame = prepare_frame(spec, cache_dir=cache_dir, variant=variant)
+        t1 = time.perf_counter()
+        score_config(frame, replace(c, res=res), sweep.name, sweep.metrics, sweep.masks, "dry-run", True)
+        t2 = time.perf_counter()
+        ref_s = 0.0 if frame.reference_cached else frame.reference_s
+        pts.append((res[0] * res[1], {"gbuffer": (t1 - t0) - frame.reference_s, "reference": ref_s,
+                                      "score": t2 - t1}))
+    (n1, a), (n2, b) = pts[0], pts[-1]
+
+    def fit(k):
+        if n2 == n1:
+            return (0.0, b[k] / n2)
+        slope = max(0.0, (b[k] - a[k]) / (n2 - n1))
+        return (max(0.0, b[k] - slope * n2), slope)
+    return {k: fit(k) for k in ("gbuffer", "reference", "score")} | {
+        "source": f"{len(pts)} calibration frame{'s' if len(pts) > 1 else ''} ({Path(c.scene).stem}, "
+                  f"{time.perf_counter() - t_start:.1f} s)"}
+
+
+def _fmt_s(t: float) -> str:
+    return f"{t:.1f} s" if t < 10 else f"{t:.0f} s" if t < 120 else f"{t / 60:.0f} min" if t < 7200 else f"{t / 3600:.1f} h"
+
+
+def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, variant=None) -> str:
+    """`ssct sweep CONFIG --dry-run`: what the sweep would run (configurations, frames, which
+    references are cached) and its time per stage, total and per worker count, from the rates
+    of earlier rows in `outdir`, else from a calibration frame (`calibrate`). Writes nothing
+    to `outdir`."""
+    from .preflight import memory_estimate
+    todo = plan(sweep, outdir)
+    done, total = status(sweep, outdir)
+    specs = list(dict.fromkeys(frame_spec(sweep, c) for c, _ in todo))
+    lines = [f"sweep {sweep.name}: {total} configurations, {done} done in {outdir}, "
+             f"{len(todo)} to run on {len(specs)} frames"]
+    if not todo:
+        return "\n".join(lines)
+    cached = _reference_cached(specs, cache_dir, variant)
+    lines.append(f"references: {sum(cached.values())} of {len(specs)} cached")
+    rates = _row_rates(outdir) if done else None
+    if rates is None and calibrate:
+        rates = _calibrated_rates(sweep, todo[0][0], cache_dir, variant)
+    peak = max((max(memory_estimate(s.res, tuple({c.filter for c, _ in todo}), s.gbuffer.layers,
+                                    s.reference.spp_batch).values()) for s in specs), default=0)
+    lines.append(f"memory: ~{peak / 1024 ** 3:.1f} GiB at the largest frame's peak stage")
+    if rates is None:
+        return "\n".join(lines)
+    def cost(stage, n):
+        fixed, per_px = rates[stage]
+        return fixed + per_px * n
+    gbuf = sum(cost("gbuffer", s.res[0] * s.res[1]) for s in specs)
+    refs = sum(cost("reference", s.res[0] * s.res[1]) for s in specs if not cached[s])
+    conf = sum(cost("score", c.res[0] * c.res[1]) for c, _ in todo)
+    t = gbuf + refs + conf
+    lines.append(f"estimate (rates from {rates['source']}): GBuffers {_fmt_s(gbuf)}, references "
+                 f"{_fmt_s(refs)} ({len(specs) - sum(cached.values())} to render), configurations {_fmt_s(conf)}; "
+                 f"total {_fmt_s(t)} in this process, "
+                 + ", ".join(f"~{_fmt_s(t / n)} on {n} workers" for n in (2, 4, 8)))
+    return "\n".join(lines)

@@ -143,6 +143,8 @@ def frame_spec(args, gbuffer=None, reference=None, layers: int | None = None):
     from ..scenes import parse_overrides
     if args.roughness is not None and not (0.0 <= args.roughness <= 1.0):
         raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {args.roughness}")
+    from ..preflight import check_scene
+    check_scene(args.scene)
     return FrameSpec(scene=args.scene, roughness=args.roughness, res=tuple(args.res),
                      overrides=tuple(sorted(parse_overrides(args.overrides).items())),
                      gbuffer=gbuffer or gbuffer_settings(args, **({} if layers is None else {"layers": layers})),

@@ -37,6 +37,13 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.scheduler is not None:
         raise SSCTError("--workers and --scheduler: give one (a local cluster, or an existing one)")
     sweep = load_config(args.config)
+    if args.dry_run:
+        from ..sweep_plan import dry_run
+        from ..variant import use_variant
+        use_variant(args.variant)
+        print(dry_run(sweep, args.output, cache_dir=args.cache_dir, calibrate=not args.no_calibrate,
+                      variant=args.variant))
+        return 0
     before, total = status(sweep, args.output)
     where = (f" on {args.workers} local Dask workers" if args.workers is not None else
              f" on the Dask cluster at {args.scheduler}" if args.scheduler else "")
@@ -176,6 +183,11 @@ def add_commands(sub) -> None:
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (see the README)")
     sw.add_argument("--dashboard", action="store_true", help="print the address of Dask's dashboard")
+    sw.add_argument("--dry-run", action="store_true",
+                    help="print what the sweep would run, which references are cached and its estimated time; "
+                         "run nothing (rates from the results folder's rows, else one small calibration frame)")
+    sw.add_argument("--no-calibrate", action="store_true",
+                    help="with --dry-run: no calibration frame (no time estimate without earlier rows)")
     sw.set_defaults(func=cmd_sweep)
 
     rp = sub.add_parser("report", help="plots and an HTML page from a sweep's results table")

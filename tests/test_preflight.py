@@ -1,0 +1,116 @@
+"""Preflight (issue 28): bad or oversized input fails before any stage with one line naming
+what is wrong (exit 2), pages name file scenes without a machine path, and `ssct sweep
+--dry-run` states the plan and its cost."""
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ssct_drjit import SSCTError, use_variant
+
+mi = use_variant()
+
+from ssct_drjit import preflight  # noqa: E402
+from ssct_drjit.sweep_plan import dry_run, load_config  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _ssct(*args, cwd=None):
+    env = {**os.environ, "CI": ""}          # progress bars on: they must not start
+    return subprocess.run([sys.executable, "-m", "ssct_drjit.cli", *args], capture_output=True, text=True,
+                          cwd=cwd or ROOT, env=env, timeout=120)
+
+
+def _one_line_error(r, pattern: str):
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr                # no traceback, no progress bar before it
+    assert pattern in lines[0], lines[0]
+    return lines[0]
+
+
+def test_an_oversized_resolution_names_the_limit(tmp_path):
+    line = _one_line_error(_ssct("run", "spheres", "--res", "20000x20000", "-o", str(tmp_path / "o")),
+                           "--res '20000x20000': 400000000 pixels, more than the 268435456")
+    assert "must be >= 1" not in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_frame_that_does_not_fit_names_the_stage_and_the_memory(tmp_path):
+    line = _one_line_error(_ssct("run", "spheres", "--res", "16000x16000", "-o", str(tmp_path / "o")),
+                           "--res 16000x16000: ~")
+    assert "GiB for the Gaussian stack, this machine has" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_unknown_scene_fails_before_any_progress_bar(tmp_path):
+    _one_line_error(_ssct("run", "nosuchscene", "-o", str(tmp_path / "o")), "unknown scene 'nosuchscene'")
+    _one_line_error(_ssct("run", str(tmp_path / "missing.xml"), "-o", str(tmp_path / "o")), "no such scene file")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_misspelled_sweep_section_is_named(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("version = 1\n[gridd]\nscenes = ['spheres']\nfilters = ['mip']\n")
+    with pytest.raises(SSCTError, match=r"unknown section \[gridd\] \(known: version, name"):
+        load_config(cfg)
+    _one_line_error(_ssct("sweep", str(cfg), "-o", str(tmp_path / "o")), "unknown section [gridd]")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_whose_frame_does_not_fit_is_refused_at_load(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['gaussian']\nres = ['16000x16000']\n")
+    with pytest.raises(SSCTError, match=r"\[grid\] res 16000x16000: ~\d+ GiB for the Gaussian stack"):
+        load_config(cfg)
+
+
+def test_memory_estimate_orders_the_pre_filters_and_counts_layers():
+    est = preflight.memory_estimate((512, 384), ("mip", "gaussian", "gaussian-pyramid"))
+    assert est["prefilter mip"] < est["prefilter gaussian-pyramid"] < est["prefilter gaussian"]
+    two = preflight.memory_estimate((512, 384), ("mip",), layers=2)
+    assert two["gbuffer"] > est["gbuffer"] and two["prefilter mip"] == 2 * est["prefilter mip"]
+    with pytest.raises(SSCTError, match="^--res 512x384: ~0 GiB for a reference batch, this machine has 0 GiB$"):
+        preflight.check_memory((512, 384), available=1)
+
+
+def test_pages_name_a_file_scene_without_a_machine_path(tmp_path, monkeypatch):
+    scene = tmp_path / "sub" / "room.xml"
+    monkeypatch.chdir(tmp_path)
+    assert preflight.scene_label(str(scene)) == os.path.join("sub", "room.xml")
+    monkeypatch.chdir(ROOT)
+    assert preflight.scene_label(str(scene)) == "room.xml"
+    assert preflight.scene_label("spheres") == "spheres"
+
+
+def test_dry_run_states_the_plan_and_its_estimate_holds_within_2x(tmp_path):
+    """tiny.toml: the plan, cached references, and an estimate (two calibration frames) within
+    2x of the measured in-process run."""
+    from ssct_drjit.sweep import run_sweep
+    sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
+    t0 = time.perf_counter()
+    text = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "calibration")
+    assert time.perf_counter() - t0 < 10.0
+    assert not (tmp_path / "out").exists()            # a dry run writes nothing to the results folder
+    assert text.splitlines()[0] == f"sweep tiny: 8 configurations, 0 done in {tmp_path / 'out'}, 8 to run on 4 frames"
+    assert "references: 0 of 4 cached" in text
+    est = text.split("total ")[1].split(" in this process")[0]
+    est_s = float(est.split()[0]) * {"s": 1, "min": 60, "h": 3600}[est.split()[1]]
+    t0 = time.perf_counter()
+    run_sweep(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", progress=False)
+    run_s = time.perf_counter() - t0
+    assert 0.5 * run_s <= est_s <= 2.0 * run_s, (est_s, run_s)
+    again = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "cache")
+    assert again.splitlines()[0].endswith("8 done in " + str(tmp_path / "out") + ", 0 to run on 0 frames")
+
+
+def test_dry_run_from_the_cli_prints_without_running(tmp_path):
+    r = _ssct("sweep", "bench/configs/filters.toml", "-o", str(tmp_path / "o"), "--dry-run", "--no-calibrate")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("sweep filters: 400 configurations, 0 done")
+    assert "references:" in r.stdout and not (tmp_path / "o").exists()
