@@ -12,8 +12,9 @@ The model (`memory_estimate`): the GBuffer's host and device channels (GBUFFER_F
 pixel, LAYER1_FLOATS more with a second layer); each pre-filter's atlas of the traced channels
 (PREFILTER_FLOATS per texel; MIP's levels 4/3 of level 0, the Gaussian stack one full slice per
 level, the Gaussian pyramid 3 full slices plus a MIP tail) twice over (the build's passes); the
-tracer's lanes (TRACE_LANE_BYTES of loop state each); a reference batch (spp_batch samples per
-pixel in one wavefront, REFERENCE_SAMPLE_BYTES each, as Mitsuba's path state holds them).
+tracer's lanes (TRACE_LANE_BYTES of loop state each); a reference launch (spp_batch samples per
+pixel, at most `reference.LAUNCH_SAMPLES_MAX` in one wavefront, REFERENCE_SAMPLE_BYTES each, as
+Mitsuba's path state holds them) and its per-pixel accumulators (REFERENCE_PIXEL_BYTES).
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ LAYER1_FLOATS = 20           # a second layer's channels and its render
 PREFILTER_FLOATS = 8         # depth (pre, cov), normal, direct: the traced channels
 TRACE_LANE_BYTES = 256       # a lane's loop state and outputs (march, refinement, shading)
 REFERENCE_SAMPLE_BYTES = 160  # one path sample's wavefront state in Mitsuba's LLVM backend
+REFERENCE_PIXEL_BYTES = 96    # a reference pixel's accumulators (sums, squares, batch means)
 GIB = 1024 ** 3
 
 
@@ -87,7 +89,9 @@ def memory_estimate(res, filters=("mip",), layers: int = 1, spp_batch: int = 64,
         out[f"prefilter {f}"] = 2.0 * 4.0 * PREFILTER_FLOATS * (1 + (layers == 2)) * prefilter_texels(f, w, h)
     out["trace"] = n * float(lanes) * TRACE_LANE_BYTES
     if reference:
-        out["reference"] = n * float(spp_batch) * REFERENCE_SAMPLE_BYTES
+        from .reference import LAUNCH_SAMPLES_MAX
+        out["reference"] = (min(n * float(spp_batch), LAUNCH_SAMPLES_MAX) * REFERENCE_SAMPLE_BYTES
+                            + n * REFERENCE_PIXEL_BYTES)
     return out
 
 
@@ -118,9 +122,13 @@ def check_memory(res, filters=("mip",), layers: int = 1, spp_batch: int = 64, la
     stage, need = max(est.items(), key=lambda kv: kv[1])
     if need > have:
         w, h = (int(v) for v in res)
-        raise SSCTError(f"{what or f'--res {w}x{h}'}: ~{need / GIB:.0f} GiB for {STAGE_NAMES.get(stage, stage)}, "
-                        f"this machine has {have / GIB:.0f} GiB")
+        raise SSCTError(f"{what or f'--res {w}x{h}'}: ~{_gib(need)} GiB for {STAGE_NAMES.get(stage, stage)}, "
+                        f"this machine has {_gib(have)} GiB")
     return est
+
+
+def _gib(b: float) -> str:
+    return f"{b / GIB:.1f}" if b < 10 * GIB else f"{b / GIB:.0f}"
 
 
 def check_spec(spec, filters=("mip",), lanes: int = 1, reference: bool = True) -> None:

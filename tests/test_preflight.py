@@ -75,7 +75,7 @@ def test_memory_estimate_orders_the_pre_filters_and_counts_layers():
     assert est["prefilter mip"] < est["prefilter gaussian-pyramid"] < est["prefilter gaussian"]
     two = preflight.memory_estimate((512, 384), ("mip",), layers=2)
     assert two["gbuffer"] > est["gbuffer"] and two["prefilter mip"] == 2 * est["prefilter mip"]
-    with pytest.raises(SSCTError, match="^--res 512x384: ~0 GiB for a reference batch, this machine has 0 GiB$"):
+    with pytest.raises(SSCTError, match="^--res 512x384: ~1.3 GiB for a reference batch, this machine has 0.0 GiB$"):
         preflight.check_memory((512, 384), available=1)
 
 

@@ -9,9 +9,17 @@ import sys
 from ..errors import SSCTError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad flag in one line (exit 2), not the usage block: the CLI's
+    error contract ('ssct run: error: argument --res: ... (see ssct run --help)')."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import experiments, stages
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="ssct", description="Screen Space Cone Tracing for glossy reflections, "
         "on Dr.Jit, measured against Mitsuba path tracing.")
     p.add_argument("--variant", default=None,
