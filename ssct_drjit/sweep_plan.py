@@ -294,11 +294,15 @@ def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str
                  charge_frame: bool) -> list[dict]:
     """Trace and score one configuration on its prepared frame: its rows (a task), with the
     error budget's columns on the rows of the budget's masks."""
+    import time
+
     from .pipeline import score
+    t0 = time.perf_counter()
     s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
     rows = config_rows(sweep_name, c, frame, s, version, charge_frame)
     cols = budget_columns(frame, s.params, s.result)
-    return [{**r, **cols.get(r["mask"], {})} for r in rows]
+    config_s = time.perf_counter() - t0     # score and budget: the configuration's whole task
+    return [{**r, **cols.get(r["mask"], {}), "config_s": config_s} for r in rows]
 
 
 def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
@@ -395,9 +399,10 @@ def _reference_cached(specs, cache_dir, variant=None) -> dict:
 
 
 def _row_rates(outdir) -> dict | None:
-    """Seconds per stage from the rows already in `outdir`, as (fixed, per level-0 pixel):
-    medians per pixel of a configuration's score, and of a frame's GBuffer and reference where
-    its first configuration was charged with them; None without rows."""
+    """Seconds per stage from the rows already in `outdir`, as (fixed 0, median per level-0
+    pixel): a configuration's whole task (`config_s`; rows older than it: `score_s`, which
+    leaves out the budget), a frame's GBuffer where its first configuration was charged with
+    it, and a reference where one was rendered (absent when none was: None). None without rows."""
     import statistics
     rows = []
     for p in sorted((Path(outdir) / "rows").glob("*.json")):
@@ -408,12 +413,15 @@ def _row_rates(outdir) -> dict | None:
     if not rows:
         return None
 
-    def per_px(key, charged=False):
+    def per_px(key, keep=lambda r: True):
         v = [r[key] / (r["width"] * r["height"]) for r in rows
-             if isinstance(r.get(key), (int, float)) and (not charged or r[key] > 0)]
-        return (0.0, statistics.median(v) if v else 0.0)
-    return {"score": per_px("score_s"), "gbuffer": per_px("gbuffer_s", True),
-            "reference": per_px("reference_s", True), "source": f"{len(rows)} earlier rows"}
+             if isinstance(r.get(key), (int, float)) and keep(r)]
+        return (0.0, statistics.median(v)) if v else None
+    task = "config_s" if any("config_s" in r for r in rows) else "score_s"
+    return {"score": per_px(task), "gbuffer": per_px("gbuffer_s", lambda r: r["gbuffer_s"] > 0) or (0.0, 0.0),
+            "reference": per_px("reference_s", lambda r: r["reference_s"] > 0 and not r.get("reference_cached", True)),
+            "source": f"{len(rows)} earlier rows" + ("" if task == "config_s" else
+                                                     " (their score times, without the budget: a lower bound)")}
 
 
 CALIBRATION_PIXELS = (24 * 18, 64 * 48)     # the two calibration frames' sizes (at most)
@@ -477,8 +485,16 @@ def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, varian
     cached = _reference_cached(specs, cache_dir, variant)
     lines.append(f"references: {sum(cached.values())} of {len(specs)} cached")
     rates = _row_rates(outdir) if done else None
-    if rates is None and calibrate:
-        rates = _calibrated_rates(sweep, todo[0][0], cache_dir, variant)
+    if calibrate and (rates is None or (rates["reference"] is None and not all(cached.values()))):
+        cal = _calibrated_rates(sweep, todo[0][0], cache_dir, variant)
+        if rates is None:
+            rates = cal
+        else:               # the rows rendered no reference: the calibration's rate for those
+            rates["reference"] = cal["reference"]
+            rates["source"] += f", references from {cal['source']}"
+    if rates is not None and rates["reference"] is None:
+        rates["reference"] = (0.0, 0.0)
+        rates["source"] += " (no reference rendered there: their time left out)"
     peak = max((max(memory_estimate(s.res, tuple({c.filter for c, _ in todo}), s.gbuffer.layers,
                                     s.reference.spp_batch).values()) for s in specs), default=0)
     lines.append(f"memory: ~{peak / 1024 ** 3:.1f} GiB at the largest frame's peak stage")

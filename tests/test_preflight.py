@@ -109,6 +109,15 @@ def test_dry_run_states_the_plan_and_its_estimate_holds_within_2x(tmp_path):
     assert again.splitlines()[0].endswith("8 done in " + str(tmp_path / "out") + ", 0 to run on 0 frames")
 
 
+def test_dry_run_of_a_resumed_sweep_takes_the_rates_of_its_rows(tmp_path):
+    from ssct_drjit.sweep import run_sweep
+    sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
+    run_sweep(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", progress=False, limit=4)
+    text = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", calibrate=False)
+    assert "4 done" in text and "4 to run" in text
+    assert "rates from 4 earlier rows" in text and "lower bound" not in text
+
+
 def test_dry_run_from_the_cli_prints_without_running(tmp_path):
     r = _ssct("sweep", "bench/configs/filters.toml", "-o", str(tmp_path / "o"), "--dry-run", "--no-calibrate")
     assert r.returncode == 0, r.stderr
