@@ -424,18 +424,21 @@ def _row_rates(outdir) -> dict | None:
                                                      " (their score times, without the budget: a lower bound)")}
 
 
-CALIBRATION_PIXELS = (24 * 18, 64 * 48)     # the two calibration frames' sizes (at most)
+CALIBRATION_PIXELS = (32 * 24, 96 * 72)     # the two calibration frames' sizes (at most)
 
 
 def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
     """Seconds per stage as (fixed, per level-0 pixel), fitted through two calibration frames:
     the sweep's first configuration to run at CALIBRATION_PIXELS (its aspect): a frame (scene
-    load, GBuffer, probe), its reference (rendered into the cache when it is not there; a
-    cached one costs ~0), one scored configuration with its error budget."""
+    load, GBuffer, probe), its reference (rendered into a scratch cache, so that its rate is
+    measured), one scored configuration with its error budget."""
     import math
+    import tempfile
     import time
 
     from .pipeline import prepare_frame
+    del cache_dir       # the calibration renders its references into a scratch cache: their rate is measured
+    scratch = tempfile.TemporaryDirectory(prefix="ssct-calibration-")
     w, h = c.res
     sizes = []
     for target in CALIBRATION_PIXELS:
@@ -446,13 +449,14 @@ def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
     for res in sizes:
         spec = replace(frame_spec(sweep, c), res=res)
         t0 = time.perf_counter()
-        frame = prepare_frame(spec, cache_dir=cache_dir, variant=variant)
+        frame = prepare_frame(spec, cache_dir=scratch.name, variant=variant)
         t1 = time.perf_counter()
         score_config(frame, replace(c, res=res), sweep.name, sweep.metrics, sweep.masks, "dry-run", True)
         t2 = time.perf_counter()
         ref_s = 0.0 if frame.reference_cached else frame.reference_s
         pts.append((res[0] * res[1], {"gbuffer": (t1 - t0) - frame.reference_s, "reference": ref_s,
                                       "score": t2 - t1}))
+    scratch.cleanup()
     (n1, a), (n2, b) = pts[0], pts[-1]
 
     def fit(k):
