@@ -1,0 +1,80 @@
+"""Temporal error (issue 27, `ssct_drjit/temporal.py`): reprojection by the GBuffer's positions
+is exact for a known camera motion, disocclusions are masked, and the temporal error of a
+static camera is the reference noise floor."""
+import numpy as np
+
+from ssct_drjit.camera import Camera
+from ssct_drjit.temporal import Reprojection, path_summary, reproject, temporal_score, warp
+
+W, H = 64, 48
+
+
+def _camera(x=0.0):
+    m = np.eye(4)
+    m[0, 3] = x
+    return Camera(m, 60.0, 0.05, 100.0, W, H)
+
+
+def test_a_sideways_move_reprojects_a_wall_by_its_parallax():
+    """Frame t - 1 at the origin, frame t moved by d along view x (left): a wall z = 5 seen at
+    pixel u in frame t was at u - W d / (2 * 5 * tan(fov_x / 2)) in frame t - 1."""
+    d = 0.01
+    depth = np.full((H, W), 5.0)
+    r = reproject(depth, _camera(d), depth, _camera(0.0))
+    px, py = _camera().pixel_grid()
+    shift = W * d / (2 * 5.0 * _camera().tan_half_fov_x)
+    np.testing.assert_allclose(r.u, px - shift, atol=1e-9)
+    np.testing.assert_allclose(r.v, py, atol=1e-9)
+    assert r.valid[:, 1:].all() and (r.valid[:, 0] == (px[:, 0] - shift >= 0)).all()
+
+
+def test_bilinear_warp_is_exact_on_a_linear_image():
+    py, px = np.mgrid[0:H, 0:W] + 0.5
+    img = 0.3 * px - 0.2 * py + 1.0
+    rng = np.random.default_rng(0)
+    u = rng.uniform(1.0, W - 1.0, (H, W))
+    v = rng.uniform(1.0, H - 1.0, (H, W))
+    out = warp(img, Reprojection(u, v, np.ones((H, W), bool)))
+    np.testing.assert_allclose(out, 0.3 * u - 0.2 * v + 1.0, atol=1e-9)
+
+
+def test_a_revealed_background_is_masked_as_disoccluded():
+    """A box z = 2 in front of a wall z = 5 moves with the camera: the wall pixels beside it
+    that it hid in frame t - 1 are not valid; the rest of the wall is."""
+    before = np.full((H, W), 5.0)
+    before[:, 20:40] = 2.0
+    after = np.full((H, W), 5.0)
+    after[:, 20:40] = 2.0
+    d = 0.1                                   # the camera moves left: the box moves right on screen
+    r = reproject(after, _camera(d), before, _camera(0.0))
+    shift_wall = W * d / (2 * 5.0 * _camera().tan_half_fov_x)
+    shift_box = W * d / (2 * 2.0 * _camera().tan_half_fov_x)
+    assert shift_box > shift_wall + 1
+    u_prev_wall = np.arange(W) + 0.5 - shift_wall
+    hidden = (u_prev_wall >= 20) & (u_prev_wall < 40) & ~((np.arange(W) >= 20) & (np.arange(W) < 40))
+    assert hidden.any()
+    assert not r.valid[:, hidden].any()
+    far = (np.arange(W) > 45) & (u_prev_wall >= 0)
+    assert r.valid[:, far].all()
+
+
+def test_a_static_camera_scores_the_noise_floor():
+    """Every frame identical, a deterministic method, two independent references with known
+    variance: the temporal error is |dR|^2, whose expectation is the floor (within its
+    statistical error over 64x48x3 values); flicker 0."""
+    rng = np.random.default_rng(1)
+    truth = rng.uniform(0.2, 2.0, (H, W, 3))
+    var = (0.05 * truth) ** 2
+    r0 = truth + rng.normal(0, 1, truth.shape) * np.sqrt(var)
+    r1 = truth + rng.normal(0, 1, truth.shape) * np.sqrt(var)
+    depth = np.full((H, W), 5.0)
+    rp = reproject(depth, _camera(), depth, _camera())
+    test = truth * 0.9
+    s = temporal_score(test, test, r1, r0, var, var, rp, np.ones((H, W), bool))
+    assert s.flicker < 1e-20 and s.pixels == H * W     # the identity reprojection, to float rounding
+    assert abs(s.error / s.floor - 1.0) < 0.05
+    assert np.isclose(s.error, s.ref_change, rtol=1e-12)
+
+
+def test_path_summary():
+    assert path_summary([1.0, 2.0, float("nan"), 3.0]) == {"mean": 2.0, "p95": 2.9, "max": 3.0}
