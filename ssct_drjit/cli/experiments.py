@@ -31,6 +31,48 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_path(args) -> int:
+    """A camera path: GBuffer, reference and SSCT per filter each frame; still and temporal scores,
+    path.json, frames.csv and an animated path.webp."""
+    import csv
+    import io
+
+    from ..paths import PathParams, render_path, write_animation
+    from ..variant import use_variant
+    use_variant(args.variant)
+    params = A.trace_params(args)
+    try:
+        path = A.collect(args, PathParams, dest_prefix="path_").validate()
+    except SSCTError as e:               # name the flag: --motion, --frames, --step
+        name, _, rest = str(e).partition(":")
+        raise SSCTError(f"--{'step' if name == 'step_px' else name}:{rest}") from None
+    spec = A.frame_spec(args, layers=params.layers)
+    filters = tuple(args.filters)
+    result = render_path(spec, path, params, filters=filters, cache_dir=args.cache_dir, variant=args.variant)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    from dataclasses import asdict
+
+    from ..preflight import scene_label
+    summary = {"scene": scene_label(spec.scene), "res": list(spec.res), "path": asdict(path),
+               "filters": list(filters), "summary": result.summary(), "temporal": result.temporal}
+    write_text_atomic(out / "path.json", json.dumps(summary, indent=1))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["frame", "filter", "metric", "value"])
+    w.writeheader()
+    w.writerows(result.still)
+    write_text_atomic(out / "frames.csv", buf.getvalue())
+    tmp = out / ".path.webp.tmp"
+    write_animation(result, tmp)
+    os.replace(tmp, out / "path.webp")
+    for f, s in summary["summary"].items():
+        t = s["temporal"]
+        print(f"{f:9s} relMSE mean {s['relmse']['mean']:.4g} max {s['relmse']['max']:.4g}; temporal error "
+              f"{t['error']:.4g} (floor {t['floor']:.2g}), flicker {t['flicker']:.4g}")
+    print(f"wrote {out / 'path.json'}, {out / 'frames.csv'} and {out / 'path.webp'}")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from ..sweep import run_sweep
     from ..sweep_plan import load_config, status
@@ -171,6 +213,22 @@ def add_commands(sub) -> None:
     A.add_trace_args(run, with_filter=False)
     run.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
     run.set_defaults(func=cmd_run)
+
+    from ..paths import PathParams
+    from ..prefilter import PREFILTERS
+    pa = sub.add_parser("path", help="a camera path: SSCT per filter and the reference each frame, still and temporal error")
+    A.add_scene_args(pa)
+    A.add_res(pa, (128, 96))
+    A.add_dataclass_args(pa, PathParams, dest_prefix="path_", group="path",
+                         rename={"step_px": "step"})
+    pa.add_argument("--filters", nargs="+", choices=list(PREFILTERS), default=["mip", "gaussian"],
+                    help="pre-filters to trace (mip gaussian)")
+    A.add_gbuffer_args(pa, RUN_GBUFFER, with_layers=False)
+    A.add_reference_args(pa, RUN_REFERENCE)
+    add_cache_arg(pa)
+    A.add_trace_args(pa, with_filter=False)
+    pa.add_argument("-o", "--output", required=True, help="output folder (path.json, frames.csv, path.webp)")
+    pa.set_defaults(func=cmd_path)
 
     sw = sub.add_parser("sweep", help="run a TOML experiment config into one tidy table (resumable)")
     sw.add_argument("config", help="sweep config, e.g. bench/configs/filters.toml")

@@ -1,0 +1,79 @@
+"""Camera paths (issue 27, `ssct_drjit/paths.py`, `ssct path`): each motion moves the screen by
+its step per frame, and a path renders, scores and animates from the CLI."""
+import json
+
+import numpy as np
+import pytest
+
+from ssct_drjit import SSCTError, use_variant
+
+mi = use_variant()
+
+from cli_helpers import assert_one_line_error, run_cli  # noqa: E402
+from ssct_drjit.camera import Camera  # noqa: E402
+from ssct_drjit.paths import MOTIONS, PathParams, motion_cameras  # noqa: E402
+
+W, H = 128, 96
+
+
+def _camera0():
+    m = np.eye(4)
+    m[:3, 3] = [0.3, 1.0, -2.0]
+    return Camera(m, 60.0, 0.05, 100.0, W, H)
+
+
+@pytest.mark.parametrize("motion", MOTIONS)
+def test_each_motion_moves_the_screen_by_its_step(motion):
+    """A world point at the median depth z_m: ahead of the camera for pan and orbit (orbit: one
+    nearer than its centre, at z_m / 2), near the image's side edge for dolly (0.9 of the way;
+    its first move), anywhere for drift; its projection moves step px a frame (5%)."""
+    z_m, step = 4.0, 1.5
+    cams = motion_cameras(_camera0(), PathParams(motion, 5, step), z_m)
+    c0 = cams[0]
+    if motion == "dolly":
+        view = np.array([0.9 * z_m * c0.tan_half_fov_x, 0.0, z_m])
+    elif motion == "orbit":
+        view = np.array([0.0, 0.0, z_m / 2])
+    else:
+        view = np.array([0.0, 0.0, z_m])
+    p = c0.view_to_world(view)
+    uv = np.array([c.view_to_pixel(c.world_to_view_points(p)) for c in cams])
+    moves = np.linalg.norm(np.diff(uv, axis=0), axis=-1)
+    expected = {"dolly": 0.9 * step, "orbit": step}.get(motion, step)
+    if motion == "dolly":               # the point comes nearer: its motion grows as 1 / (z - d)
+        assert moves[0] == pytest.approx(expected, rel=0.05) and (np.diff(moves) > 0).all()
+    else:
+        np.testing.assert_allclose(moves, expected, rtol=0.05)
+    np.testing.assert_allclose(cams[0].to_world, c0.to_world)
+
+
+@pytest.mark.parametrize("kw, word", [({"motion": "wobble"}, "motion"), ({"frames": 1}, "frames"),
+                                      ({"frames": 2.5}, "frames"), ({"step_px": 0.0}, "step_px"),
+                                      ({"step_px": float("inf")}, "step_px")])
+def test_path_params_are_validated(kw, word):
+    with pytest.raises(SSCTError, match=f"^{word}: "):
+        PathParams(**kw).validate()
+
+
+def test_ssct_path_renders_scores_and_animates(tmp_path):
+    r = run_cli("path", "mirror-wall", "--roughness", "0.1", "--res", "48x36", "--motion", "drift",
+                "--frames", "4", "--step", "0.5", "--spp-max", "256", "-o", str(tmp_path / "p"),
+                "--cache-dir", str(tmp_path / "cache"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "p" / "path.json").read_text())
+    assert s["path"] == {"motion": "drift", "frames": 4, "step_px": 0.5} and s["filters"] == ["mip", "gaussian"]
+    assert len(s["temporal"]) == 3 * 2
+    for f in ("mip", "gaussian"):
+        t = s["summary"][f]["temporal"]
+        assert all(np.isfinite(t[k]) and t[k] >= 0 for k in ("error", "floor", "flicker", "ref_change"))
+        assert s["summary"][f]["relmse"]["max"] >= s["summary"][f]["relmse"]["mean"]
+    from PIL import Image
+    with Image.open(tmp_path / "p" / "path.webp") as im:
+        assert im.n_frames == 4 and im.size == (48 * 3, 36)
+    assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2
+
+
+def test_bad_path_flags_fail_in_one_line(tmp_path):
+    assert_one_line_error(run_cli("path", "spheres", "--frames", "1", "-o", "p", cwd=tmp_path), "--frames: must be")
+    assert_one_line_error(run_cli("path", "nosuch", "-o", "p", cwd=tmp_path), "unknown scene 'nosuch'")
+    assert not (tmp_path / "p").exists()
