@@ -267,7 +267,8 @@ _EXACT: dict = {}      # (frame key, R2 parameters) -> budget.Exact of this proc
 
 def budget_columns(frame, params, result) -> dict[str, dict]:
     """mask -> the error budget's columns of one configuration (budget.py): `budget_<part>_relmse`
-    and `budget_<part>_energy` for every part and the total, R2's rays and whether it is converged
+    and `budget_<part>_energy` for every part and the total, `budget_cone_vs_exact_<metric>` (R3
+    against R2), R2's rays and whether it is converged
     for this configuration's cone part. R2 is made once per frame and march settings
     (`budget.frame_exact`), the same in every process and order."""
     from . import budget as B
@@ -284,6 +285,10 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     for r in b.rows:
         if r["kind"] == "part":
             out.setdefault(r["mask"], {})[f"budget_{r['name']}_{r['metric']}"] = r["value"]
+        elif r["kind"] == "rung" and r["name"] == "cone" and r["against"] == "exact":
+            # R3 against R2: the cone's distance to the exact screen-space integral (a part is a
+            # difference of totals, and goes negative where the cone's error cancels the others')
+            out.setdefault(r["mask"], {})[f"budget_cone_vs_exact_{r['metric']}"] = r["value"]
     for cols in out.values():
         cols.update(budget_exact_rays=ex.rays, budget_exact_converged=b.info["exact_converged"],
                     budget_exact_noise_floor=b.info["exact_noise_floor"])

@@ -140,6 +140,9 @@ def test_rows_carry_the_error_budget(tmp_path, mi):
     rel = g[g.metric == "relmse"]
     assert np.allclose(rel["budget_total_relmse"], rel["value"], rtol=1e-9)
     assert rel["budget_march_relmse"].nunique() == 1 and rel["budget_screen_relmse"].nunique() == 1
+    # R3's distance to R2, beside the part (a difference of totals that can go negative)
+    assert (g["budget_cone_vs_exact_relmse"] > 0).all()
+    assert not np.allclose(g["budget_cone_vs_exact_relmse"], g["budget_cone_relmse"])
     from ssct_drjit.report import sweep_report
     sweep_report(tmp_path / "r", tmp_path / "rep")
     readme = (tmp_path / "rep" / "README.md").read_text()
