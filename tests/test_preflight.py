@@ -63,6 +63,13 @@ def test_a_misspelled_sweep_section_is_named(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_unknown_mask_is_named_not_dropped(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("version = 1\nmasks = ['glossy', 'glosy']\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\n")
+    with pytest.raises(SSCTError, match=r"unknown mask 'glosy' \(choose from all, glossy, onscreen, offscreen\)"):
+        load_config(cfg)
+
+
 def test_a_sweep_whose_frame_does_not_fit_is_refused_at_load(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['gaussian']\nres = ['16000x16000']\n")
