@@ -7,7 +7,9 @@ Per scene and pre-filter: the warm frame's median wall time of `trace` (upload, 
 pre-filter, method kernel, readback: the whole call) of SSCT, ssct-bilateral,
 ssct-coverage and ssct-subcones with 2, 4 and 8 sub-cones, their kernel time, the pre-filter's share and the
 first call's compile time, and each variant's frame over SSCT's with the same pre-filter (the
-issue's target: <= 2x at 512x384). Default parameters otherwise (seed march, first hit).
+issue's target: <= 2x at 512x384). Default parameters otherwise (seed march, first hit;
+"as written": the sub-cones march as the seed writes it, `first_hit=False`, against SSCT's
+default).
 """
 from __future__ import annotations
 
@@ -22,7 +24,9 @@ from ssct_drjit import use_variant                        # noqa: E402
 from ssct_drjit.cli.args import add_res                   # noqa: E402
 
 VARIANTS = [("ssct", {}), ("ssct-bilateral", {}), ("ssct-coverage", {}),
-            *[(f"ssct-subcones-{k}", {"method": "ssct-subcones", "sub_cones": k}) for k in (2, 4, 8)]]
+            *[(f"ssct-subcones-{k}", {"method": "ssct-subcones", "sub_cones": k}) for k in (2, 4, 8)],
+            *[(f"ssct-subcones-{k} as written", {"method": "ssct-subcones", "sub_cones": k, "first_hit": False})
+              for k in (3, 4)]]
 
 
 def measure(scenes, alpha, res, repeats) -> list[dict]:

@@ -41,6 +41,7 @@ def measure(config: str) -> list[dict]:
         for c in configs:
             p = config_params(c)
             name = f"ssct-subcones-{p.sub_cones}" if p.method == "ssct-subcones" else p.method
+            name += "" if p.first_hit else " as written"
             cone = B.cone_rung(frame.gbuffer, p)
             rows.append({"scene": Path(c.scene).stem, "roughness": c.roughness, "filter": c.filter, "method": name,
                          "distance": relmse(cone, ex.radiance, mask)[0],
@@ -48,6 +49,12 @@ def measure(config: str) -> list[dict]:
         print(f"{Path(spec.scene).stem} a={spec.roughness}: R2 {ex.runs} runs, {time.perf_counter() - t0:.1f} s",
               file=sys.stderr, flush=True)
     return rows
+
+
+def _order(name: str):
+    base, _, written = name.partition(" ")
+    head, _, k = base.rpartition("-")
+    return (head, int(k), written) if k.isdigit() else (base, 0, written)
 
 
 def table(rows) -> str:
@@ -58,8 +65,7 @@ def table(rows) -> str:
     piv = d.pivot_table(index=idx, columns=["method", "filter"], values="distance", aggfunc="mean")
     floor = d.groupby(idx)["floor"].max()
     filters = sorted(d["filter"].unique())
-    variants = sorted((m for m in d["method"].unique() if m != "ssct"),
-                      key=lambda n: (n.rpartition("-")[0], int(n.rpartition("-")[2])) if n[-1].isdigit() else (n, 0))
+    variants = sorted((m for m in d["method"].unique() if m != "ssct"), key=_order)
     head = ["scene", "alpha", *[f"SSCT {f}" for f in filters]]
     for v in variants:
         head += [f"{v} {f}" for f in filters] + [f"{v} best / SSCT best"]
