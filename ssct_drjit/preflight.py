@@ -34,18 +34,9 @@ GIB = 1024 ** 3
 
 def check_scene(source: str) -> str:
     """`source` if it names a built-in scene or an existing Mitsuba .xml file; else a one-line
-    SSCTError naming the choices (before any stage runs)."""
-    from .scenes import BUILTIN
-    source = str(source)
-    if source in BUILTIN:
-        return source
-    path = Path(source)
-    if path.suffix.lower() != ".xml":
-        raise SSCTError(f"unknown scene '{source}': use a built-in name ({', '.join(BUILTIN)}) "
-                        f"or a Mitsuba .xml file")
-    if not path.is_file():
-        raise SSCTError(f"{source}: no such scene file")
-    return source
+    SSCTError naming the choices (before any stage runs; `scenes.check_source`)."""
+    from .scenes.loading import check_source
+    return check_source(source)
 
 
 def scene_label(source: str) -> str:

@@ -205,6 +205,21 @@ def apply_overrides(loaded: LoadedScene, overrides: dict[str, str]) -> None:
     loaded.overrides.update(overrides)
 
 
+def check_source(source: str) -> str:
+    """`source` if it names a built-in scene or an existing Mitsuba .xml file; else a one-line
+    SSCTError naming the choices (cheap: nothing is loaded)."""
+    source = str(source)
+    if source in BUILTIN:
+        return source
+    path = Path(source)
+    if path.suffix.lower() != ".xml":
+        raise SSCTError(f"unknown scene '{source}': use a built-in name ({', '.join(BUILTIN)}) "
+                        f"or a Mitsuba .xml file")
+    if not path.is_file():
+        raise SSCTError(f"{source}: no such scene file")
+    return source
+
+
 def load_scene(source: str, overrides: dict[str, str] | None = None,
                roughness: float | None = None, variant: str | None = None) -> LoadedScene:
     """Load a built-in scene by name or a Mitsuba XML file, then apply overrides.
@@ -228,12 +243,7 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
             raise SSCTError(f"built-in scene {source} failed to load ({e})") from None
         name, rkeys = source, spec.roughness_keys
     else:
-        path = Path(source)
-        if path.suffix.lower() != ".xml":
-            raise SSCTError(f"unknown scene '{source}': use a built-in name "
-                            f"({', '.join(BUILTIN)}) or a Mitsuba .xml file")
-        if not path.is_file():
-            raise SSCTError(f"{path}: no such scene file")
+        path = Path(check_source(source))
         content_hash = _hash_files(_xml_files(path), path.resolve().parent)
         try:
             scene = mi.load_file(str(path))

@@ -30,10 +30,9 @@ def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kern
     return cone(frame, screen, opaque, shape, mark, hit_colour)
 
 
-def cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape, mark,
-         colour) -> tuple:
-    """One cone per lane, its hit shaded by `colour(pref, u, v, mip_level, ok, on1, layers,
-    z_hit)` (the pre-filtered colour at the footprint; z_hit: the ray's view z at the hit)."""
+def axis_cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape) -> tuple:
+    """The seed's cone of each lane: (types, pre-filter view, surface, mirror direction R,
+    tan(cone_angle), the first step step_0, valid lanes)."""
     T = jit_types(shape.precision)
     pref = prefiltered_view(frame, shape)
     s = surface(frame, screen, T)
@@ -42,6 +41,14 @@ def cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kernel
     tan_cone = dr.tan(cone_angle)
     step_0 = initial_step(s.P, R, screen, opaque, T)
     valid = (s.P.z < screen.far) & dr.isfinite(step_0)
+    return T, pref, s, R, tan_cone, step_0, valid
+
+
+def cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape, mark,
+         colour) -> tuple:
+    """One cone per lane, its hit shaded by `colour(pref, u, v, mip_level, ok, on1, layers,
+    z_hit)` (the pre-filtered colour at the footprint; z_hit: the ray's view z at the hit)."""
+    T, pref, s, R, tan_cone, step_0, valid = axis_cone(frame, screen, opaque, shape)
 
     hit = find_hit(s.P, R, step_0, tan_cone, valid, pref, frame.pyramid, screen, opaque, shape, mark)
 

@@ -26,13 +26,10 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .. import prefilter as pf
-from ..jit_types import jit_types
-from .cones import CONE_MAPPINGS
 from .fallback import probe_radiance
 from .params import MISS_UV
-from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, initial_step, lane_outputs,
-                     prefiltered_view, surface)
-from .ssct import finish, prepare  # noqa: F401  (one lane per pixel, as SSCT)
+from .screen import KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, lane_outputs
+from .ssct import axis_cone, finish, prepare  # noqa: F401  (one lane per pixel, as SSCT)
 
 COVERAGE_FINER = 2       # the probe points read the level this many levels finer than the footprint's
 COVERAGE_DONE = 0.01     # the march ends once less than this share of the cone is unblocked
@@ -168,14 +165,7 @@ def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kern
            extra=None, mark=None, key: str = "") -> tuple:
     """The reflection of each lane's pixel (`screen.lane_outputs`); layer 0 only (`TraceParams`
     refuses layers 2). `key`: repr(shape), for `frozen`."""
-    T = jit_types(shape.precision)
-    pref = prefiltered_view(frame, shape)
-    s = surface(frame, screen, T)
-    R = s.V - 2.0 * dr.dot(s.V, s.N) * s.N
-    cone_angle = CONE_MAPPINGS[shape.cone_mapping](s.alpha, opaque.max_cone_angle)
-    tan_cone = dr.tan(cone_angle)
-    step_0 = initial_step(s.P, R, screen, opaque, T)
-    valid = (s.P.z < screen.far) & dr.isfinite(step_0)
+    T, pref, s, R, tan_cone, step_0, valid = axis_cone(frame, screen, opaque, shape)
 
     cov = accumulate(s.P, R, step_0, tan_cone, valid, pref, screen, opaque, shape.mode, shape.fade)
 
