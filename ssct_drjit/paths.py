@@ -12,8 +12,9 @@ frame is in pixels of screen motion, read at the median view depth z of frame 0 
   z_m moves step px; sub-pixel steps barely move the true reflection, so what SSCT changes is its
   instability).
 `render_path` renders frame k's GBuffer at camera k, its reference (cached by camera, as every
-reference) and SSCT per pre-filter, and scores each frame (relMSE, HDR-FLIP on glossy pixels)
-and each frame pair (`temporal.temporal_score` over the glossy pixels of frame k).
+reference) and SSCT per pre-filter, and scores each frame (relMSE, HDR-FLIP) and each frame
+pair (`temporal.temporal_score`) over frame k's glossy pixels and its discontinuity mask
+(`discontinuity`, from SSCT's hits with the seed's defaults).
 """
 from __future__ import annotations
 
@@ -93,10 +94,11 @@ def set_camera(loaded, camera) -> None:
 
 @dataclass
 class PathFrame:
-    """One frame of a path: its camera, depth, glossy mask, reference and each filter's reflection."""
+    """One frame of a path: its camera, depth, masks (glossy, discontinuity), reference and each
+    filter's reflection."""
     camera: object
     depth: np.ndarray
-    glossy: np.ndarray
+    masks: dict
     reference: np.ndarray
     variance: np.ndarray
     base: np.ndarray
@@ -109,21 +111,25 @@ class PathResult:
     """A rendered path: its frames, per-frame still rows and per-pair temporal rows."""
     path: PathParams
     frames: list
-    still: list                 # {frame, filter, metric, value}
-    temporal: list              # {frame, filter, error, floor, flicker, ref_change, pixels}
+    still: list                 # {frame, filter, mask, metric, value}
+    temporal: list              # {frame, filter, mask, error, floor, flicker, ref_change, pixels}
 
     def summary(self) -> dict:
-        """Per filter: the still metrics' mean / p95 / max over frames and the temporal numbers'
-        means (error against its floor)."""
+        """filter -> mask -> the still metrics' mean / p95 / max over frames and the temporal
+        numbers' means (error against its floor)."""
         from .temporal import path_summary
         out = {}
         for f in dict.fromkeys(r["filter"] for r in self.still):
-            s = {m: path_summary([r["value"] for r in self.still if r["filter"] == f and r["metric"] == m])
-                 for m in dict.fromkeys(r["metric"] for r in self.still)}
-            t = [r for r in self.temporal if r["filter"] == f]
-            s["temporal"] = {k: float(np.nanmean([r[k] for r in t])) if t else float("nan")
-                             for k in ("error", "floor", "flicker", "ref_change")}
-            out[f] = s
+            out[f] = {}
+            for mk in dict.fromkeys(r["mask"] for r in self.still):
+                s = {m: path_summary([r["value"] for r in self.still
+                                      if r["filter"] == f and r["mask"] == mk and r["metric"] == m])
+                     for m in dict.fromkeys(r["metric"] for r in self.still)}
+                t = [r for r in self.temporal if r["filter"] == f and r["mask"] == mk]
+                with np.errstate(all="ignore"):
+                    s["temporal"] = {k: float(np.nanmean([r[k] for r in t])) if t else float("nan")
+                                     for k in ("error", "floor", "flicker", "ref_change")}
+                out[f][mk] = s
         return out
 
 
@@ -138,7 +144,8 @@ def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cac
     from .reference import get_reference
     from .scenes import load_scene
     from .temporal import reproject, temporal_score
-    from .trace import composite_base, trace
+    from .discontinuity import discontinuity_mask
+    from .trace import TraceParams, composite_base, trace
     path.validate()
     check_spec(spec, filters=tuple(filters))
     params = params.validate()
@@ -161,20 +168,22 @@ def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cac
         ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir)
         base = composite_base(g)
         refl = {f: trace(g, replace(params, filter=f)).reflection.astype(np.float64) for f in filters}
-        fr = PathFrame(g.camera, np.asarray(g.depth, np.float64), np.asarray(ref.glossy, bool), ref.radiance,
-                       ref.variance, base, refl, cached)
+        glossy = np.asarray(ref.glossy, bool)
+        masks = {"glossy": glossy, "discontinuity": glossy & discontinuity_mask(g, trace(g, TraceParams()))}
+        fr = PathFrame(g.camera, np.asarray(g.depth, np.float64), masks, ref.radiance, ref.variance, base, refl,
+                       cached)
         for f in filters:
-            for row in evaluate(refl[f], ref.radiance, {"glossy": fr.glossy}, ["relmse", "flip-hdr"],
-                                variance=ref.variance, base=base):
-                still.append({"frame": k, "filter": f, "metric": row.metric, "value": row.value})
+            for row in evaluate(refl[f], ref.radiance, masks, ["relmse", "flip-hdr"], variance=ref.variance, base=base):
+                still.append({"frame": k, "filter": f, "mask": row.mask, "metric": row.metric, "value": row.value})
         if frames:
             prev = frames[-1]
             rp = reproject(fr.depth, fr.camera, prev.depth, prev.camera)
             for f in filters:
-                s = temporal_score(refl[f], prev.reflection[f], fr.reference, prev.reference, fr.variance,
-                                   prev.variance, rp, fr.glossy)
-                temporal.append({"frame": k, "filter": f, "error": s.error, "floor": s.floor, "flicker": s.flicker,
-                                 "ref_change": s.ref_change, "pixels": s.pixels})
+                for mname, mask in masks.items():
+                    s = temporal_score(refl[f], prev.reflection[f], fr.reference, prev.reference, fr.variance,
+                                       prev.variance, rp, mask)
+                    temporal.append({"frame": k, "filter": f, "mask": mname, "error": s.error, "floor": s.floor,
+                                     "flicker": s.flicker, "ref_change": s.ref_change, "pixels": s.pixels})
         frames.append(fr)
         if progress:
             progress(k)

@@ -205,10 +205,26 @@ def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
     return pref, _PREFILTERS[key][1], False
 
 
+MASK_NAMES = ("all", "glossy", "onscreen", "offscreen", "discontinuity")   # what a score's `masks` may name
+
+
+def frame_discontinuity(frame: Frame) -> np.ndarray:
+    """The frame's discontinuity mask (`discontinuity`): glossy pixels whose footprint at the hit
+    of SSCT with the seed's defaults (MIP; one tracer for every configuration of the frame, so
+    that the mask is the frame's) straddles a depth discontinuity."""
+    from .discontinuity import discontinuity_mask
+    from .trace import TraceParams, trace
+    p = TraceParams()
+    r = trace(frame.gbuffer, p)
+    return frame.masks["glossy"] & discontinuity_mask(frame.gbuffer, r, p.cone_mapping, p.max_cone_angle)
+
+
 def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS) -> list:
     """MetricRows of a TraceResult of this frame's GBuffer against the frame's reference (the
     same result can be judged against the references of several seeds)."""
     from .metrics import evaluate
+    if "discontinuity" in masks and "discontinuity" not in frame.masks:
+        frame.masks["discontinuity"] = frame_discontinuity(frame)
     chosen = {m: frame.masks[m] for m in masks if m in frame.masks}
     return evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
                     variance=frame.reference.variance, base=frame.base)

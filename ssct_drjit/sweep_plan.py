@@ -131,10 +131,10 @@ def load_config(path: str | Path) -> Sweep:
         if m not in METRICS:
             raise SSCTError(f"{path}: unknown metric '{m}' (choose from {', '.join(METRICS)})")
     masks = tuple(cfg.get("masks", DEFAULT_MASKS))
-    from .budget import SCREEN_MASKS
+    from .pipeline import MASK_NAMES
     for m in masks:
-        if m not in ("all", *SCREEN_MASKS):
-            raise SSCTError(f"{path}: unknown mask '{m}' (choose from {', '.join(('all', *SCREEN_MASKS))})")
+        if m not in MASK_NAMES:
+            raise SSCTError(f"{path}: unknown mask '{m}' (choose from {', '.join(MASK_NAMES)})")
     known = {"reference": set(ReferenceParams.__dataclass_fields__) - {"furnace"},
              "gbuffer": set(GBufferSettings.__dataclass_fields__),
              "probe": set(ProbeParams.__dataclass_fields__)}

@@ -62,15 +62,16 @@ def test_ssct_path_renders_scores_and_animates(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "p" / "path.json").read_text())
     assert s["path"] == {"motion": "drift", "frames": 4, "step_px": 0.5} and s["filters"] == ["mip", "gaussian"]
-    assert len(s["temporal"]) == 3 * 2
+    assert len(s["temporal"]) == 3 * 2 * 2                 # frame pairs x filters x (glossy, discontinuity)
     for f in ("mip", "gaussian"):
-        t = s["summary"][f]["temporal"]
+        t = s["summary"][f]["glossy"]["temporal"]
         assert all(np.isfinite(t[k]) and t[k] >= 0 for k in ("error", "floor", "flicker", "ref_change"))
-        assert s["summary"][f]["relmse"]["max"] >= s["summary"][f]["relmse"]["mean"]
+        assert s["summary"][f]["glossy"]["relmse"]["max"] >= s["summary"][f]["glossy"]["relmse"]["mean"]
+        assert set(s["summary"][f]) == {"glossy", "discontinuity"}
     from PIL import Image
     with Image.open(tmp_path / "p" / "path.webp") as im:
         assert im.n_frames == 4 and im.size == (48 * 3, 36)
-    assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2
+    assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2 * 2
 
 
 def test_bad_path_flags_fail_in_one_line(tmp_path):

@@ -66,7 +66,7 @@ def test_a_misspelled_sweep_section_is_named(tmp_path):
 def test_an_unknown_mask_is_named_not_dropped(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text("version = 1\nmasks = ['glossy', 'glosy']\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\n")
-    with pytest.raises(SSCTError, match=r"unknown mask 'glosy' \(choose from all, glossy, onscreen, offscreen\)"):
+    with pytest.raises(SSCTError, match=r"unknown mask 'glosy' \(choose from all, glossy, onscreen, offscreen, discontinuity\)"):
         load_config(cfg)
 
 

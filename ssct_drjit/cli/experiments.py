@@ -58,17 +58,18 @@ def cmd_path(args) -> int:
                "filters": list(filters), "summary": result.summary(), "temporal": result.temporal}
     write_text_atomic(out / "path.json", json.dumps(summary, indent=1))
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["frame", "filter", "metric", "value"])
+    w = csv.DictWriter(buf, fieldnames=["frame", "filter", "mask", "metric", "value"])
     w.writeheader()
     w.writerows(result.still)
     write_text_atomic(out / "frames.csv", buf.getvalue())
     tmp = out / ".path.webp.tmp"
     write_animation(result, tmp)
     os.replace(tmp, out / "path.webp")
-    for f, s in summary["summary"].items():
-        t = s["temporal"]
-        print(f"{f:9s} relMSE mean {s['relmse']['mean']:.4g} max {s['relmse']['max']:.4g}; temporal error "
-              f"{t['error']:.4g} (floor {t['floor']:.2g}), flicker {t['flicker']:.4g}")
+    for f, by_mask in summary["summary"].items():
+        for mk, s in by_mask.items():
+            t = s["temporal"]
+            print(f"{f:9s} {mk:13s} relMSE mean {s['relmse']['mean']:.4g} max {s['relmse']['max']:.4g}; "
+                  f"temporal error {t['error']:.4g} (floor {t['floor']:.2g}), flicker {t['flicker']:.4g}")
     print(f"wrote {out / 'path.json'}, {out / 'frames.csv'} and {out / 'path.webp'}")
     return 0
 
