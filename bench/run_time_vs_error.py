@@ -46,8 +46,9 @@ METRICS = HEADLINE_METRICS                                # relMSE and HDR-FLIP:
 
 
 def series(p) -> str:
-    """The plot series of a configuration: method, filter or resolve, and fallback."""
-    fb = " + probe" if p.fallback == "probe" else ""
+    """The plot series of a configuration: method, filter or resolve, fallback, and 'as written'
+    where the march skips the first-hit walk."""
+    fb = (" + probe" if p.fallback == "probe" else "") + ("" if getattr(p, "first_hit", True) in (True, 1.0) else " as written")
     if p.method == "sssr":
         return f"SSSR{' ratio' if p.resolve == 'ratio' else ''}{fb}"
     if p.method == "ssct-subcones":
@@ -231,6 +232,8 @@ def main(argv=None):
     if args.replot:
         out = Path(args.output)
         df = pd.read_csv(out / "pareto.csv")
+        mc = df.method == "mitsuba-mc"
+        df.loc[~mc, "series"] = [series(r) for r in df[~mc].itertuples()]      # labels of this version
         for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
             plot(df, scene, alpha, out)
         write_summary(df, out, argv)

@@ -130,3 +130,20 @@ def test_dry_run_from_the_cli_prints_without_running(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("sweep filters: 400 configurations, 0 done")
     assert "references:" in r.stdout and not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_the_run_page_names_a_file_scene_by_its_relative_path(tmp_path):
+    """`ssct run box.xml` in the scene's folder: the page and summary.json say box.xml, and no
+    page names the folder (a path of this machine)."""
+    from test_layers import BOX_MIRROR_XML
+    glossy = BOX_MIRROR_XML.replace('<bsdf type="conductor"><string name="material" value="none"/></bsdf>',
+                                    '<bsdf type="roughconductor"><string name="material" value="none"/>'
+                                    '<float name="alpha" value="0.1"/></bsdf>')
+    (tmp_path / "box.xml").write_text(glossy)
+    r = _ssct("run", "box.xml", "--res", "32x24", "--spp-max", "256", "--target-rel-error", "0.2", "-o", "out",
+              "--cache-dir", str(tmp_path / "cache"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["scene"] == "box.xml"
+    page = (tmp_path / "out" / "index.html").read_text()
+    assert "box.xml" in page and str(tmp_path) not in page
