@@ -69,6 +69,9 @@ def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
     for v in variants:
         out.append(f"- {v}: halves the cone part against the better SSCT at some alpha in 0.05-0.3 on "
                    f"{len(wins[v])} of {len(scenes[v])} scenes ({', '.join(sorted(wins[v])) or 'none'}).")
+    out.append("- A part is a difference of totals against the reference: a negative one (the variant's total "
+               "below R2's, its error cancelling the screen and march parts) counts as halved here. "
+               "bench/cone_distance.py measures the distance to R2 itself (bench/results/cone_distance.md).")
     return "\n".join(out)
 
 

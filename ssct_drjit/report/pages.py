@@ -186,7 +186,9 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
                    + "\n## MIP against Gaussian (SSCT)\n\n")
     budget = budget_answer_md(df)
     answer += (budget + "\n" if budget else "") + filter_answer_md(df)
-    title = ("SSCT, its probe fallback and stochastic SSR" if methods else
+    names = set(df["method"].unique()) if "method" in df else {"ssct"}
+    title = ("SSCT and its cone variants" if names - {"ssct", "sssr"} and "sssr" not in names else
+             "SSCT, its probe fallback and stochastic SSR" if methods else
              "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
     readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"
               f"{len(df)} rows at {', '.join(res) or '?'}; code {info.get('code_version', '?')}. "
