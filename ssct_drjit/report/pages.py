@@ -23,7 +23,8 @@ HIGHER_BETTER = "&uarr; higher is better"
 
 def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
     """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness,
-    best in bold."""
+    best in bold; a swept key that does not act on a row's configuration shows '-'."""
+    from ..sweep_plan import irrelevant_keys
     d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
     if d.empty:
         return "<p>(no rows)</p>"
@@ -41,7 +42,10 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
             txt = f"{v:.4g}"
             cells.append(f"<td><b>{txt}</b></td>" if v == best else f"<td>{txt}</td>")
         idx = idx if isinstance(idx, tuple) else (idx,)
-        names = "".join(f"<td>{html.escape(str(v))}</td>" for v in idx)
+        cols = ["filter", "cone_mapping", *keys]
+        q = dict(zip(cols, idx))
+        idle = irrelevant_keys(q)          # e.g. sub_cones for a method that traces one cone: shown as -
+        names = "".join(f"<td>{'-' if c in idle else html.escape(str(v))}</td>" for c, v in zip(cols, idx))
         body.append(f"<tr>{names}{''.join(cells)}</tr>")
     key_heads = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
     return (f"<table><tr><th>filter</th><th>cone mapping</th>{key_heads}{head}</tr>{''.join(body)}</table>"
