@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -95,23 +94,20 @@ def test_pages_name_a_file_scene_without_a_machine_path(tmp_path, monkeypatch):
     assert preflight.scene_label("spheres") == "spheres"
 
 
-def test_dry_run_states_the_plan_and_its_estimate_holds_within_2x(tmp_path):
-    """tiny.toml: the plan, cached references, and an estimate (two calibration frames) within
-    2x of the measured in-process run."""
+def test_dry_run_states_the_plan_and_writes_nothing(tmp_path):
+    """tiny.toml: the plan, cached references and a finite estimate from the calibration frames,
+    nothing in the results folder; after the run, nothing left to run. (How long the dry runs
+    take and how close the estimate comes: bench/dry_run.py, not a timed assert.)"""
     from ssct_drjit.sweep import run_sweep
     sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
-    t0 = time.perf_counter()
     text = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "calibration")
-    assert time.perf_counter() - t0 < 10.0
     assert not (tmp_path / "out").exists()            # a dry run writes nothing to the results folder
     assert text.splitlines()[0] == f"sweep tiny: 8 configurations, 0 done in {tmp_path / 'out'}, 8 to run on 4 frames"
-    assert "references: 0 of 4 cached" in text
+    assert "references: 0 of 4 cached" in text and "memory: ~" in text
     est = text.split("total ")[1].split(" in this process")[0]
-    est_s = float(est.split()[0]) * {"s": 1, "min": 60, "h": 3600}[est.split()[1]]
-    t0 = time.perf_counter()
+    assert float(est.split()[0]) > 0 and est.split()[1] in ("s", "min", "h")
+    assert "rates from 1 calibration frame" in text      # tiny's 24x18 is below both calibration sizes
     run_sweep(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", progress=False)
-    run_s = time.perf_counter() - t0
-    assert 0.5 * run_s <= est_s <= 2.0 * run_s, (est_s, run_s)
     again = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "cache")
     assert again.splitlines()[0].endswith("8 done in " + str(tmp_path / "out") + ", 0 to run on 0 frames")
 

@@ -1,0 +1,56 @@
+"""`ssct sweep --dry-run` measured (issue 28): how long the plan takes on every committed config,
+and its estimate against a measured in-process run of tiny.toml.
+
+    python bench/dry_run.py [-o bench/results/dry_run.md]
+
+The dry runs go to empty results folders (no earlier rows: each calibrates with two small
+frames, their references in a scratch cache); tiny's run renders into a fresh cache. Timings
+are wall seconds on this machine, in this one run.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ssct_drjit import use_variant  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", default=None)
+    args = ap.parse_args(argv)
+    use_variant()
+    from ssct_drjit.sweep import run_sweep
+    from ssct_drjit.sweep_plan import dry_run, load_config
+    lines = ["| config | dry run (s) | its estimate |", "|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for cfg in sorted((ROOT / "bench" / "configs").glob("*.toml")):
+            t0 = time.perf_counter()
+            text = dry_run(load_config(cfg), Path(tmp) / cfg.stem)
+            est = text.splitlines()[-1].split("total ")[-1].split(" in this process")[0]
+            lines.append(f"| {cfg.name} | {time.perf_counter() - t0:.1f} | {est} |")
+        sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
+        text = dry_run(sweep, Path(tmp) / "tiny-run", cache_dir=Path(tmp) / "cal")
+        est = text.splitlines()[-1].split("total ")[-1].split(" in this process")[0]
+        t0 = time.perf_counter()
+        run_sweep(sweep, Path(tmp) / "tiny-run", cache_dir=Path(tmp) / "cache", progress=False)
+        run_s = time.perf_counter() - t0
+    value, unit = est.split()
+    est_s = float(value) * {"s": 1, "min": 60, "h": 3600}[unit]
+    lines += ["", f"tiny.toml: estimated {est_s:.1f} s, measured {run_s:.1f} s in this process "
+              f"(estimate / measured {est_s / run_s:.2f}; the issue asks for within 2x)."]
+    text = "\n".join(lines)
+    print(text)
+    if args.output:
+        cmd = "python bench/dry_run.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+
+
+if __name__ == "__main__":
+    main()
