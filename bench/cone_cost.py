@@ -21,6 +21,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_tables import emit  # noqa: E402
 from ssct_drjit.cli.args import add_res                   # noqa: E402
 
 VARIANTS = [("ssct", {}), ("ssct-bilateral", {}), ("ssct-coverage", {}),
@@ -73,10 +75,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     use_variant()
     text = table(measure(args.scenes, args.alpha, args.res, args.repeats))
-    cmd = "python bench/cone_cost.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    print(text)
-    if args.output:
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+    emit("cone_cost", text, args.output, argv)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ssct_drjit import use_variant  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_tables import emit  # noqa: E402
 
 
 def main(argv=None):
@@ -46,10 +48,7 @@ def main(argv=None):
     lines += ["", f"tiny.toml: estimated {est_s:.1f} s, measured {run_s:.1f} s in this process "
               f"(estimate / measured {est_s / run_s:.2f}; the issue asks for within 2x)."]
     text = "\n".join(lines)
-    print(text)
-    if args.output:
-        cmd = "python bench/dry_run.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+    emit("dry_run", text, args.output, argv)
 
 
 if __name__ == "__main__":

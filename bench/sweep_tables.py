@@ -1,4 +1,5 @@
-"""The command line the bench scripts that read a sweep's results table share."""
+"""The command line the bench scripts that read a sweep's results table share, and `emit`, how
+every bench script prints its tables and writes them with the command that made them."""
 from __future__ import annotations
 
 import argparse
@@ -20,9 +21,13 @@ def main(script: str, doc: str, tables: Callable, option: tuple[str, str], argv=
     if not pq.is_file():
         print(f"{script}: {pq}: no results table (run the sweep first)", file=sys.stderr)
         return 2
-    text = tables(pd.read_parquet(pq), getattr(args, option[0]))
+    emit(script, tables(pd.read_parquet(pq), getattr(args, option[0])), args.output, argv)
+    return 0
+
+
+def emit(script: str, text: str, output, argv=None) -> None:
+    """Print `text`; with `output`, also write it there under the command that made it."""
     cmd = f"python bench/{script}.py " + " ".join(argv if argv is not None else sys.argv[1:])
     print(text)
-    if args.output:
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
-    return 0
+    if output:
+        Path(output).write_text(f"`{cmd}`\n\n{text}\n")

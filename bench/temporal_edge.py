@@ -25,6 +25,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from ssct_drjit import use_variant  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_tables import emit  # noqa: E402
 
 
 def main(argv=None):
@@ -69,10 +71,7 @@ def main(argv=None):
         second = np.mean((s[2:] - 2 * s[1:-1] + s[:-2]) ** 2) / np.mean(s ** 2)
         lines.append(f"| {name} | {err:.3g} | {second:.3g} |")
     text = "\n".join(lines)
-    print(text)
-    if args.output:
-        cmd = "python bench/temporal_edge.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        Path(args.output).write_text(f"`{cmd}`\n\n{text}\n")
+    emit("temporal_edge", text, args.output, argv)
 
 
 if __name__ == "__main__":

@@ -93,3 +93,13 @@ def discontinuity_mask(gbuffer, result, cone_mapping: str = "ggx-energy", max_co
         focal = W / (2.0 * cam.tan_half_fov_x)
         radius = t * np.tan(angle) * focal / z_hit
     return hit & np.isfinite(z_hit) & straddles(depth, u, v, radius)
+
+
+def seed_mask(gbuffer, glossy, result=None):
+    """A frame's discontinuity mask: `glossy` pixels whose footprint at the hit of SSCT with the
+    seed's defaults (MIP; one tracer for every configuration, so the mask is the frame's)
+    straddles a discontinuity. `result`: that trace when the caller has it (else traced here)."""
+    from .trace import TraceParams, trace
+    p = TraceParams()
+    r = trace(gbuffer, p) if result is None else result
+    return np.asarray(glossy, bool) & discontinuity_mask(gbuffer, r, p.cone_mapping, p.max_cone_angle)

@@ -144,7 +144,7 @@ def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cac
     from .reference import get_reference
     from .scenes import load_scene
     from .temporal import reproject, temporal_score
-    from .discontinuity import discontinuity_mask
+    from .discontinuity import seed_mask
     from .trace import TraceParams, composite_base, trace
     path.validate()
     check_spec(spec, filters=tuple(filters))
@@ -167,9 +167,11 @@ def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cac
         g = g0 if k == 0 else gbuffer()
         ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir)
         base = composite_base(g)
-        refl = {f: trace(g, replace(params, filter=f)).reflection.astype(np.float64) for f in filters}
+        results = {f: trace(g, replace(params, filter=f)) for f in filters}
+        refl = {f: r.reflection.astype(np.float64) for f, r in results.items()}
         glossy = np.asarray(ref.glossy, bool)
-        masks = {"glossy": glossy, "discontinuity": glossy & discontinuity_mask(g, trace(g, TraceParams()))}
+        seed = results.get("mip") if replace(params, filter="mip") == TraceParams() else None   # the mask's own trace
+        masks = {"glossy": glossy, "discontinuity": seed_mask(g, glossy, seed)}
         fr = PathFrame(g.camera, np.asarray(g.depth, np.float64), masks, ref.radiance, ref.variance, base, refl,
                        cached)
         for f in filters:

@@ -212,11 +212,8 @@ def frame_discontinuity(frame: Frame) -> np.ndarray:
     """The frame's discontinuity mask (`discontinuity`): glossy pixels whose footprint at the hit
     of SSCT with the seed's defaults (MIP; one tracer for every configuration of the frame, so
     that the mask is the frame's) straddles a depth discontinuity."""
-    from .discontinuity import discontinuity_mask
-    from .trace import TraceParams, trace
-    p = TraceParams()
-    r = trace(frame.gbuffer, p)
-    return frame.masks["glossy"] & discontinuity_mask(frame.gbuffer, r, p.cone_mapping, p.max_cone_angle)
+    from .discontinuity import seed_mask
+    return seed_mask(frame.gbuffer, frame.masks["glossy"])
 
 
 def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS) -> list:

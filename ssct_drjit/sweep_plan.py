@@ -391,13 +391,14 @@ def _reference_cached(specs, cache_dir, variant=None) -> dict:
     from .gbuffer import scene_camera
     from .reference import cache_key, default_cache_dir
     from .scenes import load_scene
+    from .scenes.loading import roughness_overrides
     root = Path(cache_dir or default_cache_dir())
     loaded, out = {}, {}
     for spec in specs:
         if spec.scene not in loaded:
             loaded[spec.scene] = load_scene(spec.scene, None, None, variant)
         ld = loaded[spec.scene]
-        overrides = {k: str(spec.roughness) for k in ld.roughness_keys} if spec.roughness is not None else {}
+        overrides = roughness_overrides(ld.roughness_keys, spec.roughness) if spec.roughness is not None else {}
         overrides.update(dict(spec.overrides))
         g = SimpleNamespace(camera=scene_camera(ld, *spec.res),
                             scene={"hash": ld.content_hash, "overrides": overrides},

@@ -205,6 +205,11 @@ def apply_overrides(loaded: LoadedScene, overrides: dict[str, str]) -> None:
     loaded.overrides.update(overrides)
 
 
+def roughness_overrides(roughness_keys, roughness) -> dict[str, str]:
+    """The overrides `load_scene(..., roughness=)` applies: every roughness key set to it."""
+    return {k: str(roughness) for k in roughness_keys}
+
+
 def check_source(source: str) -> str:
     """`source` if it names a built-in scene or an existing Mitsuba .xml file; else a one-line
     SSCTError naming the choices (cheap: nothing is loaded)."""
@@ -262,7 +267,7 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     if roughness is not None:
         if not rkeys:
             raise SSCTError(f"scene {name}: --roughness given but it has no roughness parameter")
-        apply_overrides(loaded, {k: str(roughness) for k in rkeys})
+        apply_overrides(loaded, roughness_overrides(rkeys, roughness))
     if overrides:
         apply_overrides(loaded, overrides)
     return loaded

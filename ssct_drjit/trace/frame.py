@@ -142,7 +142,7 @@ def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mo
                         precision=params.precision, cone_mapping=params.cone_mapping,
                         max_rejections=int(params.max_rejections), fade=params.edge_fade > 0,
                         first_hit=bool(params.first_hit), march=params.march, mode=mode,
-                        method=params.method, rays=lanes_per_pixel(params),
+                        method=params.method, rays=method.lanes(params),
                         fallback=pprobe is not None, parallax=bool(params.probe_parallax),
                         resolve=params.method == "sssr" and params.resolve == "ratio",
                         layers=int(params.layers), depth_filter=params.depth_filter)
@@ -168,12 +168,6 @@ def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mo
         dr.scatter(dst, src, idx)
     dr.eval(*full)
     return full
-
-
-def lanes_per_pixel(params: TraceParams) -> int:
-    """Adjacent lanes a traced pixel takes (`KernelShape.rays`): sssr's rays, ssct-subcones'
-    sub-cones, 1 otherwise."""
-    return {"sssr": int(params.rays), "ssct-subcones": int(params.sub_cones)}.get(params.method, 1)
 
 
 def _read_back(full, mask, H: int, W: int, refl_dtype) -> dict:

@@ -75,27 +75,33 @@ def albedo_lookup(table, alpha, mu, T):
     return top * (1.0 - fx) + bot * fx
 
 
-def sample_reflection(V, N, alpha, pix, sto: Stochastic, T):
-    """One GGX sample per lane: (R, weight). R = V reflected about a visible normal sampled for
-    wo = -V (exactly the mirror direction at alpha 0); weight = G1(R) / A(alpha, mu): Mitsuba's
-    GGX sample weight without Fresnel over its mean, so glossy_albedo * weight * L averages to
-    the lobe's integral (the lobe's Fresnel variation aside). 0 below the surface; at alpha 0
-    exactly the seed's mirror direction and weight 1 (a delta lobe)."""
-    import mitsuba as mi
+def reflect_visible_normal(V, N, alpha, u1, u2, table, T):
+    """The reflection about the GGX visible normal at (u1, u2) for wo = -V: (R, weight, pdf).
+    R = V reflected about it (exactly the mirror direction at alpha 0); weight = G1(R) /
+    A(alpha, mu): Mitsuba's GGX sample weight without Fresnel over its mean (the albedo table
+    `table`), so glossy_albedo * weight * L averages to the lobe's integral (the lobe's Fresnel
+    variation aside); 0 below the surface, 1 at alpha 0 (a delta lobe); pdf: `vndf_pdf`."""
     t_axis, b_axis = tangent_frame(N, T)
     wo = -V
     wo_l = T.Vector3f(dr.dot(wo, t_axis), dr.dot(wo, b_axis), dr.dot(wo, N))
-    stream = mi.UInt32(sto.seed) * 128 + mi.UInt32(sto.ray_id) * 2      # (pixel, seed, ray) -> 2 numbers
-    u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
-    u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
-    m_l = sample_vndf(wo_l, alpha, T.Float(u1), T.Float(u2), T)
+    m_l = sample_vndf(wo_l, alpha, u1, u2, T)
     m = dr.select(alpha > 0, t_axis * m_l.x + b_axis * m_l.y + N * m_l.z, N)   # alpha 0: the mirror
     R = V - 2.0 * dr.dot(V, m) * m
     r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
     g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + smith_lambda(r_l, alpha)), 0.0)
-    norm = albedo_lookup(sto.albedo_table, alpha, wo_l.z, T)
+    norm = albedo_lookup(table, alpha, wo_l.z, T)
     weight = dr.select(alpha > 0, dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0), 1.0)
     return R, weight, vndf_pdf(wo_l, m_l, alpha)
+
+
+def sample_reflection(V, N, alpha, pix, sto: Stochastic, T):
+    """One GGX sample per lane (`reflect_visible_normal` at two random numbers per pixel, seed
+    and ray): (R, weight, pdf)."""
+    import mitsuba as mi
+    stream = mi.UInt32(sto.seed) * 128 + mi.UInt32(sto.ray_id) * 2      # (pixel, seed, ray) -> 2 numbers
+    u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
+    u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
+    return reflect_visible_normal(V, N, alpha, T.Float(u1), T.Float(u2), sto.albedo_table, T)
 
 
 def ggx_d(cos_m, alpha):

@@ -1,4 +1,5 @@
 """The tracing methods by name (TraceParams.method). A method is a module with
+`lanes(params) -> int` (adjacent lanes per traced pixel: `KernelShape.rays`),
 `prepare(idx, params, T) -> (lanes, extra)`, `kernel(frame, screen, opaque, shape, extra,
 mark=None, key="")` (per lane), its frozen twin `frozen`, and `finish(out, idx, lanes, extra,
 f, screen, T, params, mode)` (per-lane outputs -> per-pixel ones). Adding a method is adding

@@ -18,6 +18,11 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
                      initial_step, lane_outputs, prefiltered_view, surface)
 
 
+def lanes(params) -> int:
+    """Adjacent lanes per traced pixel: one cone."""
+    return 1
+
+
 def prepare(idx, params, T):
     """One lane per traced pixel; no per-lane inputs."""
     return idx, None

@@ -11,7 +11,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .. import prefilter as pf
-from .ssct import cone, finish, prepare  # noqa: F401  (the method's interface)
+from .ssct import cone, finish, lanes, prepare  # noqa: F401  (the method's interface)
 
 
 def bilateral_colour(pref, u, v, mip_level, ok, on1, layers: int, z_hit):

@@ -29,7 +29,7 @@ from .. import prefilter as pf
 from .fallback import probe_radiance
 from .params import MISS_UV
 from .screen import KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, lane_outputs
-from .ssct import axis_cone, finish, prepare  # noqa: F401  (one lane per pixel, as SSCT)
+from .ssct import axis_cone, finish, lanes, prepare  # noqa: F401  (one lane per pixel, as SSCT)
 
 COVERAGE_FINER = 2       # the probe points read the level this many levels finer than the footprint's
 COVERAGE_DONE = 0.01     # the march ends once less than this share of the cone is unblocked

@@ -23,7 +23,7 @@ import drjit as dr
 
 from ..jit_types import jit_types
 from .fallback import probe_radiance
-from .ggx import albedo_lookup, albedo_table, sample_vndf, smith_lambda, tangent_frame, vndf_pdf
+from .ggx import albedo_table, reflect_visible_normal
 from .march import find_hit
 from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, finite, footprint, hit_colour,
                      initial_step, lane_outputs, prefiltered_view, surface)
@@ -36,6 +36,11 @@ class SubCones:
     """Per-lane inputs: which of its pixel's k sub-cones a lane traces, and the GGX albedo table."""
     cone_id: object        # UInt32 per lane, 0 .. k - 1
     albedo_table: object   # Float, brdf_table's A(alpha, mu)
+
+
+def lanes(params) -> int:
+    """Lanes per traced pixel: its `sub_cones`."""
+    return int(params.sub_cones)
 
 
 def prepare(idx, params, T):
@@ -56,18 +61,9 @@ def quadrature_point(cone_id, k: int, T):
 
 def sub_cone(V, N, alpha, cone_id, k: int, table, max_cone_angle, T):
     """(direction R, weight G1 / A, tan of the half-angle) of each lane's sub-cone."""
-    t_axis, b_axis = tangent_frame(N, T)
-    wo_l = T.Vector3f(dr.dot(-V, t_axis), dr.dot(-V, b_axis), dr.dot(-V, N))
     u1, u2 = quadrature_point(cone_id, k, T)
-    m_l = sample_vndf(wo_l, alpha, u1, u2, T)
+    R, weight, pdf = reflect_visible_normal(V, N, alpha, u1, u2, table, T)
     rough = alpha > 0
-    m = dr.select(rough, t_axis * m_l.x + b_axis * m_l.y + N * m_l.z, N)
-    R = V - 2.0 * dr.dot(V, m) * m
-    r_l = T.Vector3f(dr.dot(R, t_axis), dr.dot(R, b_axis), dr.dot(R, N))
-    g1 = dr.select(r_l.z > 0, 1.0 / (1.0 + smith_lambda(r_l, alpha)), 0.0)
-    norm = albedo_lookup(table, alpha, wo_l.z, T)
-    weight = dr.select(norm > 1e-4, g1 / dr.maximum(norm, 1e-4), 0.0)
-    pdf = vndf_pdf(wo_l, m_l, alpha)
     omega = 1.0 / dr.maximum(k * pdf, 1e-12)                     # the sub-cone's solid angle (sr)
     cos_angle = dr.clip(1.0 - omega / (2.0 * dr.pi), -1.0, 1.0)
     cone_angle = dr.minimum(dr.acos(cos_angle), max_cone_angle)

@@ -19,6 +19,11 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
                      hit_colour, initial_step, lane_outputs, prefiltered_view, surface)
 
 
+def lanes(params) -> int:
+    """Lanes per traced pixel: its `rays`."""
+    return int(params.rays)
+
+
 def prepare(idx, params, T):
     """`rays` adjacent lanes per traced pixel, and which ray each lane traces."""
     n_r = int(params.rays)
