@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 from .errors import SSCTError
-from .sweep_plan import code_version, frame_spec, plan, prepare_outdir, score_config, write_rows
+from .sweep_plan import code_version, frame_spec, plan, prepare_group, prepare_outdir, score_config, write_rows
 
 # A scoring task is small next to its frame; frames go first so every worker has work early.
 FRAME_PRIORITY = 10
@@ -36,10 +36,9 @@ def _worker_setup(variant: str | None, threads: int | None) -> None:
             dr.set_thread_count(int(threads))
 
 
-def prepare_task(spec, cache_dir, variant, threads):
-    from .pipeline import prepare_frame
+def prepare_task(sweep, spec, cache_dir, variant, threads):
     _worker_setup(variant, threads)
-    return prepare_frame(spec, cache_dir=cache_dir, variant=variant)
+    return prepare_group(sweep, spec, cache_dir=cache_dir, variant=variant)
 
 
 def score_task(frame, config, sweep_name, metrics, masks, version, charge_frame, variant, threads):
@@ -132,7 +131,7 @@ def distributed_sweep(sweep, outdir, cache_dir=None, progress: bool = True, limi
         for c, _ in todo:
             spec = frame_spec(sweep, c)
             if spec not in frames:
-                frames[spec] = client.submit(prepare_task, spec, cache, variant, threads,
+                frames[spec] = client.submit(prepare_task, sweep, spec, cache, variant, threads,
                                              key=f"frame-{spec.key}", priority=FRAME_PRIORITY,
                                              retries=1)
             left[spec] = left.get(spec, 0) + 1

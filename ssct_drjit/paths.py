@@ -11,10 +11,16 @@ frame is in pixels of screen motion, read at the median view depth z of frame 0 
 - 'drift': the camera moves sideways by step px x z_m x 2 tan(fov_x / 2) / W a frame (a point at
   z_m moves step px; sub-pixel steps barely move the true reflection, so what SSCT changes is its
   instability).
-`render_path` renders frame k's GBuffer at camera k, its reference (cached by camera, as every
-reference) and SSCT per pre-filter, and scores each frame (relMSE, HDR-FLIP) and each frame
-pair (`temporal.temporal_score`) over frame k's glossy pixels and its discontinuity mask
-(`discontinuity`, from SSCT's hits with the seed's defaults).
+`prepare_path` makes frame k's `pipeline.Frame` at camera k (GBuffer, reference cached by
+camera as every reference, masks), and with floor 'seeds' a second reference per frame with the
+next seed; `score_path` traces every frame with one TraceParams (`pipeline.score`) and scores
+each frame (the still metrics) and each frame pair (`temporal.temporal_score`, and HDR-FLIP of
+the frame SSCT shows against the one it would show had it changed as the reference did) over
+the masks. The temporal noise floor is, with floor 'seeds', half the temporal error of the
+second reference's change against the first's (measured: references of a path reuse their
+sample pattern, so their noise is partly the same from frame to frame), with floor 'variance'
+what the references' per-pixel variance puts into an uncorrelated change (an upper bound).
+`render_path` does both for several filters (`ssct path`).
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ import numpy as np
 from .errors import SSCTError
 
 MOTIONS = ("pan", "orbit", "dolly", "drift")
+FLOORS = ("seeds", "variance")
 MAX_PATH_FRAMES = 1024
 
 
@@ -39,14 +46,20 @@ class PathParams:
     motion: str = field(default="orbit", metadata=_doc("camera motion", MOTIONS))
     frames: int = field(default=24, metadata=_doc("frames on the path (the first at the scene's camera)"))
     step_px: float = field(default=1.0, metadata=_doc("screen motion per frame, pixels (at the median depth)"))
+    floor: str = field(default="seeds", metadata=_doc(
+        "temporal noise floor: 'seeds' renders a second reference per frame (measured), 'variance' "
+        "reads the references' variance (an upper bound, no second render)", FLOORS))
 
     def validate(self) -> "PathParams":
         if self.motion not in MOTIONS:
             raise SSCTError(f"motion: unknown motion '{self.motion}', choose one of {', '.join(MOTIONS)}")
         if isinstance(self.frames, bool) or int(self.frames) != self.frames or not 2 <= int(self.frames) <= MAX_PATH_FRAMES:
             raise SSCTError(f"frames: must be an integer in [2, {MAX_PATH_FRAMES}], got {self.frames!r}")
-        if not (math.isfinite(self.step_px) and self.step_px > 0):
-            raise SSCTError(f"step_px: must be a finite number > 0, got {self.step_px}")
+        if isinstance(self.step_px, bool) or not isinstance(self.step_px, (int, float)) \
+                or not (math.isfinite(self.step_px) and self.step_px > 0):
+            raise SSCTError(f"step_px: must be a finite number > 0, got {self.step_px!r}")
+        if self.floor not in FLOORS:
+            raise SSCTError(f"floor: unknown floor '{self.floor}', choose one of {', '.join(FLOORS)}")
         return self
 
 
@@ -92,118 +105,293 @@ def set_camera(loaded, camera) -> None:
     params.update()
 
 
+@dataclass(frozen=True)
+class PathSpec:
+    """What a path is made from: frame 0's `pipeline.FrameSpec` and the motion (hashable,
+    picklable: a Dask task's input, as a FrameSpec is)."""
+    frame: object
+    path: PathParams
+
+    @property
+    def key(self) -> str:
+        import hashlib
+        import json
+        from dataclasses import asdict
+        d = json.dumps([self.frame.key, asdict(self.path)], sort_keys=True)
+        return hashlib.sha256(d.encode()).hexdigest()[:16]
+
+    @property
+    def label(self) -> str:
+        return f"{self.frame.label} {self.path.motion} {self.path.frames}x{self.path.step_px:g}px"
+
+    def frame_spec(self, k: int):
+        """Frame k's FrameSpec: frame 0's, told apart by its place on the path."""
+        p = self.path
+        return replace(self.frame, path_frame=(p.motion, int(p.frames), float(p.step_px), int(k)))
+
+
 @dataclass
-class PathFrame:
-    """One frame of a path: its camera, depth, masks (glossy, discontinuity), reference and each
-    filter's reflection."""
-    camera: object
-    depth: np.ndarray
-    masks: dict
-    reference: np.ndarray
-    variance: np.ndarray
-    base: np.ndarray
-    reflection: dict            # filter -> HxWx3
-    reference_cached: bool
+class PreparedPath:
+    """A prepared path: a `pipeline.Frame` per camera, the second references (floor 'seeds'),
+    and where each frame pair's pixels were in the frame before (`temporal.reproject`)."""
+    spec: PathSpec
+    frames: list
+    second: list | None
+    reprojections: list          # [None, rp(1 <- 0), rp(2 <- 1), ...]
+    gbuffer_s: float = 0.0       # every frame's scene load and GBuffer, seconds
+    reference_s: float = 0.0     # every frame's references (both seeds), seconds
+    references_cached: int = 0   # of the frames' first references, how many came from the cache
+
+    def __getstate__(self):
+        return dict(self.__dict__)
+
+
+def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, progress=None,
+                 with_probe: bool = False) -> PreparedPath:
+    """Load the scene once, then per camera of the path its Frame (`pipeline.frame_on_scene`)
+    and, with floor 'seeds', its second reference; `progress(k)` after each frame."""
+    import time
+
+    from .gbuffer import scene_camera
+    from .pipeline import frame_on_scene
+    from .preflight import check_spec
+    from .reference import get_reference
+    from .scenes import load_scene
+    from .temporal import reproject
+    spec.path.validate()
+    check_spec(spec.frame)
+    t0 = time.perf_counter()
+    loaded = load_scene(spec.frame.scene, dict(spec.frame.overrides), spec.frame.roughness, variant)
+    scene_s = time.perf_counter() - t0
+    W, H = spec.frame.res
+    frames, second, reps = [], [] if spec.path.floor == "seeds" else None, []
+    second_params = replace(spec.frame.reference, seed=spec.frame.reference.seed + 1)
+    cameras = None
+    try:
+        for k in range(int(spec.path.frames)):
+            if k:
+                set_camera(loaded, cameras[k])
+            fr = frame_on_scene(spec.frame_spec(k), loaded, cache_dir=cache_dir, with_probe=with_probe,
+                                scene_s=scene_s if k == 0 else 0.0)
+            if cameras is None:
+                d = np.asarray(fr.gbuffer.depth, np.float64)
+                finite = np.isfinite(d) & (d > 0)
+                cameras = motion_cameras(scene_camera(loaded, W, H), spec.path,
+                                         float(np.median(d[finite])) if finite.any() else 1.0)
+            if second is not None:
+                t1 = time.perf_counter()
+                ref2, _ = get_reference(loaded, fr.gbuffer, second_params, cache_dir=cache_dir)
+                second.append(ref2)
+                fr.reference_s += time.perf_counter() - t1
+            reps.append(None if not frames else reproject(
+                fr.gbuffer.depth, fr.gbuffer.camera, frames[-1].gbuffer.depth, frames[-1].gbuffer.camera))
+            frames.append(fr)
+            if progress:
+                progress(k)
+    finally:
+        if cameras is not None:
+            set_camera(loaded, cameras[0])
+    return PreparedPath(spec, frames, second, reps, gbuffer_s=sum(f.gbuffer_s for f in frames),
+                        reference_s=sum(f.reference_s for f in frames),
+                        references_cached=sum(bool(f.reference_cached) for f in frames))
+
+
+TEMPORAL_METRICS = ("temporal-relmse", "temporal-flip", "flicker")
+
+
+@dataclass
+class PathScore:
+    """One TraceParams on a prepared path: each frame's `pipeline.Score`, the per-frame still
+    rows and the per-pair temporal rows, the reflections (HxWx3 per frame) and the per-pair
+    temporal-error maps."""
+    params: object
+    scores: list
+    still: list                 # {frame, mask, metric, value, noise_floor}
+    temporal: list              # {frame, mask, error, floor, flip, flip_floor, flicker, ref_change, pixels}
+    reflections: list
+    error_maps: list            # [None, HxW |dS - dR|^2 / (R^2 + eps) mean over RGB, ...]
+
+    def rows(self) -> list[dict]:
+        """The path's tidy rows, one per (metric, mask): a still metric's mean over frames
+        (`value`, with `value_p95`, `value_max` and the mean noise floor), and the temporal
+        metrics' means over frame pairs (`temporal-relmse` and `temporal-flip` with their
+        floors, `flicker` with the reference's own change as `ref_change`)."""
+        from .metrics import HIGHER_IS_BETTER
+        from .temporal import path_summary
+        out = []
+        keys = list(dict.fromkeys((r["metric"], r["mask"]) for r in self.still))
+        for m, mk in keys:
+            rs = [r for r in self.still if r["metric"] == m and r["mask"] == mk]
+            s = path_summary([r["value"] for r in rs])
+            floors = [r["noise_floor"] for r in rs if r["noise_floor"] is not None]
+            out.append(_row(m, mk, s["mean"], s, _nanmean(floors) if floors else None,
+                            _nanmean([r["pixels"] for r in rs]), m in HIGHER_IS_BETTER))
+        for mk in dict.fromkeys(r["mask"] for r in self.temporal):
+            rs = [r for r in self.temporal if r["mask"] == mk]
+            px = _nanmean([r["pixels"] for r in rs])
+            for m, v, f in (("temporal-relmse", "error", "floor"), ("temporal-flip", "flip", "flip_floor"),
+                            ("flicker", "flicker", None)):
+                s = path_summary([r[v] for r in rs])
+                row = _row(m, mk, s["mean"], s, None if f is None else _nanmean([r[f] for r in rs]), px, False)
+                if m == "flicker":
+                    row["ref_change"] = _nanmean([r["ref_change"] for r in rs])
+                out.append(row)
+        return out
+
+
+def _nanmean(values) -> float:
+    a = np.asarray([v for v in values if v is not None], np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else float("nan")
+
+
+def _row(metric, mask, value, s, floor, pixels, higher) -> dict:
+    below = (floor is not None and np.isfinite(value) and np.isfinite(floor)
+             and (value >= floor if higher else value <= floor))
+    return {"metric": metric, "mask": mask, "value": float(value), "value_p95": s["p95"], "value_max": s["max"],
+            "pixels": float(pixels), "noise_floor": floor, "higher_is_better": higher, "below_noise": bool(below),
+            "parameters": {}}
+
+
+def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), masks=("glossy", "discontinuity"),
+               warm: int = 0) -> PathScore:
+    """Trace every frame of `prepared` with `params` (`pipeline.score`: first call plus `warm`
+    timed calls) and score it per frame and per frame pair (module doc)."""
+    from .metrics import RELMSE_EPS, flip_hdr
+    from .pipeline import score
+    from .temporal import temporal_score, warp
+    scores, still, temporal, refl, maps = [], [], [], [], []
+    for k, fr in enumerate(prepared.frames):
+        s = score(fr, params, metrics=metrics, masks=masks, warm=warm)
+        scores.append(s)
+        img = s.result.reflection.astype(np.float64)
+        refl.append(img)
+        for r in s.rows:
+            still.append({"frame": k, "mask": r.mask, "metric": r.metric, "value": r.value,
+                          "noise_floor": r.noise_floor, "pixels": r.pixels})
+        if k == 0:
+            maps.append(None)
+            continue
+        prev, rp = prepared.frames[k - 1], prepared.reprojections[k]
+        R, Rp = fr.reference.radiance, prev.reference.radiance
+        d_s = img - warp(refl[k - 1], rp)
+        d_r = R - warp(Rp, rp)
+        maps.append(np.where(rp.valid, np.mean((d_s - d_r) ** 2 / (np.asarray(R, np.float64) ** 2 + RELMSE_EPS),
+                                               axis=-1), np.nan))
+        followed = np.maximum(warp(refl[k - 1], rp) + d_r, 0.0)   # the frame had SSCT changed as the reference
+        for mk in masks:
+            mask = fr.masks.get(mk)
+            if mask is None:
+                continue
+            t = temporal_score(img, refl[k - 1], R, Rp, fr.reference.variance, prev.reference.variance, rp, mask)
+            m = np.asarray(mask, bool) & rp.valid
+            flip = flip_hdr(fr.base + img, fr.base + followed, m)[0] if m.any() else float("nan")
+            floor, flip_floor = t.floor, float("nan")
+            if prepared.second is not None:
+                r2, r2p = prepared.second[k].radiance, prepared.second[k - 1].radiance
+                pair = temporal_score(r2, r2p, R, Rp, 0 * R, 0 * Rp, rp, mask)
+                floor = 0.5 * pair.error          # E|dR2 - dR1|^2 is both references' noise
+                if m.any():
+                    f2 = np.maximum(warp(r2p, rp) + d_r, 0.0)
+                    flip_floor = flip_hdr(fr.base + r2, fr.base + f2, m)[0]
+            temporal.append({"frame": k, "mask": mk, "error": t.error, "floor": floor, "flip": flip,
+                             "flip_floor": flip_floor, "flicker": t.flicker, "ref_change": t.ref_change,
+                             "pixels": t.pixels})
+    return PathScore(params, scores, still, temporal, refl, maps)
 
 
 @dataclass
 class PathResult:
-    """A rendered path: its frames, per-frame still rows and per-pair temporal rows."""
+    """`render_path`'s output: the prepared path and each filter's PathScore."""
     path: PathParams
-    frames: list
-    still: list                 # {frame, filter, mask, metric, value}
-    temporal: list              # {frame, filter, mask, error, floor, flicker, ref_change, pixels}
+    prepared: PreparedPath
+    scores: dict                # filter -> PathScore
+
+    @property
+    def still(self) -> list:
+        return [{"filter": f, **{k: r[k] for k in ("frame", "mask", "metric", "value")}}
+                for f, s in self.scores.items() for r in s.still]
+
+    @property
+    def temporal(self) -> list:
+        return [{"filter": f, **r} for f, s in self.scores.items() for r in s.temporal]
 
     def summary(self) -> dict:
-        """filter -> mask -> the still metrics' mean / p95 / max over frames and the temporal
-        numbers' means (error against its floor)."""
-        from .temporal import path_summary
+        """filter -> mask -> metric -> {mean, p95, max, noise_floor} (the rows of PathScore)."""
         out = {}
-        for f in dict.fromkeys(r["filter"] for r in self.still):
-            out[f] = {}
-            for mk in dict.fromkeys(r["mask"] for r in self.still):
-                s = {m: path_summary([r["value"] for r in self.still
-                                      if r["filter"] == f and r["mask"] == mk and r["metric"] == m])
-                     for m in dict.fromkeys(r["metric"] for r in self.still)}
-                t = [r for r in self.temporal if r["filter"] == f and r["mask"] == mk]
-                with np.errstate(all="ignore"):
-                    s["temporal"] = {k: float(np.nanmean([r[k] for r in t])) if t else float("nan")
-                                     for k in ("error", "floor", "flicker", "ref_change")}
-                out[f][mk] = s
+        for f, s in self.scores.items():
+            for r in s.rows():
+                out.setdefault(f, {}).setdefault(r["mask"], {})[r["metric"]] = {
+                    "mean": r["value"], "p95": r["value_p95"], "max": r["value_max"], "noise_floor": r["noise_floor"],
+                    **({"ref_change": r["ref_change"]} if "ref_change" in r else {})}
         return out
 
 
 def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cache_dir=None,
-                variant: str | None = None, progress=None) -> PathResult:
-    """Render, trace and score a path (module doc). `spec`: a `pipeline.FrameSpec` (scene, size,
-    GBuffer and reference settings) of frame 0; `params`: TraceParams (its filter replaced by
-    each of `filters`); `progress(k)`: called after each frame."""
-    from .gbuffer import render_gbuffer, scene_camera
-    from .metrics import evaluate
+                variant: str | None = None, progress=None, masks=("glossy", "discontinuity")) -> PathResult:
+    """Prepare the path of `spec` (frame 0's FrameSpec) and score `params` with each of
+    `filters` on it (module doc)."""
     from .preflight import check_spec
-    from .reference import get_reference
-    from .scenes import load_scene
-    from .temporal import reproject, temporal_score
-    from .discontinuity import seed_mask
-    from .trace import TraceParams, composite_base, trace
     path.validate()
     check_spec(spec, filters=tuple(filters))
     params = params.validate()
-    loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
-    W, H = spec.res
-    gs = spec.gbuffer
-
-    def gbuffer():
-        return render_gbuffer(loaded, W, H, direct_spp=gs.direct_spp, albedo_spp=gs.albedo_spp, seed=gs.seed,
-                              layers=gs.layers)
-    g0 = gbuffer()
-    finite = np.isfinite(g0.depth) & (g0.depth > 0)
-    depth = float(np.median(g0.depth[finite])) if finite.any() else 1.0
-    cameras = motion_cameras(scene_camera(loaded, W, H), path, depth)
-    frames, still, temporal = [], [], []
-    for k, cam in enumerate(cameras):
-        if k:
-            set_camera(loaded, cam)
-        g = g0 if k == 0 else gbuffer()
-        ref, cached = get_reference(loaded, g, spec.reference, cache_dir=cache_dir)
-        base = composite_base(g)
-        results = {f: trace(g, replace(params, filter=f)) for f in filters}
-        refl = {f: r.reflection.astype(np.float64) for f, r in results.items()}
-        glossy = np.asarray(ref.glossy, bool)
-        seed = results.get("mip") if replace(params, filter="mip") == TraceParams() else None   # the mask's own trace
-        masks = {"glossy": glossy, "discontinuity": seed_mask(g, glossy, seed)}
-        fr = PathFrame(g.camera, np.asarray(g.depth, np.float64), masks, ref.radiance, ref.variance, base, refl,
-                       cached)
-        for f in filters:
-            for row in evaluate(refl[f], ref.radiance, masks, ["relmse", "flip-hdr"], variance=ref.variance, base=base):
-                still.append({"frame": k, "filter": f, "mask": row.mask, "metric": row.metric, "value": row.value})
-        if frames:
-            prev = frames[-1]
-            rp = reproject(fr.depth, fr.camera, prev.depth, prev.camera)
-            for f in filters:
-                for mname, mask in masks.items():
-                    s = temporal_score(refl[f], prev.reflection[f], fr.reference, prev.reference, fr.variance,
-                                       prev.variance, rp, mask)
-                    temporal.append({"frame": k, "filter": f, "mask": mname, "error": s.error, "floor": s.floor,
-                                     "flicker": s.flicker, "ref_change": s.ref_change, "pixels": s.pixels})
-        frames.append(fr)
-        if progress:
-            progress(k)
-    set_camera(loaded, cameras[0])
-    return PathResult(path, frames, still, temporal)
+    prepared = prepare_path(PathSpec(spec, path), cache_dir=cache_dir, variant=variant, progress=progress,
+                            with_probe=params.fallback == "probe")
+    scores = {f: score_path(prepared, replace(params, filter=f), masks=masks) for f in filters}
+    return PathResult(path, prepared, scores)
 
 
-def write_animation(result: PathResult, path, exposure: float = 0.0, ms_per_frame: int = 125):
-    """An animated WebP (Pillow): per frame, each filter's composite beside the reference's,
-    left to right in `frames[0].reflection`'s order, the reference last."""
-    from PIL import Image
+ERROR_MAP_MAX = 0.1     # the temporal-error maps' colour scale: |dS - dR|^2 / (R^2 + eps), 0 .. this
+
+
+def animation_frames(prepared: PreparedPath, columns: list, exposure: float = 0.0) -> list:
+    """Per frame an RGB uint8 image: one column per (title, PathScore) of `columns`, its
+    composite above its temporal-error map (viridis, 0 .. ERROR_MAP_MAX; black on frame 0 and
+    where disoccluded), then the reference's composite above black."""
+    from matplotlib import colormaps
 
     from .metrics import tonemap
-    images = []
-    for fr in result.frames:
-        tiles = [fr.base + fr.reflection[f] for f in fr.reflection] + [fr.base + fr.reference]
-        row = np.concatenate([tonemap(t, exposure) for t in tiles], axis=1)
-        images.append(Image.fromarray((np.clip(row, 0, 1) * 255 + 0.5).astype(np.uint8)))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=ms_per_frame, loop=0, lossless=True,
-                   format="WEBP")
-    return path
+    cmap = colormaps["viridis"]
+    out = []
+    for k, fr in enumerate(prepared.frames):
+        tops, bottoms = [], []
+        for s in columns:
+            tops.append(tonemap(fr.base + s.reflections[k], exposure))
+            e = s.error_maps[k]
+            if e is None:
+                bottoms.append(np.zeros_like(tops[-1]))
+            else:
+                rgb = cmap(np.clip(np.nan_to_num(e, nan=0.0) / ERROR_MAP_MAX, 0, 1))[..., :3]
+                bottoms.append(np.where(np.isfinite(e)[..., None], rgb, 0.0))
+        tops.append(tonemap(fr.base + fr.reference.radiance, exposure))
+        bottoms.append(np.zeros_like(tops[-1]))
+        img = np.concatenate([np.concatenate(tops, axis=1), np.concatenate(bottoms, axis=1)], axis=0)
+        out.append((np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8))
+    return out
+
+
+def webp_bytes(images: list, ms_per_frame: int = 125, quality: int = 80) -> bytes:
+    """An animated WebP (Pillow, lossy at `quality`, looping) of RGB uint8 frames."""
+    import io
+
+    from PIL import Image
+    frames = [Image.fromarray(a) for a in images]
+    buf = io.BytesIO()
+    frames[0].save(buf, save_all=True, append_images=frames[1:], duration=ms_per_frame, loop=0,
+                   quality=quality, method=4, format="WEBP")
+    return buf.getvalue()
+
+
+def series(score: PathScore) -> dict:
+    """The per-frame curves of a PathScore: mask -> metric -> [value per frame] (temporal ones
+    from frame 1, NaN at frame 0), with the temporal floors."""
+    n = len(score.reflections)
+    out: dict = {}
+    for r in score.still:
+        out.setdefault(r["mask"], {}).setdefault(r["metric"], [float("nan")] * n)[r["frame"]] = r["value"]
+    for r in score.temporal:
+        d = out.setdefault(r["mask"], {})
+        for name, key in (("temporal-relmse", "error"), ("temporal-relmse floor", "floor"),
+                          ("temporal-flip", "flip"), ("flicker", "flicker")):
+            d.setdefault(name, [float("nan")] * n)[r["frame"]] = r[key]
+    return out

@@ -68,7 +68,9 @@ CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32,
 class FrameSpec:
     """What one frame is made from. `scene`: a built-in name or a Mitsuba XML path;
     `roughness`: GGX alpha for every roughness key (None: the scene's own); `res`: (W, H)
-    pixels; `overrides`: ((stable key, value), ...) applied after the roughness."""
+    pixels; `overrides`: ((stable key, value), ...) applied after the roughness; `path_frame`:
+    (motion, frames, step px, k) for frame k of a camera path (`paths.PathSpec`), () for the
+    scene's own camera."""
     scene: str
     roughness: float | None = None
     res: tuple[int, int] = DEFAULT_RES
@@ -76,13 +78,14 @@ class FrameSpec:
     gbuffer: GBufferSettings = RUN_GBUFFER
     reference: ReferenceParams = ReferenceParams()
     probe: ProbeParams = ProbeParams()
+    path_frame: tuple = ()
 
     @property
     def key(self) -> str:
         """A stable hex digest of the spec (the same in every process and machine)."""
-        d = json.dumps([self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
-                        self.gbuffer.key_dict(), asdict(self.reference), asdict(self.probe)],
-                       sort_keys=True, default=str)
+        d = [self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
+             self.gbuffer.key_dict(), asdict(self.reference), asdict(self.probe)]
+        d = json.dumps(d + [list(self.path_frame)] if self.path_frame else d, sort_keys=True, default=str)
         return hashlib.sha256(d.encode()).hexdigest()[:16]
 
     @property
@@ -124,15 +127,23 @@ def prepare_frame(spec: FrameSpec, cache_dir=None, variant: str | None = None, p
 
     `progress(spp, noise_level)` follows the reference's convergence. `with_reference=False`
     makes the GBuffer only (reference, masks: None); `with_probe` defaults to `with_reference`."""
-    from .gbuffer import render_gbuffer
-    from .reference import get_reference
     from .scenes import load_scene
     from .preflight import check_spec
-    from .trace import composite_base
     check_spec(spec, reference=with_reference)
     t0 = time.perf_counter()
     loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness, variant)
-    scene_s = time.perf_counter() - t0
+    return frame_on_scene(spec, loaded, cache_dir, progress, with_reference, with_probe,
+                          scene_s=time.perf_counter() - t0)
+
+
+def frame_on_scene(spec: FrameSpec, loaded, cache_dir=None, progress=None, with_reference: bool = True,
+                   with_probe: bool | None = None, scene_s: float = 0.0) -> Frame:
+    """`prepare_frame` on a scene already loaded (`scenes.load_scene`), at its sensor's present
+    pose (a camera path moves it); `scene_s`: the load's seconds, charged to the GBuffer."""
+    from .gbuffer import render_gbuffer
+    from .reference import get_reference
+    from .trace import composite_base
+    t0 = time.perf_counter() - scene_s
     g = render_gbuffer(loaded, *spec.res, direct_spp=spec.gbuffer.direct_spp,
                        albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed, layers=spec.gbuffer.layers)
     gbuffer_s = time.perf_counter() - t0

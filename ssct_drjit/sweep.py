@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .sweep_plan import Sweep, build_table, code_version, frame_spec, plan, prepare_outdir, score_config, write_rows
+from .sweep_plan import (Sweep, build_table, code_version, frame_spec, plan, prepare_group, prepare_outdir,
+                         score_config, write_rows)
 
 
 def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool = True,
@@ -24,7 +25,6 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
                           workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
         return build_table(outdir, sweep)
     from tqdm import tqdm
-    from .pipeline import prepare_frame
     from .variant import use_variant
     use_variant(variant)
     out = prepare_outdir(sweep, outdir)
@@ -36,7 +36,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
         bar.set_postfix_str(f"{Path(c.scene).stem} a={c.roughness} {c.filter}/{c.cone_mapping}")
         spec = frame_spec(sweep, c)
         if frame is None or frame.spec != spec:
-            frame = prepare_frame(spec, cache_dir=cache_dir, variant=variant)   # one frame held at a time
+            frame = prepare_group(sweep, spec, cache_dir=cache_dir, variant=variant)   # one frame (or path) held at a time
         write_rows(out, c, score_config(frame, c, sweep.name, sweep.metrics, sweep.masks, version, first))
     bar.close()
     return build_table(out, sweep)

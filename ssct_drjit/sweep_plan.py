@@ -8,7 +8,10 @@ temporary file and a rename) the moment it finishes, so a killed sweep, run agai
 only the configurations that have no file, and the final table (Parquet + CSV, rebuilt from
 the row files) has neither duplicates nor gaps. A configuration's group (scene, roughness,
 resolution) names its frame (`frame_spec`): one GBuffer and reference shared by every
-configuration of the group.
+configuration of the group. With a `[path]` section every configuration is a camera path
+instead (`paths`): its group's frame is the path's frames (a `paths.PathSpec`), its rows hold
+the still metrics' mean, 95th percentile and max over the frames and the temporal metrics, and
+beside its row file it writes paths/<config_id>.webp (the video) and .json (per-frame curves).
 """
 from __future__ import annotations
 
@@ -43,15 +46,16 @@ class Config:
     filter: str
     cone_mapping: str
     quality: tuple[tuple[str, object], ...]
+    path: tuple[tuple[str, object], ...] = ()     # PathParams items of a path sweep, () for frames
 
     @property
     def group(self) -> tuple:
-        return (self.scene, self.roughness, self.res)
+        return (self.scene, self.roughness, self.res, self.path)
 
     @property
     def config_id(self) -> str:
-        key = json.dumps([self.scene, self.roughness, list(self.res), self.filter,
-                          self.cone_mapping, list(self.quality)], sort_keys=True)
+        key = [self.scene, self.roughness, list(self.res), self.filter, self.cone_mapping, list(self.quality)]
+        key = json.dumps(key + [list(self.path)] if self.path else key, sort_keys=True)
         return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -65,6 +69,7 @@ class Sweep:
     gbuffer: dict = field(default_factory=dict)
     reference: dict = field(default_factory=dict)
     probe: dict = field(default_factory=dict)
+    camera_path: dict = field(default_factory=dict)     # the [path] section
 
 
 def _parse_res(text, where):
@@ -74,7 +79,28 @@ def _parse_res(text, where):
         raise SSCTError(f"{where}: [grid] res '{text}': {e}") from None
 
 
-TOP_LEVEL = ("version", "name", "metrics", "masks", "grid", "quality", "gbuffer", "reference", "probe")
+TOP_LEVEL = ("version", "name", "metrics", "masks", "grid", "quality", "gbuffer", "reference", "probe", "path")
+
+
+def _path_grid(path: Path, section: dict) -> list[tuple]:
+    """The [path] section's PathParams (each key a value or a list of values) as item tuples;
+    [()] without one."""
+    from .paths import PathParams
+    if not section:
+        return [()]
+    known = [f for f in PathParams.__dataclass_fields__]
+    for k in section:
+        if k not in known:
+            raise SSCTError(f"{path}: unknown [path] key '{k}' (known: {', '.join(known)})")
+    lists = {k: (v if isinstance(v, list) else [v]) for k, v in section.items()}
+    out = []
+    for values in itertools.product(*lists.values()):
+        try:
+            p = PathParams(**dict(zip(lists, values))).validate()
+        except SSCTError as e:
+            raise SSCTError(f"{path}: [path] {e}") from None
+        out.append(tuple((k, getattr(p, k)) for k in known))
+    return out
 
 
 def load_config(path: str | Path) -> Sweep:
@@ -144,8 +170,9 @@ def load_config(path: str | Path) -> Sweep:
                 raise SSCTError(f"{path}: unknown [{section}] key '{k}' (known: {', '.join(sorted(keys))})")
     configs, seen = [], set()
     defaults = TraceParams()
-    for scene, r, wh, flt, cone, *qv in itertools.product(
-            scenes, roughness, res, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
+    paths = _path_grid(path, cfg.get("path", {}))
+    for scene, r, wh, pth, flt, cone, *qv in itertools.product(
+            scenes, roughness, res, paths, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
         if scene in BUILTIN and not BUILTIN[scene].roughness_keys:
             if r is not roughness[0]:
                 continue          # e.g. roughness-map: its own roughness, one configuration
@@ -159,14 +186,14 @@ def load_config(path: str | Path) -> Sweep:
         if q.get("method") == "sssr":        # rays read level 0 of any filter, with no cone
             flt, cone = grid["filters"][0], cones[0]
         q = tuple(q.items())
-        if (scene, r, wh, flt, cone, q) in seen:
+        if (scene, r, wh, pth, flt, cone, q) in seen:
             continue
-        seen.add((scene, r, wh, flt, cone, q))
+        seen.add((scene, r, wh, pth, flt, cone, q))
         try:
             TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
         except SSCTError as e:
             raise SSCTError(f"{path}: [quality] {e}") from None
-        configs.append(Config(scene, r, wh, flt, cone, q))
+        configs.append(Config(scene, r, wh, flt, cone, q, pth))
     if "at" in cfg.get("probe", {}):
         cfg["probe"]["at"] = tuple(cfg["probe"]["at"])
     try:
@@ -180,7 +207,7 @@ def load_config(path: str | Path) -> Sweep:
     _check_memory(path, res, grid["filters"], q_lists, cfg.get("reference", {}))
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
-                 probe=cfg.get("probe", {}))
+                 probe=cfg.get("probe", {}), camera_path=cfg.get("path", {}))
 
 
 def _check_memory(path, res, filters, q_lists: dict, reference: dict) -> None:
@@ -221,14 +248,35 @@ def code_version() -> str:
     return __version__
 
 
-def frame_spec(sweep: Sweep, c: Config) -> FrameSpec:
-    """The pipeline.FrameSpec of a configuration's group (its [gbuffer], [reference] and [probe] settings)."""
+def frame_spec(sweep: Sweep, c: Config):
+    """The pipeline.FrameSpec of a configuration's group (its [gbuffer], [reference] and [probe]
+    settings); for a path configuration the `paths.PathSpec` of that frame and its motion."""
     gb = dict(sweep.gbuffer)
     if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
         gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
-    return FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
+    spec = FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
                      gbuffer=replace(RUN_GBUFFER, **gb), reference=replace(SWEEP_REFERENCE, **sweep.reference),
                      probe=ProbeParams(**sweep.probe))
+    if not c.path:
+        return spec
+    from .paths import PathParams, PathSpec
+    return PathSpec(spec, PathParams(**dict(c.path)))
+
+
+def still_spec(spec) -> FrameSpec:
+    """A group's frame spec, or for a path the FrameSpec of its first frame."""
+    return getattr(spec, "frame", spec)
+
+
+def prepare_group(sweep: Sweep, spec, cache_dir=None, variant: str | None = None):
+    """A group's prepared frame (`pipeline.prepare_frame`), or its prepared path (`paths.prepare_path`,
+    with probes where a configuration of the sweep falls back to one)."""
+    from .pipeline import prepare_frame
+    if isinstance(spec, FrameSpec):
+        return prepare_frame(spec, cache_dir=cache_dir, variant=variant)
+    from .paths import prepare_path
+    probe = any(dict(c.quality).get("fallback") == "probe" for c in sweep.configs)
+    return prepare_path(spec, cache_dir=cache_dir, variant=variant, with_probe=probe)
 
 
 def config_params(c: Config) -> TraceParams:
@@ -239,9 +287,16 @@ def config_params(c: Config) -> TraceParams:
 def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> list[dict]:
     """The tidy rows of one scored configuration (`s`: pipeline.Score). The frame's GBuffer and
     reference times are charged to one configuration of the group (`charge_frame`)."""
+    base = _base_row(sweep_name, c, frame, s, version, charge_frame)
+    return [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
+             "metric_parameters": json.dumps(r.parameters, default=str)} for r in s.rows]
+
+
+def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> dict:
+    """The columns every row of a configuration shares (config_rows)."""
     params, result, warm, first = s.params, s.result, s.warm, s.first
     ref = frame.reference
-    base = {
+    return {
         "sweep": sweep_name, "config_id": c.config_id,
         "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
         "roughness": float("nan") if c.roughness is None else c.roughness,
@@ -262,8 +317,6 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
         "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
         "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
     }
-    return [{**base, **{k: v for k, v in r.to_dict().items() if k != "parameters"},
-             "metric_parameters": json.dumps(r.parameters, default=str)} for r in s.rows]
 
 
 _EXACT: dict = {}      # (frame key, R2 parameters) -> budget.Exact of this process (continued as needed)
@@ -299,19 +352,66 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     return out
 
 
+@dataclass
+class ConfigOutput:
+    """What one configuration's task returns: its rows and the files written beside its row file
+    (name under the results folder -> bytes; a path's video and curves)."""
+    rows: list[dict]
+    files: dict = field(default_factory=dict)
+
+
 def score_config(frame, c: Config, sweep_name: str, metrics, masks, version: str,
-                 charge_frame: bool) -> list[dict]:
+                 charge_frame: bool) -> ConfigOutput:
     """Trace and score one configuration on its prepared frame: its rows (a task), with the
-    error budget's columns on the rows of the budget's masks."""
+    error budget's columns on the rows of the budget's masks; on a prepared path,
+    `score_path_config`'s."""
     import time
 
     from .pipeline import score
+    if not hasattr(frame, "gbuffer"):
+        return score_path_config(frame, c, sweep_name, metrics, masks, version, charge_frame)
     t0 = time.perf_counter()
     s = score(frame, config_params(c), metrics=metrics, masks=masks, warm=1)
     rows = config_rows(sweep_name, c, frame, s, version, charge_frame)
     cols = budget_columns(frame, s.params, s.result)
     config_s = time.perf_counter() - t0     # score and budget: the configuration's whole task
-    return [{**r, **cols.get(r["mask"], {}), "config_s": config_s} for r in rows]
+    return ConfigOutput([{**r, **cols.get(r["mask"], {}), "config_s": config_s} for r in rows])
+
+
+PATH_VIDEO_QUALITY = 70      # lossy WebP quality of a path sweep's videos (a 24-frame 256x192 path: ~0.2 MB)
+
+
+def score_path_config(prepared, c: Config, sweep_name: str, metrics, masks, version: str,
+                      charge_frame: bool) -> ConfigOutput:
+    """A path configuration: `paths.score_path` over every frame (no error budget: it is a still
+    frame's), the rows of `PathScore.rows` with the configuration's columns and the path's
+    (`path_<key>`), and its video and per-frame curves as files."""
+    import statistics
+    import time
+
+    from .paths import animation_frames, series, webp_bytes
+    from .paths import score_path
+    t0 = time.perf_counter()
+    ps = score_path(prepared, config_params(c), metrics=metrics, masks=masks)
+    first = ps.scores[0]
+    later = ps.scores[1:] or ps.scores
+    # frame 0's first call records and compiles; the later frames' calls are the warm ones
+    warm = {k: statistics.median(float(s.first[k]) for s in later) for k in first.first
+            if isinstance(first.first[k], (int, float))}
+    s0 = replace(first, warm=warm, wall_s=sum(s.wall_s for s in ps.scores), score_s=sum(s.score_s for s in ps.scores))
+    charged = replace(prepared.frames[0], gbuffer_s=prepared.gbuffer_s, reference_s=prepared.reference_s,
+                      reference_cached=prepared.references_cached == len(prepared.frames),
+                      probe_s=sum(f.probe_s for f in prepared.frames))
+    rows = [{**_base_row(sweep_name, c, charged, s0, version, charge_frame), **r,
+             "metric_parameters": "{}", **{f"path_{k}": v for k, v in c.path},
+             "path_references_cached": prepared.references_cached} for r in ps.rows()]
+    config_s = time.perf_counter() - t0
+    for r in rows:
+        r.pop("parameters", None)
+        r["config_s"] = config_s
+    video = webp_bytes(animation_frames(prepared, [ps]), quality=PATH_VIDEO_QUALITY)
+    curves = json.dumps({"config_id": c.config_id, "filter": c.filter, "series": series(ps)}, default=_json_default)
+    return ConfigOutput(rows, {f"paths/{c.config_id}.webp": video, f"paths/{c.config_id}.json": curves.encode()})
 
 
 def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
@@ -328,10 +428,14 @@ def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, b
     return out
 
 
-def write_rows(outdir, c: Config, rows: list[dict]) -> Path:
-    """One configuration's rows, as one file written atomically (a resumed sweep skips it)."""
+def write_rows(outdir, c: Config, output: ConfigOutput) -> Path:
+    """One configuration's files, then its rows as one file written atomically, last: a resumed
+    sweep skips a configuration with a row file, and one without it is run again in full."""
+    from .files import write_bytes_atomic
+    for name, data in output.files.items():
+        write_bytes_atomic(Path(outdir) / name, data)
     return write_text_atomic(Path(outdir) / "rows" / f"{c.config_id}.json",
-                             json.dumps(rows, default=_json_default))
+                             json.dumps(output.rows, default=_json_default))
 
 
 def prepare_outdir(sweep: Sweep, outdir) -> Path:
@@ -457,7 +561,7 @@ def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
     sizes = list(dict.fromkeys(sizes))      # a frame smaller than both: one calibration at its size
     pts, t_start = [], time.perf_counter()
     for res in sizes:
-        spec = replace(frame_spec(sweep, c), res=res)
+        spec = replace(still_spec(frame_spec(sweep, c)), res=res)     # a path: its first frame
         t0 = time.perf_counter()
         frame = prepare_frame(spec, cache_dir=scratch.name, variant=variant)
         t1 = time.perf_counter()
@@ -492,12 +596,18 @@ def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, varian
     todo = plan(sweep, outdir)
     done, total = status(sweep, outdir)
     specs = list(dict.fromkeys(frame_spec(sweep, c) for c, _ in todo))
+    # a path's frames: its frame count of GBuffers and traces, twice the references with floor 'seeds'
+    frames = {s: int(s.path.frames) if hasattr(s, "path") else 1 for s in specs}
+    refs_per = {s: frames[s] * (2 if hasattr(s, "path") and s.path.floor == "seeds" else 1) for s in specs}
     lines = [f"sweep {sweep.name}: {total} configurations, {done} done in {outdir}, "
-             f"{len(todo)} to run on {len(specs)} frames"]
+             f"{len(todo)} to run on {len(specs)} " + ("paths" if any(hasattr(s, "path") for s in specs) else "frames")
+             + (f" ({sum(frames.values())} frames)" if any(hasattr(s, "path") for s in specs) else "")]
     if not todo:
         return "\n".join(lines)
-    cached = _reference_cached(specs, cache_dir, variant)
-    lines.append(f"references: {sum(cached.values())} of {len(specs)} cached")
+    cached = _reference_cached([still_spec(s) for s in specs], cache_dir, variant)
+    cached = {s: cached[still_spec(s)] for s in specs}       # a path: its first frame's (rendered with the rest)
+    lines.append(f"references: {sum(refs_per[s] for s in specs if cached[s])} of {sum(refs_per.values())} cached"
+                 + (" (a path counted as cached when its first frame is)" if any(hasattr(s, "path") for s in specs) else ""))
     rates = _row_rates(outdir) if done else None
     if calibrate and (rates is None or (rates["reference"] is None and not all(cached.values()))):
         cal = _calibrated_rates(sweep, todo[0][0], cache_dir, variant)
@@ -510,19 +620,24 @@ def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, varian
         rates["reference"] = (0.0, 0.0)
         rates["source"] += " (no reference rendered there: their time left out)"
     peak = max((max(memory_estimate(s.res, tuple({c.filter for c, _ in todo}), s.gbuffer.layers,
-                                    s.reference.spp_batch).values()) for s in specs), default=0)
+                                    s.reference.spp_batch).values()) for s in map(still_spec, specs)), default=0)
     lines.append(f"memory: ~{peak / 1024 ** 3:.1f} GiB at the largest frame's peak stage")
     if rates is None:
         return "\n".join(lines)
     def cost(stage, n):
         fixed, per_px = rates[stage]
         return fixed + per_px * n
-    gbuf = sum(cost("gbuffer", s.res[0] * s.res[1]) for s in specs)
-    refs = sum(cost("reference", s.res[0] * s.res[1]) for s in specs if not cached[s])
-    conf = sum(cost("score", c.res[0] * c.res[1]) for c, _ in todo)
+
+    def px(s):
+        w, h = still_spec(s).res
+        return w * h
+    per_config = {c: frames[frame_spec(sweep, c)] for c, _ in todo}
+    gbuf = sum(frames[s] * cost("gbuffer", px(s)) for s in specs)
+    refs = sum(refs_per[s] * cost("reference", px(s)) for s in specs if not cached[s])
+    conf = sum(per_config[c] * cost("score", c.res[0] * c.res[1]) for c, _ in todo)
     t = gbuf + refs + conf
     lines.append(f"estimate (rates from {rates['source']}): GBuffers {_fmt_s(gbuf)}, references "
-                 f"{_fmt_s(refs)} ({len(specs) - sum(cached.values())} to render), configurations {_fmt_s(conf)}; "
-                 f"total {_fmt_s(t)} in this process, "
+                 f"{_fmt_s(refs)} ({sum(refs_per[s] for s in specs if not cached[s])} to render), "
+                 f"configurations {_fmt_s(conf)}; total {_fmt_s(t)} in this process, "
                  + ", ".join(f"~{_fmt_s(t / n)} on {n} workers" for n in (2, 4, 8)))
     return "\n".join(lines)

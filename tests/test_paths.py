@@ -61,17 +61,23 @@ def test_ssct_path_renders_scores_and_animates(tmp_path):
                 "--cache-dir", str(tmp_path / "cache"), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "p" / "path.json").read_text())
-    assert s["path"] == {"motion": "drift", "frames": 4, "step_px": 0.5} and s["filters"] == ["mip", "gaussian"]
+    assert s["path"] == {"motion": "drift", "frames": 4, "step_px": 0.5, "floor": "seeds"}
+    assert s["filters"] == ["mip", "gaussian"]
     assert len(s["temporal"]) == 3 * 2 * 2                 # frame pairs x filters x (glossy, discontinuity)
     for f in ("mip", "gaussian"):
-        t = s["summary"][f]["glossy"]["temporal"]
-        assert all(np.isfinite(t[k]) and t[k] >= 0 for k in ("error", "floor", "flicker", "ref_change"))
-        assert s["summary"][f]["glossy"]["relmse"]["max"] >= s["summary"][f]["glossy"]["relmse"]["mean"]
+        g = s["summary"][f]["glossy"]
+        for k in ("temporal-relmse", "temporal-flip", "flicker"):
+            assert np.isfinite(g[k]["mean"]) and g[k]["mean"] >= 0
+        assert 0 < g["temporal-relmse"]["noise_floor"] < g["temporal-relmse"]["mean"]
+        assert g["relmse"]["max"] >= g["relmse"]["p95"] >= g["relmse"]["mean"]
         assert set(s["summary"][f]) == {"glossy", "discontinuity"}
     from PIL import Image
-    with Image.open(tmp_path / "p" / "path.webp") as im:
-        assert im.n_frames == 4 and im.size == (48 * 3, 36)
+    with Image.open(tmp_path / "p" / "path.webp") as im:      # filters and the reference; error maps below
+        assert im.n_frames == 4 and im.size == (48 * 3, 36 * 2)
     assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2 * 2
+    page = (tmp_path / "p" / "index.html").read_text()
+    assert 'src="path.webp"' in page and 'src="curves_glossy.png"' in page and str(tmp_path) not in page
+    assert (tmp_path / "p" / "curves_glossy.png").stat().st_size > 1000
 
 
 def test_bad_path_flags_fail_in_one_line(tmp_path):

@@ -32,18 +32,21 @@ def cmd_run(args) -> int:
 
 
 def cmd_path(args) -> int:
-    """A camera path: GBuffer, reference and SSCT per filter each frame; still and temporal scores,
-    path.json, frames.csv and an animated path.webp."""
+    """A camera path: GBuffer, references and SSCT per filter each frame; still and temporal
+    scores, path.json, frames.csv, an animated path.webp, per-frame curves and index.html."""
     import csv
     import io
+    from dataclasses import asdict
 
-    from ..paths import PathParams, render_path, write_animation
+    from ..paths import PathParams, animation_frames, render_path, series, webp_bytes
+    from ..preflight import scene_label
+    from ..report.temporal import curves_plot, path_page
     from ..variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
     try:
         path = A.collect(args, PathParams, dest_prefix="path_").validate()
-    except SSCTError as e:               # name the flag: --motion, --frames, --step
+    except SSCTError as e:               # name the flag: --motion, --frames, --step, --floor
         name, _, rest = str(e).partition(":")
         raise SSCTError(f"--{'step' if name == 'step_px' else name}:{rest}") from None
     spec = A.frame_spec(args, layers=params.layers)
@@ -51,26 +54,40 @@ def cmd_path(args) -> int:
     result = render_path(spec, path, params, filters=filters, cache_dir=args.cache_dir, variant=args.variant)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    from dataclasses import asdict
-
-    from ..preflight import scene_label
-    summary = {"scene": scene_label(spec.scene), "res": list(spec.res), "path": asdict(path),
-               "filters": list(filters), "summary": result.summary(), "temporal": result.temporal}
+    label = scene_label(spec.scene)
+    summary = {"scene": label, "res": list(spec.res), "roughness": spec.roughness, "path": asdict(path),
+               "filters": list(filters), "summary": result.summary(), "temporal": result.temporal,
+               "gbuffer_s": round(result.prepared.gbuffer_s, 3), "reference_s": round(result.prepared.reference_s, 3),
+               "references_cached": result.prepared.references_cached}
     write_text_atomic(out / "path.json", json.dumps(summary, indent=1))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=["frame", "filter", "mask", "metric", "value"])
     w.writeheader()
     w.writerows(result.still)
     write_text_atomic(out / "frames.csv", buf.getvalue())
+    frames = animation_frames(result.prepared, [result.scores[f] for f in filters])
     tmp = out / ".path.webp.tmp"
-    write_animation(result, tmp)
+    tmp.write_bytes(webp_bytes(frames))
     os.replace(tmp, out / "path.webp")
+    curves = [p.name for mk in ("glossy", "discontinuity")
+              if (p := curves_plot({f: series(result.scores[f]) for f in filters}, mk, out / f"curves_{mk}.png"))]
+    lines = ["| filter | mask | relMSE mean | p95 | max | temporal error | floor | temporal HDR-FLIP | flicker |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for f, by_mask in summary["summary"].items():
         for mk, s in by_mask.items():
-            t = s["temporal"]
-            print(f"{f:9s} {mk:13s} relMSE mean {s['relmse']['mean']:.4g} max {s['relmse']['max']:.4g}; "
-                  f"temporal error {t['error']:.4g} (floor {t['floor']:.2g}), flicker {t['flicker']:.4g}")
-    print(f"wrote {out / 'path.json'}, {out / 'frames.csv'} and {out / 'path.webp'}")
+            t, fl, fk, rel = s["temporal-relmse"], s["temporal-flip"], s["flicker"], s["relmse"]
+            lines.append(f"| {f} | {mk} | {rel['mean']:.4g} | {rel['p95']:.4g} | {rel['max']:.4g} | {t['mean']:.4g} | "
+                         f"{t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |")
+            print(f"{f:9s} {mk:13s} relMSE mean {rel['mean']:.4g} max {rel['max']:.4g}; "
+                  f"temporal error {t['mean']:.4g} (floor {t['noise_floor']:.2g}), flicker {fk['mean']:.4g}")
+    cols = " | ".join(filters)
+    info = (f"{label}, alpha {spec.roughness if spec.roughness is not None else 'scene'}, {spec.res[0]}x{spec.res[1]}, "
+            f"{path.motion} over {path.frames} frames, {path.step_px:g} px a frame, floor '{path.floor}'. "
+            f"Video: {cols} | reference composites above, each filter's temporal error |dS - dR|^2 / (R^2 + eps) "
+            "below (viridis, 0 .. 0.1; black where disoccluded and on frame 0).")
+    page = path_page(out, f"ssct path {label}", info, [("SSCT per filter and the reference", "path.webp")],
+                     curves, "\n".join(lines))
+    print(f"wrote {out / 'path.json'}, {out / 'frames.csv'}, {out / 'path.webp'} and {page}")
     return 0
 
 
@@ -228,7 +245,7 @@ def add_commands(sub) -> None:
     A.add_reference_args(pa, RUN_REFERENCE)
     add_cache_arg(pa)
     A.add_trace_args(pa, with_filter=False)
-    pa.add_argument("-o", "--output", required=True, help="output folder (path.json, frames.csv, path.webp)")
+    pa.add_argument("-o", "--output", required=True, help="output folder (index.html, path.json, frames.csv, path.webp, curves_*.png)")
     pa.set_defaults(func=cmd_path)
 
     sw = sub.add_parser("sweep", help="run a TOML experiment config into one tidy table (resumable)")

@@ -15,6 +15,8 @@ from ..files import write_text_atomic
 from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
 from .tables import budget_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
+from .markup import _HEAD, _md_cells, _md_table_html, md_html
+from .temporal import temporal_answer_md, temporal_section
 
 
 LOWER_BETTER = "&darr; lower is better"
@@ -50,38 +52,6 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
     key_heads = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
     return (f"<table><tr><th>filter</th><th>cone mapping</th>{key_heads}{head}</tr>{''.join(body)}</table>"
             f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
-
-
-def _md_table_html(cells: list[list[str]]) -> str:
-    """An HTML table of Markdown table cells (first row the header; `**x**` cells bold)."""
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in cells[0])
-    body = "".join("<tr>" + "".join(
-        f"<td><b>{html.escape(c.strip('*'))}</b></td>" if c.startswith("**") else f"<td>{html.escape(c)}</td>"
-        for c in r) + "</tr>" for r in cells[1:])
-    return f"<table><tr>{head}</tr>{body}</table>"
-
-
-def _md_cells(line: str) -> list[str]:
-    return [c.strip() for c in line.strip("|").split("|")]
-
-
-def md_html(md: str) -> str:
-    """The Markdown the report tables write (`#` headings, paragraphs, pipe tables) as HTML."""
-    out, table = [], []
-    for ln in md.splitlines() + [""]:
-        if ln.startswith("|"):
-            if not ln.startswith("|---"):
-                table.append(_md_cells(ln))
-            continue
-        if table:
-            out.append(_md_table_html(table))
-            table = []
-        if ln.startswith("#"):
-            level = min(len(ln) - len(ln.lstrip("#")) + 1, 4)     # '## x' under the page's h2: h3
-            out.append(f"<h{level}>{html.escape(ln.lstrip('#').strip())}</h{level}>")
-        elif ln.strip():
-            out.append(f"<p>{html.escape(ln)}</p>")
-    return "".join(out)
 
 
 def methods_html(df) -> str:
@@ -176,6 +146,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
             + _budget_html(df, out, plots)
             + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
             + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
+            + temporal_section(df, results_dir, out, plots)
             + "".join(sections))
     res = sorted({f"{int(w)}x{int(h)}" for w, h in zip(df.width, df.height)}) if "width" in df else []
     methods = bool({"method", "fallback"} & set(swept_keys(df)))
@@ -188,10 +159,15 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
                                for mk in SCREEN_MASKS)
                    + "\n## MIP against Gaussian (SSCT)\n\n")
+    if "path_motion" in df:
+        answer += ("## Temporal stability on camera paths\n\n"
+                   + "\n".join(temporal_answer_md(df, mk) for mk in ("glossy", "discontinuity"))
+                   + "\n## MIP against Gaussian, still metrics (mean over each path's frames)\n\n")
     budget = budget_answer_md(df)
     answer += (budget + "\n" if budget else "") + filter_answer_md(df)
     names = set(df["method"].unique()) if "method" in df else {"ssct"}
-    title = ("SSCT and its cone variants" if names - {"ssct", "sssr"} and "sssr" not in names else
+    title = ("temporal stability on camera paths" if "path_motion" in df else
+             "SSCT and its cone variants" if names - {"ssct", "sssr"} and "sssr" not in names else
              "SSCT, its probe fallback and stochastic SSR" if methods else
              "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
     readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"
@@ -207,16 +183,6 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     return write_text_atomic(out / "index.html", page)
 
 
-_HEAD = ("<!doctype html><meta charset=utf-8><title>{title}</title><style>"
-         "body{{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}}"
-         "img{{max-width:100%;margin:0 .5em .5em 0}} table{{border-collapse:collapse;margin:.5em 0}}"
-         "td,th{{border:1px solid #ccc;padding:.25em .6em;text-align:right}} .warn{{color:#a60}}"
-         "figure{{display:inline-block;margin:0 1em 1em 0}} figure img{{width:320px}} "
-         "tr.win td{{background:#f4f8ff}} .cmp{{position:relative;display:inline-block;width:320px}}"
-         ".cmp img{{width:320px;display:block;margin:0}} .cmp .top{{position:absolute;top:0;left:0;width:50%;"
-         "overflow:hidden}} .cmp .top img{{max-width:none}} .cmp input{{width:320px}} "
-         "figure.crop img{{width:auto;image-rendering:pixelated}}"
-         "</style>")
 
 
 def _fmt(v) -> str:

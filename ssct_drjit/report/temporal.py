@@ -1,0 +1,160 @@
+"""Camera paths in pages (issue 27): per-frame curves (matplotlib PNG), the temporal answer in
+Markdown (per scene and roughness, each filter's temporal error against its noise floor, the
+Gaussian / MIP ratio) and the HTML of a path's videos, curves and table, for `ssct path`'s page
+and a path sweep's report.
+"""
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..files import write_text_atomic
+
+CURVES = (("relmse", "relMSE per frame (still)"), ("temporal-relmse", "temporal error per frame pair"))
+
+
+def curves_plot(series_by_label: dict, mask: str, out: Path, title: str = "") -> Path | None:
+    """Two panels over the frames, one line per label: the still relMSE, and the temporal error
+    with its noise floor dashed (`paths.series` dicts)."""
+    from .plots import _plt, _savefig
+    if not any(mask in s for s in series_by_label.values()):
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.0))
+    for ax, (metric, label) in zip(axes, CURVES):
+        for name, s in series_by_label.items():
+            y = s.get(mask, {}).get(metric)
+            if y is None:
+                continue
+            line, = ax.plot(range(len(y)), y, marker=".", label=name)
+            if metric == "temporal-relmse" and "temporal-relmse floor" in s.get(mask, {}):
+                ax.plot(range(len(y)), s[mask]["temporal-relmse floor"], ls="--", color=line.get_color(), lw=0.8)
+        ax.set_yscale("log")
+        ax.set_xlabel("frame")
+        ax.set_title(f"{label}, {mask}" + ("  (dashed: noise floor)" if metric == "temporal-relmse" else ""),
+                     fontsize=9)
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    p = _savefig(fig, out)
+    plt.close(fig)
+    return p
+
+
+def _ratio(a, b) -> str:
+    return f"{a / b:.2f}x" if b and math.isfinite(a) and math.isfinite(b) and b > 0 else "-"
+
+
+def _verdict(mip, gauss, floor) -> str:
+    """Which filter changes closer to the truth: 'within the noise' where the two differ by
+    less than the noise floor of the temporal error."""
+    if not (math.isfinite(mip) and math.isfinite(gauss)):
+        return "-"
+    if math.isfinite(floor) and abs(mip - gauss) <= floor:
+        return "within the noise"
+    return "Gaussian" if gauss < mip else "MIP"
+
+
+def temporal_answer_md(df, mask: str = "glossy") -> str:
+    """The seed's temporal claim per scene and roughness (Markdown): each filter's mean temporal
+    error over the path (`temporal-relmse`), its noise floor, the Gaussian / MIP ratio and who
+    changes closer to the reference beyond the floor; then the median ratio per roughness."""
+    d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
+    if d.empty or "path_motion" not in d:
+        return ""
+    lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
+             "| scene | alpha | motion | " + " | ".join(sorted(d["filter"].unique())) + " | floor | Gaussian / MIP | closer to the truth |",
+             "|---|---|---|" + "---|" * (d["filter"].nunique() + 3)]
+    ratios = {}
+    keys = ["scene", "roughness", "path_motion"]
+    for (scene, r, motion), g in d.groupby(keys, dropna=False):
+        by = g.groupby("filter").value.mean()
+        floor = float(g.noise_floor.max())
+        mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
+        alpha = "scene" if r != r else f"{r:g}"
+        ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
+        lines.append(f"| {scene} | {alpha} | {motion} | " + " | ".join(f"{by[f]:.3g}" for f in sorted(by.index))
+                     + f" | {floor:.2g} | {_ratio(gauss, mip)} | {_verdict(mip, gauss, floor)} |")
+    lines += ["", "| alpha | median Gaussian / MIP temporal error | scenes |", "|---|---|---|"]
+    for alpha, v in ratios.items():
+        a = np.asarray([x for x in v if x == x])
+        lines.append(f"| {alpha} | {np.median(a):.2f}x | {a.size} |" if a.size else f"| {alpha} | - | 0 |")
+    return "\n".join(lines) + "\n"
+
+
+def path_html(videos: list[tuple[str, str]], curves: list[str], table_md: str = "") -> str:
+    """A path's section: each (caption, WebP file) as an animated image (it plays in the page),
+    the curve plots and the Markdown table."""
+    from .markup import md_html
+    vids = "".join(f'<figure class=video><img src="{html.escape(src)}" alt="{html.escape(cap)}">'
+                   f"<figcaption>{html.escape(cap)}</figcaption></figure>" for cap, src in videos)
+    plots = "".join(f'<img src="{html.escape(p)}" alt="per-frame curves">' for p in curves)
+    return vids + "<br>" + plots + (md_html(table_md) if table_md else "")
+
+
+def path_page(out: Path, title: str, info: str, videos, curves, table_md: str) -> Path:
+    """`ssct path`'s index.html: the videos, per-frame curves and the summary table."""
+    from .markup import _HEAD
+    body = (_HEAD.format(title=html.escape(title)) + "<style>figure.video img{width:auto;max-width:100%}</style>"
+            + f"<h1>{html.escape(title)}</h1><p>{html.escape(info)}</p>" + path_html(videos, curves, table_md))
+    return write_text_atomic(Path(out) / "index.html", body)
+
+
+def temporal_section(df, results_dir: Path, out: Path, plots: bool = True) -> str:
+    """A path sweep's report section: the temporal tables (glossy and discontinuity pixels), and
+    per path (scene, roughness, motion) each configuration's video from results_dir/paths/
+    (copied into out/paths/) and the curves of every configuration of the path."""
+    import json
+    import shutil
+
+    from .markup import md_html
+    if "path_motion" not in df:
+        return ""
+    parts = ["<h2>Temporal stability on camera paths</h2>",
+             "<p>Temporal error: the frame-to-frame change of SSCT against the reference's change, after "
+             "reprojecting the previous frame (disocclusions masked), relMSE at the reference's scale; the floor "
+             "is what the references' own noise puts into their change. Videos: SSCT's composite above its "
+             "temporal-error map (viridis, 0 .. 0.1), the reference's composite to the right.</p>"]
+    for mk in ("glossy", "discontinuity"):
+        md = temporal_answer_md(df, mk)
+        if md:
+            parts.append(md_html(md))
+    src, dst = Path(results_dir) / "paths", Path(out) / "paths"
+    dst.mkdir(parents=True, exist_ok=True)
+    keys = ["scene", "roughness", "path_motion", "path_frames", "path_step_px"]
+    first = df.drop_duplicates("config_id")
+    for gkey, g in first.groupby(keys, dropna=False):
+        scene, r, motion, n, step = gkey
+        alpha = "scene" if r != r else f"{r:g}"
+        title = f"{scene}, alpha {alpha}: {motion}, {int(n)} frames, {step:g} px a frame"
+        videos, curves = [], {}
+        for _, row in g.sort_values("filter").iterrows():
+            cid, label = row.config_id, _config_name(row)
+            for ext in ("webp", "json"):
+                f = src / f"{cid}.{ext}"
+                if f.is_file() and f.resolve() != (dst / f.name).resolve():
+                    shutil.copyfile(f, dst / f.name)
+            if (dst / f"{cid}.webp").is_file():
+                videos.append((label, f"paths/{cid}.webp"))
+            if (dst / f"{cid}.json").is_file():
+                curves[label] = json.loads((dst / f"{cid}.json").read_text())["series"]
+        imgs = []
+        if plots and curves:
+            name = f"curves-{scene}-a{alpha}-{motion}".replace("/", "_")
+            p = curves_plot(curves, "glossy", Path(out) / "plots" / f"{name}.png", title)
+            imgs = [f"plots/{p.name}"] if p else []
+        parts.append(f"<h3>{html.escape(title)}</h3>" + path_html(videos, imgs))
+    return "".join(parts)
+
+
+def _config_name(row) -> str:
+    """A configuration's short name in a path's section: its filter and method (and sub-cones)."""
+    method = str(row.get("method", "ssct"))
+    name = row["filter"] if method == "ssct" else f"{method} ({row['filter']})"
+    if method == "ssct-subcones":
+        name += f" x{int(row.get('sub_cones', 4))}"
+    return name

@@ -1,0 +1,104 @@
+"""Camera paths in sweeps (issue 27): a [path] section makes every configuration a path whose
+rows hold the still metrics over its frames and the temporal ones, its video and curves are
+written beside the row file before it, a killed path sweep resumes without loss, Dask gives the
+same rows, and the report shows the videos and the temporal answer."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ssct_drjit import SSCTError
+from ssct_drjit.sweep import run_sweep
+from ssct_drjit.sweep_plan import Config, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+PATH_TINY = ROOT / "bench" / "configs" / "path-tiny.toml"
+TEMPORAL = ("temporal-relmse", "temporal-flip", "flicker")
+
+
+def test_a_path_section_makes_paths_and_leaves_frame_ids_alone():
+    sweep = load_config(PATH_TINY)
+    assert len(sweep.configs) == 2
+    assert all(dict(c.path) == {"motion": "drift", "frames": 4, "step_px": 0.5, "floor": "seeds"} for c in sweep.configs)
+    assert len({c.group for c in sweep.configs}) == 1
+    # a frame configuration's id is the one it had before paths existed (rows of committed sweeps stay valid)
+    c = Config("spheres", 0.1, (64, 48), "mip", "ggx-energy", (("max_steps", 100),))
+    import hashlib
+    old = json.dumps(["spheres", 0.1, [64, 48], "mip", "ggx-energy", [["max_steps", 100]]], sort_keys=True)
+    assert c.config_id == hashlib.sha256(old.encode()).hexdigest()[:16]
+    assert Config(*c.__dict__.values()).config_id != sweep.configs[0].config_id
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[path]\nmotion = 'wobble'\n", r"\[path\] motion: unknown motion 'wobble'"),
+    ("[path]\nframes = 1\n", r"\[path\] frames: must be an integer"),
+    ("[path]\nspeed = 2\n", r"unknown \[path\] key 'speed'"),
+    ("[path]\nfloor = 'guess'\n", r"\[path\] floor: unknown floor 'guess'"),
+])
+def test_bad_path_sections_are_named(tmp_path, text, match):
+    p = tmp_path / "c.toml"
+    p.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\n" + text)
+    with pytest.raises(SSCTError, match=match):
+        load_config(p)
+
+
+def _check_rows(df, sweep):
+    expected = {(c.config_id, m, k) for c in sweep.configs for m in (*sweep.metrics, *TEMPORAL) for k in sweep.masks}
+    assert len(df) == len(expected) and set(zip(df.config_id, df.metric, df["mask"])) == expected
+    assert (df.path_motion == "drift").all() and (df.path_frames == 4).all() and (df.path_floor == "seeds").all()
+    still = df[df.metric.isin(sweep.metrics)]
+    assert (still.value_max >= still.value_p95).all() and (still.value_p95 >= still.value - 1e-12).all()
+    t = df[df.metric == "temporal-relmse"]
+    assert (t.noise_floor > 0).all() and (t.value > t.noise_floor).all()      # SSCT's change is no reference's
+    assert (df.gbuffer_s > 0).all()      # each run charged its path to its first configuration: here both ran apart
+
+
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
+def test_a_path_sweep_resumes_and_writes_its_videos(tmp_path, mi):
+    sweep = load_config(PATH_TINY)
+    out = tmp_path / "out"
+    run_sweep(sweep, out, cache_dir=tmp_path / "cache", progress=False, limit=1)
+    first = {p.stem for p in (out / "rows").glob("*.json")}
+    assert len(first) == 1 and {p.name for p in (out / "paths").iterdir()} == {f"{c}.{e}" for c in first for e in ("webp", "json")}
+    run_sweep(sweep, out, cache_dir=tmp_path / "cache", progress=False)
+    df = pd.read_parquet(out / "results.parquet")
+    _check_rows(df, sweep)
+    from PIL import Image
+    for c in sweep.configs:
+        with Image.open(out / "paths" / f"{c.config_id}.webp") as im:    # SSCT and the reference; error map below
+            assert im.n_frames == 4 and im.size == (48 * 2, 36 * 2)
+        curves = json.loads((out / "paths" / f"{c.config_id}.json").read_text())["series"]
+        assert len(curves["glossy"]["relmse"]) == 4 and len(curves["glossy"]["temporal-relmse"]) == 4
+    from ssct_drjit.report import sweep_report
+    page = sweep_report(out, tmp_path / "rep").read_text()
+    assert page.count('<img src="paths/') == 2 and "Temporal stability on camera paths" in page
+    assert str(tmp_path) not in page
+    readme = (tmp_path / "rep" / "README.md").read_text()
+    assert "| mirror-wall | 0.1 | drift |" in readme and "Gaussian / MIP" in readme
+    assert all((tmp_path / "rep" / "paths" / f"{c.config_id}.webp").is_file() for c in sweep.configs)
+    # the report regenerates from its own folder (committed: no rows, no results/paths)
+    sweep_report(tmp_path / "rep", tmp_path / "rep")
+    assert (tmp_path / "rep" / "index.html").read_text().count('<img src="paths/') == 2
+
+
+@pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
+def test_a_path_sweep_on_dask_gives_the_same_rows(tmp_path, mi):
+    from test_sweep import _same_rows
+    sweep = load_config(PATH_TINY)
+    run_sweep(sweep, tmp_path / "local", cache_dir=tmp_path / "cache", progress=False)
+    cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(PATH_TINY), "-o", str(tmp_path / "dask"),
+           "--workers", "1", "--cache-dir", str(tmp_path / "cache-dask")]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**__import__("os").environ, "CI": "1"})
+    assert r.returncode == 0, r.stderr
+    _same_rows(pd.read_parquet(tmp_path / "local" / "results.parquet"), pd.read_parquet(tmp_path / "dask" / "results.parquet"))
+    assert sorted(p.name for p in (tmp_path / "dask" / "paths").iterdir()) == \
+        sorted(p.name for p in (tmp_path / "local" / "paths").iterdir())
+
+
+def test_a_path_sweeps_dry_run_counts_its_frames(tmp_path):
+    from ssct_drjit.sweep_plan import dry_run
+    text = dry_run(load_config(PATH_TINY), tmp_path / "none", calibrate=False)
+    assert "2 to run on 1 paths (4 frames)" in text and "of 8 cached" in text
