@@ -345,24 +345,24 @@ ERROR_MAP_MAX = 0.1     # the temporal-error maps' colour scale: |dS - dR|^2 / (
 
 
 def animation_frames(prepared: PreparedPath, columns: list, exposure: float = 0.0) -> list:
-    """Per frame an RGB uint8 image: one column per (title, PathScore) of `columns`, its
-    composite above its temporal-error map (viridis, 0 .. ERROR_MAP_MAX; black on frame 0 and
-    where disoccluded), then the reference's composite above black."""
+    """Per frame from frame 1 (the first with a frame pair) an RGB uint8 image: one column per
+    PathScore of `columns`, its composite above its temporal-error map of the pair ending there
+    (viridis, 0 .. ERROR_MAP_MAX; black where disoccluded), then the reference's composite above
+    black."""
     from matplotlib import colormaps
 
     from .metrics import tonemap
     cmap = colormaps["viridis"]
     out = []
     for k, fr in enumerate(prepared.frames):
+        if k == 0:
+            continue
         tops, bottoms = [], []
         for s in columns:
             tops.append(tonemap(fr.base + s.reflections[k], exposure))
             e = s.error_maps[k]
-            if e is None:
-                bottoms.append(np.zeros_like(tops[-1]))
-            else:
-                rgb = cmap(np.clip(np.nan_to_num(e, nan=0.0) / ERROR_MAP_MAX, 0, 1))[..., :3]
-                bottoms.append(np.where(np.isfinite(e)[..., None], rgb, 0.0))
+            rgb = cmap(np.clip(np.nan_to_num(e, nan=0.0) / ERROR_MAP_MAX, 0, 1))[..., :3]
+            bottoms.append(np.where(np.isfinite(e)[..., None], rgb, 0.0))
         tops.append(tonemap(fr.base + fr.reference.radiance, exposure))
         bottoms.append(np.zeros_like(tops[-1]))
         img = np.concatenate([np.concatenate(tops, axis=1), np.concatenate(bottoms, axis=1)], axis=0)

@@ -69,7 +69,7 @@ def test_a_path_sweep_resumes_and_writes_its_videos(tmp_path, mi):
     from PIL import Image
     for c in sweep.configs:
         with Image.open(out / "paths" / f"{c.config_id}.webp") as im:    # SSCT and the reference; error map below
-            assert im.n_frames == 4 and im.size == (48 * 2, 36 * 2)
+            assert im.n_frames == 3 and im.size == (48 * 2, 36 * 2)
         curves = json.loads((out / "paths" / f"{c.config_id}.json").read_text())["series"]
         assert len(curves["glossy"]["relmse"]) == 4 and len(curves["glossy"]["temporal-relmse"]) == 4
     from ssct_drjit.report import sweep_report

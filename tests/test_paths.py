@@ -73,7 +73,7 @@ def test_ssct_path_renders_scores_and_animates(tmp_path):
         assert set(s["summary"][f]) == {"glossy", "discontinuity"}
     from PIL import Image
     with Image.open(tmp_path / "p" / "path.webp") as im:      # filters and the reference; error maps below
-        assert im.n_frames == 4 and im.size == (48 * 3, 36 * 2)
+        assert im.n_frames == 3 and im.size == (48 * 3, 36 * 2)     # from frame 1: each pair's map
     assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2 * 2
     page = (tmp_path / "p" / "index.html").read_text()
     assert 'src="path.webp"' in page and 'src="curves_glossy.png"' in page and str(tmp_path) not in page

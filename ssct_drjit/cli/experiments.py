@@ -84,7 +84,7 @@ def cmd_path(args) -> int:
     info = (f"{label}, alpha {spec.roughness if spec.roughness is not None else 'scene'}, {spec.res[0]}x{spec.res[1]}, "
             f"{path.motion} over {path.frames} frames, {path.step_px:g} px a frame, floor '{path.floor}'. "
             f"Video: {cols} | reference composites above, each filter's temporal error |dS - dR|^2 / (R^2 + eps) "
-            "below (viridis, 0 .. 0.1; black where disoccluded and on frame 0).")
+            "below (viridis, 0 .. 0.1; black where disoccluded), from frame 1.")
     page = path_page(out, f"ssct path {label}", info, [("SSCT per filter and the reference", "path.webp")],
                      curves, "\n".join(lines))
     print(f"wrote {out / 'path.json'}, {out / 'frames.csv'}, {out / 'path.webp'} and {page}")
