@@ -144,3 +144,20 @@ def half_occluded(W=64, H=48, rough=0.3, z_occ=3.0, z_wall=6.0):
     direct = np.where(floor[..., None], 0.0, colour)
     glossy = np.where(floor, 1.0, 0.0)[..., None] * np.ones(3)
     return make(cam, depth, normal, direct, glossy, np.where(floor, rough, 0.0))
+
+
+EDGE_COLOURS = (np.array([1.0, 0.2, 0.1]), np.array([0.1, 0.2, 1.0]))
+
+
+def moving_edge(W, H, e: float, rough: float):
+    """floor_wall with a diffuse wall whose colour changes from EDGE_COLOURS[0] to [1] at view
+    x = e, box-filtered over each pixel's width on the wall (so the edge moves smoothly with e,
+    not in whole pixels)."""
+    g = floor_wall(W, H, rough=rough, wall_glossy=0.0, wall_rough=0.0, f0=0.0)
+    dx, _ = pixel_dirs(g.camera)
+    wall = g.normal[..., 2] < 0
+    pixel_width = 2 * g.camera.tan_half_fov_x * g.depth / g.camera.width
+    c = np.clip((e - dx * g.depth) / pixel_width + 0.5, 0.0, 1.0)[..., None]
+    g.direct[wall] = (c * EDGE_COLOURS[0] + (1 - c) * EDGE_COLOURS[1])[wall]
+    return g
+

@@ -16,24 +16,11 @@ from ssct_drjit.temporal import reproject, temporal_score
 from ssct_drjit.trace import TraceParams, trace
 
 W, H, FRAMES = 64, 48, 12
-RED, BLUE = np.array([1.0, 0.2, 0.1]), np.array([0.1, 0.2, 1.0])
-
-
-def moving_edge(e: float, rough: float):
-    """synthetic.floor_wall with a diffuse wall whose colour changes at view x = e (box-filtered
-    over each pixel's width on the wall)."""
-    g = synthetic.floor_wall(W, H, rough=rough, wall_glossy=0.0, wall_rough=0.0, f0=0.0)
-    dx, _ = synthetic.pixel_dirs(g.camera)
-    wall = g.normal[..., 2] < 0
-    pixel_width = 2 * g.camera.tan_half_fov_x * g.depth / g.camera.width
-    c = np.clip((e - dx * g.depth) / pixel_width + 0.5, 0.0, 1.0)[..., None]
-    g.direct[wall] = (c * RED + (1 - c) * BLUE)[wall]
-    return g
 
 
 @pytest.fixture(scope="module")
 def sequences(mi):
-    frames = [moving_edge(e, 0.1) for e in np.linspace(-0.15, 0.15, FRAMES)]
+    frames = [synthetic.moving_edge(W, H, e, 0.1) for e in np.linspace(-0.15, 0.15, FRAMES)]
     sssr = TraceParams(method="sssr", rays=64, edge_fade=0.0)
 
     def smooth(seeds):
