@@ -20,11 +20,13 @@ def load_gbuffer(path):
 
 
 # The stages' entry points, imported on first use (nothing heavy before a variant is chosen):
-# `from ssct_drjit import load_scene, render_gbuffer, trace, TraceParams, get_reference, evaluate`.
+# `from ssct_drjit import load_scene, render_gbuffer, trace, TraceParams, get_reference, evaluate`,
+# and a camera path's `render_path(FrameSpec, PathParams, TraceParams)`.
 # `trace` is the stage's package, and calling it runs `trace.trace` (see trace/__init__.py; trace/frame.py runs a frame).
 _LAZY = {"load_scene": "scenes", "render_gbuffer": "gbuffer", "TraceParams": "trace",
          "get_reference": "reference", "ReferenceParams": "reference", "evaluate": "metrics",
-         "render_probe": "probe", "load_probe": "probe", "ProbeParams": "probe"}
+         "render_probe": "probe", "load_probe": "probe", "ProbeParams": "probe",
+         "PathParams": "paths", "render_path": "paths", "prepare_path": "paths", "score_path": "paths"}
 
 
 def __getattr__(name):

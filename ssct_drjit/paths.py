@@ -142,9 +142,6 @@ class PreparedPath:
     reference_s: float = 0.0     # every frame's references (both seeds), seconds
     references_cached: int = 0   # of the frames' first references, how many came from the cache
 
-    def __getstate__(self):
-        return dict(self.__dict__)
-
 
 def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, progress=None,
                  with_probe: bool = False) -> PreparedPath:

@@ -86,6 +86,15 @@ def memory_estimate(res, filters=("mip",), layers: int = 1, spp_batch: int = 64,
     return out
 
 
+def path_held_bytes(res, frames: int, layers: int = 1, references: int = 2) -> float:
+    """Bytes a camera path holds besides its current frame's peak stage: every other frame's
+    GBuffer and its references' pixels (`references` per frame: 2 with floor 'seeds')."""
+    w, h = (int(v) for v in res)
+    n = w * h
+    per_frame = n * 4.0 * (GBUFFER_FLOATS + (LAYER1_FLOATS if layers == 2 else 0)) + references * n * REFERENCE_PIXEL_BYTES
+    return max(0, int(frames) - 1) * per_frame
+
+
 STAGE_NAMES = {"gbuffer": "the GBuffer", "prefilter mip": "the MIP pyramid",
                "prefilter gaussian": "the Gaussian stack", "prefilter gaussian-pyramid": "the Gaussian pyramid",
                "trace": "the tracer's lanes", "reference": "a reference batch"}

@@ -619,9 +619,16 @@ def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, varian
     if rates is not None and rates["reference"] is None:
         rates["reference"] = (0.0, 0.0)
         rates["source"] += " (no reference rendered there: their time left out)"
-    peak = max((max(memory_estimate(s.res, tuple({c.filter for c, _ in todo}), s.gbuffer.layers,
-                                    s.reference.spp_batch).values()) for s in map(still_spec, specs)), default=0)
-    lines.append(f"memory: ~{peak / 1024 ** 3:.1f} GiB at the largest frame's peak stage")
+    from .preflight import path_held_bytes
+
+    def held(s):                  # a path keeps its other frames while it traces
+        if not hasattr(s, "path"):
+            return 0.0
+        return path_held_bytes(s.frame.res, s.path.frames, s.frame.gbuffer.layers, 2 if s.path.floor == "seeds" else 1)
+    peak = max((max(memory_estimate(still_spec(s).res, tuple({c.filter for c, _ in todo}), still_spec(s).gbuffer.layers,
+                                    still_spec(s).reference.spp_batch).values()) + held(s) for s in specs), default=0)
+    lines.append(f"memory: ~{peak / 1024 ** 3:.1f} GiB at the largest frame's peak stage"
+                 + (" (a path's other frames included)" if any(hasattr(s, "path") for s in specs) else ""))
     if rates is None:
         return "\n".join(lines)
     def cost(stage, n):

@@ -84,3 +84,20 @@ def test_bad_path_flags_fail_in_one_line(tmp_path):
     assert_one_line_error(run_cli("path", "spheres", "--frames", "1", "-o", "p", cwd=tmp_path), "--frames: must be")
     assert_one_line_error(run_cli("path", "nosuch", "-o", "p", cwd=tmp_path), "unknown scene 'nosuch'")
     assert not (tmp_path / "p").exists()
+
+
+def test_the_api_renders_a_path_with_the_variance_floor(tmp_path):
+    """`ssct_drjit.render_path` with floor 'variance': no second references, a floor from the
+    references' variances; every frame pair scored over both masks, and the frames' specs are
+    told apart (each frame builds its own pre-filter)."""
+    import ssct_drjit
+    from ssct_drjit.pipeline import CI_GBUFFER, CI_REFERENCE, FrameSpec
+    spec = FrameSpec("mirror-wall", 0.1, (32, 24), gbuffer=CI_GBUFFER, reference=CI_REFERENCE)
+    r = ssct_drjit.render_path(spec, ssct_drjit.PathParams("pan", 3, 0.5, floor="variance"),
+                               ssct_drjit.TraceParams(), filters=("mip",), cache_dir=tmp_path)
+    assert r.prepared.second is None and len(r.prepared.frames) == 3
+    assert len({f.spec.key for f in r.prepared.frames}) == 3
+    t = [x for x in r.temporal if x["mask"] == "glossy"]
+    assert [x["frame"] for x in t] == [1, 2] and all(x["floor"] > 0 for x in t)
+    refl = r.scores["mip"].reflections
+    assert not np.array_equal(refl[0], refl[1])                  # the camera moved: another frame
