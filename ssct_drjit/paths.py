@@ -156,7 +156,7 @@ def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, pro
     from .scenes import load_scene
     from .temporal import reproject
     spec.path.validate()
-    check_spec(spec.frame)
+    check_spec(spec.frame, path=spec.path)
     t0 = time.perf_counter()
     loaded = load_scene(spec.frame.scene, dict(spec.frame.overrides), spec.frame.roughness, variant)
     scene_s = time.perf_counter() - t0
@@ -330,7 +330,7 @@ def render_path(spec, path: PathParams, params, filters=("mip", "gaussian"), cac
     `filters` on it (module doc)."""
     from .preflight import check_spec
     path.validate()
-    check_spec(spec, filters=tuple(filters))
+    check_spec(spec, filters=tuple(filters), path=path)
     params = params.validate()
     prepared = prepare_path(PathSpec(spec, path), cache_dir=cache_dir, variant=variant, progress=progress,
                             with_probe=params.fallback == "probe")

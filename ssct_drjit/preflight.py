@@ -114,15 +114,18 @@ def machine_memory() -> int:
 
 
 def check_memory(res, filters=("mip",), layers: int = 1, spp_batch: int = 64, lanes: int = 1,
-                 reference: bool = True, what: str | None = None, available: int | None = None) -> dict:
+                 reference: bool = True, what: str | None = None, available: int | None = None,
+                 held: float = 0.0) -> dict:
     """`memory_estimate`, refused with a one-line SSCTError when the largest stage needs more
     than `available` (default: this machine's memory). `what`: the flag that set the size."""
     est = memory_estimate(res, filters, layers, spp_batch, lanes, reference)
     have = machine_memory() if available is None else int(available)
     stage, need = max(est.items(), key=lambda kv: kv[1])
+    need += held
     if need > have:
         w, h = (int(v) for v in res)
-        raise SSCTError(f"{what or f'--res {w}x{h}'}: ~{_gib(need)} GiB for {STAGE_NAMES.get(stage, stage)}, "
+        extra = " and a camera path's other frames" if held else ""
+        raise SSCTError(f"{what or f'--res {w}x{h}'}: ~{_gib(need)} GiB for {STAGE_NAMES.get(stage, stage)}{extra}, "
                         f"this machine has {_gib(have)} GiB")
     return est
 
@@ -131,9 +134,12 @@ def _gib(b: float) -> str:
     return f"{b / GIB:.1f}" if b < 10 * GIB else f"{b / GIB:.0f}"
 
 
-def check_spec(spec, filters=("mip",), lanes: int = 1, reference: bool = True) -> None:
-    """A `pipeline.FrameSpec` before any stage: its scene, its settings and its memory."""
+def check_spec(spec, filters=("mip",), lanes: int = 1, reference: bool = True, path=None) -> None:
+    """A `pipeline.FrameSpec` before any stage: its scene, its settings and its memory (with
+    `path`, a `paths.PathParams`, that of a camera path's held frames too)."""
     check_scene(spec.scene)
     spec.gbuffer.validate()
     spec.reference.validate()
-    check_memory(spec.res, filters, spec.gbuffer.layers, spec.reference.spp_batch, lanes, reference)
+    held = 0.0 if path is None else path_held_bytes(spec.res, path.frames, spec.gbuffer.layers,
+                                                    2 if path.floor == "seeds" else 1)
+    check_memory(spec.res, filters, spec.gbuffer.layers, spec.reference.spp_batch, lanes, reference, held=held)

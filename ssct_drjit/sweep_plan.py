@@ -204,20 +204,23 @@ def load_config(path: str | Path) -> Sweep:
         replace(RUN_GBUFFER, **cfg.get("gbuffer", {})).validate()
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [gbuffer] {e}") from None
-    _check_memory(path, res, grid["filters"], q_lists, cfg.get("reference", {}))
+    _check_memory(path, res, grid["filters"], q_lists, cfg.get("reference", {}), paths)
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
                  probe=cfg.get("probe", {}), camera_path=cfg.get("path", {}))
 
 
-def _check_memory(path, res, filters, q_lists: dict, reference: dict) -> None:
-    """Every resolution's frame must fit this machine (`preflight.check_memory`), before any runs."""
-    from .preflight import check_memory
+def _check_memory(path, res, filters, q_lists: dict, reference: dict, paths=((),)) -> None:
+    """Every resolution's frame (a path: with its held frames) must fit this machine
+    (`preflight.check_memory`), before any runs."""
+    from .preflight import check_memory, path_held_bytes
     layers = max(int(v) for v in q_lists.get("layers", [1]))
     lanes = max(int(v) for v in q_lists.get("rays", [1]) + q_lists.get("sub_cones", [1]))
     for w, h in res:
+        held = max(path_held_bytes((w, h), dict(p)["frames"], layers, 2 if dict(p)["floor"] == "seeds" else 1)
+                   if p else 0.0 for p in paths)
         check_memory((w, h), tuple(filters), layers, int(reference.get("spp_batch", SWEEP_REFERENCE.spp_batch)),
-                     lanes, what=f"{path}: [grid] res {w}x{h}")
+                     lanes, what=f"{path}: [grid] res {w}x{h}" + (" with [path] frames" if held else ""), held=held)
 
 
 def irrelevant_keys(q: dict) -> set[str]:

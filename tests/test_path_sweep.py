@@ -102,3 +102,15 @@ def test_a_path_sweeps_dry_run_counts_its_frames(tmp_path):
     from ssct_drjit.sweep_plan import dry_run
     text = dry_run(load_config(PATH_TINY), tmp_path / "none", calibrate=False)
     assert "2 to run on 1 paths (4 frames)" in text and "of 8 cached" in text
+
+
+def test_a_path_that_cannot_fit_is_refused_before_it_runs(tmp_path):
+    p = tmp_path / "big.toml"
+    p.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\nres = ['2048x1536']\n"
+                 "[path]\nframes = 1000\n")
+    with pytest.raises(SSCTError, match=r"res 2048x1536 with \[path\] frames: ~\d+ GiB for .* a camera path's other frames"):
+        load_config(p)
+    from cli_helpers import assert_one_line_error, run_cli
+    r = run_cli("path", "spheres", "--res", "2048x1536", "--frames", "1000", "-o", "p", cwd=tmp_path)
+    assert_one_line_error(r, "a camera path's other frames")
+    assert not (tmp_path / "p").exists()
