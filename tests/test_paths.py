@@ -101,3 +101,44 @@ def test_the_api_renders_a_path_with_the_variance_floor(tmp_path):
     assert [x["frame"] for x in t] == [1, 2] and all(x["floor"] > 0 for x in t)
     refl = r.scores["mip"].reflections
     assert not np.array_equal(refl[0], refl[1])                  # the camera moved: another frame
+
+
+PROBE = """<!doctype html><body><pre id=out>pending</pre><script>
+(async () => { try {
+  const data = await (await fetch('%s')).arrayBuffer();
+  const dec = new ImageDecoder({data, type: 'image/webp'});
+  await dec.tracks.ready; await dec.completed;
+  const t = dec.tracks.selectedTrack, last = await dec.decode({frameIndex: t.frameCount - 1});
+  document.getElementById('out').textContent = `frames ${t.frameCount} animated ${t.animated} width ${last.image.displayWidth}`;
+} catch (e) { document.getElementById('out').textContent = 'error ' + e; } })();
+</script></body>"""
+
+
+def test_the_path_page_plays_its_video_in_headless_chromium(tmp_path):
+    """`ssct path`'s page names its animated WebP, and Chromium decodes that file as an animation
+    with every frame (its own decoder, through the page's folder), and renders the page."""
+    import re
+    import shutil
+    import subprocess
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no chromium on this machine (Debian: apt-get install chromium; CI installs it)")
+    r = run_cli("path", "mirror-wall", "--roughness", "0.1", "--res", "32x24", "--motion", "pan", "--frames", "5",
+                "--step", "1", "--spp-max", "256", "--floor", "variance", "-o", "p",
+                "--cache-dir", str(tmp_path / "cache"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    page = tmp_path / "p" / "index.html"
+    videos = re.findall(r'<img src="([^"]+\.webp)"', page.read_text())
+    assert videos == ["path.webp"]
+    (tmp_path / "p" / "probe.html").write_text(PROBE % videos[0])
+    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--allow-file-access-from-files", f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(flags + ["--virtual-time-budget=5000", "--dump-dom", (tmp_path / "p" / "probe.html").as_uri()],
+                         capture_output=True, text=True, timeout=120)
+    assert "frames 4 animated true width 96" in dom.stdout, dom.stdout[-300:] + dom.stderr[-300:]
+    shot = tmp_path / "page.png"
+    subprocess.run(flags + ["--window-size=1000,1200", f"--screenshot={shot}", page.as_uri()],
+                   capture_output=True, text=True, timeout=120)
+    import matplotlib.image as mpimg
+    assert mpimg.imread(shot)[..., :3].std() > 0.05
