@@ -60,26 +60,29 @@ def _verdict(mip, gauss, floor) -> str:
 
 
 def temporal_answer_md(df, mask: str = "glossy") -> str:
-    """The seed's temporal claim per scene and roughness (Markdown): each filter's mean temporal
-    error over the path (`temporal-relmse`), its noise floor, the Gaussian / MIP ratio and who
-    changes closer to the reference beyond the floor; then the median ratio per roughness."""
+    """The seed's temporal claim per scene and roughness (Markdown): each configuration's mean
+    temporal error over the path (`temporal-relmse`; one column per filter and method), its noise
+    floor, SSCT's Gaussian / MIP ratio and which of the two changes closer to the reference
+    beyond the floor; then the median ratio per roughness."""
     d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     if d.empty or "path_motion" not in d:
         return ""
+    d = d.assign(config=[_config_name(r) for _, r in d.iterrows()])
+    names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
-             "| scene | alpha | motion | " + " | ".join(sorted(d["filter"].unique())) + " | floor | Gaussian / MIP | closer to the truth |",
-             "|---|---|---|" + "---|" * (d["filter"].nunique() + 3)]
+             "| scene | alpha | motion | " + " | ".join(names) + " | floor | Gaussian / MIP | closer to the truth |",
+             "|---|---|---|" + "---|" * (len(names) + 3)]
     ratios = {}
-    keys = ["scene", "roughness", "path_motion"]
-    for (scene, r, motion), g in d.groupby(keys, dropna=False):
-        by = g.groupby("filter").value.mean()
+    for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
+        by = g.groupby("config").value.mean()
         floor = float(g.noise_floor.max())
         mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
         alpha = "scene" if r != r else f"{r:g}"
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
-        lines.append(f"| {scene} | {alpha} | {motion} | " + " | ".join(f"{by[f]:.3g}" for f in sorted(by.index))
-                     + f" | {floor:.2g} | {_ratio(gauss, mip)} | {_verdict(mip, gauss, floor)} |")
-    lines += ["", "| alpha | median Gaussian / MIP temporal error | scenes |", "|---|---|---|"]
+        cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
+        lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
+                     f"{_verdict(mip, gauss, floor)} |")
+    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | scenes |", "|---|---|---|"]
     for alpha, v in ratios.items():
         a = np.asarray([x for x in v if x == x])
         lines.append(f"| {alpha} | {np.median(a):.2f}x | {a.size} |" if a.size else f"| {alpha} | - | 0 |")
@@ -152,9 +155,14 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True) -> st
 
 
 def _config_name(row) -> str:
-    """A configuration's short name in a path's section: its filter and method (and sub-cones)."""
+    """A configuration's short name in a path's tables and section: the filter for SSCT, else
+    the method with what sets it apart (sub-cones and filter; SSSR's rays and resolve)."""
     method = str(row.get("method", "ssct"))
-    name = row["filter"] if method == "ssct" else f"{method} ({row['filter']})"
+    if method == "ssct":
+        return str(row["filter"])
     if method == "ssct-subcones":
-        name += f" x{int(row.get('sub_cones', 4))}"
-    return name
+        return f"{int(row.get('sub_cones', 4))} sub-cones ({row['filter']})"
+    if method == "sssr":
+        resolve = str(row.get("resolve", "none"))
+        return f"sssr {int(row.get('rays', 1))} rays" + ("" if resolve == "none" else f" {resolve}")
+    return f"{method} ({row['filter']})"
