@@ -141,6 +141,24 @@ class PreparedPath:
     gbuffer_s: float = 0.0       # every frame's scene load and GBuffer, seconds
     reference_s: float = 0.0     # every frame's references (both seeds), seconds
     references_cached: int = 0   # of the frames' first references, how many came from the cache
+    floors: dict = field(default_factory=dict, repr=False)   # (frame, mask) -> the seeds floor, every config's
+
+    def seeds_floor(self, k: int, mask_name: str, d_r) -> tuple[float, float]:
+        """Frame pair (k - 1, k)'s measured floor over a mask: half the temporal error of the
+        second reference's change against the first's, and HDR-FLIP of the second reference's
+        frame against its previous frame moved by the first's change (`d_r`); once per path."""
+        if (k, mask_name) not in self.floors:
+            from .metrics import flip_hdr
+            from .temporal import temporal_score, warp
+            fr, prev, rp = self.frames[k], self.frames[k - 1], self.reprojections[k]
+            r2, r2p = self.second[k].radiance, self.second[k - 1].radiance
+            mask = fr.masks[mask_name]
+            zero = np.zeros_like(r2)
+            pair = temporal_score(r2, r2p, fr.reference.radiance, prev.reference.radiance, zero, zero, rp, mask)
+            m = np.asarray(mask, bool) & rp.valid
+            flip = flip_hdr(fr.base + r2, fr.base + np.maximum(warp(r2p, rp) + d_r, 0.0), m)[0] if m.any() else float("nan")
+            self.floors[(k, mask_name)] = (0.5 * pair.error, flip)    # E|dR2 - dR1|^2: both references' noise
+        return self.floors[(k, mask_name)]
 
 
 def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, progress=None,
@@ -285,12 +303,7 @@ def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), m
             flip = flip_hdr(fr.base + img, fr.base + followed, m)[0] if m.any() else float("nan")
             floor, flip_floor = t.floor, float("nan")
             if prepared.second is not None:
-                r2, r2p = prepared.second[k].radiance, prepared.second[k - 1].radiance
-                pair = temporal_score(r2, r2p, R, Rp, 0 * R, 0 * Rp, rp, mask)
-                floor = 0.5 * pair.error          # E|dR2 - dR1|^2 is both references' noise
-                if m.any():
-                    f2 = np.maximum(warp(r2p, rp) + d_r, 0.0)
-                    flip_floor = flip_hdr(fr.base + r2, fr.base + f2, m)[0]
+                floor, flip_floor = prepared.seeds_floor(k, mk, d_r)
             temporal.append({"frame": k, "mask": mk, "error": t.error, "floor": floor, "flip": flip,
                              "flip_floor": flip_floor, "flicker": t.flicker, "ref_change": t.ref_change,
                              "pixels": t.pixels})
