@@ -82,6 +82,10 @@ def test_a_path_sweep_resumes_and_writes_its_videos(tmp_path, mi):
     # the report regenerates from its own folder (committed: no rows, no results/paths)
     sweep_report(tmp_path / "rep", tmp_path / "rep")
     assert (tmp_path / "rep" / "index.html").read_text().count('<img src="paths/') == 2
+    # without videos: the curves and tables stay, the videos go from the report's folder too
+    page = sweep_report(out, tmp_path / "rep", videos="none").read_text()
+    assert '<img src="paths/' not in page and not list((tmp_path / "rep" / "paths").glob("*.webp"))
+    assert "curves-mirror-wall" in page and "| mirror-wall | 0.1 | drift |" in (tmp_path / "rep" / "README.md").read_text()
 
 
 @pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it

@@ -119,7 +119,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_report(args) -> int:
     from ..report import sweep_report
-    page = sweep_report(args.results, args.output)
+    page = sweep_report(args.results, args.output, videos=args.videos)
     print(f"wrote {page}")
     return 0
 
@@ -269,6 +269,10 @@ def add_commands(sub) -> None:
     rp = sub.add_parser("report", help="plots and an HTML page from a sweep's results table")
     rp.add_argument("results", help="results folder written by `ssct sweep`")
     rp.add_argument("-o", "--output", required=True, help="report folder (index.html, plots/; overwritten)")
+    from ..report.temporal import VIDEO_CHOICES
+    rp.add_argument("--videos", choices=VIDEO_CHOICES, default="all",
+                    help="a path sweep's videos in the report: every configuration's, SSCT's filters' only, or none "
+                         "(the curves and tables stay) (all)")
     rp.set_defaults(func=cmd_report)
 
     t = sub.add_parser("thresholds",

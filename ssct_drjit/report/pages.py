@@ -105,10 +105,11 @@ _INFO_LABELS = {"code_version": "code", "mitsuba": "Mitsuba", "variant": "varian
 
 
 def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_METRICS,
-                 plots: bool = True) -> Path:
+                 plots: bool = True, videos: str = "all") -> Path:
     """plots/, index.html, README.md (the filter answer in tables, `filter_answer_md`) and a copy
     of the sweep's results table as results.parquet and results.csv. `results_dir` may also be
-    a report folder (its results.parquet). Returns the HTML path."""
+    a report folder (its results.parquet). `videos`: which of a path sweep's videos the report
+    carries (`report.temporal.VIDEO_CHOICES`). Returns the HTML path."""
     import pandas as pd
     results_dir, out = Path(results_dir), Path(out_dir)
     pq = results_dir / "results.parquet"
@@ -146,7 +147,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
             + _budget_html(df, out, plots)
             + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
             + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
-            + temporal_section(df, results_dir, out, plots)
+            + temporal_section(df, results_dir, out, plots, videos)
             + "".join(sections))
     res = sorted({f"{int(w)}x{int(h)}" for w, h in zip(df.width, df.height)}) if "width" in df else []
     methods = bool({"method", "fallback"} & set(swept_keys(df)))

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..files import write_text_atomic
 
+VIDEO_CHOICES = ("all", "ssct", "none")     # a report's path videos: every configuration's, SSCT's filters', none
 CURVES = (("relmse", "relMSE per frame (still)"), ("temporal-relmse", "temporal error per frame pair"))
 
 
@@ -107,10 +108,11 @@ def path_page(out: Path, title: str, info: str, videos, curves, table_md: str) -
     return write_text_atomic(Path(out) / "index.html", body)
 
 
-def temporal_section(df, results_dir: Path, out: Path, plots: bool = True) -> str:
+def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, videos: str = "all") -> str:
     """A path sweep's report section: the temporal tables (glossy and discontinuity pixels), and
     per path (scene, roughness, motion) each configuration's video from results_dir/paths/
-    (copied into out/paths/) and the curves of every configuration of the path."""
+    (copied into out/paths/; `videos` 'ssct': SSCT's filters' only, 'none': no videos; a video
+    left out is removed from out/paths/) and the curves of every configuration of the path."""
     import json
     import shutil
 
@@ -134,15 +136,18 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True) -> st
         scene, r, motion, n, step = gkey
         alpha = "scene" if r != r else f"{r:g}"
         title = f"{scene}, alpha {alpha}: {motion}, {int(n)} frames, {step:g} px a frame"
-        videos, curves = [], {}
+        shown, curves = [], {}
         for _, row in g.sort_values("filter").iterrows():
             cid, label = row.config_id, _config_name(row)
-            for ext in ("webp", "json"):
+            keep = videos == "all" or (videos == "ssct" and str(row.get("method", "ssct")) == "ssct")
+            for ext in ("webp", "json") if keep else ("json",):
                 f = src / f"{cid}.{ext}"
                 if f.is_file() and f.resolve() != (dst / f.name).resolve():
                     shutil.copyfile(f, dst / f.name)
-            if (dst / f"{cid}.webp").is_file():
-                videos.append((label, f"paths/{cid}.webp"))
+            if not keep and (dst / f"{cid}.webp").is_file() and src.resolve() != dst.resolve():
+                (dst / f"{cid}.webp").unlink()
+            if keep and (dst / f"{cid}.webp").is_file():
+                shown.append((label, f"paths/{cid}.webp"))
             if (dst / f"{cid}.json").is_file():
                 curves[label] = json.loads((dst / f"{cid}.json").read_text())["series"]
         imgs = []
@@ -150,7 +155,7 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True) -> st
             name = f"curves-{scene}-a{alpha}-{motion}".replace("/", "_")
             p = curves_plot(curves, "glossy", Path(out) / "plots" / f"{name}.png", title)
             imgs = [f"plots/{p.name}"] if p else []
-        parts.append(f"<h3>{html.escape(title)}</h3>" + path_html(videos, imgs))
+        parts.append(f"<h3>{html.escape(title)}</h3>" + path_html(shown, imgs))
     return "".join(parts)
 
 
