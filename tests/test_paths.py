@@ -142,3 +142,25 @@ def test_the_path_page_plays_its_video_in_headless_chromium(tmp_path):
                    capture_output=True, text=True, timeout=120)
     import matplotlib.image as mpimg
     assert mpimg.imread(shot)[..., :3].std() > 0.05
+
+
+def test_jod_without_colorvideovdp_fails_before_any_render(tmp_path):
+    from ssct_drjit.video_quality import available
+    if available():
+        pytest.skip("ColorVideoVDP is installed here: the missing-package message cannot show")
+    r = run_cli("path", "spheres", "--jod", "-o", "p", cwd=tmp_path)
+    assert_one_line_error(r, "--jod needs ColorVideoVDP: pip install 'ssct-eval[video]'")
+    assert not (tmp_path / "p").exists()
+
+
+def test_jod_ranks_a_sequence_nearer_the_reference_higher():
+    """ColorVideoVDP (optional): a sequence equal to the reference scores ~10 JOD, one with a
+    flicker of 10% on alternate frames less, a larger flicker less still."""
+    from ssct_drjit.video_quality import available, jod
+    if not available():
+        pytest.skip("ColorVideoVDP is not installed (optional: pip install 'ssct-eval[video]'; it pulls PyTorch)")
+    rng = np.random.default_rng(0)
+    ref = np.repeat(rng.uniform(0.2, 0.8, (1, 48, 64, 3)), 8, axis=0)
+    sign = np.where(np.arange(8) % 2 == 0, 1.0, -1.0)[:, None, None, None]
+    same, small, large = jod(ref, ref), jod(ref * (1 + 0.05 * sign), ref), jod(ref * (1 + 0.2 * sign), ref)
+    assert same > 9.9 and same > small > large

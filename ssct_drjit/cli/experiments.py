@@ -51,14 +51,23 @@ def cmd_path(args) -> int:
         raise SSCTError(f"--{'step' if name == 'step_px' else name}:{rest}") from None
     spec = A.frame_spec(args, layers=params.layers)
     filters = tuple(args.filters)
+    if args.jod:
+        from ..video_quality import INSTALL, available
+        if not available():                    # before any render
+            raise SSCTError(f"--jod needs ColorVideoVDP: {INSTALL}")
     result = render_path(spec, path, params, filters=filters, cache_dir=args.cache_dir, variant=args.variant)
+    jods = {}
+    if args.jod:
+        from ..video_quality import path_jod
+        jods = {f: path_jod(result.prepared, result.scores[f]) for f in filters}
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     label = scene_label(spec.scene)
     summary = {"scene": label, "res": list(spec.res), "roughness": spec.roughness, "path": asdict(path),
                "filters": list(filters), "summary": result.summary(), "temporal": result.temporal,
                "gbuffer_s": round(result.prepared.gbuffer_s, 3), "reference_s": round(result.prepared.reference_s, 3),
-               "references_cached": result.prepared.references_cached}
+               "references_cached": result.prepared.references_cached,
+               **({"jod": jods} if jods else {})}
     write_text_atomic(out / "path.json", json.dumps(summary, indent=1))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=["frame", "filter", "mask", "metric", "value"])
@@ -71,13 +80,17 @@ def cmd_path(args) -> int:
     os.replace(tmp, out / "path.webp")
     curves = [p.name for mk in ("glossy", "discontinuity")
               if (p := curves_plot({f: series(result.scores[f]) for f in filters}, mk, out / f"curves_{mk}.png"))]
-    lines = ["| filter | mask | relMSE mean | p95 | max | temporal error | floor | temporal HDR-FLIP | flicker |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| filter | mask | relMSE mean | p95 | max | temporal error | floor | temporal HDR-FLIP | flicker |"
+             + (" JOD (ColorVideoVDP, higher is better) |" if jods else ""),
+             "|---|---|---|---|---|---|---|---|---|" + ("---|" if jods else "")]
     for f, by_mask in summary["summary"].items():
+        if jods:
+            print(f"{f:9s} JOD {jods[f]:.3f} (ColorVideoVDP, 10 = the reference)")
         for mk, s in by_mask.items():
             t, fl, fk, rel = s["temporal-relmse"], s["temporal-flip"], s["flicker"], s["relmse"]
             lines.append(f"| {f} | {mk} | {rel['mean']:.4g} | {rel['p95']:.4g} | {rel['max']:.4g} | {t['mean']:.4g} | "
-                         f"{t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |")
+                         f"{t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |"
+                         + (f" {jods[f]:.3f} |" if jods else ""))
             print(f"{f:9s} {mk:13s} relMSE mean {rel['mean']:.4g} max {rel['max']:.4g}; "
                   f"temporal error {t['mean']:.4g} (floor {t['noise_floor']:.2g}), flicker {fk['mean']:.4g}")
     cols = " | ".join(filters)
@@ -245,6 +258,9 @@ def add_commands(sub) -> None:
     A.add_reference_args(pa, RUN_REFERENCE)
     add_cache_arg(pa)
     A.add_trace_args(pa, with_filter=False)
+    pa.add_argument("--jod", action="store_true",
+                    help="also ColorVideoVDP's JOD of each filter's sequence against the reference's "
+                         "(optional: pip install 'ssct-eval[video]') (default: off)")
     pa.add_argument("-o", "--output", required=True, help="output folder (index.html, path.json, frames.csv, path.webp, curves_*.png)")
     pa.set_defaults(func=cmd_path)
 
