@@ -1,0 +1,59 @@
+"""Does the filter answer move with resolution? The Gaussian / MIP ratio of the error budget's cone
+part (R2 -> R3, relMSE over glossy pixels) and of the total, per scene and alpha, from two
+committed reports (issue 25: reports/filters at 256x192 against reports/filters-512 at 512x384;
+the seed's march and the ggx-energy mapping, the configurations both have).
+
+    python bench/resolution_answer.py [--low reports/filters] [--high reports/filters-512] [-o bench/results/resolution_answer.md]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_tables import emit  # noqa: E402
+
+
+def ratios(path: Path):
+    import pandas as pd
+    d = pd.read_parquet(path / "results.parquet")
+    d = d[(d.metric == "relmse") & (d["mask"] == "glossy") & (d.cone_mapping == "ggx-energy")]
+    if "march" in d:
+        d = d[d.march == "seed"]
+    d = d.assign(roughness=d.roughness.fillna(-1.0))
+    out = {}
+    for col in ("budget_cone_relmse", "value"):
+        p = d.pivot_table(index=["scene", "roughness"], columns="filter", values=col, aggfunc="mean")
+        out[col] = p.gaussian / p.mip
+    res = f"{int(d.width.iloc[0])}x{int(d.height.iloc[0])}"
+    return out, res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--low", default=str(ROOT / "reports" / "filters"))
+    ap.add_argument("--high", default=str(ROOT / "reports" / "filters-512"))
+    ap.add_argument("-o", "--output", default=None)
+    args = ap.parse_args(argv)
+    (lo, rlo), (hi, rhi) = ratios(Path(args.low)), ratios(Path(args.high))
+    lines = [f"| scene | alpha | cone part G/M {rlo} | {rhi} | total G/M {rlo} | {rhi} | same winner |",
+             "|---|---|---|---|---|---|---|"]
+    same = n = 0
+    for key in hi["budget_cone_relmse"].index:
+        if key not in lo["budget_cone_relmse"].index:
+            continue
+        a, b = lo["budget_cone_relmse"][key], hi["budget_cone_relmse"][key]
+        ta, tb = lo["value"][key], hi["value"][key]
+        agree = (a < 1) == (b < 1)
+        same += agree
+        n += 1
+        alpha = "scene" if key[1] < 0 else f"{key[1]:g}"
+        lines.append(f"| {key[0]} | {alpha} | {a:.3f} | {b:.3f} | {ta:.3f} | {tb:.3f} | {'yes' if agree else 'no'} |")
+    lines.append(f"\nThe Gaussian / MIP ratio of the cone part is on the same side of 1 at both resolutions on {same} of {n} frames.")
+    emit("resolution_answer", "\n".join(lines), args.output, argv)
+
+
+if __name__ == "__main__":
+    main()
