@@ -69,24 +69,34 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     if d.empty or "path_motion" not in d:
         return ""
     d = d.assign(config=[_config_name(r) for _, r in d.iterrows()])
+    fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
+    fl = fl[fl.get("method", "ssct") == "ssct"] if "method" in fl else fl
+    flick = fl.groupby(["scene", "roughness", "path_motion", "filter"], dropna=False).value.mean()
     names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
              "| scene | alpha | motion | " + " | ".join(names) + " | floor | Gaussian / MIP | closer to the truth |",
              "|---|---|---|" + "---|" * (len(names) + 3)]
-    ratios = {}
+    ratios, fratios = {}, {}
     for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
         by = g.groupby("config").value.mean()
         floor = float(g.noise_floor.max())
         mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
         alpha = "scene" if r != r else f"{r:g}"
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
+        fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
+        fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
         lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
                      f"{_verdict(mip, gauss, floor)} |")
-    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | scenes |", "|---|---|---|"]
-    for alpha, v in ratios.items():
+    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes |",
+              "|---|---|---|---|"]
+
+    def med(v):
         a = np.asarray([x for x in v if x == x])
-        lines.append(f"| {alpha} | {np.median(a):.2f}x | {a.size} |" if a.size else f"| {alpha} | - | 0 |")
+        return (f"{np.median(a):.2f}x" if a.size else "-"), a.size
+    for alpha in ratios:
+        (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
+        lines.append(f"| {alpha} | {t} | {f} | {n} |")
     return "\n".join(lines) + "\n"
 
 
