@@ -152,20 +152,21 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     res = sorted({f"{int(w)}x{int(h)}" for w, h in zip(df.width, df.height)}) if "width" in df else []
     methods = bool({"method", "fallback"} & set(swept_keys(df)))
     layers = bool({"layers", "depth_filter"} & set(swept_keys(df)))
-    answer = (("## Methods\n\n" + "\n".join(methods_answer_md(df, m, mk) for m in metrics
-                                              for mk in SCREEN_MASKS)
-               + "\n## MIP against Gaussian (SSCT)\n\n") if methods else "")
+    paths = "path_motion" in df
+    answer = ("## Temporal stability on camera paths\n\n"
+              + "\n".join(temporal_answer_md(df, mk) for mk in ("glossy", "discontinuity")) + "\n") if paths else ""
+    tail = "\n## MIP against Gaussian (SSCT)" + (", still metrics (mean over each path's frames)" if paths else "") + "\n\n"
+    if methods:
+        answer += ("## Methods" + (" (still metrics, mean over each path's frames)" if paths else "") + "\n\n"
+                   + "\n".join(methods_answer_md(df, m, mk) for m in metrics for mk in SCREEN_MASKS))
     if layers:
         answer += ("## Depth layers and the edge-aware depth filter\n\n"
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
-                               for mk in SCREEN_MASKS)
-                   + "\n## MIP against Gaussian (SSCT)\n\n")
-    if "path_motion" in df:
-        answer += ("## Temporal stability on camera paths\n\n"
-                   + "\n".join(temporal_answer_md(df, mk) for mk in ("glossy", "discontinuity"))
-                   + "\n## MIP against Gaussian, still metrics (mean over each path's frames)\n\n")
+                               for mk in SCREEN_MASKS))
     budget = budget_answer_md(df)
-    answer += (budget + "\n" if budget else "") + filter_answer_md(df)
+    still = (budget + "\n" if budget else "") + filter_answer_md(df)
+    if still.strip():
+        answer += (tail if (methods or layers or paths) else "") + still
     names = set(df["method"].unique()) if "method" in df else {"ssct"}
     title = ("temporal stability on camera paths" if "path_motion" in df else
              "SSCT and its cone variants" if names - {"ssct", "sssr"} and "sssr" not in names else

@@ -63,8 +63,11 @@ def _verdict(mip, gauss, floor) -> str:
 def temporal_answer_md(df, mask: str = "glossy") -> str:
     """The seed's temporal claim per scene and roughness (Markdown): each configuration's mean
     temporal error over the path (`temporal-relmse`; one column per filter and method), its noise
-    floor, SSCT's Gaussian / MIP ratio and which of the two changes closer to the reference
-    beyond the floor; then the median ratio per roughness."""
+    floor, SSCT's Gaussian / MIP ratio, the same ratio of what lies above the floor (the
+    references' noise adds about the floor to every method's error, so the part above it is the
+    method's own), and which of the two changes closer to the reference: 'within the noise' where
+    they differ by less than the floor (the suite's rule for still metrics too); then the median
+    ratios per roughness."""
     d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     if d.empty or "path_motion" not in d:
         return ""
@@ -74,8 +77,9 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     flick = fl.groupby(["scene", "roughness", "path_motion", "filter"], dropna=False).value.mean()
     names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
-             "| scene | alpha | motion | " + " | ".join(names) + " | floor | Gaussian / MIP | closer to the truth |",
-             "|---|---|---|" + "---|" * (len(names) + 3)]
+             "| scene | alpha | motion | " + " | ".join(names)
+             + " | floor | Gaussian / MIP | above the floor: Gaussian / MIP | closer to the truth |",
+             "|---|---|---|" + "---|" * (len(names) + 4)]
     ratios, fratios = {}, {}
     for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
         by = g.groupby("config").value.mean()
@@ -86,7 +90,8 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
         fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
-        lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
+        excess = _ratio(gauss - floor, mip - floor) if mip > floor else "-"
+        lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | {excess} | "
                      f"{_verdict(mip, gauss, floor)} |")
     lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes |",
               "|---|---|---|---|"]
