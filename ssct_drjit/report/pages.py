@@ -143,7 +143,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
             + html.escape(", ".join(f"{_INFO_LABELS[k]} {v}" for k, v in info.items() if k in _INFO_LABELS)) + "</p>"
             + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
-            + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen")
+            + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen" if (df["mask"] == "onscreen").any() or "discontinuity" not in set(df["mask"])
+                                  else "discontinuity")
             + _budget_html(df, out, plots)
             + (methods_html(df) if {"method", "fallback"} & set(swept_keys(df)) else "")
             + (layers_html(df) if {"layers", "depth_filter"} & set(swept_keys(df)) else "")
