@@ -142,13 +142,15 @@ class PreparedPath:
     reference_s: float = 0.0     # every frame's references (both seeds), seconds
     references_cached: int = 0   # of the frames' first references, how many came from the cache
     floors: dict = field(default_factory=dict, repr=False)   # (frame, mask) -> the seeds floor, every config's
+    floor_maps: dict = field(default_factory=dict, repr=False)   # frame -> the seeds floor's HDR-FLIP map
 
     def seeds_floor(self, k: int, mask_name: str, d_r) -> tuple[float, float]:
         """Frame pair (k - 1, k)'s measured floor over a mask: half the temporal error of the
         second reference's change against the first's, and HDR-FLIP of the second reference's
-        frame against its previous frame moved by the first's change (`d_r`); once per path."""
+        frame against its previous frame moved by the first's change (`d_r`); once per path
+        (the FLIP map once per frame pair, for every mask)."""
         if (k, mask_name) not in self.floors:
-            from .metrics import flip_hdr
+            from .metrics import flip_map
             from .temporal import temporal_score, warp
             fr, prev, rp = self.frames[k], self.frames[k - 1], self.reprojections[k]
             r2, r2p = self.second[k].radiance, self.second[k - 1].radiance
@@ -156,7 +158,9 @@ class PreparedPath:
             zero = np.zeros_like(r2)
             pair = temporal_score(r2, r2p, fr.reference.radiance, prev.reference.radiance, zero, zero, rp, mask)
             m = np.asarray(mask, bool) & rp.valid
-            flip = flip_hdr(fr.base + r2, fr.base + np.maximum(warp(r2p, rp) + d_r, 0.0), m)[0] if m.any() else float("nan")
+            if m.any() and k not in self.floor_maps:
+                self.floor_maps[k] = flip_map(fr.base + r2, fr.base + np.maximum(warp(r2p, rp) + d_r, 0.0))
+            flip = float(self.floor_maps[k][m].mean()) if m.any() else float("nan")
             self.floors[(k, mask_name)] = (0.5 * pair.error, flip)    # E|dR2 - dR1|^2: both references' noise
         return self.floors[(k, mask_name)]
 
@@ -272,7 +276,7 @@ def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), m
                warm: int = 0) -> PathScore:
     """Trace every frame of `prepared` with `params` (`pipeline.score`: first call plus `warm`
     timed calls) and score it per frame and per frame pair (module doc)."""
-    from .metrics import RELMSE_EPS, flip_hdr
+    from .metrics import RELMSE_EPS, flip_map
     from .pipeline import score
     from .temporal import temporal_score, warp
     scores, still, temporal, refl, maps = [], [], [], [], []
@@ -289,18 +293,22 @@ def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), m
             continue
         prev, rp = prepared.frames[k - 1], prepared.reprojections[k]
         R, Rp = fr.reference.radiance, prev.reference.radiance
-        d_s = img - warp(refl[k - 1], rp)
+        moved = warp(refl[k - 1], rp)
+        d_s = img - moved
         d_r = R - warp(Rp, rp)
         maps.append(np.where(rp.valid, np.mean((d_s - d_r) ** 2 / (np.asarray(R, np.float64) ** 2 + RELMSE_EPS),
                                                axis=-1), np.nan))
-        followed = np.maximum(warp(refl[k - 1], rp) + d_r, 0.0)   # the frame had SSCT changed as the reference
+        followed = np.maximum(moved + d_r, 0.0)   # the frame had SSCT changed as the reference
+        fmap = None                               # HDR-FLIP map of the pair, once for every mask
         for mk in masks:
             mask = fr.masks.get(mk)
             if mask is None:
                 continue
             t = temporal_score(img, refl[k - 1], R, Rp, fr.reference.variance, prev.reference.variance, rp, mask)
             m = np.asarray(mask, bool) & rp.valid
-            flip = flip_hdr(fr.base + img, fr.base + followed, m)[0] if m.any() else float("nan")
+            if m.any() and fmap is None:
+                fmap = flip_map(fr.base + img, fr.base + followed)
+            flip = float(fmap[m].mean()) if m.any() else float("nan")
             floor, flip_floor = t.floor, float("nan")
             if prepared.second is not None:
                 floor, flip_floor = prepared.seeds_floor(k, mk, d_r)
