@@ -68,7 +68,9 @@ def _masked_mean(per_pixel: np.ndarray, mask: np.ndarray) -> float:
     return float(per_pixel[mask].mean()) if mask.any() else float("nan")
 
 
-# per-pixel error maps (HxW) of the pointwise metrics; also used for noise floors
+# Every metric is a per-pixel map of the whole image (HxW) and its reduction over a mask. The
+# map does not depend on the mask, so `evaluate` computes it once for all masks, and a noise
+# floor's map once per reference (`floor_maps`). Maps take checked float64 images.
 def _se(t, r):
     return ((t - r) ** 2).mean(-1)
 
@@ -77,57 +79,35 @@ def _rel_se(t, r):
     return ((t - r) ** 2 / (r ** 2 + RELMSE_EPS)).mean(-1)
 
 
-def rmse(test, ref, mask=None, variance=None, **_):
-    t, r, m = _check(test, ref, mask, "rmse")
-    floor = None if variance is None else math.sqrt(_masked_mean(np.asarray(variance).mean(-1), m))
-    return math.sqrt(_masked_mean(_se(t, r), m)), floor, {}
+def _smape_map(t, r):
+    return (np.abs(t - r) / (np.abs(t) + np.abs(r) + SMAPE_EPS)).mean(-1)
 
 
-def relmse(test, ref, mask=None, variance=None, **_):
-    t, r, m = _check(test, ref, mask, "relmse")
-    floor = None
-    if variance is not None:
-        floor = _masked_mean((np.asarray(variance) / (r ** 2 + RELMSE_EPS)).mean(-1), m)
-    return _masked_mean(_rel_se(t, r), m), floor, {"eps": RELMSE_EPS}
+def _psnr_reduce(se, m):
+    mse = _masked_mean(se, m)
+    return float("inf") if mse == 0 else 10 * math.log10(PSNR_PEAK ** 2 / mse)
 
 
-def smape(test, ref, mask=None, **_):
-    t, r, m = _check(test, ref, mask, "smape")
-    per = (np.abs(t - r) / (np.abs(t) + np.abs(r) + SMAPE_EPS)).mean(-1)
-    return _masked_mean(per, m), None, {"eps": SMAPE_EPS}
-
-
-def psnr(test, ref, mask=None, exposure=0.0, **_):
-    t, r, m = _check(test, ref, mask, "psnr")
-    mse = _masked_mean(_se(tonemap(t, exposure), tonemap(r, exposure)), m)
-    value = float("inf") if mse == 0 else 10 * math.log10(PSNR_PEAK ** 2 / mse)
-    return value, None, {"exposure": exposure, "peak": PSNR_PEAK, "on": "tonemapped sRGB"}
-
-
-def ssim(test, ref, mask=None, exposure=0.0, **_):
-    """Mean SSIM (scikit-image, 7x7 window, per channel) of the tonemapped images over the mask."""
+def _ssim_map(t, r, exposure=0.0):
+    """SSIM map (scikit-image, 7x7 window, mean over channels) of the tonemapped images."""
     from skimage.metrics import structural_similarity
-    t, r, m = _check(test, ref, mask, "ssim")
     tt, rr = tonemap(t, exposure), tonemap(r, exposure)
     win = min(7, *[s if s % 2 else s - 1 for s in t.shape[:2]])
     if win < 3:
         raise SSCTError(f"ssim: image {t.shape[1]}x{t.shape[0]} is smaller than a 3x3 window")
     _, smap = structural_similarity(rr, tt, data_range=1.0, channel_axis=-1, full=True, win_size=win)
-    return _masked_mean(smap.mean(-1), m), None, {"exposure": exposure, "win_size": win,
-                                                  "on": "tonemapped sRGB"}
+    return smap.mean(-1), {"exposure": exposure, "win_size": win, "on": "tonemapped sRGB"}
 
 
-def _flip(test, ref, mask, mode, exposure, ppd):
+def _flip_map(t, r, mode, exposure=0.0, ppd=67.0):
     import flip_evaluator
-    name = f"flip-{mode.lower()}"
-    t, r, m = _check(test, ref, mask, name)
     if mode == "HDR":
         t, r = np.maximum(t, 0), np.maximum(r, 0)   # FLIP requires nonnegative HDR input
         a, b = r.astype(np.float32), t.astype(np.float32)
     else:
         a, b = tonemap(r, exposure).astype(np.float32), tonemap(t, exposure).astype(np.float32)
     if min(t.shape[:2]) < 1:
-        raise SSCTError(f"{name}: empty image")
+        raise SSCTError(f"flip-{mode.lower()}: empty image")
     # flip_evaluator calls sys.exit on bad arguments: everything was validated above
     fmap, _, params = flip_evaluator.evaluate(np.ascontiguousarray(a), np.ascontiguousarray(b), mode,
                                               inputsRGB=mode == "LDR", applyMagma=False,
@@ -137,32 +117,92 @@ def _flip(test, ref, mask, mode, exposure, ppd):
     params = {k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in params.items()}
     if mode == "LDR":   # exposure range and tonemapper are HDR-FLIP's; LDR-FLIP only uses ppd
         params = {"ppd": params.get("ppd", ppd), "exposure": exposure, "tonemapper": "sRGB clip"}
-    return _masked_mean(fmap, m), None, params, fmap
+    return fmap, params
 
 
-def flip_hdr(test, ref, mask=None, ppd=67.0, **_):
-    v, f, p, _ = _flip(test, ref, mask, "HDR", 0.0, ppd)
-    return v, f, p
+def _ciede2000_map(t, r, exposure=0.0):
+    """CIEDE2000 (colour-science) between the tonemapped sRGB images."""
+    import colour
+    lab = [colour.XYZ_to_Lab(colour.sRGB_to_XYZ(tonemap(x, exposure))) for x in (t, r)]
+    return np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000")), {
+        "exposure": exposure, "on": "tonemapped sRGB", "illuminant": "D65"}
 
 
-def flip_ldr(test, ref, mask=None, exposure=0.0, ppd=67.0, **_):
-    v, f, p, _ = _flip(test, ref, mask, "LDR", exposure, ppd)
-    return v, f, p
+@dataclass(frozen=True)
+class PixelMetric:
+    """A metric as `pixel_map(test, ref, **kwargs) -> (HxW map, parameters)` and
+    `reduce(map, mask) -> value`; `floor(ref, variance, mask)` where the noise floor has a
+    closed form (else `noise_floor` scores a re-noised reference)."""
+    pixel_map: Callable
+    reduce: Callable = _masked_mean
+    floor: Callable | None = None
+
+
+PIXEL_METRICS: dict[str, PixelMetric] = {
+    "rmse": PixelMetric(lambda t, r, **_: (_se(t, r), {}),
+                        lambda se, m: math.sqrt(_masked_mean(se, m)),
+                        lambda r, var, m: math.sqrt(_masked_mean(np.asarray(var).mean(-1), m))),
+    "relmse": PixelMetric(lambda t, r, **_: (_rel_se(t, r), {"eps": RELMSE_EPS}),
+                          floor=lambda r, var, m: _masked_mean((np.asarray(var) / (r ** 2 + RELMSE_EPS)).mean(-1), m)),
+    "smape": PixelMetric(lambda t, r, **_: (_smape_map(t, r), {"eps": SMAPE_EPS})),
+    "psnr": PixelMetric(lambda t, r, exposure=0.0, **_: (
+        _se(tonemap(t, exposure), tonemap(r, exposure)),
+        {"exposure": exposure, "peak": PSNR_PEAK, "on": "tonemapped sRGB"}), _psnr_reduce),
+    "ssim": PixelMetric(lambda t, r, exposure=0.0, **_: _ssim_map(t, r, exposure)),
+    "flip-hdr": PixelMetric(lambda t, r, ppd=67.0, **_: _flip_map(t, r, "HDR", 0.0, ppd)),
+    "flip-ldr": PixelMetric(lambda t, r, exposure=0.0, ppd=67.0, **_: _flip_map(t, r, "LDR", exposure, ppd)),
+    "ciede2000": PixelMetric(lambda t, r, exposure=0.0, **_: _ciede2000_map(t, r, exposure)),
+}
+
+
+def _whole(name: str, test, ref, mask=None, variance=None, **kwargs):
+    """(value over the mask, closed-form noise floor or None, parameters) of one metric."""
+    pm = PIXEL_METRICS[name]
+    t, r, m = _check(test, ref, mask, name)
+    pmap, params = pm.pixel_map(t, r, **kwargs)
+    floor = None if variance is None or pm.floor is None else pm.floor(r, variance, m)
+    return pm.reduce(pmap, m), floor, params
+
+
+def rmse(test, ref, mask=None, variance=None, **kwargs):
+    return _whole("rmse", test, ref, mask, variance, **kwargs)
+
+
+def relmse(test, ref, mask=None, variance=None, **kwargs):
+    return _whole("relmse", test, ref, mask, variance, **kwargs)
+
+
+def smape(test, ref, mask=None, **kwargs):
+    return _whole("smape", test, ref, mask, **kwargs)
+
+
+def psnr(test, ref, mask=None, exposure=0.0, **kwargs):
+    return _whole("psnr", test, ref, mask, exposure=exposure)
+
+
+def ssim(test, ref, mask=None, exposure=0.0, **kwargs):
+    """Mean SSIM (scikit-image, 7x7 window, per channel) of the tonemapped images over the mask."""
+    return _whole("ssim", test, ref, mask, exposure=exposure)
+
+
+def flip_hdr(test, ref, mask=None, ppd=67.0, **kwargs):
+    return _whole("flip-hdr", test, ref, mask, ppd=ppd)
+
+
+def flip_ldr(test, ref, mask=None, exposure=0.0, ppd=67.0, **kwargs):
+    return _whole("flip-ldr", test, ref, mask, exposure=exposure, ppd=ppd)
 
 
 def flip_map(test, ref, mode="HDR", exposure=0.0, ppd=67.0) -> np.ndarray:
     """The HxW FLIP error map (for reports and failure artifacts)."""
-    return _flip(test, ref, None, mode, exposure, ppd)[3]
+    name = f"flip-{mode.lower()}"
+    t, r, _ = _check(test, ref, None, name)
+    return _flip_map(t, r, mode, exposure, ppd)[0]
 
 
-def ciede2000(test, ref, mask=None, exposure=0.0, **_):
+def ciede2000(test, ref, mask=None, exposure=0.0, **kwargs):
     """Mean CIEDE2000 (colour-science) between the tonemapped sRGB images."""
-    import colour
-    t, r, m = _check(test, ref, mask, "ciede2000")
-    lab = [colour.XYZ_to_Lab(colour.sRGB_to_XYZ(tonemap(x, exposure))) for x in (t, r)]
-    de = colour.delta_E(lab[0], lab[1], method="CIE 2000")
-    return _masked_mean(np.asarray(de), m), None, {"exposure": exposure, "on": "tonemapped sRGB",
-                                                    "illuminant": "D65"}
+    return _whole("ciede2000", test, ref, mask, exposure=exposure)
 
 
 METRICS: dict[str, Callable] = {
@@ -188,32 +228,66 @@ def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=Non
     while the pointwise ones (RMSE, relMSE, SMAPE) stay on test against ref. Without it a
     black surround makes HDR-FLIP judge a reflection-only image at exposures where the
     noise of nearly black pixels dominates."""
-    if name not in METRICS:
-        raise SSCTError(f"unknown metric '{name}': choose from {', '.join(METRICS)}")
-    m = np.ones(np.shape(test)[:2], bool) if mask is None else np.asarray(mask, bool)
-    on = "reflection"
+    m = np.ones(np.shape(test)[:2], bool) if mask is None else mask
+    return _rows(name, test, ref, {mask_name: m}, variance, base, None, kwargs)[mask_name]
+
+
+def _compared(name: str, test, ref, base):
+    """(test, ref, 'composite' | 'reflection'): the images metric `name` compares."""
     if base is not None and name in PERCEPTUAL:
         base = np.asarray(base, dtype=np.float64)
         _check(base, np.asarray(ref), None, f"{name} (base image)")
-        test, ref = base + np.asarray(test, dtype=np.float64), base + np.asarray(ref, dtype=np.float64)
-        on = "composite"
-    value, floor, params = METRICS[name](test, ref, mask=m, variance=variance, **kwargs)
+        return base + np.asarray(test, dtype=np.float64), base + np.asarray(ref, dtype=np.float64), "composite"
+    return test, ref, "reflection"
+
+
+def _noisy(ref, variance, seed: int = 0) -> np.ndarray:
+    """The reference with its own noise added again (Gaussian, its per-pixel variance, >= 0)."""
+    ref = np.asarray(ref, dtype=np.float64)
+    var = np.nan_to_num(np.maximum(np.asarray(variance, dtype=np.float64), 0.0))
+    return np.maximum(ref + np.random.default_rng(seed).standard_normal(ref.shape) * np.sqrt(var), 0.0)
+
+
+def _rows(name, test, ref, masks, variance, base, floor_maps, kwargs) -> dict:
+    """{mask name: MetricRow} of one metric: its map once, reduced over every non-empty mask;
+    the re-noised floor's map once, or from `floor_maps` (the caller's, for this reference)."""
+    if name not in METRICS:
+        raise SSCTError(f"unknown metric '{name}': choose from {', '.join(METRICS)}")
+    pm, higher = PIXEL_METRICS[name], name in HIGHER_IS_BETTER
+    test, ref, on = _compared(name, test, ref, base)
+    masks = {k: np.asarray(m, bool) for k, m in masks.items()}
+    live = {k: m for k, m in masks.items() if m.any()}
+    rows = {k: MetricRow(name, k, float("nan"), 0, higher_is_better=higher) for k in masks if k not in live}
+    if not live:
+        return rows
+    for m in live.values():
+        _check(test, ref, m, name)
+    t, r, _ = _check(test, ref, None, name)
+    pmap, params = pm.pixel_map(t, r, **kwargs)
     params = {**params, "image": on}
-    if floor is None and variance is not None:
-        floor = noise_floor(name, ref, variance, m, **kwargs)
-    return MetricRow(metric=name, mask=mask_name, value=float(value), pixels=int(m.sum()),
-                     noise_floor=None if floor is None else float(floor), parameters=params,
-                     higher_is_better=name in HIGHER_IS_BETTER)
+    fmap = None
+    if variance is not None and pm.floor is None:
+        key = (name, tuple(sorted(kwargs.items())))
+        if floor_maps is not None and key in floor_maps:
+            fmap = floor_maps[key]
+        else:
+            fmap = pm.pixel_map(*_check(_noisy(r, variance), r, None, name)[:2], **kwargs)[0]
+            if floor_maps is not None:
+                floor_maps[key] = fmap
+    for k, m in live.items():
+        floor = (pm.floor(r, variance, m) if pm.floor is not None else pm.reduce(fmap, m)) \
+            if variance is not None else None
+        rows[k] = MetricRow(metric=name, mask=k, value=float(pm.reduce(pmap, m)), pixels=int(m.sum()),
+                            noise_floor=None if floor is None else float(floor), parameters=params,
+                            higher_is_better=higher)
+    return rows
 
 
 def noise_floor(name: str, ref, variance, mask=None, seed: int = 0, **kwargs) -> float:
     """The metric between the reference and a copy with its own noise added again (Gaussian,
     the reference's per-pixel variance, clamped at 0): what the reference's noise alone scores.
     Metrics with a closed form (rmse, relmse) use it instead."""
-    ref = np.asarray(ref, dtype=np.float64)
-    var = np.nan_to_num(np.maximum(np.asarray(variance, dtype=np.float64), 0.0))
-    noisy = np.maximum(ref + np.random.default_rng(seed).standard_normal(ref.shape) * np.sqrt(var), 0.0)
-    return float(METRICS[name](noisy, ref, mask=mask, variance=None, **kwargs)[0])
+    return float(METRICS[name](_noisy(ref, variance, seed), ref, mask=mask, variance=None, **kwargs)[0])
 
 
 def standard_masks(glossy: np.ndarray, onscreen: np.ndarray | None = None,
@@ -230,14 +304,13 @@ def standard_masks(glossy: np.ndarray, onscreen: np.ndarray | None = None,
 
 
 def evaluate(test, ref, masks: dict[str, np.ndarray] | None = None, metrics=None, variance=None,
-             base=None, **kwargs) -> list[MetricRow]:
-    """Every metric over every mask (tidy rows). Empty masks give NaN values with 0 pixels."""
+             base=None, floor_maps: dict | None = None, **kwargs) -> list[MetricRow]:
+    """Every metric over every mask (tidy rows, mask-major, as `metric` gives them). Each
+    metric's per-pixel map is computed once for all masks; `floor_maps`, a dict the caller
+    keeps for one (reference, variance, base), holds the re-noised floors' maps for every
+    test image scored against them. Empty masks give NaN values with 0 pixels."""
     masks = masks or {"all": None}
-    rows = []
-    for mname, mask in masks.items():
-        for name in metrics or METRICS:
-            if mask is not None and not np.asarray(mask).any():
-                rows.append(MetricRow(name, mname, float("nan"), 0, higher_is_better=name in HIGHER_IS_BETTER))
-                continue
-            rows.append(metric(name, test, ref, mask, mname, variance=variance, base=base, **kwargs))
-    return rows
+    shape = np.shape(test)[:2]
+    masks = {k: np.ones(shape, bool) if m is None else m for k, m in masks.items()}
+    per = {name: _rows(name, test, ref, masks, variance, base, floor_maps, kwargs) for name in metrics or METRICS}
+    return [per[name][k] for k in masks for name in per]

@@ -113,6 +113,7 @@ class Frame:
     probe: object = None          # probe.Probe at the camera (fallback 'probe'), None if not made
     probe_s: float = 0.0          # wall seconds to get the probe (render, or load when cached)
     loaded: object = None         # scenes.LoadedScene of this process (not pickled)
+    floor_maps: dict = field(default_factory=dict, repr=False)   # metrics.evaluate's noise-floor maps of this reference
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -235,7 +236,7 @@ def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT
         frame.masks["discontinuity"] = frame_discontinuity(frame)
     chosen = {m: frame.masks[m] for m in masks if m in frame.masks}
     return evaluate(result.reflection, frame.reference.radiance, chosen, list(metrics),
-                    variance=frame.reference.variance, base=frame.base)
+                    variance=frame.reference.variance, base=frame.base, floor_maps=frame.floor_maps)
 
 
 def score(frame: Frame, params, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS, warm: int = 1,

@@ -123,3 +123,28 @@ def test_base_moves_perceptual_metrics_to_the_composite():
     assert metric("relmse", test, IMG, base=base).value == metric("relmse", test, IMG).value
     with pytest.raises(SSCTError, match="base image"):
         metric("ssim", test, IMG, base=base[:4])
+
+
+def test_evaluate_computes_each_map_once_and_reuses_the_floor_maps(monkeypatch):
+    """One FLIP map per test image for all masks, the re-noised floor's map once per reference;
+    the rows equal `metric`'s, mask by mask."""
+    import flip_evaluator
+    calls = []
+    real = flip_evaluator.evaluate
+    monkeypatch.setattr(flip_evaluator, "evaluate", lambda *a, **k: calls.append(1) or real(*a, **k))
+    var, base = np.full(IMG.shape, 1e-2), np.full(IMG.shape, 0.3)
+    masks = {"left": np.zeros(IMG.shape[:2], bool), "all": None, "empty": np.zeros(IMG.shape[:2], bool)}
+    masks["left"][:, :10] = True
+    cache = {}
+    rows = evaluate(IMG * 1.2, IMG, masks, ["flip-hdr", "relmse"], variance=var, base=base, floor_maps=cache)
+    assert len(calls) == 2 and len(cache) == 1          # the test's map and the floor's, for 3 masks
+    again = evaluate(IMG * 0.9, IMG, masks, ["flip-hdr"], variance=var, base=base, floor_maps=cache)
+    assert len(calls) == 3                               # the floor came from the cache
+    assert [(r.mask, r.metric) for r in rows] == [(k, m) for k in masks for m in ("flip-hdr", "relmse")]
+    for r in rows + again:
+        if r.mask == "empty":
+            assert r.pixels == 0 and math.isnan(r.value)
+            continue
+        test = IMG * (1.2 if r in rows else 0.9)
+        one = metric(r.metric, test, IMG, masks[r.mask], r.mask, variance=var, base=base)
+        assert (r.value, r.noise_floor, r.pixels) == (one.value, one.noise_floor, one.pixels)
