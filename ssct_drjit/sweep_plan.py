@@ -517,9 +517,11 @@ def _reference_cached(specs, cache_dir, variant=None) -> dict:
 
 def _row_rates(outdir) -> dict | None:
     """Seconds per stage from the rows already in `outdir`, as (fixed 0, median per level-0
-    pixel): a configuration's whole task (`config_s`; rows older than it: `score_s`, which
-    leaves out the budget), a frame's GBuffer where its first configuration was charged with
-    it, and a reference where one was rendered (absent when none was: None). None without rows."""
+    pixel of one frame): a configuration's whole task (`config_s`; rows older than it: `score_s`,
+    which leaves out the budget), a frame's GBuffer where its first configuration was charged
+    with it, and a reference where one was rendered (absent when none was: None). A path's row
+    holds its frames' sums: divided by its frame count (references: by the references it
+    rendered, two a frame with floor 'seeds'). None without rows."""
     import statistics
     rows = []
     for p in sorted((Path(outdir) / "rows").glob("*.json")):
@@ -530,13 +532,23 @@ def _row_rates(outdir) -> dict | None:
     if not rows:
         return None
 
+    def frames(r, key) -> int:
+        n = r.get("path_frames")
+        if not isinstance(n, (int, float)) or n < 1:
+            return 1
+        return int(n) * (2 if key == "reference_s" and r.get("path_floor") == "seeds" else 1)
+
     def per_px(key, keep=lambda r: True):
-        v = [r[key] / (r["width"] * r["height"]) for r in rows
+        v = [r[key] / (r["width"] * r["height"] * frames(r, key)) for r in rows
              if isinstance(r.get(key), (int, float)) and keep(r)]
         return (0.0, statistics.median(v)) if v else None
+
+    def rendered(r) -> bool:      # a path's: none of its frames' references came from the cache
+        return (r["reference_s"] > 0 and not r.get("reference_cached", True)
+                and not r.get("path_references_cached"))
     task = "config_s" if any("config_s" in r for r in rows) else "score_s"
     return {"score": per_px(task), "gbuffer": per_px("gbuffer_s", lambda r: r["gbuffer_s"] > 0) or (0.0, 0.0),
-            "reference": per_px("reference_s", lambda r: r["reference_s"] > 0 and not r.get("reference_cached", True)),
+            "reference": per_px("reference_s", rendered),
             "source": f"{len(rows)} earlier rows" + ("" if task == "config_s" else
                                                      " (their score times, without the budget: a lower bound)")}
 
@@ -611,7 +623,7 @@ def dry_run(sweep: Sweep, outdir, cache_dir=None, calibrate: bool = True, varian
     cached = {s: cached[still_spec(s)] for s in specs}       # a path: its first frame's (rendered with the rest)
     lines.append(f"references: {sum(refs_per[s] for s in specs if cached[s])} of {sum(refs_per.values())} cached"
                  + (" (a path counted as cached when its first frame is)" if any(hasattr(s, "path") for s in specs) else ""))
-    rates = _row_rates(outdir) if done else None
+    rates = _row_rates(outdir)      # any earlier rows there: a staged config's too
     if calibrate and (rates is None or (rates["reference"] is None and not all(cached.values()))):
         cal = _calibrated_rates(sweep, todo[0][0], cache_dir, variant)
         if rates is None:

@@ -118,3 +118,29 @@ def test_a_path_that_cannot_fit_is_refused_before_it_runs(tmp_path):
     r = run_cli("path", "spheres", "--res", "2048x1536", "--frames", "1000", "-o", "p", cwd=tmp_path)
     assert_one_line_error(r, "a camera path's other frames")
     assert not (tmp_path / "p").exists()
+
+
+def _row_file(rows_dir, name, **row):
+    rows_dir.mkdir(parents=True, exist_ok=True)
+    (rows_dir / f"{name}.json").write_text(json.dumps([{"width": 10, "height": 10, **row}]))
+
+
+def test_dry_run_rates_from_path_rows_are_per_frame(tmp_path):
+    """A path row holds its frames' sums: its rates are per frame (references: per reference
+    rendered, two a frame with floor 'seeds'), as a still frame's row gives them; a path whose
+    references came partly from the cache does not set the reference rate; rows of another
+    config in the folder (a staged sweep's) give the rates too."""
+    from ssct_drjit.sweep_plan import _row_rates, dry_run
+    rows = tmp_path / "out" / "rows"
+    path = {"path_frames": 4, "path_floor": "seeds", "config_s": 40.0, "gbuffer_s": 8.0,
+            "reference_s": 16.0, "reference_cached": False, "path_references_cached": 0}
+    _row_file(rows, "a", **path)
+    _row_file(rows, "b", **{**path, "reference_s": 1.0, "path_references_cached": 3})
+    rates = _row_rates(tmp_path / "out")
+    assert rates["score"] == (0.0, pytest.approx(0.1)) and rates["gbuffer"] == (0.0, pytest.approx(0.02))
+    assert rates["reference"] == (0.0, pytest.approx(0.02))     # 16 s / 8 references / 100 px; "b" left out
+    (rows / "b.json").unlink()
+    _row_file(rows, "c", config_s=10.0, gbuffer_s=2.0, reference_s=2.0, reference_cached=False)
+    assert _row_rates(tmp_path / "out")["score"] == (0.0, pytest.approx(0.1))
+    text = dry_run(load_config(PATH_TINY), tmp_path / "out", calibrate=False)
+    assert "0 done" in text and "rates from 2 earlier rows" in text
