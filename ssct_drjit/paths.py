@@ -20,6 +20,9 @@ the masks. The temporal noise floor is, with floor 'seeds', half the temporal er
 second reference's change against the first's (measured: references of a path reuse their
 sample pattern, so their noise is partly the same from frame to frame), with floor 'variance'
 what the references' per-pixel variance puts into an uncorrelated change (an upper bound).
+With floor 'seeds' a method's temporal error is also measured against the second reference's
+change: the difference between two methods measured against each reference gives two samples
+of what the references' noise puts into that difference (`report.temporal`'s verdict).
 `render_path` does both for several filters (`ssct path`).
 """
 from __future__ import annotations
@@ -226,7 +229,7 @@ class PathScore:
     params: object
     scores: list
     still: list                 # {frame, mask, metric, value, noise_floor}
-    temporal: list              # {frame, mask, error, floor, flip, flip_floor, flicker, ref_change, pixels}
+    temporal: list              # {frame, mask, error, error_second, floor, flip, flip_floor, flicker, ref_change, pixels}
     reflections: list
     error_maps: list            # [None, HxW |dS - dR|^2 / (R^2 + eps) mean over RGB, ...]
 
@@ -234,7 +237,8 @@ class PathScore:
         """The path's tidy rows, one per (metric, mask): a still metric's mean over frames
         (`value`, with `value_p95`, `value_max` and the mean noise floor), and the temporal
         metrics' means over frame pairs (`temporal-relmse` and `temporal-flip` with their
-        floors, `flicker` with the reference's own change as `ref_change`)."""
+        floors, `flicker` with the reference's own change as `ref_change`; `temporal-relmse` also
+        against the second reference's change as `value_second_ref`, NaN without one)."""
         from .metrics import HIGHER_IS_BETTER
         from .temporal import path_summary
         out = []
@@ -254,6 +258,8 @@ class PathScore:
                 row = _row(m, mk, s["mean"], s, None if f is None else _nanmean([r[f] for r in rs]), px, False)
                 if m == "flicker":
                     row["ref_change"] = _nanmean([r["ref_change"] for r in rs])
+                if m == "temporal-relmse":     # the same against the second reference (floor 'seeds'; else NaN)
+                    row["value_second_ref"] = _nanmean([r.get("error_second") for r in rs])
                 out.append(row)
         return out
 
@@ -309,12 +315,15 @@ def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), m
             if m.any() and fmap is None:
                 fmap = flip_map(fr.base + img, fr.base + followed)
             flip = float(fmap[m].mean()) if m.any() else float("nan")
-            floor, flip_floor = t.floor, float("nan")
+            floor, flip_floor, error2 = t.floor, float("nan"), float("nan")
             if prepared.second is not None:
                 floor, flip_floor = prepared.seeds_floor(k, mk, d_r)
-            temporal.append({"frame": k, "mask": mk, "error": t.error, "floor": floor, "flip": flip,
-                             "flip_floor": flip_floor, "flicker": t.flicker, "ref_change": t.ref_change,
-                             "pixels": t.pixels})
+                s2, s2p = prepared.second[k], prepared.second[k - 1]
+                error2 = temporal_score(img, refl[k - 1], s2.radiance, s2p.radiance, s2.variance, s2p.variance,
+                                        rp, mask).error
+            temporal.append({"frame": k, "mask": mk, "error": t.error, "error_second": error2, "floor": floor,
+                             "flip": flip, "flip_floor": flip_floor, "flicker": t.flicker,
+                             "ref_change": t.ref_change, "pixels": t.pixels})
     return PathScore(params, scores, still, temporal, refl, maps)
 
 
@@ -335,13 +344,15 @@ class PathResult:
         return [{"filter": f, **r} for f, s in self.scores.items() for r in s.temporal]
 
     def summary(self) -> dict:
-        """filter -> mask -> metric -> {mean, p95, max, noise_floor} (the rows of PathScore)."""
+        """filter -> mask -> metric -> {mean, p95, max, noise_floor; flicker: ref_change;
+        temporal-relmse: second_ref} (the rows of PathScore)."""
         out = {}
         for f, s in self.scores.items():
             for r in s.rows():
                 out.setdefault(f, {}).setdefault(r["mask"], {})[r["metric"]] = {
                     "mean": r["value"], "p95": r["value_p95"], "max": r["value_max"], "noise_floor": r["noise_floor"],
-                    **({"ref_change": r["ref_change"]} if "ref_change" in r else {})}
+                    **({"ref_change": r["ref_change"]} if "ref_change" in r else {}),
+                    **({"second_ref": r["value_second_ref"]} if "value_second_ref" in r else {})}
         return out
 
 

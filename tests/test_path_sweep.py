@@ -53,6 +53,7 @@ def _check_rows(df, sweep):
     assert (still.value_max >= still.value_p95).all() and (still.value_p95 >= still.value - 1e-12).all()
     t = df[df.metric == "temporal-relmse"]
     assert (t.noise_floor > 0).all() and (t.value > t.noise_floor).all()      # SSCT's change is no reference's
+    assert (t.value_second_ref > t.noise_floor).all() and (t.value_second_ref < 3 * t.value).all()
     assert (df.gbuffer_s > 0).all()      # each run charged its path to its first configuration: here both ran apart
 
 

@@ -69,6 +69,8 @@ def test_ssct_path_renders_scores_and_animates(tmp_path):
         for k in ("temporal-relmse", "temporal-flip", "flicker"):
             assert np.isfinite(g[k]["mean"]) and g[k]["mean"] >= 0
         assert 0 < g["temporal-relmse"]["noise_floor"] < g["temporal-relmse"]["mean"]
+        # against the second reference: the same change plus the other seed's noise
+        assert 0 < g["temporal-relmse"]["second_ref"] < 3 * g["temporal-relmse"]["mean"]
         assert g["relmse"]["max"] >= g["relmse"]["p95"] >= g["relmse"]["mean"]
         assert set(s["summary"][f]) == {"glossy", "discontinuity"}
     from PIL import Image

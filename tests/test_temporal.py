@@ -78,3 +78,33 @@ def test_a_static_camera_scores_the_noise_floor():
 
 def test_path_summary():
     assert path_summary([1.0, 2.0, float("nan"), 3.0]) == {"mean": 2.0, "p95": 2.9, "max": 3.0}
+
+
+def test_the_filter_verdict_reads_the_difference_against_both_references():
+    """Gaussian - MIP measured against each reference: decided where the two agree in sign and
+    their mean exceeds their disagreement; without second references, against the floor."""
+    from ssct_drjit.report.temporal import _verdict
+    nan = float("nan")
+    assert _verdict(1.0, 0.8, 5.0, 1.02, 0.83) == "Gaussian"        # far below the floor, yet the same twice
+    assert _verdict(0.8, 1.0, 5.0, 0.83, 1.02) == "MIP"
+    assert _verdict(1.0, 0.8, 0.0, 1.0, 1.1) == "within the noise"   # the references disagree on the sign
+    assert _verdict(1.0, 0.9, 0.0, 1.0, 0.98) == "within the noise"  # |D1 + D2| / 2 = 0.06 <= |D1 - D2| = 0.08
+    assert _verdict(1.0, 0.8, 0.1, nan, nan) == "Gaussian" and _verdict(1.0, 0.8, 0.3, nan, nan) == "within the noise"
+    assert _verdict(nan, 0.8, 0.1) == "-"
+
+
+def test_the_temporal_answer_counts_its_verdicts():
+    import pandas as pd
+
+    from ssct_drjit.report.temporal import temporal_answer_md
+    rows = []
+    for scene, (m, g, m2, g2) in {"a": (2.0, 1.0, 2.1, 1.1), "b": (1.0, 1.0, 1.0, 1.01), "c": (1.0, 3.0, 1.1, 2.9)}.items():
+        for flt, v, v2 in (("mip", m, m2), ("gaussian", g, g2)):
+            base = {"scene": scene, "roughness": 0.2, "path_motion": "orbit", "filter": flt, "method": "ssct",
+                    "mask": "glossy", "noise_floor": 0.5}
+            rows += [{**base, "metric": "temporal-relmse", "value": v, "value_second_ref": v2},
+                     {**base, "metric": "flicker", "value": v, "value_second_ref": float("nan")}]
+    md = temporal_answer_md(pd.DataFrame(rows))
+    assert "| a | 0.2 | orbit | 1 | 2 | 0.5 | 0.50x | 0.52x | 0.33x | Gaussian |" in md
+    assert "| c | 0.2 | orbit | 3 | 1 | 0.5 | 3.00x | 2.64x | 5.00x | MIP |" in md
+    assert "| 0.2 | 1.00x | 1.00x | 3 | 1 / 1 / 1 |" in md

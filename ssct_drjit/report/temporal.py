@@ -50,11 +50,19 @@ def _ratio(a, b) -> str:
     return f"{a / b:.2f}x" if b and math.isfinite(a) and math.isfinite(b) and b > 0 else "-"
 
 
-def _verdict(mip, gauss, floor) -> str:
-    """Which filter changes closer to the truth: 'within the noise' where the two differ by
-    less than the noise floor of the temporal error."""
+def _verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) -> str:
+    """Which filter changes closer to the truth. With both filters' temporal errors against the
+    second reference too (floor 'seeds'): the Gaussian - MIP difference against each reference,
+    D1 and D2, are two measurements whose disagreement is the references' noise in it; decided
+    where they agree in sign and their mean exceeds |D1 - D2| (about twice the mean's noise),
+    else 'within the noise'. Without them: decided where the two differ by more than the floor."""
     if not (math.isfinite(mip) and math.isfinite(gauss)):
         return "-"
+    if math.isfinite(mip2) and math.isfinite(gauss2):
+        d1, d2 = gauss - mip, gauss2 - mip2
+        if d1 * d2 <= 0 or abs(d1 + d2) / 2 <= abs(d1 - d2):
+            return "within the noise"
+        return "Gaussian" if d1 < 0 else "MIP"
     if math.isfinite(floor) and abs(mip - gauss) <= floor:
         return "within the noise"
     return "Gaussian" if gauss < mip else "MIP"
@@ -65,9 +73,8 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     temporal error over the path (`temporal-relmse`; one column per filter and method), its noise
     floor, SSCT's Gaussian / MIP ratio, the same ratio of what lies above the floor (the
     references' noise adds about the floor to every method's error, so the part above it is the
-    method's own), and which of the two changes closer to the reference: 'within the noise' where
-    they differ by less than the floor (the suite's rule for still metrics too); then the median
-    ratios per roughness."""
+    method's own), the ratio against the second reference, and which of the two changes closer to
+    the truth (`_verdict`); then per roughness the median ratios and the verdicts' counts."""
     d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     if d.empty or "path_motion" not in d:
         return ""
@@ -78,30 +85,37 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
              "| scene | alpha | motion | " + " | ".join(names)
-             + " | floor | Gaussian / MIP | above the floor: Gaussian / MIP | closer to the truth |",
-             "|---|---|---|" + "---|" * (len(names) + 4)]
-    ratios, fratios = {}, {}
+             + " | floor | Gaussian / MIP | the same against the second reference | above the floor: Gaussian / MIP"
+             " | closer to the truth |",
+             "|---|---|---|" + "---|" * (len(names) + 5)]
+    ratios, fratios, verdicts = {}, {}, {}
     for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
         by = g.groupby("config").value.mean()
+        by2 = g.groupby("config")["value_second_ref"].mean() if "value_second_ref" in g else {}
         floor = float(g.noise_floor.max())
         mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
+        mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in ("mip", "gaussian"))
         alpha = "scene" if r != r else f"{r:g}"
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
         fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
         fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
+        verdict = _verdict(mip, gauss, floor, mip2, gauss2)
+        verdicts.setdefault(alpha, []).append(verdict)
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
         excess = _ratio(gauss - floor, mip - floor) if mip > floor else "-"
-        lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | {excess} | "
-                     f"{_verdict(mip, gauss, floor)} |")
-    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes |",
-              "|---|---|---|---|"]
+        lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
+                     f"{_ratio(gauss2, mip2)} | {excess} | {verdict} |")
+    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes "
+              "| closer to the truth: Gaussian / MIP / within the noise |", "|---|---|---|---|---|"]
 
     def med(v):
         a = np.asarray([x for x in v if x == x])
         return (f"{np.median(a):.2f}x" if a.size else "-"), a.size
     for alpha in ratios:
         (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
-        lines.append(f"| {alpha} | {t} | {f} | {n} |")
+        v = verdicts[alpha]
+        lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count('Gaussian')} / {v.count('MIP')} / "
+                     f"{v.count('within the noise')} |")
     return "\n".join(lines) + "\n"
 
 
