@@ -79,6 +79,7 @@ def test_ssct_path_renders_scores_and_animates(tmp_path):
     assert (tmp_path / "p" / "frames.csv").read_text().count("\n") == 1 + 4 * 2 * 2 * 2
     page = (tmp_path / "p" / "index.html").read_text()
     assert 'src="path.webp"' in page and 'src="curves_glossy.png"' in page and str(tmp_path) not in page
+    assert any(f"Closer to the true change over glossy pixels: {v}." in page for v in ("Gaussian", "MIP", "within the noise"))
     assert (tmp_path / "p" / "curves_glossy.png").stat().st_size > 1000
 
 

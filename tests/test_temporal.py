@@ -83,7 +83,7 @@ def test_path_summary():
 def test_the_filter_verdict_reads_the_difference_against_both_references():
     """Gaussian - MIP measured against each reference: decided where the two agree in sign and
     their mean exceeds their disagreement; without second references, against the floor."""
-    from ssct_drjit.report.temporal import _verdict
+    from ssct_drjit.report.temporal import filter_verdict as _verdict
     nan = float("nan")
     assert _verdict(1.0, 0.8, 5.0, 1.02, 0.83) == "Gaussian"        # far below the floor, yet the same twice
     assert _verdict(0.8, 1.0, 5.0, 0.83, 1.02) == "MIP"

@@ -50,7 +50,7 @@ def _ratio(a, b) -> str:
     return f"{a / b:.2f}x" if b and math.isfinite(a) and math.isfinite(b) and b > 0 else "-"
 
 
-def _verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) -> str:
+def filter_verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) -> str:
     """Which filter changes closer to the truth. With both filters' temporal errors against the
     second reference too (floor 'seeds'): the Gaussian - MIP difference against each reference,
     D1 and D2, are two measurements whose disagreement is the references' noise in it; decided
@@ -74,7 +74,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     floor, SSCT's Gaussian / MIP ratio, the same ratio of what lies above the floor (the
     references' noise adds about the floor to every method's error, so the part above it is the
     method's own), the ratio against the second reference, and which of the two changes closer to
-    the truth (`_verdict`); then per roughness the median ratios and the verdicts' counts."""
+    the truth (`filter_verdict`); then per roughness the median ratios and the verdicts' counts."""
     d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     if d.empty or "path_motion" not in d:
         return ""
@@ -99,7 +99,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
         fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
         fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
-        verdict = _verdict(mip, gauss, floor, mip2, gauss2)
+        verdict = filter_verdict(mip, gauss, floor, mip2, gauss2)
         verdicts.setdefault(alpha, []).append(verdict)
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
         excess = _ratio(gauss - floor, mip - floor) if mip > floor else "-"
