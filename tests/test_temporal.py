@@ -108,3 +108,20 @@ def test_the_temporal_answer_counts_its_verdicts():
     assert "| a | 0.2 | orbit | 1 | 2 | 0.5 | 0.50x | 0.52x | 0.33x | Gaussian |" in md
     assert "| c | 0.2 | orbit | 3 | 1 | 0.5 | 3.00x | 2.64x | 5.00x | MIP |" in md
     assert "| 0.2 | 1.00x | 1.00x | 3 | 1 / 1 / 1 |" in md
+
+
+def test_the_temporal_answer_sets_every_method_against_mip():
+    import pandas as pd
+
+    from ssct_drjit.report.temporal import temporal_answer_md
+    rows = []
+    for scene, vals in {"a": {"mip": 3.0, "gaussian": 2.0, "cov": 1.5}, "b": {"mip": 5.0, "gaussian": 3.0, "cov": 2.0}}.items():
+        for name, v in vals.items():
+            base = {"scene": scene, "roughness": 0.1, "path_motion": "orbit", "mask": "glossy", "noise_floor": 1.0,
+                    "method": "ssct-coverage" if name == "cov" else "ssct", "filter": "mip" if name == "cov" else name}
+            rows += [{**base, "metric": "temporal-relmse", "value": v}, {**base, "metric": "flicker", "value": 2 * v}]
+    md = temporal_answer_md(pd.DataFrame(rows))
+    # above the floor: gaussian (1/2, 2/4) -> 0.50x, coverage (0.5/2, 1/4) -> 0.25x; flicker 0.63x, 0.45x
+    assert "| 0.1 | temporal error above the floor | 0.50x | 0.25x |" in md
+    assert "| 0.1 | flicker | 0.63x | 0.45x |" in md
+    assert "| alpha | quantity | gaussian | coverage (mip) |" in md

@@ -111,11 +111,47 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     def med(v):
         a = np.asarray([x for x in v if x == x])
         return (f"{np.median(a):.2f}x" if a.size else "-"), a.size
-    for alpha in ratios:
+    for alpha in sorted(ratios, key=_alpha_key):
         (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
         v = verdicts[alpha]
         lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count('Gaussian')} / {v.count('MIP')} / "
                      f"{v.count('within the noise')} |")
+    return "\n".join(lines) + "\n" + _methods_md(df, d, mask, names, med)
+
+
+def _alpha_key(alpha: str):
+    return (alpha == "scene", float(alpha) if alpha != "scene" else 0.0)
+
+
+def _methods_md(df, d, mask: str, names: list, med) -> str:
+    """Every configuration against SSCT with MIP, per roughness (Markdown): the median over scenes
+    of its temporal error above the floor over MIP's (where MIP's lies above it), and of its
+    flicker over MIP's."""
+    if "mip" not in names or len(names) < 2:
+        return ""
+    fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
+    fl = fl.assign(config=[_config_name(r) for _, r in fl.iterrows()])
+    keys = ["scene", "roughness", "path_motion"]
+    err = d.groupby(keys + ["config"], dropna=False).value.mean()
+    floor = d.groupby(keys, dropna=False).noise_floor.max()
+    flick = fl.groupby(keys + ["config"], dropna=False).value.mean()
+    others = [n for n in names if n != "mip"]
+    table = {}
+    for key, f in floor.items():
+        alpha = "scene" if key[1] != key[1] else f"{key[1]:g}"
+        m, fm = err.get((*key, "mip"), float("nan")), flick.get((*key, "mip"), float("nan"))
+        for n in others:
+            e, fk = err.get((*key, n), float("nan")), flick.get((*key, n), float("nan"))
+            t = table.setdefault(alpha, {}).setdefault(n, ([], []))
+            t[0].append((e - f) / (m - f) if m > f else float("nan"))
+            t[1].append(fk / fm if fm > 0 else float("nan"))
+    lines = ["", f"Each configuration against SSCT with MIP over {mask} pixels, median over scenes: temporal error "
+             "above the floor / MIP's, and flicker / MIP's.", "",
+             "| alpha | quantity | " + " | ".join(others) + " |", "|---|---|" + "---|" * len(others)]
+    for alpha in sorted(table, key=_alpha_key):
+        for i, q in enumerate(("temporal error above the floor", "flicker")):
+            lines.append(f"| {alpha} | {q} | " + " | ".join(med(table[alpha][n][i])[0] if n in table[alpha] else "-"
+                                                           for n in others) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -190,12 +226,14 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, video
 
 def _config_name(row) -> str:
     """A configuration's short name in a path's tables and section: the filter for SSCT, else
-    the method with what sets it apart (sub-cones and filter; SSSR's rays and resolve)."""
+    the method with what sets it apart (sub-cones or coverage and filter; SSSR's rays and resolve)."""
     method = str(row.get("method", "ssct"))
     if method == "ssct":
         return str(row["filter"])
     if method == "ssct-subcones":
         return f"{int(row.get('sub_cones', 4))} sub-cones ({row['filter']})"
+    if method == "ssct-coverage":
+        return f"coverage ({row['filter']})"
     if method == "sssr":
         resolve = str(row.get("resolve", "none"))
         return f"sssr {int(row.get('rays', 1))} rays" + ("" if resolve == "none" else f" {resolve}")
