@@ -260,9 +260,10 @@ def _rows(name, test, ref, masks, variance, base, floor_maps, kwargs) -> dict:
     rows = {k: MetricRow(name, k, float("nan"), 0, higher_is_better=higher) for k in masks if k not in live}
     if not live:
         return rows
-    for m in live.values():
-        _check(test, ref, m, name)
     t, r, _ = _check(test, ref, None, name)
+    for m in live.values():
+        if m.shape != t.shape[:2]:
+            raise SSCTError(f"{name}: mask {m.shape} does not match the images {t.shape[:2]}")
     pmap, params = pm.pixel_map(t, r, **kwargs)
     params = {**params, "image": on}
     fmap = None
