@@ -82,7 +82,8 @@ def test_path_summary():
 
 def test_the_filter_verdict_reads_the_difference_against_both_references():
     """Gaussian - MIP measured against each reference: decided where the two agree in sign and
-    their mean exceeds their disagreement; without second references, against the floor."""
+    their mean exceeds their disagreement; without second references, against the floor; equal
+    below 5% of the larger error above the floor."""
     from ssct_drjit.report.temporal import filter_verdict as _verdict
     nan = float("nan")
     assert _verdict(1.0, 0.8, 5.0, 1.02, 0.83) == "Gaussian"        # far below the floor, yet the same twice
@@ -90,6 +91,8 @@ def test_the_filter_verdict_reads_the_difference_against_both_references():
     assert _verdict(1.0, 0.8, 0.0, 1.0, 1.1) == "within the noise"   # the references disagree on the sign
     assert _verdict(1.0, 0.9, 0.0, 1.0, 0.98) == "within the noise"  # |D1 + D2| / 2 = 0.06 <= |D1 - D2| = 0.08
     assert _verdict(1.0, 0.8, 0.1, nan, nan) == "Gaussian" and _verdict(1.0, 0.8, 0.3, nan, nan) == "within the noise"
+    # beyond the noise but under 5% of the larger part above the floor (0.5): equal
+    assert _verdict(1.0, 0.98, 0.5, 1.0, 0.98) == "equal" and _verdict(1.0, 0.97, 0.5, 1.0, 0.97) == "Gaussian"
     assert _verdict(nan, 0.8, 0.1) == "-"
 
 
@@ -107,7 +110,7 @@ def test_the_temporal_answer_counts_its_verdicts():
     md = temporal_answer_md(pd.DataFrame(rows))
     assert "| a | 0.2 | orbit | 1 | 2 | 0.5 | 0.50x | 0.52x | 0.33x | Gaussian |" in md
     assert "| c | 0.2 | orbit | 3 | 1 | 0.5 | 3.00x | 2.64x | 5.00x | MIP |" in md
-    assert "| 0.2 | 1.00x | 1.00x | 3 | 1 / 1 / 1 |" in md
+    assert "| 0.2 | 1.00x | 1.00x | 3 | 1 / 1 / 0 / 1 |" in md
 
 
 def test_the_temporal_answer_sets_every_method_against_mip():

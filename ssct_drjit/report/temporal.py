@@ -50,22 +50,30 @@ def _ratio(a, b) -> str:
     return f"{a / b:.2f}x" if b and math.isfinite(a) and math.isfinite(b) and b > 0 else "-"
 
 
+EQUAL_SHARE = 0.05      # filters whose temporal errors above the floor differ by less than this share: equal
+
+
 def filter_verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) -> str:
     """Which filter changes closer to the truth. With both filters' temporal errors against the
     second reference too (floor 'seeds'): the Gaussian - MIP difference against each reference,
-    D1 and D2, are two measurements whose disagreement is the references' noise in it; decided
-    where they agree in sign and their mean exceeds |D1 - D2| (about twice the mean's noise),
-    else 'within the noise'. Without them: decided where the two differ by more than the floor."""
+    D1 and D2, are two measurements whose disagreement is the references' noise in it; 'within
+    the noise' unless they agree in sign and their mean exceeds |D1 - D2| (about twice the mean's
+    noise). Without them: 'within the noise' where the two differ by less than the floor. Then
+    'equal' where the difference is below EQUAL_SHARE of the larger error above the floor (the
+    filters' own parts), else the filter with the smaller error."""
     if not (math.isfinite(mip) and math.isfinite(gauss)):
         return "-"
+    d = gauss - mip
     if math.isfinite(mip2) and math.isfinite(gauss2):
-        d1, d2 = gauss - mip, gauss2 - mip2
-        if d1 * d2 <= 0 or abs(d1 + d2) / 2 <= abs(d1 - d2):
+        d2 = gauss2 - mip2
+        if d * d2 <= 0 or abs(d + d2) / 2 <= abs(d - d2):
             return "within the noise"
-        return "Gaussian" if d1 < 0 else "MIP"
-    if math.isfinite(floor) and abs(mip - gauss) <= floor:
+        d = (d + d2) / 2
+    elif math.isfinite(floor) and abs(d) <= floor:
         return "within the noise"
-    return "Gaussian" if gauss < mip else "MIP"
+    if abs(d) <= EQUAL_SHARE * max(mip - floor, gauss - floor):
+        return "equal"
+    return "Gaussian" if d < 0 else "MIP"
 
 
 def temporal_answer_md(df, mask: str = "glossy") -> str:
@@ -106,7 +114,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
                      f"{_ratio(gauss2, mip2)} | {excess} | {verdict} |")
     lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes "
-              "| closer to the truth: Gaussian / MIP / within the noise |", "|---|---|---|---|---|"]
+              "| closer to the truth: Gaussian / MIP / equal / within the noise |", "|---|---|---|---|---|"]
 
     def med(v):
         a = np.asarray([x for x in v if x == x])
@@ -115,7 +123,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
         v = verdicts[alpha]
         lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count('Gaussian')} / {v.count('MIP')} / "
-                     f"{v.count('within the noise')} |")
+                     f"{v.count('equal')} / {v.count('within the noise')} |")
     return "\n".join(lines) + "\n" + _methods_md(df, d, mask, names, med)
 
 
