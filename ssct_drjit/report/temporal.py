@@ -195,7 +195,10 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, video
     parts = ["<h2>Temporal stability on camera paths</h2>",
              "<p>Temporal error: the frame-to-frame change of SSCT against the reference's change, after "
              "reprojecting the previous frame (disocclusions masked), relMSE at the reference's scale; the floor "
-             "is what the references' own noise puts into their change. Videos: SSCT's composite above its "
+             "is what the references' own noise puts into their change. Closer to the truth: the Gaussian - MIP "
+             "difference of temporal errors measured against each of the two references (seeds 0 and 1) must agree "
+             "in sign and exceed their disagreement, else 'within the noise'; 'equal' under 5% of the larger error "
+             "above the floor. Videos: SSCT's composite above its "
              "temporal-error map (viridis, 0 .. 0.1), the reference's composite to the right.</p>"]
     for mk in ("glossy", "discontinuity"):
         md = temporal_answer_md(df, mk)
