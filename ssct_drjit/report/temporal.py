@@ -110,7 +110,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         verdict = filter_verdict(mip, gauss, floor, mip2, gauss2)
         verdicts.setdefault(alpha, []).append(verdict)
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
-        excess = _ratio(gauss - floor, mip - floor) if mip > floor else "-"
+        excess = _ratio(max(gauss - floor, 0.0), mip - floor) if mip > floor else "-"     # at the floor: 0
         lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
                      f"{_ratio(gauss2, mip2)} | {excess} | {verdict} |")
     lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes "
