@@ -556,11 +556,16 @@ def _row_rates(outdir) -> dict | None:
 CALIBRATION_PIXELS = (32 * 24, 96 * 72)     # the two calibration frames' sizes (at most)
 
 
+CALIBRATION_PATH_FRAMES = 3       # a path sweep calibrates on paths of this many frames (2 frame pairs)
+
+
 def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
     """Seconds per stage as (fixed, per level-0 pixel), fitted through two calibration frames:
     the sweep's first configuration to run at CALIBRATION_PIXELS (its aspect): a frame (scene
     load, GBuffer, probe), its reference (rendered into a scratch cache, so that its rate is
-    measured), one scored configuration with its error budget."""
+    measured), one scored configuration with its error budget. A path sweep's: a path of
+    CALIBRATION_PATH_FRAMES frames each, scored as its rows are (no budget, the frame pairs),
+    per frame (references: per reference rendered)."""
     import math
     import tempfile
     import time
@@ -575,16 +580,23 @@ def _calibrated_rates(sweep: Sweep, c: Config, cache_dir, variant=None) -> dict:
         sizes.append((max(2, round(w * s)), max(2, round(h * s))))
     sizes = list(dict.fromkeys(sizes))      # a frame smaller than both: one calibration at its size
     pts, t_start = [], time.perf_counter()
+    full = frame_spec(sweep, c)
     for res in sizes:
-        spec = replace(still_spec(frame_spec(sweep, c)), res=res)     # a path: its first frame
         t0 = time.perf_counter()
-        frame = prepare_frame(spec, cache_dir=scratch.name, variant=variant)
+        if hasattr(full, "path"):        # a path: a short one of the same motion, per frame
+            from .paths import PathSpec, prepare_path
+            n = CALIBRATION_PATH_FRAMES
+            small = PathSpec(replace(full.frame, res=res), replace(full.path, frames=n))
+            frame = prepare_path(small, cache_dir=scratch.name, variant=variant)
+            refs = n * (2 if small.path.floor == "seeds" else 1)
+        else:
+            n, refs = 1, 1
+            frame = prepare_frame(replace(full, res=res), cache_dir=scratch.name, variant=variant)
         t1 = time.perf_counter()
         score_config(frame, replace(c, res=res), sweep.name, sweep.metrics, sweep.masks, "dry-run", True)
         t2 = time.perf_counter()
-        ref_s = 0.0 if frame.reference_cached else frame.reference_s
-        pts.append((res[0] * res[1], {"gbuffer": (t1 - t0) - frame.reference_s, "reference": ref_s,
-                                      "score": t2 - t1}))
+        pts.append((res[0] * res[1], {"gbuffer": ((t1 - t0) - frame.reference_s) / n,
+                                      "reference": frame.reference_s / refs, "score": (t2 - t1) / n}))
     scratch.cleanup()
     (n1, a), (n2, b) = pts[0], pts[-1]
 

@@ -145,3 +145,17 @@ def test_dry_run_rates_from_path_rows_are_per_frame(tmp_path):
     assert _row_rates(tmp_path / "out")["score"] == (0.0, pytest.approx(0.1))
     text = dry_run(load_config(PATH_TINY), tmp_path / "out", calibrate=False)
     assert "0 done" in text and "rates from 2 earlier rows" in text
+
+
+def test_a_path_sweeps_calibration_scores_a_short_path_without_the_budget(tmp_path, monkeypatch):
+    """With no earlier rows a path sweep calibrates on short paths of its motion, scored as its
+    rows are (a still frame's error budget is no part of a path's task), and writes nothing."""
+    from ssct_drjit import sweep_plan
+    calls = []
+    real = sweep_plan.score_path_config
+    monkeypatch.setattr(sweep_plan, "budget_columns", lambda *a, **k: pytest.fail("a path ran the budget"))
+    monkeypatch.setattr(sweep_plan, "score_path_config", lambda p, *a, **k: calls.append(len(p.frames)) or real(p, *a, **k))
+    text = sweep_plan.dry_run(load_config(PATH_TINY), tmp_path / "none", cache_dir=tmp_path / "cache")
+    assert calls == [sweep_plan.CALIBRATION_PATH_FRAMES] * 2 and "rates from 2 calibration frames" in text
+    est = text.split("total ")[1].split(" in this process")[0]
+    assert float(est.split()[0]) > 0 and not (tmp_path / "none").exists()
