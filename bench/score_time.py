@@ -45,14 +45,15 @@ def main(argv=None):
     from ssct_drjit import use_variant
     use_variant()
     from ssct_drjit.metrics import evaluate, flip_map, metric
-    from ssct_drjit.pipeline import evaluate_result, prepare_frame
+    from ssct_drjit.pipeline import frame_discontinuity, prepare_frame
     from ssct_drjit.sweep_plan import config_params, frame_spec, load_config, still_spec
     from ssct_drjit.trace import trace
     sweep = load_config(args.config)
     c = next(c for c in sweep.configs if c.scene == args.scene and c.roughness == args.alpha and c.filter == "mip")
     frame = prepare_frame(still_spec(frame_spec(sweep, c)))
     refl = trace(frame.gbuffer, config_params(c)).reflection
-    evaluate_result(frame, type("R", (), {"reflection": refl}), sweep.metrics, sweep.masks)   # the discontinuity mask
+    if "discontinuity" in sweep.masks and "discontinuity" not in frame.masks:
+        frame.masks["discontinuity"] = frame_discontinuity(frame)
     masks = {m: frame.masks[m] for m in sweep.masks}
     R, var, base = frame.reference.radiance, frame.reference.variance, frame.base
 

@@ -24,26 +24,21 @@ MARK = {"Gaussian": "G", "MIP": "M", "equal": "=", "within the noise": "~", "-":
 
 
 def matrix(df, mask: str) -> str:
-    from ssct_drjit.report.temporal import filter_verdict
-    d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask) & (df.method == "ssct")]
-    alphas = sorted(d.roughness.dropna().unique())
+    from ssct_drjit.report.temporal import ssct_filter_pairs
+    pairs = {(p["scene"], p["roughness"]): p for p in ssct_filter_pairs(df, mask)}
+    alphas = sorted({r for _, r in pairs if r == r})
     lines = [f"Over {mask} pixels:", "", "| scene | " + " | ".join(f"alpha {a:g}" for a in alphas) + " |",
              "|---|" + "---|" * len(alphas)]
     counts = {a: {} for a in alphas}
-    for scene, g in d.groupby("scene"):
+    for scene in sorted({s for s, _ in pairs}):
         cells = []
         for a in alphas:
-            x = g[g.roughness == a].set_index("filter")
-            if not {"mip", "gaussian"} <= set(x.index):
+            p = pairs.get((scene, a))
+            if p is None or not (p["mip"] == p["mip"] and p["gauss"] == p["gauss"]):
                 cells.append("-")
                 continue
-            m, gs = x.loc["mip"], x.loc["gaussian"]
-            second = "value_second_ref" in x
-            v = filter_verdict(m.value, gs.value, max(m.noise_floor, gs.noise_floor),
-                               m.value_second_ref if second else float("nan"),
-                               gs.value_second_ref if second else float("nan"))
-            counts[a][v] = counts[a].get(v, 0) + 1
-            cells.append(f"{gs.value / m.value:.2f}x {MARK[v]}")
+            counts[a][p["verdict"]] = counts[a].get(p["verdict"], 0) + 1
+            cells.append(f"{p['gauss'] / p['mip']:.2f}x {MARK[p['verdict']]}")
         lines.append(f"| {scene} | " + " | ".join(cells) + " |")
     lines.append("| G / M / = / ~ | " + " | ".join(
         " / ".join(str(counts[a].get(k, 0)) for k in ("Gaussian", "MIP", "equal", "within the noise"))

@@ -145,7 +145,7 @@ class PreparedPath:
     reference_s: float = 0.0     # every frame's references (both seeds), seconds
     references_cached: int = 0   # of the frames' first references, how many came from the cache
     floors: dict = field(default_factory=dict, repr=False)   # (frame, mask) -> the seeds floor, every config's
-    floor_maps: dict = field(default_factory=dict, repr=False)   # frame -> the seeds floor's HDR-FLIP map
+    seeds_flip_maps: dict = field(default_factory=dict, repr=False)   # frame -> the seeds floor's HDR-FLIP map
 
     def seeds_floor(self, k: int, mask_name: str, d_r) -> tuple[float, float]:
         """Frame pair (k - 1, k)'s measured floor over a mask: half the temporal error of the
@@ -161,9 +161,9 @@ class PreparedPath:
             zero = np.zeros_like(r2)
             pair = temporal_score(r2, r2p, fr.reference.radiance, prev.reference.radiance, zero, zero, rp, mask)
             m = np.asarray(mask, bool) & rp.valid
-            if m.any() and k not in self.floor_maps:
-                self.floor_maps[k] = flip_map(fr.base + r2, fr.base + np.maximum(warp(r2p, rp) + d_r, 0.0))
-            flip = float(self.floor_maps[k][m].mean()) if m.any() else float("nan")
+            if m.any() and k not in self.seeds_flip_maps:
+                self.seeds_flip_maps[k] = flip_map(fr.base + r2, fr.base + np.maximum(warp(r2p, rp) + d_r, 0.0))
+            flip = float(self.seeds_flip_maps[k][m].mean()) if m.any() else float("nan")
             self.floors[(k, mask_name)] = (0.5 * pair.error, flip)    # E|dR2 - dR1|^2: both references' noise
         return self.floors[(k, mask_name)]
 

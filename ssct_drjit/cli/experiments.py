@@ -40,7 +40,7 @@ def cmd_path(args) -> int:
 
     from ..paths import PathParams, animation_frames, render_path, series, webp_bytes
     from ..preflight import scene_label
-    from ..report.temporal import filter_verdict, curves_plot, path_page
+    from ..report.temporal import curves_plot, path_page, path_table_md, path_verdicts
     from ..variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
@@ -80,36 +80,22 @@ def cmd_path(args) -> int:
     os.replace(tmp, out / "path.webp")
     curves = [p.name for mk in ("glossy", "discontinuity")
               if (p := curves_plot({f: series(result.scores[f]) for f in filters}, mk, out / f"curves_{mk}.png"))]
-    lines = ["| filter | mask | relMSE mean | p95 | max | temporal error | against the second reference | floor "
-             "| temporal HDR-FLIP | flicker |" + (" JOD (ColorVideoVDP, higher is better) |" if jods else ""),
-             "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if jods else "")]
     for f, by_mask in summary["summary"].items():
         if jods:
             print(f"{f:9s} JOD {jods[f]:.3f} (ColorVideoVDP, 10 = the reference)")
         for mk, s in by_mask.items():
-            t, fl, fk, rel = s["temporal-relmse"], s["temporal-flip"], s["flicker"], s["relmse"]
-            second = t.get("second_ref", float("nan"))
-            lines.append(f"| {f} | {mk} | {rel['mean']:.4g} | {rel['p95']:.4g} | {rel['max']:.4g} | {t['mean']:.4g} | "
-                         f"{second:.4g} | {t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |"
-                         + (f" {jods[f]:.3f} |" if jods else ""))
+            t, fk, rel = s["temporal-relmse"], s["flicker"], s["relmse"]
             print(f"{f:9s} {mk:13s} relMSE mean {rel['mean']:.4g} max {rel['max']:.4g}; "
                   f"temporal error {t['mean']:.4g} (floor {t['noise_floor']:.2g}), flicker {fk['mean']:.4g}")
-    by = summary["summary"]
-    if {"mip", "gaussian"} <= set(by):
-        lines.append("")
-        for mk in by["mip"]:
-            m, g = by["mip"][mk]["temporal-relmse"], by["gaussian"][mk]["temporal-relmse"]
-            v = filter_verdict(m["mean"], g["mean"], max(m["noise_floor"], g["noise_floor"]),
-                         m.get("second_ref", float("nan")), g.get("second_ref", float("nan")))
-            lines.append(f"Closer to the true change over {mk} pixels: {v}.")
-            print(f"closer to the true change over {mk} pixels: {v}")
+    for mk, v in path_verdicts(summary["summary"]).items():
+        print(f"closer to the true change over {mk} pixels: {v}")
     cols = " | ".join(filters)
     info = (f"{label}, alpha {spec.roughness if spec.roughness is not None else 'scene'}, {spec.res[0]}x{spec.res[1]}, "
             f"{path.motion} over {path.frames} frames, {path.step_px:g} px a frame, floor '{path.floor}'. "
             f"Video: {cols} | reference composites above, each filter's temporal error |dS - dR|^2 / (R^2 + eps) "
             "below (viridis, 0 .. 0.1; black where disoccluded), from frame 1.")
     page = path_page(out, f"ssct path {label}", info, [("SSCT per filter and the reference", "path.webp")],
-                     curves, "\n".join(lines))
+                     curves, path_table_md(summary["summary"], jods))
     print(f"wrote {out / 'path.json'}, {out / 'frames.csv'}, {out / 'path.webp'} and {page}")
     return 0
 

@@ -76,6 +76,27 @@ def filter_verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) ->
     return "Gaussian" if d < 0 else "MIP"
 
 
+def ssct_filter_pairs(df, mask: str = "glossy") -> list[dict]:
+    """Per path (scene, roughness, motion) of a path sweep's rows: each configuration's mean
+    temporal error over `mask` (`by`, by `_config_name`), SSCT's MIP and Gaussian errors against
+    the first and the second reference, the path's floor and `filter_verdict`'s answer."""
+    d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
+    if d.empty or "path_motion" not in d:
+        return []
+    d = d.assign(config=[_config_name(r) for _, r in d.iterrows()])
+    out = []
+    for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
+        by = g.groupby("config").value.mean()
+        by2 = g.groupby("config")["value_second_ref"].mean() if "value_second_ref" in g else {}
+        floor = float(g.noise_floor.max())
+        mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
+        mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in ("mip", "gaussian"))
+        out.append({"scene": scene, "roughness": r, "motion": motion, "by": by, "floor": floor, "mip": mip,
+                    "gauss": gauss, "mip2": mip2, "gauss2": gauss2,
+                    "verdict": filter_verdict(mip, gauss, floor, mip2, gauss2)})
+    return out
+
+
 def temporal_answer_md(df, mask: str = "glossy") -> str:
     """The seed's temporal claim per scene and roughness (Markdown): each configuration's mean
     temporal error over the path (`temporal-relmse`; one column per filter and method), its noise
@@ -83,9 +104,10 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     references' noise adds about the floor to every method's error, so the part above it is the
     method's own), the ratio against the second reference, and which of the two changes closer to
     the truth (`filter_verdict`); then per roughness the median ratios and the verdicts' counts."""
-    d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
-    if d.empty or "path_motion" not in d:
+    pairs = ssct_filter_pairs(df, mask)
+    if not pairs:
         return ""
+    d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     d = d.assign(config=[_config_name(r) for _, r in d.iterrows()])
     fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
     fl = fl[fl.get("method", "ssct") == "ssct"] if "method" in fl else fl
@@ -97,17 +119,13 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
              " | closer to the truth |",
              "|---|---|---|" + "---|" * (len(names) + 5)]
     ratios, fratios, verdicts = {}, {}, {}
-    for (scene, r, motion), g in d.groupby(["scene", "roughness", "path_motion"], dropna=False):
-        by = g.groupby("config").value.mean()
-        by2 = g.groupby("config")["value_second_ref"].mean() if "value_second_ref" in g else {}
-        floor = float(g.noise_floor.max())
-        mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
-        mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in ("mip", "gaussian"))
+    for p in pairs:
+        scene, r, motion, by, floor, verdict = p["scene"], p["roughness"], p["motion"], p["by"], p["floor"], p["verdict"]
+        mip, gauss, mip2, gauss2 = p["mip"], p["gauss"], p["mip2"], p["gauss2"]
         alpha = "scene" if r != r else f"{r:g}"
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
         fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
         fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
-        verdict = filter_verdict(mip, gauss, floor, mip2, gauss2)
         verdicts.setdefault(alpha, []).append(verdict)
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
         excess = _ratio(max(gauss - floor, 0.0), mip - floor) if mip > floor else "-"     # at the floor: 0
@@ -171,6 +189,40 @@ def path_html(videos: list[tuple[str, str]], curves: list[str], table_md: str = 
                    f"<figcaption>{html.escape(cap)}</figcaption></figure>" for cap, src in videos)
     plots = "".join(f'<img src="{html.escape(p)}" alt="per-frame curves">' for p in curves)
     return vids + "<br>" + plots + (md_html(table_md) if table_md else "")
+
+
+def path_table_md(summary: dict, jods: dict | None = None) -> str:
+    """`ssct path`'s table (Markdown) from `PathResult.summary()`: per filter and mask the still
+    relMSE (mean, p95, max), the temporal error against each reference, its floor, the temporal
+    HDR-FLIP, flicker (and JOD); then, with both MIP and the Gaussian, `path_verdicts`."""
+    lines = ["| filter | mask | relMSE mean | p95 | max | temporal error | against the second reference | floor "
+             "| temporal HDR-FLIP | flicker |" + (" JOD (ColorVideoVDP, higher is better) |" if jods else ""),
+             "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if jods else "")]
+    for f, by_mask in summary.items():
+        for mk, s in by_mask.items():
+            t, fl, fk, rel = s["temporal-relmse"], s["temporal-flip"], s["flicker"], s["relmse"]
+            second = t.get("second_ref", float("nan"))
+            lines.append(f"| {f} | {mk} | {rel['mean']:.4g} | {rel['p95']:.4g} | {rel['max']:.4g} | {t['mean']:.4g} | "
+                         f"{second:.4g} | {t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |"
+                         + (f" {jods[f]:.3f} |" if jods else ""))
+    verdicts = path_verdicts(summary)
+    if verdicts:
+        lines.append("")
+        lines += [f"Closer to the true change over {mk} pixels: {v}." for mk, v in verdicts.items()]
+    return "\n".join(lines)
+
+
+def path_verdicts(summary: dict) -> dict:
+    """mask -> `filter_verdict` of MIP against the Gaussian on one path (`PathResult.summary()`);
+    empty without both filters."""
+    if not {"mip", "gaussian"} <= set(summary):
+        return {}
+    out = {}
+    for mk in summary["mip"]:
+        m, g = summary["mip"][mk]["temporal-relmse"], summary["gaussian"][mk]["temporal-relmse"]
+        out[mk] = filter_verdict(m["mean"], g["mean"], max(m["noise_floor"], g["noise_floor"]),
+                                 m.get("second_ref", float("nan")), g.get("second_ref", float("nan")))
+    return out
 
 
 def path_page(out: Path, title: str, info: str, videos, curves, table_md: str) -> Path:
