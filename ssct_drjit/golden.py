@@ -3,8 +3,9 @@ repository keeps it at `REPO_FILE`, tests/golden.npz) and compared on every CI r
 change to the tracer shows up here, named per case, long before an error metric moves.
 
 A case is a `thresholds.Case` (built-in scene, roughness bucket, filter, march), traced with
-default `TraceParams` on the GBuffer of `pipeline.CI_GBUFFER` at `GOLDEN_RES` (no reference:
-the GBuffer render is seeded and deterministic). Stored per case: reflection (HxWx3 float32),
+default `TraceParams` on its committed inputs (`case_inputs`, tests/data/golden_inputs.npz: the
+GBuffer of `pipeline.CI_GBUFFER` at `GOLDEN_RES`, its second layer and probe where the case
+uses them), so the outputs depend on the tracer alone. Stored per case: reflection (HxWx3 float32),
 confidence, hit_u, hit_v (float32) and steps (uint16).
 
 Comparison (`compare`): a pixel is *matched* when it is traced in both, hits in both or misses
@@ -47,36 +48,24 @@ def cases():
     return th_cases()
 
 
-_FRAMES: dict = {}
+def inputs_file() -> Path:
+    """The committed inputs the golden cases trace ($SSCT_GOLDEN_INPUTS, else `case_inputs.GOLDEN_FILE`
+    under the repository root)."""
+    from .case_inputs import GOLDEN_FILE
+    env = os.environ.get("SSCT_GOLDEN_INPUTS")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / GOLDEN_FILE
 
 
-def case_frame(case, res=GOLDEN_RES):
-    """The GBuffer (and, for the cases with the probe fallback, the probe) of a case: one
-    GBuffer per scene, roughness and layer count (2 for the '-layers2' cases), its probe
-    rendered the first time a case needs it."""
-    from dataclasses import replace
-
-    from .pipeline import CI_GBUFFER, CI_PROBE, FrameSpec, prepare_frame
-    from .probe import get_probe
-    gb = replace(CI_GBUFFER, layers=case.params().layers)    # the second layer only where traced
-    spec = FrameSpec(scene=case.scene, roughness=case.roughness, res=tuple(res), gbuffer=gb,
-                     probe=CI_PROBE)
-    if spec not in _FRAMES:
-        _FRAMES[spec] = prepare_frame(spec, with_reference=False, with_probe=False)
-    f = _FRAMES[spec]
-    if case.params().fallback == "probe" and f.probe is None:
-        f.probe = get_probe(f.loaded, f.gbuffer, spec.probe)[0]
-    return f
+def case_frame(case, inputs=None):
+    """The frame a case traces, from the committed inputs (`case_inputs.frame`: no Mitsuba)."""
+    from .case_inputs import frame
+    return frame(inputs or inputs_file(), case)
 
 
-def case_gbuffer(case, res=GOLDEN_RES):
-    return case_frame(case, res).gbuffer
-
-
-def trace_case(case, res=GOLDEN_RES, mode: str = "symbolic") -> dict[str, np.ndarray]:
-    """The stored outputs of one case."""
+def trace_case(case, mode: str = "symbolic", inputs=None) -> dict[str, np.ndarray]:
+    """The stored outputs of one case, traced on its committed inputs."""
     from .trace import trace
-    f = case_frame(case, res)
+    f = case_frame(case, inputs)
     r = trace(f.gbuffer, case.params(), mode=mode, probe=f.probe)
     return {"reflection": r.reflection.astype(np.float32), "confidence": r.confidence.astype(np.float32),
             "hit_u": r.hit_u.astype(np.float32), "hit_v": r.hit_v.astype(np.float32),
@@ -159,7 +148,7 @@ def compare(case_id: str, new: dict, old: dict, tol: dict) -> Diff:
                 ok, tuple(c["over"]), tuple(allow["over"]), allow["ratio"])
 
 
-def _target_outputs(target: str, case_list, res) -> dict[str, dict]:
+def _target_outputs(target: str, case_list, inputs) -> dict[str, dict]:
     """The outputs of every case traced in a fresh process compiling for `target`."""
     import subprocess
     import sys
@@ -167,7 +156,7 @@ def _target_outputs(target: str, case_list, res) -> dict[str, dict]:
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "outputs.npz"
         env = {**os.environ, "SSCT_LLVM_TARGET": target}
-        r = subprocess.run([sys.executable, "-m", "ssct_drjit.golden", str(out), f"{res[0]}x{res[1]}",
+        r = subprocess.run([sys.executable, "-m", "ssct_drjit.golden", str(out), str(inputs),
                             *[c.id for c in case_list]], env=env, capture_output=True, text=True)
         if r.returncode != 0:
             tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
@@ -175,7 +164,7 @@ def _target_outputs(target: str, case_list, res) -> dict[str, dict]:
         return load(out)[1]
 
 
-def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None,
+def measure_tolerance(case_list=None, inputs=None, progress=None,
                       targets=None) -> tuple[dict, dict[str, dict]]:
     """Trace every case symbolic (all threads: the stored outputs), evaluated, with one Dr.Jit
     thread, and in fresh processes under every other LLVM target this CPU runs
@@ -184,22 +173,23 @@ def measure_tolerance(case_list=None, res=GOLDEN_RES, progress=None,
     import drjit as dr
     from . import llvm_target
     case_list = list(case_list or cases())
+    inputs = Path(inputs or inputs_file())
     here = llvm_target.requested()
     targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
     n0 = dr.thread_count()
     outputs, per_case = {}, {c.id: {} for c in case_list}
     for i, c in enumerate(case_list):
-        base = outputs[c.id] = trace_case(c, res, "symbolic")
-        per_case[c.id]["evaluated"] = counts(trace_case(c, res, "evaluated"), base)
+        base = outputs[c.id] = trace_case(c, "symbolic", inputs)
+        per_case[c.id]["evaluated"] = counts(trace_case(c, "evaluated", inputs), base)
         dr.set_thread_count(1)
         try:
-            per_case[c.id]["1 thread"] = counts(trace_case(c, res, "symbolic"), base)
+            per_case[c.id]["1 thread"] = counts(trace_case(c, "symbolic", inputs), base)
         finally:
             dr.set_thread_count(n0)
         if progress:
             progress(i + 1, len(case_list) + len(targets), c)
     for j, t in enumerate(targets):
-        other = _target_outputs(t, case_list, res)
+        other = _target_outputs(t, case_list, inputs)
         for c in case_list:
             per_case[c.id][f"target {t}"] = counts(other[c.id], outputs[c.id])
         if progress:
@@ -279,12 +269,20 @@ def load(path) -> tuple[dict, dict[str, dict]]:
     return meta, out
 
 
-def update(path, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, list[Diff]]:
-    """Measure the tolerance, trace every case, write the file; returns the diffs against the
-    previous file (empty when there was none) so the caller can say what changed."""
+def update(path, res=GOLDEN_RES, case_list=None, progress=None, inputs=None,
+           render: bool = True, command: str = "") -> tuple[Path, list[Diff]]:
+    """Render the cases' inputs into `inputs` (`case_inputs.write`; `render=False` keeps the
+    file there), measure the tolerance on them, trace every case, write the outputs; returns the
+    diffs against the previous file (empty when there was none) so the caller can say what
+    changed."""
+    from . import case_inputs
     from .sweep_plan import code_version
     case_list = list(case_list or cases())
-    tol, outputs = measure_tolerance(case_list, res, progress)
+    inputs = Path(inputs or inputs_file())
+    if render:
+        case_inputs.write(inputs, case_list, res, progress=progress, command=command)
+    case_inputs.check_covers(inputs, case_list, res)
+    tol, outputs = measure_tolerance(case_list, inputs, progress)
     old = {}
     if Path(path).is_file():
         try:
@@ -304,7 +302,9 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None) -> tuple[Path, l
         tol["measured"] = merge_measured(old_tol.get("measured", {}), tol["measured"])
         tol["sources"] = sorted(tol["measured"])
     from .trace import TraceParams
+    in_meta, _ = case_inputs.load(inputs)
     meta = {"res": f"{res[0]}x{res[1]}", "tolerance": tol, "code_version": code_version(),
+            "inputs": {"file": inputs.name, "date": in_meta["date"], "cpu": in_meta["cpu"]},
             "params": TraceParams().to_dict(),
             "date": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
             "variant": _variant(), "cases": list(outputs)}
@@ -339,17 +339,15 @@ def write_artifacts(out_dir, new: dict, old: dict) -> list[Path]:
                                                 "flipped": flipped.astype(np.float32)})]
 
 
-def dump(path, case_list=None, res=GOLDEN_RES, mode: str = "symbolic") -> Path:
-    """Trace every case in this process (its $SSCT_LLVM_TARGET) and save the outputs."""
+def dump(path, inputs, case_list=None, mode: str = "symbolic") -> Path:
+    """Trace every case on `inputs` in this process (its $SSCT_LLVM_TARGET) and save the outputs."""
     case_list = list(case_list or cases())
-    return save(path, {c.id: trace_case(c, res, mode) for c in case_list}, {"res": f"{res[0]}x{res[1]}"})
+    return save(path, {c.id: trace_case(c, mode, inputs) for c in case_list}, {})
 
 
-if __name__ == "__main__":          # python -m ssct_drjit.golden OUT.npz [CASE_ID ...]: a target's outputs
+if __name__ == "__main__":          # python -m ssct_drjit.golden OUT.npz INPUTS.npz [CASE_ID ...]: a target's outputs
     import sys
-    from .pipeline import parse_res
     from .variant import use_variant
     use_variant()
-    w, h = parse_res(sys.argv[2])
     ids = set(sys.argv[3:])
-    dump(sys.argv[1], [c for c in cases() if not ids or c.id in ids], (w, h))
+    dump(sys.argv[1], sys.argv[2], [c for c in cases() if not ids or c.id in ids])

@@ -9,8 +9,8 @@ The file is written from a measured baseline plus a stated margin by `ssct thres
 What is measured (everything fixed here, so CI and the baseline measure the same thing):
 the built-in scene at `CI_RES`, its roughness keys set to the bucket's GGX alpha (scenes
 without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their own roughness),
-made by `pipeline.prepare_frame` with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` (cached
-on disk), scored by `pipeline.score` with default parameters and the filter, the metrics over
+rendered with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` by `ssct thresholds update` into
+the committed inputs (`case_inputs`, tests/data/threshold_inputs.npz: the tests call no Mitsuba), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`trace.params.MARCHES`, ids of 'hiz' cases
 end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
 ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`), with the edge-aware depth filter
@@ -141,56 +141,34 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     return out
 
 
-_FRAMES: dict = {}     # FrameSpec -> pipeline.Frame, per process
+def inputs_file() -> Path:
+    """The committed inputs the threshold cases score ($SSCT_THRESHOLD_INPUTS, else
+    `case_inputs.THRESHOLD_FILE` under the repository root)."""
+    from .case_inputs import THRESHOLD_FILE
+    env = os.environ.get("SSCT_THRESHOLD_INPUTS")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / THRESHOLD_FILE
 
 
-def case_frame(scene: str, roughness: float | None, res=CI_RES, cache_dir=None, seed: int | None = None,
-               layers: int = 1):
-    """The pipeline.Frame of one scene and roughness at the CI settings (reference seed `seed`,
-    default `reference_params().seed`), made once per process (the reference also lives in the
-    on-disk cache). `layers` 2 (the '-layers2' cases): the same frame, its GBuffer with the
-    second layer added (`gbuffer.with_layer1`); its reference stays the one-layer frame's, whose
-    glossy radiance, what the thresholds score, is the same."""
-    import copy
-    from dataclasses import replace
-
-    from .gbuffer import with_layer1
-    from .pipeline import FrameSpec, prepare_frame
-    from .pipeline import CI_PROBE
-    rp = reference_params() if seed is None else replace(reference_params(), seed=int(seed))
-    spec = FrameSpec(scene=scene, roughness=roughness, res=tuple(res), gbuffer=gbuffer_settings(),
-                     reference=rp, probe=CI_PROBE)
-    if spec not in _FRAMES:
-        _FRAMES[spec] = prepare_frame(spec, cache_dir=cache_dir)
-    if int(layers) == 1:
-        return _FRAMES[spec]
-    key = (spec, "layers2")
-    if key not in _FRAMES:
-        f = _FRAMES[spec]
-        g = copy.copy(f.gbuffer)
-        g.meta = dict(g.meta)
-        _FRAMES[key] = replace(f, gbuffer=with_layer1(f.loaded, g))
-    return _FRAMES[key]
+def case_frame(case: Case, seed: int | None = None, inputs=None):
+    """The pipeline.Frame of a case from the committed inputs (`case_inputs.frame`, no Mitsuba):
+    its GBuffer (with the second layer for the '-layers2' cases, whose reference is the one-layer
+    frame's: the glossy radiance they score is the same), probe, and the reference of seed
+    `seed` (default `reference_params().seed`)."""
+    from .case_inputs import frame
+    return frame(inputs or inputs_file(), case, int(reference_params().seed if seed is None else seed))
 
 
-def case_inputs(scene: str, roughness: float | None, res=CI_RES, cache_dir=None):
-    """(GBuffer, reference) of one scene and roughness at the CI settings."""
-    f = case_frame(scene, roughness, res, cache_dir)
-    return f.gbuffer, f.reference
-
-
-def measure_case(case: Case, res=CI_RES, cache_dir=None, seed: int | None = None,
-                 mode: str = "symbolic") -> dict:
+def measure_case(case: Case, seed: int | None = None, mode: str = "symbolic", inputs=None) -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
     from .pipeline import score
-    f = case_frame(case.scene, case.roughness, res, cache_dir, seed, layers=case.params().layers)
+    f = case_frame(case, seed, inputs)
     s = score(f, case.params(), metrics=METRICS, masks=(MASK,), warm=0, mode=mode)
     return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
             "rows": s.rows, "base": f.base, "values": {r.metric: r.value for r in s.rows}}
 
 
-def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
-            progress=None, seeds=(0,)) -> list[dict]:
+def measure(scenes=None, filters=None, roughness_values=None, progress=None, seeds=(0,),
+            inputs=None) -> list[dict]:
     """Tidy rows, one per (scene, bucket, filter, march, metric): the value against the
     reference of each seed in `seeds` (`values`, seed order), their mean and sample standard
     deviation, the first seed's value and noise floor, pixels."""
@@ -198,10 +176,9 @@ def measure(scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_
     todo = cases(scenes, filters, roughness_values)
     from .pipeline import evaluate_result
     for i, c in enumerate(todo):
-        first = measure_case(c, res, cache_dir, seed=seeds[0])     # traced once: the GBuffer is seed-0's
+        first = measure_case(c, seed=seeds[0], inputs=inputs)     # traced once: one GBuffer for every seed
         per_seed = [first["rows"]] + [
-            evaluate_result(case_frame(c.scene, c.roughness, res, cache_dir, k, layers=c.params().layers),
-                            first["result"], METRICS, (MASK,))
+            evaluate_result(case_frame(c, k, inputs), first["result"], METRICS, (MASK,))
             for k in seeds[1:]]
         for j, r in enumerate(first["rows"]):
             vals = [rows[j].value for rows in per_seed]
@@ -268,7 +245,7 @@ def _fmt(x) -> str:
 
 
 def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, version: str, date: str,
-                changes: dict | None = None) -> str:
+                changes: dict | None = None, inputs: dict | None = None) -> str:
     rp = reference_params()
     changes = changes or {}
     pooled = pooled_rel_sd(rows)
@@ -296,6 +273,7 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
         f"code_version = {_fmt(version)}",
         f"date = {_fmt(date)}",
         "reference = { " + ", ".join(f"{k} = {_fmt(v)}" for k, v in asdict(rp).items()) + " }",
+        *(["inputs = { " + ", ".join(f"{k} = {_fmt(v)}" for k, v in inputs.items()) + " }"] if inputs else []),
         "",
     ]
     by_case: dict[tuple, list[dict]] = {}
@@ -323,32 +301,40 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
 
 
 def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS,
-           scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
-           command: str | None = None, progress=None, targets=None) -> Path:
-    """Measure the baseline over `seeds` and the CI values' change under every other LLVM target
-    (`targets`, default: all this CPU runs), and write the thresholds TOML (temporary file, then
-    rename)."""
+           scenes=None, filters=None, roughness_values=None, res=CI_RES,
+           command: str | None = None, progress=None, targets=None, inputs=None,
+           render: bool = True) -> Path:
+    """Render the cases' inputs (GBuffers, probes, the references of `seeds`) into `inputs`
+    (`case_inputs.write`; `render=False` keeps the file there), measure the baseline over
+    `seeds` on them and the CI values' change under every other LLVM target (`targets`, default:
+    all this CPU runs), and write the thresholds TOML (temporary file, then rename)."""
+    from . import case_inputs
     from .sweep_plan import code_version
     seeds = [int(k) for k in seeds]
     if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")
     path = Path(path)
-    rows = measure(scenes, filters, roughness_values, res, cache_dir, progress, seeds=seeds)
-    changes = target_changes(rows, scenes, filters, roughness_values, res, cache_dir, targets)
+    inputs = Path(inputs or inputs_file())
+    todo = cases(scenes, filters, roughness_values)
+    if render:
+        case_inputs.write(inputs, todo, res, seeds, progress, command or "ssct thresholds update")
+    case_inputs.check_covers(inputs, todo, res, seeds)
+    rows = measure(scenes, filters, roughness_values, progress, seeds=seeds, inputs=inputs)
+    changes = target_changes(rows, targets, inputs)
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    in_meta, _ = case_inputs.load(inputs)
     text = render_toml(rows, sigmas, seeds, res, command or "ssct thresholds update", code_version(), date,
-                       changes)
+                       changes, {"file": inputs.name, "cpu": in_meta["cpu"], "date": in_meta["date"]})
     tomllib.loads(text)                       # never write a file we cannot read back
     return write_text_atomic(path, text)
 
 
-def ci_values(case_list, res=CI_RES, cache_dir=None) -> dict[str, dict[str, float]]:
+def ci_values(case_list, inputs=None) -> dict[str, dict[str, float]]:
     """case id -> metric -> the CI run's value (reference seed `reference_params().seed`)."""
-    return {c.id: measure_case(c, res, cache_dir)["values"] for c in case_list}
+    return {c.id: measure_case(c, inputs=inputs)["values"] for c in case_list}
 
 
-def target_changes(rows, scenes=None, filters=None, roughness_values=None, res=CI_RES, cache_dir=None,
-                   targets=None) -> dict[str, dict]:
+def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     """case id -> metric -> the largest relative change of the CI value under the other LLVM
     targets (each in a fresh process, `python -m ssct_drjit.thresholds`), against this process's
     values in `rows` (their first seed's); '_targets' lists the targets measured."""
@@ -369,8 +355,8 @@ def target_changes(rows, scenes=None, filters=None, roughness_values=None, res=C
     for t in targets:
         with tempfile.TemporaryDirectory() as d:
             f = Path(d) / "values.json"
-            args = [sys.executable, "-m", "ssct_drjit.thresholds", str(f), f"{res[0]}x{res[1]}"]
-            env = {**os.environ, "SSCT_LLVM_TARGET": t, **({"SSCT_CACHE_DIR": str(cache_dir)} if cache_dir else {})}
+            args = [sys.executable, "-m", "ssct_drjit.thresholds", str(f), str(inputs or inputs_file())]
+            env = {**os.environ, "SSCT_LLVM_TARGET": t}
             r = subprocess.run(args + list(mine), env=env, capture_output=True, text=True)
             if r.returncode != 0:
                 tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
@@ -410,12 +396,10 @@ def entry_case(e: dict) -> Case:
                 e.get("method", "ssct"))
 
 
-if __name__ == "__main__":     # python -m ssct_drjit.thresholds OUT.json WxH CASE_ID ...: this target's CI values
+if __name__ == "__main__":     # python -m ssct_drjit.thresholds OUT.json INPUTS.npz CASE_ID ...: this target's CI values
     import json
     import sys
-    from .pipeline import parse_res
     from .variant import use_variant
     use_variant()
-    w, h = parse_res(sys.argv[2])
     ids = set(sys.argv[3:])
-    Path(sys.argv[1]).write_text(json.dumps(ci_values([c for c in cases() if c.id in ids], (w, h))))
+    Path(sys.argv[1]).write_text(json.dumps(ci_values([c for c in cases() if c.id in ids], sys.argv[2])))

@@ -39,3 +39,40 @@ def shared_scenes():
 def pytest_report_header(config):
     from ssct_drjit import llvm_target
     return f"LLVM target: {llvm_target.requested()} (${llvm_target.ENV_VAR}; `make test-isa` runs each)"
+
+
+# what renders: Mitsuba's scene loading and rendering, and the suite's own render entry points
+# (mitsuba.load_dict is checked by what it builds: the tracer's SSSR samples a Mitsuba GGX BSDF)
+RENDER_ENTRY_POINTS = (("mitsuba", ("load_file", "load_string", "render")),
+                       ("ssct_drjit.scenes", ("load_scene",)),
+                       ("ssct_drjit.gbuffer", ("render_gbuffer", "render_layer1", "with_layer1")),
+                       ("ssct_drjit.reference", ("render_reference", "get_reference")),
+                       ("ssct_drjit.probe", ("render_probe", "get_probe")))
+
+
+class RenderCalled(AssertionError):
+    """A test that must read committed inputs rendered something."""
+
+
+@pytest.fixture
+def no_mitsuba(monkeypatch, mi):
+    """Every way to load a scene or render made to fail for the test's duration: the golden and
+    threshold tests read committed inputs (tests/data) and must pass without them."""
+    import importlib
+    for module, names in RENDER_ENTRY_POINTS:
+        m = importlib.import_module(module)
+        for name in names:
+            def fail(*a, _n=f"{module}.{name}", **k):
+                raise RenderCalled(f"{_n} called: this test reads committed inputs and renders nothing")
+            monkeypatch.setattr(m, name, fail)
+    load_dict = mi.load_dict
+    rendering = (mi.Scene, mi.Integrator, mi.Sensor, mi.Shape, mi.Emitter)
+
+    def guarded_load_dict(d, *a, **k):
+        obj = load_dict(d, *a, **k)
+        if isinstance(obj, rendering):
+            raise RenderCalled(f"mitsuba.load_dict built a {type(obj).__name__}: this test reads committed "
+                               "inputs and renders nothing")
+        return obj
+    monkeypatch.setattr(importlib.import_module("mitsuba"), "load_dict", guarded_load_dict)
+    yield

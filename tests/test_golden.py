@@ -1,6 +1,7 @@
 """Golden outputs (tests/golden.npz): the tracer's reflection, confidence, hits and steps per CI
-case at 64x48, against the stored ones within tolerances measured from float32 noise
-(`ssct_drjit.golden`). Run alone: `pytest tests/test_golden.py` (or `-m golden`).
+case at 64x48, traced on the committed inputs (tests/data/golden_inputs.npz: no Mitsuba call,
+`no_mitsuba` makes every render fail), against the stored ones within tolerances measured from
+float32 noise (`ssct_drjit.golden`). Run alone: `pytest tests/test_golden.py` (or `-m golden`).
 
 A failing case writes golden_new.exr, golden_old.exr and golden_diff.exr (with the flipped
 pixels) to artifacts/thresholds/<case>/ and names them. `ssct thresholds update` rewrites the
@@ -23,6 +24,7 @@ GOLDEN_FILE = ROOT / golden.REPO_FILE
 META, GOLDEN = golden.load(GOLDEN_FILE)
 LOOP_MODE = os.environ.get("SSCT_TEST_LOOP_MODE", "symbolic")
 CASES = golden.cases()
+INPUTS = golden.inputs_file()
 
 
 def test_golden_outputs_were_recorded_with_todays_defaults():
@@ -46,8 +48,22 @@ def test_golden_file_covers_every_case():
     assert os.path.getsize(GOLDEN_FILE) < 4 * 2 ** 20        # small enough for the repo
 
 
+def test_committed_inputs_cover_every_case_and_are_the_ones_recorded():
+    """tests/data/golden_inputs.npz holds every case's GBuffer (second layer, probe), small
+    enough for the repository, and is the file the golden outputs were traced on."""
+    from ssct_drjit import case_inputs
+    case_inputs.check_covers(INPUTS, CASES, golden.GOLDEN_RES)
+    meta, store = case_inputs.load(INPUTS)
+    assert META["inputs"] == {"file": INPUTS.name, "date": meta["date"], "cpu": meta["cpu"]}, \
+        "golden.npz was traced on other inputs: rerun `ssct thresholds update`"
+    assert os.path.getsize(INPUTS) < 4 * 2 ** 20
+    for fid, fi in store.items():
+        assert {"spec", "scene"} <= set(fi.keys) and fi.keys["scene"] == fi.gbuffer.scene["hash"], fid
+        assert (fi.probe is not None) == ("probe" in fi.keys), fid
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_golden(case):
+def test_golden(case, no_mitsuba):
     if META.get("variant") and mi.variant() != META["variant"]:
         pytest.skip(f"golden outputs were recorded on {META['variant']}, this run is {mi.variant()}")
     new = golden.trace_case(case, mode=LOOP_MODE)
@@ -94,8 +110,8 @@ def test_an_update_of_some_cases_keeps_the_others_outputs_and_allowances(tmp_pat
     one = {"max_rel": 0.5, "max_flips": 1, "max_over": [9, 0, 0, 0, 0], "max_ratio": 0.0, "cases_differing": 1}
     new_tol = {**META["tolerance"], "cases": {a.id: META["tolerance"]["cases"][a.id]},
                "measured": {"target x": one}}
-    monkeypatch.setattr(golden, "measure_tolerance", lambda cl, res, progress: (new_tol, {a.id: GOLDEN[a.id]}))
-    golden.update(path, case_list=[a])
+    monkeypatch.setattr(golden, "measure_tolerance", lambda cl, inputs, progress: (new_tol, {a.id: GOLDEN[a.id]}))
+    golden.update(path, case_list=[a], render=False)
     meta, out = golden.load(path)
     assert set(out) == {a.id, b.id}
     assert all(np.array_equal(out[b.id][k], GOLDEN[b.id][k]) for k in GOLDEN[b.id])

@@ -1,8 +1,9 @@
 """CI metric thresholds (tests/thresholds.toml): one test per entry, plus a guard on the reference.
 
 Each entry is measured exactly as `ssct thresholds update` measured its baseline
-(`ssct_drjit.thresholds.measure_case`: CI resolution, seeded GBuffer, reference of
-`thresholds.reference_params()` from the session's private cache). A failing entry writes
+(`ssct_drjit.thresholds.measure_case`), on the committed inputs it measured it on
+(tests/data/threshold_inputs.npz: GBuffer, probe and the reference of every baseline seed; no
+Mitsuba call, `no_mitsuba` makes every render fail). A failing entry writes
 the SSCT image, the reference, the error and the HDR-FLIP map as EXRs to
 artifacts/thresholds/<case>/ and names them in the message.
 """
@@ -92,8 +93,18 @@ def _verdict(value, base, sd) -> str:
     return "same"
 
 
+def test_committed_inputs_cover_every_entry_and_are_the_ones_measured():
+    from ssct_drjit import case_inputs
+    inputs = th.inputs_file()
+    case_inputs.check_covers(inputs, [th.entry_case(e) for e in ENTRIES], th.CI_RES, META["seeds"])
+    meta, _ = case_inputs.load(inputs)
+    assert META["inputs"] == {"file": inputs.name, "cpu": meta["cpu"], "date": meta["date"]}, \
+        "thresholds.toml was measured on other inputs: rerun `ssct thresholds update`"
+    assert os.path.getsize(inputs) < 8 * 2 ** 20
+
+
 @pytest.mark.parametrize("entry", ENTRIES, ids=[th.entry_case(e).id for e in ENTRIES])
-def test_threshold(entry):
+def test_threshold(entry, no_mitsuba):
     case = th.entry_case(entry)
     m = th.measure_case(case, seed=th.ci_seed(), mode=LOOP_MODE)
     for name, value in m["values"].items():
@@ -164,7 +175,8 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
     parser = build_parser()
     out = tmp_path / "t.toml"
     args = parser.parse_args(["thresholds", "update", "-o", str(out), "--scene", "mirror-wall",
-                              "--filter", "mip", "--sigmas", "2", "--seeds", "0", "1", "2", "--no-golden"])
+                              "--filter", "mip", "--sigmas", "2", "--seeds", "0", "1", "2", "--no-golden",
+                              "--inputs", str(tmp_path / "data")])
     assert args.func(args) == 0
     meta, entries = th.load(out)
     assert [th.entry_case(e).id for e in entries] == [f"mirror-wall-{b}-mip{m}" for b in th.BUCKETS
@@ -179,7 +191,8 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
     head = out.read_text().splitlines()[:4]
     assert head[1].startswith("# Written by: ssct thresholds update --sigmas 2")
     assert "Date:" in head[2] and "code version:" in head[2]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.toml"]      # no temporary left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "t.toml"]      # no temporary left
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["threshold_inputs.npz"]
     committed = {th.entry_case(e).id: e for e in ENTRIES}
     for e in entries:      # the same measurement as the committed baseline, over fewer seeds
         c = committed[th.entry_case(e).id]

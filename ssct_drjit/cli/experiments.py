@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from ..case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
 from ..errors import SSCTError
 from ..files import write_text_atomic
 from . import args as A
@@ -133,6 +134,21 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _size(path: Path) -> str:
+    return f"{path.stat().st_size / 2 ** 20:.2f} MiB"
+
+
+def inputs_dir(given: str | None) -> Path:
+    """The folder of the committed inputs: `given`, else tests/data (relative to the current
+    directory, whose tests/ must exist)."""
+    if given is not None:
+        return Path(given)
+    if not DATA_DIR.parent.is_dir():
+        raise SSCTError(f"{DATA_DIR.parent}: no such folder in {Path.cwd()} (run from the repository root, "
+                        "or give --inputs)")
+    return DATA_DIR
+
+
 def repo_file(given: str | None, default: Path, flag: str) -> Path:
     """`given`, else `default` (relative to the current directory), which must exist there."""
     if given is not None:
@@ -161,12 +177,16 @@ def cmd_thresholds_update(args) -> int:
         args.output = repo_file(args.output, th.REPO_FILE, "-o")
     if not args.no_golden:
         args.golden = repo_file(args.golden, golden.REPO_FILE, "--golden")
+    args.inputs = inputs_dir(args.inputs)
+    args.command = command + (" --keep-inputs" if args.keep_inputs else "")
     if args.golden_only:
         return _golden_update(args, progress)
     old = {th.entry_case(e).id: e for e in th.load(args.output)[1]} if args.output.is_file() else {}
     path = th.update(args.output, sigmas=args.sigmas, seeds=args.seeds, scenes=args.scene or None,
-                     filters=args.filter or None, res=args.res, cache_dir=args.cache_dir,
-                     command=command, progress=progress)
+                     filters=args.filter or None, res=args.res, command=args.command, progress=progress,
+                     inputs=args.inputs / THRESHOLD_FILE.name, render=not args.keep_inputs)
+    print(f"{'kept' if args.keep_inputs else 'wrote'} {args.inputs / THRESHOLD_FILE.name} "
+          f"({_size(args.inputs / THRESHOLD_FILE.name)})")
     _, entries = th.load(path)
     print(f"wrote {path} ({len(entries)} thresholds); review the diff before committing")
     for e in entries:
@@ -187,7 +207,10 @@ def _golden_update(args, progress) -> int:
     from .. import golden
     from .. import thresholds as th
     cases = th.cases(args.scene or None, args.filter or None)
-    gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress)
+    ipath = args.inputs / GOLDEN_FILE.name
+    gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress, inputs=ipath,
+                                 render=not args.keep_inputs, command=args.command)
+    print(f"{'kept' if args.keep_inputs else 'wrote'} {ipath} ({_size(ipath)})")
     meta, _ = golden.load(gpath)
     tol = meta["tolerance"]
     print(f"wrote {gpath} ({len(cases)} cases at {meta['res']}, base {tol['base_target']}; allowances "
@@ -304,8 +327,12 @@ def add_commands(sub) -> None:
                     help="re-record the golden outputs and their allowances only (no reference renders)")
     up.add_argument("--scene", action="append", help="built-in scene (repeatable; default: all)")
     up.add_argument("--filter", action="append", help="pre-filter (repeatable; default: all)")
+    up.add_argument("--inputs", default=None, metavar="DIR",
+                    help=f"folder of the committed inputs ({GOLDEN_FILE.name}, {THRESHOLD_FILE.name}; "
+                         f"default {DATA_DIR}, relative to the current directory)")
+    up.add_argument("--keep-inputs", action="store_true",
+                    help="re-measure on the inputs already there (render nothing)")
     A.add_res(up, th.CI_RES)
-    add_cache_arg(up)
     up.set_defaults(func=cmd_thresholds_update)
 
     b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "

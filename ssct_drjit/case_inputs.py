@@ -1,0 +1,440 @@
+"""Committed inputs of the CI cases: what the tracer reads (GBuffer, its second layer, the
+probe) and, for the threshold cases, what it is judged against (the reference of every baseline
+seed with its variance), rendered once by `ssct thresholds update` and stored in one compressed
+.npz per suite (`GOLDEN_FILE`, `THRESHOLD_FILE` under tests/data/). The golden and threshold
+tests build their frames from these files (`frame`) and never call Mitsuba, so their numbers
+depend on the tracer alone, on any CPU; the renderer is tested on its own against the same files
+(tests/test_renderer.py).
+
+One entry per scene and roughness bucket ("<scene>-<bucket>"): the one-layer GBuffer (every
+channel of `gbuffer.LAYERS`, float32), `layer1.*` where a case traces two layers (added by
+`gbuffer.with_layer1`), the probe at the camera where a case uses the probe fallback, and
+references by seed. Each entry keeps the content keys it was rendered from: the frame spec's key
+(`pipeline.FrameSpec.key`), the scene's content hash, the reference and probe cache keys. The
+file's meta names the CPU, Mitsuba, Dr.Jit, the variant and the code version that wrote it.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import json
+import os
+import platform
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SSCTError
+
+FORMAT_VERSION = 1
+DATA_DIR = Path("tests") / "data"                      # relative to the repository root
+GOLDEN_FILE = DATA_DIR / "golden_inputs.npz"            # GBuffers and probes of the golden cases
+THRESHOLD_FILE = DATA_DIR / "threshold_inputs.npz"      # ... and references of the threshold cases
+REFERENCE_FIELDS = ("radiance", "variance", "onscreen", "screen", "screen_variance", "screen_ray", "spp")
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else platform.processor()."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def frame_id(case) -> str:
+    """The entry a case reads: '<scene>-<bucket>' (every method, filter and march of a scene
+    and bucket traces the same GBuffer)."""
+    return f"{case.scene}-{case.bucket}"
+
+
+@dataclass
+class FrameInputs:
+    """One entry: a one-layer GBuffer, its second layer (or None), probe (or None), references
+    by seed, and the keys they were rendered from."""
+    gbuffer: object                       # gbuffer.GBuffer, layer1 set where a case traces two layers
+    probe: object = None                  # probe.Probe
+    references: dict = field(default_factory=dict)   # seed -> reference.Reference
+    keys: dict = field(default_factory=dict)         # spec / scene / probe / reference.<seed> -> key
+
+
+@dataclass
+class Needs:
+    """What an entry must hold for a set of cases."""
+    scene: str
+    bucket: str
+    roughness: float | None
+    layer1: bool = False
+    probe: bool = False
+
+
+def needs(case_list) -> dict[str, Needs]:
+    out: dict[str, Needs] = {}
+    for c in case_list:
+        n = out.setdefault(frame_id(c), Needs(c.scene, c.bucket, c.roughness))
+        p = c.params()
+        n.layer1 |= p.layers == 2
+        n.probe |= p.fallback == "probe"
+    return out
+
+
+def spec_of(n: Needs, res, reference=None):
+    """The pipeline.FrameSpec an entry is rendered from (CI GBuffer and probe settings)."""
+    from .pipeline import CI_GBUFFER, CI_PROBE, CI_REFERENCE, FrameSpec
+    return FrameSpec(scene=n.scene, roughness=n.roughness, res=tuple(res), gbuffer=CI_GBUFFER,
+                     reference=reference or CI_REFERENCE, probe=CI_PROBE)
+
+
+def render(case_list, res, seeds=(), progress=None) -> dict[str, FrameInputs]:
+    """Render every entry `case_list` reads at `res` with Mitsuba: the GBuffer (and the second
+    layer, probe where needed) and, for each of `seeds`, the reference (CI_REFERENCE at that seed;
+    no cache: the stored file is the cache)."""
+    from .gbuffer import render_gbuffer, with_layer1
+    from .pipeline import CI_REFERENCE
+    from .preflight import check_spec
+    from .probe import get_probe
+    from .reference import render_reference
+    from .reference import cache_key as reference_key
+    from .scenes import load_scene
+    import copy
+    import tempfile
+    todo = needs(case_list)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:       # the probe's cache: private, dropped
+        for i, (fid, n) in enumerate(todo.items()):
+            spec = spec_of(n, res)
+            check_spec(spec, reference=bool(seeds))
+            loaded = load_scene(n.scene, {}, n.roughness)
+            g = render_gbuffer(loaded, *spec.res, direct_spp=spec.gbuffer.direct_spp,
+                               albedo_spp=spec.gbuffer.albedo_spp, seed=spec.gbuffer.seed)
+            keys = {"spec": spec.key, "scene": str(g.scene.get("hash"))}
+            refs = {}
+            for s in seeds:
+                rp = replace(CI_REFERENCE, seed=int(s))
+                refs[int(s)] = render_reference(loaded, g, rp)
+                keys[f"reference.{int(s)}"] = reference_key(g, rp)
+            probe = None
+            if n.probe:
+                probe, _ = get_probe(loaded, g, spec.probe, cache_dir=tmp)
+                keys["probe"] = str(probe.info.get("cache_key"))
+            if n.layer1:
+                g = with_layer1(loaded, copy.copy(g))
+                g.meta = dict(g.meta)
+            g.meta = {k: v for k, v in g.meta.items() if not k.endswith("_s")}   # no timings: stable bytes
+            out[fid] = FrameInputs(g, probe, refs, keys)
+            if progress:
+                progress(i + 1, len(todo), f"inputs {fid} {res[0]}x{res[1]}")
+    return out
+
+
+def _put(arrays: dict, prefix: str, name: str, a) -> None:
+    if a is not None:
+        arrays[f"{prefix}/{name}"] = np.ascontiguousarray(a)
+
+
+def save(path, inputs: dict[str, FrameInputs], res, seeds, command: str = "") -> Path:
+    """One compressed .npz: per entry its arrays and a JSON record, and the file's 'meta'
+    (written to a temporary name and renamed)."""
+    import drjit as dr
+    import mitsuba as mi
+    from . import llvm_target
+    from .sweep_plan import code_version
+    path = Path(path)
+    arrays, entries = {}, {}
+    for fid, fi in inputs.items():
+        g = fi.gbuffer
+        for name, a in g.channels().items():
+            _put(arrays, fid, f"gbuffer/{name}", a.astype(np.float32))
+        if fi.probe is not None:
+            _put(arrays, fid, "probe/radiance", fi.probe.radiance.astype(np.float32))
+            _put(arrays, fid, "probe/distance", fi.probe.distance.astype(np.float32))
+        for s, ref in fi.references.items():
+            for f in REFERENCE_FIELDS:
+                a = getattr(ref, f)
+                _put(arrays, fid, f"reference.{s}/{f}", None if a is None else a.astype(np.float32))
+            _put(arrays, fid, f"reference.{s}/glossy", np.packbits(ref.glossy))
+        entries[fid] = {"camera": json.loads(g.camera.to_json()), "scene": g.scene, "meta": g.meta,
+                        "layers": g.layers, "keys": fi.keys,
+                        "probe": None if fi.probe is None else {
+                            "position": [float(c) for c in fi.probe.position], "info": fi.probe.info},
+                        "references": {str(s): r.info for s, r in fi.references.items()}}
+    meta = {"format": FORMAT_VERSION, "res": f"{res[0]}x{res[1]}", "seeds": [int(s) for s in seeds],
+            "command": command, "code_version": code_version(),
+            "date": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+            "cpu": cpu_model(), "machine": platform.machine(), "llvm_target": llvm_target.describe(),
+            "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),
+            "entries": entries}
+    arrays["meta"] = np.frombuffer(json.dumps(meta, indent=1, sort_keys=True, default=str).encode(), np.uint8)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        tmp.write_bytes(buf.getvalue())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+_LOADED: dict = {}       # resolved path -> (mtime, meta, {entry: FrameInputs}), per process
+
+
+def load(path) -> tuple[dict, dict[str, FrameInputs]]:
+    """(meta, {entry id: FrameInputs}) of a committed-inputs file; errors name the file and the
+    entry or array."""
+    from .camera import Camera
+    from .gbuffer import LAYER1, LAYER1_PREFIX, LAYERS, GBuffer, Layer1, channel_names
+    from .probe import Probe
+    from .reference import Reference
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise SSCTError(f"{path}: no committed inputs (write them with `ssct thresholds update`)")
+    mtime = path.stat().st_mtime_ns
+    if path in _LOADED and _LOADED[path][0] == mtime:
+        return _LOADED[path][1], _LOADED[path][2]
+    try:
+        z = np.load(path)
+        meta = json.loads(bytes(z["meta"]).decode())
+        arrays = {k: z[k] for k in z.files if k != "meta"}
+    except (OSError, ValueError, KeyError) as e:
+        raise SSCTError(f"{path}: not a committed-inputs file ({e})") from None
+    if meta.get("format") != FORMAT_VERSION:
+        raise SSCTError(f"{path}: format {meta.get('format')!r}, this code reads {FORMAT_VERSION} "
+                        "(rewrite it with `ssct thresholds update`)")
+
+    def get(fid, name):
+        k = f"{fid}/{name}"
+        if k not in arrays:
+            raise SSCTError(f"{path}: entry '{fid}' lacks array '{name}'")
+        return arrays[k]
+
+    def stack(fid, prefix, layer, comps):
+        names = channel_names(prefix + layer, comps)
+        a = [get(fid, f"gbuffer/{n}") for n in names]
+        return a[0] if len(a) == 1 else np.stack(a, axis=-1)
+
+    out = {}
+    for fid, e in meta["entries"].items():
+        camera = Camera.from_json(json.dumps(e["camera"]), where=f"{path}: entry '{fid}' camera")
+        g = GBuffer(camera=camera, scene=e["scene"], meta=e["meta"],
+                    **{layer: stack(fid, "", layer, comps) for layer, comps in LAYERS.items()})
+        if e["layers"] == 2:
+            g.layer1 = Layer1(**{layer: stack(fid, LAYER1_PREFIX, layer, comps) for layer, comps in LAYER1.items()})
+        probe = None
+        if e["probe"] is not None:
+            probe = Probe(radiance=get(fid, "probe/radiance"), distance=get(fid, "probe/distance"),
+                          position=np.asarray(e["probe"]["position"], np.float64), info=e["probe"]["info"])
+        refs = {}
+        for s, info in e["references"].items():
+            pre = f"reference.{s}"
+            opt = {f: arrays.get(f"{fid}/{pre}/{f}") for f in REFERENCE_FIELDS[2:]}
+            glossy = np.unpackbits(get(fid, f"{pre}/glossy"))[: g.height * g.width].reshape(g.height, g.width) > 0
+            refs[int(s)] = Reference(radiance=get(fid, f"{pre}/radiance"), variance=get(fid, f"{pre}/variance"),
+                                     glossy=glossy, full=None, info=info, **opt)
+        out[fid] = FrameInputs(g, probe, refs, e["keys"])
+    _LOADED[path] = (mtime, meta, out)
+    return meta, out
+
+
+def check_covers(path, case_list, res, seeds=()) -> None:
+    """A one-line error unless the file holds every entry, layer, probe and seed `case_list` reads
+    at `res`."""
+    meta, store = load(path)
+    if meta["res"] != f"{res[0]}x{res[1]}":
+        raise SSCTError(f"{path}: inputs at {meta['res']}, the cases are traced at {res[0]}x{res[1]} "
+                        "(rewrite them with `ssct thresholds update`)")
+    for fid, n in needs(case_list).items():
+        if fid not in store:
+            raise SSCTError(f"{path}: no entry '{fid}' (rewrite the inputs with `ssct thresholds update`)")
+        fi = store[fid]
+        if n.layer1 and fi.gbuffer.layer1 is None:
+            raise SSCTError(f"{path}: entry '{fid}' has no second layer, a '-layers2' case traces one")
+        if n.probe and fi.probe is None:
+            raise SSCTError(f"{path}: entry '{fid}' has no probe, a '-probe' case uses one")
+        missing = [s for s in seeds if int(s) not in fi.references]
+        if missing:
+            raise SSCTError(f"{path}: entry '{fid}' has no reference of seed {missing[0]} "
+                            f"(it holds seeds {sorted(fi.references)})")
+
+
+_FRAMES: dict = {}      # (path, entry, seed, layers) -> pipeline.Frame, per process
+
+
+def frame(path, case, seed: int | None = None):
+    """The pipeline.Frame of a case from a committed-inputs file, made without Mitsuba: its
+    GBuffer (with the second layer only where the case traces two), the probe, and the reference
+    of `seed` (None: no reference). The frame's spec is the one the entry was rendered from."""
+    import copy
+    from .pipeline import CI_REFERENCE, Frame, frame_masks
+    from .trace import composite_base
+    meta, store = load(path)
+    fid = frame_id(case)
+    layers = case.params().layers
+    key = (str(Path(path).resolve()), meta["date"], fid, seed, layers)
+    if key in _FRAMES:
+        return _FRAMES[key]
+    if fid not in store:
+        raise SSCTError(f"{path}: no entry '{fid}' (rewrite the inputs with `ssct thresholds update`)")
+    fi = store[fid]
+    g = fi.gbuffer
+    if layers == 1 and g.layer1 is not None:
+        g = copy.copy(g)
+        g.layer1 = None
+    elif layers == 2 and g.layer1 is None:
+        raise SSCTError(f"{path}: entry '{fid}' has no second layer, case {case.id} traces one")
+    ref = None
+    if seed is not None:
+        if int(seed) not in fi.references:
+            raise SSCTError(f"{path}: entry '{fid}' has no reference of seed {seed} "
+                            f"(it holds seeds {sorted(fi.references)})")
+        ref = fi.references[int(seed)]
+    n = Needs(case.scene, case.bucket, case.roughness)
+    spec = spec_of(n, (g.width, g.height), replace(CI_REFERENCE, seed=int(seed or 0)))
+    spec = replace(spec, gbuffer=replace(spec.gbuffer, layers=layers))
+    f = Frame(spec=spec, gbuffer=g, reference=ref, masks=None if ref is None else frame_masks(ref),
+              base=composite_base(g), scene_name=str(g.scene.get("name", case.scene)),
+              content_hash=str(g.scene.get("hash", "")), overrides=dict(g.scene.get("overrides", {})),
+              reference_cached=True, probe=fi.probe, loaded=None)
+    _FRAMES[key] = f
+    return f
+
+
+def write(path, case_list, res, seeds=(), progress=None, command: str = "") -> Path:
+    """Render the inputs of `case_list` and write them to `path`; entries of other cases already
+    in the file are kept (an update of some scenes)."""
+    new = render(case_list, res, seeds, progress)
+    old = {}
+    if Path(path).is_file():
+        try:
+            meta, old = load(path)
+            if meta["res"] != f"{res[0]}x{res[1]}" or sorted(meta["seeds"]) != sorted(int(s) for s in seeds):
+                old = {}
+        except SSCTError:
+            old = {}
+    _LOADED.pop(Path(path).resolve(), None)
+    return save(path, {**old, **new}, res, seeds, command)
+
+
+# --------------------------------------------------------------------------- the renderer on its own
+# What a GBuffer or reference rendered again may differ by from its committed copy: statements
+# about the quantities (float32 rounding of a ray's hit and of its shading), not about a machine.
+DEPTH_REL = 1e-4          # a pixel's view z "moved" beyond this relative change
+NORMAL_DEG = 0.5          # a normal "turned" beyond this angle (degrees)
+COLOUR_REL = 1e-2         # a colour channel's pixel "changed" beyond this relative change
+COLOUR_ATOL = 1e-4        # ... and this absolute one (radiance, albedo units)
+GBUFFER_LIMITS = {        # share of the frame's pixels (coverage) or of the pixels both cover (others)
+    "coverage": 0.005,    # silhouettes only: a near-tangent camera ray may miss or hit
+    "depth": 0.01, "normal": 0.01,
+    "colour": 0.02,       # per channel: a shadow or BSDF sample whose ray moved by an ulp may flip
+    "energy": 2e-3,       # per channel: |sum new - sum old| / sum old over the pixels both cover
+}
+REFERENCE_Z = 5.0         # |z| of a tile's or the image's radiance sum against both variances
+
+
+def gbuffer_change(new, old) -> dict:
+    """Robust statistics of a GBuffer `new` against `old`: the share of pixels whose coverage
+    flips (of all pixels), whose depth moves by more than DEPTH_REL relative, whose normal turns
+    by more than NORMAL_DEG, and per colour channel the share beyond COLOUR_REL (and COLOUR_ATOL)
+    and the relative change of its sum (of the pixels both cover)."""
+    cov_n, cov_o = new.surface_mask, old.surface_mask
+    both = cov_n & cov_o
+    nb = max(int(both.sum()), 1)
+    out = {"coverage": float((cov_n != cov_o).mean())}
+    zn, zo = new.depth[both].astype(np.float64), old.depth[both].astype(np.float64)
+    out["depth"] = float((np.abs(zn - zo) > DEPTH_REL * zo).sum() / nb)
+    cos = np.clip(np.sum(new.normal[both].astype(np.float64) * old.normal[both], -1), -1, 1)
+    out["normal"] = float((np.degrees(np.arccos(cos)) > NORMAL_DEG).sum() / nb)
+    for name in ("emission", "direct", "glossy_albedo", "roughness", "f0", "albedo"):
+        a, b = getattr(new, name)[both].astype(np.float64), getattr(old, name)[both].astype(np.float64)
+        d = np.abs(a - b)
+        changed = (d > COLOUR_REL * np.maximum(np.abs(a), np.abs(b))) & (d > COLOUR_ATOL)
+        out[f"colour.{name}"] = float((changed.reshape(len(a), -1).any(-1)).sum() / nb)
+        sb = float(np.abs(b).sum())
+        out[f"energy.{name}"] = float(abs(a.sum() - b.sum()) / sb) if sb > 0 else float(a.sum() != 0)
+    return out
+
+
+def gbuffer_verdict(change: dict) -> list[str]:
+    """'statistic value > limit' for every statistic of `gbuffer_change` beyond GBUFFER_LIMITS."""
+    return [f"{k} {v:.4g} > {GBUFFER_LIMITS[k.split('.')[0]]:g}" for k, v in change.items()
+            if v > GBUFFER_LIMITS[k.split(".")[0]]]
+
+
+def reference_z(new, old, tile: int = 8) -> dict:
+    """Z statistics of two independent references of the same frame (other seeds): the image's
+    glossy radiance sum and each tile x tile block's, per channel, against the sum of both
+    variances (of the means; a sum over many pixels is close to normal whatever each pixel's
+    batch count). {'image': max |z|, 'tiles': max |z|, 'n_tiles': tested blocks}."""
+    m = old.glossy & new.glossy
+    H, W = m.shape
+    zs_tiles = []
+    for y in range(0, H, tile):
+        for x in range(0, W, tile):
+            mm = m[y:y + tile, x:x + tile]
+            if mm.sum() < 4:
+                continue
+            a, b = new.radiance[y:y + tile, x:x + tile][mm], old.radiance[y:y + tile, x:x + tile][mm]
+            v = new.variance[y:y + tile, x:x + tile][mm] + old.variance[y:y + tile, x:x + tile][mm]
+            var = v.sum(0)
+            ok = var > 0
+            zs_tiles += list(np.abs((a.sum(0) - b.sum(0))[ok]) / np.sqrt(var[ok]))
+    a, b = new.radiance[m], old.radiance[m]
+    var = (new.variance[m] + old.variance[m]).sum(0)
+    ok = var > 0
+    z_img = np.abs(a.sum(0) - b.sum(0))[ok] / np.sqrt(var[ok])
+    return {"image": float(z_img.max()) if ok.any() else 0.0,
+            "tiles": float(max(zs_tiles)) if zs_tiles else 0.0, "n_tiles": len(zs_tiles)}
+
+
+def reference_limit(n_tests: int, alpha: float = 1e-3) -> float:
+    """The |z| a normal statistic exceeds with family-wise probability `alpha` over `n_tests`
+    (Sidak), at least REFERENCE_Z's floor of 4."""
+    from scipy import stats
+    per = 1 - (1 - alpha) ** (1 / max(n_tests, 1))
+    return float(max(4.0, stats.norm.isf(per / 2)))
+
+
+def rerender_gbuffer(case, like, roughness: float | None = None):
+    """A case's GBuffer rendered again with Mitsuba as `like` (a committed GBuffer: its size and
+    layers) was, optionally at another roughness (a planted defect)."""
+    from .gbuffer import render_gbuffer, with_layer1
+    from .pipeline import CI_GBUFFER
+    from .scenes import load_scene
+    loaded = load_scene(case.scene, {}, case.roughness if roughness is None else roughness)
+    g = render_gbuffer(loaded, like.width, like.height, direct_spp=CI_GBUFFER.direct_spp,
+                       albedo_spp=CI_GBUFFER.albedo_spp, seed=CI_GBUFFER.seed)
+    return with_layer1(loaded, g) if like.layer1 is not None else g
+
+
+def rerender_reference(case, like, seed: int, roughness: float | None = None):
+    """A case's reference (CI_REFERENCE at `seed`) rendered again at `like`'s size."""
+    from .gbuffer import render_gbuffer
+    from .pipeline import CI_GBUFFER, CI_REFERENCE
+    from .reference import render_reference
+    from .scenes import load_scene
+    loaded = load_scene(case.scene, {}, case.roughness if roughness is None else roughness)
+    g = render_gbuffer(loaded, like.width, like.height, direct_spp=1, albedo_spp=CI_GBUFFER.albedo_spp)
+    return render_reference(loaded, g, replace(CI_REFERENCE, seed=int(seed)))
+
+
+def turned(camera, pixels: float = 1.0):
+    """`camera` turned about its up axis by `pixels` pixels' angle at the image centre."""
+    import math
+    a = math.atan(2 * camera.tan_half_fov_x / camera.width * pixels)
+    c, s = math.cos(a), math.sin(a)
+    R = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]], np.float64)
+    return replace(camera, to_world=camera.to_world @ R)
+
+
+def layer1_change(new, old) -> dict:
+    """The second layer's coverage flips (of all pixels) and depth moves (of those both have)."""
+    fn, fo = np.isfinite(new.layer1.depth), np.isfinite(old.layer1.depth)
+    both = fn & fo
+    zn, zo = new.layer1.depth[both].astype(np.float64), old.layer1.depth[both].astype(np.float64)
+    return {"coverage": float((fn != fo).mean()),
+            "depth": float((np.abs(zn - zo) > DEPTH_REL * zo).sum() / max(int(both.sum()), 1))}
