@@ -4,8 +4,7 @@
     python bench/isa_tolerances.py [-o bench/results]
 
 Per target, in a fresh process ($SSCT_LLVM_TARGET): the error metrics of every CI threshold
-case (`thresholds.measure_case`, references from the tests' cache, .cache/test-references,
-rendered there by `make test` first) and the Dr.Jit-vs-numpy comparison of
+case (`thresholds.measure_case`, on the committed inputs in tests/data) and the Dr.Jit-vs-numpy comparison of
 tests/test_trace_scenes.py (its ill-conditioned pixel counts). The golden outputs' cross-target
 counts are in tests/golden.npz's metadata (`ssct thresholds update --golden-only` measures
 them) and are summarised here too. Writes <out>/isa_tolerances.md and .json.

@@ -7,9 +7,9 @@ temporary copy of the repository, which then runs the checks.
 Per mutant: the golden-output check (`tests/test_golden.py`) and the error thresholds
 (`tests/test_thresholds.py`) run in full (which cases fail: the caught counts), then, unless
 `--quick`, the rest of the default test run with `-x` (the first other test that fails, and the
-wall time to it, or of the whole run when none fails). The CI references are rendered once into
-the tests' cache shared by every run ($SSCT_TEST_CACHE_DIR, else .cache/test-references); they
-do not depend on the tracer.
+wall time to it, or of the whole run when none fails). The golden and threshold cases read the
+committed inputs (tests/data), which no mutant touches; the other tests' references are rendered
+once into the tests' cache shared by every run ($SSCT_TEST_CACHE_DIR, else .cache/test-references).
 Writes <out>/mutants.md and mutants.json.
 """
 from __future__ import annotations

@@ -38,6 +38,8 @@ TARGETS: dict[str, LLVMTarget | None] = {
                          ("avx512f", "avx512vl", "avx512dq", "avx512bw")),
     "avx2": LLVMTarget("x86-64-v3", "+avx2,+fma", 8, ("avx2", "fma")),
     "avx2-w4": LLVMTarget("x86-64-v3", "+avx2,+fma", 4, ("avx2", "fma")),
+    # an AVX-512 CPU's vector width where there is no AVX-512 (LLVM splits each 16-lane op in two)
+    "avx2-w16": LLVMTarget("x86-64-v3", "+avx2,+fma", 16, ("avx2", "fma")),
     "sse42-fma": LLVMTarget("x86-64-v2", "+sse4.2,+fma", 4, ("sse4_2", "fma", "avx")),
 }
 

@@ -71,11 +71,11 @@ def test_target_names_and_errors():
     for bad in ("avx9", "znver3:+avx2:7", "::8"):
         with pytest.raises(SSCTError, match=r"\$SSCT_LLVM_TARGET="):
             llvm_target.parse(bad)
-    assert llvm_target.available({"avx2", "fma"}) == ["host", "avx2", "avx2-w4"]
+    assert llvm_target.available({"avx2", "fma"}) == ["host", "avx2", "avx2-w4", "avx2-w16"]
     assert llvm_target.available(set()) == ["host"]
 
 
-@pytest.mark.parametrize("name", ["avx2-w4", "sse42-fma"])
+@pytest.mark.parametrize("name", ["avx2-w4", "avx2-w16", "sse42-fma"])
 def test_a_named_target_compiles_the_kernels(name):
     """$SSCT_LLVM_TARGET reaches Dr.Jit before the first kernel, and kernels run under it."""
     import subprocess
