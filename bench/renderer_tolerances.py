@@ -99,7 +99,7 @@ def main() -> int:
              "| source | " + " | ".join(f"{s} (limit {ci.GBUFFER_LIMITS[s]:g})" for s in stats)
              + " | layer1 coverage / depth | reference z image / tiles (limit) | fails |",
              "|---|" + "---|" * (len(stats) + 3)]
-    rows = [(f"target {t}" if t != "host" else f"host ({llvm_target.describe()})",
+    rows = [(f"target {t}" if t != "host" else llvm_target.describe(),
              {k: v for k, v in r.items() if not k.startswith("planted")}) for t, r in results.items()]
     rows += [(k, {k: v}) for k, v in results["host"].items() if k.startswith("planted")]
     for name, by_entry in rows:
