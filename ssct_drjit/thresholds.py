@@ -112,8 +112,9 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
     buckets = dict(roughness_values or BUCKETS)
     for s in scenes:
         if s not in BUILTIN:
-            raise SSCTError(f"scene '{s}': thresholds are kept for built-in scenes only "
-                            f"({', '.join(BUILTIN)})")
+            raise SSCTError(f"scene '{s}': the suite's own thresholds are kept for built-in scenes only "
+                            f"({', '.join(BUILTIN)}); for your scenes and implementation: `ssct export`, "
+                            "then `ssct thresholds record` and `ssct check`")
     for f in filters:
         if f not in PREFILTERS:
             raise SSCTError(f"filter '{f}': unknown, choose from {', '.join(PREFILTERS)}")

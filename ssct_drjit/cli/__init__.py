@@ -18,7 +18,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import experiments, stages
+    from . import experiments, external, stages
     p = OneLineParser(
         prog="ssct", description="Screen Space Cone Tracing for glossy reflections, "
         "on Dr.Jit, measured against Mitsuba path tracing.")
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     stages.add_commands(sub)
     experiments.add_commands(sub)
+    external.add_commands(sub)
     return p
 
 

@@ -313,7 +313,8 @@ def add_commands(sub) -> None:
     t = sub.add_parser("thresholds",
                        help=f"CI metric thresholds ({th.REPO_FILE}) and golden outputs ({golden.REPO_FILE})")
     ts = t.add_subparsers(dest="thresholds_command", required=True, metavar="ACTION")
-    up = ts.add_parser("update", help="measure the baseline and write the thresholds TOML")
+    up = ts.add_parser("update", help="the suite's own: render the CI inputs, measure the baseline, write "
+                                      "the thresholds TOML and the golden outputs")
     up.add_argument("-o", "--output", default=None,
                     help=f"TOML path (default {th.REPO_FILE}, relative to the current directory)")
     up.add_argument("--sigmas", type=float, default=th.DEFAULT_SIGMAS,
@@ -334,6 +335,8 @@ def add_commands(sub) -> None:
                     help="re-measure on the inputs already there (render nothing)")
     A.add_res(up, th.CI_RES)
     up.set_defaults(func=cmd_thresholds_update)
+    from .external import add_record_command
+    add_record_command(ts)
 
     b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
                                      "compile) beside Mitsuba's path tracer on the same camera")

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -203,30 +204,18 @@ def cmd_budget(args) -> int:
     """Another implementation's reflection image on a run's rungs (budget.external_budget)."""
     import numpy as np
     from ..budget import PART_LABELS, SCREEN_MASKS, external_budget
+    from ..exchange import check_test_image, load_export
     from ..exr import read_exr
-    from ..gbuffer import load_gbuffer
-    from ..reference import load_reference
-    from ..trace import composite_base
     run = Path(args.run)
-    for need in ("reference/reference.exr", "gbuffer.exr"):
-        if not (run / need).is_file():
-            raise SSCTError(f"--run {run}: {need} is missing (a folder written by `ssct run`)")
-    ref = load_reference(run / "reference")
-    ch, _ = read_exr(args.test)
-    for c in "RGB":
-        if c not in ch:
-            raise SSCTError(f"{args.test}: channel '{c}' is missing")
-    test = np.stack([ch[c] for c in "RGB"], -1).astype(np.float64)
-    if test.shape != ref.radiance.shape:
-        raise SSCTError(f"{args.test} is {test.shape[1]}x{test.shape[0]} but the run is "
-                        f"{ref.radiance.shape[1]}x{ref.radiance.shape[0]}")
-    if not np.isfinite(test).all():
-        raise SSCTError(f"{args.test}: {int((~np.isfinite(test)).any(-1).sum())} NaN/Inf pixel(s)")
+    ex = load_export(run, manifest_required=False)
+    ref = ex.reference
+    test = check_test_image(args.test, ex, args.accept_implausible,
+                            warn=lambda line: print(f"ssct: warning: {line}", file=sys.stderr))
     exact = None
     if (run / "exact" / "exact.exr").is_file():
         ech, _ = read_exr(run / "exact" / "exact.exr")
         exact = np.stack([ech[c] for c in "RGB"], -1).astype(np.float64)
-    rows = external_budget(test, ref, exact, base=composite_base(load_gbuffer(run / "gbuffer.exr")))
+    rows = external_budget(test, ref, exact, base=ex.base)
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
         return 0
@@ -239,6 +228,12 @@ def cmd_budget(args) -> int:
                          and x["name"] == r["name"] and x["metric"] == "energy")
                 print(f"  {mask:9s} {labels.get(r['name'], r['name']):45s} relMSE {r['value']:10.4g}  energy {e:+.4f}")
     return 0
+
+
+def add_accept_arg(p) -> None:
+    p.add_argument("--accept-implausible", action="store_true",
+                   help="score an image that does not look like the glossy contribution (the composite, "
+                        "direct light, all black, ...) instead of refusing it (default: refuse)")
 
 
 def add_cache_arg(p) -> None:
@@ -311,6 +306,7 @@ def add_commands(sub) -> None:
     me.set_defaults(func=cmd_metrics)
     bu = sub.add_parser("budget", help="another implementation's reflection image on a run's error budget")
     bu.add_argument("test", help="its reflection image (.exr with R,G,B: the glossy contribution, linear)")
-    bu.add_argument("--run", required=True, metavar="OUTDIR", help="a folder written by `ssct run`")
+    bu.add_argument("--run", required=True, metavar="OUTDIR", help="a folder written by `ssct run` or `ssct export`")
     bu.add_argument("--json", action="store_true", help="print JSON rows")
+    add_accept_arg(bu)
     bu.set_defaults(func=cmd_budget)

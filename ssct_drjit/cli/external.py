@@ -1,0 +1,110 @@
+"""The commands for an implementation outside the suite: `export` (frames in the exchange
+format), `check` (the CI gate over its images) and `thresholds record` (the gate's thresholds
+from a baseline's images); thin loops over `exchange` and `gate`."""
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import SSCTError
+from . import args as A
+from .stages import add_accept_arg, add_cache_arg
+
+
+def _warn(line: str) -> None:
+    print(f"ssct: warning: {line}", file=sys.stderr)
+
+
+def cmd_export(args) -> int:
+    """One export folder per roughness value: GBuffer, reference (R0, R1), camera, manifest."""
+    from ..exchange import export_frame, frame_id
+    from ..preflight import check_spec
+    from ..variant import use_variant
+    use_variant(args.variant)
+    rough = args.roughness_values or [args.roughness]
+    for a in rough:
+        if a is not None and not 0.0 <= a <= 1.0:
+            raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {a}")
+    args.roughness = None
+    base = A.frame_spec(args)
+    specs = [replace(base, roughness=a) for a in rough]
+    for s in specs:
+        check_spec(s)                              # every frame's settings before any render
+    out = Path(args.output)
+    for s in specs:
+        d = export_frame(s, out / frame_id(s), cache_dir=args.cache_dir)
+        print(f"wrote {d}")
+    print(f"{len(specs)} frame(s) in {out}: render each GBuffer, write <frame>.exr holding L_glossy "
+          "(docs/exchange.md), then `ssct check IMAGES --exports " + str(out) + " --thresholds T.toml`")
+    return 0
+
+
+def cmd_check(args) -> int:
+    """Score images against recorded thresholds: exit 0 when all pass, 1 when any fails."""
+    from .. import gate
+    results = gate.check(args.images, args.exports, args.thresholds, args.accept_implausible, _warn)
+    width = max(len(r.name) for r in results)
+    for r in results:
+        cmp_ = ">=" if r.higher_is_better else "<="
+        state = "PASSED" if r.passed else "FAILED"
+        if args.verbose or not r.passed:
+            print(f"{r.name:{width}s}  {state}  {r.value:.5g} (threshold {cmp_} {r.threshold:.5g})")
+    if args.junit_xml:
+        gate.junit_xml(results, args.junit_xml)
+    print(gate.summary(results))
+    return 0 if all(r.passed for r in results) else 1
+
+
+def cmd_record(args) -> int:
+    from .. import gate
+    cmd = (f"ssct thresholds record {args.images} --exports {args.exports}"
+           + "".join(f" --metric {m}" for m in args.metric or []) + "".join(f" --mask {m}" for m in args.mask or []))
+    path = gate.record(args.images, args.exports, args.output, metrics=args.metric or gate.DEFAULT_METRICS,
+                       masks=args.mask or gate.DEFAULT_MASKS, accept_implausible=args.accept_implausible,
+                       warn=_warn, command=cmd)
+    _, entries = gate.load(path)
+    print(f"wrote {path} ({len(entries)} thresholds over {len({e['frame'] for e in entries})} frame(s))")
+    return 0
+
+
+def add_commands(sub) -> None:
+    from .. import gate
+    from ..pipeline import RUN_GBUFFER, RUN_REFERENCE
+    ex = sub.add_parser("export", help="frames in the exchange format for another implementation: GBuffer, "
+                                       "reference, camera, manifest (docs/exchange.md)")
+    A.add_scene_args(ex)
+    ex.add_argument("--roughness-values", type=float, nargs="+", default=None, metavar="ALPHA",
+                    help="one frame per GGX alpha (instead of --roughness)")
+    A.add_res(ex, (320, 240))
+    A.add_gbuffer_args(ex, RUN_GBUFFER, with_layers=False)
+    A.add_reference_args(ex, RUN_REFERENCE)
+    add_cache_arg(ex)
+    ex.add_argument("-o", "--output", required=True, help="folder: one sub-folder per frame")
+    ex.set_defaults(func=cmd_export)
+
+    ck = sub.add_parser("check", help="CI gate: score an implementation's images against recorded thresholds "
+                                      "(exit 0 all pass, 1 any fails, 2 bad input)")
+    ck.add_argument("images", help="one .exr (one export) or a folder of <frame>.exr")
+    ck.add_argument("--exports", required=True, help="an export folder or a folder of them (`ssct export`)")
+    ck.add_argument("--thresholds", required=True, help="TOML from `ssct thresholds record`")
+    ck.add_argument("--junit-xml", default=None, metavar="FILE", help="also write the results as JUnit XML")
+    ck.add_argument("-v", "--verbose", action="store_true", help="print every result, not only the failures")
+    add_accept_arg(ck)
+    ck.set_defaults(func=cmd_check)
+
+
+def add_record_command(ts) -> None:
+    from .. import gate
+    from ..metrics import METRICS
+    from ..pipeline import MASK_NAMES
+    rc = ts.add_parser("record", help="thresholds for `ssct check` from a baseline implementation's images")
+    rc.add_argument("images", help="one .exr (one export) or a folder of <frame>.exr")
+    rc.add_argument("--exports", required=True, help="an export folder or a folder of them (`ssct export`)")
+    rc.add_argument("--metric", action="append", choices=list(METRICS),
+                    help=f"metric to gate (repeatable; default {' '.join(gate.DEFAULT_METRICS)})")
+    rc.add_argument("--mask", action="append", choices=[m for m in MASK_NAMES if m != "discontinuity"],
+                    help=f"mask (repeatable; default {' '.join(gate.DEFAULT_MASKS)})")
+    rc.add_argument("-o", "--output", required=True, help="thresholds TOML to write")
+    add_accept_arg(rc)
+    rc.set_defaults(func=cmd_record)

@@ -1,0 +1,203 @@
+"""A CI gate for an implementation outside the suite: its images of exported frames
+(`exchange`) scored and compared with thresholds recorded from a baseline's images.
+
+`record` scores a baseline's images and writes a thresholds TOML: per frame, metric and mask,
+threshold = value (1 + SIGMAS x the pooled relative spread over reference seeds + REL_FLOOR), the
+rule of the suite's own CI thresholds (`thresholds.threshold_of`) with a single image's value in
+place of the seed mean, and never tighter than the metric's reference noise floor (the error of an
+image as good as the reference allows). `check` scores images against such a file: one result per
+(frame, metric, mask), each passed or failed; `junit_xml` writes them for a CI system.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from .errors import SSCTError
+
+FORMAT = "ssct-gate"
+VERSION = 1
+DEFAULT_METRICS = ("relmse", "flip-hdr")
+DEFAULT_MASKS = ("glossy", "onscreen", "offscreen")
+SIGMAS = 6.0
+REL_FLOOR = 0.003
+# the pooled relative sd of each metric over reference seeds (tests/thresholds.toml [meta]
+# pooled_rel_sd, 32x24 at 5% reference noise; tests/test_gate.py checks these are not below it);
+# metrics without one use the largest
+POOLED_REL_SD = {"relmse": 0.011, "flip-hdr": 0.005}
+
+
+def margin(metric: str) -> float:
+    return SIGMAS * POOLED_REL_SD.get(metric, max(POOLED_REL_SD.values())) + REL_FLOOR
+
+
+def threshold_for(row) -> float:
+    """The threshold of a baseline's metric row (see the module docstring), 4 significant digits
+    away from the baseline."""
+    v, floor = float(row.value), row.noise_floor
+    m = margin(row.metric)
+    if row.higher_is_better:
+        t = v * (1 - m) if v > 0 else v - m
+        t = min(t, floor) if floor is not None and math.isfinite(floor) else t
+        return _round(t, down=True)
+    t = v * (1 + m) if v >= 0 else v + m
+    t = max(t, floor) if floor is not None and math.isfinite(floor) else t
+    return _round(t, down=False)
+
+
+def _round(x: float, down: bool) -> float:
+    if not math.isfinite(x) or x == 0:
+        return x
+    e = math.floor(math.log10(abs(x))) - 3
+    q = x / 10.0 ** e
+    return (math.floor(q) if down else math.ceil(q)) * 10.0 ** e
+
+
+def pair_images(images, exports) -> list[tuple[Path, object]]:
+    """(image path, exchange.Export) pairs: one image and one export, or a folder of images
+    named '<frame>.exr' against a folder of exports; every export needs its image."""
+    images = Path(images)
+    if images.is_file():
+        if len(exports) != 1:
+            raise SSCTError(f"{images}: one image, {len(exports)} exports: name the images "
+                            "'<frame>.exr' in a folder (frames: " + ", ".join(e.frame for e in exports) + ")")
+        return [(images, exports[0])]
+    if not images.is_dir():
+        raise SSCTError(f"{images}: no such file or folder")
+    pairs, missing = [], []
+    for e in exports:
+        p = images / f"{e.frame}.exr"
+        (pairs.append((p, e)) if p.is_file() else missing.append(p.name))
+    if missing:
+        raise SSCTError(f"{images}: no image for frame(s) {', '.join(missing)}")
+    return pairs
+
+
+def _score_pairs(pairs, metrics, masks, accept_implausible, warn):
+    from .exchange import check_test_image, score
+    tests = [(p, e, check_test_image(p, e, accept_implausible, warn)) for p, e in pairs]   # all checked first
+    return [(p, e, score(t, e, metrics, masks)) for p, e, t in tests]
+
+
+def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS,
+           accept_implausible: bool = False, warn=None, command: str = "") -> Path:
+    """Score a baseline's images and write the thresholds TOML (temporary file, then rename)."""
+    from .exchange import find_exports
+    from .files import write_text_atomic
+    from .metrics import METRICS
+    for m in metrics:
+        if m not in METRICS:
+            raise SSCTError(f"--metric {m}: unknown, choose from {', '.join(METRICS)}")
+    exports = find_exports(exports_path)
+    scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
+    date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
+    lines = ["# CI thresholds of an implementation's images (`ssct check` compares against them).",
+             f"# Written by: {command or 'ssct thresholds record'}", f"# Date: {date}",
+             "# threshold = baseline x (1 + 6 x pooled relative sd over reference seeds + 0.003), "
+             "never below the metric's reference noise floor",
+             "# (higher-is-better metrics: below, and never above it); rounded away from the baseline.",
+             "", "[meta]", f'format = "{FORMAT}"', f"version = {VERSION}",
+             "metrics = [" + ", ".join(f'"{m}"' for m in metrics) + "]",
+             "masks = [" + ", ".join(f'"{m}"' for m in masks) + "]", ""]
+    n = 0
+    for path, e, rows in scored:
+        for r in rows:
+            if not math.isfinite(r.value):
+                continue              # an empty mask on this frame: nothing to gate
+            lines += ["[[threshold]]", f'frame = "{e.frame}"', f'metric = "{r.metric}"', f'mask = "{r.mask}"',
+                      f"baseline = {r.value!r}", f"threshold = {threshold_for(r)!r}",
+                      f"noise_floor = {float(r.noise_floor)!r}" if r.noise_floor is not None else "noise_floor = nan",
+                      f"higher_is_better = {'true' if r.higher_is_better else 'false'}",
+                      f'baseline_image = "{path.name}"', ""]
+            n += 1
+    text = "\n".join(lines)
+    tomllib.loads(text)
+    if n == 0:
+        raise SSCTError(f"{images}: no finite metric value to record")
+    return write_text_atomic(Path(out), text)
+
+
+def load(path) -> tuple[dict, list[dict]]:
+    from .files import read_toml
+    d = read_toml(Path(path), "no thresholds file (record one with `ssct thresholds record`)")
+    meta = d.get("meta", {})
+    if meta.get("format") != FORMAT:
+        raise SSCTError(f"{path}: not an {FORMAT} thresholds file (key meta.format is {meta.get('format')!r}; "
+                        "the suite's own tests/thresholds.toml is not one)")
+    entries = d.get("threshold", [])
+    for i, t in enumerate(entries):
+        for k in ("frame", "metric", "mask", "threshold", "higher_is_better"):
+            if k not in t:
+                raise SSCTError(f"{path}: [[threshold]] entry {i + 1} lacks key '{k}'")
+    if not entries:
+        raise SSCTError(f"{path}: no [[threshold]] entries")
+    return meta, entries
+
+
+@dataclass
+class Result:
+    frame: str
+    metric: str
+    mask: str
+    value: float
+    threshold: float
+    higher_is_better: bool
+    image: str
+
+    @property
+    def passed(self) -> bool:
+        if not math.isfinite(self.value):
+            return False
+        return self.value >= self.threshold if self.higher_is_better else self.value <= self.threshold
+
+    @property
+    def name(self) -> str:
+        return f"{self.frame}::{self.metric}[{self.mask}]"
+
+
+def check(images, exports_path, thresholds_path, accept_implausible: bool = False, warn=None) -> list[Result]:
+    """Score `images` and compare every (frame, metric, mask) of the thresholds file."""
+    from .exchange import find_exports
+    meta, entries = load(thresholds_path)
+    exports = find_exports(exports_path)
+    frames = {t["frame"] for t in entries}
+    unknown = sorted(frames - {e.frame for e in exports})
+    if unknown:
+        raise SSCTError(f"{thresholds_path}: frame(s) {', '.join(unknown)} have thresholds but no export in "
+                        f"{exports_path}")
+    exports = [e for e in exports if e.frame in frames]
+    metrics = sorted({t["metric"] for t in entries})
+    masks = sorted({t["mask"] for t in entries})
+    scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
+    values = {(e.frame, r.metric, r.mask): (r.value, p.name) for p, e, rows in scored for r in rows}
+    return [Result(t["frame"], t["metric"], t["mask"], float(values[(t["frame"], t["metric"], t["mask"])][0]),
+                   float(t["threshold"]), bool(t["higher_is_better"]), values[(t["frame"], t["metric"], t["mask"])][1])
+            for t in entries]
+
+
+def summary(results: list[Result]) -> str:
+    """'N passed, M failed' (pytest's closing line)."""
+    failed = sum(not r.passed for r in results)
+    return f"{len(results) - failed} passed, {failed} failed" if failed else f"{len(results)} passed"
+
+
+def junit_xml(results: list[Result], path, suite: str = "ssct-check") -> Path:
+    """A JUnit XML file: one testcase per (frame, metric, mask), a failure where it fails."""
+    from .files import write_text_atomic
+    failed = sum(not r.passed for r in results)
+    out = [f'<?xml version="1.0" encoding="utf-8"?>',
+           f'<testsuites><testsuite name={quoteattr(suite)} tests="{len(results)}" failures="{failed}" errors="0">']
+    for r in results:
+        cmp_ = ">=" if r.higher_is_better else "<="
+        case = f'<testcase classname={quoteattr(r.frame)} name={quoteattr(f"{r.metric}[{r.mask}]")}'
+        if r.passed:
+            out.append(case + "/>")
+        else:
+            msg = f"{r.metric} on {r.mask}: {r.value:.6g}, must be {cmp_} {r.threshold:.6g} ({r.image})"
+            out.append(case + f"><failure message={quoteattr(msg)}/></testcase>")
+    out.append("</testsuite></testsuites>")
+    return write_text_atomic(Path(path), "\n".join(out) + "\n")

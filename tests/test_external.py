@@ -1,0 +1,168 @@
+"""The workflow of a team scoring its own SSR (docs/exchange.md), through the CLI: export frames,
+write images the way the docs say, record thresholds from a baseline's images, gate on them
+(exit 0 / 1 / 2, JUnit XML), and the input checks (the composite, a black image, a TIFF under an
+.exr name, wrong size / channels / values) with their one-line reasons."""
+import json
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+import ssct_drjit
+
+mi = ssct_drjit.use_variant()
+
+from pathlib import Path  # noqa: E402
+
+import cli_helpers  # noqa: E402
+from ssct_drjit import exchange, gate  # noqa: E402
+
+RES = "48x36"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(argv):
+    r = cli_helpers.run_cli(*argv, cwd=ROOT)
+    return r.returncode, r.stdout, r.stderr
+
+
+def write_test_exr(path, rgb):
+    """The docs' snippet: an HxWx3 float32 array of L_glossy as an OpenEXR file."""
+    import OpenEXR
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    channels = {c: np.ascontiguousarray(rgb[..., i], dtype=np.float32) for i, c in enumerate("RGB")}
+    with OpenEXR.File(header, channels) as f:
+        f.write(str(path))
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """spheres at two roughness values, and an 'engine' (SSCT MIP on the exported GBuffer) that
+    wrote one image per frame."""
+    d = tmp_path_factory.mktemp("ext")
+    code, out, err = run_cli(["export", "spheres", "--roughness-values", "0.1", "0.3", "--res", RES,
+                              "--spp", "4", "--albedo-spp", "8", "--target-rel-error", "0.1",
+                              "--spp-max", "256", "-o", str(d / "exports")])
+    assert code == 0, err
+    exports = exchange.find_exports(d / "exports")
+    assert [e.frame for e in exports] == [f"spheres-a0.1-{RES}", f"spheres-a0.3-{RES}"]
+    from ssct_drjit.trace import TraceParams, trace
+    (d / "baseline").mkdir()
+    (d / "engine").mkdir()
+    for e in exports:
+        r = trace(e.gbuffer, TraceParams(filter="mip")).reflection
+        write_test_exr(d / "baseline" / f"{e.frame}.exr", r)
+        write_test_exr(d / "engine" / f"{e.frame}.exr", r)
+    return d, exports
+
+
+def test_export_writes_the_documented_files(exported):
+    d, exports = exported
+    e = exports[0]
+    m = json.loads((e.path / "manifest.json").read_text())
+    assert m["format"] == exchange.FORMAT and m["version"] == exchange.VERSION
+    assert set(m["files"].values()) <= {p.relative_to(e.path).as_posix() for p in e.path.rglob("*") if p.is_file()}
+    assert "L_glossy" in m["test_image"]["quantity"] and "Rec.709" in m["test_image"]["colour_space"]
+    cam = json.loads((e.path / "camera.json").read_text())
+    P, V = np.array(cam["projection"]), np.array(cam["world_to_view"])
+    # a GBuffer pixel's surface point projects back to that pixel through the stated matrices
+    g = e.gbuffer
+    y, x = np.argwhere(g.surface_mask)[len(np.argwhere(g.surface_mask)) // 2]
+    p_view = g.view_positions()[y, x]
+    p_world = g.camera.view_to_world(p_view)
+    clip = P @ (V @ np.append(p_world, 1.0))
+    ndc = clip[:3] / clip[3]
+    u, v = (ndc[0] + 1) / 2 * g.width, (1 - ndc[1]) / 2 * g.height
+    assert abs(u - (x + 0.5)) < 1e-3 and abs(v - (y + 0.5)) < 1e-3 and -1 <= ndc[2] <= 1
+
+
+def test_record_then_check_passes_and_a_degraded_image_fails(exported, tmp_path):
+    d, exports = exported
+    t = tmp_path / "gate.toml"
+    code, out, err = run_cli(["thresholds", "record", str(d / "baseline"), "--exports", str(d / "exports"),
+                              "-o", str(t)])
+    assert code == 0, err
+    meta, entries = gate.load(t)
+    assert len(entries) >= 2 * 2 * 2 and {e["frame"] for e in entries} == {e.frame for e in exports}
+    for e in entries:
+        assert e["threshold"] >= e["baseline"] and e["threshold"] >= e["noise_floor"]
+    code, out, err = run_cli(["check", str(d / "engine"), "--exports", str(d / "exports"), "--thresholds", str(t),
+                              "--junit-xml", str(tmp_path / "j.xml")])
+    assert code == 0, out + err
+    assert out.strip().splitlines()[-1] == f"{len(entries)} passed"
+    suite = ET.parse(tmp_path / "j.xml").getroot().find("testsuite")
+    assert suite.get("tests") == str(len(entries)) and suite.get("failures") == "0"
+    # a worse engine: its reflections 20% too dark on one frame
+    worse = tmp_path / "worse"
+    worse.mkdir()
+    for e in exports:
+        r = exchange.read_test_image(d / "engine" / f"{e.frame}.exr", e)
+        write_test_exr(worse / f"{e.frame}.exr", r * (0.8 if e is exports[0] else 1.0))
+    code, out, err = run_cli(["check", str(worse), "--exports", str(d / "exports"), "--thresholds", str(t),
+                              "--junit-xml", str(tmp_path / "j2.xml")])
+    assert code == 1, out + err
+    last = out.strip().splitlines()[-1]
+    n_fail = int(re.fullmatch(r"(\d+) passed, (\d+) failed", last).group(2))
+    assert n_fail >= 1 and all(exports[0].frame in line for line in out.splitlines() if "FAILED" in line)
+    suite = ET.parse(tmp_path / "j2.xml").getroot().find("testsuite")
+    assert suite.get("failures") == str(n_fail)
+
+
+@pytest.mark.parametrize("kind", ["composite", "black", "direct"])
+def test_the_wrong_quantity_is_refused_with_its_reason(exported, tmp_path, kind):
+    d, exports = exported
+    e = exports[0]
+    r = exchange.read_test_image(d / "engine" / f"{e.frame}.exr", e)
+    img = {"composite": e.base + r, "black": np.zeros_like(r), "direct": e.base}[kind]
+    p = tmp_path / f"{e.frame}.exr"
+    write_test_exr(p, img)
+    code, out, err = run_cli(["budget", str(p), "--run", str(e.path)])
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"refused ({kind})" in err or (kind == "direct" and "refused (" in err), err
+    assert "--accept-implausible" in err
+    code, out, err = run_cli(["budget", str(p), "--run", str(e.path), "--accept-implausible"])
+    assert code == 0 and "implausible" in err, err
+
+
+def test_bad_test_images_are_one_line_errors(exported, tmp_path):
+    d, exports = exported
+    e = exports[0]
+    r = exchange.read_test_image(d / "engine" / f"{e.frame}.exr", e)
+    import imageio.v3 as iio
+    tiff = tmp_path / "tiff.exr"
+    iio.imwrite(tiff, r.astype(np.float32), extension=".tif")
+    small = tmp_path / "small.exr"
+    write_test_exr(small, r[:-1])
+    nan = r.copy()
+    nan[3, 4, 1] = np.nan
+    write_test_exr(tmp_path / "nan.exr", nan)
+    write_test_exr(tmp_path / "neg.exr", r - 1.0)
+    from ssct_drjit.exr import write_exr
+    write_exr(tmp_path / "y.exr", {"Y": r[..., 0]})
+    cases = {tiff: "a TIFF file, not OpenEXR", small: f"is {e.gbuffer.width}x{e.gbuffer.height}",
+             tmp_path / "nan.exr": "channel 'G' has 1 NaN/Inf", tmp_path / "neg.exr": "negative pixel",
+             tmp_path / "y.exr": "channel 'R' is missing", tmp_path / "none.exr": "no such file"}
+    for path, want in cases.items():
+        code, out, err = run_cli(["budget", str(path), "--run", str(e.path)])
+        assert code == 2 and want in err and len(err.strip().splitlines()) == 1, (path, err)
+
+
+def test_gate_bad_input_exits_2(exported, tmp_path):
+    d, exports = exported
+    code, out, err = run_cli(["check", str(d / "engine"), "--exports", str(d / "exports"),
+                              "--thresholds", "tests/thresholds.toml"])
+    assert code == 2 and "not an ssct-gate thresholds file" in err, err
+    (tmp_path / "imgs").mkdir()
+    t = tmp_path / "g.toml"
+    assert run_cli(["thresholds", "record", str(d / "baseline"), "--exports", str(d / "exports"), "-o", str(t)])[0] == 0
+    code, out, err = run_cli(["check", str(tmp_path / "imgs"), "--exports", str(d / "exports"), "--thresholds", str(t)])
+    assert code == 2 and "no image for frame(s)" in err, err
+
+
+def test_gate_margins_are_not_below_the_suites_pooled_spread():
+    """gate.POOLED_REL_SD follows tests/thresholds.toml's measured pooled relative sd."""
+    from ssct_drjit import thresholds as th
+    meta, _ = th.load(ROOT / th.REPO_FILE)
+    for m, v in meta["pooled_rel_sd"].items():
+        assert gate.POOLED_REL_SD[m.replace("_", "-")] >= v, (m, v)
