@@ -93,7 +93,8 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     stages.set_postfix_str("report")
     crops = worst_crops(out, composites, flips, ref.glossy)
     summary = {"scene": scene_label(frame.scene_name), "hash": frame.content_hash, "overrides": frame.overrides,
-               "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()), "runs": runs,
+               "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()),
+               "params": {k: v for k, v in params.to_dict().items() if k != "filter"}, "runs": runs,
                "reference": {k: ref.info.get(k) for k in ("spp", "spp_mean", "noise_level", "cache_key")},
                "timings": timings, "metrics": metric_rows, "budget": budget_rows, "budget_info": budget_info}
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))

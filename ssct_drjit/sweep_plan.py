@@ -29,6 +29,9 @@ from .gbuffer_settings import GBufferSettings
 from .pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec, parse_res
 from .probe import ProbeParams
 from .reference import ReferenceParams
+from .trace.methods import DEFAULT as DEFAULT_METHOD
+from .trace.methods import get as get_method
+from .trace.methods import method_settings
 from .trace.params import TraceParams
 
 CONFIG_VERSION = 1
@@ -183,7 +186,7 @@ def load_config(path: str | Path) -> Sweep:
         for k in irrelevant_keys(q):
             if k in q:
                 q[k] = getattr(defaults, k)
-        if q.get("method") == "sssr":        # rays read level 0 of any filter, with no cone
+        if not get_method(q.get("method", DEFAULT_METHOD)).reads_cones:   # level 0 of any filter, no cone
             flt, cone = grid["filters"][0], cones[0]
         q = tuple(q.items())
         if (scene, r, wh, pth, flt, cone, q) in seen:
@@ -215,7 +218,12 @@ def _check_memory(path, res, filters, q_lists: dict, reference: dict, paths=((),
     (`preflight.check_memory`), before any runs."""
     from .preflight import check_memory, path_held_bytes
     layers = max(int(v) for v in q_lists.get("layers", [1]))
-    lanes = max(int(v) for v in q_lists.get("rays", [1]) + q_lists.get("sub_cones", [1]))
+    lanes = 1
+    for name in q_lists.get("method", [DEFAULT_METHOD]):     # each method's widest setting, as it counts lanes
+        m = get_method(name)
+        widest = {k: max(q_lists[k]) for k in m.settings if k in q_lists
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in q_lists[k])}
+        lanes = max(lanes, m.lanes(replace(TraceParams(method=name), **widest)))
     for w, h in res:
         held = max(path_held_bytes((w, h), dict(p)["frames"], layers, 2 if dict(p)["floor"] == "seeds" else 1)
                    if p else 0.0 for p in paths)
@@ -224,15 +232,12 @@ def _check_memory(path, res, filters, q_lists: dict, reference: dict, paths=((),
 
 
 def irrelevant_keys(q: dict) -> set[str]:
-    """[quality] keys without effect on a configuration: the SSSR keys for the one-cone methods, sub_cones for all
-    but 'ssct-subcones', the
-    probe's for fallback 'none'. (For 'sssr', the [grid] filter and cone mapping have none
-    either: `load_config` keeps the first of each.)"""
-    out = set()
-    if q.get("method", "ssct") != "sssr":
-        out |= {"rays", "ray_seed", "resolve"}
-    if q.get("method", "ssct") != "ssct-subcones":
-        out.add("sub_cones")
+    """[quality] keys without effect on a configuration: the settings other methods declare as
+    their own (`trace.methods`: e.g. rays for 'ssct', sub_cones for all but 'ssct-subcones'), the
+    probe's for fallback 'none'. (For a method that reads no cones, the [grid] filter and cone
+    mapping have none either: `load_config` keeps the first of each.)"""
+    own = set(get_method(q.get("method", DEFAULT_METHOD)).settings)
+    out = method_settings() - own
     if q.get("fallback", "none") == "none":
         out.add("probe_parallax")
     return out

@@ -124,7 +124,7 @@ def test_probe_cli_and_trace_with_it(tmp_path):
     r = run_cli("trace", "g.exr", "--probe", "p.exr", "--method", "sssr", "--rays", "2",
                 "--warm-frames", "0", "-o", "out", cwd=tmp_path)
     ch, params = assert_wrote_trace(r, tmp_path, "out", 16, 12)
-    assert "SSSR, 2 ray(s) per pixel, probe fallback" in r.stdout
+    assert "SSSR 2 rays, probe fallback" in r.stdout
     assert (params["method"], params["rays"], params["fallback"]) == ("sssr", 2, "probe")
     assert ch["R"].max() > 0, "the probe lights the off-screen reflections"
 

@@ -95,7 +95,7 @@ def test_sssr_seeds_change_the_samples_and_are_reproducible():
     ({"method": "ssr"}, "method: unknown method 'ssr'"),
     ({"fallback": "env"}, "fallback: unknown fallback 'env'"),
     ({"method": "sssr", "ray_seed": -1}, "ray_seed: must be >= 0"),
-    ({"resolve": "ratio"}, "resolve: 'ratio' resolves the rays of method 'sssr'"),
+    ({"resolve": "ratio"}, "resolve: only method 'sssr' reads it, not 'ssct'"),
     ({"method": "sssr", "resolve": "temporal"}, "resolve: unknown resolve 'temporal'"),
 ])
 def test_bad_method_parameters_name_the_parameter(kw, match):

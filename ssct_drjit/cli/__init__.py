@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
         "on Dr.Jit, measured against Mitsuba path tracing.")
     p.add_argument("--variant", default=None,
                    help="Mitsuba variant: llvm_ad_rgb (default) or cuda_ad_rgb on a GPU")
+    p.add_argument("--methods", action="append", default=[], metavar="MODULE",
+                   help="a tracing method of your own: a module name or .py file declaring it "
+                        "(ssct_drjit/trace/methods.py says what; repeatable; sets $SSCT_METHODS for workers)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     stages.add_commands(sub)
     experiments.add_commands(sub)
@@ -32,8 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.methods:                  # before any method lookup; Dask workers and subprocesses inherit it
+        from ..trace.methods import ENV_VAR
+        given = [str(os.path.abspath(m)) if m.endswith(".py") else m for m in args.methods]
+        os.environ[ENV_VAR] = ",".join([v for v in os.environ.get(ENV_VAR, "").split(",") if v] + given)
     try:
         return int(args.func(args) or 0)
     except SSCTError as e:

@@ -112,7 +112,8 @@ def cmd_trace(args) -> int:
         probe = prefiltered_probe(probe, params.precision)
     result, first, warm = timed_frames(g, params, mode=args.mode, warm=args.warm_frames, probe=probe)
     paths = write_trace_outputs(g, result, args.output)
-    how = (f"SSSR, {params.rays} ray(s) per pixel" if params.method == "sssr" else f"SSCT ({params.filter})")
+    from ..trace.methods import get as get_method
+    how = get_method(params.method).label(params)
     how += ", probe fallback" if params.fallback == "probe" else ""
     how += ", 2 depth layers" if params.layers == 2 else ""
     how += ", edge-aware depth" if params.depth_filter == "edge" else ""
@@ -230,6 +231,19 @@ def cmd_budget(args) -> int:
     return 0
 
 
+def cmd_methods(args) -> int:
+    """The method registry: built-in methods and plug-ins, with what each declares."""
+    from ..trace import TraceParams
+    from ..trace.methods import registry
+    for m in registry().values():
+        p = TraceParams(method=m.name)
+        print(f"{m.name:16s} {m.help}")
+        print(f"{'':16s} label '{m.label(p)}', {m.lanes(p)} lane(s) per pixel at the defaults, "
+              f"{'pre-filter levels by cone' if m.reads_cones else 'level 0 only (no cone)'}, "
+              f"up to {m.max_layers} depth layer(s), own settings: {', '.join(m.settings) or 'none'}; {m.source}")
+    return 0
+
+
 def add_accept_arg(p) -> None:
     p.add_argument("--accept-implausible", action="store_true",
                    help="score an image that does not look like the glossy contribution (the composite, "
@@ -304,6 +318,8 @@ def add_commands(sub) -> None:
                          "metrics (PSNR, SSIM, FLIP, CIEDE2000), i.e. judge the composite")
     me.add_argument("--json", action="store_true", help="print JSON rows")
     me.set_defaults(func=cmd_metrics)
+    me = sub.add_parser("methods", help="the tracing methods (built-in and plug-ins) and what each declares")
+    me.set_defaults(func=cmd_methods)
     bu = sub.add_parser("budget", help="another implementation's reflection image on a run's error budget")
     bu.add_argument("test", help="its reflection image (.exr with R,G,B: the glossy contribution, linear)")
     bu.add_argument("--run", required=True, metavar="OUTDIR", help="a folder written by `ssct run` or `ssct export`")

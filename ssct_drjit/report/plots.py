@@ -11,7 +11,9 @@ import numpy as np
 
 from ..budget import SCREEN_MASKS
 from ..metrics import HIGHER_IS_BETTER
-from .tables import BUDGET_PARTS, budget_table, config_label, swept_keys
+from ..trace.methods import DEFAULT as DEFAULT_METHOD
+from ..trace.methods import get as get_method
+from .tables import BUDGET_PARTS, Settings, budget_table, config_label, swept_keys
 
 
 def _direction(metric: str) -> str:
@@ -121,13 +123,15 @@ def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
         dm = d[d["mask"] == mask]
         for name, g in sorted(dm.groupby("config"), key=lambda kv: (not kv[0].startswith("SSCT"), kv[0])):
             r0 = g.iloc[0]
-            fam = (f"SSSR{' ratio' if r0.resolve == 'ratio' else ''}" if r0.method == "sssr"
-                   else f"SSCT {r0['filter']}")
-            rays = int(r0.rays) if r0.method == "sssr" else 4
+            m = get_method(str(r0.method))
+            # a family's colour: the filter for the methods that read cones, else the method's rays
+            fam = f"SSCT {r0['filter']}" if m.reads_cones else \
+                f"{m.name.upper()}{' ratio' if getattr(r0, 'resolve', 'none') == 'ratio' else ''}"
+            rays = m.lanes(Settings(r0)) if not m.reads_cones else 4
             g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"))
             ax.plot(g.roughness, g.value, label=name, color=_FAMILY.get(fam, "gray"),
                     linestyle="-" if r0.fallback == "probe" else "--", linewidth=0.6 + 0.45 * np.log2(2 * rays),
-                    marker="o" if r0.method == "ssct" else "^", markersize=4, alpha=0.9)
+                    marker="o" if r0.method == DEFAULT_METHOD else "^", markersize=4, alpha=0.9)
         _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)

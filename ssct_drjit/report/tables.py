@@ -135,19 +135,37 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
     return "\n".join(lines) + "\n"
 
 
+class Settings:
+    """Attribute access to a configuration's settings (a row, a dict or TraceParams), missing
+    fields (or NaN, in a table of several methods) at TraceParams' defaults: what a method's
+    `label` reads."""
+
+    def __init__(self, src):
+        from ..trace import TraceParams
+        self._src, self._defaults = src, TraceParams()
+
+    def __getattr__(self, k):
+        src = self._src
+        v = src.get(k, None) if isinstance(src, dict) else getattr(src, k, None)
+        try:
+            bad = v is None or v != v
+        except (TypeError, ValueError):
+            bad = False
+        return getattr(self._defaults, k) if bad else v
+
+
+def label_of(row, short: bool = False) -> str:
+    """A configuration's label from its method's declaration (`trace.methods`)."""
+    from ..trace.methods import get
+    s = Settings(row)
+    return get(str(s.method)).label(s, short)
+
+
 def config_label(r) -> str:
-    """'SSCT mip', 'SSCT gaussian + probe', 'SSSR 4 rays ratio + probe', ... of a row."""
+    """'SSCT mip', 'SSCT gaussian + probe', 'SSSR 4 rays ratio + probe', ... of a row: its
+    method's label (`trace.methods`), and the fallback."""
     fb = " + probe" if getattr(r, "fallback", "none") == "probe" else ""
-    if getattr(r, "method", "ssct") == "sssr":
-        res = " ratio" if getattr(r, "resolve", "none") == "ratio" else ""
-        return f"SSSR {int(r.rays)} rays{res}{fb}"
-    if getattr(r, "method", "ssct") == "ssct-bilateral":
-        return f"SSCT bilateral {r.filter}{fb}"
-    if getattr(r, "method", "ssct") == "ssct-coverage":
-        return f"SSCT coverage {r.filter}{fb}"
-    if getattr(r, "method", "ssct") == "ssct-subcones":
-        return f"SSCT {int(r.sub_cones)} sub-cones {r.filter}{fb}"
-    return f"SSCT {r.filter}{fb}"
+    return label_of(r) + fb
 
 
 def methods_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_text_atomic
+from ..trace.methods import DEFAULT as DEFAULT_METHOD
 
 VIDEO_CHOICES = ("all", "ssct", "none")     # a report's path videos: every configuration's, SSCT's filters', none
 CURVES = (("relmse", "relMSE per frame (still)"), ("temporal-relmse", "temporal error per frame pair"))
@@ -110,7 +111,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     d = df[(df.metric == "temporal-relmse") & (df["mask"] == mask)]
     d = d.assign(config=[_config_name(r) for _, r in d.iterrows()])
     fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
-    fl = fl[fl.get("method", "ssct") == "ssct"] if "method" in fl else fl
+    fl = fl[fl.get("method", DEFAULT_METHOD) == DEFAULT_METHOD] if "method" in fl else fl
     flick = fl.groupby(["scene", "roughness", "path_motion", "filter"], dropna=False).value.mean()
     names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
@@ -267,7 +268,7 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, video
         shown, curves = [], {}
         for _, row in g.sort_values("filter").iterrows():
             cid, label = row.config_id, _config_name(row)
-            keep = videos == "all" or (videos == "ssct" and str(row.get("method", "ssct")) == "ssct")
+            keep = videos == "all" or (videos == "ssct" and str(row.get("method", DEFAULT_METHOD)) == DEFAULT_METHOD)
             for ext in ("webp", "json") if keep else ("json",):
                 f = src / f"{cid}.{ext}"
                 if f.is_file() and f.resolve() != (dst / f.name).resolve():
@@ -288,16 +289,7 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, video
 
 
 def _config_name(row) -> str:
-    """A configuration's short name in a path's tables and section: the filter for SSCT, else
-    the method with what sets it apart (sub-cones or coverage and filter; SSSR's rays and resolve)."""
-    method = str(row.get("method", "ssct"))
-    if method == "ssct":
-        return str(row["filter"])
-    if method == "ssct-subcones":
-        return f"{int(row.get('sub_cones', 4))} sub-cones ({row['filter']})"
-    if method == "ssct-coverage":
-        return f"coverage ({row['filter']})"
-    if method == "sssr":
-        resolve = str(row.get("resolve", "none"))
-        return f"sssr {int(row.get('rays', 1))} rays" + ("" if resolve == "none" else f" {resolve}")
-    return f"{method} ({row['filter']})"
+    """A configuration's short name in a path's tables and section: its method's short label
+    (`trace.methods`: the filter for SSCT, else the method with what sets it apart)."""
+    from .tables import label_of
+    return label_of(row, short=True)

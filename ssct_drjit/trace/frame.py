@@ -23,7 +23,7 @@ from ..jit_types import jit_types
 from ..probe import probe_view
 from . import hiz
 from .fallback import resolve_probe
-from .methods import METHODS
+from .methods import get as get_method
 from .params import MISS_UV, MODES, TraceParams, TraceResult
 from .prefiltered import check_shared, prefilter_frame
 from .screen import KernelFrame, KernelShape, make_opaque_params, make_screen
@@ -79,8 +79,9 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         clock.lap("upload")
         mask = frame_mask(f, params)
         dr.eval(mask)
-        # sssr traces rays (zero cones): level 0 is all it reads
-        reach = 1 if params.method == "sssr" else level_bound(f, replace(params, levels=None), mask, cam)
+        # a method without cones (sssr's rays) reads level 0 only
+        reads_cones = get_method(params.method).reads_cones
+        reach = level_bound(f, replace(params, levels=None), mask, cam) if reads_cones else 1
         levels = reach if params.levels is None else min(reach, int(params.levels))
         clock.lap("mask")
 
@@ -135,7 +136,7 @@ def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mo
     `clock`: profile the kernel's phases (unfrozen)."""
     import mitsuba as mi
     T = jit_types(params.precision)
-    method = METHODS[params.method]
+    method = get_method(params.method)
     screen = make_screen(T, cam, max_t)
     opaque = make_opaque_params(T, params)
     shape = KernelShape(components=tuple(sorted(pref.components.items())),
@@ -144,7 +145,7 @@ def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mo
                         first_hit=bool(params.first_hit), march=params.march, mode=mode,
                         method=params.method, rays=method.lanes(params),
                         fallback=pprobe is not None, parallax=bool(params.probe_parallax),
-                        resolve=params.method == "sssr" and params.resolve == "ratio",
+                        resolve=params.resolve == "ratio",      # validate: only a method that reads it
                         layers=int(params.layers), depth_filter=params.depth_filter)
     need_pyramid = params.first_hit or params.march == "hiz"
     pyramid = hiz.min_pyramid(f.depth, f.height, f.width, params.precision) if need_pyramid else None

@@ -1,14 +1,170 @@
-"""The tracing methods by name (TraceParams.method). A method is a module with
-`lanes(params) -> int` (adjacent lanes per traced pixel: `KernelShape.rays`),
-`prepare(idx, params, T) -> (lanes, extra)`, `kernel(frame, screen, opaque, shape, extra,
-mark=None, key="")` (per lane), its frozen twin `frozen`, and `finish(out, idx, lanes, extra,
-f, screen, T, params, mode)` (per-lane outputs -> per-pixel ones). Adding a method is adding
-its file and an entry here (and its name to params.METHODS)."""
+"""The tracing methods (TraceParams.method): one record per method, read from the method's own
+file, which declares everything about itself:
+
+- `NAME` (str), `HELP` (one line), `SETTINGS` (the TraceParams fields only it reads: the other
+  methods' configurations ignore them, and sweeps hold such keys at their defaults),
+  `EXCLUSIVE` (those of SETTINGS another method must leave at their default; optional),
+  `READS_CONES` (False: level 0 only, so the filter and cone mapping do not act; default True),
+  `MAX_LAYERS` (1 or 2; default 2), `label(s, short=False)` (its name in reports, from a
+  configuration's settings `s`, attributes as in TraceParams);
+- the kernel interface: `lanes(params) -> int` (adjacent lanes per traced pixel), `prepare(idx,
+  params, T) -> (lanes, extra)`, `kernel(frame, screen, opaque, shape, extra, mark=None, key="")`
+  (per lane, returning `screen.lane_outputs`), optionally `frozen` (its `dr.freeze`, called with
+  key=repr(shape); made here when absent), and `finish(out, idx, lanes, extra, f, screen, T,
+  params, mode)` (per-lane outputs -> per-pixel ones).
+
+Built-in methods are the modules below; others are plug-ins, loaded on first use from
+$SSCT_METHODS (comma-separated module names or .py files; `ssct --methods FILE` sets it) and from
+the Python entry point group `ssct_eval.methods`, and then run through `trace`, `ssct run`,
+`ssct trace`, sweeps and reports like the built-in ones.
+"""
 from __future__ import annotations
 
-from . import sssr, ssct, ssct_bilateral, ssct_coverage, ssct_subcones
-from .params import METHODS as METHOD_NAMES
+import importlib
+import importlib.util
+import os
+from dataclasses import dataclass
+from pathlib import Path
 
-METHODS = {"ssct": ssct, "sssr": sssr, "ssct-bilateral": ssct_bilateral,
-           "ssct-subcones": ssct_subcones, "ssct-coverage": ssct_coverage}
-assert tuple(METHODS) == METHOD_NAMES
+from ..errors import SSCTError
+
+ENV_VAR = "SSCT_METHODS"
+ENTRY_POINTS = "ssct_eval.methods"
+DEFAULT = "ssct"                     # TraceParams.method's default: the seed
+BUILTIN = ("ssct", "sssr", "ssct_bilateral", "ssct_subcones", "ssct_coverage")   # modules of this package
+REQUIRED = ("NAME", "HELP", "label", "lanes", "prepare", "kernel", "finish")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method's declaration and its kernel interface."""
+    name: str
+    help: str
+    module: object
+    settings: tuple[str, ...] = ()
+    exclusive: tuple[str, ...] = ()
+    reads_cones: bool = True
+    max_layers: int = 2
+    source: str = "built-in"
+
+    def lanes(self, params) -> int:
+        return int(self.module.lanes(params))
+
+    def label(self, s, short: bool = False) -> str:
+        return str(self.module.label(s, short))
+
+    @property
+    def prepare(self):
+        return self.module.prepare
+
+    @property
+    def kernel(self):
+        return self.module.kernel
+
+    @property
+    def frozen(self):
+        return self.module.frozen
+
+    @property
+    def finish(self):
+        return self.module.finish
+
+
+def from_module(mod, source: str) -> Method:
+    """The record of a method module; a one-line error names what it lacks."""
+    missing = [a for a in REQUIRED if not hasattr(mod, a)]
+    if missing:
+        raise SSCTError(f"method module {source}: lacks {', '.join(missing)} (see ssct_drjit/trace/methods.py)")
+    settings = tuple(getattr(mod, "SETTINGS", ()))
+    exclusive = tuple(getattr(mod, "EXCLUSIVE", ()))
+    if not set(exclusive) <= set(settings):      # (that SETTINGS are TraceParams fields: TraceParams.validate)
+        raise SSCTError(f"method module {source}: EXCLUSIVE names fields not in SETTINGS: "
+                        f"{', '.join(sorted(set(exclusive) - set(settings)))}")
+    max_layers = int(getattr(mod, "MAX_LAYERS", 2))
+    if max_layers not in (1, 2):
+        raise SSCTError(f"method module {source}: MAX_LAYERS must be 1 or 2, got {max_layers}")
+    if not hasattr(mod, "frozen"):
+        import drjit as dr
+        mod.frozen = dr.freeze(mod.kernel, warn_after=1000)
+    return Method(str(mod.NAME), str(mod.HELP), mod, settings, exclusive,
+                  bool(getattr(mod, "READS_CONES", True)), max_layers, source)
+
+
+def load_module(spec: str):
+    """A method module by dotted name or .py path (a one-line error when it cannot be imported)."""
+    spec = spec.strip()
+    try:
+        if spec.endswith(".py"):
+            path = Path(spec).resolve()
+            if not path.is_file():
+                raise SSCTError(f"${ENV_VAR}: {spec}: no such file")
+            name = f"ssct_method_{path.stem.replace('-', '_')}"
+            s = importlib.util.spec_from_file_location(name, path)
+            mod = importlib.util.module_from_spec(s)
+            s.loader.exec_module(mod)
+            return mod
+        return importlib.import_module(spec)
+    except SSCTError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a plug-in's own import error, in one line
+        raise SSCTError(f"${ENV_VAR}: cannot import method module {spec!r}: {type(e).__name__}: {e}") from None
+
+
+_REGISTRY: dict[str, Method] = {}
+_LOADED_FROM: str | None = None
+
+
+def register(mod, source: str = "plug-in") -> Method:
+    """Add a method module to the registry (its NAME must be new)."""
+    m = from_module(mod, source)
+    if m.name in _REGISTRY and _REGISTRY[m.name].module is not mod:
+        raise SSCTError(f"method module {source}: method '{m.name}' exists already ({_REGISTRY[m.name].source})")
+    _REGISTRY[m.name] = m
+    return m
+
+
+def registry() -> dict[str, Method]:
+    """Every method by name: the built-in ones, then the plug-ins (loaded once per value of
+    $SSCT_METHODS, and from the entry point group)."""
+    global _LOADED_FROM
+    env = os.environ.get(ENV_VAR, "")
+    if _LOADED_FROM == env:
+        return _REGISTRY
+    if not _REGISTRY:
+        for name in BUILTIN:
+            register(importlib.import_module(f"{__package__}.{name}"), "built-in")
+    for spec in [s for s in env.split(",") if s.strip()]:
+        register(load_module(spec), spec.strip())
+    if _LOADED_FROM is None:
+        from importlib.metadata import entry_points
+        for ep in entry_points(group=ENTRY_POINTS):
+            try:
+                mod = ep.load()
+            except Exception as e:  # noqa: BLE001
+                raise SSCTError(f"entry point {ENTRY_POINTS}:{ep.name}: cannot load ({type(e).__name__}: {e})") from None
+            register(mod, f"entry point {ep.name}")
+    _LOADED_FROM = env
+    return _REGISTRY
+
+
+def names() -> tuple[str, ...]:
+    return tuple(registry())
+
+
+def get(name: str) -> Method:
+    """A method by name; a one-line error lists the known ones."""
+    reg = registry()
+    if name not in reg:
+        raise SSCTError(f"method: unknown method '{name}', choose one of {', '.join(reg)}"
+                        f" (plug-ins: ${ENV_VAR})")
+    return reg[name]
+
+
+def owners(setting: str) -> list[str]:
+    """The methods that read `setting` (it is in their SETTINGS)."""
+    return [m.name for m in registry().values() if setting in m.settings]
+
+
+def method_settings() -> set[str]:
+    """Every TraceParams field some method claims as its own."""
+    return {k for m in registry().values() for k in m.settings}

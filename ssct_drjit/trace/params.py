@@ -18,7 +18,6 @@ from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
 MARCHES = ("seed", "hiz")                   # TraceParams.march
-METHODS = ("ssct", "sssr", "ssct-bilateral", "ssct-subcones", "ssct-coverage")   # TraceParams.method
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
@@ -32,6 +31,11 @@ MISS_UV = -1.0                   # hit_u / hit_v of pixels without a hit
 REFINE_MIN_PX = 1.0 / 256.0      # the binary search stops once its step moves the projection less (pixels)
 REFINE_MIN_DEPTH = 1.0 / 256.0   # ... and the ray's depth by less than this share of epsilon * z
 MAX_SUB_STEPS = 64               # first_hit: the walk of a flagged step visits at most this many cells
+
+
+def _registry():
+    from .methods import registry
+    return registry()
 
 
 def _doc(text: str, choices: tuple[str, ...] | None = None) -> dict:
@@ -60,7 +64,7 @@ class TraceParams:
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
     first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
     march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
-    method: str = field(default="ssct", metadata=_doc("'ssct': one cone per pixel (the seed); 'sssr': stochastic SSR, `rays` GGX directions per pixel, level-0 lookups; 'ssct-bilateral': SSCT whose hit colour keeps to the texels at the hit's depth; 'ssct-subcones': the lobe split into `sub_cones` narrower cones along a GGX quadrature; 'ssct-coverage': the cone's occupancy accumulated front to back along its axis (no single hit)", METHODS))
+    method: str = field(default="ssct", metadata=_doc("tracing method: a name of the method registry (`ssct methods` lists them with their help; plug-ins: $SSCT_METHODS)"))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     sub_cones: int = field(default=4, metadata=_doc("ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
@@ -103,19 +107,25 @@ class TraceParams:
             raise SSCTError(f"first_hit: must be true or false, got {self.first_hit!r}")
         if self.march not in MARCHES:
             raise SSCTError(f"march: unknown march '{self.march}', choose one of {', '.join(MARCHES)}")
-        if self.method not in METHODS:
-            raise SSCTError(f"method: unknown method '{self.method}', choose one of {', '.join(METHODS)}")
+        from .methods import get, owners
+        method = get(self.method)          # one line naming the known methods when unknown
+        unknown = [k for k in method.settings if k not in self.field_names()]
+        if unknown:
+            raise SSCTError(f"method module {method.source}: SETTINGS names {', '.join(unknown)}, "
+                            "not TraceParams fields")
         if isinstance(self.rays, bool) or not (1 <= int(self.rays) <= MAX_RAYS) or int(self.rays) != self.rays:
             raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
-        if self.method != "sssr" and int(self.rays) != 1:
-            raise SSCTError(f"rays: only method 'sssr' samples several directions; '{self.method}' traces one cone (got rays={self.rays})")
         if isinstance(self.sub_cones, bool) or not (1 <= int(self.sub_cones) <= MAX_SUB_CONES) \
                 or int(self.sub_cones) != self.sub_cones:
             raise SSCTError(f"sub_cones: must be an integer in [1, {MAX_SUB_CONES}], got {self.sub_cones!r}")
         if self.resolve not in RESOLVES:
             raise SSCTError(f"resolve: unknown resolve '{self.resolve}', choose one of {', '.join(RESOLVES)}")
-        if self.resolve != "none" and self.method != "sssr":
-            raise SSCTError(f"resolve: '{self.resolve}' resolves the rays of method 'sssr', not '{self.method}'")
+        defaults = TraceParams()
+        for k in sorted({k for m in _registry().values() for k in m.exclusive} - set(method.settings)):
+            if getattr(self, k) != getattr(defaults, k):
+                who = " or ".join(f"'{n}'" for n in owners(k))
+                raise SSCTError(f"{k}: only method {who} reads it, not '{self.method}' "
+                                f"(got {k}={getattr(self, k)!r})")
         if int(self.ray_seed) < 0:
             raise SSCTError(f"ray_seed: must be >= 0, got {self.ray_seed}")
         if self.fallback not in FALLBACKS:
@@ -127,8 +137,8 @@ class TraceParams:
                             f"choose one of {', '.join(DEPTH_FILTERS)}")
         if isinstance(self.layers, bool) or self.layers not in LAYERS:
             raise SSCTError(f"layers: must be 1 or 2, got {self.layers!r}")
-        if self.method == "ssct-coverage" and self.layers != 1:
-            raise SSCTError(f"layers: method 'ssct-coverage' reads one depth layer, got layers={self.layers}")
+        if self.layers > method.max_layers:
+            raise SSCTError(f"layers: method '{self.method}' reads one depth layer, got layers={self.layers}")
         if self.precision not in PRECISIONS:
             raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):

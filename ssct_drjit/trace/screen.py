@@ -73,7 +73,7 @@ class KernelShape:
     first_hit: bool     # seed march: walk the steps that may hold an occluder (`hiz.first_texel`)
     march: str          # 'seed' (x growth steps) or 'hiz' (the min-depth pyramid walk)
     mode: str           # Dr.Jit loop mode
-    method: str = "ssct"        # methods.METHODS' key
+    method: str = "ssct"        # a name of the method registry (`methods.get`)
     rays: int = 1               # adjacent lanes per pixel: sssr's rays, ssct-subcones' sub-cones
     fallback: bool = False      # blend the probe by 1 - confidence (`fallback.probe_radiance`)
     parallax: bool = True       # probe: distance-corrected lookup direction

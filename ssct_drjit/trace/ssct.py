@@ -17,6 +17,18 @@ from .march import find_hit
 from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, footprint, hit_colour,
                      initial_step, lane_outputs, prefiltered_view, surface)
 
+NAME = "ssct"
+HELP = "one cone per pixel (the seed)"
+SETTINGS: tuple[str, ...] = ()     # TraceParams fields only this method reads
+READS_CONES = True                 # its lookups pick pre-filter levels by the cone's footprint
+MAX_LAYERS = 2
+
+
+def label(s, short: bool = False) -> str:
+    """'SSCT mip' (short: 'mip') of a configuration's settings `s` (attributes)."""
+    return str(s.filter) if short else f"SSCT {s.filter}"
+
+
 
 def lanes(params) -> int:
     """Adjacent lanes per traced pixel: one cone."""

@@ -13,6 +13,17 @@ import drjit as dr
 from .. import prefilter as pf
 from .ssct import cone, finish, lanes, prepare  # noqa: F401  (the method's interface)
 
+NAME = "ssct-bilateral"
+HELP = "SSCT whose hit colour keeps to the texels at the hit's depth"
+SETTINGS: tuple[str, ...] = ()
+READS_CONES = True
+MAX_LAYERS = 2
+
+
+def label(s, short: bool = False) -> str:
+    return f"bilateral ({s.filter})" if short else f"SSCT bilateral {s.filter}"
+
+
 
 def bilateral_colour(pref, u, v, mip_level, ok, on1, layers: int, z_hit):
     """The hit's colour from the taps at its own depth (layer 0), layer 1's plain colour."""

@@ -31,6 +31,17 @@ from .params import MISS_UV
 from .screen import KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, lane_outputs
 from .ssct import axis_cone, finish, lanes, prepare  # noqa: F401  (one lane per pixel, as SSCT)
 
+NAME = "ssct-coverage"
+HELP = "the cone's occupancy accumulated front to back along its axis (no single hit)"
+SETTINGS: tuple[str, ...] = ()
+READS_CONES = True
+MAX_LAYERS = 1                     # reads one depth layer
+
+
+def label(s, short: bool = False) -> str:
+    return f"coverage ({s.filter})" if short else f"SSCT coverage {s.filter}"
+
+
 COVERAGE_FINER = 2       # the probe points read the level this many levels finer than the footprint's
 COVERAGE_DONE = 0.01     # the march ends once less than this share of the cone is unblocked
 POINTS = [(x, y) for x in (-0.75, -0.25, 0.25, 0.75) for y in (-0.75, -0.25, 0.25, 0.75)

@@ -30,6 +30,16 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
 
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0      # 1 / golden ratio: the spiral's angle step (turns)
 
+NAME = "ssct-subcones"
+HELP = "the lobe split into `sub_cones` narrower cones along a GGX quadrature"
+SETTINGS = ("sub_cones",)
+READS_CONES = True
+MAX_LAYERS = 2
+
+
+def label(s, short: bool = False) -> str:
+    return f"{int(s.sub_cones)} sub-cones ({s.filter})" if short else f"SSCT {int(s.sub_cones)} sub-cones {s.filter}"
+
 
 @dataclass
 class SubCones:

@@ -18,6 +18,19 @@ from .resolve import resolved_reflection
 from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, finite, finite3, footprint,
                      hit_colour, initial_step, lane_outputs, prefiltered_view, surface)
 
+NAME = "sssr"
+HELP = "stochastic SSR: `rays` GGX directions per pixel (distribution of visible normals), level-0 lookups"
+SETTINGS = ("rays", "ray_seed", "resolve")    # TraceParams fields only this method reads
+EXCLUSIVE = ("rays", "resolve")               # ... and which other methods must leave at their default
+READS_CONES = False                           # rays, no cone: level 0 of any filter, no cone mapping
+MAX_LAYERS = 2
+
+
+def label(s, short: bool = False) -> str:
+    """'SSSR 4 rays ratio' (short: 'sssr 4 rays ratio')."""
+    res = " ratio" if s.resolve == "ratio" else ""
+    return f"sssr {int(s.rays)} rays{res}" if short else f"SSSR {int(s.rays)} rays{res}"
+
 
 def lanes(params) -> int:
     """Lanes per traced pixel: its `rays`."""
