@@ -123,6 +123,12 @@ def test_the_wrong_quantity_is_refused_with_its_reason(exported, tmp_path, kind)
     assert "--accept-implausible" in err
     code, out, err = run_cli(["budget", str(p), "--run", str(e.path), "--accept-implausible"])
     assert code == 0 and "implausible" in err, err
+    # the gate refuses it too (exit 2: bad input, not a failed threshold), before scoring anything
+    t = tmp_path / "gate.toml"
+    assert run_cli(["thresholds", "record", str(d / "baseline" / f"{e.frame}.exr"), "--exports", str(e.path),
+                    "-o", str(t)])[0] == 0
+    code, out, err = run_cli(["check", str(p), "--exports", str(e.path), "--thresholds", str(t)])
+    assert code == 2 and "refused (" in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_bad_test_images_are_one_line_errors(exported, tmp_path):
@@ -166,3 +172,13 @@ def test_gate_margins_are_not_below_the_suites_pooled_spread():
     meta, _ = th.load(ROOT / th.REPO_FILE)
     for m, v in meta["pooled_rel_sd"].items():
         assert gate.POOLED_REL_SD[m.replace("_", "-")] >= v, (m, v)
+
+
+def test_export_of_a_sweep_configs_frames(tmp_path):
+    """`ssct export --config`: every still frame of a sweep config (scene x roughness x res), once."""
+    code, out, err = run_cli(["export", "--config", "bench/configs/tiny.toml", "-o", str(tmp_path / "x")])
+    assert code == 0, err
+    frames = sorted(e.frame for e in exchange.find_exports(tmp_path / "x"))
+    assert frames == sorted(f"{s}-a{a}-24x18" for s in ("mirror-wall", "spheres") for a in ("0.05", "0.2"))
+    code, out, err = run_cli(["export", "-o", str(tmp_path / "y")])
+    assert code == 2 and "give a scene" in err

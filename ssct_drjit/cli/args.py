@@ -24,8 +24,9 @@ def add_res(p, default: tuple[int, int], multiple: bool = False) -> None:
                    help=f"resolution ({' '.join(f'{w}x{h}' for w, h in default) if multiple else '%dx%d' % default})")
 
 
-def add_scene_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="built-in scene name (see `ssct scene list`) or a Mitsuba .xml file")
+def add_scene_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
+    p.add_argument("scene", nargs="?" if optional else None, default=None,
+                   help="built-in scene name (see `ssct scene list`) or a Mitsuba .xml file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene parameter by its stable key (see `ssct scene info`), "
                         "e.g. floor-bsdf.alpha=0.05; repeatable")

@@ -22,13 +22,18 @@ def cmd_export(args) -> int:
     from ..preflight import check_spec
     from ..variant import use_variant
     use_variant(args.variant)
-    rough = args.roughness_values or [args.roughness]
-    for a in rough:
-        if a is not None and not 0.0 <= a <= 1.0:
-            raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {a}")
-    args.roughness = None
-    base = A.frame_spec(args)
-    specs = [replace(base, roughness=a) for a in rough]
+    if args.config:
+        specs = config_specs(args.config)
+    else:
+        if not args.scene:
+            raise SSCTError("ssct export: give a scene (built-in name or .xml) or --config SWEEP.toml")
+        rough = args.roughness_values or [args.roughness]
+        for a in rough:
+            if a is not None and not 0.0 <= a <= 1.0:
+                raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {a}")
+        args.roughness = None
+        base = A.frame_spec(args)
+        specs = [replace(base, roughness=a) for a in rough]
     for s in specs:
         check_spec(s)                              # every frame's settings before any render
     out = Path(args.output)
@@ -38,6 +43,21 @@ def cmd_export(args) -> int:
     print(f"{len(specs)} frame(s) in {out}: render each GBuffer, write <frame>.exr holding L_glossy "
           "(docs/exchange.md), then `ssct check IMAGES --exports " + str(out) + " --thresholds T.toml`")
     return 0
+
+
+def config_specs(path) -> list:
+    """The still frames of a sweep config (scene x roughness x resolution, its [gbuffer] and
+    [reference] settings), each once."""
+    from ..sweep_plan import frame_spec, load_config, still_spec
+    sweep = load_config(path)
+    out = []
+    for c in sweep.configs:
+        s = frame_spec(sweep, c)
+        s = still_spec(s) if c.path else s
+        s = replace(s, gbuffer=replace(s.gbuffer, layers=1))
+        if s not in out:
+            out.append(s)
+    return out
 
 
 def cmd_check(args) -> int:
@@ -73,7 +93,10 @@ def add_commands(sub) -> None:
     from ..pipeline import RUN_GBUFFER, RUN_REFERENCE
     ex = sub.add_parser("export", help="frames in the exchange format for another implementation: GBuffer, "
                                        "reference, camera, manifest (docs/exchange.md)")
-    A.add_scene_args(ex)
+    A.add_scene_args(ex, optional=True)
+    ex.add_argument("--config", default=None, metavar="SWEEP.toml",
+                    help="export every still frame of a sweep config (scene x roughness x res, its [gbuffer] "
+                         "and [reference]) instead of one scene")
     ex.add_argument("--roughness-values", type=float, nargs="+", default=None, metavar="ALPHA",
                     help="one frame per GGX alpha (instead of --roughness)")
     A.add_res(ex, (320, 240))
