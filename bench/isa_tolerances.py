@@ -36,11 +36,11 @@ def child(out: Path) -> None:
     from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace
     from ssct_drjit.trace.params import MARCHES
     import test_trace_scenes as tts
-    from scene_cache import builtin_gbuffer
+    from ssct_drjit.case_inputs import scene_gbuffer
     metrics = {c.id: th.measure_case(c)["values"] for c in th.cases()}
     numpy_cmp = {}
     for scene in MARCH_SCENES:
-        g = builtin_gbuffer(scene, tts.W, tts.H, tts.ROUGHNESS)
+        g = scene_gbuffer(scene)            # the test's committed GBuffer
         for method in PREFILTERS:
             for mapping in CONE_MAPPINGS:
                 for march in MARCHES:

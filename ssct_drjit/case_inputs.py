@@ -31,6 +31,10 @@ FORMAT_VERSION = 1
 DATA_DIR = Path("tests") / "data"                      # relative to the repository root
 GOLDEN_FILE = DATA_DIR / "golden_inputs.npz"            # GBuffers and probes of the golden cases
 THRESHOLD_FILE = DATA_DIR / "threshold_inputs.npz"      # ... and references of the threshold cases
+SCENES_FILE = DATA_DIR / "scene_gbuffers.npz"           # GBuffers of tests/test_trace_scenes.py (Dr.Jit vs numpy)
+SCENES_RES = (64, 64)                                   # ... their size, roughness and samples
+SCENES_ROUGHNESS = 0.1
+SCENES_SPP = (4, 8)                                     # direct, albedo
 REFERENCE_FIELDS = ("radiance", "variance", "onscreen", "screen", "screen_variance", "screen_ray", "spp")
 
 
@@ -128,6 +132,38 @@ def render(case_list, res, seeds=(), progress=None) -> dict[str, FrameInputs]:
             if progress:
                 progress(i + 1, len(todo), f"inputs {fid} {res[0]}x{res[1]}")
     return out
+
+
+def render_scene_gbuffers(scenes=None, res=SCENES_RES, roughness=SCENES_ROUGHNESS, spp=SCENES_SPP,
+                          progress=None) -> dict[str, FrameInputs]:
+    """One GBuffer per built-in scene (default: `scenes.MARCH_SCENES`) at `roughness` (scenes
+    without roughness keys keep their own), entries named by the scene."""
+    from .gbuffer import render_gbuffer
+    from .gbuffer_settings import GBufferSettings
+    from .pipeline import FrameSpec
+    from .scenes import BUILTIN, MARCH_SCENES, load_scene
+    out = {}
+    scenes = list(scenes or MARCH_SCENES)
+    for i, name in enumerate(scenes):
+        a = roughness if BUILTIN[name].roughness_keys else None
+        g = render_gbuffer(load_scene(name, {}, a), *res, direct_spp=spp[0], albedo_spp=spp[1])
+        g.meta = {k: v for k, v in g.meta.items() if not k.endswith("_s")}
+        spec = FrameSpec(scene=name, roughness=a, res=tuple(res),
+                         gbuffer=GBufferSettings(direct_spp=spp[0], albedo_spp=spp[1]))
+        out[name] = FrameInputs(g, keys={"spec": spec.key, "scene": str(g.scene.get("hash"))})
+        if progress:
+            progress(i + 1, len(scenes), f"inputs {name} {res[0]}x{res[1]}")
+    return out
+
+
+def scene_gbuffer(name: str, path=None):
+    """A copy of the committed GBuffer of a built-in scene (`SCENES_FILE`, no Mitsuba)."""
+    import copy
+    path = path or Path(__file__).resolve().parents[1] / SCENES_FILE
+    _, store = load(path)
+    if name not in store:
+        raise SSCTError(f"{path}: no entry '{name}' (rewrite the inputs with `ssct thresholds update`)")
+    return copy.deepcopy(store[name].gbuffer)
 
 
 def _put(arrays: dict, prefix: str, name: str, a) -> None:

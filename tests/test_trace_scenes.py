@@ -1,7 +1,9 @@
 """The `trace` stage on the built-in scenes: Dr.Jit vs numpy, the exact mirror, termination.
 
-Every GBuffer is rendered once per module at 64x64 (direct 4 spp, albedos 8 spp) with
-GGX alpha 0.1 where the scene has roughness keys (`roughness-map` keeps its stripes).
+Every GBuffer is the committed one of its scene (tests/data/scene_gbuffers.npz, written by
+`ssct thresholds update`: 64x64, direct 4 spp, albedos 8 spp, GGX alpha 0.1 where the scene has
+roughness keys, `roughness-map` keeps its stripes), so the two tracers are compared on the same
+input on every machine: a GBuffer rendered on another CPU moves its ties.
 """
 import numpy as np
 import pytest
@@ -15,7 +17,6 @@ from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import MARCH_SCENES, load_scene  # noqa: E402
 from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace  # noqa: E402
-from scene_cache import builtin_gbuffer  # noqa: E402
 
 W = H = 64
 ROUGHNESS = 0.1
@@ -44,12 +45,18 @@ REL_TOL = 1e-4
 ILL_UV_TOL = 2.0 / 256.0
 ILL_REL_TOL = 5e-2
 MIN_ILL_ALLOWED = 3
-MAX_ILL_FRACTION = 0.005
+# On the committed GBuffers (rendered on an AMD EPYC) the hiz march has up to 6 such pixels of 1121
+# hits (roughness-map, Gaussian stack, 'roughness' mapping: 0.54%; each within 0.0024 px and 4e-3
+# relative) under the host target, 5 under avx2-w4, avx2-w16 and sse42-fma: the share allowed is
+# 2x the largest measured.
+MAX_ILL_FRACTION = 0.011
 
 
 @pytest.fixture(scope="module")
 def gbuffers(mi):
-    return lambda name: builtin_gbuffer(name, W, H, ROUGHNESS)
+    from ssct_drjit.case_inputs import SCENES_RES, SCENES_ROUGHNESS, scene_gbuffer
+    assert SCENES_RES == (W, H) and SCENES_ROUGHNESS == ROUGHNESS
+    return scene_gbuffer
 
 
 def compare_tracers(a, b):

@@ -211,6 +211,12 @@ def _golden_update(args, progress) -> int:
     gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress, inputs=ipath,
                                  render=not args.keep_inputs, command=args.command)
     print(f"{'kept' if args.keep_inputs else 'wrote'} {ipath} ({_size(ipath)})")
+    if not args.keep_inputs and not args.scene and not args.filter:
+        from .. import case_inputs
+        spath = args.inputs / case_inputs.SCENES_FILE.name
+        case_inputs.save(spath, case_inputs.render_scene_gbuffers(progress=progress), case_inputs.SCENES_RES, (),
+                         args.command)
+        print(f"wrote {spath} ({_size(spath)}: the GBuffers tests/test_trace_scenes.py compares Dr.Jit and numpy on)")
     meta, _ = golden.load(gpath)
     tol = meta["tolerance"]
     print(f"wrote {gpath} ({len(cases)} cases at {meta['res']}, base {tol['base_target']}; allowances "
