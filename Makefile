@@ -28,11 +28,13 @@ $(VENV)/.installed: pyproject.toml | llvm
 run: setup
 	$(BIN)/ssct run $(SCENE) -o $(OUT)
 
+# pytest-xdist: one worker per core, a test file's tests in one worker (its module fixtures once)
+XDIST ?= -n auto --dist loadfile
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
 
 test-all: setup
-	$(BIN)/python -m pytest -q -m ''
+	$(BIN)/python -m pytest -q -m '' $(XDIST)
 
 # the default tests once per LLVM target this CPU runs ($SSCT_LLVM_TARGET: instruction set and
 # vector width, ssct_drjit/llvm_target.py), so a tolerance too tight for another CPU fails here;

@@ -145,6 +145,7 @@ def test_on_a_mirror_floor_the_cone_and_fade_parts_vanish():
     assert abs(b.value("part", "march", "onscreen", "energy")) < 0.1
 
 
+@pytest.mark.slow       # a run with the budget's exact integral (10 s): `make test-all` (CI) runs it
 def test_run_writes_the_rungs_and_the_budget(tmp_path):
     import json
     from ssct_drjit.runpage import run_scene
@@ -182,7 +183,7 @@ def test_run_writes_the_rungs_and_the_budget(tmp_path):
         own[("cone", "glossy", "relmse")] + own[("fade", "glossy", "relmse")], rel=1e-5, abs=1e-7)
     bad = subprocess.run([sys.executable, "-m", "ssct_drjit.cli", "budget", str(tmp_path / "mip" / "reflection.exr"),
                           "--run", str(tmp_path / "nope")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "is missing (a folder written by `ssct run`)" in bad.stderr, bad.stderr
+    assert bad.returncode == 2 and "is missing (a folder written by `ssct export` or `ssct run`)" in bad.stderr, bad.stderr
 
 
 def test_the_filter_verdict_on_the_cone_part_ignores_r2s_noise():

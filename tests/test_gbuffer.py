@@ -65,6 +65,7 @@ def test_reprojection_reproduces_positions_and_normals(mi, spheres):
     assert np.median(g.normal[floor][:, 1]) > 0.9
 
 
+@pytest.mark.slow       # statistics over renders (13 s): `make test-all` (CI) runs it
 def test_direct_converges_at_the_monte_carlo_rate(mi):
     loaded = load_scene("spheres")
     ref = render_gbuffer(loaded, 32, 32, direct_spp=1024, albedo_spp=1, seed=7).direct
@@ -74,6 +75,7 @@ def test_direct_converges_at_the_monte_carlo_rate(mi):
     assert 1.7 <= rmse[0] / rmse[1] <= 2.3, rmse
 
 
+@pytest.mark.slow       # statistics over renders (10 s): `make test-all` (CI) runs it
 def test_lobe_channels(mi):
     g = render_gbuffer(load_scene("mirror-wall"), 24, 24, direct_spp=1, albedo_spp=4)
     m = g.glossy_mask

@@ -147,6 +147,7 @@ def test_dry_run_rates_from_path_rows_are_per_frame(tmp_path):
     assert "0 done" in text and "rates from 2 earlier rows" in text
 
 
+@pytest.mark.slow       # a path's references (28 s): `make test-all` (CI) runs it
 def test_a_path_sweeps_calibration_scores_a_short_path_without_the_budget(tmp_path, monkeypatch):
     """With no earlier rows a path sweep calibrates on short paths of its motion, scored as its
     rows are (a still frame's error budget is no part of a path's task), and writes nothing."""

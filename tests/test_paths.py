@@ -55,6 +55,7 @@ def test_path_params_are_validated(kw, word):
         PathParams(**kw).validate()
 
 
+@pytest.mark.slow       # a path's references (8 s): `make test-all` (CI) runs it
 def test_ssct_path_renders_scores_and_animates(tmp_path):
     r = run_cli("path", "mirror-wall", "--roughness", "0.1", "--res", "48x36", "--motion", "drift",
                 "--frames", "4", "--step", "0.5", "--spp-max", "256", "-o", str(tmp_path / "p"),
@@ -89,6 +90,7 @@ def test_bad_path_flags_fail_in_one_line(tmp_path):
     assert not (tmp_path / "p").exists()
 
 
+@pytest.mark.slow       # a path's references (14 s): `make test-all` (CI) runs it
 def test_the_api_renders_a_path_with_the_variance_floor(tmp_path):
     """`ssct_drjit.render_path` with floor 'variance': no second references, a floor from the
     references' variances; every frame pair scored over both masks, and the frames' specs are

@@ -15,6 +15,7 @@ import synthetic
 from ssct_drjit.temporal import reproject, temporal_score
 from ssct_drjit.trace import TraceParams, trace
 
+pytestmark = pytest.mark.slow   # statistics over 8 x 12 SSSR frames of 64 rays (20 s): `make test-all` (CI) runs them
 W, H, FRAMES = 64, 48, 12
 
 

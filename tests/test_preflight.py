@@ -94,6 +94,7 @@ def test_pages_name_a_file_scene_without_a_machine_path(tmp_path, monkeypatch):
     assert preflight.scene_label("spheres") == "spheres"
 
 
+@pytest.mark.slow       # a dry run's calibration frame (68 s): `make test-all` (CI) runs it
 def test_dry_run_states_the_plan_and_writes_nothing(tmp_path):
     """tiny.toml: the plan, cached references and a finite estimate from the calibration frames,
     nothing in the results folder; after the run, nothing left to run. (How long the dry runs
@@ -112,6 +113,7 @@ def test_dry_run_states_the_plan_and_writes_nothing(tmp_path):
     assert again.splitlines()[0].endswith("8 done in " + str(tmp_path / "out") + ", 0 to run on 0 frames")
 
 
+@pytest.mark.slow       # a sweep and a dry run (10 s): `make test-all` (CI) runs it
 def test_dry_run_of_a_resumed_sweep_takes_the_rates_of_its_rows(tmp_path):
     from ssct_drjit.sweep import run_sweep
     sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")

@@ -15,6 +15,7 @@ def test_the_python_example_runs(capsys):
     assert "relmse" in out and "flip-hdr" in out
 
 
+@pytest.mark.slow       # the README's example renders a reference and a probe (14 s): `make test-all` (CI) runs it
 def test_the_probe_and_sssr_example_runs(capsys):
     """The second block of the Python section continues the first (same names)."""
     text = README.read_text()

@@ -91,6 +91,7 @@ def test_cache_second_call_is_fast_and_identical(mi, tmp_path):
     assert not cached_c
 
 
+@pytest.mark.slow       # reference renders (7 s): `make test-all` (CI) runs it
 def test_only_glossy_pixels_get_samples(mi):
     loaded = load_scene("spheres")
     g = render_gbuffer(loaded, 24, 24, direct_spp=1, albedo_spp=4)
@@ -99,6 +100,7 @@ def test_only_glossy_pixels_get_samples(mi):
     assert (ref.radiance[~g.glossy_mask] == 0).all() and (ref.variance[~g.glossy_mask] == 0).all()
 
 
+@pytest.mark.slow       # reference renders (9 s each): `make test-all` (CI) runs it
 @pytest.mark.parametrize("direct_samples", [1, 4])
 def test_gbuffer_direct_matches_reference_l_direct(mi, direct_samples):
     """Same definition, two code paths: the GBuffer's `direct` at a pixel and the reference
@@ -125,6 +127,7 @@ def test_gbuffer_direct_matches_reference_l_direct(mi, direct_samples):
     assert abs(err.mean()) < 0.01 * g.direct[g.surface_mask].mean()
 
 
+@pytest.mark.slow       # reference renders (11 s): `make test-all` (CI) runs it
 def test_cli_reference_writes_files_and_uses_the_cache(tmp_path):
     import json
     import os

@@ -83,6 +83,7 @@ def _render_reference(fid, seed, roughness=None):
     return ci.rerender_reference(_case(fid), THRESHOLD_STORE[fid].gbuffer, seed, roughness)
 
 
+@pytest.mark.slow       # reference renders (8 s each): `make test-all` (CI) runs it
 @pytest.mark.parametrize("fid", REFERENCE_SAMPLE)
 def test_reference_renders_as_committed_within_its_noise(fid):
     """A reference of another seed against the committed one of seed 0: each 8x8 tile's and the
@@ -96,6 +97,7 @@ def test_reference_renders_as_committed_within_its_noise(fid):
         f"{fid}: reference differs from tests/data ({THRESHOLD_META['cpu']}) beyond its noise: {z}, limit {limit:.2f}")
 
 
+@pytest.mark.slow       # reference renders (6 s): `make test-all` (CI) runs it
 def test_planted_reference_defects_fail():
     """The same Z statistics fail for a roughness 1.5x the bucket's and for radiance scaled by
     1.05, and pass for the committed reference of another seed."""

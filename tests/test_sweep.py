@@ -338,6 +338,7 @@ def test_interrupted_dask_sweep_resumes(tmp_path):
     assert len(df) == 8 * 3 * 3 and not df.duplicated(["config_id", "metric", "mask"]).any()
 
 
+@pytest.mark.slow       # Dask infrastructure (10 s): `make test-all` (CI) runs it
 def test_sweep_on_an_existing_cluster(tmp_path, mi):
     """The README's commands: `dask scheduler`, `dask worker ADDRESS`, `ssct sweep --scheduler`."""
     import socket
@@ -382,6 +383,7 @@ def test_sweep_cluster_arguments_are_checked(tmp_path):
     assert_one_line_error(r, "--workers: must be >= 1")
 
 
+@pytest.mark.slow       # Dask infrastructure (7 s): `make test-all` (CI) runs it
 def test_dashboard_address_is_printed(tmp_path):
     cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(TINY), "-o", str(tmp_path / "o"),
            "--workers", "1", "--limit", "1", "--dashboard"]

@@ -146,7 +146,8 @@ class Settings:
 
     def __getattr__(self, k):
         src = self._src
-        v = src.get(k, None) if isinstance(src, dict) else getattr(src, k, None)
+        # a dict or a pandas row by key (a row's attribute `filter` is a method), else an attribute
+        v = src.get(k, None) if hasattr(src, "get") else getattr(src, k, None)
         try:
             bad = v is None or v != v
         except (TypeError, ValueError):
