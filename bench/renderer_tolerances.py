@@ -1,4 +1,4 @@
-"""The renderer check's statistics (tests/test_renderer.py, `case_inputs.gbuffer_change` and
+"""The renderer check's statistics (tests/test_renderer.py, `render_check.gbuffer_change` and
 `reference_z`) measured on this machine: every golden entry's GBuffer rendered again under each
 LLVM target this CPU runs (fresh processes, $SSCT_LLVM_TARGET), against the committed inputs
 (tests/data, written on the CPU their meta names), beside the planted defects the limits must
@@ -26,6 +26,7 @@ def _measure(entries, planted: bool) -> dict:
     import ssct_drjit
     ssct_drjit.use_variant()
     from ssct_drjit import case_inputs as ci
+    from ssct_drjit import render_check as rc
     from ssct_drjit import gbuffer as gb
     from ssct_drjit import golden, integrators
     from ssct_drjit import thresholds as th
@@ -35,28 +36,28 @@ def _measure(entries, planted: bool) -> dict:
     out = {}
     for fid in entries:
         old = gstore[fid].gbuffer
-        new = ci.rerender_gbuffer(cases[fid], old)
-        out[fid] = ci.gbuffer_change(new, old)
+        new = rc.rerender_gbuffer(cases[fid], old)
+        out[fid] = rc.gbuffer_change(new, old)
         if old.layer1 is not None:
-            out[fid].update({f"layer1.{k}": v for k, v in ci.layer1_change(new, old).items()})
+            out[fid].update({f"layer1.{k}": v for k, v in rc.layer1_change(new, old).items()})
         if fid in tstore:
-            z = ci.reference_z(ci.rerender_reference(cases[fid], tstore[fid].gbuffer, 7), tstore[fid].references[0])
+            z = rc.reference_z(rc.rerender_reference(cases[fid], tstore[fid].gbuffer, 7), tstore[fid].references[0])
             out[fid].update({"z.image": z["image"], "z.tiles": z["tiles"],
-                             "z.limit": ci.reference_limit(3 * z["n_tiles"] + 3)})
+                             "z.limit": rc.reference_limit(3 * z["n_tiles"] + 3)})
     if planted:
         fid = "corridor-sharp"
         old, c = gstore[fid].gbuffer, cases[fid]
         sc = gb.scene_camera
-        gb.scene_camera = lambda *a: ci.turned(sc(*a))
-        out["planted: camera turned by a pixel"] = ci.gbuffer_change(ci.rerender_gbuffer(c, old), old)
+        gb.scene_camera = lambda *a: rc.turned(sc(*a))
+        out["planted: camera turned by a pixel"] = rc.gbuffer_change(rc.rerender_gbuffer(c, old), old)
         gb.scene_camera = sc
-        out["planted: roughness 1.5x"] = ci.gbuffer_change(ci.rerender_gbuffer(c, old, 1.5 * c.roughness), old)
+        out["planted: roughness 1.5x"] = rc.gbuffer_change(rc.rerender_gbuffer(c, old, 1.5 * c.roughness), old)
         names = list(integrators.GBUFFER_AOVS)
         i, j = names.index("albedo.R"), names.index("glossy_albedo.R")
         swapped = list(names)
         swapped[i:i + 3], swapped[j:j + 3] = names[j:j + 3], names[i:i + 3]
         integrators.GBUFFER_AOVS[:] = swapped
-        out["planted: albedo AOVs swapped"] = ci.gbuffer_change(ci.rerender_gbuffer(c, old), old)
+        out["planted: albedo AOVs swapped"] = rc.gbuffer_change(rc.rerender_gbuffer(c, old), old)
         integrators.GBUFFER_AOVS[:] = names
     return out
 
@@ -73,6 +74,7 @@ def main() -> int:
     import ssct_drjit
     ssct_drjit.use_variant()
     from ssct_drjit import case_inputs as ci
+    from ssct_drjit import render_check as rc
     from ssct_drjit import golden, llvm_target
     meta, store = ci.load(golden.inputs_file())
     entries = args.entries or sorted(store)
@@ -96,7 +98,7 @@ def main() -> int:
              f"{time.time() - t0:.0f} s) against tests/data written on {meta['cpu']} ({meta['date']}).",
              "", "Per source the largest value over the entries (colour, energy: over the channels too); "
              "planted defects on corridor-sharp.", "",
-             "| source | " + " | ".join(f"{s} (limit {ci.GBUFFER_LIMITS[s]:g})" for s in stats)
+             "| source | " + " | ".join(f"{s} (limit {rc.GBUFFER_LIMITS[s]:g})" for s in stats)
              + " | layer1 coverage / depth | reference z image / tiles (limit) | fails |",
              "|---|" + "---|" * (len(stats) + 3)]
     rows = [(f"target {t}" if t != "host" else llvm_target.describe(),
@@ -109,8 +111,8 @@ def main() -> int:
         zs = [e for e in by_entry.values() if "z.image" in e]
         zcell = (f"{max(e['z.image'] for e in zs):.2f} / {max(e['z.tiles'] for e in zs):.2f} "
                  f"({min(e['z.limit'] for e in zs):.2f})") if zs else "-"
-        fails = sorted({fid for fid, e in by_entry.items() if ci.gbuffer_verdict(
-            {k: v for k, v in e.items() if k.split(".")[0] in ci.GBUFFER_LIMITS})})
+        fails = sorted({fid for fid, e in by_entry.items() if rc.gbuffer_verdict(
+            {k: v for k, v in e.items() if k.split(".")[0] in rc.GBUFFER_LIMITS})})
         lines.append(f"| {name} | " + " | ".join(f"{worst[s]:.4g}" for s in stats)
                      + f" | {l1[0]:.4g} / {l1[1]:.4g} | {zcell} | {len(fails)} |")
     text = "\n".join(lines) + "\n"

@@ -37,3 +37,15 @@ def read_toml(path: str | Path, missing: str) -> dict:
         return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SSCTError(f"{path}: not valid TOML ({e})") from None
+
+
+def write_npz_atomic(path: str | Path, arrays: dict, meta: dict) -> Path:
+    """One compressed .npz of `arrays` and a JSON 'meta' array, written atomically."""
+    import io
+    import json
+
+    import numpy as np
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays, meta=np.frombuffer(
+        json.dumps(meta, indent=1, sort_keys=True, default=str).encode(), np.uint8))
+    return write_bytes_atomic(path, buf.getvalue())

@@ -189,7 +189,7 @@ def junit_xml(results: list[Result], path, suite: str = "ssct-check") -> Path:
     """A JUnit XML file: one testcase per (frame, metric, mask), a failure where it fails."""
     from .files import write_text_atomic
     failed = sum(not r.passed for r in results)
-    out = [f'<?xml version="1.0" encoding="utf-8"?>',
+    out = ['<?xml version="1.0" encoding="utf-8"?>',
            f'<testsuites><testsuite name={quoteattr(suite)} tests="{len(results)}" failures="{failed}" errors="0">']
     for r in results:
         cmp_ = ">=" if r.higher_is_better else "<="

@@ -20,7 +20,6 @@ widths: `llvm_target`), plus floors; they are stored with the outputs, per case.
 from __future__ import annotations
 
 import datetime as _dt
-import io
 import json
 import math
 import os
@@ -230,20 +229,8 @@ def merge_measured(old: dict, new: dict) -> dict:
 def save(path, outputs: dict[str, dict], meta: dict) -> Path:
     """One compressed .npz (case/channel arrays + a JSON 'meta'), written to a temporary name
     and renamed."""
-    path = Path(path)
-    arrays = {f"{cid}/{k}": v for cid, o in outputs.items() for k, v in o.items()}
-    arrays["meta"] = np.frombuffer(json.dumps(meta, indent=1).encode(), dtype=np.uint8)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        tmp.write_bytes(buf.getvalue())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    from .files import write_npz_atomic
+    return write_npz_atomic(path, {f"{cid}/{k}": v for cid, o in outputs.items() for k, v in o.items()}, meta)
 
 
 def load(path) -> tuple[dict, dict[str, dict]]:

@@ -2,7 +2,6 @@
 level-0 colour) runs through `ssct trace`, `ssct run`, a sweep and its report, with no change to
 the package: `ssct --methods FILE` (or $SSCT_METHODS) is all it takes."""
 import json
-import os
 from pathlib import Path
 
 import numpy as np

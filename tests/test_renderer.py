@@ -1,6 +1,6 @@
 """The renderer on its own: a sample of the committed inputs (tests/data) rendered again with
 Mitsuba and compared with robust statistics whose limits are statements about the quantities
-(`case_inputs.gbuffer_change` / `GBUFFER_LIMITS`: pixels whose coverage flips, depth moves by
+(`render_check.gbuffer_change` / `GBUFFER_LIMITS`: pixels whose coverage flips, depth moves by
 more than 1e-4 relative, normal turns by more than 0.5 degrees, colour changes; a reference's
 tile and image sums against both variances), not about the machine that wrote the files. Planted
 defects (the camera turned by a pixel, a wrong roughness, two AOVs swapped) must fail them.
@@ -16,6 +16,7 @@ import ssct_drjit
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit import case_inputs as ci  # noqa: E402
+from ssct_drjit import render_check as rc  # noqa: E402
 from ssct_drjit import golden  # noqa: E402
 from ssct_drjit import thresholds as th  # noqa: E402
 
@@ -33,7 +34,7 @@ def _case(fid):
 
 
 def _render_gbuffer(fid, roughness=None):
-    return ci.rerender_gbuffer(_case(fid), GOLDEN_STORE[fid].gbuffer, roughness)
+    return rc.rerender_gbuffer(_case(fid), GOLDEN_STORE[fid].gbuffer, roughness)
 
 
 @pytest.mark.parametrize("fid", GBUFFER_SAMPLE)
@@ -42,12 +43,12 @@ def test_gbuffer_renders_as_committed(fid):
     old = GOLDEN_STORE[fid].gbuffer
     assert new.scene["hash"] == GOLDEN_STORE[fid].keys["scene"], "the scene's content changed"
     assert new.camera.to_json() == old.camera.to_json()
-    change = ci.gbuffer_change(new, old)
-    bad = ci.gbuffer_verdict(change)
+    change = rc.gbuffer_change(new, old)
+    bad = rc.gbuffer_verdict(change)
     assert not bad, f"{fid} rendered on this machine differs from tests/data ({GOLDEN_META['cpu']}): " + "; ".join(bad)
     if old.layer1 is not None:
-        c1 = ci.layer1_change(new, old)
-        assert c1["coverage"] <= ci.GBUFFER_LIMITS["coverage"] and c1["depth"] <= ci.GBUFFER_LIMITS["depth"], c1
+        c1 = rc.layer1_change(new, old)
+        assert c1["coverage"] <= rc.GBUFFER_LIMITS["coverage"] and c1["depth"] <= rc.GBUFFER_LIMITS["depth"], c1
 
 
 def test_planted_gbuffer_defects_fail_and_float_rounding_passes(monkeypatch):
@@ -60,27 +61,27 @@ def test_planted_gbuffer_defects_fail_and_float_rounding_passes(monkeypatch):
     old = GOLDEN_STORE[fid].gbuffer
     rounded = replace(old, **{k: np.nextafter(getattr(old, k), np.float32(np.inf)).astype(np.float32)
                               for k in ("depth", "normal", "direct", "glossy_albedo", "albedo", "f0")})
-    assert not ci.gbuffer_verdict(ci.gbuffer_change(rounded, old))
+    assert not rc.gbuffer_verdict(rc.gbuffer_change(rounded, old))
     verdicts = {}
     with monkeypatch.context() as m:
         scene_camera = gb.scene_camera
-        m.setattr(gb, "scene_camera", lambda *a: ci.turned(scene_camera(*a)))
-        verdicts["camera turned by a pixel"] = ci.gbuffer_verdict(ci.gbuffer_change(_render_gbuffer(fid), old))
-    verdicts["roughness 1.5x"] = ci.gbuffer_verdict(ci.gbuffer_change(
+        m.setattr(gb, "scene_camera", lambda *a: rc.turned(scene_camera(*a)))
+        verdicts["camera turned by a pixel"] = rc.gbuffer_verdict(rc.gbuffer_change(_render_gbuffer(fid), old))
+    verdicts["roughness 1.5x"] = rc.gbuffer_verdict(rc.gbuffer_change(
         _render_gbuffer(fid, roughness=1.5 * _case(fid).roughness), old))
     with monkeypatch.context() as m:
         names = list(integrators.GBUFFER_AOVS)
         i, j = names.index("albedo.R"), names.index("glossy_albedo.R")
         names[i:i + 3], names[j:j + 3] = names[j:j + 3], names[i:i + 3]
         m.setattr(integrators, "GBUFFER_AOVS", names)
-        verdicts["albedo and glossy_albedo swapped"] = ci.gbuffer_verdict(
-            ci.gbuffer_change(_render_gbuffer(fid), old))
+        verdicts["albedo and glossy_albedo swapped"] = rc.gbuffer_verdict(
+            rc.gbuffer_change(_render_gbuffer(fid), old))
     missed = [k for k, v in verdicts.items() if not v]
     assert not missed, f"planted defects pass the renderer check: {missed}"
 
 
 def _render_reference(fid, seed, roughness=None):
-    return ci.rerender_reference(_case(fid), THRESHOLD_STORE[fid].gbuffer, seed, roughness)
+    return rc.rerender_reference(_case(fid), THRESHOLD_STORE[fid].gbuffer, seed, roughness)
 
 
 @pytest.mark.slow       # reference renders (8 s each): `make test-all` (CI) runs it
@@ -90,8 +91,8 @@ def test_reference_renders_as_committed_within_its_noise(fid):
     image's radiance sum agree within their standard errors (Sidak over the tiles, alpha 1e-3)."""
     new = _render_reference(fid, NEW_SEED)
     old = THRESHOLD_STORE[fid].references[0]
-    z = ci.reference_z(new, old)
-    limit = ci.reference_limit(3 * z["n_tiles"] + 3)
+    z = rc.reference_z(new, old)
+    limit = rc.reference_limit(3 * z["n_tiles"] + 3)
     assert z["n_tiles"] >= 4
     assert z["image"] <= limit and z["tiles"] <= limit, (
         f"{fid}: reference differs from tests/data ({THRESHOLD_META['cpu']}) beyond its noise: {z}, limit {limit:.2f}")
@@ -104,14 +105,14 @@ def test_planted_reference_defects_fail():
     fid = "spheres-medium"
     refs = THRESHOLD_STORE[fid].references
     old = refs[0]
-    same = ci.reference_z(refs[1], old)
-    limit = ci.reference_limit(3 * same["n_tiles"] + 3)
+    same = rc.reference_z(refs[1], old)
+    limit = rc.reference_limit(3 * same["n_tiles"] + 3)
     assert same["image"] <= limit and same["tiles"] <= limit, same
     wrong = _render_reference(fid, NEW_SEED, roughness=1.5 * _case(fid).roughness)
-    z = ci.reference_z(wrong, old)
+    z = rc.reference_z(wrong, old)
     assert max(z["image"], z["tiles"]) > limit, f"roughness 1.5x passes: {z}"
     scaled = replace(refs[1], radiance=refs[1].radiance * np.float32(1.05))
-    z = ci.reference_z(scaled, old)
+    z = rc.reference_z(scaled, old)
     assert max(z["image"], z["tiles"]) > limit, f"radiance x1.05 passes: {z}"
 
 

@@ -89,7 +89,6 @@ def cmd_record(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from .. import gate
     from ..pipeline import RUN_GBUFFER, RUN_REFERENCE
     ex = sub.add_parser("export", help="frames in the exchange format for another implementation: GBuffer, "
                                        "reference, camera, manifest (docs/exchange.md)")
