@@ -46,7 +46,7 @@ test-isa: setup
 	[ -n "$$targets" ] || targets="$$($(BIN)/python -c 'from ssct_drjit.llvm_target import available; print(*available())')"; \
 	[ -n "$$targets" ] || { echo "test-isa: no LLVM target found"; exit 1; }; \
 	for t in $$targets; do echo "== SSCT_LLVM_TARGET=$$t"; \
-	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(PYTEST_ARGS); done
+	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(XDIST) $(PYTEST_ARGS); done
 
 # what the CI checks catch (bench/results/mutants.md): each mutant of the tracer against the golden
 # and threshold checks; MUTANTS_ARGS= (empty) also runs the rest of the default tests per mutant
