@@ -65,7 +65,8 @@ CAMERA_CONVENTIONS = {
 }
 # plausibility: an image is refused when any of these holds (codes as `plausibility` names them)
 OUTSIDE_SHARE = 0.01         # of its luminance on pixels without a glossy lobe
-ENERGY_RANGE = (0.1, 10.0)   # its luminance sum over the glossy pixels / R0's
+ENERGY_RANGE = (0.1, 10.0)   # its luminance sum over the glossy pixels: >= 0.1 x R1's, <= 10 x R0's
+SCREEN_VISIBLE = 0.01        # R1 carries energy: more than this share of R0's (else black is plausible)
 _FRAME_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
@@ -245,15 +246,20 @@ def _lum(a):
 
 def plausibility(test: np.ndarray, export: Export) -> list[tuple[str, str]]:
     """(code, one-line reason) for every way `test` does not look like the frame's glossy
-    contribution: 'black', 'composite', 'direct', 'outside', 'energy'. Empty: plausible."""
+    contribution: 'black', 'composite', 'direct', 'outside', 'energy'. Empty: plausible. A
+    screen-space method sees at most R1 (the screen-visible reference): black, or far below R1,
+    is implausible only where R1 carries energy (a frame whose reflections are all off screen
+    may well be black)."""
     ref = export.reference
     glossy = np.asarray(ref.glossy, bool)
-    lt, l0 = _lum(test), _lum(ref.radiance)
-    total, on_glossy, r0 = float(lt.sum()), float(lt[glossy].sum()), float(l0[glossy].sum())
-    out = []
+    lt, l0, l1 = _lum(test), _lum(ref.radiance), _lum(ref.rung1())
+    total, on_glossy = float(lt.sum()), float(lt[glossy].sum())
+    r0, r1 = float(l0[glossy].sum()), float(l1[glossy].sum())
+    visible = r1 > SCREEN_VISIBLE * r0
     if total == 0.0:
-        return [("black", "the image is black on every pixel (R0 carries energy on "
-                          f"{int((l0[glossy] > 0).sum())} glossy pixels): nothing was written?")]
+        return [("black", "the image is black on every pixel, where the screen-visible reference R1 carries "
+                          f"{r1 / r0:.0%} of R0's energy: nothing was written?")] if visible else []
+    out = []
 
     def rel(a, b):
         return float(np.sum((a - b) ** 2) / max(np.sum(b ** 2), 1e-30))
@@ -270,11 +276,12 @@ def plausibility(test: np.ndarray, export: Export) -> list[tuple[str, str]]:
     if outside > OUTSIDE_SHARE:
         out.append(("outside", f"{outside:.1%} of its luminance lies on the {int((~glossy).sum())} pixels "
                                "without a glossy lobe (the quantity is 0 there)"))
-    if r0 > 0:
-        ratio = on_glossy / r0
-        if not ENERGY_RANGE[0] <= ratio <= ENERGY_RANGE[1]:
-            out.append(("energy", f"its luminance on the glossy pixels is {ratio:.3g}x R0's (plausible: "
-                                  f"{ENERGY_RANGE[0]:g}-{ENERGY_RANGE[1]:g}x)"))
+    if r0 > 0 and on_glossy > ENERGY_RANGE[1] * r0:
+        out.append(("energy", f"its luminance on the glossy pixels is {on_glossy / r0:.3g}x R0's (plausible: "
+                              f"at most {ENERGY_RANGE[1]:g}x)"))
+    elif visible and on_glossy < ENERGY_RANGE[0] * r1:
+        out.append(("energy", f"its luminance on the glossy pixels is {on_glossy / r1:.3g}x the screen-visible "
+                              f"reference R1's (plausible: at least {ENERGY_RANGE[0]:g}x)"))
     return out
 
 

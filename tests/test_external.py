@@ -182,3 +182,24 @@ def test_export_of_a_sweep_configs_frames(tmp_path):
     assert frames == sorted(f"{s}-a{a}-24x18" for s in ("mirror-wall", "spheres") for a in ("0.05", "0.2"))
     code, out, err = run_cli(["export", "-o", str(tmp_path / "y")])
     assert code == 2 and "give a scene" in err
+
+
+def test_plausibility_follows_what_the_screen_shows():
+    """Black is implausible only where the screen-visible reference R1 carries energy; an image
+    far below R1 or far above R0 is implausible; one like R0 is not."""
+    from types import SimpleNamespace
+    H, W = 8, 8
+    glossy = np.zeros((H, W), bool)
+    glossy[2:, :] = True
+    r0 = np.where(glossy[..., None], 0.5, 0.0) * np.ones((H, W, 3))
+
+    def export(r1_share):
+        ref = SimpleNamespace(glossy=glossy, radiance=r0, rung1=lambda: r0 * r1_share)
+        return SimpleNamespace(reference=ref, base=np.where(glossy[..., None], 0.0, 1.0) * np.ones((H, W, 3)))
+    codes = lambda img, e: [c for c, _ in exchange.plausibility(img, e)]  # noqa: E731
+    assert codes(np.zeros_like(r0), export(0.5)) == ["black"]
+    assert codes(np.zeros_like(r0), export(0.0)) == []                # all off screen: black is fine
+    assert codes(0.9 * r0, export(0.5)) == []
+    assert codes(0.01 * r0, export(0.5)) == ["energy"]                 # 0.02x R1
+    assert codes(0.01 * r0, export(0.0)) == []
+    assert codes(20 * r0, export(0.5)) == ["energy"]
