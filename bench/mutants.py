@@ -126,7 +126,7 @@ MUTANTS = [
     Mutant("edge: EDGE_TOLERANCE 0.1 -> 0.125 (+25%)", "edge depth", CLUSTER,
            "EDGE_TOLERANCE = 0.1        #", "EDGE_TOLERANCE = 0.125      #"),
     Mutant("edge: Gaussian passes anchored at the nearest tap, not the centre", "edge depth", GAUSSIAN,
-           "[r], ops, fallback=list(range(2 * r + 1))", "list(range(2 * r + 1)), ops, fallback=None"),
+           "centre, ops, fallback=list(range(len(wo))))", "list(range(len(wo))), ops, fallback=None)"),
 ]
 
 
@@ -161,7 +161,17 @@ def pytest(dest: Path, env: dict, args: list[str], timeout: int = 1800) -> tuple
     return failed, wall, last
 
 
+def check_applies(mutants) -> None:
+    """Every mutant's original text is in the code as many times as it says, before any runs
+    (a mutant that stopped applying is found in a second, not after the others' hour)."""
+    for m in mutants:
+        n = (ROOT / m.path).read_text().count(m.old)
+        if n != m.count:
+            raise SystemExit(f"mutant '{m.name}': {m.path} holds the original text {n} times, not {m.count}")
+
+
 def run(mutants, quick: bool, cache: Path, progress=print) -> list[dict]:
+    check_applies(mutants)
     rows = []
     for m in [None, *mutants]:
         with tempfile.TemporaryDirectory(prefix="mutant-") as d:
