@@ -326,8 +326,24 @@ def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS
     in_meta, _ = case_inputs.load(inputs)
     text = render_toml(rows, sigmas, seeds, res, command or "ssct thresholds update", code_version(), date,
                        changes, {"file": inputs.name, "cpu": in_meta["cpu"], "date": in_meta["date"]})
+    text += _kept_entries(path, {c.id for c in todo})
     tomllib.loads(text)                       # never write a file we cannot read back
     return write_text_atomic(path, text)
+
+
+def _kept_entries(path: Path, measured: set[str]) -> str:
+    """The [[threshold]] blocks of an existing file whose cases were not measured now (an update
+    of some scenes or filters keeps the others' entries as they were)."""
+    if not path.is_file():
+        return ""
+    blocks = path.read_text().split("\n[[threshold]]\n")[1:]
+    kept = []
+    for b in blocks:
+        e = dict(tomllib.loads("[[threshold]]\n" + b)["threshold"][0])
+        e["roughness"] = None if e.get("roughness") == "scene" else e.get("roughness")
+        if entry_case(e).id not in measured:
+            kept.append("[[threshold]]\n" + b.rstrip("\n") + "\n\n")
+    return "".join(kept)
 
 
 def ci_values(case_list, inputs=None) -> dict[str, dict[str, float]]:

@@ -197,3 +197,21 @@ def test_update_command_writes_a_readable_file_atomically(tmp_path):
     for e in entries:      # the same measurement as the committed baseline, over fewer seeds
         c = committed[th.entry_case(e).id]
         assert abs(e["relmse_baseline"] - c["relmse_baseline"]) <= 3 * c["relmse_sd"] + 1e-9
+
+
+def test_an_update_of_one_scene_keeps_the_other_entries(tmp_path):
+    """`ssct thresholds update --scene S --keep-inputs`: S's entries are measured again on the
+    committed inputs, every other entry stays as it was."""
+    out = tmp_path / "t.toml"
+    out.write_text(THRESHOLDS.read_text())
+    th.update(out, scenes=["mirror-wall"], filters=["mip"], render=False, targets=[])
+    _, entries = th.load(out)
+    new = {th.entry_case(e).id: e for e in entries}
+    old = {th.entry_case(e).id: e for e in ENTRIES}
+    assert set(new) == set(old)
+    redone = {c.id for c in th.cases(["mirror-wall"], ["mip"])}
+    for cid, e in new.items():
+        if cid not in redone:
+            assert e == old[cid], cid
+        else:       # the same inputs, seeds and code: the same baseline
+            assert e["relmse_baseline"] == pytest.approx(old[cid]["relmse_baseline"], rel=1e-6), cid
