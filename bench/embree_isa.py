@@ -10,7 +10,6 @@ and prints how each moves the GBuffer and the golden case's reflection against t
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
