@@ -33,6 +33,7 @@ ENTRY_POINTS = "ssct_eval.methods"
 DEFAULT = "ssct"                     # TraceParams.method's default: the seed
 BUILTIN = ("ssct", "sssr", "ssct_bilateral", "ssct_subcones", "ssct_coverage")   # modules of this package
 REQUIRED = ("NAME", "HELP", "label", "lanes", "prepare", "kernel", "finish")
+KERNEL_INTERFACE = ("prepare", "kernel", "frozen", "finish")     # what `Method` hands on from its module
 
 
 @dataclass(frozen=True)
@@ -53,21 +54,11 @@ class Method:
     def label(self, s, short: bool = False) -> str:
         return str(self.module.label(s, short))
 
-    @property
-    def prepare(self):
-        return self.module.prepare
-
-    @property
-    def kernel(self):
-        return self.module.kernel
-
-    @property
-    def frozen(self):
-        return self.module.frozen
-
-    @property
-    def finish(self):
-        return self.module.finish
+    def __getattr__(self, name):
+        """The kernel interface (`prepare`, `kernel`, `frozen`, `finish`): the module's own."""
+        if name in KERNEL_INTERFACE:
+            return getattr(self.module, name)
+        raise AttributeError(name)
 
 
 def from_module(mod, source: str) -> Method:
