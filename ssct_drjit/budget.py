@@ -6,8 +6,11 @@ glossy radiance over the same pixels, and the parts between consecutive rungs.
   pixel inside the frame shows (`Reference.screen`); R0 - R1 is what no screen-space method sees.
 - R2 `exact`: the lobe integrated with exact rays on the GBuffer as SSCT sees it: stochastic
   SSR (GGX visible-normal directions, level-0 lookups) with no edge fade, resolve or fallback,
-  averaged over runs of `EXACT_RAYS` rays with independent seeds until its noise is below
-  `EXACT_NOISE_SHARE` of the cone part (or `EXACT_MAX_RUNS`). SSSR's weights are the GGX
+  averaged over runs of `EXACT_RAYS` stratified rays (one jittered ray per cell of a 4 x 4 grid
+  of the lobe's sample square) with independent seeds until its noise is below
+  `EXACT_NOISE_SHARE` of the cone part (or `EXACT_MAX_RUNS`). Each run is an independent
+  randomisation, so the spread of the run means still estimates R2's noise
+  (bench/exact_cost.py: the cost against independent 64-ray runs). SSSR's weights are the GGX
   sample weights of the lobe (F G2 / G1), so its mean over many rays is the lobe's integral
   of the GBuffer colour the rays hit.
 - R3 `cone`: SSCT with its cone and pre-filter, no edge fade (`edge_fade` 0) or fallback.
@@ -36,9 +39,10 @@ PARTS = (("screen", "reference", "screen"), ("march", "screen", "exact"),
 PART_LABELS = {"screen": "screen limit (R0-R1)", "march": "march and GBuffer radiance (R1-R2)",
                "cone": "cone and pre-filter (R2-R3)", "fade": "edge fade and fallback (R3-R4)"}
 METRICS = HEADLINE_METRICS     # each rung scored against R0 and the rung above
-EXACT_RAYS = 64                # SSSR directions per run of R2 (trace.MAX_RAYS)
+EXACT_RAYS = 16                # SSSR directions per run of R2 (<= trace.MAX_RAYS)
+EXACT_SAMPLING = "stratified"  # their TraceParams.ray_sampling
 EXACT_MIN_RUNS = 4             # runs always drawn (the noise estimate needs a few)
-EXACT_MAX_RUNS = 32            # at most this many runs (2048 rays per pixel)
+EXACT_MAX_RUNS = 128           # at most this many runs (2048 rays per pixel)
 EXACT_NOISE_SHARE = 0.1        # R2 converged: its relMSE noise floor <= this x the cone part
 ONSCREEN_SHARE = 0.9           # mask 'onscreen': R1 carries >= 90% of R0's energy at the pixel
 BLACK = 1e-6                   # a reference luminance at or below this is black (in no screen mask)
@@ -61,84 +65,125 @@ def screen_masks(glossy: np.ndarray, r0: np.ndarray, r1: np.ndarray) -> dict[str
 
 @dataclass
 class Exact:
-    """R2 and how converged it is: the sums over its SSSR runs (each EXACT_RAYS rays)."""
+    """R2 and how converged it is: the sums over its SSSR runs (each `rays_per_run` rays) at
+    each pixel; `counts` (HxW) is how many runs each pixel had (None: every pixel `runs`)."""
     total: np.ndarray             # HxWx3 sum of the run means
     total_sq: np.ndarray          # HxWx3 sum of their squares
-    runs: int
+    runs: int                     # rounds drawn: the most runs any pixel had
     seconds: float = 0.0
     key: tuple = ()               # what R2 depends on (gbuffer identity aside): `exact_params`
+    rays_per_run: int = EXACT_RAYS
+    counts: np.ndarray | None = None
+    rays_traced: int = 0          # rays traced over the frame (adaptive runs: less than runs x pixels)
+
+    def _n(self) -> np.ndarray:
+        n = np.full(self.total.shape[:2], self.runs, float) if self.counts is None else self.counts.astype(float)
+        return n[..., None]
 
     @property
-    def rays(self) -> int:
-        return self.runs * EXACT_RAYS
+    def rays(self) -> float:
+        """Rays per pixel: the most any pixel had (runs x rays per run)."""
+        return self.runs * self.rays_per_run
 
     @property
     def radiance(self) -> np.ndarray:
-        return self.total / max(self.runs, 1)
+        return self.total / np.maximum(self._n(), 1)
 
     @property
     def variance(self) -> np.ndarray:
-        """Variance of the mean, from the spread of the run means (0 with one run)."""
-        if self.runs < 2:
-            return np.zeros_like(self.total)
+        """Variance of each pixel's mean, from the spread of its run means (0 below two runs)."""
+        n = self._n()
         m = self.radiance
-        return np.maximum(self.total_sq / self.runs - m * m, 0.0) * self.runs / (self.runs - 1) / self.runs
+        var = np.maximum(self.total_sq / np.maximum(n, 1) - m * m, 0.0) * n / np.maximum(n - 1, 1) / np.maximum(n, 1)
+        return np.where(n >= 2, var, 0.0)
 
 
-def exact_params(params):
+def exact_params(params, rays: int = EXACT_RAYS, sampling: str = EXACT_SAMPLING):
     """The SSSR parameters of R2 for a configuration: its march, thickness, epsilon, layers and
-    step settings; no edge fade, resolve or fallback; level-0 lookups (filter-independent)."""
-    return replace(params, method="sssr", rays=EXACT_RAYS, resolve="none", fallback="none", edge_fade=0.0,
+    step settings; no edge fade, resolve or fallback; level-0 lookups (filter-independent);
+    `rays` directions per run drawn by `sampling` (TraceParams.ray_sampling)."""
+    return replace(params, method="sssr", rays=int(rays), resolve="none", fallback="none", edge_fade=0.0,
                    filter="mip", depth_filter="plain", levels=None, cone_mapping="ggx-energy",
-                   min_f0=0.0, max_roughness=None, ray_seed=0).validate()
+                   min_f0=0.0, max_roughness=None, ray_seed=0, ray_sampling=sampling).validate()
 
 
-def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None) -> Exact:
-    """R2: mean of SSSR runs (`EXACT_RAYS` rays each, seeds 0, 1, ...; `exact_params`). Stops
-    after `runs` runs when given; else once its relMSE noise floor over `mask` is <=
-    EXACT_NOISE_SHARE x the smallest relMSE of the `cones` (R3 images) against it, within
-    [EXACT_MIN_RUNS, EXACT_MAX_RUNS] runs."""
+def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None, rays: int = EXACT_RAYS,
+                   sampling: str = EXACT_SAMPLING, max_runs: int = EXACT_MAX_RUNS,
+                   noise_share: float = EXACT_NOISE_SHARE, adaptive: bool = True) -> Exact:
+    """R2: mean of SSSR runs (`rays` rays each drawn by `sampling`, seeds 0, 1, ...;
+    `exact_params`). Stops after `runs` runs of every pixel when given; else once its relMSE
+    noise floor over `mask` is <= `noise_share` x the smallest relMSE of the `cones` (R3
+    images) against it. Every pixel has EXACT_MIN_RUNS runs; with `adaptive` the further runs
+    go to the pixels that lower the floor most per run (n_i ~ sqrt of a pixel's relative
+    per-run variance, the allocation that meets the floor with the fewest runs), one more run
+    per round, at most `max_runs`; else every pixel gets each run. A pixel's mean is the mean
+    of its own runs, so where its runs stop does not bias it (its seeds are the rounds')."""
     import time
 
-    from .metrics import relmse
+    from .metrics import RELMSE_EPS, relmse
     from .prefilter import max_levels
     from .trace import prefilter_gbuffer, trace
-    p = exact_params(params)
+    p = exact_params(params, rays, sampling)
     key = tuple(sorted(p.to_dict().items(), key=lambda kv: kv[0]))
-    shape = (gbuffer.height, gbuffer.width, 3)
-    ex = Exact(np.zeros(shape), np.zeros(shape), 0, 0.0, key)
+    H, W = gbuffer.height, gbuffer.width
+    ex = Exact(np.zeros((H, W, 3)), np.zeros((H, W, 3)), 0, 0.0, key, int(rays), np.zeros((H, W), np.int64))
     mask = gbuffer.glossy_mask if mask is None else np.asarray(mask, bool)
+    n_mask = int(mask.sum())
 
-    def done() -> bool:
-        if runs is not None:
-            return ex.runs >= runs
-        if ex.runs < EXACT_MIN_RUNS:
-            return False
-        if ex.runs >= EXACT_MAX_RUNS or not mask.any():
-            return True
+    def floor_target():
         cone = min((relmse(c, ex.radiance, mask)[0] for c in cones), default=0.0)
-        return noise_floor(ex.variance, ex.radiance, mask) <= EXACT_NOISE_SHARE * cone
+        return noise_floor(ex.variance, ex.radiance, mask), noise_share * cone
+
+    def next_pixels():
+        """The pixels the next run traces (None: every pixel), or False when R2 is done."""
+        if runs is not None:
+            return None if ex.runs < runs else False
+        if ex.runs < EXACT_MIN_RUNS:
+            return None
+        if ex.runs >= max_runs or not n_mask:
+            return False
+        floor, target = floor_target()
+        if floor <= target:
+            return False
+        if not adaptive:
+            return None
+        n = ex.counts.astype(float)
+        w = np.where(mask, (ex.variance * n[..., None] / (ex.radiance ** 2 + RELMSE_EPS)).mean(-1), 0.0)
+        # a pixel's variance from a few runs can be near 0 by chance: allocate by the larger of
+        # it and its 3x3 neighbourhood's mean, so such pixels still get their runs
+        pad = np.pad(w, 1, mode="edge")
+        local = sum(pad[dy:dy + H, dx:dx + W] for dy in range(3) for dx in range(3)) / 9.0
+        root = np.sqrt(np.where(mask, np.maximum(w, local), 0.0))
+        need = root * root.sum() / (n_mask * max(target, 1e-300))    # n_i meeting the floor with fewest runs
+        sel = mask & (need > n) & (ex.counts < max_runs)
+        return sel if sel.any() else None
 
     t0, pref = time.perf_counter(), None
-    while not done():
+    while (pixels := next_pixels()) is not False:
         if pref is None:
-            pref = prefilter_gbuffer(gbuffer, p, max_levels(gbuffer.height, gbuffer.width))
-        r = trace(gbuffer, replace(p, ray_seed=ex.runs), prefiltered=pref).reflection.astype(np.float64)
-        ex.total += r
-        ex.total_sq += r * r
+            pref = prefilter_gbuffer(gbuffer, p, max_levels(H, W))
+        res = trace(gbuffer, replace(p, ray_seed=ex.runs), prefiltered=pref, pixels=pixels)
+        r = res.reflection.astype(np.float64)
+        got = res.traced if pixels is None else (res.traced & pixels)
+        sel = np.ones((H, W), bool) if pixels is None else pixels
+        ex.total += np.where(sel[..., None], r, 0.0)
+        ex.total_sq += np.where(sel[..., None], r * r, 0.0)
+        ex.counts += sel
+        ex.rays_traced += int(got.sum()) * int(rays)
         ex.runs += 1
     ex.seconds += time.perf_counter() - t0
     return ex
 
 
-def frame_exact(gbuffer, params, mask=None) -> Exact:
+def frame_exact(gbuffer, params, mask=None, **kw) -> Exact:
     """R2 of a frame for every configuration that shares its march settings (sweeps): converged
     against the cone parts of SSCT with those settings and each pre-filter (seed defaults
-    otherwise), so it depends on nothing but the frame and `exact_params(params)`."""
+    otherwise), so it depends on nothing but the frame and `exact_params(params)`. `kw`:
+    `exact_integral`'s sampling settings (bench/exact_cost.py)."""
     from .trace.params import FILTERS
-    base = replace(exact_params(params), method="ssct", rays=1)
+    base = replace(exact_params(params), method="ssct", rays=1, ray_sampling="random")
     cones = [cone_rung(gbuffer, replace(base, filter=f)) for f in FILTERS]
-    return exact_integral(gbuffer, params, cones=cones, mask=mask)
+    return exact_integral(gbuffer, params, cones=cones, mask=mask, **kw)
 
 
 def noise_floor(variance, ref, mask) -> float:

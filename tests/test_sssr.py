@@ -88,6 +88,23 @@ def test_sssr_seeds_change_the_samples_and_are_reproducible():
     assert np.isfinite(a).all()
 
 
+def test_stratified_rays_keep_the_mean_and_lower_the_noise():
+    """ray_sampling 'stratified' (a pixel's 16 rays jittered over a 4 x 4 grid of the sample
+    square): the mean of independent runs agrees with 'random' runs' (z^2 near 1 per pixel),
+    and a run's variance is lower (measured 2.4-3.0x at 64 rays, 128x96, three scenes)."""
+    from ssct_drjit.trace.ggx import strata
+    assert strata(16) == (4, 4) and strata(64) == (8, 8) and strata(8) == (2, 4) and strata(7) == (1, 7)
+    g = prepare_frame(FrameSpec("spheres", 0.2, (48, 36), gbuffer=CI_GBUFFER), with_reference=False).gbuffer
+    m = g.glossy_mask
+    runs = {s: np.stack([trace(g, TraceParams(method="sssr", rays=16, ray_seed=k, edge_fade=0.0,
+                                              ray_sampling=s)).reflection.astype(np.float64)
+                         for k in range(12)]) for s in ("random", "stratified")}
+    (mr, vr), (ms, vs) = [(r.mean(0), r.var(0, ddof=1)) for r in runs.values()]
+    z2 = ((mr - ms) ** 2 / ((vr + vs) / 12 + 1e-12))[m].mean()
+    assert 0.7 < z2 < 1.5, z2
+    assert vr[m].sum() > 1.5 * vs[m].sum(), (vr[m].sum(), vs[m].sum())
+
+
 @pytest.mark.parametrize("kw, match", [
     ({"method": "sssr", "rays": 0}, "rays: must be an integer in"),
     ({"method": "sssr", "rays": 65}, "rays: must be an integer in"),
@@ -97,6 +114,8 @@ def test_sssr_seeds_change_the_samples_and_are_reproducible():
     ({"method": "sssr", "ray_seed": -1}, "ray_seed: must be >= 0"),
     ({"resolve": "ratio"}, "resolve: only method 'sssr' reads it, not 'ssct'"),
     ({"method": "sssr", "resolve": "temporal"}, "resolve: unknown resolve 'temporal'"),
+    ({"method": "sssr", "ray_sampling": "sobol"}, "ray_sampling: unknown sampling 'sobol'"),
+    ({"ray_sampling": "stratified"}, "ray_sampling: only method 'sssr' reads it"),
 ])
 def test_bad_method_parameters_name_the_parameter(kw, match):
     with pytest.raises(SSCTError, match=match):

@@ -34,6 +34,7 @@ FOLLOWED = ("max_steps", "growth", "refine_steps", "thickness", "epsilon", "edge
 ONLY = {"method": "ssct", "rays": 1, "resolve": "none", "fallback": "none",   # this value only; any
         "depth_filter": "plain", "layers": 1}                                 # other raises SSCTError
 UNUSED = {"ray_seed": "method 'sssr'",               # not read: `trace` reads it only with this setting,
+          "ray_sampling": "method 'sssr'",
           "sub_cones": "method 'ssct-subcones'",
           "probe_parallax": "fallback 'probe'"}      # which the twin refuses
 

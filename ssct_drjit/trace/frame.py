@@ -33,7 +33,8 @@ from .upload import upload
 
 
 def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
-          prefiltered: "pf.Prefiltered | None" = None, profile: bool = False, probe=None) -> TraceResult:
+          prefiltered: "pf.Prefiltered | None" = None, profile: bool = False, probe=None,
+          pixels: np.ndarray | None = None) -> TraceResult:
     """Trace glossy reflections of one GBuffer frame (`ssct` or `sssr` by params.method).
 
     `mode` ('symbolic' | 'evaluated') is forwarded to every loop's `dr.hint`; in 'symbolic'
@@ -48,6 +49,8 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     `profile`: evaluate the march, refinement and shading separately (unfrozen) to time them.
     `probe` (params.fallback 'probe'): a `probe.Probe`, its `probe.PrefilteredProbe`, or a
     probe EXR path; a Probe is pre-filtered once per process (`fallback.prefiltered_probe`).
+    `pixels` (HxW bool): trace only these of the pixels the mask would trace (the rest as not
+    traced); the pre-filter still reads the whole frame (`budget.exact_integral`'s extra runs).
 
     Timings (seconds, wall clock per stage, each ending with a device sync): upload_s,
     mask_s (sanitise, traced mask, skips, level bound), prefilter_s (device build, 0 when
@@ -78,6 +81,11 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
                 f.depth1, f.direct1)
         clock.lap("upload")
         mask = frame_mask(f, params)
+        if pixels is not None:
+            sel = np.asarray(pixels, bool)
+            if sel.shape != (H, W):
+                raise SSCTError(f"pixels: shape {sel.shape}, the frame is {H}x{W}")
+            mask &= type(mask)(sel.ravel())
         dr.eval(mask)
         # a method without cones (sssr's rays) reads level 0 only
         reads_cones = get_method(params.method).reads_cones

@@ -12,10 +12,21 @@ import numpy as np
 @dataclass
 class Stochastic:
     """Per-lane inputs of stochastic SSR: which of its pixel's `rays` directions a lane traces,
-    the seed (opaque), and the GGX albedo table without Fresnel, A(alpha, mu) (brdf_table)."""
+    the seed (opaque), the GGX albedo table without Fresnel, A(alpha, mu) (brdf_table), and the
+    strata grid of ray_sampling 'stratified' (`strata`; 0 x 0: independent numbers)."""
     ray_id: object      # UInt32 per lane, 0 .. rays - 1
     seed: object        # UInt32 scalar (opaque)
     albedo_table: object   # Float, brdf_table.N_ALPHA x N_MU, row-major
+    strata_x: object = 0   # UInt32 scalar (opaque): strata along u1, 0 = not stratified
+    strata_y: object = 0   # UInt32 scalar (opaque): strata along u2
+
+
+def strata(rays: int) -> tuple[int, int]:
+    """The grid (sx, sy) of `rays` equal strata of the unit square, sx * sy = rays and sx the
+    largest divisor <= sqrt(rays) (64: 8 x 8; 8: 2 x 4; a prime p: 1 x p)."""
+    n = int(rays)
+    sx = max(d for d in range(1, int(n ** 0.5) + 1) if n % d == 0)
+    return sx, n // sx
 
 
 _TABLES: dict = {}
@@ -96,12 +107,21 @@ def reflect_visible_normal(V, N, alpha, u1, u2, table, T):
 
 def sample_reflection(V, N, alpha, pix, sto: Stochastic, T):
     """One GGX sample per lane (`reflect_visible_normal` at two random numbers per pixel, seed
-    and ray): (R, weight, pdf)."""
+    and ray): (R, weight, pdf). Stratified (sto.strata_x > 0): ray i jitters inside cell
+    (i mod sx, i div sx) of the sx x sy grid, so a pixel's rays cover the sample square once
+    each (jittered sampling: every ray still uniform, the pixel's mean unbiased)."""
     import mitsuba as mi
     stream = mi.UInt32(sto.seed) * 128 + mi.UInt32(sto.ray_id) * 2      # (pixel, seed, ray) -> 2 numbers
-    u1 = mi.sample_tea_float32(mi.UInt32(pix), stream, 8)
-    u2 = mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8)
-    return reflect_visible_normal(V, N, alpha, T.Float(u1), T.Float(u2), sto.albedo_table, T)
+    u1 = T.Float(mi.sample_tea_float32(mi.UInt32(pix), stream, 8))
+    u2 = T.Float(mi.sample_tea_float32(mi.UInt32(pix), stream + 1, 8))
+    sx, sy = T.UInt32(sto.strata_x), T.UInt32(sto.strata_y)
+    on = sx > 0
+    ray = T.UInt32(sto.ray_id)
+    cell_x = T.Float(ray % dr.maximum(sx, 1))
+    cell_y = T.Float(ray // dr.maximum(sx, 1))
+    u1 = dr.select(on, dr.minimum((cell_x + u1) / T.Float(dr.maximum(sx, 1)), 1.0 - 2.0 ** -24), u1)
+    u2 = dr.select(on, dr.minimum((cell_y + u2) / T.Float(dr.maximum(sy, 1)), 1.0 - 2.0 ** -24), u2)
+    return reflect_visible_normal(V, N, alpha, u1, u2, sto.albedo_table, T)
 
 
 def ggx_d(cos_m, alpha):

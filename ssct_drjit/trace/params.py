@@ -20,6 +20,7 @@ MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=..
 MARCHES = ("seed", "hiz")                   # TraceParams.march
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
+RAY_SAMPLINGS = ("random", "stratified")    # TraceParams.ray_sampling
 MAX_RAYS = 64                               # TraceParams.rays: at most this many directions per pixel
 MAX_SUB_CONES = 16                          # TraceParams.sub_cones: at most this many sub-cones per pixel
 FILTERS = tuple(PREFILTERS)                 # TraceParams.filter: the pre-filters' names
@@ -68,6 +69,7 @@ class TraceParams:
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     sub_cones: int = field(default=4, metadata=_doc("ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
+    ray_sampling: str = field(default="random", metadata=_doc("sssr: 'random' (each ray's two numbers independent) or 'stratified' (a pixel's rays jittered over a grid of equal strata of the lobe's sample square: the same mean, less noise)", RAY_SAMPLINGS))
     resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
     fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
     probe_parallax: bool = field(default=True, metadata=_doc("probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)"))
@@ -126,6 +128,9 @@ class TraceParams:
                 who = " or ".join(f"'{n}'" for n in owners(k))
                 raise SSCTError(f"{k}: only method {who} reads it, not '{self.method}' "
                                 f"(got {k}={getattr(self, k)!r})")
+        if self.ray_sampling not in RAY_SAMPLINGS:
+            raise SSCTError(f"ray_sampling: unknown sampling '{self.ray_sampling}', "
+                            f"choose one of {', '.join(RAY_SAMPLINGS)}")
         if int(self.ray_seed) < 0:
             raise SSCTError(f"ray_seed: must be >= 0, got {self.ray_seed}")
         if self.fallback not in FALLBACKS:

@@ -12,7 +12,7 @@ import drjit as dr
 
 from ..jit_types import jit_types
 from .fallback import probe_radiance
-from .ggx import Stochastic, albedo_table, sample_reflection
+from .ggx import Stochastic, albedo_table, sample_reflection, strata
 from .march import find_hit
 from .resolve import resolved_reflection
 from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, finite, finite3, footprint,
@@ -20,8 +20,8 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
 
 NAME = "sssr"
 HELP = "stochastic SSR: `rays` GGX directions per pixel (distribution of visible normals), level-0 lookups"
-SETTINGS = ("rays", "ray_seed", "resolve")    # TraceParams fields only this method reads
-EXCLUSIVE = ("rays", "resolve")               # ... and which other methods must leave at their default
+SETTINGS = ("rays", "ray_seed", "ray_sampling", "resolve")    # TraceParams fields only this method reads
+EXCLUSIVE = ("rays", "ray_sampling", "resolve")               # ... and which other methods must leave at their default
 READS_CONES = False                           # rays, no cone: level 0 of any filter, no cone mapping
 MAX_LAYERS = 2
 
@@ -41,8 +41,10 @@ def prepare(idx, params, T):
     """`rays` adjacent lanes per traced pixel, and which ray each lane traces."""
     n_r = int(params.rays)
     lanes = dr.repeat(idx, n_r)
+    sx, sy = strata(n_r) if params.ray_sampling == "stratified" else (0, 0)
     sto = Stochastic(ray_id=dr.arange(T.UInt32, dr.width(idx) * n_r) % n_r,
-                     seed=dr.opaque(T.UInt32, int(params.ray_seed)), albedo_table=albedo_table(T))
+                     seed=dr.opaque(T.UInt32, int(params.ray_seed)), albedo_table=albedo_table(T),
+                     strata_x=dr.opaque(T.UInt32, sx), strata_y=dr.opaque(T.UInt32, sy))
     return lanes, sto
 
 

@@ -1,0 +1,115 @@
+"""What the error budget's exact integral (R2) costs: today's stratified runs of
+`budget.EXACT_RAYS` rays against the independent 64-ray runs it replaced, side by side on the
+same frames, at the stop rule (noise floor <= EXACT_NOISE_SHARE x the cone part) and at equal
+noise (the new runs continued until their noise floor is the old one's).
+
+    python bench/exact_cost.py [--res 256x192] [-o bench/results/exact_cost.md]
+
+Per frame: runs, rays per pixel, seconds and the relMSE noise floor over glossy pixels of each
+scheme; the ratios are old / new in seconds. The frames are built-in scenes at two roughnesses
+with the sweeps' GBuffer samples (bench/configs/filters.toml).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ssct_drjit import use_variant  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sweep_tables import emit  # noqa: E402
+
+SCENES = ("spheres", "cbox-glossy", "corridor", "mirror-wall", "occluders")
+ALPHAS = (0.05, 0.2)
+OLD = dict(rays=64, sampling="random", max_runs=32)     # R2 before issue 38
+
+
+def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
+    import numpy as np
+
+    from ssct_drjit import budget as B
+    from ssct_drjit.gbuffer_settings import GBufferSettings
+    from ssct_drjit.metrics import relmse
+    from ssct_drjit.pipeline import FrameSpec, prepare_frame
+    from ssct_drjit.trace import TraceParams
+    from ssct_drjit.trace.params import FILTERS
+    rows = []
+    for scene in scenes:
+        for alpha in alphas:
+            spec = FrameSpec(scene, alpha, res, gbuffer=GBufferSettings(direct_spp=64, albedo_spp=64))
+            g = prepare_frame(spec, with_reference=False, with_probe=False).gbuffer
+            mask = g.glossy_mask
+            base = replace(B.exact_params(TraceParams()), method="ssct", rays=1, ray_sampling="random")
+            cones = [B.cone_rung(g, replace(base, filter=f)) for f in FILTERS]
+            row = {"scene": scene, "alpha": alpha}
+            for name, kw in (("old", OLD), ("new", {})):
+                ex = B.exact_integral(g, TraceParams(), cones=cones, mask=mask, **kw)
+                row.update({f"{name}_runs": ex.runs, f"{name}_rays": ex.rays, f"{name}_s": ex.seconds,
+                            f"{name}_floor": B.noise_floor(ex.variance, ex.radiance, mask)})
+                if name == "old":
+                    cone = min(relmse(c, ex.radiance, mask)[0] for c in cones)
+                    old = ex
+            row["cone"] = cone
+            # the new scheme at the old one's noise: continue until its floor is <= the old floor
+            eq = B.exact_integral(g, TraceParams(), cones=cones, mask=mask,
+                                  noise_share=row["old_floor"] / max(cone, 1e-30))
+            row.update({"eq_runs": eq.runs, "eq_rays": eq.rays, "eq_s": eq.seconds,
+                        "eq_floor": B.noise_floor(eq.variance, eq.radiance, mask)})
+            # the two R2 agree within their noise (the same integral)
+            z2 = ((old.radiance - eq.radiance) ** 2 / (old.variance + eq.variance + 1e-12)).mean(-1)[mask]
+            row["z2"] = float(np.mean(z2))
+            rows.append(row)
+            print(f"{scene} a={alpha}: old {row['old_runs']}x64 {row['old_s']:.1f} s, new "
+                  f"{row['new_runs']}x{B.EXACT_RAYS} {row['new_s']:.1f} s, equal noise {row['eq_runs']} runs "
+                  f"{row['eq_s']:.1f} s", file=sys.stderr, flush=True)
+    return rows
+
+
+def table(rows, res, load) -> str:
+    from ssct_drjit import budget as B
+    head = ["scene", "alpha", "cone part", "old runs x 64", "old s", "old floor", f"new runs x {B.EXACT_RAYS}",
+            "new s", "new floor", "old / new s", f"equal noise: runs x {B.EXACT_RAYS}", "s", "old / new s",
+            "mean z^2 old vs new"]
+    out = [f"R2 at {res[0]}x{res[1]}: old = independent runs of 64 rays, at least 4 runs; new = "
+           f"`budget.exact_integral` ({B.EXACT_SAMPLING} runs of {B.EXACT_RAYS} rays, at least "
+           f"{B.EXACT_MIN_RUNS}). Stop rule: noise floor <= {B.EXACT_NOISE_SHARE} x the cone part "
+           f"(the smaller pre-filter's R3 against R2). Load before the run: {load}.", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    tot = {"old": 0.0, "new": 0.0, "eq": 0.0}
+    for r in rows:
+        for k in tot:
+            tot[k] += r[f"{k}_s"]
+        out.append("| " + " | ".join([
+            r["scene"], f"{r['alpha']:g}", f"{r['cone']:.3g}", str(r["old_runs"]), f"{r['old_s']:.1f}",
+            f"{r['old_floor']:.2g}", str(r["new_runs"]), f"{r['new_s']:.1f}", f"{r['new_floor']:.2g}",
+            f"{r['old_s'] / r['new_s']:.1f}", str(r["eq_runs"]), f"{r['eq_s']:.1f}",
+            f"{r['old_s'] / r['eq_s']:.1f}", f"{r['z2']:.2f}"]) + " |")
+    out += ["", f"Total seconds: old {tot['old']:.0f}, new {tot['new']:.0f} ({tot['old'] / tot['new']:.1f}x "
+            f"cheaper at the stop rule), new at the old noise {tot['eq']:.0f} ({tot['old'] / tot['eq']:.1f}x "
+            "cheaper at equal noise). Mean z^2 near 1: the old and new R2 agree within their noise."]
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--res", default="256x192")
+    ap.add_argument("--scenes", default=",".join(SCENES))
+    ap.add_argument("-o", "--output", default=None)
+    args = ap.parse_args(argv)
+    res = tuple(int(v) for v in args.res.lower().split("x"))
+    use_variant()
+    load = "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores"
+    t0 = time.perf_counter()
+    text = table(measure(res, tuple(args.scenes.split(","))), res, load)
+    text += f"\n\nWall time {time.perf_counter() - t0:.0f} s (GBuffers included)."
+    emit("exact_cost", text, args.output, argv)
+
+
+if __name__ == "__main__":
+    main()
