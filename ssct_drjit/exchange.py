@@ -95,12 +95,13 @@ def camera_record(camera) -> dict:
 
 def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
     """Render (or take from the cache) one frame and write its export folder; returns it."""
-    from . import __version__
+    from . import __version__, reference_status
     from .files import write_text_atomic
     from .gbuffer import save_gbuffer
     from .pipeline import prepare_frame
     from .reference import save_reference
     f = prepare_frame(spec, cache_dir=cache_dir, progress=progress, with_probe=False)
+    st = reference_status.status(f.reference.info)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_gbuffer(f.gbuffer, out / "gbuffer.exr")
@@ -115,6 +116,8 @@ def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
                                          "camera": "camera.json"},
         "gbuffer_channels": {k: {"units": u, "space": s} for k, (u, s) in CHANNELS.items()},
         "reference": {"quantity": QUANTITY, "noise_level": f.reference.info.get("noise_level"),
+                      **{k: st[k] for k in ("target", "spp", "spp_cap", "converged")},
+                      **({"warning": reference_status.warning(st)} if reference_status.warning(st) else {}),
                       "channels": {"R/G/B": "R0: L_glossy, path traced", "variance.R/G/B": "variance of R0's mean",
                                    "screen.R/G/B": "R1: the samples whose secondary hit the GBuffer shows",
                                    "glossy": "1 where the pixel has a glossy lobe (the scored pixels)"}},

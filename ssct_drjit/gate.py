@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from . import reference_status
 from .errors import SSCTError
 
 FORMAT = "ssct-gate"
@@ -94,6 +95,8 @@ def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MAS
             raise SSCTError(f"--metric {m}: unknown, choose from {', '.join(METRICS)}")
     exports = find_exports(exports_path)
     scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
+    for w in reference_warnings(exports) if warn else ():
+        warn(f"thresholds recorded on it: {w}")
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     lines = ["# CI thresholds of an implementation's images (`ssct check` compares against them).",
              f"# Written by: {command or 'ssct thresholds record'}", f"# Date: {date}",
@@ -147,6 +150,12 @@ class Result:
     threshold: float
     higher_is_better: bool
     image: str
+    reference_converged: bool | None = None     # the export's reference (None: no record)
+
+    @property
+    def state(self) -> str:
+        """'PASSED' or 'FAILED', marked where the export's reference did not converge."""
+        return reference_status.mark("PASSED" if self.passed else "FAILED", self.reference_converged is False)
 
     @property
     def passed(self) -> bool:
@@ -174,15 +183,34 @@ def check(images, exports_path, thresholds_path, accept_implausible: bool = Fals
     masks = sorted({t["mask"] for t in entries})
     scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
     values = {(e.frame, r.metric, r.mask): (r.value, p.name) for p, e, rows in scored for r in rows}
+    conv = {e.frame: reference_status.status(e.reference.info)["converged"] for e in exports}
+    for w in reference_warnings(exports) if warn else ():
+        warn(w)
     return [Result(t["frame"], t["metric"], t["mask"], float(values[(t["frame"], t["metric"], t["mask"])][0]),
-                   float(t["threshold"]), bool(t["higher_is_better"]), values[(t["frame"], t["metric"], t["mask"])][1])
+                   float(t["threshold"]), bool(t["higher_is_better"]), values[(t["frame"], t["metric"], t["mask"])][1],
+                   conv[t["frame"]])
             for t in entries]
 
 
+def reference_warnings(exports) -> list[str]:
+    """One line per export whose reference did not converge (`reference_status.warning`)."""
+    out = []
+    for e in exports:
+        w = reference_status.warning(reference_status.status(e.reference.info))
+        if w:
+            out.append(f"{e.frame}: {w}")
+    return out
+
+
 def summary(results: list[Result]) -> str:
-    """'N passed, M failed' (pytest's closing line)."""
+    """'N passed, M failed' (pytest's closing line), then how many rest on an unconverged reference."""
     failed = sum(not r.passed for r in results)
-    return f"{len(results) - failed} passed, {failed} failed" if failed else f"{len(results)} passed"
+    line = f"{len(results) - failed} passed, {failed} failed" if failed else f"{len(results)} passed"
+    bad = [r for r in results if r.reference_converged is False]
+    if bad:
+        frames = ", ".join(dict.fromkeys(r.frame for r in bad))
+        line += f"; {len(bad)} of them on an unconverged reference ({frames})"
+    return line
 
 
 def junit_xml(results: list[Result], path, suite: str = "ssct-check") -> Path:
@@ -194,10 +222,14 @@ def junit_xml(results: list[Result], path, suite: str = "ssct-check") -> Path:
     for r in results:
         cmp_ = ">=" if r.higher_is_better else "<="
         case = f'<testcase classname={quoteattr(r.frame)} name={quoteattr(f"{r.metric}[{r.mask}]")}'
+        note = ('<properties><property name="reference" value="unconverged"/></properties>'
+                if r.reference_converged is False else "")
         if r.passed:
-            out.append(case + "/>")
+            out.append(case + (f">{note}</testcase>" if note else "/>"))
         else:
             msg = f"{r.metric} on {r.mask}: {r.value:.6g}, must be {cmp_} {r.threshold:.6g} ({r.image})"
-            out.append(case + f"><failure message={quoteattr(msg)}/></testcase>")
+            if note:
+                msg += " (reference unconverged)"
+            out.append(case + f">{note}<failure message={quoteattr(msg)}/></testcase>")
     out.append("</testsuite></testsuites>")
     return write_text_atomic(Path(path), "\n".join(out) + "\n")

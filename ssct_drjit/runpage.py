@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import reference_status
 from .files import write_text_atomic
 from .pipeline import DEFAULT_MASKS, FrameSpec, prepare_frame, score
 
@@ -95,8 +96,9 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     summary = {"scene": scene_label(frame.scene_name), "hash": frame.content_hash, "overrides": frame.overrides,
                "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()),
                "params": {k: v for k, v in params.to_dict().items() if k != "filter"}, "runs": runs,
-               "reference": {k: ref.info.get(k) for k in ("spp", "spp_mean", "noise_level", "cache_key")},
+               "reference": {**reference_status.status(ref.info), "cache_key": ref.info.get("cache_key")},
                "timings": timings, "metrics": metric_rows, "budget": budget_rows, "budget_info": budget_info}
+    summary["warnings"] = [w for w in (reference_status.warning(summary["reference"]),) if w]
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=str))
     stages.update()
     page = scene_page(out, summary, images, metric_rows, crops=crops,

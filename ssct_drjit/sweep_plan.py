@@ -23,6 +23,7 @@ import subprocess
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from . import reference_status
 from .errors import SSCTError
 from .files import read_toml, write_text_atomic
 from .gbuffer_settings import GBufferSettings
@@ -323,6 +324,7 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
         "prefilter_s": s.prefilter_s, "prefilter_shared": s.prefilter_shared,
         "levels_needed": result.levels_needed, "levels_full": result.levels_full,
         "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
+        **reference_status.row_columns(reference_status.status(ref.info)),   # a path's: all its frames' (score_path_config)
         "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
     }
 
@@ -412,7 +414,8 @@ def score_path_config(prepared, c: Config, sweep_name: str, metrics, masks, vers
                       probe_s=sum(f.probe_s for f in prepared.frames))
     rows = [{**_base_row(sweep_name, c, charged, s0, version, charge_frame), **r,
              "metric_parameters": "{}", **{f"path_{k}": v for k, v in c.path},
-             "path_references_cached": prepared.references_cached} for r in ps.rows()]
+             "path_references_cached": prepared.references_cached, **path_reference_columns(prepared)}
+            for r in ps.rows()]
     config_s = time.perf_counter() - t0
     for r in rows:
         r.pop("parameters", None)
@@ -420,6 +423,12 @@ def score_path_config(prepared, c: Config, sweep_name: str, metrics, masks, vers
     video = webp_bytes(animation_frames(prepared, [ps]), quality=PATH_VIDEO_QUALITY)
     curves = json.dumps({"config_id": c.config_id, "filter": c.filter, "series": series(ps)}, default=_json_default)
     return ConfigOutput(rows, {f"paths/{c.config_id}.webp": video, f"paths/{c.config_id}.json": curves.encode()})
+
+
+def path_reference_columns(prepared) -> dict:
+    """`reference_status.COLUMNS` of a prepared path: every frame's references (both seeds) together."""
+    refs = [f.reference for f in prepared.frames] + list(prepared.second or [])
+    return reference_status.row_columns(reference_status.combined([reference_status.status(r.info) for r in refs]))
 
 
 def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
@@ -473,6 +482,8 @@ def build_table(outdir: str | Path, sweep: Sweep | None = None):
     for p in sorted((out / "rows").glob("*.json")):
         frames.append(pd.DataFrame(json.loads(p.read_text())))
     df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if not df.empty:       # rows older than the reference's convergence columns: unknown (<NA>)
+        df = reference_status.with_columns(df)
     if sweep is not None and not df.empty:   # only this config's configurations
         df = df[df["config_id"].isin({c.config_id for c in sweep.configs})]
     if not df.empty:

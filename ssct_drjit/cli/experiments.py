@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from .. import reference_status
 from ..case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
 from ..errors import SSCTError
 from ..files import write_text_atomic
@@ -29,6 +30,8 @@ def cmd_run(args) -> int:
                   f"(reference noise {r['noise_floor']:.2g})")
     print(f"timings (s): {json.dumps(summary['timings'])}")
     print(f"wrote {page}")
+    for w in summary.get("warnings", []):
+        print(f"ssct: warning: {w}", file=sys.stderr)
     return 0
 
 
@@ -64,10 +67,14 @@ def cmd_path(args) -> int:
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     label = scene_label(spec.scene)
+    refs = [f.reference for f in result.prepared.frames] + list(result.prepared.second or [])
+    ref_status = reference_status.combined([reference_status.status(r.info) for r in refs])
+    unconverged = ref_status["converged"] is False
     summary = {"scene": label, "res": list(spec.res), "roughness": spec.roughness, "path": asdict(path),
                "filters": list(filters), "summary": result.summary(), "temporal": result.temporal,
                "gbuffer_s": round(result.prepared.gbuffer_s, 3), "reference_s": round(result.prepared.reference_s, 3),
-               "references_cached": result.prepared.references_cached,
+               "references_cached": result.prepared.references_cached, "reference": ref_status,
+               "warnings": [w for w in (reference_status.warning(ref_status),) if w],
                **({"jod": jods} if jods else {})}
     write_text_atomic(out / "path.json", json.dumps(summary, indent=1))
     buf = io.StringIO()
@@ -88,16 +95,19 @@ def cmd_path(args) -> int:
             t, fk, rel = s["temporal-relmse"], s["flicker"], s["relmse"]
             print(f"{f:9s} {mk:13s} relMSE mean {rel['mean']:.4g} max {rel['max']:.4g}; "
                   f"temporal error {t['mean']:.4g} (floor {t['noise_floor']:.2g}), flicker {fk['mean']:.4g}")
-    for mk, v in path_verdicts(summary["summary"]).items():
+    for mk, v in path_verdicts(summary["summary"], unconverged).items():
         print(f"closer to the true change over {mk} pixels: {v}")
     cols = " | ".join(filters)
     info = (f"{label}, alpha {spec.roughness if spec.roughness is not None else 'scene'}, {spec.res[0]}x{spec.res[1]}, "
             f"{path.motion} over {path.frames} frames, {path.step_px:g} px a frame, floor '{path.floor}'. "
             f"Video: {cols} | reference composites above, each filter's temporal error |dS - dR|^2 / (R^2 + eps) "
             "below (viridis, 0 .. 0.1; black where disoccluded), from frame 1.")
+    info += "".join(f" WARNING: {w}." for w in summary["warnings"])
     page = path_page(out, f"ssct path {label}", info, [("SSCT per filter and the reference", "path.webp")],
-                     curves, path_table_md(summary["summary"], jods))
+                     curves, path_table_md(summary["summary"], jods, unconverged))
     print(f"wrote {out / 'path.json'}, {out / 'frames.csv'}, {out / 'path.webp'} and {page}")
+    for w in summary["warnings"]:
+        print(f"ssct: warning: {w}", file=sys.stderr)
     return 0
 
 

@@ -3,6 +3,7 @@ format), `check` (the CI gate over its images) and `thresholds record` (the gate
 from a baseline's images); thin loops over `exchange` and `gate`."""
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -40,6 +41,9 @@ def cmd_export(args) -> int:
     for s in specs:
         d = export_frame(s, out / frame_id(s), cache_dir=args.cache_dir)
         print(f"wrote {d}")
+        ref = json.loads((d / "manifest.json").read_text())["reference"]
+        if ref.get("warning"):
+            _warn(f"{frame_id(s)}: {ref['warning']}")
     print(f"{len(specs)} frame(s) in {out}: render each GBuffer, write <frame>.exr holding L_glossy "
           "(docs/exchange.md), then `ssct check IMAGES --exports " + str(out) + " --thresholds T.toml`")
     return 0
@@ -67,9 +71,8 @@ def cmd_check(args) -> int:
     width = max(len(r.name) for r in results)
     for r in results:
         cmp_ = ">=" if r.higher_is_better else "<="
-        state = "PASSED" if r.passed else "FAILED"
         if args.verbose or not r.passed:
-            print(f"{r.name:{width}s}  {state}  {r.value:.5g} (threshold {cmp_} {r.threshold:.5g})")
+            print(f"{r.name:{width}s}  {r.state}  {r.value:.5g} (threshold {cmp_} {r.threshold:.5g})")
     if args.junit_xml:
         gate.junit_xml(results, args.junit_xml)
     print(gate.summary(results))

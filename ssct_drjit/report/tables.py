@@ -6,6 +6,7 @@ the budget also R2's) are called "within the noise".
 from __future__ import annotations
 
 from ..metrics import HIGHER_IS_BETTER
+from ..reference_status import mark, unconverged
 
 
 def swept_keys(df) -> list[str]:
@@ -60,14 +61,19 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
         fl = g.groupby(["scene", "roughness", "mask"]).noise_floor.max()
         if not {"mip", "gaussian"} <= set(piv.columns):
             continue
-        piv = piv.assign(floor=fl)
-        piv["verdict"] = [_verdict(r.mip, r.gaussian, r.floor) for r in piv.itertuples()]
+        unc = g.assign(_u=unconverged(g)).groupby(["scene", "roughness", "mask"])._u.any()
+        piv = piv.assign(floor=fl, unconverged=unc)
+        piv["verdict"] = [mark(_verdict(r.mip, r.gaussian, r.floor), r.unconverged) for r in piv.itertuples()]
+        extra = bool(piv.unconverged.any())      # verdicts on unconverged references: counted apart
         lines += [f"### {title}", "", f"{metric}, cone mapping {cone}; per roughness, median over scenes:", "",
-                  "| alpha | mask | MIP | Gaussian | Gaussian better | within the noise | scenes |", "|---|---|---|---|---|---|---|"]
+                  "| alpha | mask | MIP | Gaussian | Gaussian better | within the noise | "
+                  + ("on an unconverged reference | " if extra else "") + "scenes |",
+                  "|---|---|---|---|---|---|---|" + ("---|" if extra else "")]
         for (a, mask), h in piv.groupby(level=["roughness", "mask"]):
             n = len(h)
             lines.append(f"| {a if a == a else 'scene'} | {mask} | {h.mip.median():.4g} | {h.gaussian.median():.4g} | "
-                         f"{(h.verdict == 'Gaussian').sum()} | {(h.verdict == 'within the noise').sum()} | {n} |")
+                         f"{(h.verdict == 'Gaussian').sum()} | {(h.verdict == 'within the noise').sum()} | "
+                         + (f"{int(h.unconverged.sum())} | " if extra else "") + f"{n} |")
         lines += ["", "Per scene:", "", "| scene | alpha | mask | MIP | Gaussian | noise floor | better |",
                   "|---|---|---|---|---|---|---|"]
         for (scene, a, mask), r in piv.iterrows():
@@ -94,7 +100,8 @@ def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
     if d.empty:
         return None
     cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
-    return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols].mean()
+    d = d.assign(reference_unconverged=unconverged(d).astype(float))      # > 0: some row's reference
+    return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols + ["reference_unconverged"]].mean()
 
 
 def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
@@ -128,10 +135,11 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         # R2 is the frame's, shared by both filters: it cancels in the difference of their cone
         # parts (R3_G - R2) - (R3_M - R2), which only the reference's noise can blur
         floor = max(m.noise_floor, g.noise_floor)
+        unc = bool(m.reference_unconverged > 0 or g.reference_unconverged > 0)
         lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
                      f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
-                     f"{_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor)} | "
-                     f"{_verdict(m.budget_total_relmse, g.budget_total_relmse, max(m.noise_floor, g.noise_floor))} |")
+                     f"{mark(_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor), unc)} | "
+                     f"{mark(_verdict(m.budget_total_relmse, g.budget_total_relmse, floor), unc)} |")
     return "\n".join(lines) + "\n"
 
 

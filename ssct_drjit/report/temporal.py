@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_text_atomic
+from ..reference_status import base_verdict, mark, unconverged
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
 
 VIDEO_CHOICES = ("all", "ssct", "none")     # a report's path videos: every configuration's, SSCT's filters', none
@@ -92,9 +93,10 @@ def ssct_filter_pairs(df, mask: str = "glossy") -> list[dict]:
         floor = float(g.noise_floor.max())
         mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
         mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in ("mip", "gaussian"))
+        unc = bool(unconverged(g).any())
         out.append({"scene": scene, "roughness": r, "motion": motion, "by": by, "floor": floor, "mip": mip,
-                    "gauss": gauss, "mip2": mip2, "gauss2": gauss2,
-                    "verdict": filter_verdict(mip, gauss, floor, mip2, gauss2)})
+                    "gauss": gauss, "mip2": mip2, "gauss2": gauss2, "unconverged": unc,
+                    "verdict": mark(filter_verdict(mip, gauss, floor, mip2, gauss2), unc)})
     return out
 
 
@@ -132,8 +134,10 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         excess = _ratio(max(gauss - floor, 0.0), mip - floor) if mip > floor else "-"     # at the floor: 0
         lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
                      f"{_ratio(gauss2, mip2)} | {excess} | {verdict} |")
+    extra = any(p["unconverged"] for p in pairs)     # verdicts on unconverged references: counted apart
     lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes "
-              "| closer to the truth: Gaussian / MIP / equal / within the noise |", "|---|---|---|---|---|"]
+              "| closer to the truth: Gaussian / MIP / equal / within the noise |"
+              + (" on an unconverged reference |" if extra else ""), "|---|---|---|---|---|" + ("---|" if extra else "")]
 
     def med(v):
         a = np.asarray([x for x in v if x == x])
@@ -142,7 +146,8 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
         v = verdicts[alpha]
         lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count('Gaussian')} / {v.count('MIP')} / "
-                     f"{v.count('equal')} / {v.count('within the noise')} |")
+                     f"{v.count('equal')} / {v.count('within the noise')} |"
+                     + (f" {sum(x != base_verdict(x) for x in v)} |" if extra else ""))
     return "\n".join(lines) + "\n" + _methods_md(df, d, mask, names, med)
 
 
@@ -192,7 +197,7 @@ def path_html(videos: list[tuple[str, str]], curves: list[str], table_md: str = 
     return vids + "<br>" + plots + (md_html(table_md) if table_md else "")
 
 
-def path_table_md(summary: dict, jods: dict | None = None) -> str:
+def path_table_md(summary: dict, jods: dict | None = None, reference_unconverged: bool = False) -> str:
     """`ssct path`'s table (Markdown) from `PathResult.summary()`: per filter and mask the still
     relMSE (mean, p95, max), the temporal error against each reference, its floor, the temporal
     HDR-FLIP, flicker (and JOD); then, with both MIP and the Gaussian, `path_verdicts`."""
@@ -206,23 +211,24 @@ def path_table_md(summary: dict, jods: dict | None = None) -> str:
             lines.append(f"| {f} | {mk} | {rel['mean']:.4g} | {rel['p95']:.4g} | {rel['max']:.4g} | {t['mean']:.4g} | "
                          f"{second:.4g} | {t['noise_floor']:.2g} | {fl['mean']:.4g} | {fk['mean']:.4g} |"
                          + (f" {jods[f]:.3f} |" if jods else ""))
-    verdicts = path_verdicts(summary)
+    verdicts = path_verdicts(summary, reference_unconverged)
     if verdicts:
         lines.append("")
         lines += [f"Closer to the true change over {mk} pixels: {v}." for mk, v in verdicts.items()]
     return "\n".join(lines)
 
 
-def path_verdicts(summary: dict) -> dict:
-    """mask -> `filter_verdict` of MIP against the Gaussian on one path (`PathResult.summary()`);
-    empty without both filters."""
+def path_verdicts(summary: dict, reference_unconverged: bool = False) -> dict:
+    """mask -> `filter_verdict` of MIP against the Gaussian on one path (`PathResult.summary()`),
+    marked where a reference of the path did not converge; empty without both filters."""
     if not {"mip", "gaussian"} <= set(summary):
         return {}
     out = {}
     for mk in summary["mip"]:
         m, g = summary["mip"][mk]["temporal-relmse"], summary["gaussian"][mk]["temporal-relmse"]
-        out[mk] = filter_verdict(m["mean"], g["mean"], max(m["noise_floor"], g["noise_floor"]),
-                                 m.get("second_ref", float("nan")), g.get("second_ref", float("nan")))
+        v = filter_verdict(m["mean"], g["mean"], max(m["noise_floor"], g["noise_floor"]),
+                           m.get("second_ref", float("nan")), g.get("second_ref", float("nan")))
+        out[mk] = mark(v, reference_unconverged)
     return out
 
 
