@@ -16,10 +16,12 @@ camera as every reference, masks), and with floor 'seeds' a second reference per
 next seed; `score_path` traces every frame with one TraceParams (`pipeline.score`) and scores
 each frame (the still metrics) and each frame pair (`temporal.temporal_score`, and HDR-FLIP of
 the frame SSCT shows against the one it would show had it changed as the reference did) over
-the masks. The temporal noise floor is, with floor 'seeds', half the temporal error of the
-second reference's change against the first's (measured: references of a path reuse their
-sample pattern, so their noise is partly the same from frame to frame), with floor 'variance'
-what the references' per-pixel variance puts into an uncorrelated change (an upper bound).
+the masks. Each frame's two references have seeds of their own (`reference_seeds`; a sample
+pattern is keyed by seed and launch order, so with one seed a near-static pair's noise
+cancelled until a glossy pixel came or went: issue 38). The temporal noise floor is, with
+floor 'seeds', half the temporal error of the second reference's change against the first's
+(measured), with floor 'variance' what the references' per-pixel variance puts into an
+uncorrelated change (an upper bound: bilinear weights, not their squares).
 With floor 'seeds' a method's temporal error is also measured against the second reference's
 change: the difference between two methods measured against each reference gives two samples
 of what the references' noise puts into that difference (`report.temporal`'s verdict).
@@ -64,6 +66,12 @@ class PathParams:
         if self.floor not in FLOORS:
             raise SSCTError(f"floor: unknown floor '{self.floor}', choose one of {', '.join(FLOORS)}")
         return self
+
+
+def reference_seeds(seed: int, k: int) -> tuple[int, int]:
+    """Frame k's first and second reference seeds on a path of base seed `seed` (frame 0 keeps
+    `seed`, `seed + 1`): every reference of a path its own, so their noise is independent."""
+    return seed + 2 * k, seed + 2 * k + 1
 
 
 def _rotation(axis, angle: float) -> np.ndarray:
@@ -128,9 +136,11 @@ class PathSpec:
         return f"{self.frame.label} {self.path.motion} {self.path.frames}x{self.path.step_px:g}px"
 
     def frame_spec(self, k: int):
-        """Frame k's FrameSpec: frame 0's, told apart by its place on the path."""
-        p = self.path
-        return replace(self.frame, path_frame=(p.motion, int(p.frames), float(p.step_px), int(k)))
+        """Frame k's FrameSpec: frame 0's, told apart by its place on the path, its reference
+        with the frame's first seed (`reference_seeds`)."""
+        p, ref = self.path, self.frame.reference
+        return replace(self.frame, path_frame=(p.motion, int(p.frames), float(p.step_px), int(k)),
+                       reference=replace(ref, seed=reference_seeds(ref.seed, k)[0]))
 
 
 @dataclass
@@ -187,7 +197,6 @@ def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, pro
     scene_s = time.perf_counter() - t0
     W, H = spec.frame.res
     frames, second, reps = [], [] if spec.path.floor == "seeds" else None, []
-    second_params = replace(spec.frame.reference, seed=spec.frame.reference.seed + 1)
     cameras = None
     try:
         for k in range(int(spec.path.frames)):
@@ -202,6 +211,7 @@ def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, pro
                                          float(np.median(d[finite])) if finite.any() else 1.0)
             if second is not None:
                 t1 = time.perf_counter()
+                second_params = replace(spec.frame.reference, seed=reference_seeds(spec.frame.reference.seed, k)[1])
                 ref2, _ = get_reference(loaded, fr.gbuffer, second_params, cache_dir=cache_dir)
                 second.append(ref2)
                 fr.reference_s += time.perf_counter() - t1
