@@ -209,7 +209,7 @@ def summary(results: list[Result]) -> str:
     bad = [r for r in results if r.reference_converged is False]
     if bad:
         frames = ", ".join(dict.fromkeys(r.frame for r in bad))
-        line += f"; {len(bad)} of them on an unconverged reference ({frames})"
+        line += f"; {len(bad)} on an unconverged reference ({frames})"
     return line
 
 
