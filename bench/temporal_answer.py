@@ -7,7 +7,8 @@ rows (issue 27: the committed reports/temporal).
 
 A cell reads `0.84x G`: the Gaussian's temporal error is 0.84x MIP's and the Gaussian is closer
 to the truth (G), MIP is (M), the two are equal (=, under 5% of the larger error above the floor)
-or the difference is within the references' noise (~).
+or the difference is within the references' noise (~); `!` after it: a reference of the path did
+not reach its target noise (counted apart).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ MARK = {"Gaussian": "G", "MIP": "M", "equal": "=", "within the noise": "~", "-":
 
 
 def matrix(df, mask: str) -> str:
+    from ssct_drjit.reference_status import base_verdict
     from ssct_drjit.report.temporal import ssct_filter_pairs
     pairs = {(p["scene"], p["roughness"]): p for p in ssct_filter_pairs(df, mask)}
     alphas = sorted({r for _, r in pairs if r == r})
@@ -37,12 +39,17 @@ def matrix(df, mask: str) -> str:
             if p is None or not (p["mip"] == p["mip"] and p["gauss"] == p["gauss"]):
                 cells.append("-")
                 continue
-            counts[a][p["verdict"]] = counts[a].get(p["verdict"], 0) + 1
-            cells.append(f"{p['gauss'] / p['mip']:.2f}x {MARK[p['verdict']]}")
+            v = "unconverged" if p.get("unconverged") else p["verdict"]
+            counts[a][v] = counts[a].get(v, 0) + 1
+            cells.append(f"{p['gauss'] / p['mip']:.2f}x {MARK[base_verdict(p['verdict'])]}"
+                         + ("!" if p.get("unconverged") else ""))
         lines.append(f"| {scene} | " + " | ".join(cells) + " |")
     lines.append("| G / M / = / ~ | " + " | ".join(
         " / ".join(str(counts[a].get(k, 0)) for k in ("Gaussian", "MIP", "equal", "within the noise"))
         for a in alphas) + " |")
+    if any(c.get("unconverged") for c in counts.values()):
+        lines.append("| on an unconverged reference (!) | " + " | ".join(str(counts[a].get("unconverged", 0))
+                                                                  for a in alphas) + " |")
     return "\n".join(lines)
 
 
