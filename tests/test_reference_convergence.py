@@ -206,3 +206,14 @@ def test_run_of_a_forced_unconverged_reference(tmp_path, flags, warned):
         assert line.replace(">", "&gt;") in page
     else:
         assert s["warnings"] == [] and "did not converge" not in r.stderr + page
+
+
+def test_reference_command_warns_on_stderr(tmp_path, capsys, mi):
+    """`ssct reference` at 16x12 forced unconverged: the line on stderr."""
+    from ssct_drjit.cli import main
+    assert main(["reference", "spheres", "--res", "16x12", "--full-spp", "0", *UNCONVERGED_FLAGS, "--cache-dir",
+                 str(tmp_path / "cache"), "-o", str(tmp_path / "ref")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("ssct: warning: reference did not converge: noise ") and \
+        err[-1].endswith("> target 0.0001 at the spp cap 8; raise --spp-max or the target"), err
+    assert json.loads((tmp_path / "ref" / "reference.json").read_text())["converged"] is False
