@@ -60,7 +60,7 @@ def main(argv=None):
     from ssct_drjit.trace import TraceParams, trace
     res, time_res = f"{args.res[0]}x{args.res[1]}", f"{args.time_res[0]}x{args.time_res[1]}"
     rows = []
-    for scene in [s for s in BUILTIN if BUILTIN[s].roughness_keys]:
+    for scene in [s for s in BUILTIN if BUILTIN[s].has_roughness_axis]:
         frame = prepare_frame(FrameSpec(scene, 0.0, args.res, gbuffer=CI_GBUFFER), with_reference=False)
         loaded, g = frame.loaded, frame.gbuffer
         gt = prepare_frame(FrameSpec(scene, 0.0, args.time_res, gbuffer=TIMING_GBUFFER),

@@ -54,7 +54,7 @@ def main(argv=None):
     gbuffer = GBufferSettings(direct_spp=a.spp, albedo_spp=a.spp)
     frames = []
     for name, spec in BUILTIN.items():
-        rough = ROUGHNESS if spec.roughness_keys else None
+        rough = ROUGHNESS if spec.has_roughness_axis else None
         frames.append((f"{name}" + (f" a={ROUGHNESS}" if rough else ""),
                        prepare_frame(FrameSpec(name, rough, (W, H), gbuffer=gbuffer), with_reference=False).gbuffer))
     frames.append(("depth 1e-4..1e6 (stress, 16x12)", depth_range()))

@@ -100,7 +100,7 @@ def main(argv=None):
     load0 = os.getloadavg()
     rows = []
     for k, name in enumerate(args.scenes or list(BUILTIN)):
-        rough = 0.1 if BUILTIN[name].roughness_keys else None
+        rough = 0.1 if BUILTIN[name].has_roughness_axis else None
         loaded = load_scene(name, roughness=rough)
         g = render_gbuffer(loaded, W, H)
         order = list(args.variants) if k % 2 == 0 else list(reversed(args.variants))

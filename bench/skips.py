@@ -137,7 +137,7 @@ def section_pixels(args, W, H):
               f"| {d:.1e} | {r['compile']:.2f} s |")
     print(f"(room 100%: kernel {ref['kernel'] * 1e3:.1f} ms, wall {ref['wall'] * 1e3:.1f} ms)")
     for scene in args.scenes:
-        rough = 0.1 if BUILTIN[scene].roughness_keys else None
+        rough = 0.1 if BUILTIN[scene].has_roughness_axis else None
         g = scene_frame(scene, rough, W, H).gbuffer
         t = timed(lambda x: trace(x, p), {"skip": g, "all": trace_all_surfaces(g)}, args.reps)
         a, b = t["skip"], t["all"]

@@ -144,7 +144,7 @@ def render_scene_gbuffers(scenes=None, res=SCENES_RES, roughness=SCENES_ROUGHNES
     out = {}
     scenes = list(scenes or MARCH_SCENES)
     for i, name in enumerate(scenes):
-        a = roughness if BUILTIN[name].roughness_keys else None
+        a = roughness if BUILTIN[name].has_roughness_axis else None
         g = render_gbuffer(load_scene(name, {}, a), *res, direct_spp=spp[0], albedo_spp=spp[1])
         g.meta = {k: v for k, v in g.meta.items() if not k.endswith("_s")}
         spec = FrameSpec(scene=name, roughness=a, res=tuple(res),

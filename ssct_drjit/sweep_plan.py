@@ -20,6 +20,7 @@ import itertools
 import json
 import os
 import subprocess
+import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -111,7 +112,7 @@ def load_config(path: str | Path) -> Sweep:
     """Parse and validate a sweep TOML (see bench/configs/*.toml for the format)."""
     from .metrics import METRICS
     from .prefilter import PREFILTERS
-    from .scenes import BUILTIN
+    from .scenes import BUILTIN, assets_missing
     from .trace import CONE_MAPPINGS
     path = Path(path)
     cfg = read_toml(path, "no such sweep config")
@@ -130,7 +131,9 @@ def load_config(path: str | Path) -> Sweep:
             raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
     scenes = []
     for s in grid["scenes"]:
-        if s in BUILTIN:
+        if s in BUILTIN and assets_missing(s):
+            print(f"ssct: {assets_missing(s)}", file=sys.stderr)
+        elif s in BUILTIN:
             scenes.append(s)
         else:
             p = (path.parent / s).resolve()
@@ -177,7 +180,7 @@ def load_config(path: str | Path) -> Sweep:
     paths = _path_grid(path, cfg.get("path", {}))
     for scene, r, wh, pth, flt, cone, *qv in itertools.product(
             scenes, roughness, res, paths, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
-        if scene in BUILTIN and not BUILTIN[scene].roughness_keys:
+        if scene in BUILTIN and not BUILTIN[scene].has_roughness_axis:
             if r is not roughness[0]:
                 continue          # e.g. roughness-map: its own roughness, one configuration
             r = None
@@ -303,11 +306,13 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
 
 def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> dict:
     """The columns every row of a configuration shares (config_rows)."""
+    from .scenes import content_class
     params, result, warm, first = s.params, s.result, s.warm, s.first
     ref = frame.reference
     return {
         "sweep": sweep_name, "config_id": c.config_id,
         "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
+        "content": content_class(c.scene),
         "roughness": float("nan") if c.roughness is None else c.roughness,
         "width": c.res[0], "height": c.res[1], "filter": c.filter, "cone_mapping": c.cone_mapping,
         **{k: v for k, v in asdict(params).items() if k in QUALITY_KEYS},
@@ -517,11 +522,15 @@ def _reference_cached(specs, cache_dir, variant=None) -> dict:
     from .scenes.loading import roughness_overrides
     root = Path(cache_dir or default_cache_dir())
     loaded, out = {}, {}
+    from .scenes import BUILTIN
     for spec in specs:
-        if spec.scene not in loaded:
-            loaded[spec.scene] = load_scene(spec.scene, None, None, variant)
-        ld = loaded[spec.scene]
-        overrides = roughness_overrides(ld.roughness_keys, spec.roughness) if spec.roughness is not None else {}
+        by_arg = spec.scene in BUILTIN and BUILTIN[spec.scene].roughness_arg   # its hash holds the alpha
+        lk = (spec.scene, spec.roughness if by_arg else None)
+        if lk not in loaded:
+            loaded[lk] = load_scene(spec.scene, None, lk[1], variant)
+        ld = loaded[lk]
+        overrides = roughness_overrides(ld.roughness_keys, spec.roughness) \
+            if spec.roughness is not None and not by_arg else {}
         overrides.update(dict(spec.overrides))
         g = SimpleNamespace(camera=scene_camera(ld, *spec.res),
                             scene={"hash": ld.content_hash, "overrides": overrides},

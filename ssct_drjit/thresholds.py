@@ -124,13 +124,13 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
             raise SSCTError(f"march '{m}': unknown, choose from {', '.join(MARCHES)}")
     out = []
     for s in scenes:
-        bk = buckets.items() if BUILTIN[s].roughness_keys else [(SCENE_BUCKET, None)]
+        bk = buckets.items() if BUILTIN[s].has_roughness_axis else [(SCENE_BUCKET, None)]
         for b, a in bk:
             for f in filters:
                 for m in marches:
                     out.append(Case(s, b, None if a is None else float(a), f, m))
     for s in scenes + ([p for p in PROBE_SCENES if p not in scenes] if every_scene else []):
-        bk = [(SCENE_BUCKET, None)] if not BUILTIN[s].roughness_keys else [(METHOD_BUCKET, buckets[METHOD_BUCKET])]
+        bk = [(SCENE_BUCKET, None)] if not BUILTIN[s].has_roughness_axis else [(METHOD_BUCKET, buckets[METHOD_BUCKET])]
         if "mip" not in filters or "seed" not in marches or METHOD_BUCKET not in buckets:
             continue
         for b, a in bk:

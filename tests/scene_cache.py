@@ -8,7 +8,7 @@ from ssct_drjit.scenes import BUILTIN, load_scene
 
 @lru_cache(maxsize=None)
 def _render(name, width, height, roughness, direct_spp, albedo_spp):
-    rough = roughness if BUILTIN[name].roughness_keys else None   # roughness-map has its own
+    rough = roughness if BUILTIN[name].has_roughness_axis else None   # roughness-map has its own
     return render_gbuffer(load_scene(name, roughness=rough), width, height,
                           direct_spp=direct_spp, albedo_spp=albedo_spp)
 

@@ -290,6 +290,18 @@ class BuiltinScene:
     roughness_keys: tuple[str, ...]   # stable keys set by --roughness
     description: str
     onscreen_reflections: bool = True  # False: nothing reflected is on screen (no march to check)
+    content: str = "flat"              # content class (content.CONTENT_CLASSES): what its surfaces carry
+    roughness_arg: bool = False        # --roughness goes to factory(mi, alpha) (a roughness map scaled by it)
+    assets: bool = False               # reads ../shared/scenes/assets (absent there: an SSCTError)
+    library: str = "core"              # "core": the CI cases' library (MARCH_SCENES); "content": issue 38's
+
+    @property
+    def has_roughness_axis(self) -> bool:
+        """--roughness sets this scene's glossy roughness (keys or the factory's alpha)."""
+        return bool(self.roughness_keys) or self.roughness_arg
+
+
+from . import content as _c  # noqa: E402  (its scenes reuse this module's helpers)
 
 
 BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
@@ -313,8 +325,43 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
                  onscreen_reflections=False),
     BuiltinScene("roughness-map", scene_roughness_map, (),
                  "floor whose GGX alpha varies through a texture (0.01 .. 0.5)"),
+    BuiltinScene("gallery", _c.scene_gallery, ("floor-bsdf.alpha",),
+                 "photographs on brick walls, photo-textured boxes, rough metal floor", content="textured",
+                 library="content"),
+    BuiltinScene("puddles", _c.scene_puddles, (),
+                 "normal-mapped stone floor with flat puddles (alpha / 10 there: a matching roughness map)",
+                 content="normal-mapped", roughness_arg=True, library="content"),
+    BuiltinScene("railing", _c.scene_railing, ("floor-bsdf.alpha",),
+                 "2 cm bars, a slat grate and an alpha-tested leaf cut-out before a sunlit white wall",
+                 content="thin", library="content"),
+    BuiltinScene("window", _c.scene_window, ("floor-bsdf.alpha",),
+                 "dim room, a window onto a sunlit facade (radiance ~15 against ~0.05) over a glossy floor",
+                 content="hdr", library="content"),
+    BuiltinScene("outdoor", _c.scene_outdoor, ("ground-bsdf.alpha",),
+                 "wet plaza under Mitsuba's sunsky: brick and photo-clad buildings", content="outdoor",
+                 library="content"),
+    BuiltinScene("assets-tiles", _c.scene_assets_tiles, (),
+                 "real assets: photographed normal-mapped tiles, the scanned bunny, wood, a leaf cut-out, "
+                 "museum HDR", content="normal-mapped", roughness_arg=True, assets=True, library="content"),
 ]}
 
 
 # the built-in scenes whose reflections the screen-space march can find (tests, CI cases)
-MARCH_SCENES: tuple[str, ...] = tuple(n for n, s in BUILTIN.items() if s.onscreen_reflections)
+MARCH_SCENES: tuple[str, ...] = tuple(n for n, s in BUILTIN.items()
+                                      if s.onscreen_reflections and s.library == "core")
+CORE_SCENES: tuple[str, ...] = tuple(n for n, s in BUILTIN.items() if s.library == "core")
+CONTENT_SCENES: tuple[str, ...] = tuple(n for n, s in BUILTIN.items() if s.library == "content")
+
+
+def content_class(source: str) -> str:
+    """The content class of a scene (`content.CONTENT_CLASSES`); 'user' for a scene file."""
+    return BUILTIN[source].content if source in BUILTIN else "user"
+
+
+def assets_missing(source: str) -> str | None:
+    """Why a built-in that reads ../shared/scenes/assets cannot load here (None: it can)."""
+    if source not in BUILTIN or not BUILTIN[source].assets:
+        return None
+    d = _c.assets_dir()
+    return None if d.is_dir() else f"scene {source}: skipped, it reads {d.name}/ of ../shared/scenes, absent here"
+

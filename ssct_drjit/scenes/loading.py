@@ -60,6 +60,14 @@ def _canonical(obj):
         return hashlib.sha256(np.array(obj).tobytes()).hexdigest()
     if isinstance(obj, np.ndarray):
         return hashlib.sha256(obj.tobytes()).hexdigest()
+    if isinstance(obj, mi.Mesh):                   # a mesh built in code: its buffers and BSDF
+        p = mi.traverse(obj)
+        h = hashlib.sha256()
+        for k in sorted(p.keys()):
+            v = p[k]
+            h.update(k.encode())
+            h.update(np.asarray(v).tobytes() if hasattr(v, "__len__") else repr(v).encode())
+        return h.hexdigest()
     return repr(obj)
 
 
@@ -238,7 +246,7 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     overrides = dict(overrides or {})
     if source in BUILTIN:
         spec = BUILTIN[source]
-        d = spec.factory(mi)
+        d = spec.factory(mi, float(roughness)) if spec.roughness_arg and roughness is not None else spec.factory(mi)
         content = json.dumps({"builtin": source, "version": SCENE_FORMAT_VERSION,
                               "dict": _canonical(d)}, sort_keys=True)
         content_hash = hashlib.sha256(content.encode()).hexdigest()
@@ -264,7 +272,8 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
                              if re.search(r"\.(alpha|alpha_u|alpha_v|roughness)(\.value)?$", k)
                              and _is_glossy_param(loaded, k)))
     loaded.roughness_keys = rkeys
-    if roughness is not None:
+    # a built-in with roughness_arg got it in its factory (its content hash tells the alphas apart)
+    if roughness is not None and not (source in BUILTIN and BUILTIN[source].roughness_arg):
         if not rkeys:
             raise SSCTError(f"scene {name}: --roughness given but it has no roughness parameter")
         apply_overrides(loaded, roughness_overrides(rkeys, roughness))
