@@ -424,6 +424,13 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_GB
         a = g.layer(layer)
         if layer != "depth" and not np.isfinite(a).all():
             raise SSCTError(f"scene {loaded.name}: Mitsuba produced non-finite '{layer}' values")
+    from .scenes.loading import unsupported_bsdfs
+    unsupported = unsupported_bsdfs(loaded)
+    if unsupported:
+        import sys
+        g.meta["unsupported"] = unsupported
+        for line in unsupported:
+            print(f"ssct: warning: {line}", file=sys.stderr)
     return with_layer1(loaded, g, direct_spp, seed) if layers == 2 else g
 
 

@@ -36,6 +36,14 @@ def shared_scenes():
     return SCENES
 
 
+def skip_without_assets(name: str) -> None:
+    """Skip (with the reason) a built-in scene that reads ../shared/scenes/assets where it is absent."""
+    from ssct_drjit.scenes import assets_missing
+    why = assets_missing(name)
+    if why:
+        pytest.skip(why)
+
+
 def pytest_report_header(config):
     from ssct_drjit import llvm_target
     return f"LLVM target: {llvm_target.requested()} (${llvm_target.ENV_VAR}; `make test-isa` runs each)"

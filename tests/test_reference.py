@@ -11,6 +11,8 @@ from ssct_drjit.reference import (ReferenceParams, _Moments, _neighbour_mean, ge
                                   plan_batches, render_reference)
 from ssct_drjit.scenes import BUILTIN, load_scene
 
+from conftest import skip_without_assets
+
 
 def sidak_t(n_tests, dof, alpha=0.01):
     """Two-sided critical |t| for n_tests tests at family-wise significance alpha (Sidak)."""
@@ -23,6 +25,7 @@ def sidak_t(n_tests, dof, alpha=0.01):
 def test_furnace_equals_glossy_albedo(mi, name):
     """L_direct := 1 turns the reference into the lobe's directional albedo, which the GBuffer
     computes on its own code path (the ssct_gbuffer integrator)."""
+    skip_without_assets(name)
     loaded = load_scene(name)
     albedo_spp = 1024
     g = render_gbuffer(loaded, 24, 24, direct_spp=1, albedo_spp=albedo_spp, seed=3)

@@ -6,17 +6,24 @@ from ssct_drjit import SSCTError
 from ssct_drjit.gbuffer import render_gbuffer
 from ssct_drjit.scenes import BUILTIN, load_scene, parse_overrides, scene_info
 
+from conftest import skip_without_assets
+
 
 @pytest.mark.parametrize("name", list(BUILTIN))
 def test_builtin_roughness_is_reported(mi, name):
     spec = BUILTIN[name]
-    loaded = load_scene(name, roughness=0.23 if spec.roughness_keys else None)
+    skip_without_assets(name)
+    loaded = load_scene(name, roughness=0.23 if spec.has_roughness_axis else None)
     g = render_gbuffer(loaded, 24, 24, direct_spp=2, albedo_spp=4)
     mask = g.glossy_mask
     assert mask.sum() >= 10, f"{name}: only {mask.sum()} glossy pixels"
     assert np.isfinite(g.direct).all() and (g.direct >= 0).all()
     if spec.roughness_keys:
         assert np.allclose(g.roughness[mask], 0.23, atol=1e-6), np.unique(g.roughness[mask])
+    elif spec.roughness_arg:   # a map scaled by --roughness: puddles 0.023, stone or tiles 0.23
+        vals = g.roughness[mask]
+        assert vals.min() >= 0.023 - 1e-4 and vals.max() <= 0.23 + 1e-4, (vals.min(), vals.max())
+        assert np.isclose(vals.max(), 0.23, atol=2e-3), vals.max()
     else:  # roughness-map: the stripes 0.01 .. 0.5
         vals = np.unique(np.round(g.roughness[mask], 3))
         assert vals.min() >= 0.0099 and vals.max() <= 0.5001 and len(vals) >= 4, vals

@@ -14,7 +14,7 @@ from . import args as A
 def cmd_scene_list(args) -> int:
     from ..scenes import BUILTIN
     for s in BUILTIN.values():
-        print(f"{s.name:15s} {s.description}")
+        print(f"{s.name:15s} {s.content:14s} {s.description}{' (needs ../shared/scenes/assets)' if s.assets else ''}")
     return 0
 
 

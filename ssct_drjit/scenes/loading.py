@@ -324,3 +324,28 @@ def _shape_name(loaded: LoadedScene, shape, index: int) -> str:
         if loaded.params.properties[real][2] is shape:
             return stable.split(".")[0]
     return shape.id() or f"shape{index}"
+
+
+# BSDF wrappers whose effect the GBuffer export cannot read through Mitsuba's attribute calls
+UNSUPPORTED_WRAPPERS = {
+    "NormalMap": "a normalmap wrapper: the GBuffer carries the unperturbed shading normal and no "
+                 "roughness of the nested BSDF, the reference the normal-mapped lobe (bake the map into "
+                 "vertex normals: scenes.content.grid_floor)",
+    "BumpMap": "a bumpmap wrapper: the GBuffer carries the unperturbed shading normal and no roughness "
+               "of the nested BSDF (bake the bumps into vertex normals)",
+    "MaskBSDF": "a mask (opacity) wrapper: the GBuffer shows the masked surface where it is transparent, "
+                "the reference sees through it (bake the alpha test into geometry: scenes.content.cutout)",
+}
+
+
+def unsupported_bsdfs(loaded: LoadedScene) -> list[str]:
+    """One line per shape whose BSDF is a wrapper in UNSUPPORTED_WRAPPERS: where the GBuffer and
+    the reference see different surfaces (`gbuffer.render_gbuffer` warns with them)."""
+    out = []
+    for shape in loaded.scene.shapes():
+        b = shape.bsdf()
+        name = b.class_name() if b is not None else ""
+        if name in UNSUPPORTED_WRAPPERS:
+            out.append(f"scene {Path(loaded.name).name}: shape '{shape.id()}' has {UNSUPPORTED_WRAPPERS[name]}")
+    return out
+
