@@ -6,7 +6,7 @@ glossy radiance over the same pixels, and the parts between consecutive rungs.
   pixel inside the frame shows (`Reference.screen`); R0 - R1 is what no screen-space method sees.
 - R2 `exact`: the lobe integrated with exact rays on the GBuffer as SSCT sees it: stochastic
   SSR (GGX visible-normal directions, level-0 lookups) with no edge fade, resolve or fallback,
-  averaged over runs of `EXACT_RAYS` stratified rays (one jittered ray per cell of a 4 x 4 grid
+  averaged over runs of `EXACT_RAYS` stratified rays (one jittered ray per cell of a 4 x 8 grid
   of the lobe's sample square) with independent seeds until its noise is below
   `EXACT_NOISE_SHARE` of the cone part (or `EXACT_MAX_RUNS`). Each run is an independent
   randomisation, so the spread of the run means still estimates R2's noise
@@ -39,10 +39,11 @@ PARTS = (("screen", "reference", "screen"), ("march", "screen", "exact"),
 PART_LABELS = {"screen": "screen limit (R0-R1)", "march": "march and GBuffer radiance (R1-R2)",
                "cone": "cone and pre-filter (R2-R3)", "fade": "edge fade and fallback (R3-R4)"}
 METRICS = HEADLINE_METRICS     # each rung scored against R0 and the rung above
-EXACT_RAYS = 16                # SSSR directions per run of R2 (<= trace.MAX_RAYS)
+EXACT_RAYS = 32                # SSSR directions per run of R2 (<= trace.MAX_RAYS)
 EXACT_SAMPLING = "stratified"  # their TraceParams.ray_sampling
-EXACT_MIN_RUNS = 4             # runs always drawn (the noise estimate needs a few)
-EXACT_MAX_RUNS = 128           # at most this many runs (2048 rays per pixel)
+EXACT_MIN_RUNS = 2             # runs every pixel gets (the spread of two estimates its noise; the
+                               # floor is a mean over many pixels, so one degree of freedom each will do)
+EXACT_MAX_RUNS = 64            # at most this many runs (2048 rays per pixel)
 EXACT_NOISE_SHARE = 0.1        # R2 converged: its relMSE noise floor <= this x the cone part
 ONSCREEN_SHARE = 0.9           # mask 'onscreen': R1 carries >= 90% of R0's energy at the pixel
 BLACK = 1e-6                   # a reference luminance at or below this is black (in no screen mask)
@@ -109,11 +110,12 @@ def exact_params(params, rays: int = EXACT_RAYS, sampling: str = EXACT_SAMPLING)
 
 def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None, rays: int = EXACT_RAYS,
                    sampling: str = EXACT_SAMPLING, max_runs: int = EXACT_MAX_RUNS,
-                   noise_share: float = EXACT_NOISE_SHARE, adaptive: bool = True) -> Exact:
+                   noise_share: float = EXACT_NOISE_SHARE, adaptive: bool = True,
+                   min_runs: int = EXACT_MIN_RUNS) -> Exact:
     """R2: mean of SSSR runs (`rays` rays each drawn by `sampling`, seeds 0, 1, ...;
     `exact_params`). Stops after `runs` runs of every pixel when given; else once its relMSE
     noise floor over `mask` is <= `noise_share` x the smallest relMSE of the `cones` (R3
-    images) against it. Every pixel has EXACT_MIN_RUNS runs; with `adaptive` the further runs
+    images) against it. Every pixel has `min_runs` runs; with `adaptive` the further runs
     go to the pixels that lower the floor most per run (n_i ~ sqrt of a pixel's relative
     per-run variance, the allocation that meets the floor with the fewest runs), one more run
     per round, at most `max_runs`; else every pixel gets each run. A pixel's mean is the mean
@@ -138,7 +140,7 @@ def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None
         """The pixels the next run traces (None: every pixel), or False when R2 is done."""
         if runs is not None:
             return None if ex.runs < runs else False
-        if ex.runs < EXACT_MIN_RUNS:
+        if ex.runs < min_runs:
             return None
         if ex.runs >= max_runs or not n_mask:
             return False

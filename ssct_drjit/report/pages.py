@@ -15,7 +15,7 @@ from ..files import write_text_atomic
 from ..reference_status import counts, counts_line, mark
 from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
-from .tables import budget_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
+from .tables import budget_answer_md, content_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
 from .markup import _HEAD, _md_cells, _md_table_html, md_html
 from .temporal import temporal_answer_md, temporal_section
 
@@ -167,7 +167,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
                                for mk in SCREEN_MASKS))
     budget = budget_answer_md(df)
-    still = (budget + "\n" if budget else "") + filter_answer_md(df)
+    content = content_answer_md(df) if "content" in df and df["content"].nunique() > 1 else ""
+    still = (budget + "\n" if budget else "") + (content + "\n" if content else "") + filter_answer_md(df)
     if still.strip():
         answer += (tail if (methods or layers or paths) else "") + still
     names = set(df["method"].unique()) if "method" in df else {"ssct"}

@@ -143,6 +143,65 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
     return "\n".join(lines) + "\n"
 
 
+def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
+    """The filter answer per content class (scenes.content_class): for each pre-filter against
+    MIP, the median over a class's scenes of the ratio of the cone part (R2->R3), of the cone's
+    distance to R2 (R3 against R2, the part's own measure: the part is a difference of two
+    totals) and of the total, per roughness; then whether the Gaussian's answer changes with
+    content. Empty without a budget or a content column."""
+    t = budget_table(df, cone, mask)
+    if t is None or "content" not in df:
+        return ""
+    import numpy as np
+    d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
+           & df["budget_cone_relmse"].notna()]
+    for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
+                 ("depth_filter", "plain")):
+        if k in d:
+            d = d[d[k] == v]
+    cols = ["budget_cone_relmse", "budget_cone_vs_exact_relmse", "budget_total_relmse"]
+    g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False)[cols].mean()
+    filters = [f for f in sorted(d["filter"].unique()) if f != "mip"]
+    if not filters or "mip" not in set(d["filter"]):
+        return ""
+    rows = []
+    for (content, scene, a), h in g.groupby(level=["content", "scene", "roughness"], dropna=False):
+        h = h.droplevel([0, 1, 2])
+        if "mip" not in h.index:
+            continue
+        for f in filters:
+            if f in h.index:
+                rows.append((content, a, f, scene, *(h.loc[f, c] / h.loc["mip", c] if h.loc["mip", c] else np.nan
+                                                     for c in cols)))
+    if not rows:
+        return ""
+    import pandas as pd
+    r = pd.DataFrame(rows, columns=["content", "roughness", "filter", "scene", "part", "distance", "total"])
+    lines = [f"## The filter answer per content ({mask} pixels)", "",
+             "Median over each class's scenes of the pre-filter's value over MIP's (below 1: better than MIP): "
+             "the cone part (R2-R3 of the budget), the cone's distance to the exact screen-space integral "
+             "(relMSE of R3 against R2: the part is a difference of two totals, this is the distance itself) "
+             "and the total (R4 against R0).", "",
+             "| content | alpha | filter | scenes | cone part / MIP | distance / MIP | total / MIP |",
+             "|---|---|---|---|---|---|---|"]
+    med = r.groupby(["content", "roughness", "filter"], dropna=False).agg(
+        scenes=("scene", "nunique"), part=("part", "median"), distance=("distance", "median"),
+        total=("total", "median"))
+    for (content, a, f), m in med.iterrows():
+        lines.append(f"| {content} | {a if a == a else 'scene'} | {f} | {int(m.scenes)} | {m.part:.3f} | "
+                     f"{m.distance:.3f} | {m.total:.3f} |")
+    gauss = r[r["filter"] == "gaussian"]
+    if not gauss.empty:
+        by = gauss.groupby("content")["distance"].median()
+        lines += ["", "Gaussian / MIP on the distance, median over each class's scenes and roughnesses: "
+                  + ", ".join(f"{c} {v:.2f}" for c, v in by.items()) + "."]
+        spread = float(by.max() - by.min()) if len(by) > 1 else 0.0
+        lines.append(f"The answer {'changes' if spread > 0.1 else 'does not change'} with content: "
+                     f"the classes' medians span {by.min():.2f}-{by.max():.2f} "
+                     f"({'more' if spread > 0.1 else 'less'} than 0.1 apart).")
+    return "\n".join(lines) + "\n"
+
+
 class Settings:
     """Attribute access to a configuration's settings (a row, a dict or TraceParams), missing
     fields (or NaN, in a table of several methods) at TraceParams' defaults: what a method's
