@@ -67,10 +67,15 @@ def test_grid_floor_bakes_the_normal_map_into_its_shading_normals(mi):
 def test_content_scene_gbuffer(mi, name):
     from ssct_drjit.gbuffer import render_gbuffer
     skip_without_assets(name)
-    g = render_gbuffer(load_scene(name, roughness=0.2), 48, 36, direct_spp=4, albedo_spp=4)
+    g = render_gbuffer(load_scene(name, roughness=0.2), 40, 30, direct_spp=2, albedo_spp=4)
     m = g.glossy_mask
     assert m.mean() > 0.15, m.mean()
     assert np.isfinite(g.direct).all() and g.direct.max() > 0.1
+    r = g.roughness[m]
+    if BUILTIN[name].roughness_keys:
+        assert np.allclose(r, 0.2, atol=1e-6), np.unique(r)
+    else:                     # roughness_arg: a map scaled by --roughness (puddles 0.02, stone or tiles 0.2)
+        assert r.min() >= 0.02 - 1e-4 and np.isclose(r.max(), 0.2, atol=2e-3), (r.min(), r.max())
     if BUILTIN[name].content == "hdr":
         assert g.direct.max() > 5.0, g.direct.max()       # the sunlit facade, far above 1
     if name == "puddles":                                 # the roughness map and the normal map

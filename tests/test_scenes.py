@@ -4,12 +4,12 @@ import pytest
 
 from ssct_drjit import SSCTError
 from ssct_drjit.gbuffer import render_gbuffer
-from ssct_drjit.scenes import BUILTIN, load_scene, parse_overrides, scene_info
+from ssct_drjit.scenes import BUILTIN, CORE_SCENES, load_scene, parse_overrides, scene_info
 
 from conftest import skip_without_assets
 
 
-@pytest.mark.parametrize("name", list(BUILTIN))
+@pytest.mark.parametrize("name", CORE_SCENES)       # the content scenes: tests/test_content_scenes.py
 def test_builtin_roughness_is_reported(mi, name):
     spec = BUILTIN[name]
     skip_without_assets(name)

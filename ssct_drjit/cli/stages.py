@@ -18,6 +18,15 @@ def cmd_scene_list(args) -> int:
     return 0
 
 
+def cmd_scene_sheet(args) -> int:
+    from ..report.scene_sheet import write_sheet
+    if not str(args.output).lower().endswith(".png"):
+        raise SSCTError(f"-o {args.output}: the contact sheet is a .png")
+    for p in write_sheet(args.output, args.res):
+        print(p)
+    return 0
+
+
 def cmd_scene_info(args) -> int:
     from ..scenes import load_scene, parse_overrides, scene_info
     loaded = load_scene(args.scene, parse_overrides(args.overrides), args.roughness, args.variant)
@@ -269,6 +278,10 @@ def add_commands(sub) -> None:
     info.add_argument("--json", action="store_true", help="print JSON")
     info.add_argument("--all-keys", action="store_true", help="also list every parameter key")
     info.set_defaults(func=cmd_scene_info)
+    sheet = scs.add_parser("sheet", help="a contact sheet of every built-in scene (PNG) and its page (.md)")
+    sheet.add_argument("-o", "--output", default="docs/scenes.png", help="the sheet (default docs/scenes.png)")
+    A.add_res(sheet, (192, 144))
+    sheet.set_defaults(func=cmd_scene_sheet)
 
     gb = sub.add_parser("gbuffer", help="render a scene's GBuffer to one multi-channel EXR")
     A.add_scene_args(gb)

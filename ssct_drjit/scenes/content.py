@@ -12,6 +12,7 @@ hit are then what the GBuffer exports and what the reference integrates, the sam
 """
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -54,17 +55,24 @@ def _resize(img: np.ndarray, size: int) -> np.ndarray:
     return img.reshape(h // f, f, w // f, f, *img.shape[2:]).mean(axis=(1, 3))
 
 
-def photo(name: str, size: int = 256, tint=(1.0, 1.0, 1.0), scale: float = 0.85) -> np.ndarray:
-    """A scikit-image photograph (`PHOTOS`) as linear RGB reflectance in [0, scale] (grey
-    ones tinted), at most `size` pixels on its longer side, row 0 at the top."""
+@functools.lru_cache(maxsize=32)
+def _photo(name: str, size: int, tint: tuple, scale: float) -> np.ndarray:
     import skimage.data
-    if name not in PHOTOS:
-        raise KeyError(name)
     img = getattr(skimage.data, name)()
     img = _resize(img, size) / 255.0
     if img.ndim == 2:
         img = img[..., None] * np.asarray(tint)[None, None, :]
-    return (scale * srgb_to_linear(img[..., :3])).astype(np.float32)
+    out = (scale * srgb_to_linear(img[..., :3])).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
+def photo(name: str, size: int = 256, tint=(1.0, 1.0, 1.0), scale: float = 0.85) -> np.ndarray:
+    """A scikit-image photograph (`PHOTOS`) as linear RGB reflectance in [0, scale] (grey
+    ones tinted), at most `size` pixels on its longer side, row 0 at the top."""
+    if name not in PHOTOS:
+        raise KeyError(name)
+    return _photo(name, int(size), tuple(float(t) for t in tint), float(scale))
 
 
 def _bitmap(mi, rgb: np.ndarray, flip: bool = True, raw: bool = False, wrap: str = "clamp"):

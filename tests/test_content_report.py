@@ -1,0 +1,41 @@
+"""The per-content filter answer (report.tables.content_answer_md) and the scene contact sheet."""
+import numpy as np
+import pandas as pd
+import pytest
+
+from ssct_drjit.report.tables import content_answer_md
+
+
+def _rows(content, scene, alpha, filt, part, dist, total):
+    base = dict(metric="relmse", mask="glossy", cone_mapping="ggx-energy", method="ssct", march="seed",
+                fallback="none", layers=1, depth_filter="plain", content=content, scene=scene,
+                roughness=alpha, filter=filt, budget_cone_relmse=part, budget_cone_vs_exact_relmse=dist,
+                budget_total_relmse=total, budget_exact_noise_floor=1e-5, noise_floor=1e-5,
+                budget_screen_relmse=0.0, budget_march_relmse=0.0, budget_fade_relmse=0.0,
+                reference_converged=True)
+    return base
+
+
+def test_content_answer_gives_each_class_its_median_ratio_and_says_whether_it_moves():
+    rows = []
+    for scene, content, g in (("a", "flat", 1.0), ("b", "flat", 0.98), ("c", "textured", 0.6), ("d", "textured", 0.7)):
+        rows.append(_rows(content, scene, 0.1, "mip", 0.02, 0.04, 0.1))
+        rows.append(_rows(content, scene, 0.1, "gaussian", 0.02 * g, 0.04 * g, 0.1 * g))
+    md = content_answer_md(pd.DataFrame(rows))
+    assert "| flat | 0.1 | gaussian | 2 | 0.990 | 0.990 | 0.990 |" in md
+    assert "| textured | 0.1 | gaussian | 2 | 0.650 | 0.650 | 0.650 |" in md
+    assert "The answer changes with content" in md and "0.65-0.99" in md
+    same = [dict(r, content="flat") for r in rows if r["scene"] in "ab"] + \
+           [dict(r, content="textured", scene=r["scene"] + "2") for r in rows if r["scene"] in "ab"]
+    assert "does not change" in content_answer_md(pd.DataFrame(same))
+    assert content_answer_md(pd.DataFrame(rows).drop(columns=["content"])) == ""
+
+
+@pytest.mark.slow       # two scenes rendered: `make test-all` (CI) runs it
+def test_contact_sheet_tiles_each_scene_with_its_label(mi, tmp_path):
+    from ssct_drjit.report.scene_sheet import COLUMNS, contact_sheet, library_md
+    sheet, skipped = contact_sheet((32, 24), names=["spheres", "gallery"])
+    assert sheet.shape == (24, 32 * COLUMNS, 3) and sheet.dtype == np.uint8 and not skipped
+    assert sheet[:, :64].std() > 10 and sheet[:, 64:].max() == 0      # two tiles, the rest blank
+    md = library_md("scenes.png", (32, 24), [])
+    assert "| gallery | textured | content |" in md and "CC0" in md and "/work" not in md
