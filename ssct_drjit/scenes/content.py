@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .builtin import _box, _diffuse, _floor, _metal, _rect, _sensor
+from .shapes import _box, _diffuse, _floor, _metal, _rect, _sensor
 
 # scikit-image's photographs and textures this module uses, with their licences (skimage.data docs)
 PHOTOS = {
