@@ -100,8 +100,16 @@ def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
     if d.empty:
         return None
     cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
+    cols += [c for c in ("budget_cone_vs_exact_relmse",) if c in d]
     d = d.assign(reference_unconverged=unconverged(d).astype(float))      # > 0: some row's reference
     return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols + ["reference_unconverged"]].mean()
+
+
+def _ratio(a, b, col) -> str:
+    """a[col] / b[col] to 3 decimals, '-' where the column is absent or b's is 0."""
+    if col not in a or col not in b or not b[col] or b[col] != b[col]:
+        return "-"
+    return f"{a[col] / b[col]:.3f}"
 
 
 def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
@@ -122,11 +130,13 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         top = max(BUDGET_PARTS, key=lambda p: med[p])
         lines.append(f"| {a if a == a else 'scene'} | {f} | " + " | ".join(f"{med[p]:.4g}" for p in BUDGET_PARTS)
                      + f" | {med['total']:.4g} | {top} |")
-    lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total; "
+    lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total, "
+              "and the cone's distance to R2 itself (relMSE of R3 against R2: the part is a difference of two "
+              "totals, which can move with resolution where the distance does not); "
               "'within the noise' where the filters differ by less than the reference's noise floor (R2 is the "
               "frame's, the same for both filters: it cancels in their difference, not in their ratio):", "",
-              "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | on the cone part | on the total |",
-              "|---|---|---|---|---|---|---|"]
+              "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | distance to R2: Gaussian / MIP | on the cone part | on the total |",
+              "|---|---|---|---|---|---|---|---|"]
     for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
         h = h.droplevel([0, 1])
         if not {"mip", "gaussian"} <= set(h.index):
@@ -138,6 +148,7 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         unc = bool(m.reference_unconverged > 0 or g.reference_unconverged > 0)
         lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
                      f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
+                     f"{_ratio(g, m, 'budget_cone_vs_exact_relmse')} | "
                      f"{mark(_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor), unc)} | "
                      f"{mark(_verdict(m.budget_total_relmse, g.budget_total_relmse, floor), unc)} |")
     return "\n".join(lines) + "\n"
