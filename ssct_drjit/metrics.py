@@ -129,68 +129,66 @@ def _ciede2000_map(t, r, exposure=0.0):
 
 
 @dataclass(frozen=True)
-class PixelMetric:
-    """A metric as `pixel_map(test, ref, **kwargs) -> (HxW map, parameters)` and
-    `reduce(map, mask) -> value`; `floor(ref, variance, mask)` where the noise floor has a
-    closed form (else `noise_floor` scores a re-noised reference)."""
+class Metric:
+    """One metric, declared once: `pixel_map(test, ref, **kwargs) -> (HxW map, parameters)`,
+    `reduce(map, mask) -> value`, `floor(ref, variance, mask)` where its noise floor has a
+    closed form (else `noise_floor` scores a re-noised reference); which way is better;
+    `perceptual`: it judges what a viewer sees (with a base image: the composites); `default`:
+    its place among the metrics commands score by default (`DEFAULT_METRICS`), None = not one.
+    Adding a metric is adding one record to `METRIC_RECORDS`."""
+    name: str
     pixel_map: Callable
     reduce: Callable = _masked_mean
     floor: Callable | None = None
+    higher_is_better: bool = False
+    perceptual: bool = False
+    headline: bool = False
+    default: int | None = None
+    help: str = ""
+
+    def __call__(self, test, ref, mask=None, variance=None, **kwargs):
+        """(value over the mask, closed-form noise floor or None, parameters)."""
+        t, r, m = _check(test, ref, mask, self.name)
+        pmap, params = self.pixel_map(t, r, **kwargs)
+        floor = None if variance is None or self.floor is None else self.floor(r, variance, m)
+        return self.reduce(pmap, m), floor, params
 
 
-PIXEL_METRICS: dict[str, PixelMetric] = {
-    "rmse": PixelMetric(lambda t, r, **_: (_se(t, r), {}),
-                        lambda se, m: math.sqrt(_masked_mean(se, m)),
-                        lambda r, var, m: math.sqrt(_masked_mean(np.asarray(var).mean(-1), m))),
-    "relmse": PixelMetric(lambda t, r, **_: (_rel_se(t, r), {"eps": RELMSE_EPS}),
-                          floor=lambda r, var, m: _masked_mean((np.asarray(var) / (r ** 2 + RELMSE_EPS)).mean(-1), m)),
-    "smape": PixelMetric(lambda t, r, **_: (_smape_map(t, r), {"eps": SMAPE_EPS})),
-    "psnr": PixelMetric(lambda t, r, exposure=0.0, **_: (
+METRIC_RECORDS = (
+    Metric("rmse", lambda t, r, **_: (_se(t, r), {}),
+           lambda se, m: math.sqrt(_masked_mean(se, m)),
+           lambda r, var, m: math.sqrt(_masked_mean(np.asarray(var).mean(-1), m)), default=7,
+           help="root mean squared error of the linear radiance"),
+    Metric("relmse", lambda t, r, **_: (_rel_se(t, r), {"eps": RELMSE_EPS}),
+           floor=lambda r, var, m: _masked_mean((np.asarray(var) / (r ** 2 + RELMSE_EPS)).mean(-1), m),
+           headline=True, default=0, help="relative MSE, mean((t - r)^2 / (r^2 + eps))"),
+    Metric("smape", lambda t, r, **_: (_smape_map(t, r), {"eps": SMAPE_EPS}), default=5,
+           help="symmetric mean absolute percentage error"),
+    Metric("psnr", lambda t, r, exposure=0.0, **_: (
         _se(tonemap(t, exposure), tonemap(r, exposure)),
-        {"exposure": exposure, "peak": PSNR_PEAK, "on": "tonemapped sRGB"}), _psnr_reduce),
-    "ssim": PixelMetric(lambda t, r, exposure=0.0, **_: _ssim_map(t, r, exposure)),
-    "flip-hdr": PixelMetric(lambda t, r, ppd=67.0, **_: _flip_map(t, r, "HDR", 0.0, ppd)),
-    "flip-ldr": PixelMetric(lambda t, r, exposure=0.0, ppd=67.0, **_: _flip_map(t, r, "LDR", exposure, ppd)),
-    "ciede2000": PixelMetric(lambda t, r, exposure=0.0, **_: _ciede2000_map(t, r, exposure)),
-}
+        {"exposure": exposure, "peak": PSNR_PEAK, "on": "tonemapped sRGB"}), _psnr_reduce,
+        higher_is_better=True, perceptual=True, default=3, help="PSNR of the tonemapped images, peak 1"),
+    Metric("ssim", lambda t, r, exposure=0.0, **_: _ssim_map(t, r, exposure), higher_is_better=True,
+           perceptual=True, default=4, help="mean SSIM (scikit-image, 7x7 window, per channel), tonemapped"),
+    Metric("flip-hdr", lambda t, r, ppd=67.0, **_: _flip_map(t, r, "HDR", 0.0, ppd), perceptual=True,
+           headline=True, default=1, help="HDR-FLIP (NVIDIA flip-evaluator)"),
+    Metric("flip-ldr", lambda t, r, exposure=0.0, ppd=67.0, **_: _flip_map(t, r, "LDR", exposure, ppd),
+           perceptual=True, default=2, help="LDR-FLIP of the tonemapped images"),
+    Metric("ciede2000", lambda t, r, exposure=0.0, **_: _ciede2000_map(t, r, exposure), perceptual=True,
+           default=6, help="mean CIEDE2000 (colour-science) between the tonemapped sRGB images"),
+)
+PIXEL_METRICS: dict[str, Metric] = {m.name: m for m in METRIC_RECORDS}
+METRICS: dict[str, Callable] = PIXEL_METRICS            # name -> callable record
+HIGHER_IS_BETTER = {m.name for m in METRIC_RECORDS if m.higher_is_better}
+PERCEPTUAL = {m.name for m in METRIC_RECORDS if m.perceptual}
+# what every summary leads with: the error of the glossy contribution and what a viewer sees
+# (HDR-FLIP on the composite); the CI thresholds, the error budget and the reports use these
+HEADLINE_METRICS = tuple(m.name for m in METRIC_RECORDS if m.headline)
+DEFAULT_METRICS = tuple(m.name for m in sorted((m for m in METRIC_RECORDS if m.default is not None),
+                                               key=lambda m: m.default))
 
-
-def _whole(name: str, test, ref, mask=None, variance=None, **kwargs):
-    """(value over the mask, closed-form noise floor or None, parameters) of one metric."""
-    pm = PIXEL_METRICS[name]
-    t, r, m = _check(test, ref, mask, name)
-    pmap, params = pm.pixel_map(t, r, **kwargs)
-    floor = None if variance is None or pm.floor is None else pm.floor(r, variance, m)
-    return pm.reduce(pmap, m), floor, params
-
-
-def rmse(test, ref, mask=None, variance=None, **kwargs):
-    return _whole("rmse", test, ref, mask, variance, **kwargs)
-
-
-def relmse(test, ref, mask=None, variance=None, **kwargs):
-    return _whole("relmse", test, ref, mask, variance, **kwargs)
-
-
-def smape(test, ref, mask=None, **kwargs):
-    return _whole("smape", test, ref, mask, **kwargs)
-
-
-def psnr(test, ref, mask=None, exposure=0.0, **kwargs):
-    return _whole("psnr", test, ref, mask, exposure=exposure)
-
-
-def ssim(test, ref, mask=None, exposure=0.0, **kwargs):
-    """Mean SSIM (scikit-image, 7x7 window, per channel) of the tonemapped images over the mask."""
-    return _whole("ssim", test, ref, mask, exposure=exposure)
-
-
-def flip_hdr(test, ref, mask=None, ppd=67.0, **kwargs):
-    return _whole("flip-hdr", test, ref, mask, ppd=ppd)
-
-
-def flip_ldr(test, ref, mask=None, exposure=0.0, ppd=67.0, **kwargs):
-    return _whole("flip-ldr", test, ref, mask, exposure=exposure, ppd=ppd)
+rmse, relmse, smape, psnr, ssim = (PIXEL_METRICS[n] for n in ("rmse", "relmse", "smape", "psnr", "ssim"))
+flip_hdr, flip_ldr, ciede2000 = (PIXEL_METRICS[n] for n in ("flip-hdr", "flip-ldr", "ciede2000"))
 
 
 def flip_map(test, ref, mode="HDR", exposure=0.0, ppd=67.0) -> np.ndarray:
@@ -198,24 +196,6 @@ def flip_map(test, ref, mode="HDR", exposure=0.0, ppd=67.0) -> np.ndarray:
     name = f"flip-{mode.lower()}"
     t, r, _ = _check(test, ref, None, name)
     return _flip_map(t, r, mode, exposure, ppd)[0]
-
-
-def ciede2000(test, ref, mask=None, exposure=0.0, **kwargs):
-    """Mean CIEDE2000 (colour-science) between the tonemapped sRGB images."""
-    return _whole("ciede2000", test, ref, mask, exposure=exposure)
-
-
-METRICS: dict[str, Callable] = {
-    "rmse": rmse, "relmse": relmse, "smape": smape, "psnr": psnr, "ssim": ssim,
-    "flip-hdr": flip_hdr, "flip-ldr": flip_ldr, "ciede2000": ciede2000,
-}
-HIGHER_IS_BETTER = {"psnr", "ssim"}
-# what every summary leads with: the error of the glossy contribution and what a viewer sees
-# (HDR-FLIP on the composite); the CI thresholds, the error budget and the reports use these
-HEADLINE_METRICS = ("relmse", "flip-hdr")
-
-
-PERCEPTUAL = {"psnr", "ssim", "flip-hdr", "flip-ldr", "ciede2000"}
 
 
 def metric(name: str, test, ref, mask=None, mask_name: str = "all", variance=None, base=None,

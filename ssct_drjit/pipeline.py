@@ -29,9 +29,9 @@ from .budget import SCREEN_MASKS
 from .errors import SSCTError
 from .gbuffer_settings import GBufferSettings
 from .probe import ProbeParams
+from .metrics import DEFAULT_METRICS
 from .reference import ReferenceParams
 
-DEFAULT_METRICS = ("relmse", "flip-hdr", "flip-ldr", "psnr", "ssim", "smape", "ciede2000", "rmse")
 DEFAULT_MASKS = SCREEN_MASKS             # every score: the glossy pixels, on and off screen
 DEFAULT_RES = (320, 240)                 # W, H of `ssct run`
 MAX_PIXELS = 16384 * 16384               # the largest frame a resolution may name

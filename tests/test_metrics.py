@@ -148,3 +148,18 @@ def test_evaluate_computes_each_map_once_and_reuses_the_floor_maps(monkeypatch):
         test = IMG * (1.2 if r in rows else 0.9)
         one = metric(r.metric, test, IMG, masks[r.mask], r.mask, variance=var, base=base)
         assert (r.value, r.noise_floor, r.pixels) == (one.value, one.noise_floor, one.pixels)
+
+
+def test_every_metric_is_declared_once_and_the_sets_come_from_the_records():
+    """A metric is one `Metric` record: its better direction, perceptual flag, headline and
+    default place; METRICS, HIGHER_IS_BETTER, PERCEPTUAL, HEADLINE_METRICS and DEFAULT_METRICS
+    are read from the records (pipeline's default is the same tuple)."""
+    from ssct_drjit import metrics as M
+    from ssct_drjit.pipeline import DEFAULT_METRICS
+    names = [m.name for m in M.METRIC_RECORDS]
+    assert len(names) == len(set(names)) and list(M.METRICS) == names
+    assert M.HIGHER_IS_BETTER == {m.name for m in M.METRIC_RECORDS if m.higher_is_better} == {"psnr", "ssim"}
+    assert M.HEADLINE_METRICS == ("relmse", "flip-hdr")
+    assert DEFAULT_METRICS is M.DEFAULT_METRICS and set(DEFAULT_METRICS) == set(names)
+    assert DEFAULT_METRICS[:2] == M.HEADLINE_METRICS
+    assert all(m.help for m in M.METRIC_RECORDS)
