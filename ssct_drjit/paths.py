@@ -125,11 +125,10 @@ class PathSpec:
 
     @property
     def key(self) -> str:
-        import hashlib
-        import json
         from dataclasses import asdict
-        d = json.dumps([self.frame.key, asdict(self.path)], sort_keys=True)
-        return hashlib.sha256(d.encode()).hexdigest()[:16]
+
+        from .keys import digest
+        return digest([self.frame.key, asdict(self.path)], 16)
 
     @property
     def label(self) -> str:

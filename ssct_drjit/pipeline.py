@@ -17,8 +17,6 @@ processes.
 from __future__ import annotations
 
 import gc
-import hashlib
-import json
 import time
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
@@ -85,8 +83,8 @@ class FrameSpec:
         """A stable hex digest of the spec (the same in every process and machine)."""
         d = [self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
              self.gbuffer.key_dict(), asdict(self.reference), asdict(self.probe)]
-        d = json.dumps(d + [list(self.path_frame)] if self.path_frame else d, sort_keys=True, default=str)
-        return hashlib.sha256(d.encode()).hexdigest()[:16]
+        from .keys import digest
+        return digest(d + [list(self.path_frame)] if self.path_frame else d, 16)
 
     @property
     def label(self) -> str:

@@ -22,7 +22,6 @@ the pixel's glossy albedo (the split sum's second factor) and blends it by (1 - 
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -189,24 +188,27 @@ def load_probe(path: str | Path) -> Probe:
 
 
 def probe_key(gbuffer, params: ProbeParams, position) -> str:
-    """Hash of everything that changes a probe of this GBuffer's scene."""
+    """The probe's content key (`keys.CACHED['probe']`: the code of the integrator that renders
+    it included): the scene, overrides, parameters, position, Mitsuba's version and variant."""
     import mitsuba as mi
+
+    from . import keys
     payload = {"version": PROBE_VERSION, "scene": gbuffer.scene.get("hash"),
                "overrides": gbuffer.scene.get("overrides", {}),
                "params": {k: v for k, v in asdict(params).items() if k != "at"},
                "position": [round(float(c), 9) for c in position],
                "mitsuba": mi.__version__, "variant": mi.variant()}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    return keys.CACHED["probe"].key(payload)
 
 
 def get_probe(loaded, gbuffer, params: ProbeParams | None = None, cache_dir=None) -> tuple[Probe, bool]:
     """The cached probe of `loaded` at `gbuffer`'s camera (or params.at); (probe, from_cache).
-    Cached beside the references (`reference.default_cache_dir`), written atomically."""
-    from .reference import default_cache_dir
+    Cached beside the references (`keys.CACHED['probe']`), written atomically."""
+    from . import keys
     params = (params or ProbeParams()).validate()
     position = np.asarray(params.at if params.at is not None else gbuffer.camera.origin, np.float64)
     key = probe_key(gbuffer, params, position)
-    path = Path(cache_dir or default_cache_dir()) / "probes" / key[:2] / f"{key}.exr"
+    path = keys.files("probe", key, cache_dir)[0]
     if path.is_file():
         try:
             return load_probe(path), True

@@ -9,7 +9,6 @@ or the sample cap.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -103,36 +102,32 @@ def noise_level(mean, var) -> float:
     return float(np.sqrt(np.mean(var))) / max(mu, REL_ERROR_EPS)
 
 
-# the modules a reference's pixels depend on (besides the scene, camera and parameters)
-REFERENCE_SOURCES = ("reference.py", "integrators.py", "lobes.py", "gbuffer.py", "camera.py", "exr.py")
+def reference_key(scene_hash, overrides: dict, camera_json: str, params: ReferenceParams, layers: int = 1) -> str:
+    """The reference's content key (`keys.CACHED['reference']`: its code included): the scene's
+    content, the overrides, the camera, the parameters, Mitsuba's version and the variant. Not
+    the LLVM target: instruction sets move a reference by float rounding, far below its stated
+    noise."""
+    import mitsuba as mi
 
-
-def code_hash() -> str:
-    """Hash of the reference code (`REFERENCE_SOURCES`): a change to it renders references again."""
-    here = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    for name in REFERENCE_SOURCES:
-        h.update(name.encode() + b"\0" + (here / name).read_bytes())
-    return h.hexdigest()[:16]
+    from . import keys
+    payload = {"version": REFERENCE_VERSION, "scene": scene_hash, "overrides": dict(overrides or {}),
+               "camera": json.loads(camera_json), "params": asdict(params), "mitsuba": mi.__version__,
+               "variant": mi.variant()}
+    if layers == 2:
+        payload["layers"] = 2     # `onscreen` counts layer-1 hits too (one-layer keys unchanged)
+    return keys.CACHED["reference"].key(payload)
 
 
 def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
-    """Hash of everything that changes the reference image: the scene's content, the camera,
-    the parameters, the reference code, Mitsuba's version and the variant. Not the LLVM target:
-    instruction sets move a reference by float rounding, far below its stated noise."""
-    import mitsuba as mi
-    cam = json.loads(gbuffer.camera.to_json())
-    payload = {"version": REFERENCE_VERSION, "code": code_hash(), "scene": gbuffer.scene.get("hash"),
-               "overrides": gbuffer.scene.get("overrides", {}), "camera": cam,
-               "params": asdict(params), "mitsuba": mi.__version__, "variant": mi.variant()}
-    if gbuffer.layer1 is not None:
-        payload["layers"] = 2     # `onscreen` counts layer-1 hits too (one-layer keys unchanged)
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    """`reference_key` of a GBuffer's scene, camera and layers."""
+    return reference_key(gbuffer.scene.get("hash"), gbuffer.scene.get("overrides", {}), gbuffer.camera.to_json(),
+                         params, 2 if gbuffer.layer1 is not None else 1)
 
 
 def default_cache_dir() -> Path:
-    env = os.environ.get("SSCT_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "ssct-eval" / "references"
+    """The cache root (`keys.default_root`)."""
+    from .keys import default_root
+    return default_root()
 
 
 LAUNCH_BATCHES_MIN = 1024       # pixel-batches a later adaptive round launches at least (launch efficiency)
@@ -469,9 +464,10 @@ def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = Non
     """The cached reference for (scene, overrides, camera, params, Mitsuba), rendering it if
     missing. Returns ReferenceResult(reference, from_cache)."""
     params = (params or ReferenceParams()).validate()
+    from . import keys
     key = cache_key(gbuffer, params)
-    folder = Path(cache_dir or default_cache_dir()) / key[:2] / key
-    if (folder / "reference.json").is_file() and (folder / "reference.exr").is_file():
+    folder = keys.location("reference", key, cache_dir)
+    if keys.is_cached("reference", key, cache_dir):
         ref = load_reference(folder)
         if ref.radiance.shape[:2] == (gbuffer.height, gbuffer.width):
             ref.info["cache_key"] = key

@@ -15,7 +15,6 @@ beside its row file it writes paths/<config_id>.webp (the video) and .json (per-
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import os
@@ -59,9 +58,9 @@ class Config:
 
     @property
     def config_id(self) -> str:
+        from .keys import digest
         key = [self.scene, self.roughness, list(self.res), self.filter, self.cone_mapping, list(self.quality)]
-        key = json.dumps(key + [list(self.path)] if self.path else key, sort_keys=True)
-        return hashlib.sha256(key.encode()).hexdigest()[:16]
+        return digest(key + [list(self.path)] if self.path else key, 16)
 
 
 @dataclass
@@ -514,13 +513,11 @@ def status(sweep: Sweep, outdir) -> tuple[int, int]:
 def _reference_cached(specs, cache_dir, variant=None) -> dict:
     """FrameSpec -> is its reference in the cache (the key `reference.cache_key` computes from the
     scene's hash, overrides, camera and parameters), each scene loaded once."""
-    from types import SimpleNamespace
-
+    from . import keys
     from .gbuffer import scene_camera
-    from .reference import cache_key, default_cache_dir
+    from .reference import reference_key
     from .scenes import load_scene
     from .scenes.loading import roughness_overrides
-    root = Path(cache_dir or default_cache_dir())
     loaded, out = {}, {}
     from .scenes import BUILTIN
     for spec in specs:
@@ -532,11 +529,9 @@ def _reference_cached(specs, cache_dir, variant=None) -> dict:
         overrides = roughness_overrides(ld.roughness_keys, spec.roughness) \
             if spec.roughness is not None and not by_arg else {}
         overrides.update(dict(spec.overrides))
-        g = SimpleNamespace(camera=scene_camera(ld, *spec.res),
-                            scene={"hash": ld.content_hash, "overrides": overrides},
-                            layer1=object() if spec.gbuffer.layers == 2 else None)
-        key = cache_key(g, spec.reference)
-        out[spec] = (root / key[:2] / key / "reference.json").is_file()
+        key = reference_key(ld.content_hash, overrides, scene_camera(ld, *spec.res).to_json(), spec.reference,
+                            spec.gbuffer.layers)
+        out[spec] = keys.is_cached("reference", key, cache_dir)
     return out
 
 
