@@ -29,7 +29,7 @@ def measure(config: str) -> list[dict]:
     from ssct_drjit import budget as B
     from ssct_drjit.metrics import relmse
     from ssct_drjit.pipeline import prepare_frame
-    from ssct_drjit.sweep_plan import config_params, frame_spec, load_config
+    from ssct_drjit.sweeps import config_params, frame_spec, load_config
     sweep = load_config(config)
     groups: dict = {}
     for c in sweep.configs:

@@ -28,8 +28,8 @@ def main(argv=None):
     ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     use_variant()
-    from ssct_drjit.sweep import run_sweep
-    from ssct_drjit.sweep_plan import dry_run, load_config
+    from ssct_drjit.sweeps import run_sweep
+    from ssct_drjit.sweeps import dry_run, load_config
     lines = ["| config | dry run (s) | its estimate |", "|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for cfg in sorted((ROOT / "bench" / "configs").glob("*.toml")):

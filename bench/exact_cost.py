@@ -25,9 +25,9 @@ from ssct_drjit import use_variant  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sweep_tables import emit  # noqa: E402
 
-SCENES = ("spheres", "cbox-glossy", "corridor", "mirror-wall", "occluders")
+SCENES = ("spheres", "cbox-glossy", "corridor", "mirror-wall", "occluders", "gallery")
 ALPHAS = (0.05, 0.2)
-OLD = dict(rays=64, sampling="random", max_runs=32)     # R2 before issue 38
+OLD = dict(rays=64, sampling="random", max_runs=32, min_runs=4, adaptive=False)     # R2 before issue 38
 
 
 def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
@@ -50,7 +50,8 @@ def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
             row = {"scene": scene, "alpha": alpha}
             for name, kw in (("old", OLD), ("new", {})):
                 ex = B.exact_integral(g, TraceParams(), cones=cones, mask=mask, **kw)
-                row.update({f"{name}_runs": ex.runs, f"{name}_rays": ex.rays, f"{name}_s": ex.seconds,
+                row.update({f"{name}_runs": ex.runs, f"{name}_rays": ex.rays_traced / max(int(mask.sum()), 1),
+                            f"{name}_s": ex.seconds,
                             f"{name}_floor": B.noise_floor(ex.variance, ex.radiance, mask)})
                 if name == "old":
                     cone = min(relmse(c, ex.radiance, mask)[0] for c in cones)
@@ -59,7 +60,7 @@ def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
             # the new scheme at the old one's noise: continue until its floor is <= the old floor
             eq = B.exact_integral(g, TraceParams(), cones=cones, mask=mask,
                                   noise_share=row["old_floor"] / max(cone, 1e-30))
-            row.update({"eq_runs": eq.runs, "eq_rays": eq.rays, "eq_s": eq.seconds,
+            row.update({"eq_runs": eq.runs, "eq_rays": eq.rays_traced / max(int(mask.sum()), 1), "eq_s": eq.seconds,
                         "eq_floor": B.noise_floor(eq.variance, eq.radiance, mask)})
             # the two R2 agree within their noise (the same integral)
             z2 = ((old.radiance - eq.radiance) ** 2 / (old.variance + eq.variance + 1e-12)).mean(-1)[mask]
@@ -73,26 +74,30 @@ def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
 
 def table(rows, res, load) -> str:
     from ssct_drjit import budget as B
-    head = ["scene", "alpha", "cone part", "old runs x 64", "old s", "old floor", f"new runs x {B.EXACT_RAYS}",
-            "new s", "new floor", "old / new s", f"equal noise: runs x {B.EXACT_RAYS}", "s", "old / new s",
-            "mean z^2 old vs new"]
-    out = [f"R2 at {res[0]}x{res[1]}: old = independent runs of 64 rays, at least 4 runs; new = "
-           f"`budget.exact_integral` ({B.EXACT_SAMPLING} runs of {B.EXACT_RAYS} rays, at least "
-           f"{B.EXACT_MIN_RUNS}). Stop rule: noise floor <= {B.EXACT_NOISE_SHARE} x the cone part "
-           f"(the smaller pre-filter's R3 against R2). Load before the run: {load}.", "",
+    head = ["scene", "alpha", "cone part", "old rays", "old s", "old floor", "new rays", "new s", "new floor",
+            "old / new rays", "equal noise: new rays", "s", "old / new rays", "mean z^2 old vs new"]
+    out = [f"R2 at {res[0]}x{res[1]}: old = independent runs of 64 rays, 4 runs for every pixel; new = "
+           f"`budget.exact_integral` ({B.EXACT_SAMPLING} runs of {B.EXACT_RAYS} rays, {B.EXACT_MIN_RUNS} for "
+           "every pixel, then runs where they lower the noise floor most). Stop rule: noise floor <= "
+           f"{B.EXACT_NOISE_SHARE} x the cone part (the smaller pre-filter's R3 against R2). Rays: traced per "
+           "glossy pixel (the cost that does not depend on the machine's load); seconds: wall clock of R2. "
+           f"Load before the run: {load}.", "",
            "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    tot = {"old": 0.0, "new": 0.0, "eq": 0.0}
+    tot = {k: 0.0 for k in ("old_rays", "new_rays", "eq_rays", "old_s", "new_s", "eq_s")}
     for r in rows:
         for k in tot:
-            tot[k] += r[f"{k}_s"]
+            tot[k] += r[k]
         out.append("| " + " | ".join([
-            r["scene"], f"{r['alpha']:g}", f"{r['cone']:.3g}", str(r["old_runs"]), f"{r['old_s']:.1f}",
-            f"{r['old_floor']:.2g}", str(r["new_runs"]), f"{r['new_s']:.1f}", f"{r['new_floor']:.2g}",
-            f"{r['old_s'] / r['new_s']:.1f}", str(r["eq_runs"]), f"{r['eq_s']:.1f}",
-            f"{r['old_s'] / r['eq_s']:.1f}", f"{r['z2']:.2f}"]) + " |")
-    out += ["", f"Total seconds: old {tot['old']:.0f}, new {tot['new']:.0f} ({tot['old'] / tot['new']:.1f}x "
-            f"cheaper at the stop rule), new at the old noise {tot['eq']:.0f} ({tot['old'] / tot['eq']:.1f}x "
-            "cheaper at equal noise). Mean z^2 near 1: the old and new R2 agree within their noise."]
+            r["scene"], f"{r['alpha']:g}", f"{r['cone']:.3g}", f"{r['old_rays']:.0f}", f"{r['old_s']:.1f}",
+            f"{r['old_floor']:.2g}", f"{r['new_rays']:.0f}", f"{r['new_s']:.1f}", f"{r['new_floor']:.2g}",
+            f"{r['old_rays'] / r['new_rays']:.1f}", f"{r['eq_rays']:.0f}", f"{r['eq_s']:.1f}",
+            f"{r['old_rays'] / r['eq_rays']:.1f}", f"{r['z2']:.2f}"]) + " |")
+    ratios = [r["old_rays"] / r["eq_rays"] for r in rows]
+    out += ["", f"Over these frames: {tot['old_rays'] / tot['new_rays']:.1f}x fewer rays at the stop rule "
+            f"({tot['old_s'] / tot['new_s']:.1f}x in seconds), {tot['old_rays'] / tot['eq_rays']:.1f}x fewer at the "
+            f"old noise ({tot['old_s'] / tot['eq_s']:.1f}x in seconds; per frame {min(ratios):.1f}-{max(ratios):.1f}x). "
+            "Mean z^2 near 1 (above it by the few runs' noisy variances): the old and new R2 agree within "
+            "their noise."]
     return "\n".join(out)
 
 

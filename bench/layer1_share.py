@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     import ssct_drjit  # noqa: F401
     from ssct_drjit.pipeline import prepare_frame
     from ssct_drjit.reference import get_reference
-    from ssct_drjit.sweep_plan import frame_spec, load_config
+    from ssct_drjit.sweeps import frame_spec, load_config
     sw = load_config(a.config)
     specs = {}
     for c in sw.configs:

@@ -244,7 +244,7 @@ def main(argv=None):
     reference = ReferenceParams(target_rel_error=args.target_rel_error, spp_max=16384, full_spp=0)
     groups = {}          # FrameSpec -> [TraceParams kwargs]
     if args.config:
-        from ssct_drjit.sweep_plan import frame_spec, load_config
+        from ssct_drjit.sweeps import frame_spec, load_config
         sweep = load_config(args.config)
         for c in sweep.configs:
             groups.setdefault(frame_spec(sweep, c), []).append(

@@ -46,7 +46,7 @@ def main(argv=None):
     use_variant()
     from ssct_drjit.metrics import evaluate, flip_map, metric
     from ssct_drjit.pipeline import frame_discontinuity, prepare_frame
-    from ssct_drjit.sweep_plan import config_params, frame_spec, load_config, still_spec
+    from ssct_drjit.sweeps import config_params, frame_spec, load_config, still_spec
     from ssct_drjit.trace import trace
     sweep = load_config(args.config)
     c = next(c for c in sweep.configs if c.scene == args.scene and c.roughness == args.alpha and c.filter == "mip")

@@ -176,7 +176,7 @@ def save(path, inputs: dict[str, FrameInputs], res, seeds, command: str = "") ->
     import drjit as dr
     import mitsuba as mi
     from . import llvm_target
-    from .sweep_plan import code_version
+    from .sweeps import code_version
     path = Path(path)
     arrays, entries = {}, {}
     for fid, fi in inputs.items():

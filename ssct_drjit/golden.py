@@ -263,7 +263,7 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None, inputs=None,
     diffs against the previous file (empty when there was none) so the caller can say what
     changed."""
     from . import case_inputs
-    from .sweep_plan import code_version
+    from .sweeps import code_version
     case_list = list(case_list or cases())
     inputs = Path(inputs or inputs_file())
     if render:

@@ -67,6 +67,11 @@ class PathParams:
             raise SSCTError(f"floor: unknown floor '{self.floor}', choose one of {', '.join(FLOORS)}")
         return self
 
+    @property
+    def references_per_frame(self) -> int:
+        """References rendered per frame: two with floor 'seeds' (the measured floor), else one."""
+        return 2 if self.floor == "seeds" else 1
+
 
 def reference_seeds(seed: int, k: int) -> tuple[int, int]:
     """Frame k's first and second reference seeds on a path of base seed `seed` (frame 0 keeps
@@ -122,6 +127,20 @@ class PathSpec:
     picklable: a Dask task's input, as a FrameSpec is)."""
     frame: object
     path: PathParams
+    is_path = True                  # the unit protocol (pipeline.FrameSpec has the same members)
+
+    @property
+    def still(self):
+        """Frame 0's FrameSpec."""
+        return self.frame
+
+    @property
+    def frames(self) -> int:
+        return int(self.path.frames)
+
+    @property
+    def references_per_frame(self) -> int:
+        return self.path.references_per_frame
 
     @property
     def key(self) -> str:
@@ -148,6 +167,7 @@ class PreparedPath:
     and where each frame pair's pixels were in the frame before (`temporal.reproject`)."""
     spec: PathSpec
     frames: list
+    is_path = True                  # pipeline.Frame: False
     second: list | None
     reprojections: list          # [None, rp(1 <- 0), rp(2 <- 1), ...]
     gbuffer_s: float = 0.0       # every frame's scene load and GBuffer, seconds
@@ -195,7 +215,7 @@ def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, pro
     loaded = load_scene(spec.frame.scene, dict(spec.frame.overrides), spec.frame.roughness, variant)
     scene_s = time.perf_counter() - t0
     W, H = spec.frame.res
-    frames, second, reps = [], [] if spec.path.floor == "seeds" else None, []
+    frames, second, reps = [], [] if spec.references_per_frame == 2 else None, []
     cameras = None
     try:
         for k in range(int(spec.path.frames)):

@@ -77,6 +77,15 @@ class FrameSpec:
     reference: ReferenceParams = ReferenceParams()
     probe: ProbeParams = ProbeParams()
     path_frame: tuple = ()
+    # the unit protocol a sweep runs on (paths.PathSpec has the same members)
+    is_path = False
+    frames = 1
+    references_per_frame = 1
+
+    @property
+    def still(self) -> "FrameSpec":
+        """The frame itself (a path's: its frame 0)."""
+        return self
 
     @property
     def key(self) -> str:
@@ -97,6 +106,7 @@ class FrameSpec:
 class Frame:
     """A prepared frame: inputs of the tracer and everything its output is judged against."""
     spec: FrameSpec
+    is_path = False               # paths.PreparedPath: True
     gbuffer: object               # gbuffer.GBuffer
     reference: object             # reference.Reference
     masks: dict[str, np.ndarray]  # metrics.standard_masks of the reference (HxW bool)

@@ -141,5 +141,5 @@ def check_spec(spec, filters=("mip",), lanes: int = 1, reference: bool = True, p
     spec.gbuffer.validate()
     spec.reference.validate()
     held = 0.0 if path is None else path_held_bytes(spec.res, path.frames, spec.gbuffer.layers,
-                                                    2 if path.floor == "seeds" else 1)
+                                                    path.references_per_frame)
     check_memory(spec.res, filters, spec.gbuffer.layers, spec.reference.spp_batch, lanes, reference, held=held)

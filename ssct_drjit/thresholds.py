@@ -310,7 +310,7 @@ def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS
     `seeds` on them and the CI values' change under every other LLVM target (`targets`, default:
     all this CPU runs), and write the thresholds TOML (temporary file, then rename)."""
     from . import case_inputs
-    from .sweep_plan import code_version
+    from .sweeps import code_version
     seeds = [int(k) for k in seeds]
     if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")

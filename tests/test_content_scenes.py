@@ -108,7 +108,7 @@ def test_the_export_names_the_wrappers_it_cannot_read(mi, capsys):
 def test_asset_scenes_without_the_assets_fail_in_one_line_and_sweeps_skip_them(monkeypatch, tmp_path, capsys):
     from ssct_drjit import SSCTError
     from ssct_drjit.scenes import assets_missing
-    from ssct_drjit.sweep_plan import load_config
+    from ssct_drjit.sweeps import load_config
     monkeypatch.setenv("SSCT_SHARED_DIR", str(tmp_path / "nowhere"))
     assert "assets-tiles: skipped" in assets_missing("assets-tiles") and assets_missing("gallery") is None
     with pytest.raises(SSCTError, match=r"^floor_tiles.jpg: missing from ../shared/scenes/assets"):

@@ -69,7 +69,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_package_imports_form_no_circle():
     graph = import_graph(modules())
-    assert "ssct_drjit.sweep_plan" in graph["ssct_drjit.distributed"]       # the graph sees imports
+    assert "ssct_drjit.sweeps.rows" in graph["ssct_drjit.sweeps.cluster"]       # the graph sees imports
     found = cycles(graph)
     assert not found, "import circles: " + "; ".join(
         " <-> ".join(f"{m} (imports {', '.join(sorted(graph[m] & set(c)))})" for m in c) for c in found)

@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from ssct_drjit import SSCTError
-from ssct_drjit.sweep import run_sweep
-from ssct_drjit.sweep_plan import Config, load_config
+from ssct_drjit.sweeps import run_sweep
+from ssct_drjit.sweeps import Config, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH_TINY = ROOT / "bench" / "configs" / "path-tiny.toml"
@@ -104,7 +104,7 @@ def test_a_path_sweep_on_dask_gives_the_same_rows(tmp_path, mi):
 
 
 def test_a_path_sweeps_dry_run_counts_its_frames(tmp_path):
-    from ssct_drjit.sweep_plan import dry_run
+    from ssct_drjit.sweeps import dry_run
     text = dry_run(load_config(PATH_TINY), tmp_path / "none", calibrate=False)
     assert "2 to run on 1 paths (4 frames)" in text and "of 8 cached" in text
 
@@ -131,7 +131,7 @@ def test_dry_run_rates_from_path_rows_are_per_frame(tmp_path):
     rendered, two a frame with floor 'seeds'), as a still frame's row gives them; a path whose
     references came partly from the cache does not set the reference rate; rows of another
     config in the folder (a staged sweep's) give the rates too."""
-    from ssct_drjit.sweep_plan import _row_rates, dry_run
+    from ssct_drjit.sweeps.estimate import _row_rates, dry_run
     rows = tmp_path / "out" / "rows"
     path = {"path_frames": 4, "path_floor": "seeds", "config_s": 40.0, "gbuffer_s": 8.0,
             "reference_s": 16.0, "reference_cached": False, "path_references_cached": 0}
@@ -151,12 +151,13 @@ def test_dry_run_rates_from_path_rows_are_per_frame(tmp_path):
 def test_a_path_sweeps_calibration_scores_a_short_path_without_the_budget(tmp_path, monkeypatch):
     """With no earlier rows a path sweep calibrates on short paths of its motion, scored as its
     rows are (a still frame's error budget is no part of a path's task), and writes nothing."""
-    from ssct_drjit import sweep_plan
+    from ssct_drjit import sweeps
+    from ssct_drjit.sweeps import score
     calls = []
-    real = sweep_plan.score_path_config
-    monkeypatch.setattr(sweep_plan, "budget_columns", lambda *a, **k: pytest.fail("a path ran the budget"))
-    monkeypatch.setattr(sweep_plan, "score_path_config", lambda p, *a, **k: calls.append(len(p.frames)) or real(p, *a, **k))
-    text = sweep_plan.dry_run(load_config(PATH_TINY), tmp_path / "none", cache_dir=tmp_path / "cache")
-    assert calls == [sweep_plan.CALIBRATION_PATH_FRAMES] * 2 and "rates from 2 calibration frames" in text
+    real = score.score_path_config
+    monkeypatch.setattr(score, "budget_columns", lambda *a, **k: pytest.fail("a path ran the budget"))
+    monkeypatch.setattr(score, "score_path_config", lambda p, *a, **k: calls.append(len(p.frames)) or real(p, *a, **k))
+    text = sweeps.dry_run(load_config(PATH_TINY), tmp_path / "none", cache_dir=tmp_path / "cache")
+    assert calls == [sweeps.CALIBRATION_PATH_FRAMES] * 2 and "rates from 2 calibration frames" in text
     est = text.split("total ")[1].split(" in this process")[0]
     assert float(est.split()[0]) > 0 and not (tmp_path / "none").exists()

@@ -14,7 +14,7 @@ from ssct_drjit import SSCTError, use_variant
 mi = use_variant()
 
 from ssct_drjit import preflight  # noqa: E402
-from ssct_drjit.sweep_plan import dry_run, load_config  # noqa: E402
+from ssct_drjit.sweeps import dry_run, load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,7 +99,7 @@ def test_dry_run_states_the_plan_and_writes_nothing(tmp_path):
     """tiny.toml: the plan, cached references and a finite estimate from the calibration frames,
     nothing in the results folder; after the run, nothing left to run. (How long the dry runs
     take and how close the estimate comes: bench/dry_run.py, not a timed assert.)"""
-    from ssct_drjit.sweep import run_sweep
+    from ssct_drjit.sweeps import run_sweep
     sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
     text = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "calibration")
     assert not (tmp_path / "out").exists()            # a dry run writes nothing to the results folder
@@ -115,7 +115,7 @@ def test_dry_run_states_the_plan_and_writes_nothing(tmp_path):
 
 @pytest.mark.slow       # a sweep and a dry run (10 s): `make test-all` (CI) runs it
 def test_dry_run_of_a_resumed_sweep_takes_the_rates_of_its_rows(tmp_path):
-    from ssct_drjit.sweep import run_sweep
+    from ssct_drjit.sweeps import run_sweep
     sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
     run_sweep(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", progress=False, limit=4)
     text = dry_run(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", calibrate=False)

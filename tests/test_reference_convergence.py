@@ -82,7 +82,7 @@ def _row(cid, scene, flt, value, converged=None):
 
 def test_old_and_new_row_files_make_one_table(tmp_path):
     """Row files without the columns (a sweep from before them, resumed) still load: unknown."""
-    from ssct_drjit.sweep_plan import build_table
+    from ssct_drjit.sweeps import build_table
     (tmp_path / "rows").mkdir()
     for cid, conv in (("old", None), ("new", False), ("ok", True)):
         (tmp_path / "rows" / f"{cid}.json").write_text(json.dumps(list(_row(cid, "s", "mip", 0.1, conv))))
@@ -152,7 +152,7 @@ full_spp = 0
 
 def test_path_rows_and_verdicts_read_every_reference_of_the_path():
     from ssct_drjit.report.temporal import path_verdicts
-    from ssct_drjit.sweep_plan import path_reference_columns
+    from ssct_drjit.sweeps import path_reference_columns
     ref = lambda info: SimpleNamespace(reference=SimpleNamespace(info=info))    # noqa: E731
     prepared = SimpleNamespace(frames=[ref(CONVERGED_INFO), ref(CONVERGED_INFO)],
                                second=[SimpleNamespace(info=CONVERGED_INFO), SimpleNamespace(info=UNCONVERGED_INFO)])
@@ -169,8 +169,8 @@ def test_sweep_rows_carry_the_reference_columns_and_resume(tmp_path, mi):
     """A reference forced unconverged: every row says so; a row file written before the columns
     (its config done) is not run again, and reads as unknown."""
     from ssct_drjit.report.tables import filter_answer_md
-    from ssct_drjit.sweep import run_sweep
-    from ssct_drjit.sweep_plan import load_config
+    from ssct_drjit.sweeps import run_sweep
+    from ssct_drjit.sweeps import load_config
     cfg = tmp_path / "s.toml"
     cfg.write_text(SWEEP)
     sweep = load_config(cfg)

@@ -166,8 +166,8 @@ def test_shared_prefilter_gives_identical_results_and_is_validated():
 @pytest.mark.slow       # reference renders / Dask infrastructure: `make test-all` (CI) runs it
 def test_sweep_shares_one_prefilter_per_filter(tmp_path):
     import pandas as pd
-    from ssct_drjit.sweep import run_sweep
-    from ssct_drjit.sweep_plan import load_config
+    from ssct_drjit.sweeps import run_sweep
+    from ssct_drjit.sweeps import load_config
     cfg = tmp_path / "share.toml"
     cfg.write_text("""version = 1
 name = "share"

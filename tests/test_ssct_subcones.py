@@ -91,7 +91,7 @@ def test_the_numpy_twin_refuses_the_method():
 
 
 def test_sub_cones_is_a_sweep_axis_of_its_method_only(tmp_path):
-    from ssct_drjit.sweep_plan import load_config
+    from ssct_drjit.sweeps import load_config
     cfg = tmp_path / "s.toml"
     cfg.write_text("version = 1\n[grid]\nscenes = ['spheres']\nroughness = [0.2]\nfilters = ['mip']\n"
                    "[quality]\nmethod = ['ssct', 'ssct-subcones']\nsub_cones = [2, 4]\n")

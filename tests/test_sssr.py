@@ -9,7 +9,7 @@ mi = use_variant()
 
 from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.reference import ReferenceParams  # noqa: E402
-from ssct_drjit.sweep_plan import load_config  # noqa: E402
+from ssct_drjit.sweeps import load_config  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from ssct_drjit import SSCTError
-from ssct_drjit.sweep import run_sweep
-from ssct_drjit.sweep_plan import load_config
+from ssct_drjit.sweeps import run_sweep
+from ssct_drjit.sweeps import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "bench" / "configs" / "tiny.toml"
@@ -41,7 +41,7 @@ def test_layers_config_gives_every_frame_two_layers(tmp_path):
     """bench/configs/layers.toml: layers and depth_filter are [quality] axes (row columns); every
     frame has its second layer, so 1- and 2-layer configurations share frame, reference and
     masks; without a [gbuffer] layers key a sweep with a 2-layer configuration adds it too."""
-    from ssct_drjit.sweep_plan import frame_spec
+    from ssct_drjit.sweeps import frame_spec
     sw = load_config(ROOT / "bench" / "configs" / "layers.toml")
     assert {(dict(c.quality)["layers"], dict(c.quality)["depth_filter"]) for c in sw.configs} == {
         (1, "plain"), (1, "edge"), (2, "plain"), (2, "edge")}
@@ -356,7 +356,7 @@ def test_sweep_on_an_existing_cluster(tmp_path, mi):
     try:
         sweep = load_config(TINY)
         sweep.configs = [c for c in sweep.configs if c.scene == "mirror-wall"]
-        from ssct_drjit.distributed import distributed_sweep
+        from ssct_drjit.sweeps.cluster import distributed_sweep
         deadline = time.time() + 60
         while True:             # the scheduler takes a moment to listen
             try:

@@ -112,13 +112,13 @@ def cmd_path(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from ..sweep import run_sweep
-    from ..sweep_plan import load_config, status
+    from ..sweeps import run_sweep
+    from ..sweeps import load_config, status
     if args.workers is not None and args.scheduler is not None:
         raise SSCTError("--workers and --scheduler: give one (a local cluster, or an existing one)")
     sweep = load_config(args.config)
     if args.dry_run:
-        from ..sweep_plan import dry_run
+        from ..sweeps import dry_run
         from ..variant import use_variant
         use_variant(args.variant)
         print(dry_run(sweep, args.output, cache_dir=args.cache_dir, calibrate=not args.no_calibrate,

@@ -52,7 +52,7 @@ def cmd_export(args) -> int:
 def config_specs(path) -> list:
     """The still frames of a sweep config (scene x roughness x resolution, its [gbuffer] and
     [reference] settings), each once."""
-    from ..sweep_plan import frame_spec, load_config, still_spec
+    from ..sweeps import frame_spec, load_config, still_spec
     sweep = load_config(path)
     out = []
     for c in sweep.configs:

@@ -27,7 +27,7 @@ HIGHER_BETTER = "&uarr; higher is better"
 def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
     """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness,
     best in bold; a swept key that does not act on a row's configuration shows '-'."""
-    from ..sweep_plan import irrelevant_keys
+    from ..sweeps import irrelevant_keys
     d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
     if d.empty:
         return "<p>(no rows)</p>"
@@ -115,7 +115,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     results_dir, out = Path(results_dir), Path(out_dir)
     pq = results_dir / "results.parquet"
     if (results_dir / "rows").is_dir():       # rebuild: a sweep still running or killed has rows only
-        from ..sweep_plan import build_table
+        from ..sweeps import build_table
         pq = build_table(results_dir)
     if not pq.is_file() and (results_dir / "results.csv").is_file():
         pq = results_dir / "results.csv"

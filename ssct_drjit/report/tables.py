@@ -13,7 +13,7 @@ def swept_keys(df) -> list[str]:
     """Configuration columns beyond filter and cone mapping that take more than one value in
     the table (e.g. march, max_roughness, growth, resolution): every report line keeps them
     apart instead of averaging over them."""
-    from ..sweep_plan import QUALITY_KEYS
+    from ..sweeps import QUALITY_KEYS
     keys = [k for k in (*QUALITY_KEYS, "width", "height") if k in df.columns]
     return [k for k in keys if df[k].astype(str).nunique() > 1]
 

@@ -1,13 +1,15 @@
-"""Sweeps in this process: every configuration of a sweep (`sweep_plan`) that has no row file
-yet, one frame held at a time, then the table. With `workers` or `scheduler`, the same plan
-runs on a Dask cluster instead (`distributed`).
+"""The local executor: every configuration of a sweep that has no row file yet, in this process,
+one frame held at a time, then the table. With `workers` or `scheduler`, the same plan runs on a
+Dask cluster instead (`cluster`).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from .sweep_plan import (Sweep, build_table, code_version, frame_spec, plan, prepare_group, prepare_outdir,
-                         score_config, write_rows)
+from .config import Sweep
+from .rows import build_table, plan, prepare_outdir, write_rows
+from .score import score_config
+from .units import code_version, frame_spec, prepare_group
 
 
 def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool = True,
@@ -20,12 +22,12 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     that many new configurations. Returns the Parquet path.
     """
     if workers is not None or scheduler is not None:
-        from .distributed import distributed_sweep
+        from .cluster import distributed_sweep
         distributed_sweep(sweep, outdir, cache_dir=cache_dir, progress=progress, limit=limit,
                           workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
         return build_table(outdir, sweep)
     from tqdm import tqdm
-    from .variant import use_variant
+    from ..variant import use_variant
     use_variant(variant)
     out = prepare_outdir(sweep, outdir)
     todo = plan(sweep, out, limit)

@@ -1,4 +1,4 @@
-"""Sweeps on a Dask cluster: the plan of `sweep_plan` run as one task per frame (GBuffer +
+"""Sweeps on a Dask cluster: the plan of `sweeps` run as one task per frame (GBuffer +
 reference, the expensive part) and one per configuration's scoring, which depends on its
 frame's task.
 
@@ -19,8 +19,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .errors import SSCTError
-from .sweep_plan import code_version, frame_spec, plan, prepare_group, prepare_outdir, score_config, write_rows
+from ..errors import SSCTError
+from .rows import plan, prepare_outdir, write_rows
+from .score import score_config
+from .units import code_version, frame_spec, prepare_group
 
 # A scoring task is small next to its frame; frames go first so every worker has work early.
 FRAME_PRIORITY = 10
@@ -28,7 +30,7 @@ FRAME_PRIORITY = 10
 
 def _worker_setup(variant: str | None, threads: int | None) -> None:
     """On the worker, before any task: its variant and Dr.Jit thread count (idempotent)."""
-    from .variant import use_variant
+    from ..variant import use_variant
     use_variant(variant)
     if threads:
         import drjit as dr

@@ -1,0 +1,86 @@
+"""Row files and the table: which configurations still run (`plan`), one row file per
+configuration written atomically (`write_rows`), the Parquet + CSV table rebuilt from them."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from .. import reference_status
+from ..files import write_text_atomic
+
+from .config import Config, QUALITY_KEYS, Sweep
+
+
+def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, bool]]:
+    """The configurations without a row file, in config order (at most `limit`), each with
+    whether it is the first of its group here (the one charged with the frame's times)."""
+    done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
+    todo = [c for c in sweep.configs if c.config_id not in done]
+    if limit is not None:
+        todo = todo[:max(0, int(limit))]
+    seen, out = set(), []
+    for c in todo:
+        out.append((c, c.group not in seen))
+        seen.add(c.group)
+    return out
+
+
+def write_rows(outdir, c: Config, output) -> Path:
+    """One configuration's files, then its rows as one file written atomically, last: a resumed
+    sweep skips a configuration with a row file, and one without it is run again in full."""
+    from ..files import write_bytes_atomic
+    for name, data in output.files.items():
+        write_bytes_atomic(Path(outdir) / name, data)
+    return write_text_atomic(Path(outdir) / "rows" / f"{c.config_id}.json",
+                             json.dumps(output.rows, default=_json_default))
+
+
+def prepare_outdir(sweep: Sweep, outdir) -> Path:
+    """The results folder with its rows/ folder and a copy of the sweep's config (config.toml)."""
+    out = Path(outdir)
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.toml", sweep.path.read_text())
+    return out
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return str(o)
+
+
+def build_table(outdir: str | Path, sweep: Sweep | None = None):
+    """results.parquet and results.csv from the row files (atomic writes). Returns the path."""
+    import pandas as pd
+    out = Path(outdir)
+    frames = []
+    for p in sorted((out / "rows").glob("*.json")):
+        frames.append(pd.DataFrame(json.loads(p.read_text())))
+    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if not df.empty:       # rows older than the reference's convergence columns: unknown (<NA>)
+        df = reference_status.with_columns(df)
+    if sweep is not None and not df.empty:   # only this config's configurations
+        df = df[df["config_id"].isin({c.config_id for c in sweep.configs})]
+    if not df.empty:
+        order = [k for k in ("scene", "roughness", "width", "height", "filter", "cone_mapping",
+                             *QUALITY_KEYS, "metric", "mask") if k in df]
+        df = df.sort_values(order, kind="stable", na_position="first").reset_index(drop=True)
+    pq = out / "results.parquet"
+    tmp = out / ".results.parquet.tmp"
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, pq)
+    tmp = out / ".results.csv.tmp"
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, out / "results.csv")
+    return pq
+
+
+def status(sweep: Sweep, outdir) -> tuple[int, int]:
+    """(configurations with a row file in `outdir`, configurations of the sweep)."""
+    done = {p.stem for p in (Path(outdir) / "rows").glob("*.json")}
+    return sum(c.config_id in done for c in sweep.configs), len(sweep.configs)
