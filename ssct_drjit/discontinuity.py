@@ -1,4 +1,4 @@
-"""The discontinuity mask (issue 27, item 4): glossy pixels whose cone footprint at the hit
+"""The discontinuity mask: glossy pixels whose cone footprint at the hit
 straddles a depth discontinuity of the GBuffer (the seed's "geometric discontinuities").
 
 For a traced pixel with a hit: the hit's view point Q (the GBuffer's depth at the hit pixel),

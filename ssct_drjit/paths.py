@@ -1,4 +1,4 @@
-"""Camera paths (issue 27): a scene and a camera motion, traced and referenced frame by frame,
+"""Camera paths: a scene and a camera motion, traced and referenced frame by frame,
 scored still (per frame) and in time (`temporal`).
 
 A path moves the scene's first sensor from its authored pose (`motion_cameras`); the step per

@@ -95,14 +95,6 @@ def equirect_to_dir(u, v) -> np.ndarray:
     return np.stack([np.sin(phi) * st, np.cos(theta), -np.cos(phi) * st], -1)
 
 
-def dir_to_equirect(d) -> tuple[np.ndarray, np.ndarray]:
-    """World directions (..., 3) -> (u, v) in [0, 1) x [0, 1]."""
-    d = np.asarray(d, np.float64)
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    u = np.arctan2(d[..., 0], -d[..., 2]) / (2 * np.pi)
-    return u - np.floor(u), np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi
-
-
 def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Probe:
     """Render the probe of a loaded scene at `position` (world; default: params.at, else the
     scene camera's origin): `params.spp` jittered rays per texel, one emitter + one BSDF sample

@@ -1,4 +1,4 @@
-"""Temporal error of a frame sequence (issue 27): reprojection by the GBuffer's positions, the
+"""Temporal error of a frame sequence: reprojection by the GBuffer's positions, the
 change of a method against the reference's change, its noise floor, and flicker.
 
 Frame t's pixel centres are placed in the world by its depth and camera, projected into frame

@@ -1,4 +1,4 @@
-"""An optional video metric for camera paths (issue 27): ColorVideoVDP's JOD (Mantiuk et al.
+"""An optional video metric for camera paths: ColorVideoVDP's JOD (Mantiuk et al.
 2024, the `cvvdp` package, which pulls PyTorch) of a method's frame sequence against the
 reference's, both as display-encoded sRGB composites (`metrics.tonemap`) on a standard
 full-HD display. JOD 10 is indistinguishable from the reference; lower is worse. The suite's own

@@ -1,4 +1,4 @@
-"""Camera paths in pages (issue 27): per-frame curves (matplotlib PNG), the temporal answer in
+"""Camera paths in pages: per-frame curves (matplotlib PNG), the temporal answer in
 Markdown (per scene and roughness, each filter's temporal error against its noise floor, the
 Gaussian / MIP ratio) and the HTML of a path's videos, curves and table, for `ssct path`'s page
 and a path sweep's report.

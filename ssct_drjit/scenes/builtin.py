@@ -242,7 +242,7 @@ class BuiltinScene:
     content: str = "flat"              # content class (content.CONTENT_CLASSES): what its surfaces carry
     roughness_arg: bool = False        # --roughness goes to factory(mi, alpha) (a roughness map scaled by it)
     assets: bool = False               # reads ../shared/scenes/assets (absent there: an SSCTError)
-    library: str = "core"              # "core": the CI cases' library (MARCH_SCENES); "content": issue 38's
+    library: str = "core"              # "core": the CI cases' library (MARCH_SCENES); "content": real content
 
     @property
     def has_roughness_axis(self) -> bool:

@@ -1,4 +1,4 @@
-"""Built-in scenes with the content users render (issue 38): photographs and photographed
+"""Built-in scenes with the content users render: photographs and photographed
 textures, a normal-mapped floor with a matching roughness map, thin geometry and an alpha
 cut-out before a bright background, a sunlit window (radiance far above 1), an outdoor scene
 under Mitsuba's `sunsky`; and a set built on the real assets in ../shared/scenes/assets.

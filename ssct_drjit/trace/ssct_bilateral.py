@@ -1,4 +1,4 @@
-"""SSCT whose hit colour keeps to the hit's surface (issue 26, item 3): 'ssct-bilateral'.
+"""SSCT whose hit colour keeps to the hit's surface: 'ssct-bilateral'.
 
 The march, cone and fade are SSCT's (`ssct.cone`). At the accepted hit, the pre-filtered
 colour's 8 trilinear taps are weighted by whether the pre-filtered depth at each texel lies

@@ -1,4 +1,4 @@
-"""SSCT that accumulates the cone's coverage front to back (issue 26, item 1): 'ssct-coverage'.
+"""SSCT that accumulates the cone's coverage front to back: 'ssct-coverage'.
 
 The seed's march along the cone's axis (steps x growth from the first step), but no single
 hit. At each step the cone's footprint (radius t tan(cone_angle) focal_px / z pixels, at

@@ -1,4 +1,4 @@
-"""SSCT with the lobe split into sub-cones (issue 26, item 2): 'ssct-subcones'.
+"""SSCT with the lobe split into sub-cones: 'ssct-subcones'.
 
 Each traced pixel has `sub_cones` = k lanes (sub-cone-major: `prepare`). Its lane i traces one sub-cone along a fixed
 GGX quadrature direction: the visible normal of `ggx.sample_vndf` at the i-th point of a
