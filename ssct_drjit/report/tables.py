@@ -206,10 +206,11 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
         by = gauss.groupby("content")["distance"].median()
         lines += ["", "Gaussian / MIP on the distance, median over each class's scenes and roughnesses: "
                   + ", ".join(f"{c} {v:.2f}" for c, v in by.items()) + "."]
-        spread = float(by.max() - by.min()) if len(by) > 1 else 0.0
-        lines.append(f"The answer {'changes' if spread > 0.1 else 'does not change'} with content: "
-                     f"the classes' medians span {by.min():.2f}-{by.max():.2f} "
-                     f"({'more' if spread > 0.1 else 'less'} than 0.1 apart).")
+        if len(by) > 1:
+            spread = float(by.max() - by.min())
+            lines.append(f"The answer {'changes' if spread > 0.1 else 'does not change'} with content: "
+                         f"the classes' medians span {by.min():.2f}-{by.max():.2f} "
+                         f"({'more' if spread > 0.1 else 'less'} than 0.1 apart).")
     return "\n".join(lines) + "\n"
 
 
