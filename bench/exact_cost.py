@@ -96,8 +96,8 @@ def table(rows, res, load) -> str:
     out += ["", f"Over these frames: {tot['old_rays'] / tot['new_rays']:.1f}x fewer rays at the stop rule "
             f"({tot['old_s'] / tot['new_s']:.1f}x in seconds), {tot['old_rays'] / tot['eq_rays']:.1f}x fewer at the "
             f"old noise ({tot['old_s'] / tot['eq_s']:.1f}x in seconds; per frame {min(ratios):.1f}-{max(ratios):.1f}x). "
-            "Mean z^2 near 1 (above it by the few runs' noisy variances): the old and new R2 agree within "
-            "their noise."]
+            "Mean z^2 is above 1 because the new R2's per-pixel variances come from two runs (one degree "
+            "of freedom: z is heavy-tailed); with enough runs the two agree (below)."]
     return "\n".join(out)
 
 
