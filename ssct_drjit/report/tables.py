@@ -86,17 +86,24 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
 BUDGET_PARTS = ("screen", "march", "cone", "fade")
 
 
-def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
-    """(scene, roughness, filter) -> the budget columns of the relMSE rows (seed march, SSCT,
-    default quality), or None when the table has no budget."""
-    if "budget_cone_relmse" not in df:
-        return None
+def budget_rows(df, cone: str = "ggx-energy", mask: str = "glossy"):
+    """The relMSE rows with a budget over `mask`: SSCT, seed march, no fallback, one layer, plain
+    depth filter (the configuration the budget answers are about)."""
     d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
            & df["budget_cone_relmse"].notna()]
     for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
                  ("depth_filter", "plain")):
         if k in d:
             d = d[d[k] == v]
+    return d
+
+
+def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
+    """(scene, roughness, filter) -> the budget columns of the relMSE rows (seed march, SSCT,
+    default quality), or None when the table has no budget."""
+    if "budget_cone_relmse" not in df:
+        return None
+    d = budget_rows(df, cone, mask)
     if d.empty:
         return None
     cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
@@ -164,12 +171,7 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
     if t is None or "content" not in df:
         return ""
     import numpy as np
-    d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
-           & df["budget_cone_relmse"].notna()]
-    for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
-                 ("depth_filter", "plain")):
-        if k in d:
-            d = d[d[k] == v]
+    d = budget_rows(df, cone, mask)
     cols = ["budget_cone_relmse", "budget_cone_vs_exact_relmse", "budget_total_relmse"]
     g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False)[cols].mean()
     filters = [f for f in sorted(d["filter"].unique()) if f != "mip"]
