@@ -82,7 +82,7 @@ class Exact:
         return n[..., None]
 
     @property
-    def rays(self) -> float:
+    def rays(self) -> int:
         """Rays per pixel: the most any pixel had (runs x rays per run)."""
         return self.runs * self.rays_per_run
 
@@ -166,12 +166,11 @@ def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None
             pref = prefilter_gbuffer(gbuffer, p, max_levels(H, W))
         res = trace(gbuffer, replace(p, ray_seed=ex.runs), prefiltered=pref, pixels=pixels)
         r = res.reflection.astype(np.float64)
-        got = res.traced if pixels is None else (res.traced & pixels)
         sel = np.ones((H, W), bool) if pixels is None else pixels
         ex.total += np.where(sel[..., None], r, 0.0)
         ex.total_sq += np.where(sel[..., None], r * r, 0.0)
         ex.counts += sel
-        ex.rays_traced += int(got.sum()) * int(rays)
+        ex.rays_traced += int(res.traced.sum()) * int(rays)     # `pixels` already limits what is traced
         ex.runs += 1
     ex.seconds += time.perf_counter() - t0
     return ex
