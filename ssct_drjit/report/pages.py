@@ -98,6 +98,9 @@ def _budget_html(df, out: Path, plots: bool) -> str:
         return ""
     img = budget_ratio_plot(df, out / "plots") if plots else None
     body = md_html(md.split("\n", 1)[1])         # its own first heading is the section's h2
+    content = content_answer_md(df) if "content" in df and df["content"].nunique() > 1 else ""
+    if content:                                  # the README's per-content section, on the page too
+        body += "<h2>The filter answer per content</h2>" + md_html(content.split("\n", 1)[1])
     return ("<h2>Where the error comes from</h2>"
             + (f'<img src="plots/{html.escape(img.name)}" alt="budget ratios">' if img else "") + body)
 
