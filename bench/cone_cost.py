@@ -7,7 +7,7 @@ Per scene and pre-filter: the warm frame's median wall time of `trace` (upload, 
 pre-filter, method kernel, readback: the whole call) of SSCT, ssct-bilateral,
 ssct-coverage and ssct-subcones with 2, 4 and 8 sub-cones, their kernel time, the pre-filter's share and the
 first call's compile time, and each variant's frame over SSCT's with the same pre-filter (the
-issue's target: <= 2x at 512x384). Default parameters otherwise (seed march, first hit;
+issue's target: <= 2x at 512x384). Default parameters otherwise (growing march, first hit;
 "as written": the sub-cones march as the seed writes it, `first_hit=False`, against SSCT's
 default).
 """

@@ -34,7 +34,7 @@ def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
     import numpy as np
 
     from ssct_drjit import budget as B
-    from ssct_drjit.gbuffer_settings import GBufferSettings
+    from ssct_drjit.gbuffer.settings import GBufferSettings
     from ssct_drjit.metrics import relmse
     from ssct_drjit.pipeline import FrameSpec, prepare_frame
     from ssct_drjit.trace import TraceParams

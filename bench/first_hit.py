@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant  # noqa: E402
 from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
-from ssct_drjit.gbuffer_settings import GBufferSettings  # noqa: E402
+from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 
 TIMING_GBUFFER = GBufferSettings(direct_spp=1, albedo_spp=1)   # the timed frames: geometry and masks matter, not noise
 MARCHES = {"seed as written": {"first_hit": False}, "seed (first hit)": {}, "hiz": {"march": "hiz"}}

@@ -27,7 +27,7 @@ import ssct_drjit
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit.cli.args import add_res  # noqa: E402
-from ssct_drjit.gbuffer_settings import GBufferSettings  # noqa: E402
+from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.precision import REL_FLOOR, compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402

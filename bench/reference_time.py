@@ -53,7 +53,8 @@ def old_reference_module():
         sys.modules[spec.name] = mod
         spec.loader.exec_module(mod)
         return mod
-    load("_integrators_old", "ssct_drjit/integrators.py")
+    load("_integrators_old", "ssct_drjit/integrators.py",
+         [("from .gbuffer_settings import", "from .gbuffer.settings import")])
     return load("_reference_old", "ssct_drjit/reference.py",
                 [("from .integrators import", "from ._integrators_old import")])
 

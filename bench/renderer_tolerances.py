@@ -27,8 +27,9 @@ def _measure(entries, planted: bool) -> dict:
     ssct_drjit.use_variant()
     from ssct_drjit import case_inputs as ci
     from ssct_drjit import render_check as rc
-    from ssct_drjit import gbuffer as gb
-    from ssct_drjit import golden, integrators
+    from ssct_drjit.gbuffer import render as gb
+    from ssct_drjit import golden
+    from ssct_drjit.gbuffer import integrator as integrators
     from ssct_drjit import thresholds as th
     _, gstore = ci.load(golden.inputs_file())
     _, tstore = ci.load(th.inputs_file())

@@ -33,10 +33,10 @@ import ssct_drjit
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.camera import Camera  # noqa: E402
+from ssct_drjit.gbuffer.camera import Camera  # noqa: E402
 from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
 from ssct_drjit.gbuffer import GBuffer  # noqa: E402
-from ssct_drjit.gbuffer_settings import GBufferSettings  # noqa: E402
+from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TRACE_CHANNELS, TraceParams, levels_needed, trace  # noqa: E402

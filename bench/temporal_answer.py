@@ -25,7 +25,7 @@ MARK = {"Gaussian": "G", "MIP": "M", "equal": "=", "within the noise": "~", "-":
 
 
 def matrix(df, mask: str) -> str:
-    from ssct_drjit.reference_status import base_verdict
+    from ssct_drjit.reference.status import base_verdict
     from ssct_drjit.report.temporal import ssct_filter_pairs
     pairs = {(p["scene"], p["roughness"]): p for p in ssct_filter_pairs(df, mask)}
     alphas = sorted({r for _, r in pairs if r == r})

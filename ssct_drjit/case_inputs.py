@@ -138,7 +138,7 @@ def render_scene_gbuffers(scenes=None, res=SCENES_RES, roughness=SCENES_ROUGHNES
     """One GBuffer per built-in scene (default: `scenes.MARCH_SCENES`) at `roughness` (scenes
     without roughness keys keep their own), entries named by the scene."""
     from .gbuffer import render_gbuffer
-    from .gbuffer_settings import GBufferSettings
+    from .gbuffer.settings import GBufferSettings
     from .pipeline import FrameSpec
     from .scenes import BUILTIN, MARCH_SCENES, load_scene
     out = {}
@@ -211,7 +211,7 @@ _LOADED: dict = {}       # resolved path -> (mtime, meta, {entry: FrameInputs}),
 def load(path) -> tuple[dict, dict[str, FrameInputs]]:
     """(meta, {entry id: FrameInputs}) of a committed-inputs file; errors name the file and the
     entry or array."""
-    from .camera import Camera
+    from .gbuffer.camera import Camera
     from .gbuffer import LAYER1, LAYER1_PREFIX, LAYERS, GBuffer, Layer1, channel_names
     from .probe import Probe
     from .reference import Reference

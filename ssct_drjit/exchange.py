@@ -11,7 +11,7 @@ An export folder (`export_frame`, `ssct export`) holds
   camera, and what the test image must hold (`TEST_IMAGE`).
 
 A test image (`read_test_image`) is an OpenEXR file of the frame's size with float channels R, G,
-B: the glossy contribution L_glossy (the reference's quantity, `integrators.SSCTGlossyIntegrator`),
+B: the glossy contribution L_glossy (the reference's quantity, `reference.integrator.SSCTGlossyIntegrator`),
 finite and non-negative. `plausibility` compares it with the frame (energy where no glossy lobe
 exists, its energy against R0's, resemblance to the composite or to the GBuffer's direct light);
 `check_test_image` refuses an implausible image in one line unless told to accept it.
@@ -95,7 +95,8 @@ def camera_record(camera) -> dict:
 
 def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
     """Render (or take from the cache) one frame and write its export folder; returns it."""
-    from . import __version__, reference_status
+    from . import __version__
+    from .reference import status as reference_status
     from .files import write_text_atomic
     from .gbuffer import save_gbuffer
     from .pipeline import prepare_frame

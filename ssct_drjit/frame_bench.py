@@ -42,7 +42,7 @@ def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
     """A callable rendering Mitsuba's `path` image (box filter) at `camera`, `spp` samples."""
     import drjit as dr
     import mitsuba as mi
-    from .reference import path_sensor
+    from .gbuffer import path_sensor
     sensor = path_sensor(camera, spp)
     integ = mi.load_dict({"type": "path", "max_depth": max_depth})
 

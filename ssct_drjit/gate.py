@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from . import reference_status
+from .reference import status as reference_status
 from .errors import SSCTError
 
 FORMAT = "ssct-gate"

@@ -50,12 +50,15 @@ class Cached:
 
 
 CACHED: dict[str, Cached] = {c.name: c for c in [
-    # the glossy reference: its integrator, lobes, GBuffer rays, camera and storage
+    # the glossy reference: its integrator, batches and storage, lobes, GBuffer rays and camera
     Cached("reference", "", ("reference.json", "reference.exr"), True,
-           ("reference.py", "integrators.py", "lobes.py", "gbuffer.py", "camera.py", "exr.py")),
-    # the reflection probe: rendered with the reference's integrator (`probe.render_probe`)
+           ("reference/params.py", "reference/batches.py", "reference/render.py", "reference/storage.py",
+            "reference/integrator.py", "lobes.py", "gbuffer/buffer.py", "gbuffer/render.py",
+            "gbuffer/camera.py", "exr.py")),
+    # the reflection probe: rendered with the reference's integrator (`probe.bake.render_probe`)
     Cached("probe", "probes", ("{key}.exr",), False,
-           ("probe.py", "integrators.py", "lobes.py", "camera.py", "exr.py")),
+           ("probe/bake.py", "probe/equirect.py", "reference/integrator.py", "lobes.py", "gbuffer/camera.py",
+            "exr.py")),
 ]}
 
 

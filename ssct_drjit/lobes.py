@@ -25,3 +25,11 @@ def diffuse_context() -> "mi.BSDFContext":
     ctx = mi.BSDFContext()
     ctx.type_mask = mi.BSDFFlags.DiffuseReflection
     return ctx
+
+
+def direct_integrator():
+    """Mitsuba's `direct`: one emitter and one BSDF sample per call, combined with MIS. (Not
+    its `emitter_samples` > 1: with one BSDF sample beside them its expectation moved, 3.0x
+    at 4 on `spheres`, tests/test_reference.py.)"""
+    import mitsuba as mi
+    return mi.load_dict({"type": "direct", "emitter_samples": 1, "bsdf_samples": 1}, parallel=False)

@@ -10,7 +10,7 @@ scene -> GBuffer -> path-traced reference -> (pre-filter) -> trace -> metrics.
 
 The settings each caller starts from live here (`RUN_GBUFFER`, `RUN_REFERENCE`, `CI_*`, the
 metrics and masks scored, `parse_res`); each stage's own defaults are the fields of its parameter
-dataclass (`gbuffer_settings.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
+dataclass (`gbuffer.settings.GBufferSettings`, `reference.ReferenceParams`, `probe.ProbeParams`,
 `trace.TraceParams`). A `Frame` pickles without its loaded Mitsuba scene, so it travels between
 processes.
 """
@@ -25,7 +25,7 @@ import numpy as np
 
 from .budget import SCREEN_MASKS
 from .errors import SSCTError
-from .gbuffer_settings import GBufferSettings
+from .gbuffer.settings import GBufferSettings
 from .probe import ProbeParams
 from .metrics import DEFAULT_METRICS
 from .reference import ReferenceParams
@@ -56,7 +56,7 @@ SWEEP_REFERENCE = ReferenceParams()                  # sweeps without [reference
 CI_GBUFFER = GBufferSettings(direct_spp=16, albedo_spp=16)          # tests/thresholds.toml's cases (layers 2 where a case traces two)
 CI_PROBE = ProbeParams(res=32, spp=8)                # 64x32 probes of the CI cases
 # quick; cached per machine. The estimator and allocation tests/thresholds.toml was measured with
-# (uniform batches of independent samples, one `direct` call: issue 25 made them the non-defaults)
+# (uniform batches of independent samples, one `direct` call; the defaults now differ)
 CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
                                seed=0, full_spp=0, adaptive=False, sampler="independent",
                                direct_samples=1)

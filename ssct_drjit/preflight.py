@@ -80,7 +80,7 @@ def memory_estimate(res, filters=("mip",), layers: int = 1, spp_batch: int = 64,
         out[f"prefilter {f}"] = 2.0 * 4.0 * PREFILTER_FLOATS * (1 + (layers == 2)) * prefilter_texels(f, w, h)
     out["trace"] = n * float(lanes) * TRACE_LANE_BYTES
     if reference:
-        from .reference import LAUNCH_SAMPLES_MAX
+        from .reference.batches import LAUNCH_SAMPLES_MAX
         out["reference"] = (min(n * float(spp_batch), LAUNCH_SAMPLES_MAX) * REFERENCE_SAMPLE_BYTES
                             + n * REFERENCE_PIXEL_BYTES)
     return out

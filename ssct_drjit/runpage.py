@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import reference_status
+from .reference import status as reference_status
 from .files import write_text_atomic
 from .pipeline import DEFAULT_MASKS, FrameSpec, prepare_frame, score
 

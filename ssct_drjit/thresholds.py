@@ -12,7 +12,7 @@ without roughness keys, e.g. `roughness-map`, have one bucket, "scene": their ow
 rendered with `pipeline.CI_GBUFFER` and `pipeline.CI_REFERENCE` by `ssct thresholds update` into
 the committed inputs (`case_inputs`, tests/data/threshold_inputs.npz: the tests call no Mitsuba), scored by `pipeline.score` with default parameters and the filter, the metrics over
 the reference's glossy mask; once per march (`trace.params.MARCHES`, ids of 'hiz' cases
-end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`METHODS`,
+end in '-hiz'), and at one bucket with the probe fallback and with stochastic SSR (`CASE_VARIANTS`,
 ids end in '-probe' / '-sssr'; probes at `pipeline.CI_PROBE`), with the edge-aware depth filter
 (both filters, '-edge') and with two depth layers ('-layers2', on GBuffers with both layers). threshold = mean + 6 max(sd, pooled relative sd x mean) + 0.003 mean of the
 metric over the references of seeds 0..4 (the spread a CI run at another seed may show, plus
@@ -68,12 +68,13 @@ def gbuffer_settings():
 
 
 # the other methods' cases: SSCT with the probe fallback, and stochastic SSR (2 rays, ratio
-# resolve, probe), each at the medium bucket (or the scene's own), MIP, the seed march; the
+# resolve, probe), each at the medium bucket (or the scene's own), MIP, the growing march; the
 # probe case also on `dome`, whose reflections are all off screen
-METHODS = {"ssct": {}, "probe": {"fallback": "probe"},
-           "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"},
-           "edge": {"depth_filter": "edge"}, "layers2": {"layers": 2}}
-METHOD_FILTERS = {"edge": ("mip", "gaussian")}    # methods cased with both pre-filters (else MIP only)
+CASE_VARIANTS = {"ssct": {}, "probe": {"fallback": "probe"},
+                 "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"},
+                 "edge": {"depth_filter": "edge"}, "layers2": {"layers": 2}}
+BASE_VARIANT = next(iter(CASE_VARIANTS))          # default TraceParams: its case ids carry no suffix
+METHOD_FILTERS = {"edge": ("mip", "gaussian")}    # variants cased with both pre-filters (else MIP only)
 METHOD_BUCKET = "medium"
 PROBE_SCENES = ("dome",)          # scenes with probe cases only
 
@@ -84,19 +85,19 @@ class Case:
     bucket: str
     roughness: float | None       # None: the scene's own roughness
     filter: str
-    march: str = "seed"
-    method: str = "ssct"          # a key of METHODS
+    march: str = "growing"
+    method: str = "ssct"          # a key of CASE_VARIANTS (BASE_VARIANT)
 
     @property
     def id(self) -> str:
         base = f"{self.scene}-{self.bucket}-{self.filter}"
-        base = base if self.march == "seed" else f"{base}-{self.march}"
-        return base if self.method == "ssct" else f"{base}-{self.method}"
+        base = base if self.march == "growing" else f"{base}-{self.march}"
+        return base if self.method == BASE_VARIANT else f"{base}-{self.method}"
 
     def params(self):
         """The case's TraceParams: defaults, its filter and march, and its method's settings."""
         from .trace import TraceParams
-        return TraceParams(filter=self.filter, march=self.march, **METHODS[self.method])
+        return TraceParams(filter=self.filter, march=self.march, **CASE_VARIANTS[self.method])
 
 
 def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None = None,
@@ -131,14 +132,14 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
                     out.append(Case(s, b, None if a is None else float(a), f, m))
     for s in scenes + ([p for p in PROBE_SCENES if p not in scenes] if every_scene else []):
         bk = [(SCENE_BUCKET, None)] if not BUILTIN[s].has_roughness_axis else [(METHOD_BUCKET, buckets[METHOD_BUCKET])]
-        if "mip" not in filters or "seed" not in marches or METHOD_BUCKET not in buckets:
+        if "mip" not in filters or "growing" not in marches or METHOD_BUCKET not in buckets:
             continue
         for b, a in bk:
-            for method in METHODS:
-                if method != "ssct" and (method == "probe" or s not in PROBE_SCENES):
+            for method in CASE_VARIANTS:
+                if method != BASE_VARIANT and (method == "probe" or s not in PROBE_SCENES):
                     for f in METHOD_FILTERS.get(method, ("mip",)):
                         if f in filters:
-                            out.append(Case(s, b, None if a is None else float(a), f, "seed", method))
+                            out.append(Case(s, b, None if a is None else float(a), f, "growing", method))
     return out
 
 
@@ -279,12 +280,12 @@ def render_toml(rows: list[dict], sigmas: float, seeds, res, command: str, versi
     ]
     by_case: dict[tuple, list[dict]] = {}
     for r in rows:
-        by_case.setdefault((r["scene"], r["bucket"], r["filter"], r.get("march", "seed"),
+        by_case.setdefault((r["scene"], r["bucket"], r["filter"], r.get("march", "growing"),
                             r.get("method", "ssct")), []).append(r)
     for (scene, bucket, flt, march, method), rs in by_case.items():
         lines += ["[[threshold]]", f"scene = {_fmt(scene)}", f"bucket = {_fmt(bucket)}",
                   f"roughness = {_fmt(rs[0]['roughness'])}", f"filter = {_fmt(flt)}",
-                  f"march = {_fmt(march)}"] + ([f"method = {_fmt(method)}"] if method != "ssct" else [])
+                  f"march = {_fmt(march)}"] + ([f"method = {_fmt(method)}"] if method != BASE_VARIANT else [])
         cid = Case(scene, bucket, rs[0]["roughness"], flt, march, method).id
         for r in rs:
             k = _key(r["metric"])
@@ -365,7 +366,7 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
     mine = {}
     for r in rows:
-        cid = Case(r["scene"], r["bucket"], r["roughness"], r["filter"], r.get("march", "seed"),
+        cid = Case(r["scene"], r["bucket"], r["roughness"], r["filter"], r.get("march", "growing"),
                    r.get("method", "ssct")).id
         mine.setdefault(cid, {})[r["metric"]] = float(r["values"][0])
     out = {cid: {"_targets": targets} for cid in mine}
@@ -388,7 +389,7 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
 
 def load(path: str | Path) -> tuple[dict, list[dict]]:
     """(meta, entries) of a thresholds TOML; entries' roughness is None for the scene's own."""
-    from .trace.params import MARCHES
+    from .trace.params import MARCH_ALIASES, MARCHES
     path = Path(path)
     d = read_toml(path, "no thresholds file (write one with `ssct thresholds update`)")
     entries = []
@@ -398,18 +399,18 @@ def load(path: str | Path) -> tuple[dict, list[dict]]:
             raise SSCTError(f"{path}: a [[threshold]] entry lacks {', '.join(missing)}: {e}")
         e = dict(e)
         e["roughness"] = None if e["roughness"] == "scene" else float(e["roughness"])
-        e.setdefault("march", "seed")
+        e["march"] = MARCH_ALIASES.get(e.get("march", "growing"), e.get("march", "growing"))
         if e["march"] not in MARCHES:
             raise SSCTError(f"{path}: a [[threshold]] entry has an unknown march '{e['march']}': {e}")
         e.setdefault("method", "ssct")
-        if e["method"] not in METHODS:
+        if e["method"] not in CASE_VARIANTS:
             raise SSCTError(f"{path}: a [[threshold]] entry has an unknown method '{e['method']}': {e}")
         entries.append(e)
     return d.get("meta", {}), entries
 
 
 def entry_case(e: dict) -> Case:
-    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "seed"),
+    return Case(e["scene"], e["bucket"], e["roughness"], e["filter"], e.get("march", "growing"),
                 e.get("method", "ssct"))
 
 

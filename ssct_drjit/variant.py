@@ -45,13 +45,13 @@ def use_variant(requested: str | None = None):
         # CompressLoops breaks evaluated @dr.syntax loops (measured): keep it off.
         dr.set_flag(dr.JitFlag.CompressLoops, False)
         import importlib
-        import sys
-        fresh = "ssct_drjit.integrators" not in sys.modules
-        from . import integrators
-        if not fresh and _active is not None:
-            # its classes subclass the previous variant's mi.SamplingIntegrator
-            integrators = importlib.reload(integrators)
-        integrators.register()
+        from .gbuffer import integrator as gbuffer_integrator
+        from .reference import integrator as reference_integrator
+        for module in (gbuffer_integrator, reference_integrator):
+            if _active is not None:
+                # its classes subclass the previous variant's mi.SamplingIntegrator
+                module = importlib.reload(module)
+            module.register()
         _active = name
     return mi
 

@@ -54,8 +54,12 @@ def pytest_report_header(config):
 RENDER_ENTRY_POINTS = (("mitsuba", ("load_file", "load_string", "render")),
                        ("ssct_drjit.scenes", ("load_scene",)),
                        ("ssct_drjit.gbuffer", ("render_gbuffer", "render_layer1", "with_layer1")),
+                       ("ssct_drjit.gbuffer.render", ("render_gbuffer", "render_layer1", "with_layer1")),
                        ("ssct_drjit.reference", ("render_reference", "get_reference")),
-                       ("ssct_drjit.probe", ("render_probe", "get_probe")))
+                       ("ssct_drjit.reference.render", ("render_reference",)),
+                       ("ssct_drjit.reference.storage", ("render_reference", "get_reference")),
+                       ("ssct_drjit.probe", ("render_probe", "get_probe")),
+                       ("ssct_drjit.probe.bake", ("render_probe", "get_probe")))
 
 
 class RenderCalled(AssertionError):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ssct_drjit.camera import Camera
+from ssct_drjit.gbuffer.camera import Camera
 from ssct_drjit.gbuffer import GBuffer
 
 WALL_Z = 5.0        # plane_and_wall's wall z = 5 ...

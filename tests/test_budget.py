@@ -194,7 +194,7 @@ def test_the_filter_verdict_on_the_cone_part_ignores_r2s_noise():
     rows = []
     for flt, cone in (("mip", 0.030), ("gaussian", 0.028)):
         r = {"scene": "s", "roughness": 0.1, "filter": flt, "cone_mapping": "ggx-energy", "metric": "relmse",
-             "mask": "glossy", "method": "ssct", "march": "seed", "fallback": "none", "layers": 1,
+             "mask": "glossy", "method": "ssct", "march": "growing", "fallback": "none", "layers": 1,
              "depth_filter": "plain", "noise_floor": 0.001, "budget_exact_noise_floor": 0.01,
              "budget_screen_relmse": 0.01, "budget_march_relmse": 0.005, "budget_cone_relmse": cone,
              "budget_fade_relmse": 0.0}

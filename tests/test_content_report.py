@@ -7,7 +7,7 @@ from ssct_drjit.report.tables import content_answer_md
 
 
 def _rows(content, scene, alpha, filt, part, dist, total):
-    base = dict(metric="relmse", mask="glossy", cone_mapping="ggx-energy", method="ssct", march="seed",
+    base = dict(metric="relmse", mask="glossy", cone_mapping="ggx-energy", method="ssct", march="growing",
                 fallback="none", layers=1, depth_filter="plain", content=content, scene=scene,
                 roughness=alpha, filter=filt, budget_cone_relmse=part, budget_cone_vs_exact_relmse=dist,
                 budget_total_relmse=total, budget_exact_noise_floor=1e-5, noise_floor=1e-5,

@@ -17,7 +17,7 @@ from ssct_drjit.jit_types import jit_types  # noqa: E402
 from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
 from ssct_drjit.trace import params as trace_params  # noqa: E402
 
-METHODS = list(pf.PREFILTERS)
+FILTERS = list(pf.PREFILTERS)
 REL = 1e-5
 
 
@@ -66,7 +66,7 @@ def sample_at(p, u, v, lod, name="depth", active=True):
 # --------------------------------------------------------------------------- the step edge
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("shape", [(32, 48), (27, 41)])
 @pytest.mark.parametrize("sky_rows", [0, 9])
 def test_step_edge_has_no_phantom_depths(method, shape, sky_rows):
@@ -89,14 +89,14 @@ def test_sky_next_to_a_surface_keeps_its_depth():
     """Sky on one side: coverage blends (the sky rule), the depth of the surface does not."""
     h, w = 20, 33
     d = step_depth(h, w, far=np.inf)
-    for method in METHODS:
+    for method in FILTERS:
         p = pf.build_prefilter({"depth": d}, method, channels=("depth",), depth_filter="edge")
         for z, cov in depth_levels(p):
             assert in_set(z[cov > 0], (1.0,)).all()
         assert in_set(random_lookups(p), (1.0, np.inf)).all()
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_a_thin_stripe_is_never_blended_into_its_background(method):
     """A thin near stripe (3 px of depth 1 in depth 5): at every level the edge filter reads a
     real surface, 1 or 5 (the stripe where the footprint's centre is on it: at level 0 it is
@@ -118,7 +118,7 @@ def test_a_thin_stripe_is_never_blended_into_its_background(method):
 # --------------------------------------------------------------------------- smooth depth: no change
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("shape", [(32, 48), (27, 41)])
 @pytest.mark.parametrize("kind", ["constant", "ramp", "ramp_sky"])
 def test_smooth_depth_is_filtered_as_plain(method, shape, kind):
@@ -164,7 +164,7 @@ def _rel_diff(a, b):
     return max(np.abs(x.astype(np.float64) - y).max() / max(np.abs(y).max(), 1e-30) for x, y in zip(a, b))
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision, tol", [("float32", 2e-6), ("float64", 1e-12)])
 @pytest.mark.parametrize("shape", [(37, 23), (40, 64), (1, 19), (19, 1), (1, 1)])
 @pytest.mark.parametrize("data", [blocky_depth, random_depth])
@@ -186,7 +186,7 @@ def test_device_edge_build_equals_its_host_twin(method, precision, tol, shape, d
             np.testing.assert_array_equal(dev.host["depth"][k], want[k].astype(precision))
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_coverage_and_other_channels_are_plain(method, precision):
     """edge only changes the depth component of depth-like channels: coverage, and the colour
@@ -218,7 +218,7 @@ def test_coverage_and_other_channels_are_plain(method, precision):
 # --------------------------------------------------------------------------- robustness, API
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_no_nan_with_sky_holes(method, precision):
     rng = np.random.default_rng(24)
@@ -296,7 +296,7 @@ def test_the_edge_band_is_ten_percent(z, blends):
     np.testing.assert_allclose(sample_at(edge, [1.0], [1.0], [0.0]), want, rtol=REL)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_sample_reads_the_filter_of_a_view(method):
     """`sample` takes a PrefView-like object: its `depth_filter` if it has one, else plain."""
     d = step_depth(16, 24)
@@ -326,7 +326,7 @@ def test_edge_lookup_of_mixed_taps():
                                [1, 1.5, 2, 2.5, 2.998, 3, 3], rtol=REL)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_edge_build_compiles_nothing_for_another_resolution(method):
     """Sizes, weights and offsets are opaque: a second resolution reuses the edge kernels."""
     pf.build_prefilter({"depth": random_depth(20, 28, 26)}, method, channels=("depth",), depth_filter="edge")
@@ -342,7 +342,7 @@ def test_edge_build_compiles_nothing_for_another_resolution(method):
     assert jit and all(h.get("cache_hit", 0) for h in jit), [h.get("cache_hit") for h in jit]
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_a_guided_lookup_reads_the_first_surface_at_or_behind_the_ray(method):
     """A footprint over a step edge (depth 1 | 3) holds two surfaces; with the ray's depth as
     the guide the lookup reads the first one at or behind it (within the 10% band), the

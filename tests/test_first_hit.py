@@ -33,7 +33,7 @@ def occluders():
     return loaded, g, exact
 
 
-@pytest.mark.parametrize("march", ["seed", "hiz"])
+@pytest.mark.parametrize("march", ["growing", "hiz"])
 @pytest.mark.parametrize("method", ["mip", "gaussian"])
 def test_first_surface_within_one_pixel(occluders, march, method):
     _, g, exact = occluders

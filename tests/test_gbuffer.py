@@ -188,7 +188,7 @@ def test_plugin_constructors_load_nothing_while_the_scene_loads(mi, tmp_path):
     assert integ._helpers is None
     mi.render(scene, spp=1)
     assert integ._helpers is not None
-    from ssct_drjit.integrators import SSCTGlossyIntegrator
+    from ssct_drjit.reference.integrator import SSCTGlossyIntegrator
     assert SSCTGlossyIntegrator(mi.Properties())._direct is None
 
 

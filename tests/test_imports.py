@@ -77,3 +77,63 @@ def test_the_package_imports_form_no_circle():
 
 def test_the_check_finds_a_circle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+MAX_MODULE_LINES = 450
+
+
+def test_no_module_is_over_the_line_limit():
+    long = {name: n for name, path in modules().items()
+            if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by job): {long}"
+
+
+def method_files() -> dict[str, Path]:
+    """Method name -> its own file: every trace/ module that declares a string `NAME`."""
+    out = {}
+    for path in (PACKAGE / "trace").glob("*.py"):
+        for node in ast.parse(path.read_text()).body:
+            if (isinstance(node, ast.Assign) and [getattr(t, "id", None) for t in node.targets] == ["NAME"]
+                    and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)):
+                out[node.value.value] = path
+    return out
+
+
+def string_comparisons(tree, names: set[str]) -> list[tuple[int, str]]:
+    """(line, name) of every comparison (==, !=, in, not in) with a literal in `names`, alone or
+    in a literal tuple, list or set."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare):
+            for side in [node.left, *node.comparators]:
+                elts = side.elts if isinstance(side, (ast.Tuple, ast.List, ast.Set)) else [side]
+                found += [(node.lineno, e.value) for e in elts
+                          if isinstance(e, ast.Constant) and isinstance(e.value, str) and e.value in names]
+    return found
+
+
+def test_no_method_name_is_compared_as_a_string_outside_its_file():
+    """Code outside a method's own file asks the method's record (`trace.methods`), not its name."""
+    own = method_files()
+    assert {"ssct", "sssr"} <= set(own), own              # the check sees the methods
+    bad = []
+    for name, path in modules().items():
+        for line, method in string_comparisons(ast.parse(path.read_text()), set(own)):
+            if path != own[method]:
+                bad.append(f"{path.relative_to(PACKAGE.parent)}:{line} compares '{method}'")
+    assert not bad, "method names compared as strings: " + "; ".join(bad)
+
+
+def test_the_string_check_finds_a_comparison():
+    tree = ast.parse("if p.method == 'sssr' or m in ('ssct', 'x'): pass\nk = 'sssr'")
+    assert sorted(string_comparisons(tree, {"ssct", "sssr"})) == [(1, "ssct"), (1, "sssr")]
+
+
+def test_the_layout_file_names_every_module_and_no_other():
+    """ssct_drjit/README.md (one line per file) names each module as `path.py`, and only those."""
+    import re
+    text = (PACKAGE / "README.md").read_text()
+    named = set(re.findall(r"`([a-z_/]+\.py)`", text)) - {"tests/test_imports.py"}
+    files = {str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")}
+    assert not files - named, f"ssct_drjit/README.md does not name: {sorted(files - named)}"
+    assert not named - files, f"ssct_drjit/README.md names files that do not exist: {sorted(named - files)}"

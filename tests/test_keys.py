@@ -12,26 +12,32 @@ def test_digest_is_canonical_json():
 
 
 def test_probe_and_reference_keys_hold_the_integrators_code(mi, monkeypatch):
-    """The probe renders with the reference's integrator (integrators.py): a change there must
-    give probes new keys as it gives references (it kept stale probes before issue 39)."""
+    """The probe renders with the reference's integrator (reference/integrator.py): a change there
+    gives probes new keys as it gives references."""
     from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame
     from ssct_drjit.probe import ProbeParams, probe_key
     from ssct_drjit.reference import ReferenceParams, cache_key
-    assert "integrators.py" in keys.CACHED["probe"].code and "integrators.py" in keys.CACHED["reference"].code
+    assert all("reference/integrator.py" in keys.CACHED[k].code for k in ("probe", "reference"))
     g = prepare_frame(FrameSpec("dome", 0.1, (8, 6), gbuffer=CI_GBUFFER), with_reference=False,
                       with_probe=False).gbuffer
     before = (probe_key(g, ProbeParams(), g.camera.origin), cache_key(g, ReferenceParams()))
     real = keys.PACKAGE
 
-    class Edited:             # ssct_drjit/ with integrators.py changed by one byte
+    class Edited:             # ssct_drjit/ with the integrator changed by one byte
         def __truediv__(self, name):
             p = real / name
-            if name != "integrators.py":
+            if name != "reference/integrator.py":
                 return p
             return type("F", (), {"read_bytes": lambda self: p.read_bytes() + b"#"})()
     monkeypatch.setattr(keys, "PACKAGE", Edited())
     after = (probe_key(g, ProbeParams(), g.camera.origin), cache_key(g, ReferenceParams()))
     assert after[0] != before[0] and after[1] != before[1]
+
+
+def test_every_module_in_a_key_exists():
+    for c in keys.CACHED.values():
+        missing = [m for m in c.code if not (keys.PACKAGE / m).is_file()]
+        assert not missing, f"{c.name}'s key names modules that do not exist: {missing}"
 
 
 def test_the_layout_is_the_one_every_reader_and_writer_uses(tmp_path):

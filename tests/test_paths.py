@@ -10,7 +10,7 @@ from ssct_drjit import SSCTError, use_variant
 mi = use_variant()
 
 from cli_helpers import assert_one_line_error, run_cli  # noqa: E402
-from ssct_drjit.camera import Camera  # noqa: E402
+from ssct_drjit.gbuffer.camera import Camera  # noqa: E402
 from ssct_drjit.paths import MOTIONS, PathParams, motion_cameras  # noqa: E402
 
 W, H = 128, 96

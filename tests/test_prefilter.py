@@ -17,7 +17,7 @@ from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
 from ssct_drjit.testing import numpy_twin_prefilter as twin  # noqa: E402
 from ssct_drjit.testing.numpy_twin_prefilter import NpPrefiltered, np_footprint_level, np_gaussian  # noqa: E402
 
-METHODS = list(pf.PREFILTERS)
+FILTERS = list(pf.PREFILTERS)
 
 
 def random_arrays(h, w, seed=0, sky=True):
@@ -31,7 +31,7 @@ def random_arrays(h, w, seed=0, sky=True):
             "direct": rng.uniform(0, 2, (h, w, 3)).astype(np.float32)}
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_constant_image_stays_constant(method):
     h, w = 16, 12
     arrays = {"depth": np.full((h, w), 3.5, np.float32),
@@ -60,7 +60,7 @@ def test_mip_mean_is_preserved_for_power_of_two_sizes(shape):
         np.testing.assert_allclose(p.host["direct"][k].mean(axis=(0, 1)), mean, rtol=1e-5)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("shape", [(5, 3), (1, 7), (1, 1), (3, 5), (7, 1)])
 def test_odd_sizes_build(method, shape):
     arrays = random_arrays(*shape, seed=2)
@@ -96,7 +96,7 @@ def test_odd_mip_averages_valid_texels():
     assert l1[2, 1] == pytest.approx(14.0)                 # corner: 1 valid texel
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_sky_depth_never_nan(method):
     arrays = random_arrays(16, 16, seed=3)
     arrays["depth"][8:, 8:] = np.nan          # sanitised to sky
@@ -114,7 +114,7 @@ def test_sky_depth_never_nan(method):
     assert np.isinf(z[0]) and z[1] == pytest.approx(arrays["depth"][2, 10], rel=1e-6)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("shape", [(16, 16), (13, 9)])
 def test_drjit_trilinear_matches_numpy(method, shape):
     h, w = shape
@@ -164,7 +164,7 @@ def test_footprint_level_rule():
 
 def test_levels_requested_are_the_only_ones_built():
     arrays = random_arrays(32, 32)
-    for method in METHODS:
+    for method in FILTERS:
         p = pf.build_prefilter(arrays, method, levels=3)
         assert p.levels == 3 and len(p.host["direct"]) == 3
         assert pf.build_prefilter(arrays, method, levels=99).levels == pf.max_levels(32, 32) == 6
@@ -211,7 +211,7 @@ def test_device_mip_equals_host_mip(shape, precision, tol):
         np.testing.assert_allclose(np.array(dev.atlas[name]), np.array(host.atlas[name]), rtol=tol, atol=0)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision, tol", [("float32", 5e-7), ("float64", 1e-12)])
 @pytest.mark.parametrize("shape", [(37, 23), (23, 37), (1, 1), (1, 19), (19, 1), (40, 64)])
 def test_device_build_equals_its_host_twin(shape, precision, tol, method):
@@ -345,7 +345,7 @@ def test_the_stated_bound_catches_a_10_percent_variance_error(scale):
         assert inner > BOUND_INTERIOR[name] * 1.1, (name, inner)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_device_depth_is_premultiplied_with_coverage(method, precision):
     arrays = random_arrays(21, 30, seed=14)
@@ -371,7 +371,7 @@ def test_device_depth_is_premultiplied_with_coverage(method, precision):
     assert np.isinf(z).all()
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 def test_prefilter_device_takes_flat_planes(method):
     arrays = random_arrays(13, 17, seed=15)
     T = jit_types("float32")
@@ -420,7 +420,7 @@ def test_host_path_is_the_old_construction(precision):
         np.testing.assert_array_equal(np.array(p.atlas[name]), flat)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", FILTERS)
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_device_levels_cap(method, precision):
     arrays = random_arrays(24, 40, seed=18)

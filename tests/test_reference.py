@@ -7,8 +7,8 @@ from scipy import stats
 
 from ssct_drjit.gbuffer import render_gbuffer
 from ssct_drjit.gbuffer import pixel_centre_rays
-from ssct_drjit.reference import (ReferenceParams, _Moments, _neighbour_mean, get_reference,
-                                  plan_batches, render_reference)
+from ssct_drjit.reference import ReferenceParams, get_reference, render_reference
+from ssct_drjit.reference.batches import _Moments, _neighbour_mean, plan_batches
 from ssct_drjit.scenes import BUILTIN, load_scene
 
 from conftest import skip_without_assets
@@ -109,7 +109,7 @@ def test_gbuffer_direct_matches_reference_l_direct(mi, direct_samples):
     """Same definition, two code paths: the GBuffer's `direct` at a pixel and the reference
     integrator's L_direct for the camera ray through that pixel centre (averaging more
     `direct` calls too: the same expectation, less noise)."""
-    from ssct_drjit.integrators import SSCTGlossyIntegrator
+    from ssct_drjit.reference.integrator import SSCTGlossyIntegrator
     loaded = load_scene("spheres")
     g = render_gbuffer(loaded, 24, 24, direct_spp=512, albedo_spp=1, seed=11)
     pixels = np.flatnonzero(g.surface_mask.ravel())
@@ -146,7 +146,7 @@ def test_cli_reference_writes_files_and_uses_the_cache(tmp_path):
     ch, header = read_exr(tmp_path / "ref" / "reference.exr")
     assert {"R", "G", "B", "variance.R", "variance.G", "variance.B", "onscreen", "glossy"} <= set(ch)
     info = json.loads((tmp_path / "ref" / "reference.json").read_text())
-    assert {"spp", "seed", "render_s", "mitsuba", "mean_rel_std_error"} <= set(info)
+    assert {"spp", "seed", "render_s", "mitsuba", "noise_level"} <= set(info)
     assert (tmp_path / "ref" / "full.exr").is_file()
     second = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert second.returncode == 0 and second.stdout.startswith("cached"), second.stdout

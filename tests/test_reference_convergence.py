@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import pandas as pd
 import pytest
 
-from ssct_drjit import reference_status as R
+from ssct_drjit.reference import status as R
 
 UNCONVERGED_INFO = {"noise_level": 0.0735, "target_rel_error": 0.05, "converged": False, "spp": 4096,
                     "spp_mean": 4096.0, "glossy_pixels": 100, "params": {"spp_max": 4096, "target_rel_error": 0.05}}

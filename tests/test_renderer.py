@@ -55,8 +55,8 @@ def test_planted_gbuffer_defects_fail_and_float_rounding_passes(monkeypatch):
     """corridor-sharp: the same statistics fail for the camera turned by one pixel, the roughness
     1.5x the bucket's, and the diffuse and glossy albedo AOVs swapped in the integrator; a copy
     with every float rounded to the next representable value passes."""
-    from ssct_drjit import gbuffer as gb
-    from ssct_drjit import integrators
+    from ssct_drjit.gbuffer import render as gb
+    from ssct_drjit.gbuffer import integrator as integrators
     fid = "corridor-sharp"
     old = GOLDEN_STORE[fid].gbuffer
     rounded = replace(old, **{k: np.nextafter(getattr(old, k), np.float32(np.inf)).astype(np.float32)

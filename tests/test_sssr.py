@@ -14,7 +14,7 @@ from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
 
 @pytest.mark.parametrize("scene", ["mirror-wall", "occluders", "spheres"])
-@pytest.mark.parametrize("march", ["seed", "hiz"])
+@pytest.mark.parametrize("march", ["growing", "hiz"])
 def test_sssr_at_alpha_0_is_the_seed_march(scene, march):
     """A delta lobe: every sampled direction is the mirror direction, weight 1."""
     g = prepare_frame(FrameSpec(scene, 0.0, (48, 36), gbuffer=CI_GBUFFER), with_reference=False).gbuffer

@@ -6,11 +6,12 @@ import sys
 import time
 from pathlib import Path
 
-import pandas as pd
 import numpy as np
+import pandas as pd
 import pytest
 
 from ssct_drjit import SSCTError
+from ssct_drjit.trace import TraceParams
 from ssct_drjit.sweeps import run_sweep
 from ssct_drjit.sweeps import load_config
 
@@ -34,7 +35,8 @@ def test_filters_config_parses():
     rmap = [c for c in full.configs if c.scene == "roughness-map"]
     assert rmap and {c.roughness for c in rmap} == {None}
     assert len(rmap) == len({(c.filter, c.cone_mapping, c.quality) for c in rmap})
-    assert {dict(c.quality)["march"] for c in full.configs} == {"seed", "hiz"}     # the march axis
+    assert {dict(c.quality)["march"] for c in full.configs} == {"seed", "hiz"}     # the march axis as spelt
+    assert {TraceParams(**dict(c.quality)).march for c in full.configs} == {"growing", "hiz"}   # and as read
 
 
 def test_layers_config_gives_every_frame_two_layers(tmp_path):
@@ -207,7 +209,7 @@ def test_report_regenerates_from_a_committed_results_table(tmp_path):
     shutil.copy(ROOT / "tests" / "data" / "report_rows.csv", src / "results.csv")
     sweep_report(src, tmp_path / "out")
     md = (tmp_path / "out" / "README.md").read_text()
-    assert "### march = hiz" in md and "### march = seed" in md
+    assert "### march = hiz" in md and "### march = growing" in md     # the rows spell it "seed"
     assert "| alpha | mask | MIP | Gaussian |" in md and "| scene | alpha | mask |" in md
     # every per-scene row ends in a verdict; mirror-wall's filters differ by more than the noise
     scene_rows = [ln for ln in md.splitlines() if ln.startswith(("| mirror-wall", "| occluders", "| roughness-map"))]

@@ -3,7 +3,7 @@ is exact for a known camera motion, disocclusions are masked, and the temporal e
 static camera is the reference noise floor."""
 import numpy as np
 
-from ssct_drjit.camera import Camera
+from ssct_drjit.gbuffer.camera import Camera
 from ssct_drjit.temporal import Reprojection, path_summary, reproject, temporal_score, warp
 
 W, H = 64, 48

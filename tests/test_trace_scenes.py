@@ -69,7 +69,7 @@ def compare_tracers(a, b):
     return mismatch, both, np.where(both, rel, 0.0), np.where(both, duv, 0.0)
 
 
-@pytest.mark.parametrize("march", ["seed", "hiz"])
+@pytest.mark.parametrize("march", ["growing", "hiz"])
 @pytest.mark.parametrize("mapping", list(CONE_MAPPINGS))
 @pytest.mark.parametrize("method", list(PREFILTERS))
 @pytest.mark.parametrize("scene", MARCH_SCENES)

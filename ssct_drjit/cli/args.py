@@ -70,6 +70,9 @@ def add_dataclass_args(p, cls, defaults=None, skip=(), rename: dict[str, str] | 
             target.set_defaults(**{dest: default})
             continue
         shown = "none" if default is None else default
+        aliases = f.metadata.get("aliases")
+        if aliases:
+            typ = lambda v, _a=aliases, _t=typ: _t(_a.get(v, v))   # noqa: E731 - an old name reads as its value
         target.add_argument(flag, dest=dest, type=typ, default=default,
                             choices=list(choices) if choices else None,
                             metavar=None if choices else f.name.upper(), help=f"{help_} ({shown})")
@@ -112,9 +115,9 @@ def trace_params(args, **fixed):
 
 def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers: bool = True) -> None:
     """--spp (direct samples), --albedo-spp, the seed and --layers of
-    `gbuffer_settings.GBufferSettings`, defaulting to `defaults` (without --layers where the
+    `gbuffer.settings.GBufferSettings`, defaulting to `defaults` (without --layers where the
     tracer's --layers decides what the GBuffer needs: `ssct run`)."""
-    from ..gbuffer_settings import GBufferSettings
+    from ..gbuffer.settings import GBufferSettings
     add_dataclass_args(p, GBufferSettings, defaults, dest_prefix="gb_", group="GBuffer",
                        rename={"direct_spp": "spp", "seed": seed_flag[2:]},
                        skip=() if with_layers else ("layers",))
@@ -122,7 +125,7 @@ def add_gbuffer_args(p, defaults, seed_flag: str = "--gbuffer-seed", with_layers
 
 def gbuffer_settings(args, **fixed):
     """GBufferSettings from the flags of `add_gbuffer_args` (and `fixed` values), validated."""
-    from ..gbuffer_settings import GBufferSettings
+    from ..gbuffer.settings import GBufferSettings
     return collect(args, GBufferSettings, dest_prefix="gb_", **fixed).validate()
 
 

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from .. import reference_status
+from ..reference import status as reference_status
 from ..case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
 from ..errors import SSCTError
 from ..files import write_text_atomic

@@ -154,7 +154,7 @@ def cmd_reference(args) -> int:
     print(f"{'cached' if frame.reference_cached else 'rendered'} reference: {i['glossy_pixels']} glossy px, "
           f"{i['spp']} spp (mean {i.get('spp_mean', i['spp'])}), noise level {i['noise_level']}, "
           f"{time.perf_counter() - t0:.2f} s; wrote {', '.join(str(p) for p in paths.values())}")
-    from ..reference_status import status, warning
+    from ..reference.status import status, warning
     if warning(status(i)):
         print(f"ssct: warning: {warning(status(i))}", file=sys.stderr)
     return 0

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..budget import SCREEN_MASKS
 from ..files import write_text_atomic
-from ..reference_status import counts, counts_line, mark
+from ..reference.status import counts, counts_line, mark
 from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
 from .tables import budget_answer_md, content_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
@@ -125,7 +125,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     if not pq.is_file():
         from ..errors import SSCTError
         raise SSCTError(f"{pq}: no results table (run `ssct sweep` first)")
-    df = pd.read_parquet(pq) if pq.suffix == ".parquet" else pd.read_csv(pq)
+    from ..sweeps import current_names
+    df = current_names(pd.read_parquet(pq) if pq.suffix == ".parquet" else pd.read_csv(pq))
     (out / "plots").mkdir(parents=True, exist_ok=True)
     sections = []
     for scene in sorted(df.scene.unique()):
@@ -174,9 +175,13 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     still = (budget + "\n" if budget else "") + (content + "\n" if content else "") + filter_answer_md(df)
     if still.strip():
         answer += (tail if (methods or layers or paths) else "") + still
-    names = set(df["method"].unique()) if "method" in df else {"ssct"}
+    from ..trace.methods import DEFAULT as DEFAULT_METHOD
+    from ..trace.methods import registry
+    others = (set(df["method"].unique()) if "method" in df else set()) - {DEFAULT_METHOD}
+    known = registry()
+    cone_variants = others and all(m in known and known[m].reads_cones for m in others)
     title = ("temporal stability on camera paths" if "path_motion" in df else
-             "SSCT and its cone variants" if names - {"ssct", "sssr"} and "sssr" not in names else
+             "SSCT and its cone variants" if cone_variants else
              "SSCT, its probe fallback and stochastic SSR" if methods else
              "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")
     readme = (f"# Sweep {info.get('sweep', '')}: {title}\n\n"

@@ -74,7 +74,7 @@ def library_md(image: str, res, skipped) -> str:
         extra = " Reads ../shared/scenes/assets." if s.assets else ""
         lines.append(f"| {s.name} | {s.content} | {s.library} | {s.description}.{extra} |")
     lines += ["", "`core`: the library the CI cases, golden outputs and thresholds are measured on. "
-              "`content`: scenes with real content (issue 38), in the content sweep.", "",
+              "`content`: scenes with real content, in the content sweep.", "",
               "Photographs and textures (scikit-image's `skimage.data`, shipped in its wheel):", ""]
     lines += [f"- `{k}`: {v}" for k, v in PHOTOS.items()]
     if skipped:

@@ -6,7 +6,7 @@ the budget also R2's) are called "within the noise".
 from __future__ import annotations
 
 from ..metrics import HIGHER_IS_BETTER
-from ..reference_status import mark, unconverged
+from ..reference.status import mark, unconverged
 
 
 def swept_keys(df) -> list[str]:
@@ -87,11 +87,11 @@ BUDGET_PARTS = ("screen", "march", "cone", "fade")
 
 
 def budget_rows(df, cone: str = "ggx-energy", mask: str = "glossy"):
-    """The relMSE rows with a budget over `mask`: SSCT, seed march, no fallback, one layer, plain
+    """The relMSE rows with a budget over `mask`: SSCT, growing march, no fallback, one layer, plain
     depth filter (the configuration the budget answers are about)."""
     d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
            & df["budget_cone_relmse"].notna()]
-    for k, v in (("method", "ssct"), ("march", "seed"), ("fallback", "none"), ("layers", 1),
+    for k, v in (("method", "ssct"), ("march", "growing"), ("fallback", "none"), ("layers", 1),
                  ("depth_filter", "plain")):
         if k in d:
             d = d[d[k] == v]
@@ -99,7 +99,7 @@ def budget_rows(df, cone: str = "ggx-energy", mask: str = "glossy"):
 
 
 def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
-    """(scene, roughness, filter) -> the budget columns of the relMSE rows (seed march, SSCT,
+    """(scene, roughness, filter) -> the budget columns of the relMSE rows (growing march, SSCT,
     default quality), or None when the table has no budget."""
     if "budget_cone_relmse" not in df:
         return None

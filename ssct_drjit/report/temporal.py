@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_text_atomic
-from ..reference_status import base_verdict, mark, unconverged
+from ..reference.status import base_verdict, mark, unconverged
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
 
-VIDEO_CHOICES = ("all", "ssct", "none")     # a report's path videos: every configuration's, SSCT's filters', none
+VIDEO_CHOICES = ("all", DEFAULT_METHOD, "none")   # a report's path videos: every configuration's, the default method's, none
 CURVES = (("relmse", "relMSE per frame (still)"), ("temporal-relmse", "temporal error per frame pair"))
 
 
@@ -274,7 +274,7 @@ def temporal_section(df, results_dir: Path, out: Path, plots: bool = True, video
         shown, curves = [], {}
         for _, row in g.sort_values("filter").iterrows():
             cid, label = row.config_id, _config_name(row)
-            keep = videos == "all" or (videos == "ssct" and str(row.get("method", DEFAULT_METHOD)) == DEFAULT_METHOD)
+            keep = videos == "all" or (videos == DEFAULT_METHOD and str(row.get("method", DEFAULT_METHOD)) == DEFAULT_METHOD)
             for ext in ("webp", "json") if keep else ("json",):
                 f = src / f"{cid}.{ext}"
                 if f.is_file() and f.resolve() != (dst / f.name).resolve():

@@ -18,12 +18,12 @@ from .config import (CONFIG_VERSION, GRID_KEYS, QUALITY_KEYS, TOP_LEVEL, Config,
                      load_config)
 from .estimate import CALIBRATION_PATH_FRAMES, CALIBRATION_PIXELS, dry_run
 from .local import run_sweep
-from .rows import build_table, plan, prepare_outdir, status, write_rows
+from .rows import build_table, current_names, plan, prepare_outdir, status, write_rows
 from .score import ConfigOutput, budget_columns, config_rows, path_reference_columns, score_config, score_path_config
 from .units import code_version, config_params, frame_spec, prepare_group, still_spec
 
 __all__ = ["CONFIG_VERSION", "GRID_KEYS", "QUALITY_KEYS", "TOP_LEVEL", "Config", "Sweep", "irrelevant_keys",
            "load_config", "CALIBRATION_PATH_FRAMES", "CALIBRATION_PIXELS", "dry_run", "run_sweep", "build_table",
-           "plan", "prepare_outdir", "status", "write_rows", "ConfigOutput", "budget_columns", "config_rows",
+           "current_names", "plan", "prepare_outdir", "status", "write_rows", "ConfigOutput", "budget_columns", "config_rows",
            "path_reference_columns", "score_config", "score_path_config", "code_version", "config_params",
            "frame_spec", "prepare_group", "still_spec"]

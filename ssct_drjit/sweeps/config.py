@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from ..errors import SSCTError
 from ..files import read_toml
-from ..gbuffer_settings import GBufferSettings
+from ..gbuffer.settings import GBufferSettings
 from ..pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, parse_res
 from ..probe import ProbeParams
 from ..reference import ReferenceParams
@@ -145,6 +145,11 @@ def load_config(path: str | Path) -> Sweep:
         if k not in QUALITY_KEYS:
             raise SSCTError(f"{path}: unknown [quality] key '{k}' (known: {', '.join(QUALITY_KEYS)})")
     q_lists = {k: (v if isinstance(v, list) else [v]) for k, v in quality.items()}
+    for k, values in q_lists.items():
+        aliases = TraceParams.__dataclass_fields__[k].metadata.get("aliases", {})
+        for v in values:
+            if isinstance(v, str) and v in aliases:      # the row keeps the config's spelling, TraceParams the new
+                print(f"{path}: [quality] {k} = {v!r} is read as {aliases[v]!r}, its name now", file=sys.stderr)
     q_keys = sorted(q_lists)
     metrics = tuple(cfg.get("metrics", DEFAULT_METRICS))
     for m in metrics:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from .. import reference_status
+from ..reference import status as reference_status
 from ..files import write_text_atomic
 
 from .config import Config, QUALITY_KEYS, Sweep
@@ -54,6 +54,17 @@ def _json_default(o):
     return str(o)
 
 
+def current_names(df):
+    """`df` with every TraceParams value spelt by an alias (`aliases` in its field's metadata, e.g.
+    march 'seed') replaced by its current name: old rows and new ones group together."""
+    from ..trace.params import TraceParams
+    for k, f in TraceParams.__dataclass_fields__.items():
+        aliases = f.metadata.get("aliases")
+        if aliases and k in df:
+            df[k] = df[k].replace(aliases)
+    return df
+
+
 def build_table(outdir: str | Path, sweep: Sweep | None = None):
     """results.parquet and results.csv from the row files (atomic writes). Returns the path."""
     import pandas as pd
@@ -63,7 +74,7 @@ def build_table(outdir: str | Path, sweep: Sweep | None = None):
         frames.append(pd.DataFrame(json.loads(p.read_text())))
     df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     if not df.empty:       # rows older than the reference's convergence columns: unknown (<NA>)
-        df = reference_status.with_columns(df)
+        df = current_names(reference_status.with_columns(df))
     if sweep is not None and not df.empty:   # only this config's configurations
         df = df[df["config_id"].isin({c.config_id for c in sweep.configs})]
     if not df.empty:

@@ -7,7 +7,7 @@ import json
 import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from .. import reference_status
+from ..reference import status as reference_status
 
 from .config import Config, QUALITY_KEYS
 from .rows import _json_default

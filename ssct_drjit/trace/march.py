@@ -192,13 +192,13 @@ def find_hit(P, R, step_0, tan_cone, valid, pref, pyramid, screen: Screen, opaqu
     """March -> refine -> accept, for rays from P along R (`valid` lanes), with the cone
     tan(cone_angle) = `tan_cone` (0: a ray) and the first step `step_0`. A rejected candidate
     (the ray passed behind an object, or the hit faces away) resumes the march, at most
-    max_rejections times. `pyramid`: the min-depth pyramid (first-hit seed march, hiz march).
+    max_rejections times. `pyramid`: the min-depth pyramid (first-hit growing march, hiz march).
     `mark(name, *vars)` (profiling, never when frozen) evaluates a phase's results."""
     T = pref.types
     two = shape.layers == 2
     # --- state over the rounds -----------------------------------------------
     t = P.z * 0.0                               # where the next round's march starts
-    step = T.Float(step_0)                      # the seed march's next step length (view units)
+    step = T.Float(step_0)                      # the growing march's next step length (view units)
     steps = T.UInt32(dr.select(valid, 0, 0))    # march steps, all rounds
     marching = T.Bool(valid)                    # lanes still looking for a hit
     ok = valid & False                          # a hit was accepted

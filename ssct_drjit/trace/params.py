@@ -11,13 +11,14 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from ..errors import SSCTError
-from ..gbuffer_settings import DEPTH_LAYERS as LAYERS   # TraceParams.layers
+from ..gbuffer.settings import DEPTH_LAYERS as LAYERS   # TraceParams.layers
 from ..jit_types import PRECISIONS
 from ..prefilter.channels import DEPTH_FILTERS      # TraceParams.depth_filter  # noqa: F401
 from ..prefilter.registry import PREFILTERS
 
 MODES = ("symbolic", "evaluated")           # Dr.Jit loop modes (dr.hint(mode=...))
-MARCHES = ("seed", "hiz")                   # TraceParams.march
+MARCHES = ("growing", "hiz")                # TraceParams.march
+MARCH_ALIASES = {"seed": "growing"}         # names configs and rows may carry: read as their march
 FALLBACKS = ("none", "probe")               # TraceParams.fallback
 RESOLVES = ("none", "ratio")                # TraceParams.resolve
 RAY_SAMPLINGS = ("random", "stratified")    # TraceParams.ray_sampling
@@ -39,14 +40,15 @@ def _registry():
     return registry()
 
 
-def _doc(text: str, choices: tuple[str, ...] | None = None) -> dict:
-    """A field's help (and its allowed values): the CLI flags and sweep keys come from them."""
-    return {"help": text, "choices": choices}
+def _doc(text: str, choices: tuple[str, ...] | None = None, aliases: dict[str, str] | None = None) -> dict:
+    """A field's help, its allowed values and the other names they are read under: the CLI flags
+    and sweep keys come from them."""
+    return {"help": text, "choices": choices, "aliases": aliases or {}}
 
 
 @dataclass
 class TraceParams:
-    """Parameters of one SSCT run (defaults from the seed: 100 steps, growth 1.5, 30 refinements)."""
+    """Parameters of one SSCT run (defaults from the poster: 100 steps, growth 1.5, 30 refinements)."""
     max_steps: int = field(default=100, metadata=_doc("march steps per ray"))
     growth: float = field(default=1.5, metadata=_doc("step length factor per march step"))
     refine_steps: int = field(default=30, metadata=_doc("binary-search iterations after a crossing (at most)"))
@@ -63,18 +65,21 @@ class TraceParams:
     min_f0: float = field(default=0.0, metadata=_doc("skip: pixels with max(f0) <= min_f0 are not traced (0 = off)"))
     max_roughness: float | None = field(default=None, metadata=_doc("skip: pixels with roughness > max_roughness are not traced (None = off)"))
     precision: str = field(default="float32", metadata=_doc("Dr.Jit arithmetic of the march and pre-filter", PRECISIONS))
-    first_hit: bool = field(default=True, metadata=_doc("seed march: re-march steps that may jump over an occluder (False: as written)"))
-    march: str = field(default="seed", metadata=_doc("'seed': steps growing x growth, then bisection; 'hiz': cell-by-cell min-depth pyramid walk", MARCHES))
+    first_hit: bool = field(default=True, metadata=_doc("growing march: re-march steps that may jump over an occluder (False: as written)"))
+    march: str = field(default="growing", metadata=_doc("'growing': the poster's march, steps growing x growth, then bisection ('seed' is read as it); 'hiz': cell-by-cell min-depth pyramid walk", MARCHES, MARCH_ALIASES))
     method: str = field(default="ssct", metadata=_doc("tracing method: a name of the method registry (`ssct methods` lists them with their help; plug-ins: $SSCT_METHODS)"))
     rays: int = field(default=1, metadata=_doc("sssr: directions per pixel, sampled from the GGX distribution of visible normals"))
     sub_cones: int = field(default=4, metadata=_doc("ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)"))
     ray_seed: int = field(default=0, metadata=_doc("sssr: seed of the sampled directions"))
     ray_sampling: str = field(default="random", metadata=_doc("sssr: 'random' (each ray's two numbers independent) or 'stratified' (a pixel's rays jittered over a grid of equal strata of the lobe's sample square: the same mean, less noise)", RAY_SAMPLINGS))
     resolve: str = field(default="none", metadata=_doc("sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES))
-    fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, the seed) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
+    fallback: str = field(default="none", metadata=_doc("what misses reflect: 'none' (black, as the poster) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS))
     probe_parallax: bool = field(default=True, metadata=_doc("probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)"))
-    depth_filter: str = field(default="plain", metadata=_doc("depth pre-filter: 'plain' (averaged as the filter says, the seed) or 'edge' (a footprint's depth is the mean of its nearest surface: no average across a depth discontinuity)", DEPTH_FILTERS))
-    layers: int = field(default=1, metadata=_doc("depth layers the march reads: 1 (the seed; `thickness` behind every surface) or 2 (layer 1 closes layer 0's slab where it is a back face; needs a GBuffer with layer1.* channels)"))
+    depth_filter: str = field(default="plain", metadata=_doc("depth pre-filter: 'plain' (averaged as the filter says, as the poster) or 'edge' (a footprint's depth is the mean of its nearest surface: no average across a depth discontinuity)", DEPTH_FILTERS))
+    layers: int = field(default=1, metadata=_doc("depth layers the march reads: 1 (as the poster: `thickness` behind every surface) or 2 (layer 1 closes layer 0's slab where it is a back face; needs a GBuffer with layer1.* channels)"))
+
+    def __post_init__(self):
+        self.march = MARCH_ALIASES.get(self.march, self.march)
 
     def validate(self) -> "TraceParams":
         """Raise SSCTError naming the first bad parameter."""

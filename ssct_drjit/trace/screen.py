@@ -70,8 +70,8 @@ class KernelShape:
     cone_mapping: str
     max_rejections: int
     fade: bool          # edge_fade > 0
-    first_hit: bool     # seed march: walk the steps that may hold an occluder (`hiz.first_texel`)
-    march: str          # 'seed' (x growth steps) or 'hiz' (the min-depth pyramid walk)
+    first_hit: bool     # growing march: walk the steps that may hold an occluder (`hiz.first_texel`)
+    march: str          # 'growing' (x growth steps) or 'hiz' (the min-depth pyramid walk)
     mode: str           # Dr.Jit loop mode
     method: str = "ssct"        # a name of the method registry (`methods.get`)
     rays: int = 1               # adjacent lanes per pixel: sssr's rays, ssct-subcones' sub-cones
@@ -93,7 +93,7 @@ class KernelFrame:
     roughness: object       # Float, GGX alpha
     atlas: dict             # prefilter.Prefiltered.atlas
     tables: dict            # prefilter.Prefiltered.tables
-    pyramid: object = None  # hiz.min_pyramid (first-hit seed march, hiz march)
+    pyramid: object = None  # hiz.min_pyramid (first-hit growing march, hiz march)
     probe: object = None    # probe.ProbeView (fallback 'probe')
 
 
