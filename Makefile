@@ -5,7 +5,7 @@ BIN     = $(VENV)/bin
 SCENE  ?= spheres
 OUT    ?= out/$(SCENE)
 
-.PHONY: methods-report layers-report setup run test test-all test-isa mutants report llvm clean
+.PHONY: methods-report layers-report setup run test test-all test-isa mutants report llvm clean docs teaser
 
 setup: $(VENV)/.installed
 
@@ -27,6 +27,16 @@ $(VENV)/.installed: pyproject.toml | llvm
 
 run: setup
 	$(BIN)/ssct run $(SCENE) -o $(OUT)
+
+# the generated parts of README.md and docs/ (answer tables, CLI and sweep-key references, bench
+# figures), from the committed reports and bench results; tests/test_docs.py checks them
+docs: setup
+	$(BIN)/ssct docs
+
+# README's picture: corridor at alpha 0.1 through `ssct run`, then its panels side by side
+teaser: setup
+	$(BIN)/ssct run corridor --roughness 0.1 -o out/teaser
+	$(BIN)/ssct docs --teaser out/teaser
 
 # pytest-xdist: one worker per core, a test file's tests in one worker (its module fixtures once)
 XDIST ?= -n auto --dist loadfile

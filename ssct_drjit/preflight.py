@@ -39,6 +39,15 @@ def check_scene(source: str) -> str:
     return check_source(source)
 
 
+def check_loads(sources) -> None:
+    """Load every Mitsuba file among `sources` once (built-ins are code): malformed XML, a
+    misspelt plugin or a bad default are one-line errors before a sweep's first bar."""
+    from .scenes import BUILTIN, load_scene
+    for source in dict.fromkeys(str(s) for s in sources):
+        if source not in BUILTIN:
+            load_scene(source)
+
+
 def scene_label(source: str) -> str:
     """How pages name a scene: a built-in's name; a file's path relative to the working
     directory when it lies below it, else the file's name (no machine path)."""

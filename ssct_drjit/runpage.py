@@ -10,7 +10,7 @@ import numpy as np
 
 from .reference import status as reference_status
 from .files import write_text_atomic
-from .pipeline import DEFAULT_MASKS, FrameSpec, prepare_frame, score
+from .pipeline import DEFAULT_MASKS, FrameSpec, score
 
 
 def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symbolic",
@@ -30,6 +30,13 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     from .trace import write_png, write_trace_outputs
     from .preflight import check_spec, scene_label
     check_spec(spec, filters=tuple(PREFILTERS))
+    import time
+
+    from .pipeline import frame_on_scene
+    from .scenes import load_scene
+    t0 = time.perf_counter()
+    loaded = load_scene(spec.scene, dict(spec.overrides), spec.roughness)   # its errors come before any bar
+    scene_s = time.perf_counter() - t0
     out = Path(out)
     quiet = bool(os.environ.get("CI")) if quiet is None else quiet
     stages = tqdm(total=3 + len(PREFILTERS), desc=f"ssct run {scene_label(spec.scene)}", unit="stage", disable=quiet)
@@ -41,7 +48,7 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
         ref_bar.refresh()
 
     stages.set_postfix_str("gbuffer + reference")
-    frame = prepare_frame(spec, cache_dir=cache_dir, progress=progress)
+    frame = frame_on_scene(spec, loaded, cache_dir, progress, scene_s=scene_s)
     ref_bar.close()
     g, ref = frame.gbuffer, frame.reference
     save_gbuffer(g, out / "gbuffer.exr")
@@ -161,3 +168,44 @@ def worst_crops(out: Path, composites: dict, flips: dict, glossy) -> dict[str, s
         crops[f"{name} (pixels {x0}..{x0 + 2 * r}, {y0}..{y0 + 2 * r})"] = f"crops/{name}.png"
     return crops
 
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """Left-aligned text columns, two spaces apart."""
+    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows)]
+    return ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header, *rows]]
+
+
+def console_summary(summary: dict) -> str:
+    """What `ssct run` prints: the verdict per metric and mask (each filter's value, the reference's
+    noise, the winner), the error budget's parts per filter, the timings: aligned tables."""
+    from .budget import PART_LABELS, PARTS
+    from .report.tables import winners
+    rows = summary["metrics"]
+    filters = list(dict.fromkeys(r["filter"] for r in rows))
+    unconverged = summary.get("reference", {}).get("converged") is False
+    win = winners(rows)
+    val = {(r["filter"], r["mask"], r["metric"]): r for r in rows}
+    body = []
+    for mask in dict.fromkeys(r["mask"] for r in rows):
+        for metric in dict.fromkeys(r["metric"] for r in rows):
+            cells = [val.get((f, mask, metric)) for f in filters]
+            if not any(cells):
+                continue
+            noise = next((c["noise_floor"] for c in cells if c and c.get("noise_floor") is not None), None)
+            body.append([metric, mask, *(f"{c['value']:.4g}" if c else "-" for c in cells),
+                         "-" if noise is None else f"{noise:.2g}",
+                         reference_status.mark(win.get((mask, metric), "-"), unconverged)])
+    out = _table(["metric", "mask", *filters, "noise", "winner"], body)
+    budget = {(r["filter"], r["name"]): r["value"] for r in summary.get("budget", [])
+              if r["kind"] == "part" and r["mask"] == "glossy" and r["metric"] == "relmse"}
+    if budget:
+        parts = [(PART_LABELS[p], p) for p, _, _ in PARTS] + [("total (R0-R4)", "total")]
+        out += ["", "where the error comes from (glossy relMSE, parts add up to the total):"]
+        out += _table(["part", *filters], [[label, *(f"{budget.get((f, p), float('nan')):.4g}" for f in filters)]
+                                          for label, p in parts])
+    timings = summary.get("timings", {})
+    if timings:
+        out += ["", "timings (s):"] + _table(["stage", "s"], [[k, f"{v:.3g}" if isinstance(v, (int, float)) else str(v)]
+                                                            for k, v in timings.items()])
+    return "\n".join(out)

@@ -1,10 +1,10 @@
-"""The README's Python example runs as written (issue 13)."""
+"""The Python examples of docs/api.md run as written."""
 import re
 from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "api.md"
 
 
 def test_the_python_example_runs(capsys):
@@ -21,7 +21,7 @@ def test_the_python_example_runs(capsys):
 def test_the_probe_and_sssr_example_runs(capsys):
     """The second block of the Python section continues the first (same names)."""
     text = README.read_text()
-    section = text[text.index("## Python"):text.index("## Commands")]
+    section = text[text.index("## Python"):]
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
     assert len(blocks) == 2 and "render_probe" in blocks[1]
     scope = {}

@@ -342,7 +342,7 @@ def test_interrupted_dask_sweep_resumes(tmp_path):
 
 @pytest.mark.slow       # Dask infrastructure (10 s): `make test-all` (CI) runs it
 def test_sweep_on_an_existing_cluster(tmp_path, mi):
-    """The README's commands: `dask scheduler`, `dask worker ADDRESS`, `ssct sweep --scheduler`."""
+    """docs/sweeps.md's commands: `dask scheduler`, `dask worker ADDRESS`, `ssct sweep --scheduler`."""
     import socket
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -62,7 +62,10 @@ def test_run_writes_the_report(tmp_path):
         assert img in page and (out / img).is_file(), img
     assert "relmse" in page and "flip-hdr" in page
     assert "no scene overrides" in page and " spp" in page and "{}" not in page
-    assert page.count("<tr class=win>") == 3                # a winner row per mask
+    assert page.count("<tr class=win>") == 6                # a winner row per mask, in the verdict and the table
+    # the verdict first: the winners, the budget's bars, the table, then the images
+    assert page.index("<h2>Verdict</h2>") < page.index("<h2>Where the error comes from") \
+        < page.index("<h2>Errors against") < page.index("<h2>Images</h2>") < page.index("mip/reflection.png")
     import matplotlib.image as mpimg
     flip = mpimg.imread(out / "gaussian" / "flip.png")[..., :3]
     assert flip.std(axis=-1).max() > 0.05                   # a colour map, not grey
@@ -110,6 +113,9 @@ def test_run_page_renders_in_headless_chromium(tmp_path):
     from ssct_drjit.prefilter import PREFILTERS
     assert dom.stdout.count('type="range"') == 2 + 2 * len(PREFILTERS) and "flip_colorbar.png" in dom.stdout
     assert "Where the error comes from" in dom.stdout
+    text = dom.stdout
+    assert text.index(">Verdict<") < text.index("Where the error comes from") < text.index(">Images<"), \
+        "the run page's first screen is not the verdict"
     shot = tmp_path / "page.png"
     subprocess.run(flags + ["--window-size=1200,1600", f"--screenshot={shot}", page.as_uri()],
                    capture_output=True, text=True, timeout=120)

@@ -17,11 +17,29 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+# what -o names per command: a folder (refused when it is a file) or a file (refused when a folder)
+FOLDER_OUTPUTS = ("run", "path", "sweep", "report", "bench", "export", "trace", "reference")
+FILE_OUTPUTS = ("gbuffer", "probe")
+
+
+def check_output(command: str, output) -> None:
+    """Refuse, before any work, an -o that names a file where a folder is written (or the reverse)."""
+    import os
+    if output is None or not os.path.exists(output):
+        return
+    if command in FOLDER_OUTPUTS and not os.path.isdir(output):
+        raise SSCTError(f"-o {output}: is a file; `ssct {command}` writes a folder")
+    if command in FILE_OUTPUTS and os.path.isdir(output):
+        raise SSCTError(f"-o {output}: is a folder; `ssct {command}` writes a file")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import experiments, external, stages
     p = OneLineParser(
         prog="ssct", description="Screen Space Cone Tracing for glossy reflections, "
         "on Dr.Jit, measured against Mitsuba path tracing.")
+    from .. import __version__
+    p.add_argument("--version", action="version", version=f"ssct-eval {__version__}")
     p.add_argument("--variant", default=None,
                    help="Mitsuba variant: llvm_ad_rgb (default) or cuda_ad_rgb on a GPU")
     p.add_argument("--methods", action="append", default=[], metavar="MODULE",
@@ -31,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     stages.add_commands(sub)
     experiments.add_commands(sub)
     external.add_commands(sub)
+    p.set_defaults(build_parser=build_parser)      # `ssct docs` writes the CLI reference from it
     return p
 
 
@@ -43,7 +62,10 @@ def main(argv: list[str] | None = None) -> int:
         given = [str(os.path.abspath(m)) if m.endswith(".py") else m for m in args.methods]
         os.environ[ENV_VAR] = ",".join([v for v in os.environ.get(ENV_VAR, "").split(",") if v] + given)
     try:
-        return int(args.func(args) or 0)
+        check_output(args.command, getattr(args, "output", None))
+        rc = int(args.func(args) or 0)
+        sys.stdout.flush()              # a closed pipe shows here, inside the handler below
+        return rc
     except SSCTError as e:
         print(f"ssct: error: {e}", file=sys.stderr)
         return 2
@@ -51,6 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         # e.g. -o naming an existing file where a folder is written: one line, no traceback
         print(f"ssct: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # `ssct budget --json | head`: the reader left; say nothing more (and not at exit either)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("ssct: interrupted (run the same command again to resume)", file=sys.stderr)
         return 130

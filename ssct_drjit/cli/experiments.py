@@ -16,19 +16,14 @@ from .stages import add_cache_arg
 
 
 def cmd_run(args) -> int:
-    """GBuffer -> SSCT with both filters -> reference (cached) -> metrics -> one HTML page."""
-    from ..metrics import HEADLINE_METRICS
-    from ..runpage import run_scene
+    """GBuffer -> SSCT with every pre-filter -> reference (cached) -> metrics -> one HTML page."""
+    from ..runpage import console_summary, run_scene
     from ..variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
     spec = A.frame_spec(args, layers=params.layers)      # the GBuffer has the layers the tracer reads
     page, summary = run_scene(spec, params, args.output, cache_dir=args.cache_dir, mode=args.mode)
-    for r in summary["metrics"]:
-        if r["mask"] == "glossy" and r["metric"] in HEADLINE_METRICS:
-            print(f"{r['filter']:9s} {r['metric']:9s} glossy {r['value']:.4g}  "
-                  f"(reference noise {r['noise_floor']:.2g})")
-    print(f"timings (s): {json.dumps(summary['timings'])}")
+    print(console_summary(summary))
     print(f"wrote {page}")
     for w in summary.get("warnings", []):
         print(f"ssct: warning: {w}", file=sys.stderr)
@@ -242,6 +237,17 @@ def _golden_update(args, progress) -> int:
     return 0
 
 
+def _cpu_name() -> str:
+    """The CPU's model name (/proc/cpuinfo), '' where unknown."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
 def cmd_bench(args) -> int:
     """A frame's anatomy (`frame_bench`) at each resolution, as a Markdown table (and JSON)."""
     import platform
@@ -250,12 +256,16 @@ def cmd_bench(args) -> int:
     mi = use_variant(args.variant)
     if args.repeats < 1:
         raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
+    load0 = os.getloadavg()
     res = frame_anatomy(args.scene, [tuple(r) for r in args.res], repeats=args.repeats,
                         numpy_res=args.res[0],
                         progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    load1 = os.getloadavg()
+    cpu = _cpu_name()
     head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
-            f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}, "
-            f"{os.cpu_count()} cores; times in ms")
+            f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}"
+            f"{' (' + cpu + ')' if cpu else ''}, {os.cpu_count()} cores; load average before "
+            f"{load0[0]:.2f}, after {load1[0]:.2f} (1 min); times in ms")
     table = head + "\n\n" + anatomy_table(res)
     print(table)
     if args.output:
@@ -266,11 +276,29 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_docs(args) -> int:
+    from ..report import docs
+    root = Path(args.root)
+    if not (root / "README.md").is_file() or not (root / "reports").is_dir():
+        raise SSCTError(f"{root}: not a checkout of ssct-eval (no README.md and reports/; --root names one)")
+    if args.teaser:
+        print(docs.write_teaser(args.teaser, root / docs.TEASER))
+    build_parser = args.build_parser        # the CLI's own (set in cli.build_parser)
+    if args.check:
+        bad = docs.stale(root, build_parser)
+        for b in bad:
+            print(f"{b}: differs from what `make docs` makes from the committed artefacts")
+        return 1 if bad else 0
+    for path in docs.write(root, build_parser):
+        print(path.relative_to(root))
+    return 0
+
+
 def add_commands(sub) -> None:
     from .. import golden
     from .. import thresholds as th
     from ..pipeline import DEFAULT_RES, RUN_GBUFFER, RUN_REFERENCE
-    run = sub.add_parser("run", help="the main job on one scene: GBuffer, both filters, HTML page")
+    run = sub.add_parser("run", help="the main job on one scene: GBuffer, every pre-filter, HTML page")
     A.add_scene_args(run)
     A.add_res(run, DEFAULT_RES)
     A.add_gbuffer_args(run, RUN_GBUFFER, with_layers=False)
@@ -279,6 +307,12 @@ def add_commands(sub) -> None:
     A.add_trace_args(run, with_filter=False)
     run.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
     run.set_defaults(func=cmd_run)
+
+    dc = sub.add_parser("docs", help="the generated parts of README.md and docs/, from the committed artefacts")
+    dc.add_argument("--check", action="store_true", help="only say which are stale (exit 1 if any)")
+    dc.add_argument("--teaser", metavar="RUN_DIR", help="also docs/teaser.png from an `ssct run` folder")
+    dc.add_argument("--root", default=".", help="the checkout (.)")
+    dc.set_defaults(func=cmd_docs)
 
     from ..paths import PathParams
     from ..prefilter import PREFILTERS

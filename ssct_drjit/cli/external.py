@@ -92,7 +92,7 @@ def cmd_record(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from ..pipeline import RUN_GBUFFER, RUN_REFERENCE
+    from ..pipeline import DEFAULT_RES, RUN_GBUFFER, RUN_REFERENCE
     ex = sub.add_parser("export", help="frames in the exchange format for another implementation: GBuffer, "
                                        "reference, camera, manifest (docs/exchange.md)")
     A.add_scene_args(ex, optional=True)
@@ -101,7 +101,7 @@ def add_commands(sub) -> None:
                          "and [reference]) instead of one scene")
     ex.add_argument("--roughness-values", type=float, nargs="+", default=None, metavar="ALPHA",
                     help="one frame per GGX alpha (instead of --roughness)")
-    A.add_res(ex, (320, 240))
+    A.add_res(ex, DEFAULT_RES)
     A.add_gbuffer_args(ex, RUN_GBUFFER, with_layers=False)
     A.add_reference_args(ex, RUN_REFERENCE)
     add_cache_arg(ex)

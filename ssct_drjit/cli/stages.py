@@ -269,7 +269,7 @@ def add_cache_arg(p) -> None:
 
 def add_commands(sub) -> None:
     from ..metrics import METRICS
-    from ..pipeline import RUN_GBUFFER
+    from ..pipeline import DEFAULT_RES, RUN_GBUFFER
     sc = sub.add_parser("scene", help="list built-in scenes or describe one")
     scs = sc.add_subparsers(dest="scene_command", required=True, metavar="ACTION")
     scs.add_parser("list", help="the built-in scenes").set_defaults(func=cmd_scene_list)
@@ -285,8 +285,8 @@ def add_commands(sub) -> None:
 
     gb = sub.add_parser("gbuffer", help="render a scene's GBuffer to one multi-channel EXR")
     A.add_scene_args(gb)
-    A.add_res(gb, (128, 128))
-    A.add_gbuffer_args(gb, RUN_GBUFFER, seed_flag="--seed")
+    A.add_res(gb, DEFAULT_RES)
+    A.add_gbuffer_args(gb, RUN_GBUFFER)
     gb.add_argument("-o", "--output", required=True, help="output .exr path (overwritten)")
     gb.set_defaults(func=cmd_gbuffer)
 
@@ -317,8 +317,8 @@ def add_commands(sub) -> None:
 
     rf = sub.add_parser("reference", help="path-traced glossy reference (cached by content hash)")
     A.add_scene_args(rf)
-    A.add_res(rf, (128, 128))
-    A.add_reference_args(rf, seed_flag="--seed")
+    A.add_res(rf, DEFAULT_RES)
+    A.add_reference_args(rf)
     add_cache_arg(rf)
     rf.add_argument("-o", "--output", required=True, help="output folder (files in it are overwritten)")
     rf.set_defaults(func=cmd_reference)

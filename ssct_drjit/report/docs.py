@@ -1,0 +1,264 @@
+"""`ssct docs`: the parts of README.md and docs/ that are made from committed artefacts, so that no
+figure in them is typed by hand.
+
+A generated block sits between `<!-- generated: NAME -->` and `<!-- end: NAME -->` in any of
+README.md and docs/*.md; `BLOCKS[NAME](root)` makes its text from the committed reports
+(reports/*/results.parquet) and bench results (bench/results/*.md). `FILES` are whole pages
+made from the code's own declarations: the CLI reference (argparse) and the sweep keys (the
+parameter dataclasses' metadata). `stale(root)` names every block or page whose committed text
+differs from what it makes (tests/test_docs.py); `write(root)` rewrites them (`make docs`).
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+MARK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
+PAGES = ("README.md", "docs/*.md")          # where blocks may sit
+
+
+def _rows(root: Path, report: str):
+    import pandas as pd
+
+    from ..sweeps import current_names
+    return current_names(pd.read_parquet(root / "reports" / report / "results.parquet"))
+
+
+def _code_version(df) -> str:
+    v = sorted(str(x) for x in df["code_version"].dropna().unique()) if "code_version" in df else []
+    return ", ".join(v) or "?"
+
+
+def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
+    """One row per (scene, roughness) of a budget table: the Gaussian / MIP ratio of the cone
+    part and the verdicts on the cone part and on the total (`tables._verdict`, the larger of the
+    two references' noise floors)."""
+    import pandas as pd
+
+    from .tables import _verdict, budget_table
+    t = budget_table(df, cone, mask)
+    out = []
+    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
+        h = h.droplevel([0, 1])
+        if not {"mip", "gaussian"} <= set(h.index):
+            continue
+        m, g = h.loc["mip"], h.loc["gaussian"]
+        floor = max(m.noise_floor, g.noise_floor)
+        out.append({"scene": scene, "roughness": a,
+                    "ratio": g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float("nan"),
+                    "cone": _verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor),
+                    "total": _verdict(m.budget_total_relmse, g.budget_total_relmse, floor)})
+    return pd.DataFrame(out)
+
+
+def _counts(verdicts) -> str:
+    n = {k: int((verdicts == k).sum()) for k in ("Gaussian", "MIP", "within the noise")}
+    return f"{n['Gaussian']} / {n['MIP']} / {n['within the noise']}"
+
+
+def answer(root: Path) -> str:
+    """README's answer: per roughness, the filter verdicts (reports/filters) and the best
+    estimator (reports/methods)."""
+    df = _rows(root, "filters")
+    v = filter_verdicts(df)
+    v = v[v.roughness == v.roughness]          # the roughness axis (roughness-map has its own)
+    lines = ["Pre-filter, Gaussian stack against MIP, on SSCT's glossy pixels ([reports/filters]"
+             "(reports/filters/README.md), 256x192, code " + _code_version(df) + "). Scenes where the "
+             "Gaussian / MIP / neither (within the reference's noise) has the lower relMSE, on the part the "
+             "pre-filter controls (cone and pre-filter, R2 -> R3) and on the whole error (R0 -> R4):", "",
+             "| alpha | scenes | cone part, Gaussian / MIP (median) | cone part: G / M / noise | total: G / M / noise |",
+             "|---|---|---|---|---|"]
+    for a, h in v.groupby("roughness"):
+        lines.append(f"| {a:g} | {len(h)} | {h.ratio.median():.2f} | {_counts(h.cone)} | {_counts(h.total)} |")
+    m = _rows(root, "methods")
+    m = m[(m.metric == "relmse") & (m["mask"] == "glossy")].copy()
+    from .tables import config_label
+    m["config"] = [config_label(r) for r in m.itertuples()]
+    lines += ["", "Estimator ([reports/methods](reports/methods/README.md), 320x240, code " + _code_version(m)
+              + "): the configuration with the lowest glossy relMSE on most scenes, per roughness:", "",
+              "| alpha | best | scenes it is best on | best SSCT configuration | scenes |", "|---|---|---|---|---|"]
+    for a, h in m.groupby("roughness"):
+        best = h.loc[h.groupby("scene")["value"].idxmin(), "config"].value_counts()
+        s = h[h.config.str.startswith("SSCT")]
+        best_s = s.loc[s.groupby("scene")["value"].idxmin(), "config"].value_counts()
+        lines.append(f"| {a:g} | {best.index[0]} | {int(best.iloc[0])} of {h.scene.nunique()} | "
+                     f"{best_s.index[0]} | {int(best_s.iloc[0])} of {s.scene.nunique()} |")
+    return "\n".join(lines) + "\n"
+
+
+def content(root: Path) -> str:
+    """README's per-content line (reports/content): the Gaussian / MIP distance to R2 per class."""
+    import numpy as np
+
+    from .tables import budget_rows
+    df = _rows(root, "content")
+    d = budget_rows(df)
+    g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False)["budget_cone_vs_exact_relmse"].mean()
+    g = g.unstack("filter")
+    ratio = (g["gaussian"] / g["mip"]).replace([np.inf, -np.inf], np.nan).dropna()
+    by = ratio.groupby(level="content").median().sort_values()
+    return ("Per content ([reports/content](reports/content/README.md), code " + _code_version(df)
+            + "): the Gaussian / MIP ratio of the cone's distance to R2, median over a class's scenes and "
+            "roughnesses: " + ", ".join(f"{c} {x:.2f}" for c, x in by.items())
+            + f". Below 1 the Gaussian is closer (on {', '.join(by.index[by < 1])}), above 1 MIP (on "
+            + (", ".join(by.index[by > 1]) or "none") + f"); the classes span {by.min():.2f}-{by.max():.2f}, "
+            + ("so the answer moves with content.\n" if by.max() - by.min() > 0.1 else "within 0.1 of each other.\n"))
+
+
+def bench_file(name: str):
+    """A block that is bench/results/NAME as committed (the bench writes it with its command)."""
+    def make(root: Path) -> str:
+        return (root / "bench" / "results" / name).read_text().rstrip() + "\n"
+    make.__doc__ = f"bench/results/{name}, as committed."
+    return make
+
+
+BLOCKS = {"answer": answer, "content": content,
+          "frame-time": bench_file("frame_time.md"), "dry-run": bench_file("dry_run.md"),
+          "exact-cost": bench_file("exact_cost.md")}
+
+
+CLI_PYTHON_LINE = "argparse of Python "     # its help layout changes between Python versions
+
+
+def cli_reference(root: Path, build_parser) -> str:
+    """docs/cli.md: every command's --help, from the parser itself (`build_parser()`: the CLI
+    hands it in, the CLI being above this stage)."""
+    import argparse
+    import os
+    import sys
+    columns = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"            # argparse wraps at the terminal's width
+    try:
+        p = build_parser()
+        sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+        out = ["# Command-line reference", "", "Generated by `make docs` from the parser (`ssct COMMAND --help` "
+               f"prints the same), with {CLI_PYTHON_LINE}{sys.version_info.major}.{sys.version_info.minor}.",
+               "", "```", p.format_help().rstrip(), "```", ""]
+        for name, cmd in sub.choices.items():
+            out += [f"## ssct {name}", "", "```", cmd.format_help().rstrip(), "```", ""]
+    finally:
+        if columns is None:
+            os.environ.pop("COLUMNS", None)
+        else:
+            os.environ["COLUMNS"] = columns
+    return "\n".join(out)
+
+
+def sweep_keys(root: Path, build_parser=None) -> str:
+    """docs/sweep-keys.md: a sweep config's sections and keys, from the dataclasses they fill."""
+    import dataclasses
+
+    from ..gbuffer.settings import GBufferSettings
+    from ..paths import PathParams
+    from ..probe import ProbeParams
+    from ..reference import ReferenceParams
+    from ..sweeps import GRID_KEYS, TOP_LEVEL
+    from ..trace import TraceParams
+    out = ["# Sweep config keys", "", "Generated by `make docs` from the parameter dataclasses (a key is a "
+           "field; its help is the field's). Top-level keys: " + ", ".join(f"`{k}`" for k in TOP_LEVEL) + ".",
+           "", "## [grid]", "", "Axes: " + ", ".join(f"`{k}`" for k in GRID_KEYS) + ".", ""]
+    sections = (("[quality] (TraceParams; a list is an axis)", TraceParams, ("filter", "cone_mapping")),
+                ("[gbuffer] (GBufferSettings)", GBufferSettings, ()),
+                ("[reference] (ReferenceParams)", ReferenceParams, ("furnace",)),
+                ("[probe] (ProbeParams)", ProbeParams, ()),
+                ("[path] (PathParams; a list is an axis)", PathParams, ()))
+    for title, cls, skip in sections:
+        out += [f"## {title}", "", "| key | default | choices | meaning |", "|---|---|---|---|"]
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            if f.name in skip:
+                continue
+            choices = ", ".join(f.metadata.get("choices") or ()) or "-"
+            meaning = str(f.metadata.get("help", "-")).replace("|", "\\|")
+            out.append(f"| `{f.name}` | `{getattr(defaults, f.name)!r}` | {choices} | {meaning} |")
+        out.append("")
+    return "\n".join(out)
+
+
+FILES = {"docs/cli.md": cli_reference, "docs/sweep-keys.md": sweep_keys}
+
+
+def _pages(root: Path) -> list[Path]:
+    return sorted({p for pattern in PAGES for p in root.glob(pattern)})
+
+
+def made(root: str | Path, build_parser) -> dict[Path, str]:
+    """Every generated page and every page with blocks, as `make docs` would write it
+    (`build_parser`: `ssct_drjit.cli.build_parser`)."""
+    root = Path(root)
+    out = {root / rel: make(root, build_parser) for rel, make in FILES.items()}
+    for page in _pages(root):
+        if page in out:
+            continue
+        text = page.read_text()
+
+        def fill(m, _page=page):
+            name = m.group("name")
+            if name not in BLOCKS:
+                from ..errors import SSCTError
+                raise SSCTError(f"{_page}: unknown generated block '{name}' (known: {', '.join(BLOCKS)})")
+            return m.group(1) + BLOCKS[name](root) + m.group(4)
+        new = MARK.sub(fill, text)
+        if new != text or MARK.search(text):
+            out[page] = new
+    return out
+
+
+def stale(root: str | Path, build_parser) -> list[str]:
+    """The pages (and blocks) whose committed text is not what `make docs` makes."""
+    root = Path(root)
+    bad = []
+    for path, text in made(root, build_parser).items():
+        old = path.read_text() if path.is_file() else ""
+        if old == text:
+            continue
+        olds = {m.group("name"): m.group("body") for m in MARK.finditer(old)}
+        news = {m.group("name"): m.group("body") for m in MARK.finditer(text)}
+        names = [n for n in news if olds.get(n) != news[n]]
+        bad.append(f"{path.relative_to(root)}" + (f" (block {', '.join(names)})" if names else ""))
+    return bad
+
+
+def write(root: str | Path, build_parser) -> list[Path]:
+    """Rewrite the pages that are stale; returns them."""
+    from ..files import write_text_atomic
+    root = Path(root)
+    written = []
+    for path, text in made(root, build_parser).items():
+        if not path.is_file() or path.read_text() != text:
+            write_text_atomic(path, text)
+            written.append(path)
+    return written
+
+
+TEASER = "docs/teaser.png"
+TEASER_PANELS = (("reference/composite.png", "reference"), ("mip/composite.png", "SSCT, MIP"),
+                 ("gaussian/composite.png", "SSCT, Gaussian stack"), ("mip/relerr.png", "error, MIP"),
+                 ("gaussian/relerr.png", "error, Gaussian"))
+
+
+def write_teaser(run_dir: str | Path, out: str | Path) -> Path:
+    """The README's picture from an `ssct run` folder: `TEASER_PANELS` side by side, labelled."""
+    import io
+
+    from PIL import Image, ImageDraw
+
+    from ..errors import SSCTError
+    from ..files import write_bytes_atomic
+    run_dir = Path(run_dir)
+    missing = [f for f, _ in TEASER_PANELS if not (run_dir / f).is_file()]
+    if missing:
+        raise SSCTError(f"{run_dir}: not an `ssct run` folder ({missing[0]} is missing)")
+    panels = [Image.open(run_dir / f).convert("RGB") for f, _ in TEASER_PANELS]
+    w, h = panels[0].size
+    label = 18
+    sheet = Image.new("RGB", (w * len(panels) + 4 * (len(panels) - 1), h + label), "white")
+    draw = ImageDraw.Draw(sheet)
+    for i, (img, (_, text)) in enumerate(zip(panels, TEASER_PANELS)):
+        x = i * (w + 4)
+        sheet.paste(img.resize((w, h)), (x, label))
+        draw.text((x + 4, 3), text, fill="black")
+    buf = io.BytesIO()
+    sheet.save(buf, "PNG", optimize=True)
+    return write_bytes_atomic(Path(out), buf.getvalue())
