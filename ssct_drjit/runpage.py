@@ -80,6 +80,7 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
         timings[f"trace {name}: of which compile"] = round(first["compile_s"], 4)
         timings[f"trace {name}: warm frame"] = round(warm["wall_s"], 4)
         timings[f"trace {name}: warm kernels"] = round(warm["kernel_exec_s"], 4)
+        timings[f"trace {name}: warm host"] = round(warm["wall_s"] - warm["kernel_exec_s"], 4)   # tracing, launches, copies
         fmap = flip_map(frame.base + result.reflection, frame.base + ref.radiance)   # on the composite
         write_exr(out / name / "flip.exr", {"Y": fmap.astype(np.float32)})
         write_heatmap(out / name / "flip.png", fmap, "magma", 0.0, 1.0)    # FLIP's own colour map, linear

@@ -56,7 +56,7 @@ def test_run_page_warns_near_the_top_only_when_unconverged(tmp_path, info, warne
     if warned:
         assert page.index("did not converge") < page.index("glossy pixels")       # right under the title
     assert ("gaussian (reference unconverged)" in page) == warned                 # the winner says so
-    assert page.count("<tr class=win>") == 1
+    assert page.count("<tr class=win>") == 2                # in the verdict and in the table
 
 
 def test_run_prints_the_warning_to_stderr(monkeypatch, capsys, tmp_path):

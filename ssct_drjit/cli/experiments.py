@@ -391,7 +391,7 @@ def add_commands(sub) -> None:
     b = sub.add_parser("bench", help="a frame's anatomy (upload, mask, pre-filter, march, readback, "
                                      "compile) beside Mitsuba's path tracer on the same camera")
     b.add_argument("--scene", default="spheres", help="built-in scene (spheres)")
-    A.add_res(b, [(256, 192), (512, 384), (1280, 720)], multiple=True)
+    A.add_res(b, [(160, 120), (256, 192), (512, 384), (1280, 720)], multiple=True)
     b.add_argument("--repeats", type=int, default=5, help="warm frames per configuration (5; median)")
     b.add_argument("-o", "--output", default=None, help="folder for frame_time.md / frame_time.json")
     b.set_defaults(func=cmd_bench)

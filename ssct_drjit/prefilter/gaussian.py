@@ -36,7 +36,8 @@ Against the truncated Gaussian evaluated at its texel centres (192x256), interio
 
 The device builds compute in the atlas precision (float32: within rounding of the host
 float64 twin `build_gaussian_cascade`; float64: bitwise), two kernels per slice (x pass into
-scratch planes, y pass into the atlas); sizes, spacing, weights and offsets are opaque.
+scratch planes, y pass into the atlas), shared by the channels built together
+(`levels.run_together`); sizes, spacing, weights and offsets are opaque.
 """
 from __future__ import annotations
 
@@ -47,7 +48,7 @@ import numpy as np
 
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
 from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, opaque_size,
-                     scatter_planes)
+                     run_steps, scatter_planes)
 
 GAUSS_TAPS_FIRST = 3        # tap radius of slice 1 (sigma 1, spacing 1: +-3 sigma)
 GAUSS_TAPS = 5              # tap radius of slices k >= 2 (residual sigma sqrt(3) taps: +-2.9 sigma)
@@ -156,7 +157,7 @@ def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
     hw = h * w
     atlas = dr.empty(T.Float, levels * C * hw)
     scatter_planes(atlas, arrs, T)
-    dr.eval(atlas)
+    yield (atlas,)
     if levels == 1:
         return atlas
     _, x, _, xi, yi, row, w_u, h_u = _texel_grid(h, w, T)
@@ -164,10 +165,10 @@ def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
         r, wo, step, src = _cascade_taps(k, hw, T)
         along_x = [src + row + T.UInt32(dr.clip(xi + j * step, 0, T.Int32(w_u) - 1)) for j in range(-r, r + 1)]
         tmp = blur_x(atlas, along_x, wo, [r])            # one plane per component
-        dr.eval(tmp)
+        yield tuple(tmp)
         along_y = [T.UInt32(dr.clip(yi + j * step, 0, T.Int32(h_u) - 1)) * w_u + x for j in range(-r, r + 1)]
         scatter_planes(atlas, blur_y(tmp, along_y, wo, [r]), T, k * hw)
-        dr.eval(atlas)
+        yield (atlas,)
     return atlas
 
 
@@ -184,7 +185,7 @@ def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
     offsets = level_offsets(sizes)
     atlas = dr.empty(T.Float, C * (offsets[-1] + sizes[-1][0] * sizes[-1][1]))
     scatter_planes(atlas, arrs, T)
-    dr.eval(atlas)
+    yield (atlas,)
     for k in range(1, levels):
         (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
         wts, offs, dec = pyramid_step(k)
@@ -197,11 +198,11 @@ def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
         row = src + y * wp_op
         along_x = [row + T.UInt32(dr.clip(dec * xi + o, 0, T.Int32(wp_op) - 1)) for o in offs]
         tmp = blur_x(atlas, along_x, wo, centre)
-        dr.eval(tmp)
+        yield tuple(tmp)
         _, x, _, _, yi, _, w_u, _ = _texel_grid(hk, wk, T)         # y pass: h_k x w_k lanes
         along_y = [T.UInt32(dr.clip(dec * yi + o, 0, T.Int32(hp_op) - 1)) * w_u + x for o in offs]
         scatter_planes(atlas, blur_y(tmp, along_y, wo, centre), T, offsets[k])
-        dr.eval(atlas)
+        yield (atlas,)
     return atlas
 
 
@@ -255,23 +256,44 @@ def _edge_blurs(T):
     return blur_x, blur_y
 
 
-def gaussian_device(arrs: list, h: int, w: int, levels: int, T):
-    """Gaussian-stack atlas of C flat planes (T.Float), `_plain_blurs` passes."""
+def gaussian_steps(arrs: list, h: int, w: int, levels: int, T):
+    """Gaussian-stack atlas of C flat planes (T.Float), `_plain_blurs` passes, as steps
+    (`levels.run_steps`: a generator yielding what to evaluate)."""
     return _cascade(arrs, h, w, levels, T, *_plain_blurs(len(arrs), T))
 
 
-def gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
-    """Edge-aware Gaussian-stack atlas of a depth channel's two flat planes (pre, cov)."""
+def gaussian_edge_steps(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware Gaussian-stack atlas of a depth channel's two flat planes (pre, cov), as steps."""
     check_depth_planes(arrs)
     return _cascade(arrs, h, w, levels, T, *_edge_blurs(T))
 
 
-def pyramid_device(arrs: list, h: int, w: int, levels: int, T):
-    """Gaussian-pyramid atlas of C flat planes (T.Float), `_plain_blurs` passes."""
+def pyramid_steps(arrs: list, h: int, w: int, levels: int, T):
+    """Gaussian-pyramid atlas of C flat planes (T.Float), `_plain_blurs` passes, as steps."""
     return _pyramid(arrs, h, w, levels, T, *_plain_blurs(len(arrs), T))
 
 
-def pyramid_edge_device(arrs: list, h: int, w: int, levels: int, T):
-    """Edge-aware Gaussian-pyramid atlas of a depth channel's two flat planes (pre, cov)."""
+def pyramid_edge_steps(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware Gaussian-pyramid atlas of a depth channel's two flat planes (pre, cov), as steps."""
     check_depth_planes(arrs)
     return _pyramid(arrs, h, w, levels, T, *_edge_blurs(T))
+
+
+def gaussian_device(arrs: list, h: int, w: int, levels: int, T):
+    """`gaussian_steps`, run."""
+    return run_steps(gaussian_steps(arrs, h, w, levels, T))
+
+
+def gaussian_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """`gaussian_edge_steps`, run."""
+    return run_steps(gaussian_edge_steps(arrs, h, w, levels, T))
+
+
+def pyramid_device(arrs: list, h: int, w: int, levels: int, T):
+    """`pyramid_steps`, run."""
+    return run_steps(pyramid_steps(arrs, h, w, levels, T))
+
+
+def pyramid_edge_device(arrs: list, h: int, w: int, levels: int, T):
+    """`pyramid_edge_steps`, run."""
+    return run_steps(pyramid_edge_steps(arrs, h, w, levels, T))

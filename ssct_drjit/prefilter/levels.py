@@ -86,7 +86,40 @@ def scatter_planes(atlas, arrs: list, T, offset: int = 0):
     dr.scatter(atlas, V(*[T.Float(a) for a in arrs]), lane)
 
 
+def run_steps(steps):
+    """Run a build written as steps (a generator that yields the arrays to evaluate where it
+    needs them evaluated, and returns its atlas): its result."""
+    return run_together([steps])[0]
+
+
+def run_together(builds: list) -> list:
+    """Run several step builds side by side: each round evaluates what every unfinished build
+    yielded in one `dr.eval`, so the same pass of several channels (same size) is one kernel."""
+    import drjit as dr
+    out, pending, todo = [None] * len(builds), {}, dict(enumerate(builds))
+
+    def advance(i, gen):
+        try:
+            pending[i] = next(gen)
+        except StopIteration as e:
+            out[i] = e.value
+            pending.pop(i, None)
+            todo.pop(i)
+    for i, gen in list(todo.items()):
+        advance(i, gen)
+    while todo:
+        dr.eval(*[x for xs in pending.values() for x in xs])
+        for i, gen in list(todo.items()):
+            advance(i, gen)
+    return out
+
+
 def reduce_levels(planes: list, height: int, width: int, levels: int, reduce_2x2: Callable, T):
+    """`reduce_levels_steps`, run."""
+    return run_steps(reduce_levels_steps(planes, height, width, levels, reduce_2x2, T))
+
+
+def reduce_levels_steps(planes: list, height: int, width: int, levels: int, reduce_2x2: Callable, T):
     """A pyramid atlas (T.Float, `T` a `jit_types` namespace) from C <= 3 level-0 planes.
 
     `planes`: C flat arrays of height * width texels (row-major), of the type the reduction
@@ -118,5 +151,5 @@ def reduce_levels(planes: list, height: int, width: int, levels: int, reduce_2x2
         taps = [[dr.gather(type(p), p, yy * wp_op + xx, m) for yy, xx, m in children] for p in planes]
         planes = list(reduce_2x2(taps, my, mx))
         scatter_planes(atlas, planes, T, offsets[k])
-        dr.eval(*planes, atlas)             # one kernel per level
+        yield (*planes, atlas)              # one kernel per level (and per channel, unless run together)
     return atlas

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from ..jit_types import jit_types
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
-from .levels import reduce_levels
+from .levels import reduce_levels_steps, run_steps
 
 
 def _in_bounds(my, mx):
@@ -49,14 +49,25 @@ def _cluster_mean_2x2(taps, my, mx):
     return [pre, cov]
 
 
-def mip_device(arrs: list, h: int, w: int, levels: int, T):
-    """MIP atlas (T.Float, components interleaved) of C flat planes of h * w texels (T.Float)."""
+def mip_steps(arrs: list, h: int, w: int, levels: int, T):
+    """MIP atlas (T.Float, components interleaved) of C flat planes of h * w texels (T.Float),
+    as steps (`levels.run_steps`)."""
     F = jit_types("float64")
-    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _mean_2x2, T)
+    return reduce_levels_steps([F.Float(a) for a in arrs], h, w, levels, _mean_2x2, T)
+
+
+def mip_edge_steps(arrs: list, h: int, w: int, levels: int, T):
+    """Edge-aware MIP atlas (T.Float) of a depth channel's two flat planes (pre, cov), as steps."""
+    check_depth_planes(arrs)
+    F = jit_types("float64")
+    return reduce_levels_steps([F.Float(a) for a in arrs], h, w, levels, _cluster_mean_2x2, T)
+
+
+def mip_device(arrs: list, h: int, w: int, levels: int, T):
+    """`mip_steps`, run."""
+    return run_steps(mip_steps(arrs, h, w, levels, T))
 
 
 def mip_edge_device(arrs: list, h: int, w: int, levels: int, T):
-    """Edge-aware MIP atlas (T.Float) of a depth channel's two flat planes (pre, cov)."""
-    check_depth_planes(arrs)
-    F = jit_types("float64")
-    return reduce_levels([F.Float(a) for a in arrs], h, w, levels, _cluster_mean_2x2, T)
+    """`mip_edge_steps`, run."""
+    return run_steps(mip_edge_steps(arrs, h, w, levels, T))

@@ -10,6 +10,7 @@ No host copy is made: `Prefiltered.host` reads levels back from the atlas on fir
 """
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -20,9 +21,10 @@ import numpy as np
 from ..errors import SSCTError
 from ..jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
-from .gaussian import gaussian_device, gaussian_edge_device, gaussian_sigma, pyramid_device, pyramid_edge_device
-from .levels import TEXEL_SIZES, level_offsets, level_sizes, max_levels
-from .mip import mip_device, mip_edge_device
+from .gaussian import (gaussian_device, gaussian_edge_device, gaussian_edge_steps, gaussian_sigma, gaussian_steps,
+                       pyramid_device, pyramid_edge_device, pyramid_edge_steps, pyramid_steps)
+from .levels import TEXEL_SIZES, level_offsets, level_sizes, max_levels, run_together
+from .mip import mip_device, mip_edge_device, mip_edge_steps, mip_steps
 
 
 @dataclass(frozen=True)
@@ -35,15 +37,20 @@ class FilterMethod:
     sigma: Callable[[int], float]           # level k -> nominal blur (level-0 pixels), documentation
     device: Callable
     edge_device: Callable
+    steps: Callable                         # the same builds as steps (`levels.run_together`)
+    edge_steps: Callable
 
 
 PREFILTERS: dict[str, FilterMethod] = {
     "mip": FilterMethod("mip", TEXEL_SIZES["mip"], lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
-                        device=mip_device, edge_device=mip_edge_device),
+                        device=mip_device, edge_device=mip_edge_device, steps=mip_steps,
+                        edge_steps=mip_edge_steps),
     "gaussian": FilterMethod("gaussian", TEXEL_SIZES["gaussian"], gaussian_sigma,
-                             device=gaussian_device, edge_device=gaussian_edge_device),
+                             device=gaussian_device, edge_device=gaussian_edge_device,
+                             steps=gaussian_steps, edge_steps=gaussian_edge_steps),
     "gaussian-pyramid": FilterMethod("gaussian-pyramid", TEXEL_SIZES["gaussian-pyramid"], gaussian_sigma,
-                                     device=pyramid_device, edge_device=pyramid_edge_device),
+                                     device=pyramid_device, edge_device=pyramid_edge_device,
+                                     steps=pyramid_steps, edge_steps=pyramid_edge_steps),
 }
 
 
@@ -230,6 +237,44 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
     return pref
 
 
+# a build is traced once per static shape and replayed (`_frozen_build`); $SSCT_FREEZE_BUILDS=0
+# traces every build (the time it saves: bench/results/frame_time.md against a run with it off)
+FREEZE_BUILDS = os.environ.get("SSCT_FREEZE_BUILDS", "1") != "0"
+_FROZEN: dict[tuple, Callable] = {}
+
+
+def _build_atlas(planes: dict[str, list], h: int, w: int, levels: int, T, filter_method, depth_filter: str) -> dict:
+    """Every channel's atlas: depth as its (depth x coverage, coverage) pair, each built by the
+    filter's steps (`edge_steps` for depth-like channels with `depth_filter` 'edge'), the
+    channels side by side (`levels.run_together`)."""
+    import drjit as dr
+    builds = []
+    for name, arrs in planes.items():
+        if is_depth(name):
+            cov = dr.isfinite(arrs[0])
+            arrs = [dr.select(cov, arrs[0], 0.0), T.Float(cov)]
+        steps = filter_method.edge_steps if (depth_filter == "edge" and is_depth(name)) else filter_method.steps
+        builds.append(steps(list(arrs), h, w, levels, T))
+    return dict(zip(planes, run_together(builds)))      # one kernel per pass for all channels
+
+
+def _frozen_build(method: str, depth_filter: str, h: int, w: int, levels: int, precision: str,
+                  layout: tuple) -> Callable:
+    """`_build_atlas` as a `dr.freeze`d function, one per static setting (filter, depth filter,
+    size, levels, precision, channels and their planes): the passes are traced on the first call
+    and replayed after, so a small frame's build costs its kernels, not Python's tracing. Keyed
+    here, not by freeze, whose key does not see Python ints and strings."""
+    key = (method, depth_filter, h, w, levels, precision, layout)
+    f = _FROZEN.get(key)
+    if f is None:
+        import drjit as dr
+        T = jit_types(precision)
+        filter_method = PREFILTERS[method]
+        f = _FROZEN[key] = dr.freeze(
+            lambda planes: _build_atlas(planes, h, w, levels, T, filter_method, depth_filter), warn_after=1000)
+    return f
+
+
 def prefilter_device(planes: dict[str, list], height: int, width: int, method: str, levels: int,
                      precision: str = "float32", depth_filter: str = "plain") -> Prefiltered:
     """Pre-filter flat Dr.Jit planes on the device; no per-pixel host work, no host copy.
@@ -247,7 +292,7 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
     h, w = int(height), int(width)
     levels = _check_levels(levels, h, w)
     t0 = time.perf_counter()
-    atlas, comps = {}, {}
+    inputs = {}
     for name, arrs in planes.items():
         arrs = [arrs] if dr.is_array_v(arrs) else list(arrs)
         if is_depth(name) and len(arrs) != 1:
@@ -260,12 +305,19 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
                                 f"got {type(a).__name__}")
             if dr.width(a) != h * w:
                 raise SSCTError(f"channels: {name} plane has {dr.width(a)} values, expected {h}x{w} = {h * w}")
-        if is_depth(name):
-            cov = dr.isfinite(arrs[0])
-            arrs = [dr.select(cov, arrs[0], 0.0), T.Float(cov)]
-        comps[name] = len(arrs)
-        build = filter_method.edge_device if (depth_filter == "edge" and is_depth(name)) else filter_method.device
-        atlas[name] = build(arrs, h, w, levels, T)
+        inputs[name] = arrs
+    comps = {name: 2 if is_depth(name) else len(arrs) for name, arrs in inputs.items()}
+    build = _frozen_build(method, depth_filter, h, w, levels, precision,
+                          tuple((name, len(arrs)) for name, arrs in inputs.items())) if FREEZE_BUILDS else \
+        (lambda planes_: _build_atlas(planes_, h, w, levels, T, filter_method, depth_filter))
+    import gc
+    enabled = gc.isenabled()
+    gc.disable()        # a collection inside a recording can free other Dr.Jit variables: Dr.Jit aborts
+    try:
+        atlas = build(inputs)
+    finally:
+        if enabled:
+            gc.enable()
     dr.eval(*atlas.values())
     dr.sync_thread()
     return Prefiltered.from_atlas(method, level_sizes(method, h, w, levels), atlas, comps, precision,

@@ -42,6 +42,7 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
         "probe_s": frame.probe_s if charge_frame else 0.0, "probe_prefilter_s": s.probe_prefilter_s,
         # the warm frame's timings; the first call (recording, compile) apart
         **{k: float(v) for k, v in warm.items()},
+        "host_s": float(warm["wall_s"] - warm["kernel_exec_s"]) if warm else float("nan"),   # wall_s = kernels + host
         "first_call_wall_s": first["wall_s"], "first_call_compile_s": first["compile_s"],
         # one pre-filter per (frame, filter, levels): its build is charged to its first user
         "prefilter_s": s.prefilter_s, "prefilter_shared": s.prefilter_shared,
