@@ -107,7 +107,9 @@ def plot(df, scene, alpha, out: Path):
     """2 x 2 panels: relMSE and HDR-FLIP (rows) over all glossy and over on-screen pixels
     (columns), time per frame on x; SSSR and sub-cone series are lines over their rays or
     sub-cones per pixel, Mitsuba's
-    over its spp; the dotted red line is the Pareto front of every point in the panel."""
+    over its spp; the dotted red line is the Pareto front of every point in the panel (wall
+    clock). Each SSCT / SSSR point has a small hollow twin at its kernel time, joined by a grey
+    segment: a long segment is a host-bound frame (Python tracing, launches), not the method."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -136,6 +138,12 @@ def plot(df, scene, alpha, out: Path):
                 else:
                     ax.scatter(g.time_s, g[m], color=color, marker=marker, s=36, label=name,
                                facecolors=color if ls == "-" else "none")
+            own = dm[(dm.method != "mitsuba-mc") & dm.kernel_s.notna()] if "kernel_s" in dm else dm.iloc[:0]
+            for _, r in own.iterrows():     # the frame's kernels alone: the segment to its wall time is host work
+                ax.plot([r.kernel_s, r.time_s], [r[m], r[m]], color="0.6", lw=0.6, zorder=0)
+            if len(own):
+                ax.scatter(own.kernel_s, own[m], s=10, facecolors="none", edgecolors="0.4", lw=0.7,
+                           label="its kernels alone (gap to the wall point: host work)", zorder=1)
             pts = list(zip(dm.time_s, dm[m]))
             fp = sorted(pts[i] for i in pareto_front(pts))
             ax.plot([p[0] for p in fp], [p[1] for p in fp], "r:", lw=1, label="Pareto front")
@@ -144,7 +152,7 @@ def plot(df, scene, alpha, out: Path):
             from matplotlib.ticker import FuncFormatter, NullFormatter
             ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x * 1e3:g}"))
             ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel("time per frame (ms, warm median; probe bake excluded)")
+            ax.set_xlabel("ms per frame (warm median wall; hollow: its kernels; no probe bake)")
             ax.set_ylabel(f"{m} over {mk} pixels (lower is better)")
             ax.set_title(f"{scene}, alpha {alpha}: {m}, {mk} pixels", fontsize=10)
             ax.grid(alpha=0.3, which="both")
@@ -234,6 +242,11 @@ def main(argv=None):
         df = pd.read_csv(out / "pareto.csv")
         mc = df.method == "mitsuba-mc"
         df.loc[~mc, "series"] = [series(r) for r in df[~mc].itertuples()]      # labels of this version
+        if "lanes" not in df:       # tables written before the column: rays (SSSR), sub-cones, else 1
+            lanes = df["rays"] if "rays" in df else 1
+            if "sub_cones" in df:
+                lanes = lanes.where(df.method != "ssct-subcones", df["sub_cones"])
+            df["lanes"] = lanes.where(df.method.isin(["sssr", "ssct-subcones"]), 1).fillna(1)
         for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
             plot(df, scene, alpha, out)
         write_summary(df, out, argv)
