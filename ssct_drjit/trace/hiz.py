@@ -107,8 +107,8 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
     level = UInt32(dr.select(active, 0, 0)) if start_level is None else UInt32(start_level)   # current level
     it = UInt32(dr.select(active, 0, 0))        # cells visited
     found = active & False                      # a crossing texel was found
-    t_lo = Float(t_a)                           # its ray interval
-    t_hi = Float(t_b)
+    t_lo = Float(t_a)                           # its ray interval (entry point: the lane's t_a
+    t_hi = Float(t_b)                           #   when already behind there, decided after the loop)
     walking = type(active)(active) & (t_a < t_b)
     # -------------------------------------------------------------------------
     while dr.hint(walking, label="hiz", mode=mode):
@@ -150,18 +150,21 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
         level_f = pf.footprint_level(t_exit * tan_cone * screen.focal_px / Q1.z, pref)
         z_f, z_back, _ = slab(pref, u1, v1, level_f, check, thickness, layers, z0)
         crossing = check & (Q1.z > z_f) & (dr.minimum(z0, Q1.z) < z_back)
-        # already behind the filtered depth where the texel is entered (a wide cone's depth
-        # reaches texels outside the cleared cells): the search starts at the segment's start
-        level_e = pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref)
-        z_e = pf.sample(pref, "depth", u, v, level_e, crossing, z0)
-        behind_at_entry = Q.z > z_e
         advance = in_front | (at_texel & ~crossing)
         found |= crossing
-        t_lo = dr.select(crossing, dr.select(behind_at_entry, t_a, t), t_lo)
+        t_lo = dr.select(crossing, t, t_lo)
         t_hi = dr.select(crossing, t_exit, t_hi)
         t = dr.select(advance, t_exit, t)
         level = dr.select(in_front, dr.minimum(level + 1, pyr.top),
                           dr.select(~at_texel, level - 1, level))
         it += 1
         walking = ~crossing & (t < t_b) & (it < max_iter)
+    # already behind the filtered depth where the crossing texel is entered (a wide cone's depth
+    # reaches texels outside the cleared cells): the search starts at the segment's start. Once
+    # per lane, after the walk (inside, it cost a trilinear lookup per cell visited)
+    Q = P + t_lo * R
+    u, v = screen.project(Q)
+    level_e = pf.footprint_level(t_lo * tan_cone * screen.focal_px / Q.z, pref)
+    z_e = pf.sample(pref, "depth", u, v, level_e, found, P.z + t_lo * R.z)
+    t_lo = dr.select(found & (Q.z > z_e), t_a, t_lo)
     return found, t_lo, t_hi, it
