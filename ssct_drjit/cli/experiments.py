@@ -237,17 +237,6 @@ def _golden_update(args, progress) -> int:
     return 0
 
 
-def _cpu_name() -> str:
-    """The CPU's model name (/proc/cpuinfo), '' where unknown."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return ""
-
-
 def cmd_bench(args) -> int:
     """A frame's anatomy (`frame_bench`) at each resolution, as a Markdown table (and JSON)."""
     import platform
@@ -261,7 +250,8 @@ def cmd_bench(args) -> int:
                         numpy_res=args.res[0],
                         progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
     load1 = os.getloadavg()
-    cpu = _cpu_name()
+    from ..case_inputs import cpu_model
+    cpu = cpu_model()
     head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
             f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}"
             f"{' (' + cpu + ')' if cpu else ''}, {os.cpu_count()} cores; load average before "

@@ -35,15 +35,9 @@ def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
     two references' noise floors)."""
     import pandas as pd
 
-    from .tables import _verdict, budget_table
-    t = budget_table(df, cone, mask)
+    from .tables import _verdict, budget_table, filter_pairs
     out = []
-    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
-        h = h.droplevel([0, 1])
-        if not {"mip", "gaussian"} <= set(h.index):
-            continue
-        m, g = h.loc["mip"], h.loc["gaussian"]
-        floor = max(m.noise_floor, g.noise_floor)
+    for scene, a, m, g, floor in filter_pairs(budget_table(df, cone, mask)):
         out.append({"scene": scene, "roughness": a,
                     "ratio": g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float("nan"),
                     "cone": _verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor),

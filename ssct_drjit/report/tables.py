@@ -119,6 +119,18 @@ def _ratio(a, b, col) -> str:
     return f"{a[col] / b[col]:.3f}"
 
 
+def filter_pairs(t):
+    """(scene, roughness, MIP's row, the Gaussian's row, noise floor) per frame of a
+    `budget_table` with both filters. R2 is the frame's, shared by both filters: it cancels in the
+    difference of their cone parts (R3_G - R2) - (R3_M - R2), which only the reference's noise
+    can blur, so the floor is the larger of the two rows' reference noise floors."""
+    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
+        h = h.droplevel([0, 1])
+        if {"mip", "gaussian"} <= set(h.index):
+            m, g = h.loc["mip"], h.loc["gaussian"]
+            yield scene, a, m, g, max(m.noise_floor, g.noise_floor)
+
+
 def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
     """The error budget in words and tables: per roughness (median over scenes) the relMSE of
     each part (budget.py) and which dominates; the filter answer on the cone-and-pre-filter part
@@ -144,14 +156,7 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
               "frame's, the same for both filters: it cancels in their difference, not in their ratio):", "",
               "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | distance to R2: Gaussian / MIP | on the cone part | on the total |",
               "|---|---|---|---|---|---|---|---|"]
-    for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
-        h = h.droplevel([0, 1])
-        if not {"mip", "gaussian"} <= set(h.index):
-            continue
-        m, g = h.loc["mip"], h.loc["gaussian"]
-        # R2 is the frame's, shared by both filters: it cancels in the difference of their cone
-        # parts (R3_G - R2) - (R3_M - R2), which only the reference's noise can blur
-        floor = max(m.noise_floor, g.noise_floor)
+    for scene, a, m, g, floor in filter_pairs(t):
         unc = bool(m.reference_unconverged > 0 or g.reference_unconverged > 0)
         lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
                      f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
