@@ -22,15 +22,19 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     that many new configurations. Returns the Parquet path.
     """
     from ..preflight import check_loads
+    from ..scenes import BUILTIN
     from ..variant import use_variant
-    use_variant(variant)
-    check_loads(c.scene for c, _ in plan(sweep, outdir, limit))   # before any bar, in this process
-    if workers is not None or scheduler is not None:
+    files = [c.scene for c, _ in plan(sweep, outdir, limit) if c.scene not in BUILTIN]
+    if files:                 # a Mitsuba file's errors before any bar, in this process
+        use_variant(variant)
+        check_loads(files)
+    if workers is not None or scheduler is not None:     # (built-ins only: Dr.Jit stays unloaded here)
         from .cluster import distributed_sweep
         distributed_sweep(sweep, outdir, cache_dir=cache_dir, progress=progress, limit=limit,
                           workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
         return build_table(outdir, sweep)
     from tqdm import tqdm
+    use_variant(variant)
     out = prepare_outdir(sweep, outdir)
     todo = plan(sweep, out, limit)
     version = code_version()
