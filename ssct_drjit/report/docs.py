@@ -13,6 +13,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from .pages import code_versions
+
 MARK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
 PAGES = ("README.md", "docs/*.md")          # where blocks may sit
 
@@ -22,11 +24,6 @@ def _rows(root: Path, report: str):
 
     from ..sweeps import current_names
     return current_names(pd.read_parquet(root / "reports" / report / "results.parquet"))
-
-
-def _code_version(df) -> str:
-    v = sorted(str(x) for x in df["code_version"].dropna().unique()) if "code_version" in df else []
-    return ", ".join(v) or "?"
 
 
 def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
@@ -57,7 +54,7 @@ def answer(root: Path) -> str:
     v = filter_verdicts(df)
     v = v[v.roughness == v.roughness]          # the roughness axis (roughness-map has its own)
     lines = ["Pre-filter, Gaussian stack against MIP, on SSCT's glossy pixels ([reports/filters]"
-             "(reports/filters/README.md), 256x192, code " + _code_version(df) + "). Scenes where the "
+             "(reports/filters/README.md), 256x192, code " + code_versions(df) + "). Scenes where the "
              "Gaussian / MIP / neither (within the reference's noise) has the lower relMSE, on the part the "
              "pre-filter controls (cone and pre-filter, R2 -> R3) and on the whole error (R0 -> R4):", "",
              "| alpha | scenes | cone part, Gaussian / MIP (median) | cone part: G / M / noise | total: G / M / noise |",
@@ -68,7 +65,7 @@ def answer(root: Path) -> str:
     m = m[(m.metric == "relmse") & (m["mask"] == "glossy")].copy()
     from .tables import config_label
     m["config"] = [config_label(r) for r in m.itertuples()]
-    lines += ["", "Estimator ([reports/methods](reports/methods/README.md), 320x240, code " + _code_version(m)
+    lines += ["", "Estimator ([reports/methods](reports/methods/README.md), 320x240, code " + code_versions(m)
               + "): the configuration with the lowest glossy relMSE on most scenes, per roughness:", "",
               "| alpha | best | scenes it is best on | best SSCT configuration | scenes |", "|---|---|---|---|---|"]
     for a, h in m.groupby("roughness"):
@@ -91,7 +88,7 @@ def content(root: Path) -> str:
     g = g.unstack("filter")
     ratio = (g["gaussian"] / g["mip"]).replace([np.inf, -np.inf], np.nan).dropna()
     by = ratio.groupby(level="content").median().sort_values()
-    return ("Per content ([reports/content](reports/content/README.md), code " + _code_version(df)
+    return ("Per content ([reports/content](reports/content/README.md), code " + code_versions(df)
             + "): the Gaussian / MIP ratio of the cone's distance to R2, median over a class's scenes and "
             "roughnesses: " + ", ".join(f"{c} {x:.2f}" for c, x in by.items())
             + f". Below 1 the Gaussian is closer (on {', '.join(by.index[by < 1])}), above 1 MIP (on "

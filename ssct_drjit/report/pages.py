@@ -112,10 +112,15 @@ def regeneration(df) -> str:
     """The commands that remake a committed report (`bench/configs/<sweep>.toml`, the Makefile's
     convention) and the code versions of its rows."""
     name = str(df["sweep"].iloc[0]) if "sweep" in df and len(df) else "NAME"
-    versions = sorted(df["code_version"].dropna().astype(str).unique()) if "code_version" in df else []
     return (f"Regenerate: `ssct sweep bench/configs/{name}.toml -o results/{name}` (the rows; resumable, "
             f"`--dry-run` estimates it), then `ssct report results/{name} -o reports/{name}`. "
-            f"The rows are of code {', '.join(versions) or '?'}.")
+            f"The rows are of code {code_versions(df)}.")
+
+
+def code_versions(df) -> str:
+    """The code versions of a table's rows, sorted, comma-separated ('?' where none is recorded)."""
+    versions = sorted(df["code_version"].dropna().astype(str).unique()) if "code_version" in df else []
+    return ", ".join(versions) or "?"
 
 
 def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_METRICS,

@@ -32,7 +32,7 @@ def _worker_setup(variant: str | None, threads: int | None) -> None:
     """On the worker, before any task: its variant and Dr.Jit thread count (idempotent). The
     pre-filter builds are traced, not replayed (`prefilter.registry.FREEZE_BUILDS`): a worker
     frees arrays from its event-loop thread while a task records, and with recorded builds a
-    test sweep hung on one configuration in 2 of about 6 loaded runs; rows from workers carry
+    test sweep hung on one configuration in 2 of 8 loaded test runs; rows from workers carry
     the traced builds' time."""
     from ..prefilter import registry
     from ..variant import use_variant
