@@ -82,6 +82,63 @@ def _boundary_t(P, R, c_dir_x, pos, tan_half, size):
     return dr.select(dr.abs(den) > 0, num / den, dr.inf)
 
 
+def motion_signs(P, R):
+    """The signs (su, sv) of du/dt and dv/dt along P + t R (constant along the ray: the
+    projection moves along a straight screen line, monotonically)."""
+    gx = R.x * P.z - P.x * R.z
+    gy = R.y * P.z - P.y * R.z
+    su = dr.select(gx < 0, 1, dr.select(gx > 0, -1, 0))       # du/dt has the sign of -gx
+    sv = dr.select(gy < 0, 1, dr.select(gy > 0, -1, 0))
+    return su, sv
+
+
+def cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr: MinPyramid, screen, active):
+    """The level-`level` cell the walk at P + t R (projecting to u, v) enters next, and where the
+    ray leaves it: (cx, cy, w_l, t_exit), t_exit <= t_b and always past t (by `nudge` where the
+    ray leaves no cell boundary ahead)."""
+    Float = type(t)
+    UInt32 = dr.uint32_array_t(Float)
+    Int32 = dr.int32_array_t(Float)
+    size = dr.exp2(Float(level))
+    w_l = Int32(dr.gather(UInt32, pyr.width, level, active))
+    h_l = Int32(dr.gather(UInt32, pyr.height, level, active))
+    # the cell ahead: probe 1/1024 px along the motion (a point on a boundary, or rounded
+    # just short of it, belongs to the next cell)
+    cx = Int32(dr.floor((u + Float(su) * PROBE_PX) / size))
+    cy = Int32(dr.floor((v + Float(sv) * PROBE_PX) / size))
+    cx = dr.clip(cx, 0, w_l - 1)
+    cy = dr.clip(cy, 0, h_l - 1)
+    bx = Float(dr.select(su > 0, cx + 1, cx)) * size
+    by = Float(dr.select(sv > 0, cy + 1, cy)) * size
+    t_x = dr.select(su != 0, _boundary_t(P, R, 0, bx, screen.tx, screen.width), dr.inf)
+    t_y = dr.select(sv != 0, _boundary_t(P, R, 1, by, screen.ty, screen.height), dr.inf)
+    t_x = dr.select(t_x > t, t_x, dr.inf)
+    t_y = dr.select(t_y > t, t_y, dr.inf)
+    t_exit = dr.minimum(dr.minimum(t_x, t_y), t_b)
+    t_exit = dr.select(t_exit > t, t_exit, t + nudge)         # always progress
+    return cx, cy, w_l, t_exit
+
+
+def cell_min(pyr: MinPyramid, level, cx, cy, w_l, active):
+    """The minimum depth of cell (cx, cy) of level `level` (w_l: the level's width)."""
+    Float = type(pyr.atlas)
+    UInt32 = dr.uint32_array_t(Float)
+    base = dr.gather(UInt32, pyr.offset, level, active)
+    return dr.gather(Float, pyr.atlas, base + UInt32(cy) * UInt32(w_l) + UInt32(cx), active)
+
+
+def walk_base(t, Q, tan_cone, screen, pref, pyr: MinPyramid):
+    """The walk's finest level at P + t R = Q: BASE_OFFSET levels finer than the cone's
+    footprint level there (0 for a mirror): the cone's filtered depth holds no finer detail."""
+    return walk_base_at(pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref), pyr)
+
+
+def walk_base_at(mip_level, pyr: MinPyramid):
+    """`walk_base` of a footprint level (continuous, `prefilter.footprint_level`)."""
+    UInt32 = dr.uint32_array_t(type(mip_level))
+    return dr.minimum(UInt32(dr.maximum(dr.floor(mip_level) - BASE_OFFSET, 0.0)), pyr.top)
+
+
 @dr.syntax
 def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_iter, mode, pref, tan_cone,
                 start_level=None, cone_levels: bool = False, layers: int = 1):
@@ -95,12 +152,7 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
     (`slab`); the min pyramid is layer 0's (a ray in front of layer 0 is in front of layer 1)."""
     Float = type(t_a)
     UInt32 = dr.uint32_array_t(Float)
-    Int32 = dr.int32_array_t(Float)
-    # screen direction of the projection's motion (constant along the ray)
-    gx = R.x * P.z - P.x * R.z
-    gy = R.y * P.z - P.y * R.z
-    su = dr.select(gx < 0, 1, dr.select(gx > 0, -1, 0))       # du/dt has the sign of -gx
-    sv = dr.select(gy < 0, 1, dr.select(gy > 0, -1, 0))
+    su, sv = motion_signs(P, R)                 # screen direction of the projection's motion
     nudge = (t_b - t_a) * 1e-5 + 1e-7 * dr.abs(t_b)
     # --- loop state ----------------------------------------------------------
     t = Float(t_a)                              # current point of the walk
@@ -114,35 +166,13 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
     while dr.hint(walking, label="hiz", mode=mode):
         Q = P + t * R
         u, v = screen.project(Q)
-        size = dr.exp2(Float(level))
-        w_l = Int32(dr.gather(UInt32, pyr.width, level, walking))
-        h_l = Int32(dr.gather(UInt32, pyr.height, level, walking))
-        # the cell ahead: probe 1/1024 px along the motion (a point on a boundary, or rounded
-        # just short of it, belongs to the next cell)
-        cx = Int32(dr.floor((u + Float(su) * PROBE_PX) / size))
-        cy = Int32(dr.floor((v + Float(sv) * PROBE_PX) / size))
-        cx = dr.clip(cx, 0, w_l - 1)
-        cy = dr.clip(cy, 0, h_l - 1)
-        bx = Float(dr.select(su > 0, cx + 1, cx)) * size
-        by = Float(dr.select(sv > 0, cy + 1, cy)) * size
-        t_x = dr.select(su != 0, _boundary_t(P, R, 0, bx, screen.tx, screen.width), dr.inf)
-        t_y = dr.select(sv != 0, _boundary_t(P, R, 1, by, screen.ty, screen.height), dr.inf)
-        t_x = dr.select(t_x > t, t_x, dr.inf)
-        t_y = dr.select(t_y > t, t_y, dr.inf)
-        t_exit = dr.minimum(dr.minimum(t_x, t_y), t_b)
-        t_exit = dr.select(t_exit > t, t_exit, t + nudge)         # always progress
+        cx, cy, w_l, t_exit = cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr, screen, walking)
         z0 = P.z + t * R.z
         z1 = P.z + t_exit * R.z
-        base = dr.gather(UInt32, pyr.offset, level, walking)
-        d = dr.gather(Float, pyr.atlas, base + UInt32(cy) * UInt32(w_l) + UInt32(cx), walking)
+        d = cell_min(pyr, level, cx, cy, w_l, walking)
         in_front = dr.maximum(z0, z1) < d
-        # the walk's finest level (`cone_levels`): one finer than the cone's footprint level at t
-        # (0 for a mirror): the cone's filtered depth holds no finer detail the walk could find
-        if cone_levels:
-            lf = dr.floor(pf.footprint_level(t * tan_cone * screen.focal_px / Q.z, pref))
-            base = dr.minimum(UInt32(dr.maximum(lf - BASE_OFFSET, 0.0)), pyr.top)
-        else:
-            base = UInt32(0)
+        # the walk's finest level (`cone_levels`; else level 0)
+        base = walk_base(t, Q, tan_cone, screen, pref, pyr) if cone_levels else UInt32(0)
         at_texel = level <= base
         check = walking & ~in_front & at_texel
         Q1 = P + t_exit * R

@@ -23,17 +23,20 @@ def _depth_at(pref, u, v, mip_level, active, guide=None):
     return pf.sample(pref, "depth", u, v, mip_level, active, guide)
 
 
-@dr.syntax
 def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, opaque, mode, pyr=None, layers=1):
-    """March loop over all lanes, from t_start (0, or where a rejected candidate left off)
-    with the next step step_start. Returns (t, t_prev, step, steps, hit).
-    (The walk of a flagged step stops one level finer than the cone's footprint level, as the
-    `hiz` march's does: walking to level 0 under a wide cone cost 2.2x more for the same hits.)
+    """The growing march from t_start (0, or where a rejected candidate left off) with the next
+    step step_start: as written (`pyr` None, `march_written`) or first-hit (a min-depth pyramid
+    `pyr`, `march_first_hit`). Returns (t, t_prev, step, steps, hit)."""
+    if pyr is None:
+        return march_written(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, opaque, mode, layers)
+    return march_first_hit(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, pyr, screen, opaque,
+                           mode, layers)
 
-    With a min-depth pyramid `pyr` (`TraceParams.first_hit`), a step whose segment may hold
-    a depth texel in front of the ray (`maybe_occluded`) is walked cell by cell
-    (`hiz.first_texel`), and its earliest crossing becomes the candidate step: the
-    x1.5 step then cannot jump over an occluder, nor hand the bisection two crossings.
+
+@dr.syntax
+def march_written(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, opaque, mode, layers=1):
+    """The seed's march over all lanes: x growth steps until the ray passes behind the depth
+    buffer (`hiz.slab`), leaves the screen or takes max_steps.
     `layers` 2: the slab behind a surface ends at layer 1 where layer 1 closes it (`hiz.slab`):
     a ray passing behind it goes on, a ray entering it from behind is a candidate too."""
     # --- loop state ----------------------------------------------------------
@@ -57,46 +60,182 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
         z_prev = P.z + t_prev * R.z
         z_scene, z_back, _ = hiz.slab(pref, u, v, mip_level, on_screen, opaque.thickness, layers, z_prev)
         hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)
-        if pyr is not None:
-            maybe, level = maybe_occluded(P, R, t_prev, pyr, screen, Q, u, v)
-            flagged = on_screen & (steps > 1) & maybe
-            found, s_lo, s_hi, _ = hiz.first_texel(P, R, t_prev, t, flagged, pyr, screen, opaque.thickness,
-                                                   opaque.max_sub, mode, pref, tan_cone, dr.maximum(level, 1) - 1, cone_levels=True,
-                                                   layers=layers)
-            hit |= found
-            t_prev = dr.select(found, s_lo, t_prev)
-            t = dr.select(found, s_hi, t)
         active = on_screen & ~hit & (steps < opaque.max_steps)
     return t, t_prev, step, steps, hit
 
 
-def maybe_occluded(P, R, t_a, pyr, screen, Qb, ub, vb):
-    """Conservative: could a depth texel on the screen segment from t_a to the step's end Qb
-    lie in front of the ray's deepest point there? The segment spans at most 2 x 2 cells of the pyramid level
-    whose cells are at least as long as it; their minimum depth decides (4 gathers). Qb, ub, vb:
-    the step's end point and its projection, which the march has at hand. Returns (maybe, that
-    level): the walk of a flagged step starts one level below it."""
+@dr.syntax
+def march_first_hit(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, pyr, screen, opaque, mode,
+                    layers=1):
+    """The growing march that cannot jump over an occluder: a step whose segment may hold a
+    depth texel in front of the ray (`maybe_occluded`) is walked cell by cell over the min-depth
+    pyramid `pyr` (the walk of `hiz.first_texel`, stopping one level finer than the cone's
+    footprint level), and its earliest crossing becomes the candidate step: the x1.5 step then
+    cannot jump over an occluder, nor hand the bisection two crossings.
+
+    One loop: each iteration a lane either takes a step or visits one cell of its step's walk,
+    and both test their segment's end against the slab with the same lookup. (Walking to
+    level 0 under a wide cone cost 2.2x more for the same hits; a walk nested in the step loop
+    ran every lane of a SIMD packet for as long as its longest walk.) Per lane the arithmetic
+    is the nested loops' own: the same hits, bitwise. Returns (t, t_prev, step, steps, hit)."""
+    Float = type(t_start)
+    UInt32 = dr.uint32_array_t(Float)
+    su, sv = hiz.motion_signs(P, R)           # screen direction of the projection's motion
+    # --- loop state ----------------------------------------------------------
+    t = Float(t_start)                        # ray parameter of the current cone position Q_N
+    t_prev = Float(t_start)                   # ray parameter of the previous position Q_{N-1}
+    step = Float(step_start)                  # length of the next step (view units), grows by `growth`
+    steps = UInt32(steps_start)               # march steps taken (all rounds)
+    hit = valid & False                       # a candidate between Q_{N-1} and Q_N
+    active = valid & (steps < opaque.max_steps)    # still marching (stepping or walking)
+    walking = valid & False                   # walking the step [t_prev, t] cell by cell
+    hit_step = valid & False                  # the walked step's own end test
+    w_t = Float(t_start)                      # the walk's current point
+    w_level = UInt32(dr.select(valid, 0, 0))  # its pyramid level
+    w_it = UInt32(dr.select(valid, 0, 0))     # cells it visited
+    w_nudge = Float(t_start) * 0.0            # its least advance (`hiz.cell_ahead`)
+    w_lo = Float(t_start)                     # the crossing cell's ray interval
+    w_hi = Float(t_start)
+    walked = valid & False                    # the candidate is a walked cell (entry test after the loop)
+    w_start = Float(t_start)                  # its walk's start (the step's Q_{N-1})
+    # -------------------------------------------------------------------------
+    while dr.hint(active, label="march", mode=mode):
+        stepping = active & ~walking
+        # a step: Q_N moves on by `step`
+        t_prev = dr.select(stepping, t, t_prev)
+        t = dr.select(stepping, t + step, t)
+        step = dr.select(stepping, step * opaque.growth, step)
+        steps = dr.select(stepping, steps + 1, steps)
+        # a walk: the cell ahead of w_t, its exit and minimum depth (branches: a SIMD packet
+        # runs only the parts one of its lanes needs)
+        t_a = dr.select(walking, w_t, t_prev)         # the segment's start
+        Q_a = P + t_a * R
+        u_a, v_a = screen.project(Q_a)
+        z_a = P.z + t_a * R.z
+        t_exit = Float(t)
+        in_front = walking & False
+        at_texel = walking & False
+        if walking:
+            cx, cy, w_l, t_exit = hiz.cell_ahead(P, R, w_t, u_a, v_a, w_level, su, sv, t, w_nudge, pyr, screen,
+                                                 walking)
+            d = hiz.cell_min(pyr, w_level, cx, cy, w_l, walking)
+            in_front = dr.maximum(z_a, P.z + t_exit * R.z) < d
+            at_texel = w_level <= hiz.walk_base(w_t, Q_a, tan_cone, screen, pref, pyr)
+        check = walking & ~in_front & at_texel
+        # the segment's end: the step's Q_N, or the cell's exit; the slab test there
+        t_b = dr.select(walking, t_exit, t)
+        Q = P + t_b * R
+        u, v = screen.project(Q)
+        on_screen = screen.inside(Q, u, v) & (t <= screen.max_t)
+        probe = (stepping & on_screen) | check
+        crosses = probe & False
+        mip_level = Float(t_b) * 0.0
+        if probe:
+            mip_level = pf.footprint_level(t_b * tan_cone * screen.focal_px / Q.z, pref)
+            z_scene, z_back, _ = hiz.slab(pref, u, v, mip_level, probe, opaque.thickness, layers, z_a)
+            crosses = (Q.z > z_scene) & (dr.minimum(z_a, Q.z) < z_back)
+        # the step: a crossing at its end; walked when it may hold an occluder
+        hit_s = on_screen & crosses
+        may_walk = stepping & on_screen & (steps > 1) & (t_prev < t)
+        flagged = may_walk & False
+        level = UInt32(w_level)
+        if may_walk:
+            maybe, level = maybe_occluded(P, R, t_prev, t, pyr, screen, Q, u, v, Q_a, u_a, v_a, may_walk, (su, sv),
+                                          mip_level)
+            flagged = may_walk & maybe
+        # the walk: a crossing at the cell's exit ends it; else on or up past a cleared cell, or down
+        crossing = check & crosses
+        advance = in_front | (at_texel & ~crossing)
+        w_lo = dr.select(crossing, w_t, w_lo)
+        w_hi = dr.select(crossing, t_exit, w_hi)
+        w_t = dr.select(walking & advance, t_exit, w_t)
+        w_level = dr.select(in_front, dr.minimum(w_level + 1, pyr.top), dr.select(~at_texel, w_level - 1, w_level))
+        w_it = dr.select(walking, w_it + 1, w_it)
+        walk_done = walking & ~(~crossing & (w_t < t) & (w_it < opaque.max_sub))
+        # a walk ends: its crossing (if any) becomes the candidate step
+        hit = dr.select(walk_done, hit_step | crossing, dr.select(stepping, hit_s, hit))
+        walked = walked | (walk_done & crossing)
+        w_start = dr.select(walk_done & crossing, t_prev, w_start)
+        t_prev = dr.select(walk_done & crossing, w_lo, t_prev)
+        t = dr.select(walk_done & crossing, w_hi, t)
+        # a flagged step starts its walk at one level below its span's
+        hit_step = dr.select(flagged, hit_s, hit_step)
+        w_t = dr.select(flagged, t_prev, w_t)
+        w_level = dr.select(flagged, dr.maximum(level, 1) - 1, w_level)
+        w_it = dr.select(flagged, 0, w_it)
+        w_nudge = dr.select(flagged, (t - t_prev) * 1e-5 + 1e-7 * dr.abs(t), w_nudge)
+        w_lo = dr.select(flagged, t_prev, w_lo)
+        w_hi = dr.select(flagged, t, w_hi)
+        walking = flagged | (walking & ~walk_done)
+        active = dr.select(stepping & ~flagged, on_screen & ~hit & (steps < opaque.max_steps),
+                           dr.select(walk_done, ~hit & (steps < opaque.max_steps), active))
+    # already behind the filtered depth where the crossing cell is entered (a wide cone's depth
+    # reaches texels outside the cleared cells): the search starts at the walked step's start
+    Q = P + t_prev * R
+    u, v = screen.project(Q)
+    level_e = pf.footprint_level(t_prev * tan_cone * screen.focal_px / Q.z, pref)
+    z_e = pf.sample(pref, "depth", u, v, level_e, walked, P.z + t_prev * R.z)
+    t_prev = dr.select(walked & (Q.z > z_e), w_start, t_prev)
+    return t, t_prev, step, steps, hit
+
+
+def maybe_occluded(P, R, t_a, t_b, pyr, screen, Qb, ub, vb, Qa=None, ua=None, va=None, active=True, signs=None,
+                   level_b=None):
+    """Conservative: could a depth texel on the screen segment from t_a to the step's end
+    t_b lie in front of the ray there? The segment spans at most 2 x 2 cells of the pyramid
+    level whose cells are at least as long as it (4 gathers of their minimum depth). Each cell
+    is compared with the ray's deepest point over the part of the segment inside it (the ray
+    leaves a column or row at `hiz`'s cell exits, widened by more than the walk's least advance),
+    a cell the segment does not enter with nothing, where the walk would stop below that level
+    (`level_b`, the cone's footprint level at the step's end, where it is widest: its walk's
+    cells then all lie in these 4): a step this clears is one whose walk would find no crossing.
+    Elsewhere (and without `level_b`) the 4 cells' minimum and the ray's deepest point decide.
+    Qb, ub, vb (and Qa, ua, va): the step's end (start) point and its projection, which the
+    march has at hand; `signs`: the projection's motion (`hiz.motion_signs`). Returns (maybe, that level): the walk of a flagged step starts one
+    level below it."""
     Float = type(t_a)
     UInt32 = dr.uint32_array_t(Float)
     Int32 = dr.int32_array_t(Float)
-    Qa = P + t_a * R
-    ua, va = screen.project(Qa)
+    if Qa is None:
+        Qa = P + t_a * R
+        ua, va = screen.project(Qa)
+    su, sv = hiz.motion_signs(P, R) if signs is None else signs
     span = dr.maximum(dr.maximum(dr.abs(ub - ua), dr.abs(vb - va)), 1.0)
     level = dr.minimum(UInt32(dr.ceil(dr.log2(span))), pyr.top)
     size = dr.exp2(Float(level))
-    w_l = Int32(dr.gather(UInt32, pyr.width, level))
-    h_l = Int32(dr.gather(UInt32, pyr.height, level))
-    base = dr.gather(UInt32, pyr.offset, level)
+    w_l = Int32(dr.gather(UInt32, pyr.width, level, active))
+    h_l = Int32(dr.gather(UInt32, pyr.height, level, active))
+    base = dr.gather(UInt32, pyr.offset, level, active)
     x0 = dr.clip(Int32(dr.floor(dr.minimum(ua, ub) / size)), 0, w_l - 1)
     x1 = dr.clip(Int32(dr.floor(dr.maximum(ua, ub) / size)), 0, w_l - 1)
     y0 = dr.clip(Int32(dr.floor(dr.minimum(va, vb) / size)), 0, h_l - 1)
     y1 = dr.clip(Int32(dr.floor(dr.maximum(va, vb) / size)), 0, h_l - 1)
+    # the ray parameter where the segment crosses from column x0 to x1 (row y0 to y1)
+    eps = (t_b - t_a) * 1e-4 + 1e-6 * dr.abs(t_b)
+    t_xm = dr.clip(hiz._boundary_t(P, R, 0, Float(x1) * size, screen.tx, screen.width), t_a, t_b)
+    t_ym = dr.clip(hiz._boundary_t(P, R, 1, Float(y1) * size, screen.ty, screen.height), t_a, t_b)
 
-    def cell(x, y):
-        return dr.gather(Float, pyr.atlas, base + UInt32(y) * UInt32(w_l) + UInt32(x))
+    z_max = dr.maximum(Qa.z, Qb.z)
+    per_cell = active & False
+    if level_b is not None:
+        per_cell = hiz.walk_base_at(level_b, pyr) < level
 
-    d = dr.minimum(dr.minimum(cell(x0, y0), cell(x1, y0)), dr.minimum(cell(x0, y1), cell(x1, y1)))
-    return dr.maximum(Qa.z, Qb.z) >= d, level
+    def part(split, first, t_m):
+        """The segment's t-interval in the column (row) `first` (entered first) or the other."""
+        lo = dr.select(split & ~first, t_m - eps, t_a)
+        hi = dr.select(split & first, t_m + eps, t_b)
+        return lo, hi
+
+    def cell(x, y, in_x0, in_y0):
+        lo_x, hi_x = part(x1 > x0, in_x0 == (su > 0), t_xm)
+        lo_y, hi_y = part(y1 > y0, in_y0 == (sv > 0), t_ym)
+        lo, hi = dr.maximum(lo_x, lo_y), dr.minimum(hi_x, hi_y)
+        d = dr.gather(Float, pyr.atlas, base + UInt32(y) * UInt32(w_l) + UInt32(x), active)
+        inside = (lo <= hi) & (dr.maximum(P.z + lo * R.z, P.z + hi * R.z) >= d)
+        return dr.select(per_cell, inside, z_max >= d)
+
+    maybe = (cell(x0, y0, True, True) | cell(x1, y0, False, True)) | (cell(x0, y1, True, False) | cell(x1, y1, False, False))
+    return maybe, level
 
 
 def _past_crossing(pref, Q, u, v, mip_level, active, on1, z_lo):
