@@ -48,6 +48,10 @@ _CACHE: dict[tuple[str, str], SimpleNamespace] = {}
 
 def jit_types(precision: str = "float32") -> SimpleNamespace:
     """The namespace of Dr.Jit types for `precision` under the active variant (see module doc)."""
+    from . import variant
+    fast = _CACHE.get((variant.active_variant(), precision))
+    if fast is not None:                # the per-call path: the variant is set, the types made
+        return fast
     check_precision(precision)
     from . import use_variant
     mi = use_variant()

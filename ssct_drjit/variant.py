@@ -25,6 +25,9 @@ def use_variant(requested: str | None = None):
     """Set the Mitsuba variant (once per process), register the package's plugins, return `mi`."""
     global _active
     name = choose_variant(requested)
+    if _active == name:                 # the per-call path (every stage asks): no file checks
+        import mitsuba as mi
+        return mi
     if name.startswith("llvm"):
         try:
             _llvm.select_libllvm()

@@ -1,6 +1,8 @@
-"""The pre-filter builds are `dr.freeze`d per static shape (`prefilter.registry._frozen_build`):
-a replay on new planes gives bitwise what the traced build gives, for every filter, both depth
-filters and both precisions, and a new shape or level count records its own function."""
+"""The pre-filter builds are traced once, then `dr.freeze`d per static shape
+(`prefilter.levels.frozen_build`): a replay on new planes gives bitwise what the traced build
+gives, for every filter, both depth filters and both precisions; a new shape or level count
+records its own function; a replay launches the build's kernels and no memset per opaque
+constant; the Hi-Z min pyramid is built the same way."""
 import numpy as np
 import pytest
 
@@ -40,7 +42,7 @@ def test_a_replayed_build_is_bitwise_the_traced_one(method, depth_filter, precis
     T = jit_types(precision)
     h, w = 23, 37
     R._FROZEN.clear()
-    for seed in (1, 2, 3):                   # seed 1 records, 2 and 3 replay on new planes
+    for seed in (1, 2, 3, 4):                # 1 traces, 2 records, 3 and 4 replay on new planes
         planes = _planes(seed, h, w, T)
         traced = _build(planes, h, w, method, None, precision, depth_filter, False, monkeypatch)
         replayed = _build(planes, h, w, method, None, precision, depth_filter, True, monkeypatch)
@@ -59,3 +61,37 @@ def test_another_shape_or_level_count_records_its_own(monkeypatch):
         b = _build(planes, h, w, "gaussian-pyramid", levels, "float32", "plain", False, monkeypatch)
         assert all(np.array_equal(a[n], b[n]) for n in a)
     assert len(R._FROZEN) == 3
+
+
+def test_a_replay_sets_no_constants(monkeypatch):
+    """Opaque scalars made inside a recording are memsets at every replay (the pyramid's
+    ~650 per frame at 160x120, each a kernel-history entry): they are the recording's inputs."""
+    T = jit_types("float32")
+    h, w = 40, 52
+    R._FROZEN.clear()
+    for seed in (1, 2):
+        _build(_planes(seed, h, w, T), h, w, "gaussian-pyramid", None, "float32", "plain", True, monkeypatch)
+    planes = _planes(3, h, w, T)
+    dr.eval(planes)
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
+        dr.kernel_history_clear()
+        _build(planes, h, w, "gaussian-pyramid", None, "float32", "plain", True, monkeypatch)
+        hist = dr.kernel_history()
+    tiny = [x for x in hist if x["type"] == dr.KernelType.Memset and x.get("size") == 1]
+    assert [x for x in hist if x["type"] == dr.KernelType.JIT], "the replay launched no kernel"
+    assert len(tiny) <= 2, f"{len(tiny)} one-element memsets in a replayed build"
+
+
+def test_the_min_pyramid_replay_is_bitwise_the_traced_one(monkeypatch):
+    from ssct_drjit.trace import hiz
+    T = jit_types("float32")
+    h, w = 23, 37
+    hiz._FROZEN.clear()
+    for seed in (1, 2, 3):
+        d = _planes(seed, h, w, T)["depth"][0]
+        monkeypatch.setattr(R, "FREEZE_BUILDS", False)
+        traced = np.array(hiz.min_pyramid(d, h, w).atlas)
+        monkeypatch.setattr(R, "FREEZE_BUILDS", True)
+        replayed = np.array(hiz.min_pyramid(d, h, w).atlas)
+        assert np.array_equal(traced, replayed), seed
+    assert len(hiz._FROZEN) == 1

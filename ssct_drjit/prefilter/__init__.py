@@ -20,7 +20,7 @@ from .channels import (DEFAULT_CHANNELS, DEPTH_CHANNELS, DEPTH_FILTERS, SKY_COVE
 from .cluster import EDGE_TOLERANCE
 from .gaussian import (GAUSS_TAPS, GAUSS_TAPS_FIRST, PYRAMID_TAPS, cascade_step, cascade_support,
                        discrete_gaussian, gaussian_sigma, pyramid_step, pyramid_support)
-from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, max_levels,
+from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, frozen_build, level_offsets, level_sizes, max_levels,
                      pyramid_texel_size, reduce_levels)
 from .lookup import footprint_level, level_info, sample, sample_bilateral, texel
 from .registry import (PREFILTERS, FilterMethod, Prefiltered, build_prefilter, check_method, host_inputs,
@@ -30,6 +30,6 @@ __all__ = ["DEFAULT_CHANNELS", "DEPTH_CHANNELS", "DEPTH_FILTERS", "SKY_COVERAGE"
            "GAUSS_TAPS", "GAUSS_TAPS_FIRST", "PREFILTERS", "FilterMethod", "Prefiltered",
            "build_prefilter", "prefilter_device", "check_method", "host_inputs", "check_depth_filter",
            "is_depth", "sanitize_channel", "max_levels", "level_sizes", "level_offsets", "reduce_levels",
-           "divmod_opaque", "footprint_level", "sample", "sample_bilateral", "texel", "level_info", "gaussian_sigma", "discrete_gaussian",
+           "divmod_opaque", "frozen_build", "footprint_level", "sample", "sample_bilateral", "texel", "level_info", "gaussian_sigma", "discrete_gaussian",
            "cascade_step", "cascade_support", "PYRAMID_TAPS", "PYRAMID_FULL_SLICES", "pyramid_step",
            "pyramid_support", "pyramid_texel_size"]

@@ -47,7 +47,7 @@ from typing import Callable
 import numpy as np
 
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
-from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, opaque_size,
+from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, opaque, opaque_size,
                      run_steps, scatter_planes)
 
 GAUSS_TAPS_FIRST = 3        # tap radius of slice 1 (sigma 1, spacing 1: +-3 sigma)
@@ -141,8 +141,8 @@ def _cascade_taps(k: int, hw: int, T):
     of slice k - 1 in the atlas)."""
     import drjit as dr
     wts, spacing = cascade_step(k)
-    return ((wts.size - 1) // 2, [dr.opaque(T.Float, float(v)) for v in wts],
-            dr.opaque(T.Int32, spacing), dr.opaque(T.UInt32, (k - 1) * hw))
+    return ((wts.size - 1) // 2, [opaque(T.Float, float(v)) for v in wts],
+            opaque(T.Int32, spacing), opaque(T.UInt32, (k - 1) * hw))
 
 
 def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_y: Callable):
@@ -189,9 +189,9 @@ def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
     for k in range(1, levels):
         (hp, wp), (hk, wk) = sizes[k - 1], sizes[k]
         wts, offs, dec = pyramid_step(k)
-        wo = [dr.opaque(T.Float, float(v)) for v in wts]
+        wo = [opaque(T.Float, float(v)) for v in wts]
         centre = centre_taps(offs, dec)
-        src = dr.opaque(T.UInt32, offsets[k - 1])
+        src = opaque(T.UInt32, offsets[k - 1])
         wp_op = T.UInt32(opaque_size(wp)[0])
         hp_op = T.UInt32(opaque_size(hp)[0])
         _, _, y, xi, _, _, _, _ = _texel_grid(hp, wk, T)          # x pass: h_{k-1} x w_k lanes

@@ -70,11 +70,69 @@ def divmod_opaque(i, n, inv_n):
     return q, i - q * n
 
 
+# the opaque scalars of the build being recorded or replayed (`frozen_build`), None elsewhere
+_CONSTANTS: Callable | None = None
+
+
+def opaque(tp, value):
+    """`dr.opaque(tp, value)`; inside a `frozen_build`, that build's own evaluated copy, an
+    input of its recording (made inside one, each would be a memset at every replay)."""
+    if _CONSTANTS is not None:
+        return _CONSTANTS(tp, value)
+    import drjit as dr
+    return dr.opaque(tp, value)
+
+
 def opaque_size(n: int):
     """An opaque size and its float64 inverse (sizes stay out of the kernels' source)."""
-    import drjit as dr
     F = jit_types("float64")
-    return dr.opaque(F.UInt32, n), dr.opaque(F.Float, 1.0 / n)
+    return opaque(F.UInt32, n), opaque(F.Float, 1.0 / n)
+
+
+def _with_constants(provide: Callable, fn: Callable, *args):
+    global _CONSTANTS
+    outer, _CONSTANTS = _CONSTANTS, provide
+    try:
+        return fn(*args)
+    finally:
+        _CONSTANTS = outer
+
+
+def frozen_build(cache: dict, key: tuple, build: Callable) -> Callable:
+    """`build(*args)` (Dr.Jit pytrees in and out) traced once per `key` and replayed after:
+    the first call runs it as it is and lists the opaque scalars it asks for (`opaque`); the
+    second records it as a `dr.freeze`d function that takes them, made once, as inputs; later
+    calls replay that recording (its kernels, no Python and no memsets). Keyed here, not by
+    freeze, whose key does not see the Python ints and strings `build` closes over. `cache`
+    holds the entry per key (the caller's, so tests can count and clear them)."""
+    import drjit as dr
+    entry = cache.get(key)
+    if entry is None:
+        asked: list = []
+
+        def listing(tp, value):
+            asked.append((tp, value))
+            return dr.opaque(tp, value)
+
+        def first(*args):
+            out = _with_constants(listing, build, *args)
+            consts = [dr.opaque(tp, value) for tp, value in asked]
+
+            def recorded(consts_, *args_):
+                it = iter(range(len(asked)))
+
+                def replay(tp, value):
+                    i = next(it)
+                    if asked[i] != (tp, value):
+                        raise RuntimeError(f"frozen build {key}: constant {i} changed from {asked[i]} to "
+                                           f"{(tp, value)}")
+                    return consts_[i]
+                return _with_constants(replay, build, *args_)
+            cache[key] = (dr.freeze(recorded, warn_after=1000), consts)
+            return out
+        return first
+    f, consts = entry
+    return lambda *args: f(consts, *args)
 
 
 def scatter_planes(atlas, arrs: list, T, offset: int = 0):
@@ -82,7 +140,7 @@ def scatter_planes(atlas, arrs: list, T, offset: int = 0):
     `offset` on, components interleaved: one C-vector scatter, one kernel."""
     import drjit as dr
     V = {1: T.Float, 2: T.Vector2f, 3: T.Vector3f}[len(arrs)]
-    lane = dr.arange(T.UInt32, dr.width(arrs[0])) + dr.opaque(T.UInt32, offset)
+    lane = dr.arange(T.UInt32, dr.width(arrs[0])) + opaque(T.UInt32, offset)
     dr.scatter(atlas, V(*[T.Float(a) for a in arrs]), lane)
 
 

@@ -23,7 +23,7 @@ from ..jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
 from .gaussian import (gaussian_device, gaussian_edge_device, gaussian_edge_steps, gaussian_sigma, gaussian_steps,
                        pyramid_device, pyramid_edge_device, pyramid_edge_steps, pyramid_steps)
-from .levels import TEXEL_SIZES, level_offsets, level_sizes, max_levels, run_together
+from .levels import TEXEL_SIZES, frozen_build, level_offsets, level_sizes, max_levels, run_together
 from .mip import mip_device, mip_edge_device, mip_edge_steps, mip_steps
 
 
@@ -240,7 +240,7 @@ def build_prefilter(gbuffer_or_arrays, method: str = "mip", levels: int | None =
 # a build is traced once per static shape and replayed (`_frozen_build`); $SSCT_FREEZE_BUILDS=0
 # traces every build (the time it saves: bench/results/frame_time.md against a run with it off)
 FREEZE_BUILDS = os.environ.get("SSCT_FREEZE_BUILDS", "1") != "0"
-_FROZEN: dict[tuple, Callable] = {}
+_FROZEN: dict[tuple, tuple] = {}      # key -> (the recording, its constants)
 
 
 def _build_atlas(planes: dict[str, list], h: int, w: int, levels: int, T, filter_method, depth_filter: str) -> dict:
@@ -260,19 +260,13 @@ def _build_atlas(planes: dict[str, list], h: int, w: int, levels: int, T, filter
 
 def _frozen_build(method: str, depth_filter: str, h: int, w: int, levels: int, precision: str,
                   layout: tuple) -> Callable:
-    """`_build_atlas` as a `dr.freeze`d function, one per static setting (filter, depth filter,
-    size, levels, precision, channels and their planes): the passes are traced on the first call
-    and replayed after, so a small frame's build costs its kernels, not Python's tracing. Keyed
-    here, not by freeze, whose key does not see Python ints and strings."""
-    key = (method, depth_filter, h, w, levels, precision, layout)
-    f = _FROZEN.get(key)
-    if f is None:
-        import drjit as dr
-        T = jit_types(precision)
-        filter_method = PREFILTERS[method]
-        f = _FROZEN[key] = dr.freeze(
-            lambda planes: _build_atlas(planes, h, w, levels, T, filter_method, depth_filter), warn_after=1000)
-    return f
+    """`_build_atlas` traced once and replayed per static setting (filter, depth filter, size,
+    levels, precision, channels and their planes; `levels.frozen_build`): a small frame's
+    build costs its kernels, not Python's tracing."""
+    T = jit_types(precision)
+    filter_method = PREFILTERS[method]
+    return frozen_build(_FROZEN, (method, depth_filter, h, w, levels, precision, layout),
+                        lambda planes: _build_atlas(planes, h, w, levels, T, filter_method, depth_filter))
 
 
 def prefilter_device(planes: dict[str, list], height: int, width: int, method: str, levels: int,

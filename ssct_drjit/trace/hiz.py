@@ -48,14 +48,38 @@ def _min_2x2(taps, my, mx):
     return [dr.minimum(dr.minimum(c00, c10), dr.minimum(c01, c11))]
 
 
+_FROZEN: dict[tuple, tuple] = {}      # (h, w, levels, precision) -> the recorded build
+_TABLES: dict[tuple, tuple] = {}      # (variant, h, w, precision) -> (offset, width, height, top)
+
+
+def _min_atlas(depth, height: int, width: int, levels: int, T):
+    return pf.reduce_levels([depth], height, width, levels, _min_2x2, T)
+
+
 def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> MinPyramid:
-    """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1."""
+    """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1.
+    The build is `dr.freeze`d per size and precision and replayed, as the pre-filter's
+    (`prefilter.registry.FREEZE_BUILDS` off: traced every call); its level tables are made once."""
+    import mitsuba as mi
+    from ..prefilter import registry
+    from .timing import no_gc
     T = jit_types(precision)
     levels = pf.max_levels(height, width)
-    sizes = pf.level_sizes("mip", height, width, levels)
-    atlas = pf.reduce_levels([T.Float(depth)], height, width, levels, _min_2x2, T)
-    return MinPyramid(atlas, T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
-                      T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
+    if registry.FREEZE_BUILDS:
+        build = pf.frozen_build(_FROZEN, (height, width, levels, precision),
+                                lambda d: _min_atlas(d, height, width, levels, T))
+    else:
+        def build(d):
+            return _min_atlas(d, height, width, levels, T)
+    with no_gc():
+        atlas = build(T.Float(depth))
+    tkey = (mi.variant(), height, width, precision)
+    if tkey not in _TABLES:
+        sizes = pf.level_sizes("mip", height, width, levels)
+        _TABLES[tkey] = (T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
+                         T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
+        dr.eval(*_TABLES[tkey])
+    return MinPyramid(atlas, *_TABLES[tkey])
 
 
 def slab(pref, u, v, mip_level, active, thickness, layers: int = 1, guide=None):

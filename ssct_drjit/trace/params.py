@@ -6,7 +6,7 @@ parameter t, level-0 pixels for screen positions, radians for angles.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -158,7 +158,8 @@ class TraceParams:
         return self
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields by name (all scalars and strings: a shallow copy is a copy)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

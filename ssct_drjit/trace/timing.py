@@ -11,12 +11,18 @@ import drjit as dr
 
 def kernel_stats(history) -> dict:
     """Kernels launched, their execution time and the JIT's compile and codegen time (seconds)."""
-    jit = [h for h in history if h.get("type") == dr.KernelType.JIT]
-    return {"kernels": len(jit),
-            "kernel_exec_s": sum(h.get("execution_time", 0.0) for h in history) / 1e3,
-            "jit_compile_s": sum(h.get("backend_time", 0.0) for h in jit) / 1e3,
-            "jit_codegen_s": sum(h.get("codegen_time", 0.0) for h in jit) / 1e3,
-            "kernels_compiled": sum(1 for h in jit if not h.get("cache_hit", 0))}
+    kernels = compiled = 0
+    exec_ms = compile_ms = codegen_ms = 0.0
+    jit = dr.KernelType.JIT
+    for h in history:               # one pass: a small frame has ~300 entries (memsets included)
+        exec_ms += h.get("execution_time", 0.0)
+        if h.get("type") == jit:
+            kernels += 1
+            compile_ms += h.get("backend_time", 0.0)
+            codegen_ms += h.get("codegen_time", 0.0)
+            compiled += not h.get("cache_hit", 0)
+    return {"kernels": kernels, "kernel_exec_s": exec_ms / 1e3, "jit_compile_s": compile_ms / 1e3,
+            "jit_codegen_s": codegen_ms / 1e3, "kernels_compiled": compiled}
 
 
 class StageClock:
