@@ -285,7 +285,9 @@ def _np_rays(p, frame: NpFrame, idx, depth, normal, albedo, cone_angle):
         return found, t_lo, t_hi, it
 
     def maybe_occluded(t_a, t_b):
-        """trace.march.maybe_occluded: 4 cells of the level as long as the segment."""
+        """trace.march.maybe_occluded without its per-cell test: the 4 cells of the level as
+        long as the segment against the ray's deepest point. It flags more steps, whose walks
+        find nothing: the same hits, so the twin checks that the tighter test skips no crossing."""
         Qa = (P + t_a[:, None] * R).astype(F)
         Qb = (P + t_b[:, None] * R).astype(F)
         ua, va = project(Qa)

@@ -74,10 +74,10 @@ def march_first_hit(P, R, t_start, step_start, steps_start, tan_cone, valid, pre
     cannot jump over an occluder, nor hand the bisection two crossings.
 
     One loop: each iteration a lane either takes a step or visits one cell of its step's walk,
-    and both test their segment's end against the slab with the same lookup. (Walking to
-    level 0 under a wide cone cost 2.2x more for the same hits; a walk nested in the step loop
-    ran every lane of a SIMD packet for as long as its longest walk.) Per lane the arithmetic
-    is the nested loops' own: the same hits, bitwise. Returns (t, t_prev, step, steps, hit)."""
+    and both test their segment's end against the slab with one lookup; the parts run under
+    branches, so a SIMD packet runs only those one of its lanes needs. Lane by lane the walk
+    is `hiz.first_texel`'s (the same cells, tests and crossing), its entry test after the loop.
+    Returns (t, t_prev, step, steps, hit)."""
     Float = type(t_start)
     UInt32 = dr.uint32_array_t(Float)
     su, sv = hiz.motion_signs(P, R)           # screen direction of the projection's motion
