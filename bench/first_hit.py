@@ -28,7 +28,7 @@ from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
 from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 
 TIMING_GBUFFER = GBufferSettings(direct_spp=1, albedo_spp=1)   # the timed frames: geometry and masks matter, not noise
-MARCHES = {"seed as written": {"first_hit": False}, "seed (first hit)": {}, "hiz": {"march": "hiz"}}
+MARCHES = {"growing as written": {"first_hit": False}, "growing (first hit)": {}, "hiz": {"march": "hiz"}}
 
 
 def bilinear(img, u, v):

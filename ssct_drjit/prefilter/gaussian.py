@@ -139,7 +139,6 @@ def _texel_grid(h: int, w: int, T):
 def _cascade_taps(k: int, hw: int, T):
     """Slice k's pass as opaque kernel inputs: (tap radius, weights, tap spacing, first texel
     of slice k - 1 in the atlas)."""
-    import drjit as dr
     wts, spacing = cascade_step(k)
     return ((wts.size - 1) // 2, [opaque(T.Float, float(v)) for v in wts],
             opaque(T.Int32, spacing), opaque(T.UInt32, (k - 1) * hw))

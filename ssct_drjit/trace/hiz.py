@@ -39,6 +39,8 @@ class MinPyramid:
     width: object          # UInt32 per level
     height: object         # UInt32 per level
     top: object            # opaque UInt32: levels - 1
+    w0: object = None      # opaque UInt32: level 0's width (level k's: ceil(w0 / 2^k))
+    h0: object = None      # opaque UInt32: level 0's height
 
 
 def _min_2x2(taps, my, mx):
@@ -77,7 +79,8 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
     if tkey not in _TABLES:
         sizes = pf.level_sizes("mip", height, width, levels)
         _TABLES[tkey] = (T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
-                         T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1))
+                         T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1),
+                         dr.opaque(T.UInt32, width), dr.opaque(T.UInt32, height))
         dr.eval(*_TABLES[tkey])
     return MinPyramid(atlas, *_TABLES[tkey])
 
@@ -116,16 +119,23 @@ def motion_signs(P, R):
     return su, sv
 
 
+def level_size(pyr: MinPyramid, level):
+    """(width, height) of pyramid level `level` (UInt32 per lane) as Int32: ceil(size / 2^level),
+    `prefilter.level_sizes`' rounding; arithmetic, not a gather from the tables."""
+    UInt32 = dr.uint32_array_t(type(pyr.atlas))
+    Int32 = dr.int32_array_t(type(pyr.atlas))
+    up = (UInt32(1) << level) - 1
+    return Int32((pyr.w0 + up) >> level), Int32((pyr.h0 + up) >> level)
+
+
 def cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr: MinPyramid, screen, active):
     """The level-`level` cell the walk at P + t R (projecting to u, v) enters next, and where the
     ray leaves it: (cx, cy, w_l, t_exit), t_exit <= t_b and always past t (by `nudge` where the
     ray leaves no cell boundary ahead)."""
     Float = type(t)
-    UInt32 = dr.uint32_array_t(Float)
     Int32 = dr.int32_array_t(Float)
     size = dr.exp2(Float(level))
-    w_l = Int32(dr.gather(UInt32, pyr.width, level, active))
-    h_l = Int32(dr.gather(UInt32, pyr.height, level, active))
+    w_l, h_l = level_size(pyr, level)
     # the cell ahead: probe 1/1024 px along the motion (a point on a boundary, or rounded
     # just short of it, belongs to the next cell)
     cx = Int32(dr.floor((u + Float(su) * PROBE_PX) / size))
