@@ -147,14 +147,15 @@ def anatomy_table(res: dict) -> str:
     """Markdown tables of `frame_anatomy`'s result, with the ratios the targets name."""
     ms = lambda s: f"{1e3 * s:.1f}"     # noqa: E731
     out = ["| frame | traced px | first call (compile) | warm wall | upload | mask | pre-filter | "
-           "march+refine+shade | readback | other host | kernels | wall / kernels | march / refine / shade kernels |",
+           "march+refine+shade | readback | other host (history fetch) | kernels | wall / kernels | march / refine / shade kernels |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in res["frames"]:
         ratio = f["warm_wall_s"] / f["warm_kernel_exec_s"] if f["warm_kernel_exec_s"] > 0 else float("inf")
         out.append(f"| {f['width']}x{f['height']} {f['filter']} | {f['traced_pixels']} | "
                    f"{ms(f['first_wall_s'])} ({ms(f['first_compile_s'])}) | {ms(f['warm_wall_s'])} | "
                    f"{ms(f['warm_upload_s'])} | {ms(f['warm_mask_s'])} | {ms(f['warm_prefilter_s'])} | "
-                   f"{ms(f['warm_trace_s'])} | {ms(f['warm_readback_s'])} | {ms(f['warm_host_other_s'])} | "
+                   f"{ms(f['warm_trace_s'])} | {ms(f['warm_readback_s'])} | {ms(f['warm_host_other_s'])} "
+                   f"({ms(f.get('warm_history_s', 0.0))}) | "
                    f"{ms(f['warm_kernel_exec_s'])} | "
                    f"{ratio:.2f} | {ms(f['profile_march'])} / {ms(f['profile_refine'])} / "
                    f"{ms(f['profile_shade'])} |")

@@ -191,7 +191,7 @@ def test_bad_parameters_raise_ssct_error():
 STAGES = ("upload", "mask", "prefilter", "trace", "readback")
 TIMING_KEYS = {*(f"{s}_s" for s in STAGES), *(f"{s}_kernel_s" for s in STAGES), "wall_s", "host_other_s",
                "kernel_exec_s", "jit_compile_s", "jit_codegen_s", "compile_s", "kernels", "kernels_compiled",
-               "prefilter_shared", "traced_pixels", "frozen"}
+               "prefilter_shared", "traced_pixels", "frozen", "history_s"}
 PROFILE_KEYS = {"march_kernel_s", "refine_kernel_s", "shade_kernel_s"}   # with trace(..., profile=True)
 
 
@@ -210,6 +210,7 @@ def test_outputs_and_timings(tmp_path):
     assert sum(t[f"{s}_kernel_s"] for s in STAGES) == pytest.approx(t["kernel_exec_s"], rel=1e-9)
     assert all(t[f"{s}_kernel_s"] <= t[f"{s}_s"] for s in STAGES), t
     assert t["prefilter_kernel_s"] > 0 and t["trace_kernel_s"] > 0
+    assert 0 < t["history_s"] <= t["host_other_s"]          # the measuring's own cost, outside the stages
     paths = write_trace_outputs(g, res, tmp_path / "out")
     assert all(p.is_file() for p in paths.values())
     ch, _ = read_exr(paths["reflection.exr"])

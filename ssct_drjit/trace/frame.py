@@ -55,8 +55,9 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     Timings (seconds, wall clock per stage, each ending with a device sync): upload_s,
     mask_s (sanitise, traced mask, skips, level bound), prefilter_s (device build, 0 when
     shared), trace_s (compaction, the method kernel, full-frame scatter), readback_s, wall_s
-    (the whole call), host_other_s (wall_s minus the stages: argument checks and result
-    assembly); kernel_exec_s / jit_compile_s / jit_codegen_s / kernels / kernels_compiled from
+    (the whole call), host_other_s (wall_s minus the stages: argument checks, result
+    assembly and history_s, the time spent fetching Dr.Jit's kernel history at each stage's
+    end, the cost of measuring kernel time: ~10-100 us per kernel launched); kernel_exec_s / jit_compile_s / jit_codegen_s / kernels / kernels_compiled from
     `dr.kernel_history()` over the whole call, and per stage `<stage>_kernel_s`; compile_s =
     jit_compile_s + jit_codegen_s (0 on a warm frame); with `profile`, march_kernel_s /
     refine_kernel_s / shade_kernel_s.
@@ -116,7 +117,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     timings = {**{f"{k}_s": v for k, v in clock.wall.items()},
                **{f"{k}_kernel_s": v for k, v in clock.kern.items()},
                "prefilter_shared": prefiltered is not None, "traced_pixels": int(n),
-               "frozen": mode == "symbolic" and not profile,
+               "frozen": mode == "symbolic" and not profile, "history_s": clock.history_s,
                **stats, "compile_s": stats["jit_compile_s"] + stats["jit_codegen_s"]}
     if profile:
         timings.update({f"{k}_kernel_s": v for k, v in clock.marks.items()})

@@ -32,25 +32,30 @@ class StageClock:
         self.t = time.perf_counter()
         self.wall, self.kern, self.marks = {}, {}, {}
         self.history = []
+        self.history_s = 0.0          # wall time spent fetching the kernel history (the measuring's own cost)
         dr.kernel_history_clear()
+
+    def _fetch(self) -> list:
+        t0 = time.perf_counter()
+        h = dr.kernel_history()
+        dr.kernel_history_clear()
+        self.history_s += time.perf_counter() - t0
+        self.history += h
+        return h
 
     def lap(self, name):
         dr.sync_thread()
         now = time.perf_counter()
         self.wall[name] = self.wall.get(name, 0.0) + now - self.t
-        h = dr.kernel_history()
-        dr.kernel_history_clear()
+        h = self._fetch()
         self.kern[name] = self.kern.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
-        self.history += h
         self.t = time.perf_counter()
 
     def mark(self, name, *xs):
         """Evaluate a phase's results inside a stage and charge its kernels to `name` (profiling)."""
         dr.eval(*xs)
         dr.sync_thread()
-        h = dr.kernel_history()
-        self.history += h
-        dr.kernel_history_clear()
+        h = self._fetch()
         self.marks[name] = self.marks.get(name, 0.0) + sum(x.get("execution_time", 0.0) for x in h) / 1e3
 
 
