@@ -57,7 +57,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     shared), trace_s (compaction, the method kernel, full-frame scatter), readback_s, wall_s
     (the whole call), host_other_s (wall_s minus the stages: argument checks, result
     assembly and history_s, the time spent fetching Dr.Jit's kernel history at each stage's
-    end, the cost of measuring kernel time: ~10-100 us per kernel launched); kernel_exec_s / jit_compile_s / jit_codegen_s / kernels / kernels_compiled from
+    end, the cost of measuring kernel time: each JIT kernel's entry carries its IR); kernel_exec_s / jit_compile_s / jit_codegen_s / kernels / kernels_compiled from
     `dr.kernel_history()` over the whole call, and per stage `<stage>_kernel_s`; compile_s =
     jit_compile_s + jit_codegen_s (0 on a warm frame); with `profile`, march_kernel_s /
     refine_kernel_s / shade_kernel_s.
