@@ -16,7 +16,7 @@ from pathlib import Path
 from .pages import code_versions
 
 MARK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
-PAGES = ("README.md", "docs/*.md")          # where blocks may sit
+PAGES = ("README.md", "docs/*.md", "bench/README.md")          # where blocks may sit
 
 
 def _rows(root: Path, report: str):
@@ -104,7 +104,45 @@ def bench_file(name: str):
     return make
 
 
+EQUAL_TIME_SLACK = 1.15      # "Mitsuba at X's time": the largest spp whose time is within this of X's
+
+
+def methods_equal_time(metric: str):
+    """A block that is bench/results/methods/pareto.csv as the equal-time table of `metric` over
+    glossy pixels: per frame, the value (warm frame time) of SSCT MIP with and without the
+    probe, SSSR with the ratio resolve and the probe at 1 and 8 rays, and Mitsuba's Monte Carlo
+    at the largest spp whose time is within EQUAL_TIME_SLACK of SSCT + probe's and of SSSR-1's."""
+    def make(root: Path) -> str:
+        import pandas as pd
+        df = pd.read_csv(root / "bench" / "results" / "methods" / "pareto.csv")
+        df = df[df["mask"] == "glossy"]
+
+        def cell(r) -> str:
+            return f"{r[metric]:.3g} ({1e3 * r.time_s:.0f} ms)"
+
+        out = ["| scene | alpha | SSCT mip | SSCT mip + probe | SSSR 1 ray ratio + probe | SSSR 8 rays ratio + "
+               "probe | Mitsuba at SSCT+probe's time | Mitsuba at SSSR-1's time |", "|---|---|---|---|---|---|---|---|"]
+        for (scene, alpha), d in df.groupby(["scene", "roughness"], sort=True):
+            mc = d[d.series == "Mitsuba MC"].sort_values("spp")
+
+            def one(series, rays=None):
+                return (d[(d.series == series) & (d.rays == rays)] if rays else d[d.series == series]).iloc[0]
+
+            def at(t) -> str:
+                within = mc[mc.time_s <= EQUAL_TIME_SLACK * t]
+                r = within.iloc[-1] if len(within) else mc.iloc[0]
+                return f"{r.spp:.0f} spp: {cell(r)}"
+            probe, sssr1 = one("SSCT mip + probe"), one("SSSR ratio + probe", 1)
+            out.append(f"| {scene} | {alpha:g} | {cell(one('SSCT mip'))} | {cell(probe)} | {cell(sssr1)} | "
+                       f"{cell(one('SSSR ratio + probe', 8))} | {at(probe.time_s)} | {at(sssr1.time_s)} |")
+        return "\n".join(out) + "\n"
+    make.__doc__ = f"bench/results/methods/pareto.csv: {metric} at equal time."
+    return make
+
+
 BLOCKS = {"answer": answer, "content": content,
+          "methods-equal-time-relmse": methods_equal_time("relmse"),
+          "methods-equal-time-flip": methods_equal_time("flip-hdr"),
           "frame-time": bench_file("frame_time.md"), "dry-run": bench_file("dry_run.md"),
           "exact-cost": bench_file("exact_cost.md")}
 
