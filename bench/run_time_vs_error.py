@@ -243,10 +243,10 @@ def main(argv=None):
         mc = df.method == "mitsuba-mc"
         df.loc[~mc, "series"] = [series(r) for r in df[~mc].itertuples()]      # labels of this version
         if "lanes" not in df:       # tables written before the column: rays (SSSR), sub-cones, else 1
-            lanes = df["rays"] if "rays" in df else 1
+            n = df["rays"] if "rays" in df else 1      # (not `lanes`: that name is the function below)
             if "sub_cones" in df:
-                lanes = lanes.where(df.method != "ssct-subcones", df["sub_cones"])
-            df["lanes"] = lanes.where(df.method.isin(["sssr", "ssct-subcones"]), 1).fillna(1)
+                n = n.where(df.method != "ssct-subcones", df["sub_cones"])
+            df["lanes"] = n.where(df.method.isin(["sssr", "ssct-subcones"]), 1).fillna(1)
         for (scene, alpha), _ in df.groupby(["scene", "roughness"], dropna=False):
             plot(df, scene, alpha, out)
         write_summary(df, out, argv)
