@@ -72,3 +72,23 @@ def test_an_unknown_block_is_a_one_line_error(tmp_path):
     (root / "docs" / "x.md").write_text("<!-- generated: nope -->\n<!-- end: nope -->\n")
     with pytest.raises(SSCTError, match="unknown generated block 'nope'"):
         docs.stale(root, build_parser)
+
+
+def test_the_methods_counts_follow_the_pareto_table(tmp_path):
+    """bench/README's counts are made from methods/pareto.csv: making SSCT + probe worse than
+    Mitsuba on one frame it beat Mitsuba on takes one frame from its count and names the frame."""
+    import pandas as pd
+    root = _copy(tmp_path)
+    csv = root / "bench" / "results" / "methods" / "pareto.csv"
+    df = pd.read_csv(csv)
+    row = next(line for line in docs.methods_counts(root).splitlines() if "SSCT mip + probe beats Mitsuba" in line)
+    n = int(re.search(r"\| (\d+) of 20", row).group(1))
+    cell = row.split("|")[2]
+    beaten = [f for f, d in df[df["mask"] == "glossy"].groupby(["scene", "roughness"])
+              if (f"{f[0]} {f[1]:g}" in cell) == ("(only on" in cell)]
+    scene, alpha = beaten[0]
+    worse = (df.scene == scene) & (df.roughness == alpha) & (df.series == "SSCT mip + probe")
+    df.loc[worse, "relmse"] = 1e3
+    df.to_csv(csv, index=False)
+    row = next(line for line in docs.methods_counts(root).splitlines() if "SSCT mip + probe beats Mitsuba" in line)
+    assert f"| {n - 1} of 20" in row and f"{scene} {alpha:g}" in row.split("|")[2]

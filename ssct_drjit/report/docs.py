@@ -140,7 +140,90 @@ def methods_equal_time(metric: str):
     return make
 
 
+def _pareto(root: Path, mask: str = "glossy"):
+    import pandas as pd
+    df = pd.read_csv(root / "bench" / "results" / "methods" / "pareto.csv")
+    return df[df["mask"] == mask]
+
+
+def _ms(x) -> str:
+    return f"{1e3 * x:.0f}"
+
+
+def methods_frame_times(root: Path) -> str:
+    """bench/results/methods/pareto.csv: per series (and rays or spp), the median over the frames
+    of the warm frame's wall and kernel time, and the wall time's range."""
+    df = _pareto(root)
+    keys = (df.series.str.startswith("SSSR") * df.rays.fillna(0)).where(df.series.str.startswith("SSSR"), df.spp)
+    out = ["| series | rays / spp | frames | wall (ms, median) | kernels (ms, median) | wall / kernels | "
+           "wall (ms, range) |", "|---|---|---|---|---|---|---|"]
+    order = ["SSCT mip", "SSCT mip + probe", "SSCT gaussian", "SSCT gaussian + probe", "SSSR", "SSSR ratio",
+             "SSSR + probe", "SSSR ratio + probe", "Mitsuba MC"]
+    for series in order + sorted(set(df.series) - set(order)):
+        d = df[df.series == series]
+        for k, h in d.groupby(keys[d.index].fillna(0)):
+            wall, kern = h.time_s.median(), h.kernel_s.median()
+            ratio = f"{wall / kern:.2f}" if kern > 0 else "-"
+            out.append(f"| {series} | {f'{k:g}' if k else '-'} | {len(h)} | {_ms(wall)} | "
+                       f"{_ms(kern) if kern > 0 else '-'} | {ratio} | {_ms(h.time_s.min())}-{_ms(h.time_s.max())} |")
+    return "\n".join(out) + "\n"
+
+
+def _at_time(mc, t):
+    """Mitsuba's row at the largest spp whose time is within EQUAL_TIME_SLACK of `t`."""
+    within = mc[mc.time_s <= EQUAL_TIME_SLACK * t]
+    return within.iloc[-1] if len(within) else mc.iloc[0]
+
+
+def methods_counts(root: Path) -> str:
+    """bench/results/methods/pareto.csv, glossy pixels: on how many frames each comparison the
+    README reads holds, per metric, and the frames where it does not."""
+    df = _pareto(root)
+    frames = list(df.groupby(["scene", "roughness"], sort=True))
+
+    def one(d, series, rays=None):
+        return (d[(d.series == series) & (d.rays == rays)] if rays else d[d.series == series]).iloc[0]
+
+    def mc(d):
+        return d[d.series == "Mitsuba MC"].sort_values("spp")
+
+    def screen_best(d, m):
+        s = d[~d.series.isin(["Mitsuba MC"])]
+        return s.loc[s[m].idxmin()]
+
+    def mitsuba_reaches(d, m):
+        r8 = one(d, "SSSR ratio + probe", 8)
+        c = mc(d)
+        c = c[c[m] <= r8[m]]
+        return len(c) and c.iloc[0].time_s < r8.time_s
+
+    claims = [
+        ("the probe lowers SSCT mip's error", lambda d, m: one(d, "SSCT mip + probe")[m] < one(d, "SSCT mip")[m]),
+        ("SSCT mip + probe beats Mitsuba at its time",
+         lambda d, m: one(d, "SSCT mip + probe")[m] < _at_time(mc(d), one(d, "SSCT mip + probe").time_s)[m]),
+        ("SSSR 1 ray ratio + probe beats SSCT mip + probe",
+         lambda d, m: one(d, "SSSR ratio + probe", 1)[m] < one(d, "SSCT mip + probe")[m]),
+        ("SSSR 1 ray ratio + probe beats Mitsuba at its time",
+         lambda d, m: one(d, "SSSR ratio + probe", 1)[m] < _at_time(mc(d), one(d, "SSSR ratio + probe", 1).time_s)[m]),
+        ("SSSR 8 rays ratio (+ probe or not) is the best screen-space configuration",
+         lambda d, m: screen_best(d, m).series.startswith("SSSR ratio") and screen_best(d, m).rays == 8),
+        ("Mitsuba reaches SSSR 8 rays ratio + probe's error in less time", mitsuba_reaches),
+    ]
+    out = ["| comparison (per frame, glossy pixels) | relMSE | HDR-FLIP |", "|---|---|---|"]
+    for text, holds in claims:
+        cells = []
+        for m in ("relmse", "flip-hdr"):
+            yes = [f"{s} {a:g}" for (s, a), d in frames if holds(d, m)]
+            no = [f"{s} {a:g}" for (s, a), d in frames if not holds(d, m)]
+            where = (f" (not on {', '.join(no)})" if len(no) <= len(yes) else f" (only on {', '.join(yes)})") \
+                if yes and no else ""
+            cells.append(f"{len(yes)} of {len(frames)}{where}")
+        out.append(f"| {text} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
 BLOCKS = {"answer": answer, "content": content,
+          "methods-frame-times": methods_frame_times, "methods-counts": methods_counts,
           "methods-equal-time-relmse": methods_equal_time("relmse"),
           "methods-equal-time-flip": methods_equal_time("flip-hdr"),
           "frame-time": bench_file("frame_time.md"), "dry-run": bench_file("dry_run.md"),
