@@ -222,7 +222,40 @@ def methods_counts(root: Path) -> str:
     return "\n".join(out) + "\n"
 
 
-BLOCKS = {"answer": answer, "content": content,
+WITHIN_SLACK = 1.1     # bench/run_time_vs_error.py's summary: "SSSR ratio within its time" is within 1.1x
+
+
+def cone_pareto_counts(root: Path) -> str:
+    """bench/results/cone-pareto/pareto.csv, glossy pixels: per metric, the frames where the best
+    cone variant (ssct-subcones, ssct-coverage, any filter and fallback) is better than, equal to
+    (at the summary's 3 decimals) or worse than the best SSSR with the ratio resolve whose time
+    is within WITHIN_SLACK of the variant's (better where no such SSSR is that fast)."""
+    import pandas as pd
+    df = pd.read_csv(root / "bench" / "results" / "cone-pareto" / "pareto.csv")
+    df = df[df["mask"] == "glossy"]
+    out = ["| best cone variant against SSSR ratio within its time | better | equal | worse |", "|---|---|---|---|"]
+    for m, name in (("relmse", "relMSE"), ("flip-hdr", "HDR-FLIP")):
+        verdicts: dict[str, list[str]] = {"better": [], "equal": [], "worse": []}
+        for (scene, alpha), g in df[df[m].notna()].groupby(["scene", "roughness"], sort=True):
+            sc = g[g.method.isin(["ssct-subcones", "ssct-coverage"])]
+            sr = g[(g.method == "sssr") & (g.resolve == "ratio")]
+            if not len(sc):
+                continue
+            best = sc.loc[sc[m].idxmin()]
+            fast = sr[sr.time_s <= WITHIN_SLACK * best.time_s]
+            frame = f"{scene} {alpha:g}"
+            if not len(fast):
+                verdicts["better"].append(frame + " (no SSSR that fast)")
+                continue
+            a, b = f"{best[m]:.3f}", f"{fast[m].min():.3f}"
+            verdicts["equal" if a == b else "better" if float(a) < float(b) else "worse"].append(
+                f"{frame} ({a} against {b})")
+        out.append(f"| {name} | " + " | ".join(f"{len(v)}: {', '.join(v)}" if v else "0"
+                                            for v in verdicts.values()) + " |")
+    return "\n".join(out) + "\n"
+
+
+BLOCKS = {"answer": answer, "content": content, "cone-pareto-counts": cone_pareto_counts,
           "methods-frame-times": methods_frame_times, "methods-counts": methods_counts,
           "methods-equal-time-relmse": methods_equal_time("relmse"),
           "methods-equal-time-flip": methods_equal_time("flip-hdr"),
