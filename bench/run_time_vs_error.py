@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import statistics
 import sys
 import time
@@ -215,6 +216,10 @@ def write_summary(df, out: Path, argv=None) -> None:
     args = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--replot"]
     text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
             f"Command: `python bench/run_time_vs_error.py {' '.join(args)}`", ""]
+    if "load_1min" in df:          # tables written before the column carry no load
+        load = df.drop_duplicates(["scene", "roughness"]).load_1min
+        text += [f"Machine: {df.machine.iloc[0]}; load average (1 min) at each frame's start "
+                 f"{load.min():.2f}-{load.max():.2f} (median {load.median():.2f}).", ""]
     for m_name in METRICS:
         for mk in MASKS:
             text += [f"## {m_name}, {mk} pixels", "", summary(df, m_name, mk), ""]
@@ -266,9 +271,13 @@ def main(argv=None):
         grid = SSCT_GRID
         for name, a in itertools.product(args.scenes, args.roughness):
             groups[FrameSpec(name, a, args.res, gbuffer=RUN_GBUFFER, reference=reference)] = grid
+    from ssct_drjit.llvm_target import current
+    cpu, _, width = current()
+    machine = f"{cpu}, {width} lanes per SIMD packet, {os.cpu_count()} cores"
     rows = []
     for spec, configs in groups.items():
         frame = prepare_frame(spec)
+        load = os.getloadavg()[0]          # per frame: what else ran shows in the summary's range
         scene, alpha = Path(spec.scene).stem if spec.scene.endswith(".xml") else spec.scene, spec.roughness
         ref, base = frame.reference, frame.base
         for cfg in configs:
@@ -277,7 +286,8 @@ def main(argv=None):
             s = score(frame, p, metrics=METRICS, masks=MASKS, warm=args.repeats,
                       share_prefilter=False)
             for mk in MASKS:
-                rows.append({"scene": scene, "roughness": alpha, **p.to_dict(), "mask": mk,
+                rows.append({"scene": scene, "roughness": alpha, "load_1min": load, "machine": machine,
+                             **p.to_dict(), "mask": mk,
                              "series": series(p), "lanes": lanes(p), "spp": np.nan,
                              "time_s": s.warm["wall_s"], "kernel_s": s.warm.get("kernel_exec_s"),
                              "prefilter_s": s.warm.get("prefilter_s"),
@@ -288,7 +298,8 @@ def main(argv=None):
         for spp in MC_SPP:
             t, img, _ = timed(lambda: render_fixed_spp(frame.loaded, frame.gbuffer, spp, seed=spp), args.repeats)
             for mk in MASKS:
-                rows.append({"scene": scene, "roughness": alpha, "method": "mitsuba-mc", "mask": mk,
+                rows.append({"scene": scene, "roughness": alpha, "load_1min": load, "machine": machine,
+                             "method": "mitsuba-mc", "mask": mk,
                              "series": "Mitsuba MC", "spp": spp, "time_s": t,
                              **errors(img, ref.radiance, frame.masks[mk], mk, ref.variance, base)})
         print(f"{scene} alpha {alpha}: reference {ref.info['spp']} spp "

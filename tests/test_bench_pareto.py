@@ -24,7 +24,8 @@ def test_the_pareto_bench_measures_and_replots(tmp_path, monkeypatch):
     frames = 2 * 2                                     # scenes x roughness
     assert len(df) == frames * (2 + len(bench.MC_SPP)) * len(bench.MASKS)   # 2 filters per frame
     assert df.time_s.gt(0).all() and df.relmse.notna().all()
-    assert {"lanes", "kernel_s", "series"} <= set(df.columns)
+    assert {"lanes", "kernel_s", "series", "load_1min", "machine"} <= set(df.columns)
+    assert "load average (1 min) at each frame's start" in (out / "summary.md").read_text()
     plots = sorted(p.name for p in out.glob("*.png"))
     assert len(plots) == frames and (out / "summary.md").is_file()
     for p in out.glob("*.png"):
