@@ -225,20 +225,30 @@ def methods_counts(root: Path) -> str:
 WITHIN_SLACK = 1.1     # bench/run_time_vs_error.py's summary: "SSSR ratio within its time" is within 1.1x
 
 
+def _method_kind(name: str) -> str:
+    """A Pareto row's method as its record (`trace.methods`) declares it: 'rays' (reads no cone:
+    SSSR), 'seed' (the default method), 'variant' (another cone method), or 'other' (Mitsuba's
+    Monte Carlo, not a tracing method)."""
+    from ..trace.methods import DEFAULT, registry
+    m = registry().get(name)
+    return "other" if m is None else "rays" if not m.reads_cones else "seed" if m.name == DEFAULT else "variant"
+
+
 def cone_pareto_counts(root: Path) -> str:
     """bench/results/cone-pareto/pareto.csv, glossy pixels: per metric, the frames where the best
-    cone variant (ssct-subcones, ssct-coverage, any filter and fallback) is better than, equal to
+    cone variant (a cone method other than the default, any filter and fallback) is better than, equal to
     (at the summary's 3 decimals) or worse than the best SSSR with the ratio resolve whose time
     is within WITHIN_SLACK of the variant's (better where no such SSSR is that fast)."""
     import pandas as pd
     df = pd.read_csv(root / "bench" / "results" / "cone-pareto" / "pareto.csv")
     df = df[df["mask"] == "glossy"]
+    kind = df.method.map(_method_kind)
     out = ["| best cone variant against SSSR ratio within its time | better | equal | worse |", "|---|---|---|---|"]
     for m, name in (("relmse", "relMSE"), ("flip-hdr", "HDR-FLIP")):
         verdicts: dict[str, list[str]] = {"better": [], "equal": [], "worse": []}
         for (scene, alpha), g in df[df[m].notna()].groupby(["scene", "roughness"], sort=True):
-            sc = g[g.method.isin(["ssct-subcones", "ssct-coverage"])]
-            sr = g[(g.method == "sssr") & (g.resolve == "ratio")]
+            sc = g[kind[g.index] == "variant"]
+            sr = g[(kind[g.index] == "rays") & (g.resolve == "ratio")]
             if not len(sc):
                 continue
             best = sc.loc[sc[m].idxmin()]
