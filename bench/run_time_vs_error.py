@@ -33,6 +33,7 @@ from ssct_drjit.cli.args import add_res                   # noqa: E402
 from ssct_drjit.metrics import HEADLINE_METRICS, metric    # noqa: E402
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
+from ssct_drjit.report.docs import WITHIN_SLACK             # noqa: E402
 from ssct_drjit.trace import TraceParams                   # noqa: E402
 
 SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
@@ -189,7 +190,7 @@ def summary(df, metric="relmse", mask="glossy") -> str:
         bs = sc.loc[sc[metric].idxmin()] if len(sc) else None
 
         def best_within(rows, t):
-            fast = rows[rows.time_s <= t * 1.1]
+            fast = rows[rows.time_s <= t * WITHIN_SLACK]
             return fast.loc[fast[metric].idxmin()] if len(fast) else None
 
         def mc_at(err):

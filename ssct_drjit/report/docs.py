@@ -107,43 +107,52 @@ def bench_file(name: str):
 EQUAL_TIME_SLACK = 1.15      # "Mitsuba at X's time": the largest spp whose time is within this of X's
 
 
+def _pareto(root: Path, bench: str = "methods", mask: str = "glossy"):
+    """bench/results/<bench>/pareto.csv, the rows of `mask`."""
+    import pandas as pd
+    df = pd.read_csv(root / "bench" / "results" / bench / "pareto.csv")
+    return df[df["mask"] == mask]
+
+
+def _one(d, series: str, rays=None):
+    """The row of `series` (at `rays`, for SSSR) in one frame's rows `d`."""
+    return (d[(d.series == series) & (d.rays == rays)] if rays else d[d.series == series]).iloc[0]
+
+
+def _mitsuba(d):
+    """One frame's Mitsuba Monte Carlo rows, by spp."""
+    return d[d.series == "Mitsuba MC"].sort_values("spp")
+
+
+def _at_time(mc, t):
+    """Mitsuba's row at the largest spp whose time is within EQUAL_TIME_SLACK of `t`."""
+    within = mc[mc.time_s <= EQUAL_TIME_SLACK * t]
+    return within.iloc[-1] if len(within) else mc.iloc[0]
+
+
 def methods_equal_time(metric: str):
     """A block that is bench/results/methods/pareto.csv as the equal-time table of `metric` over
     glossy pixels: per frame, the value (warm frame time) of SSCT MIP with and without the
     probe, SSSR with the ratio resolve and the probe at 1 and 8 rays, and Mitsuba's Monte Carlo
     at the largest spp whose time is within EQUAL_TIME_SLACK of SSCT + probe's and of SSSR-1's."""
     def make(root: Path) -> str:
-        import pandas as pd
-        df = pd.read_csv(root / "bench" / "results" / "methods" / "pareto.csv")
-        df = df[df["mask"] == "glossy"]
-
         def cell(r) -> str:
             return f"{r[metric]:.3g} ({1e3 * r.time_s:.0f} ms)"
 
         out = ["| scene | alpha | SSCT mip | SSCT mip + probe | SSSR 1 ray ratio + probe | SSSR 8 rays ratio + "
                "probe | Mitsuba at SSCT+probe's time | Mitsuba at SSSR-1's time |", "|---|---|---|---|---|---|---|---|"]
-        for (scene, alpha), d in df.groupby(["scene", "roughness"], sort=True):
-            mc = d[d.series == "Mitsuba MC"].sort_values("spp")
-
-            def one(series, rays=None):
-                return (d[(d.series == series) & (d.rays == rays)] if rays else d[d.series == series]).iloc[0]
+        for (scene, alpha), d in _pareto(root).groupby(["scene", "roughness"], sort=True):
+            mc = _mitsuba(d)
 
             def at(t) -> str:
-                within = mc[mc.time_s <= EQUAL_TIME_SLACK * t]
-                r = within.iloc[-1] if len(within) else mc.iloc[0]
+                r = _at_time(mc, t)
                 return f"{r.spp:.0f} spp: {cell(r)}"
-            probe, sssr1 = one("SSCT mip + probe"), one("SSSR ratio + probe", 1)
-            out.append(f"| {scene} | {alpha:g} | {cell(one('SSCT mip'))} | {cell(probe)} | {cell(sssr1)} | "
-                       f"{cell(one('SSSR ratio + probe', 8))} | {at(probe.time_s)} | {at(sssr1.time_s)} |")
+            probe, sssr1 = _one(d, "SSCT mip + probe"), _one(d, "SSSR ratio + probe", 1)
+            out.append(f"| {scene} | {alpha:g} | {cell(_one(d, 'SSCT mip'))} | {cell(probe)} | {cell(sssr1)} | "
+                       f"{cell(_one(d, 'SSSR ratio + probe', 8))} | {at(probe.time_s)} | {at(sssr1.time_s)} |")
         return "\n".join(out) + "\n"
     make.__doc__ = f"bench/results/methods/pareto.csv: {metric} at equal time."
     return make
-
-
-def _pareto(root: Path, mask: str = "glossy"):
-    import pandas as pd
-    df = pd.read_csv(root / "bench" / "results" / "methods" / "pareto.csv")
-    return df[df["mask"] == mask]
 
 
 def _ms(x) -> str:
@@ -154,7 +163,7 @@ def methods_frame_times(root: Path) -> str:
     """bench/results/methods/pareto.csv: per series (and rays or spp), the median over the frames
     of the warm frame's wall and kernel time, and the wall time's range."""
     df = _pareto(root)
-    keys = (df.series.str.startswith("SSSR") * df.rays.fillna(0)).where(df.series.str.startswith("SSSR"), df.spp)
+    keys = df.rays.where(df.series.str.startswith("SSSR"), df.spp)      # rays for SSSR, spp for Mitsuba
     out = ["| series | rays / spp | frames | wall (ms, median) | kernels (ms, median) | wall / kernels | "
            "wall (ms, range) |", "|---|---|---|---|---|---|---|"]
     order = ["SSCT mip", "SSCT mip + probe", "SSCT gaussian", "SSCT gaussian + probe", "SSSR", "SSSR ratio",
@@ -169,42 +178,30 @@ def methods_frame_times(root: Path) -> str:
     return "\n".join(out) + "\n"
 
 
-def _at_time(mc, t):
-    """Mitsuba's row at the largest spp whose time is within EQUAL_TIME_SLACK of `t`."""
-    within = mc[mc.time_s <= EQUAL_TIME_SLACK * t]
-    return within.iloc[-1] if len(within) else mc.iloc[0]
-
-
 def methods_counts(root: Path) -> str:
     """bench/results/methods/pareto.csv, glossy pixels: on how many frames each comparison the
     README reads holds, per metric, and the frames where it does not."""
     df = _pareto(root)
     frames = list(df.groupby(["scene", "roughness"], sort=True))
 
-    def one(d, series, rays=None):
-        return (d[(d.series == series) & (d.rays == rays)] if rays else d[d.series == series]).iloc[0]
-
-    def mc(d):
-        return d[d.series == "Mitsuba MC"].sort_values("spp")
-
     def screen_best(d, m):
         s = d[~d.series.isin(["Mitsuba MC"])]
         return s.loc[s[m].idxmin()]
 
     def mitsuba_reaches(d, m):
-        r8 = one(d, "SSSR ratio + probe", 8)
-        c = mc(d)
+        r8 = _one(d, "SSSR ratio + probe", 8)
+        c = _mitsuba(d)
         c = c[c[m] <= r8[m]]
         return len(c) and c.iloc[0].time_s < r8.time_s
 
     claims = [
-        ("the probe lowers SSCT mip's error", lambda d, m: one(d, "SSCT mip + probe")[m] < one(d, "SSCT mip")[m]),
+        ("the probe lowers SSCT mip's error", lambda d, m: _one(d, "SSCT mip + probe")[m] < _one(d, "SSCT mip")[m]),
         ("SSCT mip + probe beats Mitsuba at its time",
-         lambda d, m: one(d, "SSCT mip + probe")[m] < _at_time(mc(d), one(d, "SSCT mip + probe").time_s)[m]),
+         lambda d, m: _one(d, "SSCT mip + probe")[m] < _at_time(_mitsuba(d), _one(d, "SSCT mip + probe").time_s)[m]),
         ("SSSR 1 ray ratio + probe beats SSCT mip + probe",
-         lambda d, m: one(d, "SSSR ratio + probe", 1)[m] < one(d, "SSCT mip + probe")[m]),
+         lambda d, m: _one(d, "SSSR ratio + probe", 1)[m] < _one(d, "SSCT mip + probe")[m]),
         ("SSSR 1 ray ratio + probe beats Mitsuba at its time",
-         lambda d, m: one(d, "SSSR ratio + probe", 1)[m] < _at_time(mc(d), one(d, "SSSR ratio + probe", 1).time_s)[m]),
+         lambda d, m: _one(d, "SSSR ratio + probe", 1)[m] < _at_time(_mitsuba(d), _one(d, "SSSR ratio + probe", 1).time_s)[m]),
         ("SSSR 8 rays ratio (+ probe or not) is the best screen-space configuration",
          lambda d, m: screen_best(d, m).series.startswith("SSSR ratio") and screen_best(d, m).rays == 8),
         ("Mitsuba reaches SSSR 8 rays ratio + probe's error in less time", mitsuba_reaches),
@@ -222,7 +219,7 @@ def methods_counts(root: Path) -> str:
     return "\n".join(out) + "\n"
 
 
-WITHIN_SLACK = 1.1     # bench/run_time_vs_error.py's summary: "SSSR ratio within its time" is within 1.1x
+WITHIN_SLACK = 1.1     # "within its time" of bench/run_time_vs_error.py's summary (which reads it from here)
 
 
 def _method_kind(name: str) -> str:
@@ -239,9 +236,7 @@ def cone_pareto_counts(root: Path) -> str:
     cone variant (a cone method other than the default, any filter and fallback) is better than, equal to
     (at the summary's 3 decimals) or worse than the best SSSR with the ratio resolve whose time
     is within WITHIN_SLACK of the variant's (better where no such SSSR is that fast)."""
-    import pandas as pd
-    df = pd.read_csv(root / "bench" / "results" / "cone-pareto" / "pareto.csv")
-    df = df[df["mask"] == "glossy"]
+    df = _pareto(root, "cone-pareto")
     kind = df.method.map(_method_kind)
     out = ["| best cone variant against SSSR ratio within its time | better | equal | worse |", "|---|---|---|---|"]
     for m, name in (("relmse", "relMSE"), ("flip-hdr", "HDR-FLIP")):
