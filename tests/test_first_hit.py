@@ -68,7 +68,7 @@ def test_min_pyramid_is_the_min_of_each_block():
         depth[rng.random((h, w)) < 0.2] = np.inf
         pyr = hiz.min_pyramid(mi.Float(depth.ravel()), h, w)
         atlas, offs = np.array(pyr.atlas), np.array(pyr.offset)
-        ws, hs = np.array(pyr.width), np.array(pyr.height)
+        ws, hs = (np.array(x) for x in hiz.level_size(pyr, mi.UInt32(np.arange(len(offs)))))   # the walk's sizes
         level = depth
         for k in range(len(offs)):
             got = atlas[offs[k]:offs[k] + ws[k] * hs[k]].reshape(hs[k], ws[k])

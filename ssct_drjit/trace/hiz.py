@@ -36,11 +36,9 @@ class MinPyramid:
     """A min-depth pyramid: one flat atlas, level after level, row-major."""
     atlas: object          # Float
     offset: object         # UInt32 per level: first texel of level k
-    width: object          # UInt32 per level
-    height: object         # UInt32 per level
     top: object            # opaque UInt32: levels - 1
-    w0: object = None      # opaque UInt32: level 0's width (level k's: ceil(w0 / 2^k))
-    h0: object = None      # opaque UInt32: level 0's height
+    w0: object             # opaque UInt32: level 0's width (level k's: ceil(w0 / 2^k), `level_size`)
+    h0: object             # opaque UInt32: level 0's height
 
 
 def _min_2x2(taps, my, mx):
@@ -51,7 +49,7 @@ def _min_2x2(taps, my, mx):
 
 
 _FROZEN: dict[tuple, tuple] = {}      # (h, w, levels, precision) -> the recorded build
-_TABLES: dict[tuple, tuple] = {}      # (variant, h, w, precision) -> (offset, width, height, top)
+_TABLES: dict[tuple, tuple] = {}      # (variant, h, w, precision) -> (offset, top, w0, h0)
 
 
 def _min_atlas(depth, height: int, width: int, levels: int, T):
@@ -78,8 +76,7 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
     tkey = (mi.variant(), height, width, precision)
     if tkey not in _TABLES:
         sizes = pf.level_sizes("mip", height, width, levels)
-        _TABLES[tkey] = (T.UInt32(list(pf.level_offsets(sizes))), T.UInt32([s[1] for s in sizes]),
-                         T.UInt32([s[0] for s in sizes]), dr.opaque(T.UInt32, levels - 1),
+        _TABLES[tkey] = (T.UInt32(list(pf.level_offsets(sizes))), dr.opaque(T.UInt32, levels - 1),
                          dr.opaque(T.UInt32, width), dr.opaque(T.UInt32, height))
         dr.eval(*_TABLES[tkey])
     return MinPyramid(atlas, *_TABLES[tkey])
@@ -128,7 +125,7 @@ def level_size(pyr: MinPyramid, level):
     return Int32((pyr.w0 + up) >> level), Int32((pyr.h0 + up) >> level)
 
 
-def cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr: MinPyramid, screen, active):
+def cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr: MinPyramid, screen):
     """The level-`level` cell the walk at P + t R (projecting to u, v) enters next, and where the
     ray leaves it: (cx, cy, w_l, t_exit), t_exit <= t_b and always past t (by `nudge` where the
     ray leaves no cell boundary ahead)."""
@@ -200,7 +197,7 @@ def first_texel(P, R, t_a, t_b, active, pyr: MinPyramid, screen, thickness, max_
     while dr.hint(walking, label="hiz", mode=mode):
         Q = P + t * R
         u, v = screen.project(Q)
-        cx, cy, w_l, t_exit = cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr, screen, walking)
+        cx, cy, w_l, t_exit = cell_ahead(P, R, t, u, v, level, su, sv, t_b, nudge, pyr, screen)
         z0 = P.z + t * R.z
         z1 = P.z + t_exit * R.z
         d = cell_min(pyr, level, cx, cy, w_l, walking)

@@ -116,8 +116,7 @@ def march_first_hit(P, R, t_start, step_start, steps_start, tan_cone, valid, pre
         in_front = walking & False
         at_texel = walking & False
         if walking:
-            cx, cy, w_l, t_exit = hiz.cell_ahead(P, R, w_t, u_a, v_a, w_level, su, sv, t, w_nudge, pyr, screen,
-                                                 walking)
+            cx, cy, w_l, t_exit = hiz.cell_ahead(P, R, w_t, u_a, v_a, w_level, su, sv, t, w_nudge, pyr, screen)
             d = hiz.cell_min(pyr, w_level, cx, cy, w_l, walking)
             in_front = dr.maximum(z_a, P.z + t_exit * R.z) < d
             at_texel = w_level <= hiz.walk_base(w_t, Q_a, tan_cone, screen, pref, pyr)
@@ -179,8 +178,7 @@ def march_first_hit(P, R, t_start, step_start, steps_start, tan_cone, valid, pre
     return t, t_prev, step, steps, hit
 
 
-def maybe_occluded(P, R, t_a, t_b, pyr, screen, Qb, ub, vb, Qa=None, ua=None, va=None, active=True, signs=None,
-                   level_b=None):
+def maybe_occluded(P, R, t_a, t_b, pyr, screen, Qb, ub, vb, Qa, ua, va, active, signs, level_b):
     """Conservative: could a depth texel on the screen segment from t_a to the step's end
     t_b lie in front of the ray there? The segment spans at most 2 x 2 cells of the pyramid
     level whose cells are at least as long as it (4 gathers of their minimum depth). Each cell
@@ -189,17 +187,14 @@ def maybe_occluded(P, R, t_a, t_b, pyr, screen, Qb, ub, vb, Qa=None, ua=None, va
     a cell the segment does not enter with nothing, where the walk would stop below that level
     (`level_b`, the cone's footprint level at the step's end, where it is widest: its walk's
     cells then all lie in these 4): a step this clears is one whose walk would find no crossing.
-    Elsewhere (and without `level_b`) the 4 cells' minimum and the ray's deepest point decide.
-    Qb, ub, vb (and Qa, ua, va): the step's end (start) point and its projection, which the
-    march has at hand; `signs`: the projection's motion (`hiz.motion_signs`). Returns (maybe, that level): the walk of a flagged step starts one
-    level below it."""
+    Elsewhere the 4 cells' minimum and the ray's deepest point decide. Qb, ub, vb (Qa, ua, va):
+    the step's end (start) point and its projection, which the march has at hand; `signs`: the
+    projection's motion (`hiz.motion_signs`); `active`: the lanes that gather. Returns (maybe,
+    that level): the walk of a flagged step starts one level below it."""
     Float = type(t_a)
     UInt32 = dr.uint32_array_t(Float)
     Int32 = dr.int32_array_t(Float)
-    if Qa is None:
-        Qa = P + t_a * R
-        ua, va = screen.project(Qa)
-    su, sv = hiz.motion_signs(P, R) if signs is None else signs
+    su, sv = signs
     span = dr.maximum(dr.maximum(dr.abs(ub - ua), dr.abs(vb - va)), 1.0)
     level = dr.minimum(UInt32(dr.ceil(dr.log2(span))), pyr.top)
     size = dr.exp2(Float(level))
@@ -215,9 +210,7 @@ def maybe_occluded(P, R, t_a, t_b, pyr, screen, Qb, ub, vb, Qa=None, ua=None, va
     t_ym = dr.clip(hiz._boundary_t(P, R, 1, Float(y1) * size, screen.ty, screen.height), t_a, t_b)
 
     z_max = dr.maximum(Qa.z, Qb.z)
-    per_cell = active & False
-    if level_b is not None:
-        per_cell = hiz.walk_base_at(level_b, pyr) < level
+    per_cell = hiz.walk_base_at(level_b, pyr) < level
 
     def part(split, first, t_m):
         """The segment's t-interval in the column (row) `first` (entered first) or the other."""
