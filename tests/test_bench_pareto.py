@@ -32,3 +32,18 @@ def test_the_pareto_bench_measures_and_replots(tmp_path, monkeypatch):
         p.unlink()
     bench.main(["--replot", "-o", str(out)])
     assert len(list(out.glob("*.png"))) == frames
+
+
+@pytest.mark.slow
+def test_the_pareto_recheck_times_each_configuration_per_round(tmp_path, monkeypatch):
+    """bench/pareto_recheck.py: one row per round and configuration, with the machine and load."""
+    monkeypatch.syspath_prepend(str(ROOT / "bench"))
+    sys.modules.pop("pareto_recheck", None)
+    import pareto_recheck
+    out = tmp_path / "recheck.md"
+    pareto_recheck.main(["--config", str(ROOT / "bench" / "configs" / "tiny.toml"), "--scene", "spheres",
+                         "--alpha", "0.2", "--rounds", "2", "--warm", "1", "-o", str(out)])
+    text = out.read_text()
+    assert "load average before" in text
+    rows = [line for line in text.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
+    assert len(rows) == 4 and all(float(r.split("|")[3]) > 0 for r in rows)
