@@ -76,7 +76,7 @@ def main() -> int:
         subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(so), str(src), "-ldl"], check=True)
         runs = {"default (Embree picks, host LLVM target)": {}}
         runs.update({f"Embree isa={i}": {"LD_PRELOAD": str(so), "SSCT_EMBREE_CONFIG": f"isa={i}"} for i in isas})
-        runs.update({f"LLVM target {t}": {"SSCT_LLVM_TARGET": t} for t in llvm_target.available()
+        runs.update({f"LLVM target {t}": {"SSCT_LLVM_TARGET": t} for t in llvm_target.usable()
                      if t != llvm_target.requested()})
         outs = {}
         for name, env in runs.items():

@@ -68,12 +68,13 @@ def main(argv=None) -> int:
         return 0
     from ssct_drjit import golden, llvm_target
     from ssct_drjit import thresholds as th
+    import test_trace_scenes as tts
     os.environ.setdefault("SSCT_CACHE_DIR", os.environ.get("SSCT_TEST_CACHE_DIR")
                           or str(ROOT / ".cache" / "test-references"))
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    runs, times = {}, {}
-    for t in llvm_target.available():
+    runs, times, skipped = {}, {}, {}
+    for t in llvm_target.usable(skipped=skipped):
         f = out / f".isa_{t}.tmp.json"
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, __file__, "--child", str(f)],
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
     lines = ["`python bench/isa_tolerances.py` on this machine: every LLVM target it runs, each in a fresh "
              "process; host = " + host["target"] + ".", "",
              "| target | threshold metrics: max rel change vs host (relMSE / HDR-FLIP) | numpy comparison: "
-             "max ill-conditioned px per combination (allowed max(3, 0.5%)) | max ill rel | hit flags differing | "
+             f"max ill-conditioned px per combination (allowed max({tts.MIN_ILL_ALLOWED}, {tts.MAX_ILL_FRACTION:.1%})) | max ill rel | hit flags differing | "
              "golden: cases differing / max flips / max px > 1e-3 | process s |", "|---|---|---|---|---|---|---|"]
     meta, _ = golden.load(ROOT / golden.REPO_FILE)
     gsum = meta["tolerance"]["measured"]
@@ -106,13 +107,19 @@ def main(argv=None) -> int:
         ill = max(v["ill"] for v in run["numpy"].values())
         ill_rel = max(v["ill_max_rel"] for v in run["numpy"].values())
         mism = max(v["mismatch"] for v in run["numpy"].values())
+        worst = max(run["numpy"], key=lambda k: run["numpy"][k]["ill"] / max(tts.MIN_ILL_ALLOWED, tts.MAX_ILL_FRACTION * run["numpy"][k]["both"]))
         g = gsum.get(f"target {t}")
         gtxt = (f"{g['cases_differing']} / {g['max_flips']} / {g['max_over'][golden.LEVELS.index(1e-3)]}"
                 if g else "(the stored outputs' own target)")
         rows[t] = {"metrics_max_rel": dm, "numpy_max_ill": ill, "numpy_max_ill_rel": ill_rel,
-                   "numpy_max_mismatch": mism, "golden": g, "seconds": times[t], "target": run["target"]}
+                   "numpy_max_mismatch": mism, "numpy_worst": {worst: run["numpy"][worst]},
+                   "numpy": run["numpy"] if t == "host" else None, "golden": g, "seconds": times[t], "target": run["target"]}
         lines.append(f"| {run['target']} | {dm['relmse']:.2g} / {dm['flip-hdr']:.2g} | {ill} | {ill_rel:.2g} | "
                      f"{mism} | {gtxt} | {times[t]:.0f} |")
+    absent = [t for t in llvm_target.TARGETS if t not in llvm_target.available()]
+    lines += [f"| {t} | skipped: {why} | | | | | |" for t, why in skipped.items()]
+    if absent:
+        lines += ["", f"Not on this CPU (its instruction set is missing): {', '.join(absent)}."]
     lines += ["", f"Smallest threshold headroom over the host's CI value: relMSE {margin['relmse']:.2%}, "
               f"HDR-FLIP {margin['flip-hdr']:.2%} (tests/thresholds.toml)."]
     text = "\n".join(lines) + "\n"

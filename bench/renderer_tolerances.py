@@ -82,7 +82,7 @@ def main() -> int:
     load0 = os.getloadavg()[0]
     t0 = time.time()
     results = {"host": _measure(entries, planted=True)}
-    for t in llvm_target.available():
+    for t in llvm_target.usable():
         if t == llvm_target.requested():
             continue
         with tempfile.TemporaryDirectory() as d:

@@ -17,12 +17,17 @@ smooth limit) and 16 cosines mu_j = j / 15 (mu_0 evaluated at 1e-3). Lookup is t
 bilinear in (sqrt(alpha), mu), and exact (affine) in F0. Domain: alpha clamped to [0, 1],
 mu to [0, 1]; range: albedo in [0, F0].
 
-The table is built on first use (about 0.1 s with Dr.Jit's kernel cache warm, measured)
-and kept for the process; building needs a Mitsuba variant (`use_variant`).
+The table is committed (`brdf_table_data.py`, written by `python -m ssct_drjit.brdf_table`):
+tabulated on each CPU it moved with the CPU, since Mitsuba's BSDF normalises with Dr.Jit's
+approximate `rsqrt`, whose last bits differ between instruction sets (AVX-512's `vrsqrt14ps`
+against AVX's `vrsqrtps`), and SSSR's sample weights divide by it. `tabulate()` builds it
+again with Mitsuba (about 0.1 s with Dr.Jit's kernel cache warm; needs a variant), and
+tests/test_brdf_table.py checks that the committed table is what it gives.
 """
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 
@@ -67,12 +72,38 @@ def _tabulate(specular_reflectance: float, strata: int = N_STRATA) -> np.ndarray
     return out
 
 
-@functools.lru_cache(maxsize=None)
-def table() -> tuple[np.ndarray, np.ndarray]:
-    """(A, B), each N_ALPHA x N_MU float64: albedo = F0 * A + B (see the module doc)."""
+def tabulate() -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) built now with Mitsuba's BSDF on this CPU (what `brdf_table_data` holds)."""
     b = _tabulate(0.0)
     a = _tabulate(1.0) - b
     return a, b
+
+
+@functools.lru_cache(maxsize=None)
+def table() -> tuple[np.ndarray, np.ndarray]:
+    """(A, B), each N_ALPHA x N_MU float64: albedo = F0 * A + B (see the module doc), the
+    committed table: the same on every CPU."""
+    from .brdf_table_data import A, B
+    a, b = np.array(A, np.float64), np.array(B, np.float64)
+    for t in (a, b):
+        t.setflags(write=False)
+    return a, b
+
+
+DATA_FILE = Path(__file__).resolve().parent / "brdf_table_data.py"
+
+
+def write_data(path=DATA_FILE) -> Path:
+    """Tabulate (`tabulate`) and write the committed table as a Python module (floats as
+    repr: exact)."""
+    from . import llvm_target
+    from .files import write_text_atomic
+    a, b = tabulate()
+    rows = lambda t: "".join(f"    ({', '.join(repr(float(x)) for x in r)},),\n" for r in t)  # noqa: E731
+    text = (f'"""brdf_table\'s A and B ({N_ALPHA} alphas x {N_MU} cosines), written by '
+            f'`python -m ssct_drjit.brdf_table`\nunder LLVM target {llvm_target.describe()}."""\n'
+            f"A = (\n{rows(a)})\nB = (\n{rows(b)})\n")
+    return write_text_atomic(Path(path), text)
 
 
 def _bilinear(tab: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -101,3 +132,7 @@ def directional_albedo(alpha, cos_theta, f0) -> np.ndarray:
     B = _bilinear(b, x, y)[..., None]
     f0 = np.asarray(f0, np.float64)
     return (f0 * A + B).astype(np.float32)
+
+
+if __name__ == "__main__":       # python -m ssct_drjit.brdf_table: rewrite brdf_table_data.py
+    print(write_data())

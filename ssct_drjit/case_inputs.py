@@ -286,7 +286,7 @@ def check_covers(path, case_list, res, seeds=()) -> None:
                             f"(it holds seeds {sorted(fi.references)})")
 
 
-_FRAMES: dict = {}      # (path, entry, seed, layers) -> pipeline.Frame, per process
+_FRAMES: dict = {}      # (path, entry, seed, layers) -> (the loaded FrameInputs, its pipeline.Frame), per process
 
 
 def frame(path, case, seed: int | None = None):
@@ -299,12 +299,13 @@ def frame(path, case, seed: int | None = None):
     meta, store = load(path)
     fid = frame_id(case)
     layers = case.params().layers
-    key = (str(Path(path).resolve()), meta["date"], fid, seed, layers)
-    if key in _FRAMES:
-        return _FRAMES[key]
     if fid not in store:
         raise SSCTError(f"{path}: no entry '{fid}' (rewrite the inputs with `ssct thresholds update`)")
     fi = store[fid]
+    key = (str(Path(path).resolve()), fid, seed, layers)
+    hit = _FRAMES.get(key)
+    if hit is not None and hit[0] is fi:      # the entry as loaded now: a rewritten file is read again
+        return hit[1]
     g = fi.gbuffer
     if layers == 1 and g.layer1 is not None:
         g = copy.copy(g)
@@ -324,7 +325,7 @@ def frame(path, case, seed: int | None = None):
               base=composite_base(g), scene_name=str(g.scene.get("name", case.scene)),
               content_hash=str(g.scene.get("hash", "")), overrides=dict(g.scene.get("overrides", {})),
               reference_cached=True, probe=fi.probe, loaded=None)
-    _FRAMES[key] = f
+    _FRAMES[key] = (fi, f)
     return f
 
 

@@ -167,14 +167,18 @@ def measure_tolerance(case_list=None, inputs=None, progress=None,
                       targets=None) -> tuple[dict, dict[str, dict]]:
     """Trace every case symbolic (all threads: the stored outputs), evaluated, with one Dr.Jit
     thread, and in fresh processes under every other LLVM target this CPU runs
-    (`llvm_target.available()`); each case's allowance is MARGIN x its largest difference
-    from the stored outputs, plus floors. Returns (tolerance, the stored outputs by case id)."""
+    (`llvm_target.usable()`: a target whose probe fails to compile or aborts is skipped, its
+    reason printed and kept in the tolerance's 'skipped_targets'); each case's allowance is
+    MARGIN x its largest difference from the stored outputs, plus floors. Returns (tolerance,
+    the stored outputs by case id)."""
     import drjit as dr
     from . import llvm_target
     case_list = list(case_list or cases())
     inputs = Path(inputs or inputs_file())
     here = llvm_target.requested()
-    targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
+    skipped: dict[str, str] = {}
+    targets = llvm_target.usable([t for t in (llvm_target.available() if targets is None else targets)
+                                  if t != here], skipped=skipped)
     n0 = dr.thread_count()
     outputs, per_case = {}, {c.id: {} for c in case_list}
     for i, c in enumerate(case_list):
@@ -204,7 +208,7 @@ def measure_tolerance(case_list=None, inputs=None, progress=None,
             s["cases_differing"] += int(m["flips"] > 0 or m["over"][0] > 0)
     tol = {"levels": list(LEVELS), "margin": MARGIN, "px_floor": PX_FLOOR, "flip_floor": FLIP_FLOOR,
            "ratio_floor": RATIO_FLOOR, "hit_px": HIT_PX, "atol": ATOL, "base_target": llvm_target.describe(),
-           "sources": sorted(summary), "measured": summary,
+           "sources": sorted(summary), "measured": summary, "skipped_targets": skipped,
            "cases": {cid: allowance(list(by.values())) for cid, by in per_case.items()}}
     return tol, outputs
 

@@ -128,3 +128,70 @@ def describe() -> str:
     """'name (cpu, width N)' of the active target, for pages, benches and golden metadata."""
     cpu, _, width = current()
     return f"{_applied or HOST} ({cpu}, width {width})"
+
+
+# --------------------------------------------------------------------------- probing a target
+PROBE_MODULE = "ssct_drjit.target_probe"   # the workload a probe runs (`python -m`, a fresh process)
+PROBE_TIMEOUT_S = 600
+_PROBED: dict[tuple, str | None] = {}      # (name, command) -> None (it runs) or why not, per process
+_REPORTED: set[str] = set()                # targets whose skip was reported in this process
+
+
+def _probe_argv() -> tuple[str, ...]:
+    import sys
+    return (sys.executable, "-m", PROBE_MODULE)
+
+
+def probe(name: str, timeout: float = PROBE_TIMEOUT_S, argv=None) -> str | None:
+    """None if a fresh process compiling for `name` runs the suite's kernels (`target_probe`:
+    every method, pre-filter, march and the probe's GGX convolution; `argv` another command);
+    else one line saying why not. An LLVM abort ("LLVM ERROR: ...") kills only that process.
+    Once per name (and command) and process."""
+    import signal
+    import subprocess
+    import sys
+    argv = tuple(argv or _probe_argv())
+    if (name, argv) in _PROBED:
+        return _PROBED[name, argv]
+    parse(name)                                          # a bad name is the caller's one-line error
+    try:
+        r = subprocess.run(list(argv), env={**os.environ, ENV_VAR: name},
+                           capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        reason = f"its kernels did not finish in {timeout:.0f} s"
+    else:
+        lines = [ln.strip() for ln in (r.stderr + "\n" + r.stdout).splitlines() if ln.strip()]
+        said = next((ln for ln in lines if ln.startswith("LLVM ERROR")), None) or (lines[-1] if lines else "no output")
+        if r.returncode == 0:
+            reason = None
+        elif r.returncode < 0:
+            reason = f"the process was killed by {signal.Signals(-r.returncode).name}: {said}"
+        else:
+            reason = f"exit {r.returncode}: {said}"
+    _PROBED[name, argv] = reason
+    return reason
+
+
+def usable(names=None, report=None, skipped: dict | None = None) -> list[str]:
+    """The targets of `names` (default `available()`) that pass `probe`, in order. Each one that
+    does not goes to `skipped` (name -> reason) and to `report` as one line, 'skipped target
+    NAME: REASON' (default: printed to stderr)."""
+    import sys
+    report = report or (lambda line: print(line, file=sys.stderr, flush=True))
+    out = []
+    for n in (available() if names is None else names):
+        reason = probe(n)
+        if reason is None:
+            out.append(n)
+        else:
+            if skipped is not None:
+                skipped[n] = reason
+            if n not in _REPORTED:                       # once per process, however often asked
+                _REPORTED.add(n)
+                report(f"skipped target {n}: {reason}")
+    return out
+
+
+if __name__ == "__main__":   # python -m ssct_drjit.llvm_target [NAME ...]: the usable ones on stdout, skips on stderr
+    import sys
+    print(*usable(sys.argv[1:] or None, report=lambda line: print(line, file=sys.stderr)))

@@ -198,7 +198,9 @@ class Score:
     probe_prefilter_s: float = 0.0   # seconds to GGX-convolve the frame's probe (0: reused or unused)
 
 
-# Pre-filters of recent frames, shared by configurations that need the same one (per process).
+# Pre-filters of recent frames, shared by configurations that need the same one (per process), keyed
+# by the GBuffer's content (`GBuffer.content_key`): never by the frame's spec, which a GBuffer rendered
+# again on another CPU, or read from committed inputs, shares without sharing its content.
 _PREFILTERS: OrderedDict = OrderedDict()
 _PREFILTER_KEEP = 4
 
@@ -213,7 +215,7 @@ def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
     g = frame.gbuffer
     full = max_levels(g.height, g.width)
     n = full if params.levels is None else min(int(params.levels), full)
-    key = (frame.spec.key, params.filter, n, params.precision, params.depth_filter, params.layers)
+    key = (g.content_key(), params.filter, n, params.precision, params.depth_filter, params.layers)
     if key in _PREFILTERS:
         _PREFILTERS.move_to_end(key)
         return _PREFILTERS[key][0], 0.0, True

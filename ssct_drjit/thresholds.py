@@ -318,6 +318,9 @@ def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS
     path = Path(path)
     inputs = Path(inputs or inputs_file())
     todo = cases(scenes, filters, roughness_values)
+    if targets is None:                       # probe them now: a skip is said before any progress
+        from . import llvm_target
+        targets = llvm_target.usable([t for t in llvm_target.available() if t != llvm_target.requested()])
     if render:
         case_inputs.write(inputs, todo, res, seeds, progress, command or "ssct thresholds update")
     case_inputs.check_covers(inputs, todo, res, seeds)
@@ -354,8 +357,9 @@ def ci_values(case_list, inputs=None) -> dict[str, dict[str, float]]:
 
 def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     """case id -> metric -> the largest relative change of the CI value under the other LLVM
-    targets (each in a fresh process, `python -m ssct_drjit.thresholds`), against this process's
-    values in `rows` (their first seed's); '_targets' lists the targets measured."""
+    targets (each in a fresh process, `python -m ssct_drjit.thresholds`; a target whose probe fails
+    is skipped with its reason, `llvm_target.usable`), against this process's values in `rows`
+    (their first seed's); '_targets' lists the targets measured."""
     import json
     import subprocess
     import sys
@@ -363,7 +367,8 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
 
     from . import llvm_target
     here = llvm_target.requested()
-    targets = [t for t in (llvm_target.available() if targets is None else targets) if t != here]
+    targets = llvm_target.usable([t for t in (llvm_target.available() if targets is None else targets)
+                                  if t != here])
     mine = {}
     for r in rows:
         cid = Case(r["scene"], r["bucket"], r["roughness"], r["filter"], r.get("march", "growing"),

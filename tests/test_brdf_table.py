@@ -93,3 +93,16 @@ def test_directional_albedo_values_shapes_and_nan():
     # NaN input: treated as alpha 0 / grazing, never NaN out
     out = brdf_table.directional_albedo(np.array([np.nan, 0.2]), np.array([0.5, np.nan]), np.ones((2, 3)))
     assert np.isfinite(out).all()
+
+
+def test_the_committed_table_is_what_mitsuba_tabulates_here():
+    """brdf_table_data.py (committed, the same on every CPU) against the table Mitsuba's BSDF
+    gives on this CPU: they differ by the float32 rounding of an instruction set (0 here,
+    about 1e-7 for another rsqrt; a changed BSDF, node grid or estimator moves entries by orders of magnitude more)."""
+    import ssct_drjit
+    ssct_drjit.use_variant()
+    a, b = brdf_table.table()
+    ta, tb = brdf_table.tabulate()
+    assert a.shape == ta.shape == (brdf_table.N_ALPHA, brdf_table.N_MU) and b.shape == tb.shape
+    assert np.abs(a - ta).max() <= 1e-5 and np.abs(b - tb).max() <= 1e-5
+    assert not a.flags.writeable                 # the process's one table cannot be changed by a caller

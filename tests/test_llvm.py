@@ -102,3 +102,35 @@ def test_a_target_this_cpu_lacks_is_refused_in_one_line(monkeypatch):
     monkeypatch.setattr(llvm_target, "_applied", None)       # as in a process that set no target yet
     with pytest.raises(SSCTError, match="this CPU lacks avx2, fma"):
         llvm_target.apply("avx2")
+
+
+def test_a_target_whose_kernels_abort_llvm_is_skipped_with_its_reason(monkeypatch):
+    """A target whose probe process aborts (as LLVM does on a Zen 5 for avx2-w16: "Do not know
+    how to split the result of this operator!") is left out of `usable()` with one line naming
+    it and the abort; the process asking survives."""
+    import sys
+    from ssct_drjit import llvm_target
+    monkeypatch.setattr(llvm_target, "_PROBED", {})
+    monkeypatch.setattr(llvm_target, "_REPORTED", set())
+    abort = ("import os, sys; print('LLVM ERROR: Do not know how to split the result of this operator!', "
+             "file=sys.stderr); sys.stderr.flush(); os.abort()")
+    monkeypatch.setattr(llvm_target, "_probe_argv", lambda: (sys.executable, "-c", abort))
+    lines, skipped = [], {}
+    assert llvm_target.usable(["host"], report=lines.append, skipped=skipped) == []
+    assert lines == ["skipped target host: the process was killed by SIGABRT: "
+                     "LLVM ERROR: Do not know how to split the result of this operator!"]
+    assert skipped == {"host": lines[0].split(": ", 1)[1]}
+    assert llvm_target.usable(["host"], report=lines.append) == [] and len(lines) == 1   # said once
+    monkeypatch.setattr(llvm_target, "_probe_argv", lambda: (sys.executable, "-c", "raise SystemExit('no FMA')"))
+    assert llvm_target.probe("avx2-w4") == "exit 1: no FMA"
+
+
+def test_the_probe_runs_every_kind_of_kernel_under_this_cpus_target():
+    """The real probe: `target_probe` traces one case of each kind in a fresh process."""
+    import subprocess
+    import sys
+    from ssct_drjit import llvm_target
+    assert llvm_target.probe(llvm_target.requested()) is None
+    r = subprocess.run([sys.executable, "-m", "ssct_drjit.target_probe"], capture_output=True, text=True)
+    from ssct_drjit.target_probe import PROBE_CASES
+    assert r.returncode == 0 and r.stdout.startswith(f"{len(PROBE_CASES)} cases under "), r.stderr[-2000:]

@@ -39,17 +39,17 @@ REL_TOL = 1e-4
 # tracers, Dr.Jit with fused multiply-adds: the bisection can start from brackets a few ulps
 # apart, with the same effect (measured 0.002 px, 5.5e-3 relative, 1 pixel of 1138).
 # veach-plates' smallest light (radius 1/30, radiance 900, on black) changes the reflection by
-# ~1e4 x per pixel: there 0.008 px is 2.2e-2 relative (1-2 pixels of ~180 hits at 64x64; 3 with
-# the Gaussian pyramid and the hiz march under every LLVM target, at most 2.8e-3 relative,
-# 0.004 px; its worst elsewhere: spheres, 4 of 1169 hits, 1.3e-2 relative, 0.006 px).
+# ~1e4 x per pixel: there 0.004 px is 2.8e-3 relative. Measured (python bench/isa_tolerances.py
+# --child F, on the committed GBuffers; the Dr.Jit side is bitwise the same under every LLVM
+# target since the kernels use `exact`, bench/results/isa_tolerances.md): at most 4 such pixels
+# of 177 hits (veach-plates, Gaussian pyramid, ggx-energy, hiz), 8 of 1143 (0.70%: spheres,
+# Gaussian stack, ggx-energy, hiz); worst pixel 0.0077 px (the refinement tie's 2/256 bound) and
+# 2.2e-2 relative (veach-plates, Gaussian stack, 'roughness', hiz). Allowed: 2x the
+# largest measured count and share (numpy's own float32 functions may differ on another CPU).
 ILL_UV_TOL = 2.0 / 256.0
 ILL_REL_TOL = 5e-2
-MIN_ILL_ALLOWED = 3
-# On the committed GBuffers (rendered on an AMD EPYC) the hiz march has up to 6 such pixels of 1121
-# hits (roughness-map, Gaussian stack, 'roughness' mapping: 0.54%; each within 0.0024 px and 4e-3
-# relative) under the host target, 5 under avx2-w4, avx2-w16 and sse42-fma: the share allowed is
-# 2x the largest measured.
-MAX_ILL_FRACTION = 0.011
+MIN_ILL_ALLOWED = 8
+MAX_ILL_FRACTION = 0.014
 
 
 @pytest.fixture(scope="module")

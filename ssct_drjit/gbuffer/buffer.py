@@ -129,6 +129,20 @@ class GBuffer:
                     out[name] = a if comps == ("",) else a[..., i]
         return out
 
+    def content_key(self) -> str:
+        """Hex digest of what the tracer reads: every channel's bytes, shape and dtype, both
+        layers, and the camera. Two GBuffers share a key only if their content is equal, so a
+        per-process cache keyed by it (a pre-filter, an exact rung) can never hand one frame's
+        result to another. Computed on each call (about 1 ms per MB of channels)."""
+        import hashlib
+        h = hashlib.blake2b(digest_size=16)
+        for name, a in sorted(self.channels().items()):
+            a = np.ascontiguousarray(a)
+            h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+            h.update(a.data)
+        h.update(self.camera.to_json().encode())
+        return h.hexdigest()
+
     def view_positions(self) -> np.ndarray:
         """HxWx3 view-space surface points (inf where no surface)."""
         px, py = self.camera.pixel_grid()

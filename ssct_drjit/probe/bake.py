@@ -59,6 +59,17 @@ class Probe:
     def width(self) -> int:
         return self.radiance.shape[1]
 
+    def content_key(self) -> str:
+        """Hex digest of the probe's radiance, distance and position (what its pre-filtered
+        levels are built from): the key of the per-process cache of those levels."""
+        import hashlib
+        h = hashlib.blake2b(digest_size=16)
+        for a in (self.radiance, self.distance, np.asarray(self.position, np.float64)):
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype.str}:{a.shape}".encode())
+            h.update(a.data)
+        return h.hexdigest()
+
 
 def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Probe:
     """Render the probe of a loaded scene at `position` (world; default: params.at, else the

@@ -16,6 +16,7 @@ import numpy as np
 
 from .bake import PREFILTER_SAMPLES, PROBE_LEVELS, Probe
 from .equirect import _bilinear, _dir, _to_uv, texel_directions
+from .. import exact
 
 
 @dataclass
@@ -83,7 +84,7 @@ def _convolve(T, n, alpha, atlas, H, W, samples, xi1_set, xi2_set):
     import drjit as dr
     a2 = dr.square(alpha)
     up = dr.select(dr.abs(n.y) < 0.999, T.Vector3f(0, 1, 0), T.Vector3f(1, 0, 0))
-    t_axis = dr.normalize(dr.cross(up, n))
+    t_axis = exact.normalize(dr.cross(up, n))
     b_axis = dr.cross(n, t_axis)
     # --- loop state ----------------------------------------------------------
     total = T.Vector3f(0.0)                   # sum of L(l) n.l

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from .bake import PARALLAX_BISECTIONS, PARALLAX_MARGIN, PARALLAX_STEPS
 from .equirect import _bilinear, _to_uv
 from .filter import PrefilteredProbe
+from .. import exact
 
 
 @dataclass
@@ -97,7 +98,7 @@ def parallax_direction(T, pv: ProbeView, c, d, active):
         j += 1
         bisecting &= j < PARALLAX_BISECTIONS
     x = c + hi * d
-    return dr.select(found, dr.normalize(x), d)
+    return dr.select(found, exact.normalize(x), d)
 
 
 def lookup(T, pv: ProbeView, P_view, R_view, alpha, active, parallax: bool = True):

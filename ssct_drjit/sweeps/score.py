@@ -3,10 +3,14 @@ error budget's columns with R2 shared by a frame's configurations (`budget_colum
 video and curves."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+
+import numpy as np
+
 from ..reference import status as reference_status
 
 from .config import Config, QUALITY_KEYS
@@ -53,7 +57,7 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
     }
 
 
-_EXACT: dict = {}      # (frame key, R2 parameters) -> budget.Exact of this process (continued as needed)
+_EXACT: dict = {}      # (GBuffer content key, glossy mask's, R2 parameters) -> budget.Exact of this process (continued as needed)
 
 
 def budget_columns(frame, params, result) -> dict[str, dict]:
@@ -65,7 +69,9 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     from .. import budget as B
     from ..pipeline import shared_prefilter
     cone = B.cone_rung(frame.gbuffer, params, prefiltered=shared_prefilter(frame, params)[0])
-    key = (frame.spec.key, tuple(sorted(B.exact_params(params).to_dict().items())))
+    glossy = np.ascontiguousarray(frame.masks["glossy"])
+    key = (frame.gbuffer.content_key(), hashlib.blake2b(glossy.data, digest_size=16).hexdigest(), glossy.shape,
+           tuple(sorted(B.exact_params(params).to_dict().items())))
     if key not in _EXACT:
         _EXACT[key] = B.frame_exact(frame.gbuffer, params, frame.masks["glossy"])
         while len(_EXACT) > 4:

@@ -49,13 +49,13 @@ def _loaded_probe(path):
 
 
 def prefiltered_probe(probe, precision: str = "float32"):
-    """The pre-filtered levels of a `probe.Probe` (built once per probe object and precision in
+    """The pre-filtered levels of a `probe.Probe` (built once per probe content and precision in
     this process, like an engine's offline probe bake; not part of a frame's time)."""
     from .. import probe as pr
-    key = (id(probe), precision)
+    key = (probe.content_key(), precision)
     hit = _PROBES.get(key)
-    if hit is None or hit[0] is not probe:
+    if hit is None:
         if len(_PROBES) >= 4:
             _PROBES.pop(next(iter(_PROBES)))
-        hit = _PROBES[key] = (probe, pr.prefilter_probe(probe, precision=precision))
-    return hit[1]
+        hit = _PROBES[key] = pr.prefilter_probe(probe, precision=precision)
+    return hit

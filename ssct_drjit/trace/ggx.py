@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
+from .. import exact
 
 
 @dataclass
@@ -44,7 +45,7 @@ def albedo_table(T):
 def tangent_frame(N, T):
     """Two unit tangents (t, b) with (t, b, N) right-handed: the local frame of a lobe."""
     up = dr.select(dr.abs(N.z) < 0.999, T.Vector3f(0, 0, 1), T.Vector3f(1, 0, 0))
-    t_axis = dr.normalize(dr.cross(up, N))
+    t_axis = exact.normalize(dr.cross(up, N))
     return t_axis, dr.cross(N, t_axis)
 
 
@@ -56,9 +57,9 @@ def smith_lambda(w, alpha):
 
 def sample_vndf(wo, alpha, u1, u2, T):
     """GGX visible normal for the local view direction wo (z up), Heitz 2018, isotropic alpha."""
-    Vh = dr.normalize(T.Vector3f(alpha * wo.x, alpha * wo.y, wo.z))
+    Vh = exact.normalize(T.Vector3f(alpha * wo.x, alpha * wo.y, wo.z))
     lensq = Vh.x * Vh.x + Vh.y * Vh.y
-    inv = dr.rsqrt(dr.maximum(lensq, 1e-30))
+    inv = exact.rsqrt(dr.maximum(lensq, 1e-30))
     T1 = dr.select(lensq > 0, T.Vector3f(-Vh.y * inv, Vh.x * inv, 0.0), T.Vector3f(1.0, 0.0, 0.0))
     T2 = dr.cross(Vh, T1)
     r = dr.sqrt(u1)
@@ -68,7 +69,7 @@ def sample_vndf(wo, alpha, u1, u2, T):
     s = 0.5 * (1.0 + Vh.z)
     t2 = (1.0 - s) * dr.sqrt(dr.maximum(1.0 - t1 * t1, 0.0)) + s * t2
     Nh = t1 * T1 + t2 * T2 + dr.sqrt(dr.maximum(1.0 - t1 * t1 - t2 * t2, 0.0)) * Vh
-    return dr.normalize(T.Vector3f(alpha * Nh.x, alpha * Nh.y, dr.maximum(Nh.z, 1e-6)))
+    return exact.normalize(T.Vector3f(alpha * Nh.x, alpha * Nh.y, dr.maximum(Nh.z, 1e-6)))
 
 
 def albedo_lookup(table, alpha, mu, T):

@@ -6,6 +6,7 @@ import drjit as dr
 
 from .ggx import ggx_d, smith_lambda, tangent_frame
 from .screen import KernelFrame, Screen, surface
+from .. import exact
 
 
 def resolved_reflection(idx, lanes, sto, samples, own, f, screen: Screen, T, n_r: int, mode):
@@ -70,8 +71,8 @@ def ratio_resolve(frame: KernelFrame, rays, samples, screen: Screen, T, mode):
         d = dr.gather(T.Vector3f, D_s, lane, use)
         X = dr.gather(T.Vector3f, X_s, lane, use)
         hit = dr.gather(T.Bool, ok_s, lane, use)
-        l_dir = dr.normalize(dr.select(hit, X - P, d))
-        m = dr.normalize(l_dir + wo)
+        l_dir = exact.normalize(dr.select(hit, X - P, d))
+        m = exact.normalize(l_dir + wo)
         n_l = dr.dot(N, l_dir)
         l_l = T.Vector3f(dr.dot(l_dir, t_axis), dr.dot(l_dir, b_axis), n_l)
         f = ggx_d(dr.dot(N, m), alpha) * g1_o / (1.0 + smith_lambda(l_l, alpha)) / (4.0 * n_v)

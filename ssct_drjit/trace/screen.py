@@ -19,6 +19,7 @@ from .. import prefilter as pf
 from ..jit_types import jit_types
 from . import params as trace_params
 from .params import MISS_UV
+from .. import exact
 
 
 @dataclass
@@ -155,8 +156,8 @@ def surface(frame: KernelFrame, screen: Screen, T) -> Surface:
     px = T.Float(idx % T.UInt32(W)) + 0.5
     py = T.Float(idx // T.UInt32(W)) + 0.5
     P = T.Vector3f((1.0 - 2.0 * px / W) * screen.tx * z, (1.0 - 2.0 * py / H) * screen.ty * z, z)
-    V = dr.normalize(P)
-    N = dr.normalize(n_pix)
+    V = exact.normalize(P)
+    N = exact.normalize(n_pix)
     N = dr.select(dr.dot(N, -V) < 0, -N, N)
     return Surface(z, P, V, N, alpha, glossy_albedo)
 

@@ -18,6 +18,7 @@ from .cones import CONE_MAPPINGS
 from .params import MIN_NORMAL_LENGTH, TraceParams
 from .screen import exit_parameter
 from .upload import DeviceFrame, upload
+from .. import exact
 
 LEVEL_MARGIN = 0.01       # log2 margin on the level bound (covers float32 vs float64 footprints)
 
@@ -77,8 +78,8 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     ix, iy = D.Float(ix) + 0.5, D.Float(iy) + 0.5
     z = D.Float(dr.select(mask, f.depth, 1.0))
     P = D.Vector3f((1.0 - 2.0 * ix / Wf) * tx * z, (1.0 - 2.0 * iy / Hf) * ty * z, z)
-    V = dr.normalize(P)
-    N = dr.normalize(D.Vector3f(f.normal))
+    V = exact.normalize(P)
+    N = exact.normalize(D.Vector3f(f.normal))
     N = dr.select(dr.dot(N, -V) < 0, -N, N)
     R = V - 2.0 * dr.dot(V, N) * N
     t_exit = exit_parameter(P, R, tx, ty, near, far, max_t)
