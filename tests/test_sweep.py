@@ -256,6 +256,7 @@ def test_dask_sweep_gives_the_same_rows_as_in_process(tmp_path, mi):
     r = subprocess.run(cmd, env=_dask_env(tmp_path, "cache-dask"), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "on 2 local Dask workers" in r.stdout and "8/8 configurations done" in r.stdout
+    assert "ssct: Dask: 0 task errors, 0 re-runs, 0 memory pauses, 0 workers lost, 0 stalls" in r.stderr, r.stderr
     local = pd.read_parquet(tmp_path / "local" / "results.parquet")
     dask = pd.read_parquet(tmp_path / "dask" / "results.parquet")
     assert len(local) == 8 * 3 * 3 and not local.reference_cached.any() and not dask.reference_cached.any()
@@ -308,6 +309,7 @@ def test_a_killed_worker_costs_no_row(tmp_path):
     assert before < 8
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stderr.decode()
+    assert "left the cluster" in stderr.decode() and "1 workers lost" in stderr.decode(), stderr.decode()
     df = pd.read_parquet(out / "results.parquet")
     sweep = load_config(TINY)
     expected = {(c.config_id, m, k) for c in sweep.configs for m in sweep.metrics for k in sweep.masks}
@@ -369,7 +371,8 @@ def test_sweep_on_an_existing_cluster(tmp_path, mi):
                 if time.time() > deadline:
                     raise
                 time.sleep(1)
-        assert n == 4 and len(list((tmp_path / "out" / "rows").glob("*.json"))) == 4
+        assert n.written == 4 and n.incidents.clean, n.incidents
+        assert len(list((tmp_path / "out" / "rows").glob("*.json"))) == 4
     finally:
         for p in (worker, sched):
             p.terminate()
