@@ -9,10 +9,15 @@ OUT    ?= out/$(SCENE)
 
 setup: $(VENV)/.installed
 
-# libLLVM >= 16 for Dr.Jit's LLVM backend (Debian's 15 aborts inside Dr.Jit, 14 is refused)
+# libLLVM >= 16 for Dr.Jit's LLVM backend (Debian's 15 aborts inside Dr.Jit, 14 is refused):
+# any installed one (or $DRJIT_LIBLLVM_PATH) is enough; apt-get runs only when there is none
+LLVM_GLOBS = /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM-[2-9][0-9]*.so* \
+             /usr/lib/*/libLLVM.so.1[6-9]* /usr/lib/*/libLLVM.so.[2-9][0-9]* \
+             /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-[2-9][0-9]/lib/libLLVM*.so*
 llvm:
-	@if ls /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* >/dev/null 2>&1; then \
-	  echo "libLLVM >= 16 found"; \
+	@found=; for f in $$DRJIT_LIBLLVM_PATH $(LLVM_GLOBS); do [ -e "$$f" ] && found=$$f && break; done; \
+	if [ -n "$$found" ]; then \
+	  echo "libLLVM >= 16 found: $$found"; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19; \
 	else \
