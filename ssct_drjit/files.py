@@ -18,7 +18,7 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     """`write_text_atomic` for bytes."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp = temp_name(path)
     try:
         tmp.write_bytes(data)
         os.replace(tmp, path)
@@ -28,6 +28,14 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     return path
 
 
+def temp_name(path: str | Path) -> Path:
+    """A temporary name beside `path`, unique to this process and thread (two writers of one
+    file never share one): `.NAME.tmpPID-THREAD`."""
+    import threading
+    path = Path(path)
+    return path.with_name(f".{path.name}.tmp{os.getpid()}-{threading.get_ident()}")
+
+
 def read_toml(path: str | Path, missing: str) -> dict:
     """Parse a TOML file; `missing` completes the error when it does not exist."""
     path = Path(path)
@@ -35,6 +43,8 @@ def read_toml(path: str | Path, missing: str) -> dict:
         raise SSCTError(f"{path}: {missing}")
     try:
         return tomllib.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise SSCTError(f"{path}: not a text file (TOML is UTF-8 text)") from None
     except tomllib.TOMLDecodeError as e:
         raise SSCTError(f"{path}: not valid TOML ({e})") from None
 

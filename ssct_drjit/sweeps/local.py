@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .config import Sweep
-from .rows import build_table, plan, prepare_outdir, write_rows
+from .rows import FolderLock, build_table, plan, prepare_outdir, write_rows
 from .score import score_config
 from .units import code_version, frame_spec, prepare_group
 
@@ -19,7 +19,8 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
 
     In this process by default; on a Dask `LocalCluster` of `workers` processes, or on the
     cluster whose scheduler is at `scheduler` (see `distributed_sweep`). `limit` stops after
-    that many new configurations. Returns the Parquet path.
+    that many new configurations. Returns the Parquet path. One sweep per folder at a time
+    (`rows.FolderLock`): a second one refuses.
     """
     from ..preflight import check_loads
     from ..scenes import BUILTIN
@@ -28,11 +29,16 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     if files:                 # a Mitsuba file's errors before any bar, in this process
         use_variant(variant)
         check_loads(files)
-    if workers is not None or scheduler is not None:     # (built-ins only: Dr.Jit stays unloaded here)
-        from .cluster import distributed_sweep
-        distributed_sweep(sweep, outdir, cache_dir=cache_dir, progress=progress, limit=limit,
-                          workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
-        return build_table(outdir, sweep)
+    with FolderLock(outdir):
+        if workers is not None or scheduler is not None:     # (built-ins only: Dr.Jit stays unloaded here)
+            from .cluster import distributed_sweep
+            distributed_sweep(sweep, outdir, cache_dir=cache_dir, progress=progress, limit=limit,
+                              workers=workers, scheduler=scheduler, dashboard=dashboard, variant=variant)
+            return build_table(outdir, sweep)
+        return _in_process(sweep, outdir, cache_dir, progress, limit, variant)
+
+
+def _in_process(sweep: Sweep, outdir, cache_dir, progress: bool, limit, variant) -> Path:
     from tqdm import tqdm
     use_variant(variant)
     out = prepare_outdir(sweep, outdir)

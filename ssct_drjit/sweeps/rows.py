@@ -6,7 +6,8 @@ import json
 import os
 from pathlib import Path
 from ..reference import status as reference_status
-from ..files import write_text_atomic
+from ..errors import SSCTError
+from ..files import temp_name, write_text_atomic
 
 from .config import Config, QUALITY_KEYS, Sweep
 
@@ -81,14 +82,85 @@ def build_table(outdir: str | Path, sweep: Sweep | None = None):
         order = [k for k in ("scene", "roughness", "width", "height", "filter", "cone_mapping",
                              *QUALITY_KEYS, "metric", "mask") if k in df]
         df = df.sort_values(order, kind="stable", na_position="first").reset_index(drop=True)
-    pq = out / "results.parquet"
-    tmp = out / ".results.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, pq)
-    tmp = out / ".results.csv.tmp"
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, out / "results.csv")
+    pq, csv = out / "results.parquet", out / "results.csv"
+    tmp_pq, tmp_csv = temp_name(pq), temp_name(csv)
+    try:        # both written before either is replaced: the two differ only between two renames
+        df.to_parquet(tmp_pq, index=False)
+        df.to_csv(tmp_csv, index=False)
+        os.replace(tmp_pq, pq)
+        os.replace(tmp_csv, csv)
+    finally:
+        for t in (tmp_pq, tmp_csv):
+            if t.exists():
+                t.unlink()
     return pq
+
+
+LOCK = ".sweep.lock"
+
+
+class FolderLock:
+    """One sweep per results folder at a time: `<outdir>/.sweep.lock`, created exclusively,
+    names its holder (host, pid, start, command). A second sweep refuses with one line; a lock
+    whose holder is gone (same host, no such process) is taken over."""
+
+    def __init__(self, outdir):
+        self.path = Path(outdir) / LOCK
+        self.held = False
+
+    def __enter__(self):
+        import socket
+        import sys
+        import time
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        me = {"host": socket.gethostname(), "pid": os.getpid(),
+              "started": time.strftime("%Y-%m-%d %H:%M:%S"), "command": " ".join(sys.argv[:1] + sys.argv[1:6])}
+        for _ in range(3):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder is not None and self._gone(holder, me["host"]):
+                    self.path.unlink(missing_ok=True)      # its holder died: take it over
+                    continue
+                if holder is None:                # being written this instant, or unreadable
+                    time.sleep(0.2)
+                    holder = self._holder() or {}
+                raise SSCTError(f"{self.path.parent}: another sweep is writing this folder (pid "
+                                f"{holder.get('pid', '?')} on {holder.get('host', '?')}, since "
+                                f"{holder.get('started', '?')}); wait for it, or delete {self.path} "
+                                "if that process is gone") from None
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(me))
+            self.held = True
+            return self
+        raise SSCTError(f"{self.path}: cannot take the folder's lock")
+
+    def _holder(self) -> dict | None:
+        try:
+            return json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    @staticmethod
+    def _gone(holder: dict, host: str) -> bool:
+        if holder.get("host") != host:
+            return False              # another machine's: it cannot be checked from here
+        try:
+            pid = int(holder.get("pid", 0))
+            if pid <= 0:
+                return False
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        except (PermissionError, ValueError, OverflowError):
+            return False
+        return False
+
+    def __exit__(self, *exc):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
 
 
 def status(sweep: Sweep, outdir) -> tuple[int, int]:
