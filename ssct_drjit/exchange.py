@@ -162,9 +162,12 @@ def load_export(path, manifest_required: bool = True) -> Export:
         raise SSCTError(f"{path}: no {MANIFEST} (an export folder is written by `ssct export`)")
     try:
         manifest = json.loads(m.read_text())
-    except ValueError as e:
-        raise SSCTError(f"{m}: not JSON ({e})") from None
-    if manifest.get("format") != FORMAT or not isinstance(manifest.get("version"), int):
+    except (ValueError, UnicodeDecodeError) as e:
+        raise SSCTError(f"{m}: not JSON ({' '.join(str(e).split())})") from None
+    if not isinstance(manifest, dict):
+        raise SSCTError(f"{m}: must be a JSON object, got {type(manifest).__name__} {str(manifest)[:40]}")
+    if manifest.get("format") != FORMAT or isinstance(manifest.get("version"), bool) \
+            or not isinstance(manifest.get("version"), int):
         raise SSCTError(f"{m}: not an {FORMAT} manifest (format {manifest.get('format')!r})")
     if manifest["version"] > VERSION:
         raise SSCTError(f"{m}: format version {manifest['version']}, this suite reads up to {VERSION}")
@@ -175,6 +178,10 @@ def load_export(path, manifest_required: bool = True) -> Export:
     if ref.radiance.shape[:2] != (g.height, g.width):
         raise SSCTError(f"{path / 'reference'}: {ref.radiance.shape[1]}x{ref.radiance.shape[0]}, "
                         f"the GBuffer is {g.width}x{g.height}")
+    res = manifest.get("res")
+    if res is not None and (not isinstance(res, list) or [int(x) if isinstance(x, int) and not isinstance(x, bool)
+                                                          else None for x in res] != [g.width, g.height]):
+        raise SSCTError(f"{m}: key 'res' is {res!r}, its gbuffer.exr is [{g.width}, {g.height}]")
     return Export(path, manifest, g, ref, composite_base(g))
 
 
@@ -222,7 +229,7 @@ def read_test_image(path, export: Export) -> np.ndarray:
     if kind is not None:
         raise SSCTError(f"{path}: a {kind} file, not OpenEXR (imageio may write TIFF under an .exr name; "
                         "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md)")
-    ch, _ = read_exr(path)
+    ch, _ = read_exr(path, size=(export.gbuffer.width, export.gbuffer.height))
     for c in "RGB":
         if c not in ch:
             raise SSCTError(f"{path}: channel '{c}' is missing (it has {', '.join(sorted(ch)) or 'none'}; "

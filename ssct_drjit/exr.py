@@ -37,8 +37,14 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray],
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.exr", dir=path.parent)
     os.close(fd)
     try:
-        with OpenEXR.File(header, data) as f:
-            f.write(tmp)
+        try:
+            with _quiet_stderr(), OpenEXR.File(header, data) as f:
+                f.write(tmp)
+        except RuntimeError as e:       # OpenEXR's C++ errors (a full disk among them): the OS's error
+            err = _os_error(tmp, path)
+            if err is not None:
+                raise err from None
+            raise SSCTError(f"{path}: cannot write ({' '.join(str(e).split())})") from None
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -47,20 +53,76 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray],
     return path
 
 
-def read_exr(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, object]]:
-    """Read every channel of an EXR as separate HxW arrays, plus the header."""
+def _os_error(tmp: str, path: Path) -> OSError | None:
+    """The OSError (naming `path`) that a write to its temporary file `tmp` meets now (a full
+    or read-only disk), if any: OpenEXR reports it as text only."""
+    try:
+        with open(tmp, "ab") as f:
+            f.write(b"\0" * 65536)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as e:
+        return OSError(e.errno, os.strerror(e.errno) if e.errno else str(e), str(path))
+    return None
+
+
+def read_exr(path: str | os.PathLike, size: tuple[int, int] | None = None
+             ) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """Read every channel of an EXR as separate HxW arrays, plus the header. `size` (W, H): the
+    size the caller needs, checked from the header before any pixel is read. The OpenEXR
+    library's own messages on stderr are held back; the error names the file."""
     import OpenEXR
 
     path = Path(path)
     if not path.is_file():
         raise SSCTError(f"{path}: no such file")
     try:
-        with OpenEXR.File(str(path), separate_channels=True) as f:
-            header = dict(f.header())
-            channels = {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+        with _quiet_stderr():
+            if size is not None:
+                with OpenEXR.File(str(path), header_only=True) as f:
+                    got = _size(f.header())
+                if got is not None and got != tuple(size):
+                    raise SSCTError(f"{path}: {got[0]}x{got[1]} (from its header), the frame is "
+                                    f"{size[0]}x{size[1]}")
+            with OpenEXR.File(str(path), separate_channels=True) as f:
+                header = dict(f.header())
+                channels = {name: np.array(ch.pixels) for name, ch in f.channels().items()}
+    except SSCTError:
+        raise
     except Exception as e:  # noqa: BLE001 - OpenEXR raises RuntimeError with C++ text
-        raise SSCTError(f"{path}: not a readable OpenEXR file ({e})") from None
+        why = " ".join(str(e).split())
+        if "0 parts" in why or not why:
+            why = "truncated or damaged"
+        raise SSCTError(f"{path}: not a readable OpenEXR file ({why})") from None
     return channels, header
+
+
+def _size(header: dict) -> tuple[int, int] | None:
+    """(W, H) of an EXR header's data window, None where it has none."""
+    box = header.get("dataWindow")
+    if box is None:
+        return None
+    (x0, y0), (x1, y1) = np.asarray(box[0]).tolist(), np.asarray(box[1]).tolist()
+    return int(x1) - int(x0) + 1, int(y1) - int(y0) + 1
+
+
+class _quiet_stderr:
+    """Hold file descriptor 2 on a temporary file while the C++ library runs (its messages and
+    "Warning:" lines would precede our one-line error), then restore it."""
+
+    def __enter__(self):
+        import sys
+        import tempfile
+        sys.stderr.flush()
+        self.saved = os.dup(2)
+        self.sink = tempfile.TemporaryFile()
+        os.dup2(self.sink.fileno(), 2)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
+        self.sink.close()
 
 
 def stack(channels: dict[str, np.ndarray], names: list[str]) -> np.ndarray:

@@ -36,6 +36,23 @@ def temp_name(path: str | Path) -> Path:
     return path.with_name(f".{path.name}.tmp{os.getpid()}-{threading.get_ident()}")
 
 
+def write_table_atomic(df, parquet: str | Path, csv: str | Path) -> Path:
+    """A DataFrame as Parquet and CSV: both written to temporary names first, then renamed, so
+    the two differ only between two renames and a failure (a full disk) leaves neither half-written."""
+    parquet, csv = Path(parquet), Path(csv)
+    tmp_pq, tmp_csv = temp_name(parquet), temp_name(csv)
+    try:
+        df.to_parquet(tmp_pq, index=False)
+        df.to_csv(tmp_csv, index=False)
+        os.replace(tmp_pq, parquet)
+        os.replace(tmp_csv, csv)
+    finally:
+        for t in (tmp_pq, tmp_csv):
+            if t.exists():
+                t.unlink()
+    return parquet
+
+
 def read_toml(path: str | Path, missing: str) -> dict:
     """Parse a TOML file; `missing` completes the error when it does not exist."""
     path = Path(path)

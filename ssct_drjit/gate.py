@@ -124,18 +124,39 @@ def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MAS
     return write_text_atomic(Path(out), text)
 
 
+# each [[threshold]] key and the TOML type it must have
+ENTRY_TYPES = {"frame": (str, "a string"), "metric": (str, "a string"), "mask": (str, "a string"),
+               "threshold": ((int, float), "a number"), "higher_is_better": (bool, "true or false")}
+
+
 def load(path) -> tuple[dict, list[dict]]:
+    """The thresholds file's [meta] and [[threshold]] entries, every key type-checked: one line
+    naming the file, the entry and the key for anything malformed."""
     from .files import read_toml
     d = read_toml(Path(path), "no thresholds file (record one with `ssct thresholds record`)")
     meta = d.get("meta", {})
+    if not isinstance(meta, dict):
+        raise SSCTError(f"{path}: 'meta' must be a table ([meta]), got {type(meta).__name__} {meta!r}")
     if meta.get("format") != FORMAT:
         raise SSCTError(f"{path}: not an {FORMAT} thresholds file (key meta.format is {meta.get('format')!r}; "
                         "the suite's own tests/thresholds.toml is not one)")
+    version = meta.get("version", VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise SSCTError(f"{path}: meta.version must be a whole number >= 1, got {version!r}")
+    if version > VERSION:
+        raise SSCTError(f"{path}: meta.version {version}, this suite reads up to {VERSION} (a newer suite wrote it)")
     entries = d.get("threshold", [])
+    if not isinstance(entries, list) or not all(isinstance(t, dict) for t in entries):
+        raise SSCTError(f"{path}: 'threshold' must be an array of tables ([[threshold]] entries)")
     for i, t in enumerate(entries):
-        for k in ("frame", "metric", "mask", "threshold", "higher_is_better"):
+        for k, (types, what) in ENTRY_TYPES.items():
             if k not in t:
                 raise SSCTError(f"{path}: [[threshold]] entry {i + 1} lacks key '{k}'")
+            v = t[k]
+            if not isinstance(v, types) or (k != "higher_is_better" and isinstance(v, bool)):
+                raise SSCTError(f"{path}: [[threshold]] entry {i + 1}: key '{k}' must be {what}, got {v!r}")
+        if not math.isfinite(float(t["threshold"])):
+            raise SSCTError(f"{path}: [[threshold]] entry {i + 1}: key 'threshold' must be finite, got {t['threshold']!r}")
     if not entries:
         raise SSCTError(f"{path}: no [[threshold]] entries")
     return meta, entries

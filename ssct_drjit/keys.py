@@ -84,3 +84,11 @@ def files(kind: str, key: str, root: str | Path | None = None) -> list[Path]:
 def is_cached(kind: str, key: str, root: str | Path | None = None) -> bool:
     """Every file of the artefact is there (a reader still checks what it reads)."""
     return all(p.is_file() for p in files(kind, key, root))
+
+
+def warn_uncached(where: Path, error: Exception, what: str) -> None:
+    """One stderr line where the cache cannot take an artefact (a full or read-only disk, no
+    permission): the run goes on with it, uncached."""
+    import sys
+    why = error.strerror if isinstance(error, OSError) and error.strerror else " ".join(str(error).split())
+    print(f"ssct: warning: {what} cache {where}: {why}; this {what} is used but not cached", file=sys.stderr)

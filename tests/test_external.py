@@ -203,3 +203,89 @@ def test_plausibility_follows_what_the_screen_shows():
     assert codes(0.01 * r0, export(0.5)) == ["energy"]                 # 0.02x R1
     assert codes(0.01 * r0, export(0.0)) == []
     assert codes(20 * r0, export(0.5)) == ["energy"]
+
+
+def _gate_file(tmp_path, text, name="t.toml"):
+    p = tmp_path / name
+    p.write_text(text) if isinstance(text, str) else p.write_bytes(text)
+    return p
+
+
+GOOD_ENTRY = 'frame = "f"\nmetric = "relmse"\nmask = "glossy"\nthreshold = 0.5\nhigher_is_better = false\n'
+
+
+@pytest.mark.parametrize("text, want", [
+    ('meta = 3\n', "'meta' must be a table"),
+    ('[meta]\nformat = "ssct-gate"\nversion = 99\n[[threshold]]\n' + GOOD_ENTRY, "meta.version 99, this suite reads up to"),
+    ('[meta]\nformat = "ssct-gate"\nversion = "1"\n[[threshold]]\n' + GOOD_ENTRY, "meta.version must be a whole number"),
+    ('threshold = 5\n[meta]\nformat = "ssct-gate"\nversion = 1\n', "must be an array of tables"),
+    ('[meta]\nformat = "ssct-gate"\nversion = 1\n[[threshold]]\n' + GOOD_ENTRY.replace("0.5", '"abc"'),
+     "key 'threshold' must be a number, got 'abc'"),
+    ('[meta]\nformat = "ssct-gate"\nversion = 1\n[[threshold]]\n' + GOOD_ENTRY.replace("= false", '= "no"'),
+     "key 'higher_is_better' must be true or false, got 'no'"),
+    ('[meta]\nformat = "ssct-gate"\nversion = 1\n[[threshold]]\n' + GOOD_ENTRY.replace("0.5", "true"),
+     "key 'threshold' must be a number, got True"),
+    ('[meta]\nformat = "ssct-gate"\nversion = 1\n[[threshold]]\n' + GOOD_ENTRY.replace("0.5", "nan"),
+     "must be finite"),
+    (b"\x89PNG\r\n\x1a\n\x00\xff\xfe", "not a text file"),
+])
+def test_malformed_thresholds_files_exit_2_with_one_line(exported, tmp_path, text, want):
+    """Exit 2 (bad input), never 1 (which CI reads as a regression), and no traceback."""
+    d, _ = exported
+    t = _gate_file(tmp_path, text)
+    code, out, err = run_cli(["check", str(d / "engine"), "--exports", str(d / "exports"), "--thresholds", str(t)])
+    assert code == 2 and len(err.strip().splitlines()) == 1 and want in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("manifest, want", [
+    ("[]", "must be a JSON object, got list"), ("null", "must be a JSON object, got NoneType"),
+    ("3", "must be a JSON object, got int"), ('{"format": "ssct-exchange", "version": true}', "not an ssct-exchange"),
+    (None, "key 'res' is [1, 2]"), (b"\xff\xfe\x00", "not JSON"),
+])
+def test_malformed_manifests_exit_2_with_one_line(exported, tmp_path, manifest, want):
+    import shutil
+    d, exports = exported
+    e = exports[0]
+    copy = tmp_path / "exports" / e.frame
+    shutil.copytree(e.path, copy)
+    m = copy / exchange.MANIFEST
+    if manifest is None:
+        good = json.loads(m.read_text())
+        m.write_text(json.dumps({**good, "res": [1, 2]}))
+    else:
+        m.write_text(manifest) if isinstance(manifest, str) else m.write_bytes(manifest)
+    code, out, err = run_cli(["budget", str(d / "engine" / f"{e.frame}.exr"), "--run", str(copy)])
+    assert code == 2 and len(err.strip().splitlines()) == 1 and want in err and "Traceback" not in err, err
+
+
+def test_an_exr_of_the_wrong_size_is_refused_from_its_header(exported, tmp_path):
+    """A 4000x3000 image for a 48x36 frame: refused by the header's size, before its pixels are
+    read; a truncated EXR is one line, without OpenEXR's own messages."""
+    import time
+    d, exports = exported
+    e = exports[0]
+    big = tmp_path / "big.exr"
+    write_test_exr(big, np.zeros((3000, 4000, 3), np.float32))
+    t0 = time.perf_counter()
+    with pytest.raises(ssctError(), match=r"4000x3000 \(from its header\), the frame is 48x36"):
+        exchange.read_test_image(big, e)
+    assert time.perf_counter() - t0 < 0.5 * _read_all_s(big)
+    good = d / "engine" / f"{e.frame}.exr"
+    cut = tmp_path / "cut.exr"
+    cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    code, out, err = run_cli(["budget", str(cut), "--run", str(e.path)])
+    assert code == 2 and err.strip().splitlines() == [err.strip()] and "not a readable OpenEXR file" in err, err
+    assert "0 parts" not in err and "Warning" not in err
+
+
+def ssctError():
+    from ssct_drjit.errors import SSCTError
+    return SSCTError
+
+
+def _read_all_s(path):
+    import time
+    from ssct_drjit.exr import read_exr
+    t0 = time.perf_counter()
+    read_exr(path)
+    return time.perf_counter() - t0

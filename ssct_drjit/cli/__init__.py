@@ -22,11 +22,29 @@ FOLDER_OUTPUTS = ("run", "path", "sweep", "report", "bench", "export", "trace", 
 FILE_OUTPUTS = ("gbuffer", "probe")
 
 
+def _disk_error(e: OSError) -> bool:
+    """An error of the file system the user can act on (not a bug): a path of the wrong kind,
+    no permission, a read-only or full disk or quota."""
+    import errno
+    return isinstance(e, (FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)) or \
+        e.errno in (errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.ENAMETOOLONG)
+
+
 def check_output(command: str, output) -> None:
-    """Refuse, before any work, an -o that names a file where a folder is written (or the reverse)."""
+    """Refuse, before any work, an -o that names a file where a folder is written (or the
+    reverse), or that cannot be written (a read-only disk, no permission)."""
     import os
-    if output is None or not os.path.exists(output):
+    if output is None:
         return
+    if not os.path.exists(output):
+        parent = os.path.dirname(os.path.abspath(output))
+        while parent and not os.path.exists(parent):
+            parent = os.path.dirname(parent)
+        if parent and os.path.isdir(parent) and not os.access(parent, os.W_OK | os.X_OK):
+            raise SSCTError(f"-o {output}: {parent} is not writable (read-only, or no permission)")
+        return
+    if os.path.isdir(output) and not os.access(output, os.W_OK | os.X_OK):
+        raise SSCTError(f"-o {output}: not writable (read-only, or no permission)")
     if command in FOLDER_OUTPUTS and not os.path.isdir(output):
         raise SSCTError(f"-o {output}: is a file; `ssct {command}` writes a folder")
     if command in FILE_OUTPUTS and os.path.isdir(output):
@@ -69,14 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     except SSCTError as e:
         print(f"ssct: error: {e}", file=sys.stderr)
         return 2
-    except (FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError) as e:
-        # e.g. -o naming an existing file where a folder is written: one line, no traceback
-        print(f"ssct: error: {e.filename or ''}: {e.strerror}", file=sys.stderr)
-        return 2
     except BrokenPipeError:
         # `ssct budget --json | head`: the reader left; say nothing more (and not at exit either)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:
+        if not _disk_error(e):
+            raise
+        # -o naming a file where a folder is written, a read-only or full disk: one line
+        print(f"ssct: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("ssct: interrupted (run the same command again to resume)", file=sys.stderr)
         return 130

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..reference import status as reference_status
 from ..case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
 from ..errors import SSCTError
-from ..files import write_text_atomic
+from ..files import write_bytes_atomic, write_text_atomic
 from . import args as A
 from .stages import add_cache_arg
 
@@ -78,9 +78,7 @@ def cmd_path(args) -> int:
     w.writerows(result.still)
     write_text_atomic(out / "frames.csv", buf.getvalue())
     frames = animation_frames(result.prepared, [result.scores[f] for f in filters])
-    tmp = out / ".path.webp.tmp"
-    tmp.write_bytes(webp_bytes(frames))
-    os.replace(tmp, out / "path.webp")
+    write_bytes_atomic(out / "path.webp", webp_bytes(frames))
     curves = [p.name for mk in ("glossy", "discontinuity")
               if (p := curves_plot({f: series(result.scores[f]) for f in filters}, mk, out / f"curves_{mk}.png"))]
     for f, by_mask in summary["summary"].items():

@@ -184,6 +184,9 @@ def get_probe(loaded, gbuffer, params: ProbeParams | None = None, cache_dir=None
             pass                     # a damaged cache entry is rendered again
     probe = render_probe(loaded, params, position)
     probe.info["cache_key"] = key
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_probe(probe, path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_probe(probe, path)
+    except (OSError, SSCTError) as e:     # a full or read-only cache: the probe is still this run's
+        keys.warn_uncached(path.parent, e, "probe")
     return probe, False

@@ -127,11 +127,38 @@ def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = Non
     ref = render_reference(loaded, gbuffer, params, progress=progress)
     ref.info["cache_key"] = key
     tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    save_reference(ref, tmp)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(tmp, folder)
+    try:
+        clean_stale_entries(folder.parent)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        save_reference(ref, tmp)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        if folder.exists():
+            shutil.rmtree(folder)
+        os.replace(tmp, folder)
+    except (OSError, SSCTError) as e:     # a full or read-only cache: the reference is still this run's
+        shutil.rmtree(tmp, ignore_errors=True)
+        keys.warn_uncached(folder.parent, e, "reference")
     return ReferenceResult(ref, False)
+
+
+def clean_stale_entries(folder: Path) -> list[Path]:
+    """Remove the `<key>.tmpPID` entries of `folder` whose writer on this machine is gone (a
+    killed process, a full disk): a partial entry is never read, and never left behind."""
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for p in folder.glob("*.tmp*"):
+        pid = p.name.rsplit(".tmp", 1)[-1].split("-")[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue                      # its writer still runs
+        except ProcessLookupError:
+            pass
+        except (PermissionError, OverflowError):
+            continue
+        shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed

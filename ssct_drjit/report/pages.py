@@ -5,13 +5,12 @@ one-scene page of `ssct run`, with the reference slider and the error budget (`b
 from __future__ import annotations
 
 import html
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..budget import SCREEN_MASKS
-from ..files import write_text_atomic
+from ..files import write_table_atomic, write_text_atomic
 from ..reference.status import counts, counts_line, mark
 from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
@@ -208,10 +207,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
               "writes it again), index.html for the page.\n\n"
               f"References: {counts_line(df)}\n\n" + answer + "\n")
     write_text_atomic(out / "README.md", readme)
-    df.to_parquet(out / ".results.parquet.tmp", index=False)
-    os.replace(out / ".results.parquet.tmp", out / "results.parquet")
-    df.to_csv(out / "results.csv.tmp", index=False)
-    os.replace(out / "results.csv.tmp", out / "results.csv")
+    write_table_atomic(df, out / "results.parquet", out / "results.csv")
     return write_text_atomic(out / "index.html", page)
 
 

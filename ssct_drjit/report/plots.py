@@ -4,7 +4,6 @@ page's heat maps (linear values in a colour map) and their colour bars.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +28,11 @@ def _plt():
 
 
 def _savefig(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
+    import io
+    from ..files import write_bytes_atomic
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def _label(flt, cone, keys, values) -> str:
@@ -43,10 +43,12 @@ def _label(flt, cone, keys, values) -> str:
 def write_heatmap(path: Path, values, cmap: str, vmin: float, vmax: float) -> Path:
     """An HxW scalar map as a PNG in a colour map, on its linear values (no sRGB curve)."""
     plt = _plt()
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    plt.imsave(tmp, np.clip(np.nan_to_num(np.asarray(values, float)), vmin, vmax), cmap=cmap, vmin=vmin, vmax=vmax)
-    os.replace(tmp, path)
-    return path
+    import io
+    from ..files import write_bytes_atomic
+    buf = io.BytesIO()
+    plt.imsave(buf, np.clip(np.nan_to_num(np.asarray(values, float)), vmin, vmax), cmap=cmap, vmin=vmin,
+               vmax=vmax, format="png")
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def write_colorbar(path: Path, cmap: str, label: str, vmin: float = 0.0, vmax: float = 1.0) -> Path:

@@ -40,6 +40,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
 
 def _in_process(sweep: Sweep, outdir, cache_dir, progress: bool, limit, variant) -> Path:
     from tqdm import tqdm
+    from ..variant import use_variant
     use_variant(variant)
     out = prepare_outdir(sweep, outdir)
     todo = plan(sweep, out, limit)

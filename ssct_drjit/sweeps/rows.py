@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from ..reference import status as reference_status
 from ..errors import SSCTError
-from ..files import temp_name, write_text_atomic
+from ..files import write_table_atomic, write_text_atomic
 
 from .config import Config, QUALITY_KEYS, Sweep
 
@@ -82,18 +82,7 @@ def build_table(outdir: str | Path, sweep: Sweep | None = None):
         order = [k for k in ("scene", "roughness", "width", "height", "filter", "cone_mapping",
                              *QUALITY_KEYS, "metric", "mask") if k in df]
         df = df.sort_values(order, kind="stable", na_position="first").reset_index(drop=True)
-    pq, csv = out / "results.parquet", out / "results.csv"
-    tmp_pq, tmp_csv = temp_name(pq), temp_name(csv)
-    try:        # both written before either is replaced: the two differ only between two renames
-        df.to_parquet(tmp_pq, index=False)
-        df.to_csv(tmp_csv, index=False)
-        os.replace(tmp_pq, pq)
-        os.replace(tmp_csv, csv)
-    finally:
-        for t in (tmp_pq, tmp_csv):
-            if t.exists():
-                t.unlink()
-    return pq
+    return write_table_atomic(df, out / "results.parquet", out / "results.csv")
 
 
 LOCK = ".sweep.lock"

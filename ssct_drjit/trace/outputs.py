@@ -29,12 +29,17 @@ def to_srgb8(rgb: np.ndarray) -> np.ndarray:
 
 
 def write_png(path: Path, rgb: np.ndarray) -> Path:
-    """An sRGB 8-bit PNG preview of a linear HxWx3 image."""
+    """An sRGB 8-bit PNG preview of a linear HxWx3 image, written atomically (a full disk
+    leaves no truncated PNG)."""
+    import io
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    plt.imsave(path, to_srgb8(rgb))
-    return path
+    from ..files import write_bytes_atomic
+    buf = io.BytesIO()
+    plt.imsave(buf, to_srgb8(rgb), format="png")
+    return write_bytes_atomic(Path(path), buf.getvalue())
 
 
 def write_trace_outputs(gbuffer, result: TraceResult, outdir) -> dict[str, Path]:
