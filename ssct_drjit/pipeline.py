@@ -59,7 +59,7 @@ CI_PROBE = ProbeParams(res=32, spp=8)                # 64x32 probes of the CI ca
 # (uniform batches of independent samples, one `direct` call; the defaults now differ)
 CI_REFERENCE = ReferenceParams(target_rel_error=0.05, spp_max=512, spp_batch=32, min_batches=4,
                                seed=0, full_spp=0, adaptive=False, sampler="independent",
-                               direct_samples=1)
+                               direct_samples=1, estimator="direct")
 
 
 @dataclass(frozen=True)

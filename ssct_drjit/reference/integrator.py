@@ -6,6 +6,14 @@ import mitsuba as mi
 
 from ..lobes import direct_integrator, glossy_context
 
+SPLIT_MAX = 16      # emitters the 'split' estimator samples each; a scene with more uses 'direct'
+
+
+def balance(p, q):
+    """The balance heuristic's weight of a sample drawn with pdf p beside a strategy of pdf q
+    (one sample each)."""
+    return p / (p + q)
+
 
 class SSCTGlossyIntegrator(mi.SamplingIntegrator):
     """Path-traced reference of what SSCT approximates: one glossy bounce of direct light.
@@ -21,7 +29,10 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
     Properties: `furnace` (bool, False): test-only switch, L_direct := 1 for every secondary
     ray, so the estimate is the lobe's directional albedo. `direct_samples` (int, 1): calls of
     `direct` at x' averaged (each one emitter + one BSDF sample): less noise at x' for the
-    price of three rays each, the same expectation.
+    price of three rays each, the same expectation. `estimator` (str, 'direct' here, 'split' in
+    `ReferenceParams`): how L_direct
+    at x' is estimated: 'direct' (Mitsuba's, one emitter chosen at random) or 'split' (every
+    emitter sampled, `_direct_split`); the same expectation (tests/test_reference_estimators.py).
     AOVs: `onscreen` (1 when x' projects inside the frame and is the surface the GBuffer
     sees there, or its second layer where that closes a slab, within `depth_tolerance`
     relative; needs `set_screen`), and the sample's
@@ -33,6 +44,7 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         self.furnace = bool(props.get("furnace", False))
         self.depth_tolerance = float(props.get("depth_tolerance", 0.01))
         self.direct_samples = int(props.get("direct_samples", 1))
+        self.estimator = str(props.get("estimator", "direct"))
         self._direct = None                      # made on first use (see SSCTGBufferIntegrator.helpers)
         self.screen = None
 
@@ -119,11 +131,17 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         return dr.select(inside & ~blocked, 1.0, 0.0)
 
     def l_direct(self, scene, sampler, ray, medium=None, active=True):
-        """L_direct at the surface x' that `ray` hits, toward the ray's origin: the mean of
-        `direct_samples` calls of Mitsuba's `direct` (one emitter and one BSDF sample each, MIS),
-        minus x''s emission. Returns (L, si, hit)."""
+        """L_direct at the surface x' that `ray` hits, toward the ray's origin, by the
+        `estimator`: 'split' (`_direct_split`) where the scene has at most SPLIT_MAX emitters,
+        else 'direct': the mean of `direct_samples` calls of Mitsuba's `direct` (one emitter and
+        one BSDF sample each, MIS) minus x''s emission. Returns (L, si, hit)."""
         si = scene.ray_intersect(ray, active)
         hit = mi.Bool(active) & si.is_valid()
+        if self.estimator == "split" and 0 < len(scene.emitters()) <= SPLIT_MAX:
+            L = mi.Spectrum(0.0)
+            for _ in range(self.direct_samples):
+                L += self._direct_split(scene, sampler, si, hit)
+            return dr.select(hit, L / self.direct_samples, 0.0), si, hit
         if self._direct is None:
             self._direct = direct_integrator()
         L = mi.Spectrum(0.0)
@@ -132,6 +150,36 @@ class SSCTGlossyIntegrator(mi.SamplingIntegrator):
         L = L / self.direct_samples
         emission = mi.Spectrum(si.emitter(scene, hit).eval(si, hit))
         return dr.select(hit, dr.maximum(mi.Spectrum(L) - emission, 0.0), 0.0), si, hit
+
+    def _direct_split(self, scene, sampler, si, active):
+        """One estimate of the direct light leaving x' (`si`) toward its ray's origin, without
+        x''s emission: one sample of every emitter (no random choice of one: the light-selection
+        noise of `direct` is gone) and one BSDF sample, combined by the balance heuristic with
+        one sample per strategy (each emitter's own solid-angle pdf, no selection probability).
+        Delta emitters and delta BSDF lobes take weight 1."""
+        ctx = mi.BSDFContext()
+        bsdf = si.bsdf()
+        L = mi.Spectrum(0.0)
+        smooth = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        for emitter in scene.emitters():
+            ds, spec = emitter.sample_direction(si, sampler.next_2d(smooth), smooth)
+            ok = smooth & (ds.pdf > 0) & dr.any(mi.unpolarized_spectrum(spec) != 0)
+            ok &= ~scene.ray_test(si.spawn_ray_to(ds.p), ok)
+            wo = si.to_local(ds.d)
+            f, f_pdf = bsdf.eval_pdf(ctx, si, wo, ok)
+            w = dr.select(ds.delta, 1.0, balance(ds.pdf, f_pdf))
+            L += dr.select(ok, f * spec * w, 0.0)
+        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+        ok = active & (bs.pdf > 0) & dr.any(weight != 0)
+        ray = si.spawn_ray(si.to_world(bs.wo))
+        si_e = scene.ray_intersect(ray, ok)
+        emitter = si_e.emitter(scene, ok)           # the environment where the ray leaves
+        ok &= emitter != None             # noqa: E711 - a pointer array compared with null
+        Le = emitter.eval(si_e, ok)
+        e_pdf = emitter.pdf_direction(si, mi.DirectionSample3f(scene, si_e, si), ok)
+        delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+        w = dr.select(delta, 1.0, balance(bs.pdf, e_pdf))
+        return L + dr.select(ok, weight * Le * w, 0.0)
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         ray = mi.Ray3f(ray)

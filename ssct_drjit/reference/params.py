@@ -11,6 +11,7 @@ from ..errors import SSCTError
 REFERENCE_VERSION = 6        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)
 SAMPLERS = ("ldsampler", "independent")   # Mitsuba samplers a reference batch can use
+ESTIMATORS = ("direct", "split")         # how the reference estimates the direct light at a glossy ray's hit
 
 
 def _doc(text: str) -> dict:
@@ -35,8 +36,13 @@ class ReferenceParams:
         "sample pattern of a pixel's batch: a scrambled low-discrepancy set (independent across "
         "batches; needs spp_batch a power of 4, else independent) or independent samples"),
         "choices": SAMPLERS})
-    direct_samples: int = field(default=2, metadata=_doc(
-        "calls of Mitsuba's `direct` (one emitter + one BSDF sample each) averaged at each secondary hit"))
+    direct_samples: int = field(default=1, metadata=_doc(
+        "estimates of the direct light averaged at each secondary hit (each: the estimator's emitter "
+        "sample(s) + one BSDF sample; 1 with 'split', where more bought no noise, bench/results/reference_cost.md)"))
+    estimator: str = field(default="split", metadata={**_doc(
+        "how the direct light at the surface a glossy ray hits is estimated: 'direct' (Mitsuba's: "
+        "one emitter chosen at random + one BSDF sample, MIS) or 'split' (one sample of every "
+        "emitter + one BSDF sample, MIS; 'direct' above 16 emitters)"), "choices": ESTIMATORS})
     furnace: bool = False            # test-only: L_direct := 1 (no flag)
 
     def validate(self) -> "ReferenceParams":
@@ -51,6 +57,8 @@ class ReferenceParams:
             raise SSCTError(f"--min-batches must be >= 2 (a variance needs two batches), got {self.min_batches}")
         if self.sampler not in SAMPLERS:
             raise SSCTError(f"--sampler must be one of {', '.join(SAMPLERS)}, got {self.sampler!r}")
+        if self.estimator not in ESTIMATORS:
+            raise SSCTError(f"--estimator must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         if self.direct_samples < 1:
             raise SSCTError(f"--direct-samples must be >= 1, got {self.direct_samples}")
         return self

@@ -40,6 +40,7 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
     props = mi.Properties()
     props["furnace"] = params.furnace
     props["direct_samples"] = params.direct_samples
+    props["estimator"] = params.estimator
     integ = SSCTGlossyIntegrator(props)
     integ.set_screen(cam, gbuffer.depth, None if gbuffer.layer1 is None
                      else gbuffer.layer1.slab_back(cam, gbuffer.depth))
@@ -127,6 +128,7 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
                 "spp_min": int(counts.min()), "samples": int(counts.sum()),
                 "batches": int(counts.max()) // spb, "rounds": rounds, "launches": launch,
                 "spp_batch": spb, "sampler": sampler_name, "direct_samples": params.direct_samples,
+                "estimator": params.estimator,
                 "seed": params.seed, "glossy_pixels": int(n), "pixels": int(H * W),
                 "noise_level": None if not np.isfinite(rel) else rel,       # see noise_level()
                 "target_rel_error": params.target_rel_error, "converged": bool(rel <= params.target_rel_error),
