@@ -39,7 +39,12 @@ def cpu_name() -> str:
         return platform.processor() or platform.machine()
 
 
-def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_spp: int) -> dict:
+class TimeLimit(Exception):
+    """A to-the-target render ran past --time-limit."""
+
+
+def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_spp: int,
+            time_limit: float | None = None) -> dict:
     import numpy as np
     from ssct_drjit.gbuffer import render_gbuffer
     from ssct_drjit.pipeline import REFERENCE_GBUFFER, SWEEP_REFERENCE
@@ -48,7 +53,7 @@ def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_sp
     from ssct_drjit.reference.render import render_reference
     from ssct_drjit.scenes import load_scene
     from dataclasses import replace
-    loaded = load_scene(scene, {}, alpha)
+    loaded = load_scene(scene, {}, None if scene.endswith(".xml") else alpha)
     g = render_gbuffer(loaded, *res, direct_spp=REFERENCE_GBUFFER.direct_spp, albedo_spp=REFERENCE_GBUFFER.albedo_spp)
     adaptive = {}
     for est in ESTIMATORS:
@@ -56,10 +61,21 @@ def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_sp
                        direct_samples=2 if est == "direct" else 1)
         render_reference(loaded, g, replace(base, spp_max=base.spp_batch * base.min_batches))   # compile
         t0 = time.perf_counter()
-        ref = render_reference(loaded, g, base)
-        adaptive[est] = {"s": time.perf_counter() - t0, "spp_mean": ref.info["spp_mean"], "spp_max": ref.info["spp"],
-                         "noise": ref.info["noise_level"], "converged": ref.info["converged"],
-                         "glossy_pixels": ref.info["glossy_pixels"], "direct_samples": base.direct_samples}
+        last = {}
+
+        def progress(spp, rel):
+            last.update(spp=spp, rel=rel)
+            if time_limit and time.perf_counter() - t0 > time_limit:
+                raise TimeLimit
+        try:
+            ref = render_reference(loaded, g, base, progress=progress)
+            adaptive[est] = {"s": time.perf_counter() - t0, "spp_mean": ref.info["spp_mean"], "spp_max": ref.info["spp"],
+                             "noise": ref.info["noise_level"], "converged": ref.info["converged"],
+                             "glossy_pixels": ref.info["glossy_pixels"], "direct_samples": base.direct_samples}
+        except TimeLimit:       # stopped at the time limit: where it stood
+            adaptive[est] = {"s": time.perf_counter() - t0, "spp_mean": float(last["spp"]), "spp_max": None,
+                             "noise": last["rel"], "converged": False, "stopped": f"time limit {time_limit:.0f} s",
+                             "glossy_pixels": int(g.glossy_mask.sum()), "direct_samples": base.direct_samples}
     fixed = []
     for est, k in [("direct", 1), ("direct", 2), ("direct", 4), ("direct", 8), ("split", 1)]:
         p = ReferenceParams(target_rel_error=1e-9, spp_max=fixed_spp, spp_batch=64, min_batches=2,
@@ -73,18 +89,22 @@ def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_sp
     direct = [f for f in fixed if f["estimator"] == "direct"]
     A = np.array([[1.0, 1.0 / f["direct_samples"]] for f in direct])
     lobe, light = np.linalg.lstsq(A, np.array([f["noise"] ** 2 for f in direct]), rcond=None)[0]
-    return {"scene": scene, "alpha": alpha, "res": list(res), "adaptive": adaptive, "fixed": fixed,
+    return {"scene": Path(scene).stem if scene.endswith(".xml") else scene,
+            "alpha": "scene's" if scene.endswith(".xml") else alpha, "res": list(res), "adaptive": adaptive, "fixed": fixed,
             "fit": {"lobe_var": float(lobe), "light_var": float(light)}}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", nargs="+", default=["spheres", "veach-plates"])
+    ap.add_argument("--scenes", nargs="+", default=["spheres", "veach-plates"],
+                    help="built-in names or Mitsuba .xml files (these at their own roughness)")
     ap.add_argument("--alpha", type=float, default=0.5)
     ap.add_argument("--res", default="256x192")
     ap.add_argument("--target", type=float, default=0.03)
     ap.add_argument("--spp-max", type=int, default=16384)
     ap.add_argument("--fixed-spp", type=int, default=256)
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="stop a to-the-target render after this many seconds (reported as not converged)")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results")
     a = ap.parse_args(argv)
     import ssct_drjit
@@ -92,7 +112,7 @@ def main(argv=None) -> int:
     import drjit as dr
     res = tuple(int(x) for x in a.res.split("x"))
     load0 = os.getloadavg()[0]
-    rows = [measure(s, a.alpha, res, a.target, a.spp_max, a.fixed_spp) for s in a.scenes]
+    rows = [measure(s, a.alpha, res, a.target, a.spp_max, a.fixed_spp, a.time_limit) for s in a.scenes]
     cmd = "python bench/reference_cost.py" + ("" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:]))
     md = [f"`{cmd}`: {cpu_name()}, {os.cpu_count()} cores, {dr.thread_count()} Dr.Jit threads; load average "
           f"before {load0:.2f}, after {os.getloadavg()[0]:.2f} (1 min). Today's estimator: one lobe sample, "
@@ -105,8 +125,10 @@ def main(argv=None) -> int:
     for r in rows:
         for est, d in r["adaptive"].items():
             up = r["adaptive"]["direct"]["s"] / d["s"]
+            up = f"{up:.1f}x" if r["adaptive"]["direct"]["converged"] else f">= {up:.1f}x"
             md.append(f"| {r['scene']} | {r['alpha']} | {a.res} | {d['glossy_pixels']} | {est} | {d['s']:.1f} | "
-                      f"{d['spp_mean']:.0f} | {d['spp_max']} | {d['noise']:.4f} | {d['converged']} | {up:.1f}x |")
+                      f"{d['spp_mean']:.0f} | {d['spp_max'] or '-'} | {d['noise']:.4f} | "
+                      f"{d['converged'] if 'stopped' not in d else 'no (' + d['stopped'] + ')'} | {up} |")
     md += ["", f"**At {a.fixed_spp} spp** per glossy pixel (no adaptation): noise, seconds, and the seconds that noise "
            f"would need to reach {a.target} (noise^2 x seconds / target^2):", "",
            "| scene | estimator | direct_samples | noise | seconds | to the target (s) |", "|---|---|---|---|---|---|"]
@@ -119,6 +141,7 @@ def main(argv=None) -> int:
                        f"{r['fit']['light_var'] / 2 / max(r['fit']['lobe_var'] + r['fit']['light_var'] / 2, 1e-30):.0%} of "
                        "the noise^2 at direct_samples 2)" for r in rows) + "."]
     a.output.mkdir(parents=True, exist_ok=True)
+    md[0] = md[0].replace(str(ROOT.parent) + os.sep, "../")         # no path of this machine on the page
     (a.output / "reference_cost.md").write_text("\n".join(md) + "\n")
     (a.output / "reference_cost.json").write_text(json.dumps({"rows": rows, "load_before": load0}, indent=1) + "\n")
     print("\n".join(md))
