@@ -29,6 +29,7 @@ class MetricRow:
     noise_floor: float | None = None      # the reference's own expected error for this metric
     parameters: dict = field(default_factory=dict)
     higher_is_better: bool = False
+    se: float | None = None               # the value's standard error from the reference's noise (`Metric.se`)
 
     @property
     def below_noise(self) -> bool:
@@ -77,6 +78,22 @@ def _se(t, r):
 
 def _rel_se(t, r):
     return ((t - r) ** 2 / (r ** 2 + RELMSE_EPS)).mean(-1)
+
+
+def relmse_se(test, ref, variance, mask=None) -> float:
+    """The standard error of relMSE(test, ref) over `mask` that the reference's own noise gives
+    (`variance`: its per-pixel, per-channel variance of the mean): first order, each pixel's
+    term differentiated in the reference, pixels and channels independent. Two images scored
+    on one reference: the standard error of their relMSEs' difference is at most the sum of
+    theirs (the errors share the reference's noise, so their covariance is at most the product)."""
+    t, r = np.asarray(test, np.float64), np.asarray(ref, np.float64)
+    v = np.nan_to_num(np.maximum(np.asarray(variance, np.float64), 0.0))
+    m = np.ones(t.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    if not m.any():
+        return float("nan")
+    d = r ** 2 + RELMSE_EPS
+    g = (-2.0 * (t - r) / d - 2.0 * r * (t - r) ** 2 / d ** 2) / t.shape[-1]   # d/dr of the channel mean
+    return float(np.sqrt((g[m] ** 2 * v[m]).sum()) / m.sum())
 
 
 def _smape_map(t, r):
@@ -140,6 +157,7 @@ class Metric:
     pixel_map: Callable
     reduce: Callable = _masked_mean
     floor: Callable | None = None
+    se: Callable | None = None            # (test, ref, variance, mask) -> the value's standard error
     higher_is_better: bool = False
     perceptual: bool = False
     headline: bool = False
@@ -161,7 +179,7 @@ METRIC_RECORDS = (
            help="root mean squared error of the linear radiance"),
     Metric("relmse", lambda t, r, **_: (_rel_se(t, r), {"eps": RELMSE_EPS}),
            floor=lambda r, var, m: _masked_mean((np.asarray(var) / (r ** 2 + RELMSE_EPS)).mean(-1), m),
-           headline=True, default=0, help="relative MSE, mean((t - r)^2 / (r^2 + eps))"),
+           se=relmse_se, headline=True, default=0, help="relative MSE, mean((t - r)^2 / (r^2 + eps))"),
     Metric("smape", lambda t, r, **_: (_smape_map(t, r), {"eps": SMAPE_EPS}), default=5,
            help="symmetric mean absolute percentage error"),
     Metric("psnr", lambda t, r, exposure=0.0, **_: (
@@ -258,9 +276,10 @@ def _rows(name, test, ref, masks, variance, base, floor_maps, kwargs) -> dict:
     for k, m in live.items():
         floor = (pm.floor(r, variance, m) if pm.floor is not None else pm.reduce(fmap, m)) \
             if variance is not None else None
+        se = pm.se(t, r, variance, m) if variance is not None and pm.se is not None else None
         rows[k] = MetricRow(metric=name, mask=k, value=float(pm.reduce(pmap, m)), pixels=int(m.sum()),
                             noise_floor=None if floor is None else float(floor), parameters=params,
-                            higher_is_better=higher)
+                            higher_is_better=higher, se=se)
     return rows
 
 

@@ -47,8 +47,8 @@ def test_a_planted_wrong_number_fails(tmp_path):
     root = _copy(tmp_path)
     text = (root / "README.md").read_text()
     start = text.index("<!-- generated: answer -->")
-    row = re.search(r"\| 0\.1 \| \d+ \| (\d\.\d\d) \|", text[start:])
-    wrong = text[:start + row.start(1)] + ("9.99" if row.group(1) != "9.99" else "1.11") + text[start + row.end(1):]
+    row = re.search(r"\| 0\.1 \| (\d+) \| \d+ \|", text[start:])          # alpha 0.1: its frame count
+    wrong = text[:start + row.start(1)] + ("99" if row.group(1) != "99" else "11") + text[start + row.end(1):]
     (root / "README.md").write_text(wrong)
     assert any(b.startswith("README.md (block answer") for b in docs.stale(root, build_parser))
     perf = root / "docs" / "performance.md"

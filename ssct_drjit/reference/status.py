@@ -99,7 +99,7 @@ def counts_line(df) -> str:
                 "each row's noise level is in `reference_rel_error`).")
     line = (f"{bad} of {n - unknown} rows{' with a record' if unknown else ''} rest on a reference "
             "that stopped at its spp cap above its target noise"
-            + (" (their verdicts say 'reference unconverged')" if bad else ""))
+            + (" (their verdicts say 'reference unconverged'; README.md's answers leave them out)" if bad else ""))
     return line + (f"; {unknown} rows have none ({old})." if unknown else ".")
 
 

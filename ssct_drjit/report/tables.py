@@ -107,9 +107,25 @@ def budget_table(df, cone: str = "ggx-energy", mask: str = "glossy"):
     if d.empty:
         return None
     cols = [f"budget_{p}_relmse" for p in (*BUDGET_PARTS, "total")] + ["budget_exact_noise_floor", "noise_floor"]
-    cols += [c for c in ("budget_cone_vs_exact_relmse",) if c in d]
-    d = d.assign(reference_unconverged=unconverged(d).astype(float))      # > 0: some row's reference
-    return d.groupby(["scene", "roughness", "filter"], dropna=False)[cols + ["reference_unconverged"]].mean()
+    cols += [c for c in ("budget_cone_vs_exact_relmse", "budget_cone_relmse_se", "budget_total_relmse_se",
+                         "budget_cone_vs_exact_relmse_se") if c in d]
+    known = d["reference_converged"].fillna(False).astype(bool) if "reference_converged" in d else False
+    d = d.assign(reference_unconverged=unconverged(d).astype(float),      # > 0: some row's reference
+                 reference_converged_all=known)                           # every row's known to converge
+    return d.groupby(["scene", "roughness", "filter"], dropna=False).agg(
+        {**{c: "mean" for c in cols + ["reference_unconverged"]}, "reference_converged_all": "all"})
+
+
+def part_verdict(m, g, part: str, floor: float) -> str:
+    """MIP's and the Gaussian's budget rows on a part ('cone' or 'total'): the paired verdict on
+    the standard errors of their relMSEs (`stats.paired_verdict`, 'undecided' within 1.96 x
+    their sum), or on a table without them the noise floor's ('within the noise')."""
+    from .stats import paired_verdict
+    col = f"budget_{part}_relmse"
+    se_g, se_m = g.get(col + "_se", float("nan")), m.get(col + "_se", float("nan"))
+    if se_g == se_g and se_m == se_m:
+        return paired_verdict(g[col], se_g, m[col], se_m, ("Gaussian", "MIP"))
+    return _verdict(m[col], g[col], floor)
 
 
 def _ratio(a, b, col) -> str:
@@ -152,8 +168,10 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
     lines += ["", "The filter question on the part the filter controls (cone and pre-filter) beside the total, "
               "and the cone's distance to R2 itself (relMSE of R3 against R2: the part is a difference of two "
               "totals, which can move with resolution where the distance does not); "
-              "'within the noise' where the filters differ by less than the reference's noise floor (R2 is the "
-              "frame's, the same for both filters: it cancels in their difference, not in their ratio):", "",
+              "'undecided' where the filters' relMSEs differ by less than 1.96 x the sum of their standard errors "
+              "from the reference's noise ('within the noise' on tables older than those: less than its noise "
+              "floor); R2 is the frame's, the same for both filters: it cancels in their difference, not in their "
+              "ratio:", "",
               "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | distance to R2: Gaussian / MIP | on the cone part | on the total |",
               "|---|---|---|---|---|---|---|---|"]
     for scene, a, m, g, floor in filter_pairs(t):
@@ -161,8 +179,8 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
         lines.append(f"| {scene} | {a if a == a else 'scene'} | {m.budget_cone_relmse:.4g} | {g.budget_cone_relmse:.4g} | "
                      f"{g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float('nan'):.3f} | "
                      f"{_ratio(g, m, 'budget_cone_vs_exact_relmse')} | "
-                     f"{mark(_verdict(m.budget_cone_relmse, g.budget_cone_relmse, floor), unc)} | "
-                     f"{mark(_verdict(m.budget_total_relmse, g.budget_total_relmse, floor), unc)} |")
+                     f"{mark(part_verdict(m, g, 'cone', floor), unc)} | "
+                     f"{mark(part_verdict(m, g, 'total', floor), unc)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -67,6 +67,7 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     for this configuration's cone part. R2 is made once per frame and march settings
     (`budget.frame_exact`), the same in every process and order."""
     from .. import budget as B
+    from ..metrics import relmse_se
     from ..pipeline import shared_prefilter
     cone = B.cone_rung(frame.gbuffer, params, prefiltered=shared_prefilter(frame, params)[0])
     glossy = np.ascontiguousarray(frame.masks["glossy"])
@@ -86,9 +87,18 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
             # R3 against R2: the cone's distance to the exact screen-space integral (a part is a
             # difference of totals, and goes negative where the cone's error cancels the others')
             out.setdefault(r["mask"], {})[f"budget_cone_vs_exact_{r['metric']}"] = r["value"]
-    for cols in out.values():
+    ref = frame.reference
+    for mask, cols in out.items():
+        m = frame.masks[mask]
         cols.update(budget_exact_rays=ex.rays, budget_exact_converged=b.info["exact_converged"],
-                    budget_exact_noise_floor=b.info["exact_noise_floor"])
+                    budget_exact_noise_floor=b.info["exact_noise_floor"],
+                    # standard errors from the references' noise: of relMSE(R3, R0) and relMSE(R4, R0)
+                    # (a frame's configurations share R2 and R0, so the cone part's and the total's
+                    # difference between two of them has the difference of these relMSEs), and of
+                    # relMSE(R3, R2) from R2's noise
+                    budget_cone_relmse_se=relmse_se(cone, ref.radiance, ref.variance, m),
+                    budget_total_relmse_se=relmse_se(result.reflection, ref.radiance, ref.variance, m),
+                    budget_cone_vs_exact_relmse_se=relmse_se(cone, ex.radiance, ex.variance, m))
     return out
 
 
