@@ -22,6 +22,17 @@ def test_every_scene_has_a_known_content_class_and_the_content_library_covers_th
     assert all(BUILTIN[n].has_roughness_axis for n in CONTENT_SCENES)
 
 
+def test_every_content_class_has_three_scenes_in_the_content_sweep():
+    """A class's answer is not one scene's (issue 49): bench/configs/content.toml sweeps at least
+    three scenes of each class."""
+    import tomllib
+    cfg = tomllib.loads((Path(__file__).parents[1] / "bench" / "configs" / "content.toml").read_text())
+    scenes = cfg["grid"]["scenes"]
+    for c in C.CONTENT_CLASSES:
+        n = [s for s in scenes if content_class(s) == c]
+        assert len(n) >= 3, (c, n)
+
+
 def test_every_photograph_used_has_its_licence_stated():
     src = Path(C.__file__).read_text()
     used = set(re.findall(r'photo\("([a-z_]+)"', src)) | set(re.findall(r'_picture\(mi, "([a-z_]+)"', src))
