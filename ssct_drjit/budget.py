@@ -212,18 +212,42 @@ class Budget:
         raise KeyError((kind, name, mask, metric, against))
 
 
+_SCORED: dict = {}      # content digests of (test, ref, masks, base, metrics) -> metric rows (this process)
+_SCORED_MAX = 64
+
+
+def _digest(a) -> str:
+    import hashlib
+    if a is None:
+        return "-"
+    a = np.ascontiguousarray(a)
+    return hashlib.blake2b(a.data, digest_size=16).hexdigest() + str(a.shape) + a.dtype.str
+
+
+def _scored(test, ref, masks, metrics: tuple, base) -> list:
+    """`metrics.evaluate` of one pair of rungs, each pair scored once per process: a frame's
+    configurations share R0, R1 and R2, so their pairs among those are not scored again (the
+    scoring, FLIP above all, is most of the budget's host time)."""
+    from .metrics import evaluate
+    key = (_digest(test), _digest(ref), tuple((k, _digest(m)) for k, m in masks.items()), _digest(base), metrics)
+    if key not in _SCORED:
+        _SCORED[key] = evaluate(test, ref, masks, list(metrics), base=base)
+        while len(_SCORED) > _SCORED_MAX:
+            _SCORED.pop(next(iter(_SCORED)))
+    return _SCORED[key]
+
+
 def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.ndarray | None = None,
           metrics=METRICS, order=RUNGS, parts=PARTS) -> list[dict]:
     """Rows of the budget: each rung against R0 and against the rung above it (every metric),
     and each part in its additive forms (`energy`, `relmse`); the parts of a form sum to its
     `total` row (R0 against the last rung of `order`; `parts`: (name, from, to) along it)."""
-    from .metrics import evaluate
     rows = []
     r0 = rungs["reference"]
     last = order[-1]
     for i, name in enumerate(order[1:], 1):
         for against in dict.fromkeys(("reference", order[i - 1])):
-            for r in evaluate(rungs[name], rungs[against], masks, list(metrics), base=base):
+            for r in _scored(rungs[name], rungs[against], masks, tuple(metrics), base):
                 rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
                              "metric": r.metric, "value": r.value})
     rel = {(r["name"], r["mask"]): r["value"] for r in rows

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -98,9 +99,13 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
                      "warm": {k: round(v, 4) for k, v in warm.items()}})
         stages.update()
     stages.set_postfix_str("error budget")
+    t_budget = time.perf_counter()
     budget_rows, budget_info = write_budget(out, frame, params, cones, results, images)
+    timings["error budget"] = round(time.perf_counter() - t_budget, 3)
+    timings.update({f"error budget: {k}": v for k, v in budget_info.pop("seconds").items()})
     stages.set_postfix_str("report")
     crops = worst_crops(out, composites, flips, ref.glossy)
+    timings["total to the page's data"] = round(time.perf_counter() - t0, 3)
     summary = {"scene": scene_label(frame.scene_name), "hash": frame.content_hash, "overrides": frame.overrides,
                "res": list(spec.res), "glossy_pixels": int(g.glossy_mask.sum()),
                "params": {k: v for k, v in params.to_dict().items() if k != "filter"}, "runs": runs,
@@ -128,7 +133,10 @@ def write_budget(out: Path, frame, params, cones: dict, results: dict, images: d
     ref = frame.reference
     rgb = lambda a: {c: np.asarray(a[..., i], np.float32) for i, c in enumerate("RGB")}  # noqa: E731
     var = lambda a: {f"variance.{c}": np.asarray(a[..., i], np.float32) for i, c in enumerate("RGB")}  # noqa: E731
+    t0 = time.perf_counter()
     exact = B.exact_integral(frame.gbuffer, params, cones=list(cones.values()), mask=frame.masks["glossy"])
+    exact_s = time.perf_counter() - t0
+    score_s = 0.0
     r1 = ref.rung1()
     write_exr(out / "reference" / "screen.exr", {**rgb(r1), **(var(ref.screen_variance)
                                                                 if ref.screen_variance is not None else {})})
@@ -145,9 +153,13 @@ def write_budget(out: Path, frame, params, cones: dict, results: dict, images: d
         write_png(out / name / "cone.png", cone)
         write_png(out / name / "cone_composite.png", frame.base + cone)
         images[f"{B.RUNG_LABELS['cone']} ({name})"] = f"{name}/cone.png"
+        t1 = time.perf_counter()
         b = B.frame_budget(ref, exact, cone, results[name].reflection, frame.masks, frame.base)
+        score_s += time.perf_counter() - t1
         rows += [{"filter": name, **r} for r in b.rows]
         info[name] = b.info
+    info["seconds"] = {"R2 exact rays": round(exact_s, 3), "scoring the rungs": round(score_s, 3),
+                       "files": round(time.perf_counter() - t0 - exact_s - score_s, 3)}
     return rows, info
 
 

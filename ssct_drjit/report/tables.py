@@ -63,7 +63,15 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
             continue
         unc = g.assign(_u=unconverged(g)).groupby(["scene", "roughness", "mask"])._u.any()
         piv = piv.assign(floor=fl, unconverged=unc)
-        piv["verdict"] = [mark(_verdict(r.mip, r.gaussian, r.floor), r.unconverged) for r in piv.itertuples()]
+        se = (g.pivot_table(index=["scene", "roughness", "mask"], columns="filter", values="se", aggfunc="mean")
+              if "se" in g and g["se"].notna().any() else None)
+        if se is not None and {"mip", "gaussian"} <= set(se.columns):
+            from .stats import paired_verdict
+            piv = piv.assign(se_m=se["mip"], se_g=se["gaussian"])
+            piv["verdict"] = [mark(paired_verdict(r.gaussian, r.se_g, r.mip, r.se_m, ("Gaussian", "MIP"))
+                                   .replace("undecided", "within the noise"), r.unconverged) for r in piv.itertuples()]
+        else:
+            piv["verdict"] = [mark(_verdict(r.mip, r.gaussian, r.floor), r.unconverged) for r in piv.itertuples()]
         extra = bool(piv.unconverged.any())      # verdicts on unconverged references: counted apart
         lines += [f"### {title}", "", f"{metric}, cone mapping {cone}; per roughness, median over scenes:", "",
                   "| alpha | mask | MIP | Gaussian | Gaussian better | within the noise | "
