@@ -224,17 +224,28 @@ def _digest(a) -> str:
     return hashlib.blake2b(a.data, digest_size=16).hexdigest() + str(a.shape) + a.dtype.str
 
 
-def _scored(test, ref, masks, metrics: tuple, base) -> list:
-    """`metrics.evaluate` of one pair of rungs, each pair scored once per process: a frame's
-    configurations share R0, R1 and R2, so their pairs among those are not scored again (the
-    scoring, FLIP above all, is most of the budget's host time)."""
+def _scored_all(pairs, masks, metrics: tuple, base) -> list[list]:
+    """`metrics.evaluate` of each (test, ref) pair of rungs, each pair scored once per process
+    (a frame's configurations share R0, R1 and R2, so their pairs among those are not scored
+    again) and the new ones on a thread per core (FLIP, most of the budget's host time, runs
+    outside the GIL)."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
     from .metrics import evaluate
-    key = (_digest(test), _digest(ref), tuple((k, _digest(m)) for k, m in masks.items()), _digest(base), metrics)
-    if key not in _SCORED:
-        _SCORED[key] = evaluate(test, ref, masks, list(metrics), base=base)
-        while len(_SCORED) > _SCORED_MAX:
-            _SCORED.pop(next(iter(_SCORED)))
-    return _SCORED[key]
+    mkey = tuple((k, _digest(m)) for k, m in masks.items())
+    keys = [(_digest(t), _digest(r), mkey, _digest(base), metrics) for t, r in pairs]
+    todo = {k: p for k, p in zip(keys, pairs, strict=True) if k not in _SCORED}
+    if todo:
+        def one(p):
+            return evaluate(p[0], p[1], masks, list(metrics), base=base)
+        with ThreadPoolExecutor(max(1, min(len(todo), os.cpu_count() or 1))) as ex:
+            for k, rows in zip(todo, ex.map(one, todo.values()), strict=True):
+                _SCORED[k] = rows
+    out = [_SCORED[k] for k in keys]
+    while len(_SCORED) > _SCORED_MAX:
+        _SCORED.pop(next(iter(_SCORED)))
+    return out
 
 
 def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.ndarray | None = None,
@@ -245,11 +256,13 @@ def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.n
     rows = []
     r0 = rungs["reference"]
     last = order[-1]
-    for i, name in enumerate(order[1:], 1):
-        for against in dict.fromkeys(("reference", order[i - 1])):
-            for r in _scored(rungs[name], rungs[against], masks, tuple(metrics), base):
-                rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
-                             "metric": r.metric, "value": r.value})
+    pairs = [(name, against) for i, name in enumerate(order[1:], 1)
+             for against in dict.fromkeys(("reference", order[i - 1]))]
+    scored = _scored_all([(rungs[n], rungs[a]) for n, a in pairs], masks, tuple(metrics), base)
+    for (name, against), metric_rows in zip(pairs, scored, strict=True):
+        for r in metric_rows:
+            rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
+                         "metric": r.metric, "value": r.value})
     rel = {(r["name"], r["mask"]): r["value"] for r in rows
            if r["kind"] == "rung" and r["against"] == "reference" and r["metric"] == "relmse"}
     l0 = luminance(r0.astype(np.float64))
