@@ -1,6 +1,7 @@
 """Multi-channel EXR files: atomic writes, validated reads, named channels."""
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
 from pathlib import Path
@@ -36,6 +37,7 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray],
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp.exr", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())          # mkstemp's 0600 -> what open() gives (0644 under umask 022)
     try:
         try:
             with _quiet_stderr(), OpenEXR.File(header, data) as f:
@@ -51,6 +53,14 @@ def write_exr(path: str | os.PathLike, channels: dict[str, np.ndarray],
             os.unlink(tmp)
         raise
     return path
+
+
+@functools.cache
+def _umask() -> int:
+    """The process's umask, read once (reading it sets it, which is not thread-safe)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _os_error(tmp: str, path: Path) -> OSError | None:

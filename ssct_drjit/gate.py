@@ -58,23 +58,40 @@ def _round(x: float, down: bool) -> float:
     return (math.floor(q) if down else math.ceil(q)) * 10.0 ** e
 
 
-def pair_images(images, exports) -> list[tuple[Path, object]]:
+def select_frames(exports, frames) -> list:
+    """The exports named in `frames` (all where None), in the order given; an unknown name is an
+    SSCTError that lists the known ones."""
+    if not frames:
+        return list(exports)
+    by = {e.frame: e for e in exports}
+    unknown = [f for f in frames if f not in by]
+    if unknown:
+        raise SSCTError(f"--frame {', '.join(unknown)}: no such export (frames: {', '.join(by)})")
+    return [by[f] for f in dict.fromkeys(frames)]
+
+
+def pair_images(images, exports, warn=None) -> list[tuple[Path, object]]:
     """(image path, exchange.Export) pairs: one image and one export, or a folder of images
-    named '<frame>.exr' against a folder of exports; every export needs its image."""
+    named '<frame>.exr' (the suffix in any case) against a folder of exports; every export needs
+    its image, and an image that matches no export is said (`warn`)."""
     images = Path(images)
     if images.is_file():
         if len(exports) != 1:
-            raise SSCTError(f"{images}: one image, {len(exports)} exports: name the images "
-                            "'<frame>.exr' in a folder (frames: " + ", ".join(e.frame for e in exports) + ")")
+            raise SSCTError(f"{images}: one image, {len(exports)} exports: name its frame with --frame, or name "
+                            "the images '<frame>.exr' in a folder (frames: " + ", ".join(e.frame for e in exports) + ")")
         return [(images, exports[0])]
     if not images.is_dir():
         raise SSCTError(f"{images}: no such file or folder")
+    found = {p.stem: p for p in sorted(images.iterdir()) if p.suffix.lower() == ".exr" and p.is_file()}
     pairs, missing = [], []
     for e in exports:
-        p = images / f"{e.frame}.exr"
-        (pairs.append((p, e)) if p.is_file() else missing.append(p.name))
+        p = found.get(e.frame)
+        (pairs.append((p, e)) if p is not None else missing.append(f"{e.frame}.exr"))
     if missing:
         raise SSCTError(f"{images}: no image for frame(s) {', '.join(missing)}")
+    stray = sorted(set(found) - {e.frame for e in exports})
+    if stray and warn:
+        warn(f"{images}: {', '.join(found[s].name for s in stray)} match no export frame here (not scored)")
     return pairs
 
 
@@ -85,7 +102,7 @@ def _score_pairs(pairs, metrics, masks, accept_implausible, warn):
 
 
 def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS,
-           accept_implausible: bool = False, warn=None, command: str = "") -> Path:
+           accept_implausible: bool = False, warn=None, command: str = "", frames=None) -> Path:
     """Score a baseline's images and write the thresholds TOML (temporary file, then rename)."""
     from .exchange import find_exports
     from .files import write_text_atomic
@@ -93,8 +110,8 @@ def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MAS
     for m in metrics:
         if m not in METRICS:
             raise SSCTError(f"--metric {m}: unknown, choose from {', '.join(METRICS)}")
-    exports = find_exports(exports_path)
-    scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
+    exports = select_frames(find_exports(exports_path), frames)
+    scored = _score_pairs(pair_images(images, exports, warn), metrics, masks, accept_implausible, warn)
     for w in reference_warnings(exports) if warn else ():
         warn(f"thresholds recorded on it: {w}")
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
@@ -189,11 +206,20 @@ class Result:
         return f"{self.frame}::{self.metric}[{self.mask}]"
 
 
-def check(images, exports_path, thresholds_path, accept_implausible: bool = False, warn=None) -> list[Result]:
-    """Score `images` and compare every (frame, metric, mask) of the thresholds file."""
+def check(images, exports_path, thresholds_path, accept_implausible: bool = False, warn=None,
+          frames=None) -> list[Result]:
+    """Score `images` and compare every (frame, metric, mask) of the thresholds file, or of
+    the frames named in `frames` only (a subset of a multi-frame gate)."""
     from .exchange import find_exports
     meta, entries = load(thresholds_path)
     exports = find_exports(exports_path)
+    if frames:
+        gated = {t["frame"] for t in entries}
+        unknown = [f for f in frames if f not in gated]
+        if unknown:
+            raise SSCTError(f"--frame {', '.join(unknown)}: no thresholds for it in {thresholds_path} "
+                            f"(frames: {', '.join(sorted(gated))})")
+        entries = [t for t in entries if t["frame"] in set(frames)]
     frames = {t["frame"] for t in entries}
     unknown = sorted(frames - {e.frame for e in exports})
     if unknown:
@@ -202,7 +228,7 @@ def check(images, exports_path, thresholds_path, accept_implausible: bool = Fals
     exports = [e for e in exports if e.frame in frames]
     metrics = sorted({t["metric"] for t in entries})
     masks = sorted({t["mask"] for t in entries})
-    scored = _score_pairs(pair_images(images, exports), metrics, masks, accept_implausible, warn)
+    scored = _score_pairs(pair_images(images, exports, warn), metrics, masks, accept_implausible, warn)
     values = {(e.frame, r.metric, r.mask): (r.value, p.name) for p, e, rows in scored for r in rows}
     conv = {e.frame: reference_status.status(e.reference.info)["converged"] for e in exports}
     for w in reference_warnings(exports) if warn else ():

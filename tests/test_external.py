@@ -289,3 +289,42 @@ def _read_all_s(path):
     t0 = time.perf_counter()
     read_exr(path)
     return time.perf_counter() - t0
+
+
+def test_a_subset_of_a_multi_frame_gate_is_checked_with_frame(exported, tmp_path):
+    """Issue 50: one image (or some frames) against a gate of several frames: --frame names them;
+    an image in the folder that matches no export is said; '.EXR' counts."""
+    d, exports = exported
+    t = tmp_path / "gate.toml"
+    assert run_cli(["thresholds", "record", str(d / "baseline"), "--exports", str(d / "exports"), "-o", str(t)])[0] == 0
+    one = d / "engine" / f"{exports[1].frame}.exr"
+    code, out, err = run_cli(["check", str(one), "--exports", str(d / "exports"), "--thresholds", str(t)])
+    assert code == 2 and "--frame" in err                    # which frame the one image shows
+    code, out, err = run_cli(["check", str(one), "--exports", str(d / "exports"), "--thresholds", str(t),
+                              "--frame", exports[1].frame, "-v"])
+    assert code == 0, out + err
+    assert out.splitlines() and all(exports[1].frame in line for line in out.splitlines()[:-1])
+    code, out, err = run_cli(["check", str(one), "--exports", str(d / "exports"), "--thresholds", str(t),
+                              "--frame", "no-such-frame"])
+    assert code == 2 and "--frame no-such-frame" in err and len(err.strip().splitlines()) == 1
+    upper = tmp_path / "upper"
+    upper.mkdir()
+    for e in exports:
+        (upper / f"{e.frame}.EXR").write_bytes((d / "engine" / f"{e.frame}.exr").read_bytes())
+    (upper / "stray-frame.exr").write_bytes(one.read_bytes())
+    code, out, err = run_cli(["check", str(upper), "--exports", str(d / "exports"), "--thresholds", str(t)])
+    assert code == 0, out + err
+    assert "stray-frame.exr match no export frame" in err
+
+
+def test_export_refuses_roughness_with_roughness_values(tmp_path):
+    code, out, err = run_cli(["export", "spheres", "--roughness", "0.1", "--roughness-values", "0.05",
+                              "--res", "8x6", "-o", str(tmp_path / "x")])
+    assert code == 2 and "--roughness and --roughness-values" in err and len(err.strip().splitlines()) == 1
+
+
+def test_written_exrs_have_the_umasks_mode(tmp_path):
+    import os
+    from ssct_drjit.exr import _umask, write_exr
+    p = write_exr(tmp_path / "a.exr", {"R": np.ones((4, 4))})
+    assert os.stat(p).st_mode & 0o777 == 0o666 & ~_umask()

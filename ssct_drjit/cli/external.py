@@ -28,6 +28,9 @@ def cmd_export(args) -> int:
     else:
         if not args.scene:
             raise SSCTError("ssct export: give a scene (built-in name or .xml) or --config SWEEP.toml")
+        if args.roughness_values and args.roughness is not None:
+            raise SSCTError("--roughness and --roughness-values: give one (--roughness-values A B ... "
+                            "makes one frame per alpha)")
         rough = args.roughness_values or [args.roughness]
         for a in rough:
             if a is not None and not 0.0 <= a <= 1.0:
@@ -67,7 +70,8 @@ def config_specs(path) -> list:
 def cmd_check(args) -> int:
     """Score images against recorded thresholds: exit 0 when all pass, 1 when any fails."""
     from .. import gate
-    results = gate.check(args.images, args.exports, args.thresholds, args.accept_implausible, _warn)
+    results = gate.check(args.images, args.exports, args.thresholds, args.accept_implausible, _warn,
+                         frames=args.frame)
     width = max(len(r.name) for r in results)
     for r in results:
         cmp_ = ">=" if r.higher_is_better else "<="
@@ -85,7 +89,8 @@ def cmd_record(args) -> int:
            + "".join(f" --metric {m}" for m in args.metric or []) + "".join(f" --mask {m}" for m in args.mask or []))
     path = gate.record(args.images, args.exports, args.output, metrics=args.metric or gate.DEFAULT_METRICS,
                        masks=args.mask or gate.DEFAULT_MASKS, accept_implausible=args.accept_implausible,
-                       warn=_warn, command=cmd)
+                       warn=_warn, command=cmd + "".join(f" --frame {f}" for f in args.frame or []),
+                       frames=args.frame)
     _, entries = gate.load(path)
     print(f"wrote {path} ({len(entries)} thresholds over {len({e['frame'] for e in entries})} frame(s))")
     return 0
@@ -115,6 +120,9 @@ def add_commands(sub) -> None:
     ck.add_argument("--thresholds", required=True, help="TOML from `ssct thresholds record`")
     ck.add_argument("--junit-xml", default=None, metavar="FILE", help="also write the results as JUnit XML")
     ck.add_argument("-v", "--verbose", action="store_true", help="print every result, not only the failures")
+    ck.add_argument("--frame", action="append", default=None, metavar="FRAME",
+                    help="check this frame only (repeatable): a subset of a multi-frame gate; with one image, "
+                         "the frame it shows")
     add_accept_arg(ck)
     ck.set_defaults(func=cmd_check)
 
@@ -130,6 +138,8 @@ def add_record_command(ts) -> None:
                     help=f"metric to gate (repeatable; default {' '.join(gate.DEFAULT_METRICS)})")
     rc.add_argument("--mask", action="append", choices=[m for m in MASK_NAMES if m != "discontinuity"],
                     help=f"mask (repeatable; default {' '.join(gate.DEFAULT_MASKS)})")
+    rc.add_argument("--frame", action="append", default=None, metavar="FRAME",
+                    help="record this frame only (repeatable); with one image, the frame it shows")
     rc.add_argument("-o", "--output", required=True, help="thresholds TOML to write")
     add_accept_arg(rc)
     rc.set_defaults(func=cmd_record)
