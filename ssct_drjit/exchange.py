@@ -274,15 +274,20 @@ def plausibility(test: np.ndarray, export: Export) -> list[tuple[str, str]]:
 
     def rel(a, b):
         return float(np.sum((a - b) ** 2) / max(np.sum(b ** 2), 1e-30))
-    comp = export.base + ref.radiance
-    d_ref, d_comp = rel(test, ref.radiance), rel(test, comp)
-    d_direct = rel(test, export.base)
-    if d_comp < d_ref and d_comp < 0.5:
-        out.append(("composite", f"it resembles the composite (emission + direct + reflection: relative "
-                                 f"distance {d_comp:.3g}) more than the glossy reference R0 ({d_ref:.3g})"))
-    elif d_direct < d_ref and d_direct < 0.5:
-        out.append(("direct", f"it resembles the GBuffer's emission + direct light (relative distance "
-                              f"{d_direct:.3g}) more than the glossy reference R0 ({d_ref:.3g})"))
+    d_ref = rel(test, ref.radiance)
+    d_comp, d_direct = rel(test, export.base + ref.radiance), rel(test, export.base)
+    if min(d_comp, d_direct) < min(d_ref, 0.5):
+        # emission + direct under it: with a reflection on top (what is left resembles R0) it is the
+        # composite, with none (what is left is as far from R0 as black is) it is the direct light
+        d_rest = rel(test - export.base, ref.radiance)
+        if d_rest < 0.9:           # zero (no reflection) is at 1
+            out.append(("composite", f"it resembles the composite (emission + direct + reflection: relative "
+                                     f"distance {min(d_comp, d_direct):.3g}) more than the glossy reference R0 "
+                                     f"({d_ref:.3g})"))
+        else:
+            out.append(("direct", f"it resembles the GBuffer's emission + direct light (relative distance "
+                                  f"{d_direct:.3g}) more than the glossy reference R0 ({d_ref:.3g}), and holds "
+                                  "no reflection on top of it"))
     outside = 1.0 - on_glossy / total
     if outside > OUTSIDE_SHARE:
         out.append(("outside", f"{outside:.1%} of its luminance lies on the {int((~glossy).sum())} pixels "

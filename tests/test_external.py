@@ -119,7 +119,7 @@ def test_the_wrong_quantity_is_refused_with_its_reason(exported, tmp_path, kind)
     write_test_exr(p, img)
     code, out, err = run_cli(["budget", str(p), "--run", str(e.path)])
     assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert f"refused ({kind})" in err or (kind == "direct" and "refused (" in err), err
+    assert f"refused ({kind})" in err, err          # direct light is named as such (issue 50), not 'composite'
     assert "--accept-implausible" in err
     code, out, err = run_cli(["budget", str(p), "--run", str(e.path), "--accept-implausible"])
     assert code == 0 and "implausible" in err, err
