@@ -71,10 +71,11 @@ _FRAME_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
 def frame_id(spec) -> str:
-    """'<scene>-a<alpha>-<W>x<H>' ('a-scene' for the scene's own roughness; overrides hashed in)."""
+    """'<scene>-a<alpha>-<W>x<H>' ('<scene>-own-<W>x<H>' at the scene's own roughness; with
+    --set overrides, the first 8 hex digits of the frame's key after it)."""
     name = Path(spec.scene).stem if str(spec.scene).endswith(".xml") else spec.scene
-    a = "scene" if spec.roughness is None else f"{spec.roughness:g}"
-    fid = f"{name}-a{a}-{spec.res[0]}x{spec.res[1]}"
+    a = "own" if spec.roughness is None else f"a{spec.roughness:g}"
+    fid = f"{name}-{a}-{spec.res[0]}x{spec.res[1]}"
     return fid if not spec.overrides else f"{fid}-{spec.key[:8]}"
 
 
@@ -87,7 +88,13 @@ def projection_matrix(camera) -> list[list[float]]:
 
 
 def camera_record(camera) -> dict:
+    import math
+    fx = camera.width / (2.0 * camera.tan_half_fov_x)        # pixels; the principal point is the centre
+    fy = camera.height / (2.0 * camera.tan_half_fov_y)
     return {"width": camera.width, "height": camera.height, "fov_x_deg": camera.fov_x,
+            "fov_y_deg": math.degrees(2.0 * math.atan(camera.tan_half_fov_y)),
+            "intrinsics": {"fx": fx, "fy": fy, "cx": camera.width / 2.0, "cy": camera.height / 2.0,
+                           "units": "pixels; pixel (x, y)'s centre is (x + 0.5, y + 0.5)"},
             "near_clip": camera.near_clip, "far_clip": camera.far_clip,
             "to_world": camera.to_world.tolist(), "world_to_view": camera.world_to_view.tolist(),
             "projection": projection_matrix(camera), "conventions": CAMERA_CONVENTIONS}
@@ -112,7 +119,8 @@ def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
     manifest = {
         "format": FORMAT, "version": VERSION, "suite": __version__, "frame": frame_id(spec),
         "scene": {"name": f.scene_name, "source": str(spec.scene) if str(spec.scene).endswith(".xml") else spec.scene,
-                  "roughness": spec.roughness, "overrides": dict(spec.overrides), "content_hash": f.content_hash},
+                  "roughness": spec.roughness, "overrides": dict(spec.overrides), "content_hash": f.content_hash,
+                  "frame_key": spec.key},
         "res": list(spec.res), "files": {"gbuffer": "gbuffer.exr", "reference": "reference/reference.exr",
                                          "camera": "camera.json"},
         "gbuffer_channels": {k: {"units": u, "space": s} for k, (u, s) in CHANNELS.items()},

@@ -328,3 +328,28 @@ def test_written_exrs_have_the_umasks_mode(tmp_path):
     from ssct_drjit.exr import _umask, write_exr
     p = write_exr(tmp_path / "a.exr", {"R": np.ones((4, 4))})
     assert os.stat(p).st_mode & 0o777 == 0o666 & ~_umask()
+
+
+def test_camera_json_carries_fov_y_and_intrinsics_that_reproduce_the_projection(exported):
+    import math
+    d, exports = exported
+    cam = json.loads((exports[0].path / "camera.json").read_text())
+    P, k = np.array(cam["projection"]), cam["intrinsics"]
+    assert math.isclose(P[1][1], 1.0 / math.tan(math.radians(cam["fov_y_deg"]) / 2), rel_tol=1e-9)
+    # a view-space point projects to the pixel the intrinsics give
+    p = np.array([0.3, -0.2, 2.0, 1.0])
+    clip = P @ p
+    u = (clip[0] / clip[3] + 1) / 2 * cam["width"]
+    v = (1 - clip[1] / clip[3]) / 2 * cam["height"]
+    assert math.isclose(u, k["cx"] - k["fx"] * p[0] / p[2], abs_tol=1e-9)
+    assert math.isclose(v, k["cy"] - k["fy"] * p[1] / p[2], abs_tol=1e-9)
+
+
+def test_frame_names_and_keys_tell_frames_apart():
+    from ssct_drjit.pipeline import FrameSpec
+    own = FrameSpec(scene="room.xml", res=(8, 6))
+    assert exchange.frame_id(own) == "room-own-8x6"
+    assert exchange.frame_id(FrameSpec(scene="spheres", roughness=0.1, res=(8, 6))) == "spheres-a0.1-8x6"
+    a = FrameSpec(scene="spheres", roughness=0.1, res=(8, 6))
+    b = FrameSpec(scene="spheres", roughness=0.2, res=(8, 6))
+    assert a.key != b.key                                     # the manifest's frame_key
