@@ -262,7 +262,8 @@ def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.n
     for (name, against), metric_rows in zip(pairs, scored, strict=True):
         for r in metric_rows:
             rows.append({"kind": "rung", "name": name, "against": against, "mask": r.mask,
-                         "metric": r.metric, "value": r.value})
+                         "metric": r.metric, "value": r.value,
+                         "image": r.parameters.get("image", "reflection")})   # 'composite': + emission + direct
     rel = {(r["name"], r["mask"]): r["value"] for r in rows
            if r["kind"] == "rung" and r["against"] == "reference" and r["metric"] == "relmse"}
     l0 = luminance(r0.astype(np.float64))

@@ -214,3 +214,14 @@ def test_the_report_page_shows_the_budget_as_tables():
     html = (Path(__file__).resolve().parents[1] / "reports" / "filters" / "index.html").read_text()
     section = html[html.index("<h2>Where the error comes from</h2>"):]
     assert "<pre>" not in section and "<table>" in section and "| alpha |" not in section
+
+
+def test_budget_rows_say_which_image_each_metric_compared():
+    """Issue 50: HDR-FLIP compares the composites, relMSE the reflections; the rows say so."""
+    from ssct_drjit.budget import split
+    rng = np.random.default_rng(0)
+    r0 = rng.uniform(0.1, 1.0, (6, 8, 3))
+    rungs = {"reference": r0, "screen": r0 * 0.9, "exact": r0 * 0.8, "cone": r0 * 0.7, "ssct": r0 * 0.6}
+    rows = split(rungs, {"glossy": np.ones((6, 8), bool)}, base=np.full((6, 8, 3), 0.5))
+    images = {(r["metric"], r["image"]) for r in rows if r["kind"] == "rung"}
+    assert images == {("relmse", "reflection"), ("flip-hdr", "composite")}

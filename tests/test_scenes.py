@@ -94,3 +94,29 @@ def test_builtin_veach_plates_match_the_shared_scene(mi, shared_scenes):
     assert both.mean() > 0.95
     assert np.median(np.abs(a.depth[both] - b.depth[both]) / b.depth[both]) < 0.01
     assert (a.glossy_mask != b.glossy_mask).mean() < 0.05
+
+
+def test_a_scene_files_roughness_keys_read_as_set_takes_them(mi, tmp_path):
+    """Issue 50: `scene info` named a scene file's texture-valued alpha 'floor-metal.alpha.value'
+    where a built-in's reads 'floor-bsdf.alpha'; both now read as `--set` takes them."""
+    xml = tmp_path / "s.xml"
+    xml.write_text("""<scene version="3.0.0">
+  <sensor type="perspective"><float name="fov" value="45"/>
+    <transform name="to_world"><lookat origin="0, 1, 3" target="0, 0, 0" up="0, 1, 0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film></sensor>
+  <bsdf type="roughconductor" id="floor-metal"><string name="distribution" value="ggx"/>
+    <float name="alpha" value="0.2"/></bsdf>
+  <shape type="rectangle" id="floor"><ref id="floor-metal"/>
+    <transform name="to_world"><rotate x="1" angle="-90"/><scale value="3"/></transform></shape>
+  <emitter type="constant"/>
+</scene>""")
+    loaded = load_scene(str(xml))
+    assert loaded.roughness_keys and not any(k.endswith(".value") for k in loaded.roughness_keys)
+    rows = scene_info(loaded)
+    assert all(not k.endswith(".value") for r in rows for k in r["roughness_keys"])
+    key = loaded.roughness_keys[0]
+    set_ = load_scene(str(xml), {key: "0.05"})                 # the key as shown is the key --set takes
+    assert set_.overrides == {key: "0.05"}
+    rough = load_scene(str(xml), roughness=0.3)
+    real = rough.aliases.get(key) or rough.aliases[key + ".value"]
+    assert np.ravel(np.array(rough.params[real]))[0] == pytest.approx(0.3)

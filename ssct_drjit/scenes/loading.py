@@ -267,10 +267,10 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     params = mi.traverse(scene)
     loaded = LoadedScene(name=name, scene=scene, params=params,
                          aliases=_stable_aliases(scene, params), content_hash=content_hash)
-    if not rkeys:
-        rkeys = tuple(sorted(k for k in loaded.aliases
-                             if re.search(r"\.(alpha|alpha_u|alpha_v|roughness)(\.value)?$", k)
-                             and _is_glossy_param(loaded, k)))
+    if not rkeys:           # a scene file's: named as --set takes them, without a trailing '.value'
+        rkeys = tuple(sorted({_short_key(k) for k in loaded.aliases
+                              if re.search(r"\.(alpha|alpha_u|alpha_v|roughness)(\.value)?$", k)
+                              and _is_glossy_param(loaded, k)}))
     loaded.roughness_keys = rkeys
     # a built-in with roughness_arg got it in its factory (its content hash tells the alphas apart)
     if roughness is not None and not (source in BUILTIN and BUILTIN[source].roughness_arg):
@@ -280,6 +280,12 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     if overrides:
         apply_overrides(loaded, overrides)
     return loaded
+
+
+def _short_key(key: str) -> str:
+    """'floor-metal.alpha.value' -> 'floor-metal.alpha' (what `--set` takes: `_resolve_key`
+    adds '.value' back), as a built-in scene's keys read."""
+    return key[:-len(".value")] if key.endswith(".value") else key
 
 
 def _owner_bsdf(loaded: LoadedScene, node):
@@ -308,8 +314,8 @@ def scene_info(loaded: LoadedScene) -> list[dict]:
         glossy = bool(bsdf.flags() & glossy_flags())
         bsdf_keys = [by_real[k] for k, (_, _, node, _) in loaded.params.properties.items()
                      if k in by_real and _owner_bsdf(loaded, node) is bsdf]
-        rkeys = [k for k in bsdf_keys if k in loaded.roughness_keys or
-                 re.search(r"\.(alpha|alpha_u|alpha_v|roughness)(\.value)?$", k)]
+        rkeys = sorted({_short_key(k) for k in bsdf_keys if _short_key(k) in loaded.roughness_keys or
+                        re.search(r"\.(alpha|alpha_u|alpha_v|roughness)(\.value)?$", k)})
         name = _shape_name(loaded, shape, i)
         rows.append({"index": i, "shape": name, "type": type(shape).__name__,
                      "emitter": shape.is_emitter(),
