@@ -32,15 +32,18 @@ REL_FLOOR = 0.003
 POOLED_REL_SD = {"relmse": 0.011, "flip-hdr": 0.005}
 
 
-def margin(metric: str) -> float:
-    return SIGMAS * POOLED_REL_SD.get(metric, max(POOLED_REL_SD.values())) + REL_FLOOR
+def margin(metric: str, run_rel_sd: float = 0.0) -> float:
+    """SIGMAS x the larger of the metric's pooled relative sd over reference seeds and the
+    baseline's own relative sd over its runs (seeds of a stochastic implementation), + REL_FLOOR."""
+    pooled = POOLED_REL_SD.get(metric, max(POOLED_REL_SD.values()))
+    return SIGMAS * max(pooled, run_rel_sd if math.isfinite(run_rel_sd) else 0.0) + REL_FLOOR
 
 
-def threshold_for(row) -> float:
+def threshold_for(row, run_rel_sd: float = 0.0) -> float:
     """The threshold of a baseline's metric row (see the module docstring), 4 significant digits
-    away from the baseline."""
+    away from the baseline; `run_rel_sd`: the baseline's relative sd over several runs."""
     v, floor = float(row.value), row.noise_floor
-    m = margin(row.metric)
+    m = margin(row.metric, run_rel_sd)
     if row.higher_is_better:
         t = v * (1 - m) if v > 0 else v - m
         t = min(t, floor) if floor is not None and math.isfinite(floor) else t
@@ -111,33 +114,42 @@ def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MAS
         if m not in METRICS:
             raise SSCTError(f"--metric {m}: unknown, choose from {', '.join(METRICS)}")
     exports = select_frames(find_exports(exports_path), frames)
-    scored = _score_pairs(pair_images(images, exports, warn), metrics, masks, accept_implausible, warn)
+    runs = [images] if isinstance(images, (str, Path)) else list(images)
+    scored_runs = [_score_pairs(pair_images(r, exports, warn), metrics, masks, accept_implausible, warn)
+                   for r in runs]
     for w in reference_warnings(exports) if warn else ():
         warn(f"thresholds recorded on it: {w}")
     date = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
     lines = ["# CI thresholds of an implementation's images (`ssct check` compares against them).",
              f"# Written by: {command or 'ssct thresholds record'}", f"# Date: {date}",
-             "# threshold = baseline x (1 + 6 x pooled relative sd over reference seeds + 0.003), "
-             "never below the metric's reference noise floor",
-             "# (higher-is-better metrics: below, and never above it); rounded away from the baseline.",
+             "# threshold = baseline x (1 + 6 x the larger of the pooled relative sd over reference seeds and "
+             "the baseline's relative sd over its runs + 0.003), never below the metric's reference noise floor",
+             "# (higher-is-better metrics: below, and never above it); rounded away from the baseline. "
+             f"Baseline: the mean over {len(runs)} run(s).",
              "", "[meta]", f'format = "{FORMAT}"', f"version = {VERSION}",
              "metrics = [" + ", ".join(f'"{m}"' for m in metrics) + "]",
-             "masks = [" + ", ".join(f'"{m}"' for m in masks) + "]", ""]
+             "masks = [" + ", ".join(f'"{m}"' for m in masks) + "]", f"runs = {len(runs)}", ""]
     n = 0
-    for path, e, rows in scored:
-        for r in rows:
-            if not math.isfinite(r.value):
+    from dataclasses import replace as _replace
+    for k, (path, e, rows) in enumerate(scored_runs[0]):
+        for j, r in enumerate(rows):
+            vals = [float(run[k][2][j].value) for run in scored_runs]
+            if not all(math.isfinite(v) for v in vals):
                 continue              # an empty mask on this frame: nothing to gate
+            mean = sum(vals) / len(vals)
+            sd = (sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)) ** 0.5 if len(vals) > 1 else 0.0
+            rel_sd = sd / abs(mean) if mean else 0.0
+            row = _replace(r, value=mean)
             lines += ["[[threshold]]", f'frame = "{e.frame}"', f'metric = "{r.metric}"', f'mask = "{r.mask}"',
-                      f"baseline = {r.value!r}", f"threshold = {threshold_for(r)!r}",
+                      f"baseline = {mean!r}", f"threshold = {threshold_for(row, rel_sd)!r}",
                       f"noise_floor = {float(r.noise_floor)!r}" if r.noise_floor is not None else "noise_floor = nan",
                       f"higher_is_better = {'true' if r.higher_is_better else 'false'}",
-                      f'baseline_image = "{path.name}"', ""]
+                      f'baseline_image = "{path.name}"', f"runs = {len(vals)}", f"run_rel_sd = {rel_sd!r}", ""]
             n += 1
     text = "\n".join(lines)
     tomllib.loads(text)
     if n == 0:
-        raise SSCTError(f"{images}: no finite metric value to record")
+        raise SSCTError(f"{runs[0]}: no finite metric value to record")
     return write_text_atomic(Path(out), text)
 
 

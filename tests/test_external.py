@@ -353,3 +353,31 @@ def test_frame_names_and_keys_tell_frames_apart():
     a = FrameSpec(scene="spheres", roughness=0.1, res=(8, 6))
     b = FrameSpec(scene="spheres", roughness=0.2, res=(8, 6))
     assert a.key != b.key                                     # the manifest's frame_key
+
+
+def test_record_over_several_runs_widens_thresholds_by_their_spread(exported, tmp_path):
+    """Issue 50: a stochastic implementation's baseline over seeds: the thresholds take its
+    spread where it is above the suite's pooled one, and keep the mean as the baseline."""
+    d, exports = exported
+    runs = []
+    for k, scale in enumerate((1.0, 1.25, 0.8)):
+        r = tmp_path / f"run{k}"
+        r.mkdir()
+        for e in exports:
+            write_test_exr(r / f"{e.frame}.exr", exchange.read_test_image(d / "engine" / f"{e.frame}.exr", e) * scale)
+        runs.append(str(r))
+    one, many = tmp_path / "one.toml", tmp_path / "many.toml"
+    assert run_cli(["thresholds", "record", runs[0], "--exports", str(d / "exports"), "-o", str(one)])[0] == 0
+    code, out, err = run_cli(["thresholds", "record", *runs, "--exports", str(d / "exports"), "-o", str(many)])
+    assert code == 0, err
+    meta, entries = gate.load(many)
+    assert meta["runs"] == 3 and all(e["runs"] == 3 for e in entries)
+    by_one = {(t["frame"], t["metric"], t["mask"]): t for t in gate.load(one)[1]}
+    wider = 0
+    for t in entries:
+        assert t["run_rel_sd"] > 0
+        if t["run_rel_sd"] > gate.POOLED_REL_SD[t["metric"]]:
+            assert t["threshold"] >= t["baseline"] * (1 + gate.SIGMAS * t["run_rel_sd"]) * 0.999
+            o = by_one[(t["frame"], t["metric"], t["mask"])]
+            wider += (t["threshold"] - t["baseline"]) / t["baseline"] > (o["threshold"] - o["baseline"]) / o["baseline"]
+    assert wider > 0

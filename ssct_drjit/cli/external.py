@@ -85,7 +85,7 @@ def cmd_check(args) -> int:
 
 def cmd_record(args) -> int:
     from .. import gate
-    cmd = (f"ssct thresholds record {args.images} --exports {args.exports}"
+    cmd = (f"ssct thresholds record {' '.join(map(str, args.images))} --exports {args.exports}"
            + "".join(f" --metric {m}" for m in args.metric or []) + "".join(f" --mask {m}" for m in args.mask or []))
     path = gate.record(args.images, args.exports, args.output, metrics=args.metric or gate.DEFAULT_METRICS,
                        masks=args.mask or gate.DEFAULT_MASKS, accept_implausible=args.accept_implausible,
@@ -132,7 +132,8 @@ def add_record_command(ts) -> None:
     from ..metrics import METRICS
     from ..pipeline import MASK_NAMES
     rc = ts.add_parser("record", help="thresholds for `ssct check` from a baseline implementation's images")
-    rc.add_argument("images", help="one .exr (one export) or a folder of <frame>.exr")
+    rc.add_argument("images", nargs="+", help="one .exr (one export) or a folder of <frame>.exr; several: "
+                                             "runs of the baseline (seeds), whose spread widens the thresholds")
     rc.add_argument("--exports", required=True, help="an export folder or a folder of them (`ssct export`)")
     rc.add_argument("--metric", action="append", choices=list(METRICS),
                     help=f"metric to gate (repeatable; default {' '.join(gate.DEFAULT_METRICS)})")
