@@ -70,6 +70,45 @@ SCREEN_VISIBLE = 0.01        # R1 carries energy: more than this share of R0's (
 _FRAME_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
+@dataclass(frozen=True)
+class StandardSet:
+    """A versioned, named list of frames (scene, GGX alpha) at one resolution with the sweeps'
+    GBuffer and reference settings, every content class among them: `ssct export --standard`
+    writes it, so an engine team scores its method on the frames the suite publishes."""
+    name: str
+    version: int
+    res: tuple[int, int]
+    frames: tuple[tuple[str, float], ...]
+
+    def specs(self) -> list:
+        from dataclasses import replace
+        from .gbuffer.settings import GBufferSettings
+        from .pipeline import FrameSpec
+        from .reference import ReferenceParams
+        g = GBufferSettings(direct_spp=64, albedo_spp=64)
+        ref = ReferenceParams(target_rel_error=0.03, spp_max=16384)
+        return [replace(FrameSpec(scene=sc, roughness=a, res=self.res), gbuffer=g, reference=ref)
+                for sc, a in self.frames]
+
+
+# two frames of each content class (scenes.content.CONTENT_CLASSES); a new list is a new version
+STANDARD = StandardSet("ssct-standard", 1, (256, 192), (
+    ("spheres", 0.1), ("corridor", 0.05), ("veach-plates", 0.2),          # flat
+    ("gallery", 0.1), ("market", 0.2),                                    # textured
+    ("puddles", 0.1), ("ripples", 0.2),                                   # normal-mapped
+    ("railing", 0.1), ("fence", 0.2),                                     # thin
+    ("window", 0.1), ("spotlights", 0.2),                                 # hdr
+    ("outdoor", 0.1), ("street", 0.2)))                                   # outdoor
+
+
+def standard_index(specs) -> dict:
+    """standard.json: the set's name, version, resolution and its frames with their classes."""
+    from .scenes import content_class
+    return {"name": STANDARD.name, "version": STANDARD.version, "res": list(STANDARD.res),
+            "frames": [{"frame": frame_id(s), "scene": s.scene, "roughness": s.roughness,
+                        "content": content_class(s.scene)} for s in specs]}
+
+
 def frame_id(spec) -> str:
     """'<scene>-a<alpha>-<W>x<H>' ('<scene>-own-<W>x<H>' at the scene's own roughness; with
     --set overrides, the first 8 hex digits of the frame's key after it)."""

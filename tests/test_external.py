@@ -381,3 +381,20 @@ def test_record_over_several_runs_widens_thresholds_by_their_spread(exported, tm
             o = by_one[(t["frame"], t["metric"], t["mask"])]
             wider += (t["threshold"] - t["baseline"]) / t["baseline"] > (o["threshold"] - o["baseline"]) / o["baseline"]
     assert wider > 0
+
+
+def test_the_standard_set_is_versioned_and_covers_every_content_class():
+    from ssct_drjit.scenes import content_class
+    from ssct_drjit.scenes.content import CONTENT_CLASSES
+    specs = exchange.STANDARD.specs()
+    idx = exchange.standard_index(specs)
+    assert idx["name"] == "ssct-standard" and idx["version"] >= 1 and idx["res"] == [256, 192]
+    assert len({f["frame"] for f in idx["frames"]}) == len(specs)
+    classes = [content_class(s.scene) for s in specs]
+    assert all(classes.count(c) >= 2 for c in CONTENT_CLASSES)
+    assert all(s.reference.target_rel_error == 0.03 and s.res == (256, 192) for s in specs)
+
+
+def test_export_standard_refuses_a_scene_beside_it(tmp_path):
+    code, out, err = run_cli(["export", "spheres", "--standard", "-o", str(tmp_path / "x")])
+    assert code == 2 and "--standard" in err and len(err.strip().splitlines()) == 1

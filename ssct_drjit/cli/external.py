@@ -23,7 +23,12 @@ def cmd_export(args) -> int:
     from ..preflight import check_spec
     from ..variant import use_variant
     use_variant(args.variant)
-    if args.config:
+    if args.standard and (args.config or args.scene):
+        raise SSCTError("ssct export: --standard writes the standard set; give no scene or --config with it")
+    if args.standard:
+        from ..exchange import STANDARD
+        specs = STANDARD.specs()
+    elif args.config:
         specs = config_specs(args.config)
     else:
         if not args.scene:
@@ -47,6 +52,10 @@ def cmd_export(args) -> int:
         ref = json.loads((d / "manifest.json").read_text())["reference"]
         if ref.get("warning"):
             _warn(f"{frame_id(s)}: {ref['warning']}")
+    if args.standard:
+        from ..exchange import standard_index
+        from ..files import write_text_atomic
+        write_text_atomic(out / "standard.json", json.dumps(standard_index(specs), indent=2) + "\n")
     print(f"{len(specs)} frame(s) in {out}: render each GBuffer, write <frame>.exr holding L_glossy "
           "(docs/exchange.md), then `ssct check IMAGES --exports " + str(out) + " --thresholds T.toml`")
     return 0
@@ -104,6 +113,9 @@ def add_commands(sub) -> None:
     ex.add_argument("--config", default=None, metavar="SWEEP.toml",
                     help="export every still frame of a sweep config (scene x roughness x res, its [gbuffer] "
                          "and [reference]) instead of one scene")
+    ex.add_argument("--standard", action="store_true",
+                    help="export the standard frame set (exchange.STANDARD: versioned, two frames of each "
+                         "content class, 256x192) with its standard.json index")
     ex.add_argument("--roughness-values", type=float, nargs="+", default=None, metavar="ALPHA",
                     help="one frame per GGX alpha (instead of --roughness)")
     A.add_res(ex, DEFAULT_RES)
