@@ -214,6 +214,7 @@ class Budget:
 
 _SCORED: dict = {}      # content digests of (test, ref, masks, base, metrics) -> metric rows (this process)
 _SCORED_MAX = 64
+SCORING_THREADS: int | None = None      # threads for new rung pairs (None: one per core; bench/budget_scoring.py sets 1)
 
 
 def _digest(a) -> str:
@@ -239,7 +240,7 @@ def _scored_all(pairs, masks, metrics: tuple, base) -> list[list]:
     if todo:
         def one(p):
             return evaluate(p[0], p[1], masks, list(metrics), base=base)
-        with ThreadPoolExecutor(max(1, min(len(todo), os.cpu_count() or 1))) as ex:
+        with ThreadPoolExecutor(max(1, min(len(todo), SCORING_THREADS or os.cpu_count() or 1))) as ex:
             for k, rows in zip(todo, ex.map(one, todo.values()), strict=True):
                 _SCORED[k] = rows
     out = [_SCORED[k] for k in keys]
