@@ -43,7 +43,7 @@ def _filters_table(converged):
 
 
 def test_filter_verdicts_mark_unconverged_frames_and_judge_by_z():
-    from ssct_drjit.report.docs import filter_verdicts
+    from ssct_drjit.report.answers import filter_verdicts
     v = filter_verdicts(_filters_table(lambda s: s != "e"))
     assert list(v.converged) == [True, True, True, True, False]
     assert set(v.cone) == {"Gaussian"}
@@ -52,7 +52,7 @@ def test_filter_verdicts_mark_unconverged_frames_and_judge_by_z():
 
 
 def test_answer_leaves_out_and_counts_unconverged_frames(tmp_path, monkeypatch):
-    from ssct_drjit.report import docs
+    from ssct_drjit.report import answers as docs
     tables = {"filters": _filters_table(lambda s: s not in ("d", "e"))}
     monkeypatch.setattr(docs, "_rows", lambda root, report: tables[report])
     monkeypatch.setattr(docs, "_methods_answer", lambda root: [])

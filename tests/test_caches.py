@@ -65,7 +65,8 @@ def test_an_exact_rung_is_keyed_by_the_gbuffer_and_mask_content():
     sc.budget_columns(copy.copy(frame), params, result)
     assert len(sc._EXACT) == n                            # the same content: the same rung
     sc.budget_columns(_moved_by_an_ulp(frame), params, result)
-    assert len(sc._EXACT) == min(n + 1, 5)                # another GBuffer: a rung of its own
+    assert len(sc._EXACT) == min(n + 1, sc.EXACT_KEPT)    # another GBuffer: a rung of its own (the oldest out)
+    assert _moved_by_an_ulp(frame).gbuffer.content_key() in {k[0] for k in sc._EXACT}
 
 
 @pytest.mark.slow

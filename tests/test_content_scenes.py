@@ -34,7 +34,7 @@ def test_every_content_class_has_three_scenes_in_the_content_sweep():
 
 
 def test_every_photograph_used_has_its_licence_stated():
-    src = Path(C.__file__).read_text()
+    src = "".join(Path(C.__file__).with_name(f).read_text() for f in ("content.py", "content_more.py"))
     used = set(re.findall(r'photo\("([a-z_]+)"', src)) | set(re.findall(r'_picture\(mi, "([a-z_]+)"', src))
     assert used and used <= set(C.PHOTOS), used - set(C.PHOTOS)
     assert all(("public domain" in v) or ("CC0" in v) for v in C.PHOTOS.values())

@@ -28,8 +28,9 @@ THRESHOLDS = ROOT / th.REPO_FILE
 META, ENTRIES = th.load(THRESHOLDS)
 
 
-# the reference fields added by issue 25, at the values that reproduce the reference before them
-PRE_ISSUE_25 = {"adaptive": False, "sampler": "independent", "direct_samples": 1}
+# the reference fields added after the file's settings were recorded (issue 25; issue 48's
+# `estimator`), at the values that reproduce the reference before them
+PRE_ISSUE_25 = {"adaptive": False, "sampler": "independent", "direct_samples": 1, "estimator": "direct"}
 
 
 def test_thresholds_file_covers_every_case_and_matches_the_ci_settings():

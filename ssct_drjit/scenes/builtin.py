@@ -10,6 +10,7 @@ from typing import Callable
 import numpy as np
 
 from . import content as _c
+from . import content_more as _m
 from .shapes import _box, _checker, _diffuse, _floor, _metal, _rect, _sensor
 
 SCENE_FORMAT_VERSION = 2   # bump when a built-in scene changes
@@ -287,27 +288,27 @@ BUILTIN: dict[str, BuiltinScene] = {s.name: s for s in [
     BuiltinScene("outdoor", _c.scene_outdoor, ("ground-bsdf.alpha",),
                  "wet plaza under Mitsuba's sunsky: brick and photo-clad buildings", content="outdoor",
                  library="content"),
-    BuiltinScene("market", _c.scene_market, ("floor-bsdf.alpha",),
+    BuiltinScene("market", _m.scene_market, ("floor-bsdf.alpha",),
                  "photo-textured crates at several depths on a rough metal floor", content="textured",
                  library="content"),
-    BuiltinScene("murals", _c.scene_murals, ("floor-bsdf.alpha",),
+    BuiltinScene("murals", _m.scene_murals, ("floor-bsdf.alpha",),
                  "a wall of photographs seen at a grazing angle down a corridor", content="textured",
                  library="content"),
-    BuiltinScene("fence", _c.scene_fence, ("floor-bsdf.alpha",),
+    BuiltinScene("fence", _m.scene_fence, ("floor-bsdf.alpha",),
                  "a 6 mm wire fence before a sunlit wall and a bright sky", content="thin", library="content"),
-    BuiltinScene("poles", _c.scene_poles, ("floor-bsdf.alpha",),
+    BuiltinScene("poles", _m.scene_poles, ("floor-bsdf.alpha",),
                  "a grove of 1.5 cm poles at 1-5 m before a brick wall", content="thin", library="content"),
-    BuiltinScene("spotlights", _c.scene_spotlights, ("floor-bsdf.alpha",),
+    BuiltinScene("spotlights", _m.scene_spotlights, ("floor-bsdf.alpha",),
                  "dark room, three spotlights' bright pools on its back wall", content="hdr", library="content"),
-    BuiltinScene("skylight", _c.scene_skylight, ("floor-bsdf.alpha",),
+    BuiltinScene("skylight", _m.scene_skylight, ("floor-bsdf.alpha",),
                  "closed room, the sun through a ceiling opening on its back wall", content="hdr",
                  library="content"),
-    BuiltinScene("street", _c.scene_street, ("ground-bsdf.alpha",),
+    BuiltinScene("street", _m.scene_street, ("ground-bsdf.alpha",),
                  "street canyon under Mitsuba's sunsky, low sun, wet road", content="outdoor", library="content"),
-    BuiltinScene("courtyard", _c.scene_courtyard, ("ground-bsdf.alpha",),
+    BuiltinScene("courtyard", _m.scene_courtyard, ("ground-bsdf.alpha",),
                  "courtyard under Mitsuba's sunsky, high sun, photographs on its walls", content="outdoor",
                  library="content"),
-    BuiltinScene("ripples", _c.scene_ripples, (),
+    BuiltinScene("ripples", _m.scene_ripples, (),
                  "metal floor with baked rain-ripple normals reflecting a facade", content="normal-mapped",
                  roughness_arg=True, library="content"),
     BuiltinScene("assets-tiles", _c.scene_assets_tiles, (),

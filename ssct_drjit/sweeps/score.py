@@ -58,6 +58,7 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
 
 
 _EXACT: dict = {}      # (GBuffer content key, glossy mask's, R2 parameters) -> budget.Exact of this process (continued as needed)
+EXACT_KEPT = 4         # the most R2s a process keeps (oldest out first)
 
 
 def budget_columns(frame, params, result) -> dict[str, dict]:
@@ -75,7 +76,7 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
            tuple(sorted(B.exact_params(params).to_dict().items())))
     if key not in _EXACT:
         _EXACT[key] = B.frame_exact(frame.gbuffer, params, frame.masks["glossy"])
-        while len(_EXACT) > 4:
+        while len(_EXACT) > EXACT_KEPT:
             _EXACT.pop(next(iter(_EXACT)))
     ex = _EXACT[key]
     b = B.frame_budget(frame.reference, ex, cone, result.reflection, frame.masks, frame.base)
