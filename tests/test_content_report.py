@@ -24,11 +24,28 @@ def test_content_answer_gives_each_class_its_median_ratio_and_says_whether_it_mo
     md = content_answer_md(pd.DataFrame(rows))
     assert "| flat | 0.1 | gaussian | 2 | 0.990 | 0.990 | 0.990 |" in md
     assert "| textured | 0.1 | gaussian | 2 | 0.650 | 0.650 | 0.650 |" in md
-    assert "The answer changes with content" in md and "0.65-0.99" in md
-    same = [dict(r, content="flat") for r in rows if r["scene"] in "ab"] + \
-           [dict(r, content="textured", scene=r["scene"] + "2") for r in rows if r["scene"] in "ab"]
-    assert "does not change" in content_answer_md(pd.DataFrame(same))
+    # two frames a class: no interval, so the rows cannot tell (issue 49: an answer is a statistic)
+    assert "cannot tell whether the answer moves" in md
     assert content_answer_md(pd.DataFrame(rows).drop(columns=["content"])) == ""
+
+
+def test_the_content_answer_moves_only_when_class_intervals_part_and_leaves_unconverged_frames_out():
+    rng = np.random.default_rng(4)
+    rows = []
+    for content, centre in (("flat", 0.99), ("textured", 0.6)):
+        for k in range(6):
+            g = centre + rng.uniform(-0.02, 0.02)
+            rows.append(_rows(content, f"{content}{k}", 0.1, "mip", 0.02, 0.04, 0.1))
+            rows.append(_rows(content, f"{content}{k}", 0.1, "gaussian", 0.02 * g, 0.04 * g, 0.1 * g))
+    md = content_answer_md(pd.DataFrame(rows))
+    assert "The answer moves with content: the intervals of flat and textured do not overlap." in md
+    assert "(0 left out)" in md
+    rows[-1]["reference_converged"] = False                      # one textured frame's reference missed
+    md = content_answer_md(pd.DataFrame(rows))
+    assert "(1 left out)" in md
+    same = [r for r in rows if r["content"] == "flat"] + [dict(r, content="textured", scene=r["scene"] + "x")
+                                                           for r in rows if r["content"] == "flat"]
+    assert "cannot tell whether the answer moves" in content_answer_md(pd.DataFrame(same))
 
 
 @pytest.mark.slow       # two scenes rendered: `make test-all` (CI) runs it

@@ -204,7 +204,9 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
     import numpy as np
     d = budget_rows(df, cone, mask)
     cols = ["budget_cone_relmse", "budget_cone_vs_exact_relmse", "budget_total_relmse"]
-    g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False)[cols].mean()
+    d = d.assign(_conv=d["reference_converged"].fillna(False).astype(bool) if "reference_converged" in d else False)
+    g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False).agg(
+        {**{c: "mean" for c in cols}, "_conv": "all"})
     filters = [f for f in sorted(d["filter"].unique()) if f != "mip"]
     if not filters or "mip" not in set(d["filter"]):
         return ""
@@ -216,11 +218,11 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
         for f in filters:
             if f in h.index:
                 rows.append((content, a, f, scene, *(h.loc[f, c] / h.loc["mip", c] if h.loc["mip", c] else np.nan
-                                                     for c in cols)))
+                                                     for c in cols), bool(h.loc[f, "_conv"] and h.loc["mip", "_conv"])))
     if not rows:
         return ""
     import pandas as pd
-    r = pd.DataFrame(rows, columns=["content", "roughness", "filter", "scene", "part", "distance", "total"])
+    r = pd.DataFrame(rows, columns=["content", "roughness", "filter", "scene", "part", "distance", "total", "converged"])
     lines = [f"## The filter answer per content ({mask} pixels)", "",
              "Median over each class's scenes of the pre-filter's value over MIP's (below 1: better than MIP): "
              "the cone part (R2-R3 of the budget), the cone's distance to the exact screen-space integral "
@@ -234,16 +236,19 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
     for (content, a, f), m in med.iterrows():
         lines.append(f"| {content} | {a if a == a else 'scene'} | {f} | {int(m.scenes)} | {m.part:.3f} | "
                      f"{m.distance:.3f} | {m.total:.3f} |")
-    gauss = r[r["filter"] == "gaussian"]
+    gauss = r[(r["filter"] == "gaussian") & r.converged]
     if not gauss.empty:
-        by = gauss.groupby("content")["distance"].median()
-        lines += ["", "Gaussian / MIP on the distance, median over each class's scenes and roughnesses: "
-                  + ", ".join(f"{c} {v:.2f}" for c, v in by.items()) + "."]
-        if len(by) > 1:
-            spread = float(by.max() - by.min())
-            lines.append(f"The answer {'changes' if spread > 0.1 else 'does not change'} with content: "
-                         f"the classes' medians span {by.min():.2f}-{by.max():.2f} "
-                         f"({'more' if spread > 0.1 else 'less'} than 0.1 apart).")
+        from .stats import across
+        st = {c: across(h.distance, np.ones(len(h)), ("Gaussian", "MIP")) for c, h in gauss.groupby("content")}
+        lines += ["", "Gaussian / MIP on the distance per class, over its frames whose references converged "
+                  f"({int((~r[r['filter'] == 'gaussian'].converged).sum())} left out): median [bootstrap 95% interval], "
+                  "answer: " + "; ".join(f"{c} {a.interval()} {a.answer}" for c, a in st.items()) + "."]
+        apart = [(a, b) for a in st for b in st if a < b and st[a].n >= 3 and st[b].n >= 3
+                 and (st[a].high < st[b].low or st[b].high < st[a].low)]
+        lines.append("The answer moves with content: the intervals of " + ", ".join(f"{a} and {b}" for a, b in apart)
+                     + " do not overlap." if apart else
+                     "Every class's interval overlaps every other's: these rows cannot tell whether the answer "
+                     "moves with content.")
     return "\n".join(lines) + "\n"
 
 
