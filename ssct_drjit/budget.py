@@ -234,8 +234,10 @@ def _scored_all(pairs, masks, metrics: tuple, base) -> list[list]:
     from concurrent.futures import ThreadPoolExecutor
 
     from .metrics import evaluate
+    digests = {id(a): _digest(a) for pair in pairs for a in pair}        # each rung hashed once
     mkey = tuple((k, _digest(m)) for k, m in masks.items())
-    keys = [(_digest(t), _digest(r), mkey, _digest(base), metrics) for t, r in pairs]
+    bkey = _digest(base)
+    keys = [(digests[id(t)], digests[id(r)], mkey, bkey, metrics) for t, r in pairs]
     todo = {k: p for k, p in zip(keys, pairs, strict=True) if k not in _SCORED}
     if todo:
         def one(p):

@@ -27,12 +27,6 @@ def paired_verdict(a: float, se_a: float, b: float, se_b: float, names=("A", "B"
     return names[0] if a < b else names[1]
 
 
-def z_score(a: float, se_a: float, b: float, se_b: float) -> float:
-    """(a - b) / (se_a + se_b): at least the paired z's magnitude is this (NaN where undefined)."""
-    se = se_a + se_b
-    return (a - b) / se if se > 0 else (0.0 if a == b else math.copysign(math.inf, a - b))
-
-
 @dataclass(frozen=True)
 class Across:
     """The median of per-frame ratios (A / B) with its bootstrap interval over frames, the
