@@ -25,6 +25,7 @@ import numpy as np
 
 from .errors import SSCTError
 from .files import write_npz_atomic
+from .preflight import cpu_model  # noqa: F401  (its old home)
 
 FORMAT_VERSION = 1
 DATA_DIR = Path("tests") / "data"                      # relative to the repository root
@@ -35,17 +36,6 @@ SCENES_RES = (64, 64)                                   # ... their size, roughn
 SCENES_ROUGHNESS = 0.1
 SCENES_SPP = (4, 8)                                     # direct, albedo
 REFERENCE_FIELDS = ("radiance", "variance", "onscreen", "screen", "screen_variance", "screen_ray", "spp")
-
-
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo), else platform.processor()."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def frame_id(case) -> str:

@@ -19,6 +19,7 @@ Mitsuba's path state holds them) and its per-pixel accumulators (REFERENCE_PIXEL
 from __future__ import annotations
 
 import os
+import platform
 from pathlib import Path
 
 from .errors import SSCTError
@@ -107,6 +108,17 @@ def path_held_bytes(res, frames: int, layers: int = 1, references: int = 2) -> f
 STAGE_NAMES = {"gbuffer": "the GBuffer", "prefilter mip": "the MIP pyramid",
                "prefilter gaussian": "the Gaussian stack", "prefilter gaussian-pyramid": "the Gaussian pyramid",
                "trace": "the tracer's lanes", "reference": "a reference batch"}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else platform.processor()."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def machine_memory() -> int:

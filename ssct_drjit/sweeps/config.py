@@ -22,7 +22,9 @@ from ..trace.params import TraceParams
 CONFIG_VERSION = 1
 
 
-GRID_KEYS = ("scenes", "roughness", "filters", "cone_mappings", "res")
+GRID_KEYS = ("scenes", "roughness", "frames", "filters", "cone_mappings", "res")
+# `frames`: a list of {scene, roughness} tables, in place of scenes x roughness (e.g. the standard
+# set, exchange.STANDARD: pairs, not a product)
 
 
 # [quality] keys: every TraceParams field that is not a [grid] axis (declared once, in TraceParams)
@@ -113,25 +115,35 @@ def load_config(path: str | Path) -> Sweep:
     for k in grid:
         if k not in GRID_KEYS:
             raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(GRID_KEYS)})")
-    for key in ("scenes", "filters"):
+    if "frames" in grid and ("scenes" in grid or "roughness" in grid):
+        raise SSCTError(f"{path}: [grid] 'frames' names (scene, roughness) pairs: it replaces 'scenes' and 'roughness'")
+    for key in ("frames" if "frames" in grid else "scenes", "filters"):
         if not grid.get(key):
             raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
-    scenes = []
-    for s in grid["scenes"]:
+    if "frames" in grid:
+        pairs = []
+        for i, fr in enumerate(grid["frames"]):
+            if not isinstance(fr, dict) or set(fr) != {"scene", "roughness"}:
+                raise SSCTError(f"{path}: [grid] frames[{i}] must be a table {{scene = ..., roughness = ...}}, got {fr!r}")
+            pairs.append((fr["scene"], fr["roughness"]))
+    else:
+        pairs = list(itertools.product(grid["scenes"], grid.get("roughness", ["scene"])))
+    kept = {}
+    for s in dict.fromkeys(s for s, _ in pairs):
         if s in BUILTIN and assets_missing(s):
             print(f"ssct: {assets_missing(s)}", file=sys.stderr)
         elif s in BUILTIN:
-            scenes.append(s)
+            kept[s] = s
         else:
             p = (path.parent / s).resolve()
             if not p.is_file():
                 raise SSCTError(f"{path}: scene '{s}' is neither built-in nor a file ({p})")
-            scenes.append(str(p))
-    roughness = [None if (isinstance(r, str) and r == "scene") else float(r)
-                 for r in grid.get("roughness", ["scene"])]
+            kept[s] = str(p)
+    roughness = [None if (isinstance(r, str) and r == "scene") else float(r) for _, r in pairs]
     for r in roughness:
         if r is not None and not (0.0 <= r <= 1.0):
             raise SSCTError(f"{path}: [grid] roughness must lie in [0, 1] (a GGX alpha) or be 'scene', got {r}")
+    frames = [(kept[s], r) for (s, _), r in zip(pairs, roughness) if s in kept]
     for f in grid["filters"]:
         if f not in PREFILTERS:
             raise SSCTError(f"{path}: unknown filter '{f}' (choose from {', '.join(PREFILTERS)})")
@@ -170,12 +182,10 @@ def load_config(path: str | Path) -> Sweep:
     configs, seen = [], set()
     defaults = TraceParams()
     paths = _path_grid(path, cfg.get("path", {}))
-    for scene, r, wh, pth, flt, cone, *qv in itertools.product(
-            scenes, roughness, res, paths, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
+    for (scene, r), wh, pth, flt, cone, *qv in itertools.product(
+            frames, res, paths, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
         if scene in BUILTIN and not BUILTIN[scene].has_roughness_axis:
-            if r is not roughness[0]:
-                continue          # e.g. roughness-map: its own roughness, one configuration
-            r = None
+            r = None              # e.g. roughness-map: its own roughness, one configuration (`seen`)
         q = dict(zip(q_keys, qv))
         # keys that do not act on this configuration take their default (e.g. rays for
         # method 'ssct'), so the product grid holds each distinct configuration once

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..preflight import cpu_model
 from ..reference import status as reference_status
 
 from .config import Config, QUALITY_KEYS
@@ -54,6 +55,8 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
         "reference_spp": ref.info.get("spp"), "reference_rel_error": ref.info.get("noise_level"),
         **reference_status.row_columns(reference_status.status(ref.info)),   # a path's: all its frames' (score_path_config)
         "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
+        # the machine the timings are of: its CPU and 1-minute load average when scored
+        "cpu": cpu_model(), "load_1m": os.getloadavg()[0],
     }
 
 

@@ -1,0 +1,56 @@
+"""The standard set's committed table (reports/standard/) is made on the frames `ssct export
+--standard` writes: bench/configs/standard.toml holds exchange.STANDARD's frames, resolution and
+GBuffer/reference settings (the same frame keys, so the same references), and every built-in
+method; the [grid] `frames` key it needs refuses what it cannot read."""
+from pathlib import Path
+
+import pytest
+
+from ssct_drjit import exchange
+from ssct_drjit.errors import SSCTError
+from ssct_drjit.sweeps import load_config
+from ssct_drjit.sweeps.units import frame_spec
+from ssct_drjit.trace.methods import registry
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "bench" / "configs" / "standard.toml"
+
+
+def test_the_standard_config_is_the_exported_set():
+    sweep = load_config(CONFIG)
+    assert sweep.name == exchange.STANDARD.name
+    keys = [frame_spec(sweep, c).key for c in sweep.configs]
+    assert sorted(set(keys)) == sorted(s.key for s in exchange.STANDARD.specs())
+    pairs = {(c.scene, c.roughness) for c in sweep.configs}
+    assert pairs == set(exchange.STANDARD.frames)
+
+
+def test_the_standard_config_runs_every_built_in_method():
+    sweep = load_config(CONFIG)
+    builtin = {n for n, m in registry().items() if m.source == "built-in"}
+    assert builtin <= {dict(c.quality).get("method", "ssct") for c in sweep.configs}
+
+
+def _write(tmp_path, grid: str) -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text("version = 1\n[grid]\n" + grid + "filters = ['mip']\nres = ['32x24']\n")
+    return p
+
+
+def test_grid_frames_are_pairs_not_a_product(tmp_path):
+    sweep = load_config(_write(tmp_path, "frames = [{scene = 'spheres', roughness = 0.1}, "
+                                         "{scene = 'corridor', roughness = 0.2}]\n"))
+    assert [(c.scene, c.roughness) for c in sweep.configs] == [("spheres", 0.1), ("corridor", 0.2)]
+
+
+@pytest.mark.parametrize("grid, says", [
+    ("frames = [{scene = 'spheres', roughness = 0.1}]\nscenes = ['spheres']\n", "replaces"),
+    ("frames = [{scene = 'spheres'}]\n", "frames[0]"),
+    ("frames = []\n", "non-empty 'frames'"),
+    ("frames = [{scene = 'spheres', roughness = 2.0}]\n", "[0, 1]"),
+    ("frames = [{scene = 'nowhere.xml', roughness = 0.1}]\n", "nowhere.xml"),
+])
+def test_grid_frames_errors_name_the_key(tmp_path, grid, says):
+    with pytest.raises(SSCTError, match=None) as e:
+        load_config(_write(tmp_path, grid))
+    assert says in str(e.value) and "\n" not in str(e.value)
