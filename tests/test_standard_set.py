@@ -18,7 +18,7 @@ CONFIG = ROOT / "bench" / "configs" / "standard.toml"
 
 def test_the_standard_config_is_the_exported_set():
     sweep = load_config(CONFIG)
-    assert sweep.name == exchange.STANDARD.name
+    assert sweep.name == "standard"      # reports/standard/, by the reports' naming
     keys = [frame_spec(sweep, c).key for c in sweep.configs]
     assert sorted(set(keys)) == sorted(s.key for s in exchange.STANDARD.specs())
     pairs = {(c.scene, c.roughness) for c in sweep.configs}

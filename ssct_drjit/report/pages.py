@@ -14,6 +14,7 @@ from ..files import write_table_atomic, write_text_atomic
 from ..reference.status import counts, counts_line, mark
 from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
+from .standard import is_standard, standard_md
 from .tables import budget_answer_md, content_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
 from .markup import _HEAD, _md_cells, _md_table_html, md_html
 from .temporal import temporal_answer_md, temporal_section
@@ -178,13 +179,15 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     answer = ("## Temporal stability on camera paths\n\n"
               + "\n".join(temporal_answer_md(df, mk) for mk in ("glossy", "discontinuity")) + "\n") if paths else ""
     tail = "\n## MIP against Gaussian (SSCT)" + (", still metrics (mean over each path's frames)" if paths else "") + "\n\n"
-    if methods:
+    if methods and not is_standard(df):
         answer += ("## Methods" + (" (still metrics, mean over each path's frames)" if paths else "") + "\n\n"
                    + "\n".join(methods_answer_md(df, m, mk) for m in metrics for mk in SCREEN_MASKS))
     if layers:
         answer += ("## Depth layers and the edge-aware depth filter\n\n"
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
                                for mk in SCREEN_MASKS))
+    if is_standard(df):
+        answer += standard_md(df) + "\n"
     budget = budget_answer_md(df)
     content = content_answer_md(df) if "content" in df and df["content"].nunique() > 1 else ""
     still = (budget + "\n" if budget else "") + (content + "\n" if content else "") + filter_answer_md(df)
@@ -195,7 +198,8 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     others = (set(df["method"].unique()) if "method" in df else set()) - {DEFAULT_METHOD}
     known = registry()
     cone_variants = others and all(m in known and known[m].reads_cones for m in others)
-    title = ("temporal stability on camera paths" if "path_motion" in df else
+    title = ("every built-in method on the standard frame set" if is_standard(df) else
+             "temporal stability on camera paths" if "path_motion" in df else
              "SSCT and its cone variants" if cone_variants else
              "SSCT, its probe fallback and stochastic SSR" if methods else
              "two depth layers and an edge-aware depth filter" if layers else "MIP against Gaussian")

@@ -76,3 +76,20 @@ def across(a, b, names=("A", "B")) -> Across:
     else:
         ans = UNDECIDED
     return Across(n, med, lo, hi, p, ans)
+
+
+def median_interval(x) -> tuple[int, float, float, float]:
+    """(n, median, low, high) of the finite values of x: the median with its bootstrap 95%
+    interval (NaN bounds below 3 values)."""
+    from scipy import stats
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n == 0:
+        return 0, float("nan"), float("nan"), float("nan")
+    med = float(np.median(x))
+    if n < 3 or np.ptp(x) == 0:
+        return n, med, (float("nan") if n < 3 else med), (float("nan") if n < 3 else med)
+    ci = stats.bootstrap((x,), np.median, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
+                         method="percentile", random_state=np.random.default_rng(SEED)).confidence_interval
+    return n, med, float(ci.low), float(ci.high)
