@@ -52,15 +52,15 @@ test-all: setup
 	$(BIN)/python -m pytest -q -m '' $(XDIST)
 
 # the default tests once per LLVM target this CPU runs ($SSCT_LLVM_TARGET: instruction set and
-# vector width, ssct_drjit/llvm_target.py), so a tolerance too tight for another CPU fails here;
-# each target is probed first in a fresh process (`python -m ssct_drjit.llvm_target`), and one
+# vector width, ssct_drjit/base/llvm_target.py), so a tolerance too tight for another CPU fails here;
+# each target is probed first in a fresh process (`python -m ssct_drjit.base.llvm_target`), and one
 # whose kernels fail to compile or abort LLVM is skipped with its one-line reason;
 # TARGETS="avx2 sse42-fma" picks some, PYTEST_ARGS="-m ''" runs the slow tests too
 TARGETS ?=
 PYTEST_ARGS ?=
 test-isa: setup
 	@set -e; targets="$(TARGETS)"; \
-	targets="$$($(BIN)/python -m ssct_drjit.llvm_target $$targets)"; \
+	targets="$$($(BIN)/python -m ssct_drjit.base.llvm_target $$targets)"; \
 	[ -n "$$targets" ] || { echo "test-isa: no LLVM target runs here"; exit 1; }; \
 	for t in $$targets; do echo "== SSCT_LLVM_TARGET=$$t"; \
 	  SSCT_LLVM_TARGET=$$t $(BIN)/python -m pytest -q $(XDIST) $(PYTEST_ARGS); done

@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import numpy as np
     from reference_cost import cpu_name
-    from ssct_drjit import budget as B
+    from ssct_drjit.measure import budget as B
     W, H = (int(x) for x in a.res.split("x"))
     rng = np.random.default_rng(0)
     r0 = np.exp(rng.normal(-1.0, 1.0, (H, W, 3)))

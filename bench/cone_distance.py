@@ -26,8 +26,8 @@ from sweep_tables import emit  # noqa: E402
 
 
 def measure(config: str) -> list[dict]:
-    from ssct_drjit import budget as B
-    from ssct_drjit.metrics import relmse
+    from ssct_drjit.measure import budget as B
+    from ssct_drjit.measure.metrics import relmse
     from ssct_drjit.pipeline import prepare_frame
     from ssct_drjit.sweeps import config_params, frame_spec, load_config
     sweep = load_config(config)

@@ -35,7 +35,7 @@ from ssct_drjit.cli.args import add_res                                   # noqa
 from ssct_drjit.sweeps.cluster import distributed_sweep, local_threads       # noqa: E402
 from ssct_drjit.sweeps import run_sweep                                    # noqa: E402
 from ssct_drjit.sweeps import build_table, load_config               # noqa: E402
-from ssct_drjit.variant import use_variant                                 # noqa: E402
+from ssct_drjit.base.variant import use_variant                                 # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -42,9 +42,9 @@ def child(out: str, scene: str, bucket: str) -> None:
     import numpy as np
     import ssct_drjit
     ssct_drjit.use_variant()
-    from ssct_drjit import case_inputs as ci
-    from ssct_drjit import golden
-    from ssct_drjit import thresholds as th
+    from ssct_drjit.ci import case_inputs as ci
+    from ssct_drjit.ci import golden
+    from ssct_drjit.ci import thresholds as th
     from ssct_drjit.trace import TraceParams, trace
     case = next(c for c in th.cases() if c.scene == scene and c.bucket == bucket and c.id.endswith("-mip"))
     _, store = ci.load(golden.inputs_file())
@@ -65,8 +65,8 @@ def main() -> int:
         child(args.child, args.scene, args.bucket)
         return 0
     import numpy as np
-    from ssct_drjit import llvm_target
-    from ssct_drjit.case_inputs import cpu_model
+    from ssct_drjit.base import llvm_target
+    from ssct_drjit.ci.case_inputs import cpu_model
     flags = Path("/proc/cpuinfo").read_text()
     isas = ["sse4.2", "avx"] + (["avx2"] if " avx2" in flags else []) + (["avx512"] if " avx512f" in flags else [])
     with tempfile.TemporaryDirectory() as d:

@@ -33,9 +33,9 @@ OLD = dict(rays=64, sampling="random", max_runs=32, min_runs=4, adaptive=False) 
 def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
     import numpy as np
 
-    from ssct_drjit import budget as B
+    from ssct_drjit.measure import budget as B
     from ssct_drjit.gbuffer.settings import GBufferSettings
-    from ssct_drjit.metrics import relmse
+    from ssct_drjit.measure.metrics import relmse
     from ssct_drjit.pipeline import FrameSpec, prepare_frame
     from ssct_drjit.trace import TraceParams
     from ssct_drjit.trace.params import FILTERS
@@ -73,7 +73,7 @@ def measure(res, scenes=SCENES, alphas=ALPHAS) -> list[dict]:
 
 
 def table(rows, res, load) -> str:
-    from ssct_drjit import budget as B
+    from ssct_drjit.measure import budget as B
     head = ["scene", "alpha", "cone part", "old rays", "old s", "old floor", "new rays", "new s", "new floor",
             "old / new rays", "equal noise: new rays", "s", "old / new rays", "mean z^2 old vs new"]
     out = [f"R2 at {res[0]}x{res[1]}: old = independent runs of 64 rays, 4 runs for every pixel; new = "

@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     ssct_drjit.use_variant()
-    from ssct_drjit.llvm_target import current
+    from ssct_drjit.base.llvm_target import current
     from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame
     from ssct_drjit.trace import TraceParams, trace
     from ssct_drjit.trace import march as M

@@ -5,7 +5,7 @@
 
 (the same as `ssct bench`). Writes <out>/frame_time.md (the tables) and frame_time.json
 (every number). All figures come from this one run on this machine; see
-ssct_drjit/frame_bench.py for what each column measures.
+ssct_drjit/measure/frame_bench.py for what each column measures.
 """
 from __future__ import annotations
 

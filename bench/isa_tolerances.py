@@ -1,5 +1,5 @@
 """What another CPU changes: the CI quantities under every LLVM target this machine runs
-(`ssct_drjit.llvm_target`: instruction set and vector width), against the host's.
+(`ssct_drjit.base.llvm_target`: instruction set and vector width), against the host's.
 
     python bench/isa_tolerances.py [-o bench/results]
 
@@ -28,15 +28,15 @@ def child(out: Path) -> None:
     import numpy as np
     import ssct_drjit
     ssct_drjit.use_variant()
-    from ssct_drjit import llvm_target
-    from ssct_drjit import thresholds as th
+    from ssct_drjit.base import llvm_target
+    from ssct_drjit.ci import thresholds as th
     from ssct_drjit.prefilter import PREFILTERS
     from ssct_drjit.scenes import MARCH_SCENES
     from ssct_drjit.testing.numpy_tracer import np_trace
     from ssct_drjit.trace import CONE_MAPPINGS, TraceParams, trace
     from ssct_drjit.trace.params import MARCHES
     import test_trace_scenes as tts
-    from ssct_drjit.case_inputs import scene_gbuffer
+    from ssct_drjit.ci.case_inputs import scene_gbuffer
     metrics = {c.id: th.measure_case(c)["values"] for c in th.cases()}
     numpy_cmp = {}
     for scene in MARCH_SCENES:
@@ -66,8 +66,9 @@ def main(argv=None) -> int:
     if args.child:
         child(Path(args.child))
         return 0
-    from ssct_drjit import golden, llvm_target
-    from ssct_drjit import thresholds as th
+    from ssct_drjit.ci import golden
+    from ssct_drjit.base import llvm_target
+    from ssct_drjit.ci import thresholds as th
     import test_trace_scenes as tts
     os.environ.setdefault("SSCT_CACHE_DIR", os.environ.get("SSCT_TEST_CACHE_DIR")
                           or str(ROOT / ".cache" / "test-references"))

@@ -30,7 +30,7 @@ import numpy as np
 import ssct_drjit
 ssct_drjit.use_variant()
 import drjit as dr
-from ssct_drjit import llvm_target
+from ssct_drjit.base import llvm_target
 from ssct_drjit.probe.bake import Probe
 from ssct_drjit.probe.filter import prefilter_probe
 rng = np.random.default_rng(0)
@@ -58,12 +58,12 @@ def run(target: str) -> tuple[str, str]:
 
 
 def main(argv=None) -> int:
-    from ssct_drjit import llvm_target
+    from ssct_drjit.base import llvm_target
     targets = (argv if argv is not None else sys.argv[1:]) or ["avx2-w16"]
     here = llvm_target.available()
     OUT.mkdir(parents=True, exist_ok=True)
     import ssct_drjit
-    from ssct_drjit.case_inputs import cpu_model
+    from ssct_drjit.ci.case_inputs import cpu_model
     ssct_drjit.use_variant()
     lines = [f"`python bench/llvm_w16_split.py {' '.join(targets)}` on {cpu_model()}, LLVM's host CPU {llvm_target.current()[0]} "
              f"(flags: {', '.join(sorted(f for f in llvm_target.host_flags() if f.startswith('avx512')) or ['no avx512'])})", ""]

@@ -22,7 +22,7 @@ import ssct_drjit  # noqa: E402
 ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
-from ssct_drjit.llvm_target import current  # noqa: E402
+from ssct_drjit.base.llvm_target import current  # noqa: E402
 
 Float, UInt32, Bool = dr.llvm.Float, dr.llvm.UInt32, dr.llvm.Bool
 N, M = 1 << 21, 1 << 20

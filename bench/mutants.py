@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     print(f"{len(mutants)} mutants (+ the unmutated code); references cached in {cache}", file=sys.stderr)
     rows = run(mutants, args.quick, cache, progress=lambda s: print(s, file=sys.stderr, flush=True))
     sys.path.insert(0, str(ROOT))
-    from ssct_drjit import golden, thresholds as th
+    from ssct_drjit.ci import golden, thresholds as th
     n_golden = len(golden.cases())
     n_th = len(th.load(ROOT / th.REPO_FILE)[1])
     cmd = "python bench/mutants.py" + (" --quick" if args.quick else "") + \

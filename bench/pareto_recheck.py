@@ -29,7 +29,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     from ssct_drjit import use_variant
     use_variant()
-    from ssct_drjit.llvm_target import current
+    from ssct_drjit.base.llvm_target import current
     from ssct_drjit.pipeline import prepare_frame, score
     from ssct_drjit.sweeps import frame_spec, load_config
     from ssct_drjit.trace import TraceParams

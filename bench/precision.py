@@ -6,7 +6,7 @@ how far the outputs move.
 For every built-in scene (GGX alpha 0.1 where the scene has roughness keys; `roughness-map`
 keeps its stripes) and both pre-filters, `trace` runs with TraceParams(precision='float32')
 and 'float64' (Dr.Jit Float64 / Array3f64 kernels and a float64 pre-filter, see
-ssct_drjit/jit_types.py) on the same GBuffer, and `ssct_drjit.precision.compare` gives:
+ssct_drjit/base/jit_types.py) on the same GBuffer, and `ssct_drjit.base.precision.compare` gives:
 hit-mask differences (count, share of traced pixels), the largest and 99th-percentile
 relative reflection difference on pixels that hit in both (|a - b| / max(|b|, 1e-3 x the
 frame's largest float64 reflection), per channel, max over channels; b = the float64
@@ -29,7 +29,7 @@ mi = ssct_drjit.use_variant()
 from ssct_drjit.cli.args import add_res  # noqa: E402
 from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
-from ssct_drjit.precision import REL_FLOOR, compare  # noqa: E402
+from ssct_drjit.base.precision import REL_FLOOR, compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402

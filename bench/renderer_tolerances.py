@@ -25,12 +25,12 @@ sys.path.insert(0, str(ROOT))
 def _measure(entries, planted: bool) -> dict:
     import ssct_drjit
     ssct_drjit.use_variant()
-    from ssct_drjit import case_inputs as ci
-    from ssct_drjit import render_check as rc
+    from ssct_drjit.ci import case_inputs as ci
+    from ssct_drjit.ci import render_check as rc
     from ssct_drjit.gbuffer import render as gb
-    from ssct_drjit import golden
+    from ssct_drjit.ci import golden
     from ssct_drjit.gbuffer import integrator as integrators
-    from ssct_drjit import thresholds as th
+    from ssct_drjit.ci import thresholds as th
     _, gstore = ci.load(golden.inputs_file())
     _, tstore = ci.load(th.inputs_file())
     cases = {ci.frame_id(c): c for c in reversed(th.cases())}
@@ -74,9 +74,10 @@ def main() -> int:
         return 0
     import ssct_drjit
     ssct_drjit.use_variant()
-    from ssct_drjit import case_inputs as ci
-    from ssct_drjit import render_check as rc
-    from ssct_drjit import golden, llvm_target
+    from ssct_drjit.ci import case_inputs as ci
+    from ssct_drjit.ci import render_check as rc
+    from ssct_drjit.ci import golden
+    from ssct_drjit.base import llvm_target
     meta, store = ci.load(golden.inputs_file())
     entries = args.entries or sorted(store)
     load0 = os.getloadavg()[0]

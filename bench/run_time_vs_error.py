@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssct_drjit import use_variant                        # noqa: E402
 from ssct_drjit.cli.args import add_res                   # noqa: E402
-from ssct_drjit.metrics import HEADLINE_METRICS, metric    # noqa: E402
+from ssct_drjit.measure.metrics import HEADLINE_METRICS, metric    # noqa: E402
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
 from ssct_drjit.report.docs import WITHIN_SLACK             # noqa: E402
@@ -272,7 +272,7 @@ def main(argv=None):
         grid = SSCT_GRID
         for name, a in itertools.product(args.scenes, args.roughness):
             groups[FrameSpec(name, a, args.res, gbuffer=RUN_GBUFFER, reference=reference)] = grid
-    from ssct_drjit.llvm_target import current
+    from ssct_drjit.base.llvm_target import current
     cpu, _, width = current()
     machine = f"{cpu}, {width} lanes per SIMD packet, {os.cpu_count()} cores"
     rows = []

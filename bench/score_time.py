@@ -44,7 +44,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from ssct_drjit import use_variant
     use_variant()
-    from ssct_drjit.metrics import evaluate, flip_map, metric
+    from ssct_drjit.measure.metrics import evaluate, flip_map, metric
     from ssct_drjit.pipeline import frame_discontinuity, prepare_frame
     from ssct_drjit.sweeps import config_params, frame_spec, load_config, still_spec
     from ssct_drjit.trace import trace

@@ -39,7 +39,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     use_variant()
     import synthetic
-    from ssct_drjit.temporal import reproject, temporal_score
+    from ssct_drjit.measure.temporal import reproject, temporal_score
     from ssct_drjit.trace import TraceParams, trace
     lines = ["| alpha | method | temporal error (mean over frame pairs) | max | / floor |", "|---|---|---|---|---|"]
     for rough in args.rough:

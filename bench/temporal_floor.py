@@ -36,8 +36,8 @@ from sweep_tables import emit  # noqa: E402
 
 def pair_rows(prepared) -> list[dict]:
     """Per frame pair of a prepared path (floor 'seeds'), over glossy pixels: the numbers of the doc."""
-    from ssct_drjit.metrics import RELMSE_EPS
-    from ssct_drjit.temporal import temporal_score, warp
+    from ssct_drjit.measure.metrics import RELMSE_EPS
+    from ssct_drjit.measure.temporal import temporal_score, warp
     out = []
     for k in range(1, len(prepared.frames)):
         fr, pr, rp = prepared.frames[k], prepared.frames[k - 1], prepared.reprojections[k]

@@ -23,11 +23,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .budget import SCREEN_MASKS
-from .errors import SSCTError
+from .measure.budget import SCREEN_MASKS
+from .base.errors import SSCTError
 from .gbuffer.settings import GBufferSettings
 from .probe import ProbeParams
-from .metrics import DEFAULT_METRICS
+from .measure.metrics import DEFAULT_METRICS
 from .reference import ReferenceParams
 
 DEFAULT_MASKS = SCREEN_MASKS             # every score: the glossy pixels, on and off screen
@@ -92,7 +92,7 @@ class FrameSpec:
         """A stable hex digest of the spec (the same in every process and machine)."""
         d = [self.scene, self.roughness, list(self.res), [list(o) for o in self.overrides],
              self.gbuffer.key_dict(), asdict(self.reference), asdict(self.probe)]
-        from .keys import digest
+        from .base.keys import digest
         return digest(d + [list(self.path_frame)] if self.path_frame else d, 16)
 
     @property
@@ -179,7 +179,7 @@ def frame_masks(ref) -> dict[str, np.ndarray]:
     """all / glossy / onscreen / offscreen of a reference, the screen masks from its rungs
     (`budget.screen_masks`: on screen where R1 carries >= 90% of R0's energy; black pixels in
     neither)."""
-    from .budget import screen_masks
+    from .measure.budget import screen_masks
     return {"all": np.ones_like(ref.glossy), **screen_masks(ref.glossy, ref.radiance, ref.rung1())}
 
 
@@ -234,14 +234,14 @@ def frame_discontinuity(frame: Frame) -> np.ndarray:
     """The frame's discontinuity mask (`discontinuity`): glossy pixels whose footprint at the hit
     of SSCT with the seed's defaults (MIP; one tracer for every configuration of the frame, so
     that the mask is the frame's) straddles a depth discontinuity."""
-    from .discontinuity import seed_mask
+    from .measure.discontinuity import seed_mask
     return seed_mask(frame.gbuffer, frame.masks["glossy"])
 
 
 def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS) -> list:
     """MetricRows of a TraceResult of this frame's GBuffer against the frame's reference (the
     same result can be judged against the references of several seeds)."""
-    from .metrics import evaluate
+    from .measure.metrics import evaluate
     if "discontinuity" in masks and "discontinuity" not in frame.masks:
         frame.masks["discontinuity"] = frame_discontinuity(frame)
     chosen = {m: frame.masks[m] for m in masks if m in frame.masks}

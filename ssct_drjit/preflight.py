@@ -22,7 +22,7 @@ import os
 import platform
 from pathlib import Path
 
-from .errors import SSCTError
+from .base.errors import SSCTError
 
 GBUFFER_FLOATS = 40          # the channels on host and device, and the render's AOV buffers
 LAYER1_FLOATS = 20           # a second layer's channels and its render

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .reference import status as reference_status
-from .files import write_text_atomic
+from .base.files import write_text_atomic
 from .pipeline import DEFAULT_MASKS, FrameSpec, score
 
 
@@ -21,13 +21,13 @@ def run_scene(spec: FrameSpec, params, out, cache_dir=None, mode: str = "symboli
     from dataclasses import replace
 
     from tqdm import tqdm
-    from .exr import write_exr
+    from .base.exr import write_exr
     from .gbuffer import save_gbuffer
-    from .metrics import METRICS, flip_map
+    from .measure.metrics import METRICS, flip_map
     from .prefilter import PREFILTERS
     from .reference import save_reference
     from .report import scene_page, write_colorbar, write_heatmap
-    from .budget import cone_rung
+    from .measure.budget import cone_rung
     from .trace import write_png, write_trace_outputs
     from .preflight import check_spec, scene_label
     check_spec(spec, filters=tuple(PREFILTERS))
@@ -127,8 +127,8 @@ def write_budget(out: Path, frame, params, cones: dict, results: dict, images: d
     """The rungs of every filter's trace (budget.py): R1 as reference/screen.exr, R2 (shared)
     as exact/exact.exr, R3 as <filter>/cone.exr (R, G, B; variances where estimated), PNGs of
     each added to `images`. Returns (budget rows with a 'filter' key, info per filter)."""
-    from . import budget as B
-    from .exr import write_exr
+    from .measure import budget as B
+    from .base.exr import write_exr
     from .trace import write_png
     ref = frame.reference
     rgb = lambda a: {c: np.asarray(a[..., i], np.float32) for i, c in enumerate("RGB")}  # noqa: E731
@@ -192,7 +192,7 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 def console_summary(summary: dict) -> str:
     """What `ssct run` prints: the verdict per metric and mask (each filter's value, the reference's
     noise, the winner), the error budget's parts per filter, the timings: aligned tables."""
-    from .budget import PART_LABELS, PARTS
+    from .measure.budget import PART_LABELS, PARTS
     from .report.tables import winners
     rows = summary["metrics"]
     filters = list(dict.fromkeys(r["filter"] for r in rows))

@@ -46,7 +46,7 @@ def assert_wrote_trace(result, folder, out, W, H):
     channels, the trace parameters its header records)."""
     import json
     import numpy as np
-    from ssct_drjit.exr import read_exr
+    from ssct_drjit.base.exr import read_exr
     assert result.returncode == 0, result.stderr
     assert "wrote " + ", ".join(f"{out}/{f}" for f in TRACE_FILES) in result.stdout, result.stdout
     assert sorted(p.name for p in (folder / out).iterdir()) == sorted(TRACE_FILES)

@@ -45,7 +45,7 @@ def skip_without_assets(name: str) -> None:
 
 
 def pytest_report_header(config):
-    from ssct_drjit import llvm_target
+    from ssct_drjit.base import llvm_target
     return f"LLVM target: {llvm_target.requested()} (${llvm_target.ENV_VAR}; `make test-isa` runs each)"
 
 

@@ -8,8 +8,8 @@ from ssct_drjit import SSCTError
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit import brdf_table  # noqa: E402
-from ssct_drjit.exr import write_exr  # noqa: E402
+from ssct_drjit.optics import brdf_table  # noqa: E402
+from ssct_drjit.base.exr import write_exr  # noqa: E402
 from ssct_drjit.gbuffer import load_gbuffer, render_gbuffer, save_gbuffer  # noqa: E402
 from ssct_drjit.scenes import load_scene  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402

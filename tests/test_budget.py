@@ -1,4 +1,4 @@
-"""The error budget (ssct_drjit/budget.py): rungs R0..R4 between the reference and SSCT, parts
+"""The error budget (ssct_drjit/measure/budget.py): rungs R0..R4 between the reference and SSCT, parts
 that add up to the total, R1 against an independent shadow-ray estimate, R2's convergence, and
 a mirror floor where every part but the screen limit is ~0."""
 from dataclasses import replace
@@ -10,7 +10,7 @@ import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit import budget as B  # noqa: E402
+from ssct_drjit.measure import budget as B  # noqa: E402
 from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.reference import ReferenceParams  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
@@ -45,7 +45,7 @@ def test_parts_add_up_to_the_total(scene, roughness, flt):
                 continue
             assert abs(sum(parts) - total) <= 1e-9 * max(1.0, abs(total)), (mask, metric, parts, total)
     # the total is SSCT's own relMSE against the reference, as the metrics report it
-    from ssct_drjit.metrics import relmse
+    from ssct_drjit.measure.metrics import relmse
     want = relmse(b.rungs["ssct"], b.rungs["reference"], f.masks["glossy"])[0]
     assert b.value("part", "total", "glossy", "relmse") == pytest.approx(want, rel=1e-12)
     assert b.value("rung", "ssct", "glossy", "relmse") == pytest.approx(want, rel=1e-12)
@@ -160,7 +160,7 @@ def test_run_writes_the_rungs_and_the_budget(tmp_path):
                  and r["mask"] == "glossy" and r["metric"] == "relmse" and r["name"] == "total"]
         assert len(parts) == 4 and sum(parts) == pytest.approx(total[0], rel=1e-9)
         assert (tmp_path / flt / "cone.exr").is_file()
-    from ssct_drjit.exr import read_exr
+    from ssct_drjit.base.exr import read_exr
     ch, _ = read_exr(tmp_path / "reference" / "screen.exr")
     assert {"R", "G", "B", "variance.R"} <= set(ch)
     ch, _ = read_exr(tmp_path / "exact" / "exact.exr")
@@ -218,7 +218,7 @@ def test_the_report_page_shows_the_budget_as_tables():
 
 def test_budget_rows_say_which_image_each_metric_compared():
     """Issue 50: HDR-FLIP compares the composites, relMSE the reflections; the rows say so."""
-    from ssct_drjit.budget import split
+    from ssct_drjit.measure.budget import split
     rng = np.random.default_rng(0)
     r0 = rng.uniform(0.1, 1.0, (6, 8, 3))
     rungs = {"reference": r0, "screen": r0 * 0.9, "exact": r0 * 0.8, "cone": r0 * 0.7, "ssct": r0 * 0.6}

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import ssct_drjit
-from ssct_drjit import golden, pipeline
+from ssct_drjit import pipeline
+from ssct_drjit.ci import golden
 from ssct_drjit.trace import trace
 
 ssct_drjit.use_variant()
@@ -54,7 +55,7 @@ def test_the_probe_convolution_is_keyed_by_the_probe_content():
 
 
 def test_an_exact_rung_is_keyed_by_the_gbuffer_and_mask_content():
-    from ssct_drjit import case_inputs, thresholds as th
+    from ssct_drjit.ci import case_inputs, thresholds as th
     from ssct_drjit.sweeps import score as sc
     case = _case("mirror-wall-medium-mip")
     frame = case_inputs.frame(th.inputs_file(), case, seed=0)
@@ -73,7 +74,7 @@ def test_an_exact_rung_is_keyed_by_the_gbuffer_and_mask_content():
 def test_a_rerendered_gbuffer_shares_a_prefilter_with_the_committed_one_only_if_equal():
     """The issue's case: the committed inputs and a render of the same spec on this CPU in one
     process. They share a pre-filter exactly when their content is bitwise equal."""
-    from ssct_drjit.case_inputs import needs, spec_of
+    from ssct_drjit.ci.case_inputs import needs, spec_of
     from ssct_drjit.gbuffer import render_gbuffer
     from ssct_drjit.scenes import load_scene
     case = _case("mirror-wall-medium-mip")

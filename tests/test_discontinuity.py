@@ -1,4 +1,4 @@
-"""The discontinuity mask (issue 27 item 4, `ssct_drjit/discontinuity.py`): footprints that
+"""The discontinuity mask (issue 27 item 4, `ssct_drjit/measure/discontinuity.py`): footprints that
 straddle a depth step, sky next to a surface, and the half-occluded lobe's pixels."""
 import numpy as np
 
@@ -7,7 +7,7 @@ from ssct_drjit import use_variant
 mi = use_variant()
 
 import synthetic  # noqa: E402
-from ssct_drjit.discontinuity import cone_half_angle, straddles  # noqa: E402
+from ssct_drjit.measure.discontinuity import cone_half_angle, straddles  # noqa: E402
 from ssct_drjit.pipeline import CI_GBUFFER, CI_REFERENCE, FrameSpec, evaluate_result, prepare_frame  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 from ssct_drjit.trace.cones import cone_ggx_energy, cone_roughness  # noqa: E402
@@ -33,7 +33,7 @@ def test_the_cone_angle_is_the_tracers():
 
 
 def test_the_half_occluded_lobe_is_in_the_mask_and_open_floor_is_not():
-    from ssct_drjit.discontinuity import discontinuity_mask
+    from ssct_drjit.measure.discontinuity import discontinuity_mask
     g = synthetic.half_occluded(rough=0.3)
     p = TraceParams()
     m = discontinuity_mask(g, trace(g, p))

@@ -98,7 +98,7 @@ def test_a_full_output_disk_is_one_line_and_leaves_no_truncated_file(mounts, tmp
         if p.suffix == ".png":
             iio.imread(p)                 # whole, or not there
         if p.suffix == ".exr":
-            from ssct_drjit.exr import read_exr
+            from ssct_drjit.base.exr import read_exr
             read_exr(p)
 
 
@@ -144,7 +144,7 @@ def test_a_cache_write_error_warns_and_cleans(monkeypatch, tmp_path, capsys, mi)
     assert not [q for q in tmp_path.rglob("*") if ".tmp" in q.name]
     monkeypatch.setattr(storage, "save_reference", real)
     key = storage.cache_key(g, p)
-    from ssct_drjit import keys
+    from ssct_drjit.base import keys
     folder = keys.location("reference", key, tmp_path)
     stale = folder.with_name(folder.name + f".tmp{dead.pid}")
     stale.mkdir(parents=True)

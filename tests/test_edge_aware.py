@@ -13,7 +13,7 @@ mi = ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.jit_types import jit_types  # noqa: E402
+from ssct_drjit.base.jit_types import jit_types  # noqa: E402
 from ssct_drjit.testing import numpy_prefilter as hp  # noqa: E402
 from ssct_drjit.trace import params as trace_params  # noqa: E402
 

@@ -16,7 +16,7 @@ mi = ssct_drjit.use_variant()
 from pathlib import Path  # noqa: E402
 
 import cli_helpers  # noqa: E402
-from ssct_drjit import exchange, gate  # noqa: E402
+from ssct_drjit.outside import exchange, gate  # noqa: E402
 
 RES = "48x36"
 ROOT = Path(__file__).resolve().parents[1]
@@ -144,7 +144,7 @@ def test_bad_test_images_are_one_line_errors(exported, tmp_path):
     nan[3, 4, 1] = np.nan
     write_test_exr(tmp_path / "nan.exr", nan)
     write_test_exr(tmp_path / "neg.exr", r - 1.0)
-    from ssct_drjit.exr import write_exr
+    from ssct_drjit.base.exr import write_exr
     write_exr(tmp_path / "y.exr", {"Y": r[..., 0]})
     cases = {tiff: "a TIFF file, not OpenEXR", small: f"is {e.gbuffer.width}x{e.gbuffer.height}",
              tmp_path / "nan.exr": "channel 'G' has 1 NaN/Inf", tmp_path / "neg.exr": "negative pixel",
@@ -168,7 +168,7 @@ def test_gate_bad_input_exits_2(exported, tmp_path):
 
 def test_gate_margins_are_not_below_the_suites_pooled_spread():
     """gate.POOLED_REL_SD follows tests/thresholds.toml's measured pooled relative sd."""
-    from ssct_drjit import thresholds as th
+    from ssct_drjit.ci import thresholds as th
     meta, _ = th.load(ROOT / th.REPO_FILE)
     for m, v in meta["pooled_rel_sd"].items():
         assert gate.POOLED_REL_SD[m.replace("_", "-")] >= v, (m, v)
@@ -279,13 +279,13 @@ def test_an_exr_of_the_wrong_size_is_refused_from_its_header(exported, tmp_path)
 
 
 def ssctError():
-    from ssct_drjit.errors import SSCTError
+    from ssct_drjit.base.errors import SSCTError
     return SSCTError
 
 
 def _read_all_s(path):
     import time
-    from ssct_drjit.exr import read_exr
+    from ssct_drjit.base.exr import read_exr
     t0 = time.perf_counter()
     read_exr(path)
     return time.perf_counter() - t0
@@ -325,7 +325,7 @@ def test_export_refuses_roughness_with_roughness_values(tmp_path):
 
 def test_written_exrs_have_the_umasks_mode(tmp_path):
     import os
-    from ssct_drjit.exr import _umask, write_exr
+    from ssct_drjit.base.exr import _umask, write_exr
     p = write_exr(tmp_path / "a.exr", {"R": np.ones((4, 4))})
     assert os.stat(p).st_mode & 0o777 == 0o666 & ~_umask()
 

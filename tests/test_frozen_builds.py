@@ -14,7 +14,7 @@ use_variant()
 
 import drjit as dr  # noqa: E402
 
-from ssct_drjit.jit_types import jit_types  # noqa: E402
+from ssct_drjit.base.jit_types import jit_types  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.prefilter import registry as R  # noqa: E402
 

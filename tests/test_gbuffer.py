@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ssct_drjit import SSCTError
-from ssct_drjit.exr import read_exr, write_exr
+from ssct_drjit.base.exr import read_exr, write_exr
 from ssct_drjit.gbuffer import (GEOMETRY_AOVS, load_gbuffer, pixel_centre_sensor, render_gbuffer,
                                 save_gbuffer)
 from ssct_drjit.scenes import load_scene

@@ -1,7 +1,7 @@
 """Golden outputs (tests/golden.npz): the tracer's reflection, confidence, hits and steps per CI
 case at 64x48, traced on the committed inputs (tests/data/golden_inputs.npz: no Mitsuba call,
 `no_mitsuba` makes every render fail), against the stored ones within tolerances measured from
-float32 noise (`ssct_drjit.golden`). Run alone: `pytest tests/test_golden.py` (or `-m golden`).
+float32 noise (`ssct_drjit.ci.golden`). Run alone: `pytest tests/test_golden.py` (or `-m golden`).
 
 A failing case writes golden_new.exr, golden_old.exr and golden_diff.exr (with the flipped
 pixels) to artifacts/thresholds/<case>/ and names them. `ssct thresholds update` rewrites the
@@ -15,7 +15,7 @@ import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit import golden  # noqa: E402
+from ssct_drjit.ci import golden  # noqa: E402
 
 pytestmark = pytest.mark.golden
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +51,7 @@ def test_golden_file_covers_every_case():
 def test_committed_inputs_cover_every_case_and_are_the_ones_recorded():
     """tests/data/golden_inputs.npz holds every case's GBuffer (second layer, probe), small
     enough for the repository, and is the file the golden outputs were traced on."""
-    from ssct_drjit import case_inputs
+    from ssct_drjit.ci import case_inputs
     case_inputs.check_covers(INPUTS, CASES, golden.GOLDEN_RES)
     meta, store = case_inputs.load(INPUTS)
     assert META["inputs"] == {"file": INPUTS.name, "date": meta["date"], "cpu": meta["cpu"]}, \

@@ -1,6 +1,6 @@
 """The tracer's kernels give the same bits under every LLVM target: they contain no approximate
 instruction and no fast-math flag (checked on their IR), and a case of each kind traced under
-each target this CPU runs is bitwise the stored one (ssct_drjit/exact.py says why it holds)."""
+each target this CPU runs is bitwise the stored one (ssct_drjit/base/exact.py says why it holds)."""
 import json
 import os
 import re
@@ -21,7 +21,7 @@ import ssct_drjit
 ssct_drjit.use_variant()
 import drjit as dr
 dr.set_flag(dr.JitFlag.PrintIR, True)
-from ssct_drjit.target_probe import run
+from ssct_drjit.base.target_probe import run
 run()
 """
 
@@ -71,8 +71,9 @@ def test_each_kind_of_case_is_bitwise_the_same_under_every_target():
     against this process's outputs: every channel bitwise equal (measured here: all 173 golden
     cases, under avx2, avx2-w4, avx2-w16 and sse42-fma)."""
     import ssct_drjit
-    from ssct_drjit import golden, llvm_target
-    from ssct_drjit.target_probe import PROBE_CASES
+    from ssct_drjit.ci import golden
+    from ssct_drjit.base import llvm_target
+    from ssct_drjit.base.target_probe import PROBE_CASES
     ssct_drjit.use_variant()
     chosen = [c for c in golden.cases() if c.id in PROBE_CASES]
     here = {c.id: golden.trace_case(c) for c in chosen}

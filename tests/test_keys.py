@@ -1,9 +1,9 @@
-"""One owner of content keys and the cache layout (ssct_drjit/keys.py): a reference's and a
+"""One owner of content keys and the cache layout (ssct_drjit/base/keys.py): a reference's and a
 probe's key hold the code their pixels depend on, and every reader and writer of the cache
 uses the same layout."""
 import numpy as np
 
-from ssct_drjit import keys
+from ssct_drjit.base import keys
 
 
 def test_digest_is_canonical_json():

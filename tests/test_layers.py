@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import ssct_drjit  # noqa: F401  (points Dr.Jit at libLLVM)
-from ssct_drjit.errors import SSCTError
+from ssct_drjit.base.errors import SSCTError
 from ssct_drjit.gbuffer import load_gbuffer, render_gbuffer, save_gbuffer
 from ssct_drjit.scenes import load_scene
 from ssct_drjit.testing.mirror import exact_mirror_hits
@@ -101,7 +101,7 @@ def test_two_layer_gbuffer_file_round_trip_and_errors(box_mirror, tmp_path):
     assert h.layers == 2
     for name in ("depth", "normal", "direct"):
         np.testing.assert_array_equal(getattr(h.layer1, name), getattr(g.layer1, name))
-    from ssct_drjit.exr import read_exr, write_exr
+    from ssct_drjit.base.exr import read_exr, write_exr
     ch, header = read_exr(p)
     del ch["layer1.normal.Y"]
     attrs = {k: str(v) for k, v in header.items() if k.startswith("ssct.")}

@@ -1,7 +1,7 @@
 """libLLVM selection: newest >= 16, the user's variable wins, one clear sentence otherwise."""
 import pytest
 
-from ssct_drjit import _llvm
+from ssct_drjit.base import _llvm
 
 
 def _touch(d, *names):
@@ -63,7 +63,8 @@ def test_this_machine_is_configured():
 # --------------------------------------------------------------------------- LLVM targets
 
 def test_target_names_and_errors():
-    from ssct_drjit import SSCTError, llvm_target
+    from ssct_drjit import SSCTError
+    from ssct_drjit.base import llvm_target
     assert llvm_target.parse("host") is None
     assert llvm_target.parse("avx2").width == 8 and llvm_target.parse("avx2-w4").width == 4
     t = llvm_target.parse("znver3:+avx2,+fma:8")
@@ -80,7 +81,7 @@ def test_a_named_target_compiles_the_kernels(name):
     """$SSCT_LLVM_TARGET reaches Dr.Jit before the first kernel, and kernels run under it."""
     import subprocess
     import sys
-    from ssct_drjit import llvm_target
+    from ssct_drjit.base import llvm_target
     if name not in llvm_target.available():
         pytest.skip(f"this CPU cannot run target {name}")
     code = ("import ssct_drjit, drjit as dr; ssct_drjit.use_variant()\n"
@@ -97,7 +98,8 @@ def test_a_named_target_compiles_the_kernels(name):
 
 
 def test_a_target_this_cpu_lacks_is_refused_in_one_line(monkeypatch):
-    from ssct_drjit import SSCTError, llvm_target
+    from ssct_drjit import SSCTError
+    from ssct_drjit.base import llvm_target
     monkeypatch.setattr(llvm_target, "host_flags", lambda: {"sse4_2"})
     monkeypatch.setattr(llvm_target, "_applied", None)       # as in a process that set no target yet
     with pytest.raises(SSCTError, match="this CPU lacks avx2, fma"):
@@ -109,7 +111,7 @@ def test_a_target_whose_kernels_abort_llvm_is_skipped_with_its_reason(monkeypatc
     how to split the result of this operator!") is left out of `usable()` with one line naming
     it and the abort; the process asking survives."""
     import sys
-    from ssct_drjit import llvm_target
+    from ssct_drjit.base import llvm_target
     monkeypatch.setattr(llvm_target, "_PROBED", {})
     monkeypatch.setattr(llvm_target, "_REPORTED", set())
     abort = ("import os, sys; print('LLVM ERROR: Do not know how to split the result of this operator!', "
@@ -129,8 +131,8 @@ def test_the_probe_runs_every_kind_of_kernel_under_this_cpus_target():
     """The real probe: `target_probe` traces one case of each kind in a fresh process."""
     import subprocess
     import sys
-    from ssct_drjit import llvm_target
+    from ssct_drjit.base import llvm_target
     assert llvm_target.probe(llvm_target.requested()) is None
-    r = subprocess.run([sys.executable, "-m", "ssct_drjit.target_probe"], capture_output=True, text=True)
-    from ssct_drjit.target_probe import PROBE_CASES
+    r = subprocess.run([sys.executable, "-m", "ssct_drjit.base.target_probe"], capture_output=True, text=True)
+    from ssct_drjit.base.target_probe import PROBE_CASES
     assert r.returncode == 0 and r.stdout.startswith(f"{len(PROBE_CASES)} cases under "), r.stderr[-2000:]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ssct_drjit import SSCTError
-from ssct_drjit.exr import write_exr
-from ssct_drjit.metrics import (METRICS, RELMSE_EPS, SMAPE_EPS, evaluate, flip_map, metric,
+from ssct_drjit.base.exr import write_exr
+from ssct_drjit.measure.metrics import (METRICS, RELMSE_EPS, SMAPE_EPS, evaluate, flip_map, metric,
                                 standard_masks, tonemap)
 
 RNG = np.random.default_rng(1)
@@ -154,7 +154,7 @@ def test_every_metric_is_declared_once_and_the_sets_come_from_the_records():
     """A metric is one `Metric` record: its better direction, perceptual flag, headline and
     default place; METRICS, HIGHER_IS_BETTER, PERCEPTUAL, HEADLINE_METRICS and DEFAULT_METRICS
     are read from the records (pipeline's default is the same tuple)."""
-    from ssct_drjit import metrics as M
+    from ssct_drjit.measure import metrics as M
     from ssct_drjit.pipeline import DEFAULT_METRICS
     names = [m.name for m in M.METRIC_RECORDS]
     assert len(names) == len(set(names)) and list(M.METRICS) == names

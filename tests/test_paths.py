@@ -152,7 +152,7 @@ def test_the_path_page_plays_its_video_in_headless_chromium(tmp_path):
 
 
 def test_jod_without_colorvideovdp_fails_before_any_render(tmp_path):
-    from ssct_drjit.video_quality import available
+    from ssct_drjit.measure.video_quality import available
     if available():
         pytest.skip("ColorVideoVDP is installed here: the missing-package message cannot show")
     r = run_cli("path", "spheres", "--jod", "-o", "p", cwd=tmp_path)
@@ -163,7 +163,7 @@ def test_jod_without_colorvideovdp_fails_before_any_render(tmp_path):
 def test_jod_ranks_a_sequence_nearer_the_reference_higher():
     """ColorVideoVDP (optional): a sequence equal to the reference scores ~10 JOD, one with a
     flicker of 10% on alternate frames less, a larger flicker less still."""
-    from ssct_drjit.video_quality import available, jod
+    from ssct_drjit.measure.video_quality import available, jod
     if not available():
         pytest.skip("ColorVideoVDP is not installed (optional: pip install 'ssct-eval[video]'; it pulls PyTorch)")
     rng = np.random.default_rng(0)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import synthetic
-from ssct_drjit.temporal import reproject, temporal_score
+from ssct_drjit.measure.temporal import reproject, temporal_score
 from ssct_drjit.trace import TraceParams, trace
 
 pytestmark = pytest.mark.slow   # statistics over 8 x 12 SSSR frames of 64 rays (20 s): `make test-all` (CI) runs them

@@ -27,9 +27,9 @@ from ssct_drjit import SSCTError
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
-from ssct_drjit.jit_types import jit_types  # noqa: E402
+from ssct_drjit.base.jit_types import jit_types  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
-from ssct_drjit.precision import compare  # noqa: E402
+from ssct_drjit.base.precision import compare  # noqa: E402
 from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import MARCH_SCENES  # noqa: E402
 from ssct_drjit.trace import TRACE_CHANNELS, TraceParams, levels_needed, trace  # noqa: E402

@@ -93,7 +93,7 @@ def test_probe_file_round_trip_and_bad_files(dome_probe, tmp_path):
     np.testing.assert_array_equal(back.radiance, dome_probe.radiance)
     np.testing.assert_array_equal(back.distance, dome_probe.distance)
     np.testing.assert_allclose(back.position, dome_probe.position)
-    from ssct_drjit.exr import write_exr
+    from ssct_drjit.base.exr import write_exr
     z = np.zeros((8, 16), np.float32)
     write_exr(tmp_path / "no_b.exr", {"R": z, "G": z})
     with pytest.raises(SSCTError, match="no_b.exr: channel 'B' is missing"):

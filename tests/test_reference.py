@@ -136,7 +136,7 @@ def test_cli_reference_writes_files_and_uses_the_cache(tmp_path):
     import os
     import subprocess
     import sys
-    from ssct_drjit.exr import read_exr
+    from ssct_drjit.base.exr import read_exr
     env = {**os.environ, "SSCT_CACHE_DIR": str(tmp_path / "cache"), "CI": "1"}
     cmd = [sys.executable, "-m", "ssct_drjit.cli", "reference", "spheres", "--res", "16x12",
            "--spp-max", "256", "--spp-batch", "32", "--full-spp", "4", "-o", "ref"]

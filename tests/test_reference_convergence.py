@@ -117,7 +117,7 @@ def test_report_verdicts_on_unconverged_references_say_so(tmp_path):
 
 
 def test_gate_results_on_an_unconverged_reference_say_so(tmp_path):
-    from ssct_drjit import gate
+    from ssct_drjit.outside import gate
     res = [gate.Result("f1", "relmse", "glossy", 0.1, 0.2, False, "f1.exr", False),
            gate.Result("f2", "relmse", "glossy", 0.3, 0.2, False, "f2.exr", True)]
     assert res[0].state == "PASSED (reference unconverged)" and res[1].state == "FAILED"

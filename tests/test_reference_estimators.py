@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import pytest
 
-from ssct_drjit import render_check as rc
+from ssct_drjit.ci import render_check as rc
 
 RES = (32, 24)
 CASES = [("spheres", 0.3), ("veach-plates", 0.5), ("cbox-glossy", 0.2), ("occluders", 0.2),

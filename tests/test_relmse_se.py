@@ -2,7 +2,7 @@
 spread of relMSE over many re-drawn references (fixed seeds)."""
 import numpy as np
 
-from ssct_drjit.metrics import relmse, relmse_se
+from ssct_drjit.measure.metrics import relmse, relmse_se
 
 
 def _frame(seed=0, shape=(24, 32, 3)):
@@ -44,7 +44,7 @@ def test_the_sum_of_two_se_bounds_their_difference_spread():
 
 
 def test_the_relmse_metric_row_carries_it():
-    from ssct_drjit.metrics import evaluate
+    from ssct_drjit.measure.metrics import evaluate
     _, truth, a, _, var = _frame(seed=2)
     rows = {r.metric: r for r in evaluate(a, truth, metrics=["relmse", "rmse"], variance=var)}
     assert rows["relmse"].se == relmse_se(a, truth, var)

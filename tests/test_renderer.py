@@ -15,10 +15,10 @@ import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit import case_inputs as ci  # noqa: E402
-from ssct_drjit import render_check as rc  # noqa: E402
-from ssct_drjit import golden  # noqa: E402
-from ssct_drjit import thresholds as th  # noqa: E402
+from ssct_drjit.ci import case_inputs as ci  # noqa: E402
+from ssct_drjit.ci import render_check as rc  # noqa: E402
+from ssct_drjit.ci import golden  # noqa: E402
+from ssct_drjit.ci import thresholds as th  # noqa: E402
 
 GOLDEN_META, GOLDEN_STORE = ci.load(golden.inputs_file())
 THRESHOLD_META, THRESHOLD_STORE = ci.load(th.inputs_file())

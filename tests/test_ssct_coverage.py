@@ -9,8 +9,8 @@ from ssct_drjit import SSCTError, use_variant
 mi = use_variant()
 
 import synthetic  # noqa: E402
-from ssct_drjit import budget  # noqa: E402
-from ssct_drjit.metrics import relmse  # noqa: E402
+from ssct_drjit.measure import budget  # noqa: E402
+from ssct_drjit.measure.metrics import relmse  # noqa: E402
 from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.testing.numpy_tracer import np_trace  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402

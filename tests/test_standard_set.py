@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ssct_drjit import exchange
-from ssct_drjit.errors import SSCTError
+from ssct_drjit.outside import exchange
+from ssct_drjit.base.errors import SSCTError
 from ssct_drjit.sweeps import load_config
 from ssct_drjit.sweeps.units import frame_spec
 from ssct_drjit.trace.methods import registry
@@ -54,3 +54,20 @@ def test_grid_frames_errors_name_the_key(tmp_path, grid, says):
     with pytest.raises(SSCTError, match=None) as e:
         load_config(_write(tmp_path, grid))
     assert says in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_standard_config_runs_every_built_in_pre_filter():
+    from ssct_drjit.prefilter import PREFILTERS
+    sweep = load_config(CONFIG)
+    assert set(PREFILTERS) <= {c.filter for c in sweep.configs}
+
+
+def test_the_standard_report_section_names_every_frame():
+    import pandas as pd
+
+    from ssct_drjit.report.standard import is_standard, standard_md
+    df = pd.read_parquet(ROOT / "reports" / "standard" / "results.parquet")
+    assert is_standard(df) and not is_standard(df[df.scene != "spheres"])
+    md = standard_md(df)
+    for spec in exchange.STANDARD.specs():
+        assert f"| {exchange.frame_id(spec)} |" in md          # the folder names `ssct export --standard` writes

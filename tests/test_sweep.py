@@ -397,7 +397,7 @@ def test_dashboard_address_is_printed(tmp_path):
     assert "Dask dashboard: http://" in r.stdout and "1/8 configurations done" in r.stdout
 
 
-@pytest.mark.parametrize("name", ["filters", "methods", "layers", "cone-variants", "filters-512", "temporal", "content"])
+@pytest.mark.parametrize("name", ["filters", "methods", "layers", "cone-variants", "filters-512", "temporal", "content", "standard"])
 def test_committed_report_matches_its_table(tmp_path, name):
     """reports/NAME/README.md is what `ssct report` writes from the committed results.parquet."""
     from ssct_drjit.report import sweep_report

@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ssct_drjit.errors import SSCTError
+from ssct_drjit.base.errors import SSCTError
 from ssct_drjit.sweeps.rows import LOCK, FolderLock, build_table
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,10 +1,10 @@
-"""Temporal error (issue 27, `ssct_drjit/temporal.py`): reprojection by the GBuffer's positions
+"""Temporal error (issue 27, `ssct_drjit/measure/temporal.py`): reprojection by the GBuffer's positions
 is exact for a known camera motion, disocclusions are masked, and the temporal error of a
 static camera is the reference noise floor."""
 import numpy as np
 
 from ssct_drjit.gbuffer.camera import Camera
-from ssct_drjit.temporal import Reprojection, path_summary, reproject, temporal_score, warp
+from ssct_drjit.measure.temporal import Reprojection, path_summary, reproject, temporal_score, warp
 
 W, H = 64, 48
 

@@ -23,7 +23,7 @@ def test_near_static_path_scores_its_floor():
     use_variant()
     from ssct_drjit.paths import PathParams, PathSpec, prepare_path
     from ssct_drjit.pipeline import RUN_REFERENCE, FrameSpec
-    from ssct_drjit.temporal import temporal_score, warp
+    from ssct_drjit.measure.temporal import temporal_score, warp
     p = prepare_path(PathSpec(FrameSpec("spheres", res=(64, 48), reference=RUN_REFERENCE),
                               PathParams("drift", 6, 0.01)))
     ratios, to_var = [], []

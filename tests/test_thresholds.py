@@ -1,7 +1,7 @@
 """CI metric thresholds (tests/thresholds.toml): one test per entry, plus a guard on the reference.
 
 Each entry is measured exactly as `ssct thresholds update` measured its baseline
-(`ssct_drjit.thresholds.measure_case`), on the committed inputs it measured it on
+(`ssct_drjit.ci.thresholds.measure_case`), on the committed inputs it measured it on
 (tests/data/threshold_inputs.npz: GBuffer, probe and the reference of every baseline seed; no
 Mitsuba call, `no_mitsuba` makes every render fail). A failing entry writes
 the SSCT image, the reference, the error and the HDR-FLIP map as EXRs to
@@ -18,9 +18,9 @@ import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit import thresholds as th  # noqa: E402
-from ssct_drjit.exr import write_exr  # noqa: E402
-from ssct_drjit.metrics import flip_map  # noqa: E402
+from ssct_drjit.ci import thresholds as th  # noqa: E402
+from ssct_drjit.base.exr import write_exr  # noqa: E402
+from ssct_drjit.measure.metrics import flip_map  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "thresholds"
@@ -95,7 +95,7 @@ def _verdict(value, base, sd) -> str:
 
 
 def test_committed_inputs_cover_every_entry_and_are_the_ones_measured():
-    from ssct_drjit import case_inputs
+    from ssct_drjit.ci import case_inputs
     inputs = th.inputs_file()
     case_inputs.check_covers(inputs, [th.entry_case(e) for e in ENTRIES], th.CI_RES, META["seeds"])
     meta, _ = case_inputs.load(inputs)

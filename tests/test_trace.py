@@ -196,7 +196,7 @@ PROFILE_KEYS = {"march_kernel_s", "refine_kernel_s", "shade_kernel_s"}   # with 
 
 
 def test_outputs_and_timings(tmp_path):
-    from ssct_drjit.exr import read_exr
+    from ssct_drjit.base.exr import read_exr
     g = plane_and_wall(16, 16, rough=0.2)
     res = trace(g, TraceParams())
     t = res.timings

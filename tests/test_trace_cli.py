@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from ssct_drjit.exr import read_exr
+from ssct_drjit.base.exr import read_exr
 
 
 from cli_helpers import assert_one_line_error, run_cli as _cli  # noqa: E402

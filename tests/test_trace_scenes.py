@@ -54,7 +54,7 @@ MAX_ILL_FRACTION = 0.014
 
 @pytest.fixture(scope="module")
 def gbuffers(mi):
-    from ssct_drjit.case_inputs import SCENES_RES, SCENES_ROUGHNESS, scene_gbuffer
+    from ssct_drjit.ci.case_inputs import SCENES_RES, SCENES_ROUGHNESS, scene_gbuffer
     assert SCENES_RES == (W, H) and SCENES_ROUGHNESS == ROUGHNESS
     return scene_gbuffer
 

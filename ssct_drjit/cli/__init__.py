@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import typing
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 
 def res_type(text: str) -> tuple[int, int]:

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 from ..reference import status as reference_status
-from ..case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
-from ..errors import SSCTError
-from ..files import write_bytes_atomic, write_text_atomic
+from ..ci.case_inputs import DATA_DIR, GOLDEN_FILE, THRESHOLD_FILE
+from ..base.errors import SSCTError
+from ..base.files import write_bytes_atomic, write_text_atomic
 from . import args as A
 from .stages import add_cache_arg
 
@@ -18,7 +18,7 @@ from .stages import add_cache_arg
 def cmd_run(args) -> int:
     """GBuffer -> SSCT with every pre-filter -> reference (cached) -> metrics -> one HTML page."""
     from ..runpage import console_summary, run_scene
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
     spec = A.frame_spec(args, layers=params.layers)      # the GBuffer has the layers the tracer reads
@@ -40,7 +40,7 @@ def cmd_path(args) -> int:
     from ..paths import PathParams, animation_frames, render_path, series, webp_bytes
     from ..preflight import scene_label
     from ..report.temporal import curves_plot, path_page, path_table_md, path_verdicts
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args)
     try:
@@ -51,13 +51,13 @@ def cmd_path(args) -> int:
     spec = A.frame_spec(args, layers=params.layers)
     filters = tuple(args.filters)
     if args.jod:
-        from ..video_quality import INSTALL, available
+        from ..measure.video_quality import INSTALL, available
         if not available():                    # before any render
             raise SSCTError(f"--jod needs ColorVideoVDP: {INSTALL}")
     result = render_path(spec, path, params, filters=filters, cache_dir=args.cache_dir, variant=args.variant)
     jods = {}
     if args.jod:
-        from ..video_quality import path_jod
+        from ..measure.video_quality import path_jod
         jods = {f: path_jod(result.prepared, result.scores[f]) for f in filters}
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -112,7 +112,7 @@ def cmd_sweep(args) -> int:
     sweep = load_config(args.config)
     if args.dry_run:
         from ..sweeps import dry_run
-        from ..variant import use_variant
+        from ..base.variant import use_variant
         use_variant(args.variant)
         print(dry_run(sweep, args.output, cache_dir=args.cache_dir, calibrate=not args.no_calibrate,
                       variant=args.variant))
@@ -164,9 +164,9 @@ def repo_file(given: str | None, default: Path, flag: str) -> Path:
 def cmd_thresholds_update(args) -> int:
     """Re-measure the error thresholds (over reference seeds) and the golden outputs, write
     both, and print what changed against the files they replace."""
-    from .. import golden
-    from .. import thresholds as th
-    from ..variant import use_variant
+    from ..ci import golden
+    from ..ci import thresholds as th
+    from ..base.variant import use_variant
     use_variant(args.variant)
     command = (f"ssct thresholds update --sigmas {args.sigmas} --seeds {' '.join(map(str, args.seeds))} "
                f"--res {args.res[0]}x{args.res[1]}"
@@ -207,15 +207,15 @@ def cmd_thresholds_update(args) -> int:
 def _golden_update(args, progress) -> int:
     """Re-record the golden outputs and their per-case allowances (measured across loop modes,
     thread counts and every LLVM target this CPU runs), and print what changed."""
-    from .. import golden
-    from .. import thresholds as th
+    from ..ci import golden
+    from ..ci import thresholds as th
     cases = th.cases(args.scene or None, args.filter or None)
     ipath = args.inputs / GOLDEN_FILE.name
     gpath, diffs = golden.update(args.golden, case_list=cases, progress=progress, inputs=ipath,
                                  render=not args.keep_inputs, command=args.command)
     print(f"{'kept' if args.keep_inputs else 'wrote'} {ipath} ({_size(ipath)})")
     if not args.keep_inputs and not args.scene and not args.filter:
-        from .. import case_inputs
+        from ..ci import case_inputs
         spath = args.inputs / case_inputs.SCENES_FILE.name
         case_inputs.save(spath, case_inputs.render_scene_gbuffers(progress=progress), case_inputs.SCENES_RES, (),
                          args.command)
@@ -238,8 +238,8 @@ def _golden_update(args, progress) -> int:
 def cmd_bench(args) -> int:
     """A frame's anatomy (`frame_bench`) at each resolution, as a Markdown table (and JSON)."""
     import platform
-    from ..frame_bench import anatomy_table, frame_anatomy
-    from ..variant import use_variant
+    from ..measure.frame_bench import anatomy_table, frame_anatomy
+    from ..base.variant import use_variant
     mi = use_variant(args.variant)
     if args.repeats < 1:
         raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
@@ -248,7 +248,7 @@ def cmd_bench(args) -> int:
                         numpy_res=args.res[0],
                         progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
     load1 = os.getloadavg()
-    from ..case_inputs import cpu_model
+    from ..ci.case_inputs import cpu_model
     cpu = cpu_model()
     head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
             f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}"
@@ -283,8 +283,8 @@ def cmd_docs(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from .. import golden
-    from .. import thresholds as th
+    from ..ci import golden
+    from ..ci import thresholds as th
     from ..pipeline import DEFAULT_RES, RUN_GBUFFER, RUN_REFERENCE
     run = sub.add_parser("run", help="the main job on one scene: GBuffer, every pre-filter, HTML page")
     A.add_scene_args(run)

@@ -8,7 +8,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from . import args as A
 from .stages import add_accept_arg, add_cache_arg
 
@@ -19,14 +19,14 @@ def _warn(line: str) -> None:
 
 def cmd_export(args) -> int:
     """One export folder per roughness value: GBuffer, reference (R0, R1), camera, manifest."""
-    from ..exchange import export_frame, frame_id
+    from ..outside.exchange import export_frame, frame_id
     from ..preflight import check_spec
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     use_variant(args.variant)
     if args.standard and (args.config or args.scene):
         raise SSCTError("ssct export: --standard writes the standard set; give no scene or --config with it")
     if args.standard:
-        from ..exchange import STANDARD
+        from ..outside.exchange import STANDARD
         specs = STANDARD.specs()
     elif args.config:
         specs = config_specs(args.config)
@@ -53,8 +53,8 @@ def cmd_export(args) -> int:
         if ref.get("warning"):
             _warn(f"{frame_id(s)}: {ref['warning']}")
     if args.standard:
-        from ..exchange import standard_index
-        from ..files import write_text_atomic
+        from ..outside.exchange import standard_index
+        from ..base.files import write_text_atomic
         write_text_atomic(out / "standard.json", json.dumps(standard_index(specs), indent=2) + "\n")
     print(f"{len(specs)} frame(s) in {out}: render each GBuffer, write <frame>.exr holding L_glossy "
           "(docs/exchange.md), then `ssct check IMAGES --exports " + str(out) + " --thresholds T.toml`")
@@ -78,7 +78,7 @@ def config_specs(path) -> list:
 
 def cmd_check(args) -> int:
     """Score images against recorded thresholds: exit 0 when all pass, 1 when any fails."""
-    from .. import gate
+    from ..outside import gate
     results = gate.check(args.images, args.exports, args.thresholds, args.accept_implausible, _warn,
                          frames=args.frame)
     width = max(len(r.name) for r in results)
@@ -93,7 +93,7 @@ def cmd_check(args) -> int:
 
 
 def cmd_record(args) -> int:
-    from .. import gate
+    from ..outside import gate
     cmd = (f"ssct thresholds record {' '.join(map(str, args.images))} --exports {args.exports}"
            + "".join(f" --metric {m}" for m in args.metric or []) + "".join(f" --mask {m}" for m in args.mask or []))
     path = gate.record(args.images, args.exports, args.output, metrics=args.metric or gate.DEFAULT_METRICS,
@@ -140,8 +140,8 @@ def add_commands(sub) -> None:
 
 
 def add_record_command(ts) -> None:
-    from .. import gate
-    from ..metrics import METRICS
+    from ..outside import gate
+    from ..measure.metrics import METRICS
     from ..pipeline import MASK_NAMES
     rc = ts.add_parser("record", help="thresholds for `ssct check` from a baseline implementation's images")
     rc.add_argument("images", nargs="+", help="one .exr (one export) or a folder of <frame>.exr; several: "

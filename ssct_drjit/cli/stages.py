@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from . import args as A
 
 
@@ -104,7 +104,7 @@ def cmd_trace(args) -> int:
     from ..gbuffer import load_gbuffer
     from ..probe import load_probe
     from ..trace import timed_frames, timing_line, write_trace_outputs
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     use_variant(args.variant)
     params = A.trace_params(args, **({"fallback": "probe"} if args.probe else {}))
     if args.warm_frames < 0:
@@ -162,8 +162,8 @@ def cmd_reference(args) -> int:
 
 def cmd_metrics(args) -> int:
     import numpy as np
-    from ..exr import read_exr
-    from ..metrics import METRICS, evaluate, standard_masks
+    from ..base.exr import read_exr
+    from ..measure.metrics import METRICS, evaluate, standard_masks
 
     def rgb(path):
         ch, _ = read_exr(path)
@@ -182,7 +182,7 @@ def cmd_metrics(args) -> int:
         variance = np.stack([rch[f"variance.{c}"] for c in "RGB"], -1)
     glossy = rch["glossy"] > 0.5 if "glossy" in rch else np.ones(ref.shape[:2], bool)
     if all(f"screen.{c}" in rch for c in "RGB"):          # a reference with R1: the budget's masks
-        from ..budget import screen_masks
+        from ..measure.budget import screen_masks
         screen = np.stack([rch[f"screen.{c}"] for c in "RGB"], -1)
         masks = {"all": np.ones_like(glossy), **screen_masks(glossy, ref, screen)}
     else:
@@ -216,9 +216,9 @@ def cmd_metrics(args) -> int:
 def cmd_budget(args) -> int:
     """Another implementation's reflection image on a run's rungs (budget.external_budget)."""
     import numpy as np
-    from ..budget import PART_LABELS, SCREEN_MASKS, external_budget
-    from ..exchange import check_test_image, load_export
-    from ..exr import read_exr
+    from ..measure.budget import PART_LABELS, SCREEN_MASKS, external_budget
+    from ..outside.exchange import check_test_image, load_export
+    from ..base.exr import read_exr
     run = Path(args.run)
     ex = load_export(run, manifest_required=False)
     ref = ex.reference
@@ -268,7 +268,7 @@ def add_cache_arg(p) -> None:
 
 
 def add_commands(sub) -> None:
-    from ..metrics import METRICS
+    from ..measure.metrics import METRICS
     from ..pipeline import DEFAULT_RES, RUN_GBUFFER
     sc = sub.add_parser("scene", help="list built-in scenes or describe one")
     scs = sc.add_subparsers(dest="scene_command", required=True, metavar="ACTION")

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera
-from ..errors import SSCTError
-from ..exr import read_exr, write_exr
+from ..base.errors import SSCTError
+from ..base.exr import read_exr, write_exr
 
 RGB = ("R", "G", "B")
 XYZ = ("X", "Y", "Z")
@@ -251,7 +251,7 @@ def table_glossy_albedo(camera: Camera, depth: np.ndarray, normal: np.ndarray,
     """HxWx3 glossy albedo from the GGX table (`brdf_table.directional_albedo`) at the view
     cosine |dot(N, -V)| (V from the pixel centre through its depth); 0 where there is no
     surface or no glossy lobe (f0 = 0)."""
-    from ..brdf_table import directional_albedo
+    from ..optics.brdf_table import directional_albedo
     surface = np.isfinite(depth) & (depth > 0)
     px, py = camera.pixel_grid()
     p = camera.pixel_to_view(px, py, np.where(surface, depth, 1.0))

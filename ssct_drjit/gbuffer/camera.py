@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from ..lobes import diffuse_context, direct_integrator, glossy_context, glossy_flags
+from ..optics.lobes import diffuse_context, direct_integrator, glossy_context, glossy_flags
 from .settings import DEFAULT_GBUFFER
 
 GBUFFER_AOVS = [

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from .buffer import LAYERS, RGB, XYZ, GBuffer, Layer1
 from .camera import Camera
 from .settings import DEFAULT_GBUFFER, DEPTH_LAYERS

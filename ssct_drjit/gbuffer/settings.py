@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 DEPTH_LAYERS = (1, 2)     # layer counts: layer 0 alone, or with the second surface behind it (layer 1)
 

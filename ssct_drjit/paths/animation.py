@@ -17,7 +17,7 @@ def animation_frames(prepared: PreparedPath, columns: list, exposure: float = 0.
     black."""
     from matplotlib import colormaps
 
-    from ..metrics import tonemap
+    from ..measure.metrics import tonemap
     cmap = colormaps["viridis"]
     out = []
     for k, fr in enumerate(prepared.frames):

@@ -29,8 +29,8 @@ class PathScore:
         metrics' means over frame pairs (`temporal-relmse` and `temporal-flip` with their
         floors, `flicker` with the reference's own change as `ref_change`; `temporal-relmse` also
         against the second reference's change as `value_second_ref`, NaN without one)."""
-        from ..metrics import HIGHER_IS_BETTER
-        from ..temporal import path_summary
+        from ..measure.metrics import HIGHER_IS_BETTER
+        from ..measure.temporal import path_summary
         out = []
         keys = list(dict.fromkeys((r["metric"], r["mask"]) for r in self.still))
         for m, mk in keys:
@@ -72,9 +72,9 @@ def score_path(prepared: PreparedPath, params, metrics=("relmse", "flip-hdr"), m
                warm: int = 0) -> PathScore:
     """Trace every frame of `prepared` with `params` (`pipeline.score`: first call plus `warm`
     timed calls) and score it per frame and per frame pair (module doc)."""
-    from ..metrics import RELMSE_EPS, flip_map
+    from ..measure.metrics import RELMSE_EPS, flip_map
     from ..pipeline import score
-    from ..temporal import temporal_score, warp
+    from ..measure.temporal import temporal_score, warp
     scores, still, temporal, refl, maps = [], [], [], [], []
     for k, fr in enumerate(prepared.frames):
         s = score(fr, params, metrics=metrics, masks=masks, warm=warm)

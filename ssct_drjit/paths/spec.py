@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 MOTIONS = ("pan", "orbit", "dolly", "drift")
 FLOORS = ("seeds", "variance")
@@ -119,7 +119,7 @@ class PathSpec:
     def key(self) -> str:
         from dataclasses import asdict
 
-        from ..keys import digest
+        from ..base.keys import digest
         return digest([self.frame.key, asdict(self.path)], 16)
 
     @property
@@ -155,8 +155,8 @@ class PreparedPath:
         frame against its previous frame moved by the first's change (`d_r`); once per path
         (the FLIP map once per frame pair, for every mask)."""
         if (k, mask_name) not in self.floors:
-            from ..metrics import flip_map
-            from ..temporal import temporal_score, warp
+            from ..measure.metrics import flip_map
+            from ..measure.temporal import temporal_score, warp
             fr, prev, rp = self.frames[k], self.frames[k - 1], self.reprojections[k]
             r2, r2p = self.second[k].radiance, self.second[k - 1].radiance
             mask = fr.masks[mask_name]
@@ -181,7 +181,7 @@ def prepare_path(spec: PathSpec, cache_dir=None, variant: str | None = None, pro
     from ..preflight import check_spec
     from ..reference import get_reference
     from ..scenes import load_scene
-    from ..temporal import reproject
+    from ..measure.temporal import reproject
     spec.path.validate()
     check_spec(spec.frame, path=spec.path)
     t0 = time.perf_counter()

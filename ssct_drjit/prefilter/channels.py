@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 DEFAULT_CHANNELS = ("depth", "normal", "direct")
 DEPTH_CHANNELS = ("depth", "depth1")   # depth-like channels: +inf = no surface, filtered with coverage

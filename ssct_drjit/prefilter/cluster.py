@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 EDGE_TOLERANCE = 0.1        # edge filter: relative depth band of the nearest cluster
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 
 
 def max_levels(height: int, width: int) -> int:

@@ -12,7 +12,7 @@ the nearest covered child's cluster (`cluster.nearest_cluster`).
 """
 from __future__ import annotations
 
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
 from .levels import reduce_levels_steps, run_steps
 

@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import SSCTError
-from ..jit_types import check_precision, jit_types, upload
+from ..base.errors import SSCTError
+from ..base.jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
 from .gaussian import (gaussian_device, gaussian_edge_device, gaussian_edge_steps, gaussian_sigma, gaussian_steps,
                        pyramid_device, pyramid_edge_device, pyramid_edge_steps, pyramid_steps)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from .equirect import texel_directions
 
 PROBE_VERSION = 1
@@ -114,7 +114,7 @@ def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Pr
 # --------------------------------------------------------------------------- storage + cache
 def save_probe(probe: Probe, path: str | Path) -> Path:
     """probe.exr: R, G, B, distance (inf = sky) and the header attribute ssct.probe (atomic)."""
-    from ..exr import write_exr
+    from ..base.exr import write_exr
     info = {**probe.info, "position": [float(c) for c in probe.position]}
     ch = {c: probe.radiance[..., i] for i, c in enumerate("RGB")}
     ch["distance"] = probe.distance
@@ -125,7 +125,7 @@ def load_probe(path: str | Path) -> Probe:
     """Read a probe EXR; errors name the file and the channel. A plain equirectangular RGB
     image (an environment map, 2:1) loads too: its distance is then inf (no parallax) and its
     position the origin."""
-    from ..exr import read_exr
+    from ..base.exr import read_exr
     path = Path(path)
     ch, header = read_exr(path)
     for c in "RGB":
@@ -160,7 +160,7 @@ def probe_key(gbuffer, params: ProbeParams, position) -> str:
     it included): the scene, overrides, parameters, position, Mitsuba's version and variant."""
     import mitsuba as mi
 
-    from .. import keys
+    from ..base import keys
     payload = {"version": PROBE_VERSION, "scene": gbuffer.scene.get("hash"),
                "overrides": gbuffer.scene.get("overrides", {}),
                "params": {k: v for k, v in asdict(params).items() if k != "at"},
@@ -172,7 +172,7 @@ def probe_key(gbuffer, params: ProbeParams, position) -> str:
 def get_probe(loaded, gbuffer, params: ProbeParams | None = None, cache_dir=None) -> tuple[Probe, bool]:
     """The cached probe of `loaded` at `gbuffer`'s camera (or params.at); (probe, from_cache).
     Cached beside the references (`keys.CACHED['probe']`), written atomically."""
-    from .. import keys
+    from ..base import keys
     params = (params or ProbeParams()).validate()
     position = np.asarray(params.at if params.at is not None else gbuffer.camera.origin, np.float64)
     key = probe_key(gbuffer, params, position)

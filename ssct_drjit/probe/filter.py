@@ -16,7 +16,7 @@ import numpy as np
 
 from .bake import PREFILTER_SAMPLES, PROBE_LEVELS, Probe
 from .equirect import _bilinear, _dir, _to_uv, texel_directions
-from .. import exact
+from ..base import exact
 
 
 @dataclass
@@ -43,7 +43,7 @@ def prefilter_probe(probe: Probe, samples: int = PREFILTER_SAMPLES, levels: int 
                     precision: str = "float32") -> PrefilteredProbe:
     """GGX-convolve the probe into `levels` levels on the device (see the module doc)."""
     import drjit as dr
-    from ..jit_types import jit_types
+    from ..base.jit_types import jit_types
     T = jit_types(precision)
     t0 = time.perf_counter()
     H, W = probe.height, probe.width

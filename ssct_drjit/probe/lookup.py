@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from .bake import PARALLAX_BISECTIONS, PARALLAX_MARGIN, PARALLAX_STEPS
 from .equirect import _bilinear, _to_uv
 from .filter import PrefilteredProbe
-from .. import exact
+from ..base import exact
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from ..lobes import direct_integrator, glossy_context
+from ..optics.lobes import direct_integrator, glossy_context
 
 SPLIT_MAX = 16      # emitters the 'split' estimator samples each; a scene with more uses 'direct'
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 REFERENCE_VERSION = 6        # bump when the reference's definition or storage changes
 REL_ERROR_EPS = 1e-3         # radiance floor in the relative standard error (avoids /0 on black)

@@ -11,9 +11,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import SSCTError
-from ..exr import read_exr, write_exr
-from ..files import write_text_atomic
+from ..base.errors import SSCTError
+from ..base.exr import read_exr, write_exr
+from ..base.files import write_text_atomic
 from ..gbuffer import GBuffer
 from .params import REFERENCE_VERSION, Reference, ReferenceParams
 from .render import render_reference
@@ -26,7 +26,7 @@ def reference_key(scene_hash, overrides: dict, camera_json: str, params: Referen
     noise."""
     import mitsuba as mi
 
-    from .. import keys
+    from ..base import keys
     payload = {"version": REFERENCE_VERSION, "scene": scene_hash, "overrides": dict(overrides or {}),
                "camera": json.loads(camera_json), "params": asdict(params), "mitsuba": mi.__version__,
                "variant": mi.variant()}
@@ -43,7 +43,7 @@ def cache_key(gbuffer: GBuffer, params: ReferenceParams) -> str:
 
 def default_cache_dir() -> Path:
     """The cache root (`keys.default_root`)."""
-    from ..keys import default_root
+    from ..base.keys import default_root
     return default_root()
 
 
@@ -116,7 +116,7 @@ def get_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = Non
     """The cached reference for (scene, overrides, camera, params, Mitsuba), rendering it if
     missing. Returns ReferenceResult(reference, from_cache)."""
     params = (params or ReferenceParams()).validate()
-    from .. import keys
+    from ..base import keys
     key = cache_key(gbuffer, params)
     folder = keys.location("reference", key, cache_dir)
     if keys.is_cached("reference", key, cache_dir):

@@ -272,7 +272,7 @@ def made(root: str | Path, build_parser) -> dict[Path, str]:
         def fill(m, _page=page):
             name = m.group("name")
             if name not in BLOCKS:
-                from ..errors import SSCTError
+                from ..base.errors import SSCTError
                 raise SSCTError(f"{_page}: unknown generated block '{name}' (known: {', '.join(BLOCKS)})")
             return m.group(1) + BLOCKS[name](root) + m.group(4)
         new = MARK.sub(fill, text)
@@ -298,7 +298,7 @@ def stale(root: str | Path, build_parser) -> list[str]:
 
 def write(root: str | Path, build_parser) -> list[Path]:
     """Rewrite the pages that are stale; returns them."""
-    from ..files import write_text_atomic
+    from ..base.files import write_text_atomic
     root = Path(root)
     written = []
     for path, text in made(root, build_parser).items():
@@ -320,8 +320,8 @@ def write_teaser(run_dir: str | Path, out: str | Path) -> Path:
 
     from PIL import Image, ImageDraw
 
-    from ..errors import SSCTError
-    from ..files import write_bytes_atomic
+    from ..base.errors import SSCTError
+    from ..base.files import write_bytes_atomic
     run_dir = Path(run_dir)
     missing = [f for f, _ in TEASER_PANELS if not (run_dir / f).is_file()]
     if missing:

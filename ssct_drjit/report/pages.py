@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..budget import SCREEN_MASKS
-from ..files import write_table_atomic, write_text_atomic
+from ..measure.budget import SCREEN_MASKS
+from ..base.files import write_table_atomic, write_text_atomic
 from ..reference.status import counts, counts_line, mark
-from ..metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
+from ..measure.metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
 from .standard import is_standard, standard_md
 from .tables import budget_answer_md, content_answer_md, filter_answer_md, layers_answer_md, methods_answer_md, swept_keys, winners
@@ -138,7 +138,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     if not pq.is_file() and (results_dir / "results.csv").is_file():
         pq = results_dir / "results.csv"
     if not pq.is_file():
-        from ..errors import SSCTError
+        from ..base.errors import SSCTError
         raise SSCTError(f"{pq}: no results table (run `ssct sweep` first)")
     from ..sweeps import current_names
     df = current_names(pd.read_parquet(pq) if pq.suffix == ".parquet" else pd.read_csv(pq))
@@ -250,7 +250,7 @@ def budget_section(rows: list[dict], info: dict | None = None, mask: str = "glos
     """'Where the error comes from': the filters' stacked bars of the relMSE parts (R0 -> R4,
     budget.PARTS; a negative part, which lowers the error, is drawn hatched) first, then per
     filter a table of both additive forms and each rung against R0 and the rung above."""
-    from ..budget import PART_LABELS, PARTS, RUNG_LABELS, RUNGS
+    from ..measure.budget import PART_LABELS, PARTS, RUNG_LABELS, RUNGS
     if not rows:
         return ""
     filters = list(dict.fromkeys(r["filter"] for r in rows))

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..budget import SCREEN_MASKS
-from ..metrics import HIGHER_IS_BETTER
+from ..measure.budget import SCREEN_MASKS
+from ..measure.metrics import HIGHER_IS_BETTER
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
 from ..trace.methods import get as get_method
 from .tables import BUDGET_PARTS, Settings, budget_table, config_label, swept_keys
@@ -29,7 +29,7 @@ def _plt():
 
 def _savefig(fig, path: Path) -> Path:
     import io
-    from ..files import write_bytes_atomic
+    from ..base.files import write_bytes_atomic
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
     return write_bytes_atomic(path, buf.getvalue())
@@ -44,7 +44,7 @@ def write_heatmap(path: Path, values, cmap: str, vmin: float, vmax: float) -> Pa
     """An HxW scalar map as a PNG in a colour map, on its linear values (no sRGB curve)."""
     plt = _plt()
     import io
-    from ..files import write_bytes_atomic
+    from ..base.files import write_bytes_atomic
     buf = io.BytesIO()
     plt.imsave(buf, np.clip(np.nan_to_num(np.asarray(values, float)), vmin, vmax), cmap=cmap, vmin=vmin,
                vmax=vmax, format="png")

@@ -86,7 +86,7 @@ def write_sheet(output: str | Path, res=(192, 144)) -> list[Path]:
     """The sheet (PNG) and its page (the same name, .md)."""
     import imageio.v3 as iio
 
-    from ..files import write_bytes_atomic, write_text_atomic
+    from ..base.files import write_bytes_atomic, write_text_atomic
     out = Path(output)
     sheet, skipped = contact_sheet(res)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ SCORED = (("relmse", "glossy"), ("relmse", "onscreen"), ("relmse", "offscreen"),
 def is_standard(df) -> bool:
     """Whether a results table is of the standard set: its frames (scene, alpha) and resolution
     are exchange.STANDARD's."""
-    from ..exchange import STANDARD
+    from ..outside.exchange import STANDARD
     if not len(df) or not {"scene", "roughness", "width", "height"} <= set(df.columns):
         return False
     frames = set(zip(df.scene, df.roughness.astype(float)))
@@ -48,7 +48,7 @@ def _interval(n, med, lo, hi, digits: str = ".3g") -> str:
 
 def standard_md(df) -> str:
     """The README section of a standard-set sweep (Markdown)."""
-    from ..exchange import STANDARD
+    from ..outside.exchange import STANDARD
     d = df.copy()
     d["config"] = [config_label(r) for r in d.itertuples()]
     d["frame"] = [_frame(r) for r in d.itertuples()]
@@ -61,7 +61,7 @@ def standard_md(df) -> str:
              "--standard -o exports` writes (the same GBuffer and reference settings, so the same "
              "references). To place your own method: write `images/<frame>.exr` for each frame (the "
              "glossy contribution, docs/exchange.md) and score it with `ssct metrics images/<frame>.exr "
-             "exports/<frame>/reference.exr --metric relmse --mask glossy` (the numbers below), or gate "
+             "exports/<frame>/reference/reference.exr --metric relmse --mask glossy` (the numbers below), or gate "
              "it with `ssct check`. A value is relMSE ± its standard error from the reference's noise "
              "(`metrics.relmse_se`); the lowest of a frame in bold; a frame whose reference stopped "
              "above its target is marked and left out of the medians.", ""]

@@ -5,7 +5,7 @@ the budget also R2's) are called "within the noise".
 """
 from __future__ import annotations
 
-from ..metrics import HIGHER_IS_BETTER
+from ..measure.metrics import HIGHER_IS_BETTER
 from ..reference.status import mark, unconverged
 
 

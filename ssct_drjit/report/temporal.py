@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import write_text_atomic
+from ..base.files import write_text_atomic
 from ..reference.status import base_verdict, mark, unconverged
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
 

@@ -351,7 +351,7 @@ def scene_outdoor(mi, alpha=0.1):
 
 def asset(name: str) -> Path:
     """A file of ../shared/scenes/assets (an SSCTError naming it where it is absent)."""
-    from ..errors import SSCTError
+    from ..base.errors import SSCTError
     p = assets_dir() / name
     if not p.is_file():
         raise SSCTError(f"{name}: missing from ../shared/scenes/assets (the real-asset scenes read it "

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SSCTError
-from ..lobes import glossy_flags
+from ..base.errors import SSCTError
+from ..optics.lobes import glossy_flags
 from .builtin import BUILTIN, SCENE_FORMAT_VERSION
 
 
@@ -241,7 +241,7 @@ def load_scene(source: str, overrides: dict[str, str] | None = None,
     """
     if roughness is not None and not (0.0 <= float(roughness) <= 1.0):
         raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {roughness}")
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     mi = use_variant(variant)
     overrides = dict(overrides or {})
     if source in BUILTIN:

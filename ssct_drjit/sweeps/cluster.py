@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from .rows import plan, prepare_outdir, write_rows
 from .score import score_config
 from .units import code_version, frame_spec, prepare_group
@@ -47,7 +47,7 @@ def _worker_setup(variant: str | None, threads: int | None) -> None:
     first showed, and rows from workers keep the traced builds' time."""
     import gc
     from ..prefilter import registry
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     registry.FREEZE_BUILDS = False
     gc.disable()
     use_variant(variant)

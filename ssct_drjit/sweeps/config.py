@@ -6,8 +6,8 @@ import itertools
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from ..errors import SSCTError
-from ..files import read_toml
+from ..base.errors import SSCTError
+from ..base.files import read_toml
 from ..gbuffer.settings import GBufferSettings
 from ..pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, parse_res
 from ..probe import ProbeParams
@@ -48,7 +48,7 @@ class Config:
 
     @property
     def config_id(self) -> str:
-        from ..keys import digest
+        from ..base.keys import digest
         key = [self.scene, self.roughness, list(self.res), self.filter, self.cone_mapping, list(self.quality)]
         return digest(key + [list(self.path)] if self.path else key, 16)
 
@@ -99,7 +99,7 @@ def _path_grid(path: Path, section: dict) -> list[tuple]:
 
 def load_config(path: str | Path) -> Sweep:
     """Parse and validate a sweep TOML (see bench/configs/*.toml for the format)."""
-    from ..metrics import METRICS
+    from ..measure.metrics import METRICS
     from ..prefilter import PREFILTERS
     from ..scenes import BUILTIN, assets_missing
     from ..trace import CONE_MAPPINGS

@@ -15,7 +15,7 @@ from .units import frame_spec, still_spec
 def _reference_cached(specs, cache_dir, variant=None) -> dict:
     """FrameSpec -> is its reference in the cache (the key `reference.cache_key` computes from the
     scene's hash, overrides, camera and parameters), each scene loaded once."""
-    from .. import keys
+    from ..base import keys
     from ..gbuffer import scene_camera
     from ..reference import reference_key
     from ..scenes import load_scene

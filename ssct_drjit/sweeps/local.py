@@ -24,7 +24,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
     """
     from ..preflight import check_loads
     from ..scenes import BUILTIN
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     files = [c.scene for c, _ in plan(sweep, outdir, limit) if c.scene not in BUILTIN]
     if files:                 # a Mitsuba file's errors before any bar, in this process
         use_variant(variant)
@@ -40,7 +40,7 @@ def run_sweep(sweep: Sweep, outdir: str | Path, cache_dir=None, progress: bool =
 
 def _in_process(sweep: Sweep, outdir, cache_dir, progress: bool, limit, variant) -> Path:
     from tqdm import tqdm
-    from ..variant import use_variant
+    from ..base.variant import use_variant
     use_variant(variant)
     out = prepare_outdir(sweep, outdir)
     todo = plan(sweep, out, limit)

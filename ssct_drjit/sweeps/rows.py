@@ -6,8 +6,8 @@ import json
 import os
 from pathlib import Path
 from ..reference import status as reference_status
-from ..errors import SSCTError
-from ..files import write_table_atomic, write_text_atomic
+from ..base.errors import SSCTError
+from ..base.files import write_table_atomic, write_text_atomic
 
 from .config import Config, QUALITY_KEYS, Sweep
 
@@ -29,7 +29,7 @@ def plan(sweep: Sweep, outdir, limit: int | None = None) -> list[tuple[Config, b
 def write_rows(outdir, c: Config, output) -> Path:
     """One configuration's files, then its rows as one file written atomically, last: a resumed
     sweep skips a configuration with a row file, and one without it is run again in full."""
-    from ..files import write_bytes_atomic
+    from ..base.files import write_bytes_atomic
     for name, data in output.files.items():
         write_bytes_atomic(Path(outdir) / name, data)
     return write_text_atomic(Path(outdir) / "rows" / f"{c.config_id}.json",

@@ -70,8 +70,8 @@ def budget_columns(frame, params, result) -> dict[str, dict]:
     against R2), R2's rays and whether it is converged
     for this configuration's cone part. R2 is made once per frame and march settings
     (`budget.frame_exact`), the same in every process and order."""
-    from .. import budget as B
-    from ..metrics import relmse_se
+    from ..measure import budget as B
+    from ..measure.metrics import relmse_se
     from ..pipeline import shared_prefilter
     cone = B.cone_rung(frame.gbuffer, params, prefiltered=shared_prefilter(frame, params)[0])
     glossy = np.ascontiguousarray(frame.masks["glossy"])

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from ..trace.hiz import BASE_OFFSET, PROBE_PX
 from ..trace.params import (GGX_ENERGY_SHARE, MAX_SUB_STEPS, MIN_NORMAL_LENGTH, MISS_UV, REFINE_MIN_DEPTH,
                             REFINE_MIN_PX, TraceParams, TraceResult)

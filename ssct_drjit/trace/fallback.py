@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 _PROBES: dict = {}
 _PROBE_FILES: dict = {}

@@ -18,8 +18,8 @@ import drjit as dr
 import numpy as np
 
 from .. import prefilter as pf
-from ..errors import SSCTError
-from ..jit_types import jit_types
+from ..base.errors import SSCTError
+from ..base.jit_types import jit_types
 from ..probe import probe_view
 from . import hiz
 from .fallback import resolve_probe

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
-from .. import exact
+from ..base import exact
 
 
 @dataclass
@@ -35,7 +35,7 @@ _TABLES: dict = {}
 
 def albedo_table(T):
     """brdf_table's A(alpha, mu) (GGX albedo without Fresnel) on the device, once per precision."""
-    from ..brdf_table import table
+    from ..optics.brdf_table import table
     key = T.numpy
     if key not in _TABLES:
         _TABLES[key] = T.Float(np.ascontiguousarray(table()[0]).ravel().astype(T.numpy))
@@ -74,7 +74,7 @@ def sample_vndf(wo, alpha, u1, u2, T):
 
 def albedo_lookup(table, alpha, mu, T):
     """Bilinear lookup of brdf_table's A(alpha, mu) (nodes at sqrt(alpha) and mu, uniform)."""
-    from ..brdf_table import N_ALPHA, N_MU
+    from ..optics.brdf_table import N_ALPHA, N_MU
     x = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)), 0.0, 1.0) * (N_ALPHA - 1)
     y = dr.clip(mu, 0.0, 1.0) * (N_MU - 1)
     x0 = dr.minimum(dr.floor(x), N_ALPHA - 2.0)

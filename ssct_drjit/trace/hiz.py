@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .. import prefilter as pf
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 
 PROBE_PX = 1.0 / 1024.0      # the walk's cell is the one 1/1024 px ahead of its point, along the motion
 BASE_OFFSET = 1.0           # the walk stops one level finer than the cone's footprint level

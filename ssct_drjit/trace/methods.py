@@ -26,7 +26,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 
 ENV_VAR = "SSCT_METHODS"
 ENTRY_POINTS = "ssct_eval.methods"

@@ -36,7 +36,7 @@ def write_png(path: Path, rgb: np.ndarray) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ..files import write_bytes_atomic
+    from ..base.files import write_bytes_atomic
     buf = io.BytesIO()
     plt.imsave(buf, to_srgb8(rgb), format="png")
     return write_bytes_atomic(Path(path), buf.getvalue())
@@ -45,7 +45,7 @@ def write_png(path: Path, rgb: np.ndarray) -> Path:
 def write_trace_outputs(gbuffer, result: TraceResult, outdir) -> dict[str, Path]:
     """Write reflection.exr (R, G, B, confidence, hit.u, hit.v, steps), composite.exr (R, G, B)
     and sRGB previews reflection.png / composite.png into `outdir`. Returns name -> path."""
-    from ..exr import write_exr
+    from ..base.exr import write_exr
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

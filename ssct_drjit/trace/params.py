@@ -10,9 +10,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..errors import SSCTError
+from ..base.errors import SSCTError
 from ..gbuffer.settings import DEPTH_LAYERS as LAYERS   # TraceParams.layers
-from ..jit_types import PRECISIONS
+from ..base.jit_types import PRECISIONS
 from ..prefilter.channels import DEPTH_FILTERS      # TraceParams.depth_filter  # noqa: F401
 from ..prefilter.registry import PREFILTERS
 

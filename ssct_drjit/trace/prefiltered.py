@@ -5,8 +5,8 @@ from __future__ import annotations
 import drjit as dr
 
 from .. import prefilter as pf
-from ..errors import SSCTError
-from ..jit_types import jit_types
+from ..base.errors import SSCTError
+from ..base.jit_types import jit_types
 from .params import TraceParams
 from .upload import LAYER1_CHANNELS, TRACE_CHANNELS, upload
 

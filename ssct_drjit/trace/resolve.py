@@ -6,7 +6,7 @@ import drjit as dr
 
 from .ggx import ggx_d, smith_lambda, tangent_frame
 from .screen import KernelFrame, Screen, surface
-from .. import exact
+from ..base import exact
 
 
 def resolved_reflection(idx, lanes, sto, samples, own, f, screen: Screen, T, n_r: int, mode):

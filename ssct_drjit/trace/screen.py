@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .. import prefilter as pf
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 from . import params as trace_params
 from .params import MISS_UV
-from .. import exact
+from ..base import exact
 
 
 @dataclass

@@ -12,13 +12,13 @@ import math
 import drjit as dr
 import numpy as np
 
-from ..jit_types import jit_types, upload as upload_array
+from ..base.jit_types import jit_types, upload as upload_array
 from .. import prefilter as pf
 from .cones import CONE_MAPPINGS
 from .params import MIN_NORMAL_LENGTH, TraceParams
 from .screen import exit_parameter
 from .upload import DeviceFrame, upload
-from .. import exact
+from ..base import exact
 
 LEVEL_MARGIN = 0.01       # log2 margin on the level bound (covers float32 vs float64 footprints)
 

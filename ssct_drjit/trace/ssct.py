@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 from .cones import CONE_MAPPINGS
 from .fallback import probe_radiance
 from .march import find_hit

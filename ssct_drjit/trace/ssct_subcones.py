@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 from .fallback import probe_radiance
 from .ggx import albedo_table, reflect_visible_normal
 from .march import find_hit

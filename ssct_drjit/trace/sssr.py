@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ..jit_types import jit_types
+from ..base.jit_types import jit_types
 from .fallback import probe_radiance
 from .ggx import Stochastic, albedo_table, sample_reflection, strata
 from .march import find_hit

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from ..errors import SSCTError
-from ..jit_types import upload as upload_array
+from ..base.errors import SSCTError
+from ..base.jit_types import upload as upload_array
 
 TRACE_CHANNELS = ("depth", "normal", "direct")   # what the march (depth) and the shading read
 LAYER1_CHANNELS = ("depth1", "direct1")           # ... and with layers 2: layer 1's slab back and colour

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SSCTError
+from ..base.errors import SSCTError
 
 GOLDEN_RES = (64, 48)                   # W, H
 HIT_PX = 0.25                           # a hit that moves further than this (pixels) is a flip
@@ -52,7 +52,7 @@ def inputs_file() -> Path:
     under the repository root)."""
     from .case_inputs import GOLDEN_FILE
     env = os.environ.get("SSCT_GOLDEN_INPUTS")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / GOLDEN_FILE
+    return Path(env) if env else Path(__file__).resolve().parents[2] / GOLDEN_FILE
 
 
 def case_frame(case, inputs=None):
@@ -63,7 +63,7 @@ def case_frame(case, inputs=None):
 
 def trace_case(case, mode: str = "symbolic", inputs=None) -> dict[str, np.ndarray]:
     """The stored outputs of one case, traced on its committed inputs."""
-    from .trace import trace
+    from ..trace import trace
     f = case_frame(case, inputs)
     r = trace(f.gbuffer, case.params(), mode=mode, probe=f.probe)
     return {"reflection": r.reflection.astype(np.float32), "confidence": r.confidence.astype(np.float32),
@@ -155,7 +155,7 @@ def _target_outputs(target: str, case_list, inputs) -> dict[str, dict]:
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "outputs.npz"
         env = {**os.environ, "SSCT_LLVM_TARGET": target}
-        r = subprocess.run([sys.executable, "-m", "ssct_drjit.golden", str(out), str(inputs),
+        r = subprocess.run([sys.executable, "-m", "ssct_drjit.ci.golden", str(out), str(inputs),
                             *[c.id for c in case_list]], env=env, capture_output=True, text=True)
         if r.returncode != 0:
             tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
@@ -172,7 +172,7 @@ def measure_tolerance(case_list=None, inputs=None, progress=None,
     MARGIN x its largest difference from the stored outputs, plus floors. Returns (tolerance,
     the stored outputs by case id)."""
     import drjit as dr
-    from . import llvm_target
+    from ..base import llvm_target
     case_list = list(case_list or cases())
     inputs = Path(inputs or inputs_file())
     here = llvm_target.requested()
@@ -233,7 +233,7 @@ def merge_measured(old: dict, new: dict) -> dict:
 def save(path, outputs: dict[str, dict], meta: dict) -> Path:
     """One compressed .npz (case/channel arrays + a JSON 'meta'), written to a temporary name
     and renamed."""
-    from .files import write_npz_atomic
+    from ..base.files import write_npz_atomic
     return write_npz_atomic(path, {f"{cid}/{k}": v for cid, o in outputs.items() for k, v in o.items()}, meta)
 
 
@@ -267,7 +267,7 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None, inputs=None,
     diffs against the previous file (empty when there was none) so the caller can say what
     changed."""
     from . import case_inputs
-    from .sweeps import code_version
+    from ..sweeps import code_version
     case_list = list(case_list or cases())
     inputs = Path(inputs or inputs_file())
     if render:
@@ -292,7 +292,7 @@ def update(path, res=GOLDEN_RES, case_list=None, progress=None, inputs=None,
     if kept:
         tol["measured"] = merge_measured(old_tol.get("measured", {}), tol["measured"])
         tol["sources"] = sorted(tol["measured"])
-    from .trace import TraceParams
+    from ..trace import TraceParams
     in_meta, _ = case_inputs.load(inputs)
     meta = {"res": f"{res[0]}x{res[1]}", "tolerance": tol, "code_version": code_version(),
             "inputs": {"file": inputs.name, "date": in_meta["date"], "cpu": in_meta["cpu"]},
@@ -306,7 +306,7 @@ def changed_defaults(meta: dict) -> list[str]:
     """'name: recorded -> now' for every TraceParams default that differs from the one the
     golden outputs were recorded with (a changed default is a behaviour change for every user,
     even where no CI case exercises it, e.g. max_steps above the steps any case takes)."""
-    from .trace import TraceParams
+    from ..trace import TraceParams
     now, rec = TraceParams().to_dict(), meta.get("params", {})
     return [f"{k}: {rec.get(k, '(absent)')!r} -> {now.get(k, '(absent)')!r}"
             for k in sorted(set(now) | set(rec)) if rec.get(k, None) != now.get(k, None)
@@ -314,13 +314,13 @@ def changed_defaults(meta: dict) -> list[str]:
 
 
 def _variant() -> str:
-    from .variant import active_variant
+    from ..base.variant import active_variant
     return active_variant() or ""
 
 
 def write_artifacts(out_dir, new: dict, old: dict) -> list[Path]:
     """EXRs of the new and golden reflection and their difference, and the flipped pixels."""
-    from .exr import write_exr
+    from ..base.exr import write_exr
     out = Path(out_dir)
     rgb = lambda a: {c: a[..., i].astype(np.float32) for i, c in enumerate("RGB")}  # noqa: E731
     traced, flipped, *_ = _stats(new, old)
@@ -336,9 +336,9 @@ def dump(path, inputs, case_list=None, mode: str = "symbolic") -> Path:
     return save(path, {c.id: trace_case(c, mode, inputs) for c in case_list}, {})
 
 
-if __name__ == "__main__":          # python -m ssct_drjit.golden OUT.npz INPUTS.npz [CASE_ID ...]: a target's outputs
+if __name__ == "__main__":          # python -m ssct_drjit.ci.golden OUT.npz INPUTS.npz [CASE_ID ...]: a target's outputs
     import sys
-    from .variant import use_variant
+    from ..base.variant import use_variant
     use_variant()
     ids = set(sys.argv[3:])
     dump(sys.argv[1], sys.argv[2], [c for c in cases() if not ids or c.id in ids])

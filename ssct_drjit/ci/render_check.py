@@ -87,9 +87,9 @@ def reference_limit(n_tests: int, alpha: float = 1e-3) -> float:
 def rerender_gbuffer(case, like, roughness: float | None = None):
     """A case's GBuffer rendered again with Mitsuba as `like` (a committed GBuffer: its size and
     layers) was, optionally at another roughness (a planted defect)."""
-    from .gbuffer import render_gbuffer, with_layer1
-    from .pipeline import CI_GBUFFER
-    from .scenes import load_scene
+    from ..gbuffer import render_gbuffer, with_layer1
+    from ..pipeline import CI_GBUFFER
+    from ..scenes import load_scene
     loaded = load_scene(case.scene, {}, case.roughness if roughness is None else roughness)
     g = render_gbuffer(loaded, like.width, like.height, direct_spp=CI_GBUFFER.direct_spp,
                        albedo_spp=CI_GBUFFER.albedo_spp, seed=CI_GBUFFER.seed)
@@ -98,10 +98,10 @@ def rerender_gbuffer(case, like, roughness: float | None = None):
 
 def rerender_reference(case, like, seed: int, roughness: float | None = None):
     """A case's reference (CI_REFERENCE at `seed`) rendered again at `like`'s size."""
-    from .gbuffer import render_gbuffer
-    from .pipeline import CI_GBUFFER, CI_REFERENCE
-    from .reference import render_reference
-    from .scenes import load_scene
+    from ..gbuffer import render_gbuffer
+    from ..pipeline import CI_GBUFFER, CI_REFERENCE
+    from ..reference import render_reference
+    from ..scenes import load_scene
     loaded = load_scene(case.scene, {}, case.roughness if roughness is None else roughness)
     g = render_gbuffer(loaded, like.width, like.height, direct_spp=1, albedo_spp=CI_GBUFFER.albedo_spp)
     return render_reference(loaded, g, replace(CI_REFERENCE, seed=int(seed)))

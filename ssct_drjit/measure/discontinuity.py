@@ -20,7 +20,7 @@ DISCONTINUITY_RATIO = 0.1      # max z / min z - 1 over the footprint above this
 
 def cone_half_angle(alpha, mapping: str = "ggx-energy", max_angle: float | None = None) -> np.ndarray:
     """`trace.cones` in numpy: the cone's half-angle (radians) for GGX alpha."""
-    from .trace.params import GGX_ENERGY_SHARE, MAX_CONE_ANGLE
+    from ..trace.params import GGX_ENERGY_SHARE, MAX_CONE_ANGLE
     a = np.asarray(alpha, np.float64)
     top = MAX_CONE_ANGLE if max_angle is None else max_angle
     if mapping == "roughness":
@@ -99,7 +99,7 @@ def seed_mask(gbuffer, glossy, result=None):
     """A frame's discontinuity mask: `glossy` pixels whose footprint at the hit of SSCT with the
     seed's defaults (MIP; one tracer for every configuration, so the mask is the frame's)
     straddles a discontinuity. `result`: that trace when the caller has it (else traced here)."""
-    from .trace import TraceParams, trace
+    from ..trace import TraceParams, trace
     p = TraceParams()
     r = trace(gbuffer, p) if result is None else result
     return np.asarray(glossy, bool) & discontinuity_mask(gbuffer, r, p.cone_mapping, p.max_cone_angle)

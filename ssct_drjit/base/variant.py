@@ -48,8 +48,8 @@ def use_variant(requested: str | None = None):
         # CompressLoops breaks evaluated @dr.syntax loops (measured): keep it off.
         dr.set_flag(dr.JitFlag.CompressLoops, False)
         import importlib
-        from .gbuffer import integrator as gbuffer_integrator
-        from .reference import integrator as reference_integrator
+        from ..gbuffer import integrator as gbuffer_integrator
+        from ..reference import integrator as reference_integrator
         for module in (gbuffer_integrator, reference_integrator):
             if _active is not None:
                 # its classes subclass the previous variant's mi.SamplingIntegrator

@@ -42,7 +42,7 @@ def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
     """A callable rendering Mitsuba's `path` image (box filter) at `camera`, `spp` samples."""
     import drjit as dr
     import mitsuba as mi
-    from .gbuffer import path_sensor
+    from ..gbuffer import path_sensor
     sensor = path_sensor(camera, spp)
     integ = mi.load_dict({"type": "path", "max_depth": max_depth})
 
@@ -92,12 +92,12 @@ def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (
                   gbuffer_spp: int = 4, progress=None) -> dict:
     """Measure `filters` (default: every pre-filter, `trace.params.FILTERS`) at each resolution;
     returns {'frames': [...], 'baselines': [...], 'numpy': {...}} (seconds)."""
-    from .gbuffer import render_gbuffer
-    from .reference import render_fixed_spp
-    from .scenes import load_scene
-    from .testing.numpy_tracer import np_trace
-    from .trace import TraceParams, trace
-    from .trace.params import FILTERS
+    from ..gbuffer import render_gbuffer
+    from ..reference import render_fixed_spp
+    from ..scenes import load_scene
+    from ..testing.numpy_tracer import np_trace
+    from ..trace import TraceParams, trace
+    from ..trace.params import FILTERS
     filters = FILTERS if filters is None else filters
 
     say = progress or (lambda s: None)

@@ -123,8 +123,8 @@ def exact_integral(gbuffer, params, cones=(), mask=None, runs: int | None = None
     import time
 
     from .metrics import RELMSE_EPS, relmse
-    from .prefilter import max_levels
-    from .trace import prefilter_gbuffer, trace
+    from ..prefilter import max_levels
+    from ..trace import prefilter_gbuffer, trace
     p = exact_params(params, rays, sampling)
     key = tuple(sorted(p.to_dict().items(), key=lambda kv: kv[0]))
     H, W = gbuffer.height, gbuffer.width
@@ -181,7 +181,7 @@ def frame_exact(gbuffer, params, mask=None, **kw) -> Exact:
     against the cone parts of SSCT with those settings and each pre-filter (seed defaults
     otherwise), so it depends on nothing but the frame and `exact_params(params)`. `kw`:
     `exact_integral`'s sampling settings (bench/exact_cost.py)."""
-    from .trace.params import FILTERS
+    from ..trace.params import FILTERS
     base = replace(exact_params(params), method="ssct", rays=1, ray_sampling="random")
     cones = [cone_rung(gbuffer, replace(base, filter=f)) for f in FILTERS]
     return exact_integral(gbuffer, params, cones=cones, mask=mask, **kw)
@@ -290,7 +290,7 @@ def split(rungs: dict[str, np.ndarray], masks: dict[str, np.ndarray], base: np.n
 
 def cone_rung(gbuffer, params, prefiltered=None, mode: str = "symbolic") -> np.ndarray:
     """R3 of a configuration: `params` with no edge fade and no fallback (HxWx3)."""
-    from .trace import trace
+    from ..trace import trace
     return trace(gbuffer, replace(params, edge_fade=0.0, fallback="none"), mode=mode,
                  prefiltered=prefiltered).reflection
 

@@ -17,7 +17,7 @@ smooth limit) and 16 cosines mu_j = j / 15 (mu_0 evaluated at 1e-3). Lookup is t
 bilinear in (sqrt(alpha), mu), and exact (affine) in F0. Domain: alpha clamped to [0, 1],
 mu to [0, 1]; range: albedo in [0, F0].
 
-The table is committed (`brdf_table_data.py`, written by `python -m ssct_drjit.brdf_table`):
+The table is committed (`brdf_table_data.py`, written by `python -m ssct_drjit.optics.brdf_table`):
 tabulated on each CPU it moved with the CPU, since Mitsuba's BSDF normalises with Dr.Jit's
 approximate `rsqrt`, whose last bits differ between instruction sets (AVX-512's `vrsqrt14ps`
 against AVX's `vrsqrtps`), and SSSR's sample weights divide by it. `tabulate()` builds it
@@ -48,7 +48,7 @@ def mu_nodes() -> np.ndarray:
 def _tabulate(specular_reflectance: float, strata: int = N_STRATA) -> np.ndarray:
     """N_ALPHA x N_MU mean bsdf.sample weight of a GGX 'none' roughconductor."""
     import drjit as dr
-    from .variant import use_variant
+    from ..base.variant import use_variant
     mi = use_variant()
     mus = np.maximum(mu_nodes(), MIN_MU)
     n_per = strata * strata
@@ -96,12 +96,12 @@ DATA_FILE = Path(__file__).resolve().parent / "brdf_table_data.py"
 def write_data(path=DATA_FILE) -> Path:
     """Tabulate (`tabulate`) and write the committed table as a Python module (floats as
     repr: exact)."""
-    from . import llvm_target
-    from .files import write_text_atomic
+    from ..base import llvm_target
+    from ..base.files import write_text_atomic
     a, b = tabulate()
     rows = lambda t: "".join(f"    ({', '.join(repr(float(x)) for x in r)},),\n" for r in t)  # noqa: E731
     text = (f'"""brdf_table\'s A and B ({N_ALPHA} alphas x {N_MU} cosines), written by '
-            f'`python -m ssct_drjit.brdf_table`\nunder LLVM target {llvm_target.describe()}."""\n'
+            f'`python -m ssct_drjit.optics.brdf_table`\nunder LLVM target {llvm_target.describe()}."""\n'
             f"A = (\n{rows(a)})\nB = (\n{rows(b)})\n")
     return write_text_atomic(Path(path), text)
 
@@ -134,5 +134,5 @@ def directional_albedo(alpha, cos_theta, f0) -> np.ndarray:
     return (f0 * A + B).astype(np.float32)
 
 
-if __name__ == "__main__":       # python -m ssct_drjit.brdf_table: rewrite brdf_table_data.py
+if __name__ == "__main__":       # python -m ssct_drjit.optics.brdf_table: rewrite brdf_table_data.py
     print(write_data())

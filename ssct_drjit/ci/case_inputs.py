@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SSCTError
-from .files import write_npz_atomic
-from .preflight import cpu_model  # noqa: F401  (its old home)
+from ..base.errors import SSCTError
+from ..base.files import write_npz_atomic
+from ..preflight import cpu_model  # noqa: F401  (its old home)
 
 FORMAT_VERSION = 1
 DATA_DIR = Path("tests") / "data"                      # relative to the repository root
@@ -76,7 +76,7 @@ def needs(case_list) -> dict[str, Needs]:
 
 def spec_of(n: Needs, res, reference=None):
     """The pipeline.FrameSpec an entry is rendered from (CI GBuffer and probe settings)."""
-    from .pipeline import CI_GBUFFER, CI_PROBE, CI_REFERENCE, FrameSpec
+    from ..pipeline import CI_GBUFFER, CI_PROBE, CI_REFERENCE, FrameSpec
     return FrameSpec(scene=n.scene, roughness=n.roughness, res=tuple(res), gbuffer=CI_GBUFFER,
                      reference=reference or CI_REFERENCE, probe=CI_PROBE)
 
@@ -85,13 +85,13 @@ def render(case_list, res, seeds=(), progress=None) -> dict[str, FrameInputs]:
     """Render every entry `case_list` reads at `res` with Mitsuba: the GBuffer (and the second
     layer, probe where needed) and, for each of `seeds`, the reference (CI_REFERENCE at that seed;
     no cache: the stored file is the cache)."""
-    from .gbuffer import render_gbuffer, with_layer1
-    from .pipeline import CI_REFERENCE
-    from .preflight import check_spec
-    from .probe import get_probe
-    from .reference import render_reference
-    from .reference import cache_key as reference_key
-    from .scenes import load_scene
+    from ..gbuffer import render_gbuffer, with_layer1
+    from ..pipeline import CI_REFERENCE
+    from ..preflight import check_spec
+    from ..probe import get_probe
+    from ..reference import render_reference
+    from ..reference import cache_key as reference_key
+    from ..scenes import load_scene
     import copy
     import tempfile
     todo = needs(case_list)
@@ -127,10 +127,10 @@ def render_scene_gbuffers(scenes=None, res=SCENES_RES, roughness=SCENES_ROUGHNES
                           progress=None) -> dict[str, FrameInputs]:
     """One GBuffer per built-in scene (default: `scenes.MARCH_SCENES`) at `roughness` (scenes
     without roughness keys keep their own), entries named by the scene."""
-    from .gbuffer import render_gbuffer
-    from .gbuffer.settings import GBufferSettings
-    from .pipeline import FrameSpec
-    from .scenes import BUILTIN, MARCH_SCENES, load_scene
+    from ..gbuffer import render_gbuffer
+    from ..gbuffer.settings import GBufferSettings
+    from ..pipeline import FrameSpec
+    from ..scenes import BUILTIN, MARCH_SCENES, load_scene
     out = {}
     scenes = list(scenes or MARCH_SCENES)
     for i, name in enumerate(scenes):
@@ -148,7 +148,7 @@ def render_scene_gbuffers(scenes=None, res=SCENES_RES, roughness=SCENES_ROUGHNES
 def scene_gbuffer(name: str, path=None):
     """A copy of the committed GBuffer of a built-in scene (`SCENES_FILE`, no Mitsuba)."""
     import copy
-    path = path or Path(__file__).resolve().parents[1] / SCENES_FILE
+    path = path or Path(__file__).resolve().parents[2] / SCENES_FILE
     _, store = load(path)
     if name not in store:
         raise SSCTError(f"{path}: no entry '{name}' (rewrite the inputs with `ssct thresholds update`)")
@@ -165,8 +165,8 @@ def save(path, inputs: dict[str, FrameInputs], res, seeds, command: str = "") ->
     (written to a temporary name and renamed)."""
     import drjit as dr
     import mitsuba as mi
-    from . import llvm_target
-    from .sweeps import code_version
+    from ..base import llvm_target
+    from ..sweeps import code_version
     path = Path(path)
     arrays, entries = {}, {}
     for fid, fi in inputs.items():
@@ -201,10 +201,10 @@ _LOADED: dict = {}       # resolved path -> (mtime, meta, {entry: FrameInputs}),
 def load(path) -> tuple[dict, dict[str, FrameInputs]]:
     """(meta, {entry id: FrameInputs}) of a committed-inputs file; errors name the file and the
     entry or array."""
-    from .gbuffer.camera import Camera
-    from .gbuffer import LAYER1, LAYER1_PREFIX, LAYERS, GBuffer, Layer1, channel_names
-    from .probe import Probe
-    from .reference import Reference
+    from ..gbuffer.camera import Camera
+    from ..gbuffer import LAYER1, LAYER1_PREFIX, LAYERS, GBuffer, Layer1, channel_names
+    from ..probe import Probe
+    from ..reference import Reference
     path = Path(path).resolve()
     if not path.is_file():
         raise SSCTError(f"{path}: no committed inputs (write them with `ssct thresholds update`)")
@@ -284,8 +284,8 @@ def frame(path, case, seed: int | None = None):
     GBuffer (with the second layer only where the case traces two), the probe, and the reference
     of `seed` (None: no reference). The frame's spec is the one the entry was rendered from."""
     import copy
-    from .pipeline import CI_REFERENCE, Frame, frame_masks
-    from .trace import composite_base
+    from ..pipeline import CI_REFERENCE, Frame, frame_masks
+    from ..trace import composite_base
     meta, store = load(path)
     fid = frame_id(case)
     layers = case.params().layers

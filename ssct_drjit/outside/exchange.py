@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SSCTError
+from ..base.errors import SSCTError
 
 FORMAT = "ssct-exchange"
 VERSION = 1
@@ -82,9 +82,9 @@ class StandardSet:
 
     def specs(self) -> list:
         from dataclasses import replace
-        from .gbuffer.settings import GBufferSettings
-        from .pipeline import FrameSpec
-        from .reference import ReferenceParams
+        from ..gbuffer.settings import GBufferSettings
+        from ..pipeline import FrameSpec
+        from ..reference import ReferenceParams
         g = GBufferSettings(direct_spp=64, albedo_spp=64)
         ref = ReferenceParams(target_rel_error=0.03, spp_max=16384)
         return [replace(FrameSpec(scene=sc, roughness=a, res=self.res), gbuffer=g, reference=ref)
@@ -103,7 +103,7 @@ STANDARD = StandardSet("ssct-standard", 1, (256, 192), (
 
 def standard_index(specs) -> dict:
     """standard.json: the set's name, version, resolution and its frames with their classes."""
-    from .scenes import content_class
+    from ..scenes import content_class
     return {"name": STANDARD.name, "version": STANDARD.version, "res": list(STANDARD.res),
             "frames": [{"frame": frame_id(s), "scene": s.scene, "roughness": s.roughness,
                         "content": content_class(s.scene)} for s in specs]}
@@ -141,12 +141,12 @@ def camera_record(camera) -> dict:
 
 def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
     """Render (or take from the cache) one frame and write its export folder; returns it."""
-    from . import __version__
-    from .reference import status as reference_status
-    from .files import write_text_atomic
-    from .gbuffer import save_gbuffer
-    from .pipeline import prepare_frame
-    from .reference import save_reference
+    from .. import __version__
+    from ..reference import status as reference_status
+    from ..base.files import write_text_atomic
+    from ..gbuffer import save_gbuffer
+    from ..pipeline import prepare_frame
+    from ..reference import save_reference
     f = prepare_frame(spec, cache_dir=cache_dir, progress=progress, with_probe=False)
     st = reference_status.status(f.reference.info)
     out = Path(out_dir)
@@ -193,9 +193,9 @@ def load_export(path, manifest_required: bool = True) -> Export:
     """An export folder (manifest.json, gbuffer.exr, reference/); errors name the file. Without
     `manifest_required`, a folder of `ssct run` (gbuffer.exr, reference/) reads too, its name as
     the frame."""
-    from .gbuffer import load_gbuffer
-    from .reference import load_reference
-    from .trace import composite_base
+    from ..gbuffer import load_gbuffer
+    from ..reference import load_reference
+    from ..trace import composite_base
     path = Path(path)
     m = path / MANIFEST
     for need in ("gbuffer.exr", "reference/reference.exr"):
@@ -268,7 +268,7 @@ def _sniff(path: Path) -> str | None:
 def read_test_image(path, export: Export) -> np.ndarray:
     """A test image as HxWx3 float64: an OpenEXR file with R, G, B of the export's size, finite
     and non-negative; one-line errors naming the file and the channel."""
-    from .exr import read_exr
+    from ..base.exr import read_exr
     path = Path(path)
     if not path.is_file():
         raise SSCTError(f"{path}: no such file")
@@ -298,7 +298,7 @@ def read_test_image(path, export: Export) -> np.ndarray:
 
 
 def _lum(a):
-    from .budget import luminance
+    from ..measure.budget import luminance
     return luminance(np.asarray(a, np.float64))
 
 
@@ -366,8 +366,8 @@ def check_test_image(path, export: Export, accept_implausible: bool = False, war
 def score(test: np.ndarray, export: Export, metrics, masks) -> list:
     """metrics.MetricRow per (metric, mask) of `test` against the export's R0 (the perceptual
     metrics on the composite), masks from `pipeline.frame_masks`."""
-    from .metrics import evaluate
-    from .pipeline import frame_masks
+    from ..measure.metrics import evaluate
+    from ..pipeline import frame_masks
     all_masks = frame_masks(export.reference)
     for m in masks:
         if m not in all_masks:

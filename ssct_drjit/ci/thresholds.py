@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SSCTError
-from .files import read_toml, write_text_atomic
-from .metrics import HEADLINE_METRICS
+from ..base.errors import SSCTError
+from ..base.files import read_toml, write_text_atomic
+from ..measure.metrics import HEADLINE_METRICS
 
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
@@ -49,7 +49,7 @@ REPO_FILE = Path("tests") / "thresholds.toml"   # where the repository keeps the
 
 def reference_params():
     """The CI references: a quick convergence target (cached on disk per machine)."""
-    from .pipeline import CI_REFERENCE
+    from ..pipeline import CI_REFERENCE
     return CI_REFERENCE
 
 
@@ -63,7 +63,7 @@ def ci_seed() -> int:
 
 
 def gbuffer_settings():
-    from .pipeline import CI_GBUFFER
+    from ..pipeline import CI_GBUFFER
     return CI_GBUFFER
 
 
@@ -96,7 +96,7 @@ class Case:
 
     def params(self):
         """The case's TraceParams: defaults, its filter and march, and its method's settings."""
-        from .trace import TraceParams
+        from ..trace import TraceParams
         return TraceParams(filter=self.filter, march=self.march, **CASE_VARIANTS[self.method])
 
 
@@ -104,9 +104,9 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
           marches=None) -> list[Case]:
     """Every (scene, bucket, filter, march) to threshold; defaults: all built-in scenes, all
     filters, `BUCKETS`, every march (`trace.params.MARCHES`)."""
-    from .prefilter import PREFILTERS
-    from .scenes import BUILTIN, MARCH_SCENES
-    from .trace.params import MARCHES
+    from ..prefilter import PREFILTERS
+    from ..scenes import BUILTIN, MARCH_SCENES
+    from ..trace.params import MARCHES
     every_scene = not scenes
     scenes = list(scenes or MARCH_SCENES)
     filters = list(filters or PREFILTERS)
@@ -148,7 +148,7 @@ def inputs_file() -> Path:
     `case_inputs.THRESHOLD_FILE` under the repository root)."""
     from .case_inputs import THRESHOLD_FILE
     env = os.environ.get("SSCT_THRESHOLD_INPUTS")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / THRESHOLD_FILE
+    return Path(env) if env else Path(__file__).resolve().parents[2] / THRESHOLD_FILE
 
 
 def case_frame(case: Case, seed: int | None = None, inputs=None):
@@ -162,7 +162,7 @@ def case_frame(case: Case, seed: int | None = None, inputs=None):
 
 def measure_case(case: Case, seed: int | None = None, mode: str = "symbolic", inputs=None) -> dict:
     """Trace one case and score it: {'case', 'result', 'gbuffer', 'reference', 'values', 'rows'}."""
-    from .pipeline import score
+    from ..pipeline import score
     f = case_frame(case, seed, inputs)
     s = score(f, case.params(), metrics=METRICS, masks=(MASK,), warm=0, mode=mode)
     return {"case": case, "result": s.result, "gbuffer": f.gbuffer, "reference": f.reference,
@@ -176,7 +176,7 @@ def measure(scenes=None, filters=None, roughness_values=None, progress=None, see
     deviation, the first seed's value and noise floor, pixels."""
     rows = []
     todo = cases(scenes, filters, roughness_values)
-    from .pipeline import evaluate_result
+    from ..pipeline import evaluate_result
     for i, c in enumerate(todo):
         first = measure_case(c, seed=seeds[0], inputs=inputs)     # traced once: one GBuffer for every seed
         per_seed = [first["rows"]] + [
@@ -311,7 +311,7 @@ def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS
     `seeds` on them and the CI values' change under every other LLVM target (`targets`, default:
     all this CPU runs), and write the thresholds TOML (temporary file, then rename)."""
     from . import case_inputs
-    from .sweeps import code_version
+    from ..sweeps import code_version
     seeds = [int(k) for k in seeds]
     if not (sigmas >= 0) or len(seeds) < 2 or len(set(seeds)) != len(seeds):
         raise SSCTError(f"--sigmas must be >= 0 and --seeds at least 2 distinct seeds, got {sigmas}, {seeds}")
@@ -319,7 +319,7 @@ def update(path: str | Path, sigmas: float = DEFAULT_SIGMAS, seeds=DEFAULT_SEEDS
     inputs = Path(inputs or inputs_file())
     todo = cases(scenes, filters, roughness_values)
     if targets is None:                       # probe them now: a skip is said before any progress
-        from . import llvm_target
+        from ..base import llvm_target
         targets = llvm_target.usable([t for t in llvm_target.available() if t != llvm_target.requested()])
     if render:
         case_inputs.write(inputs, todo, res, seeds, progress, command or "ssct thresholds update")
@@ -357,7 +357,7 @@ def ci_values(case_list, inputs=None) -> dict[str, dict[str, float]]:
 
 def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     """case id -> metric -> the largest relative change of the CI value under the other LLVM
-    targets (each in a fresh process, `python -m ssct_drjit.thresholds`; a target whose probe fails
+    targets (each in a fresh process, `python -m ssct_drjit.ci.thresholds`; a target whose probe fails
     is skipped with its reason, `llvm_target.usable`), against this process's values in `rows`
     (their first seed's); '_targets' lists the targets measured."""
     import json
@@ -365,7 +365,7 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     import sys
     import tempfile
 
-    from . import llvm_target
+    from ..base import llvm_target
     here = llvm_target.requested()
     targets = llvm_target.usable([t for t in (llvm_target.available() if targets is None else targets)
                                   if t != here])
@@ -378,7 +378,7 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
     for t in targets:
         with tempfile.TemporaryDirectory() as d:
             f = Path(d) / "values.json"
-            args = [sys.executable, "-m", "ssct_drjit.thresholds", str(f), str(inputs or inputs_file())]
+            args = [sys.executable, "-m", "ssct_drjit.ci.thresholds", str(f), str(inputs or inputs_file())]
             env = {**os.environ, "SSCT_LLVM_TARGET": t}
             r = subprocess.run(args + list(mine), env=env, capture_output=True, text=True)
             if r.returncode != 0:
@@ -394,7 +394,7 @@ def target_changes(rows, targets=None, inputs=None) -> dict[str, dict]:
 
 def load(path: str | Path) -> tuple[dict, list[dict]]:
     """(meta, entries) of a thresholds TOML; entries' roughness is None for the scene's own."""
-    from .trace.params import MARCH_ALIASES, MARCHES
+    from ..trace.params import MARCH_ALIASES, MARCHES
     path = Path(path)
     d = read_toml(path, "no thresholds file (write one with `ssct thresholds update`)")
     entries = []
@@ -419,10 +419,10 @@ def entry_case(e: dict) -> Case:
                 e.get("method", "ssct"))
 
 
-if __name__ == "__main__":     # python -m ssct_drjit.thresholds OUT.json INPUTS.npz CASE_ID ...: this target's CI values
+if __name__ == "__main__":     # python -m ssct_drjit.ci.thresholds OUT.json INPUTS.npz CASE_ID ...: this target's CI values
     import json
     import sys
-    from .variant import use_variant
+    from ..base.variant import use_variant
     use_variant()
     ids = set(sys.argv[3:])
     Path(sys.argv[1]).write_text(json.dumps(ci_values([c for c in cases() if c.id in ids], sys.argv[2])))

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .reference import status as reference_status
-from .errors import SSCTError
+from ..reference import status as reference_status
+from ..base.errors import SSCTError
 
 FORMAT = "ssct-gate"
 VERSION = 1
@@ -108,8 +108,8 @@ def record(images, exports_path, out, metrics=DEFAULT_METRICS, masks=DEFAULT_MAS
            accept_implausible: bool = False, warn=None, command: str = "", frames=None) -> Path:
     """Score a baseline's images and write the thresholds TOML (temporary file, then rename)."""
     from .exchange import find_exports
-    from .files import write_text_atomic
-    from .metrics import METRICS
+    from ..base.files import write_text_atomic
+    from ..measure.metrics import METRICS
     for m in metrics:
         if m not in METRICS:
             raise SSCTError(f"--metric {m}: unknown, choose from {', '.join(METRICS)}")
@@ -161,7 +161,7 @@ ENTRY_TYPES = {"frame": (str, "a string"), "metric": (str, "a string"), "mask": 
 def load(path) -> tuple[dict, list[dict]]:
     """The thresholds file's [meta] and [[threshold]] entries, every key type-checked: one line
     naming the file, the entry and the key for anything malformed."""
-    from .files import read_toml
+    from ..base.files import read_toml
     d = read_toml(Path(path), "no thresholds file (record one with `ssct thresholds record`)")
     meta = d.get("meta", {})
     if not isinstance(meta, dict):
@@ -274,7 +274,7 @@ def summary(results: list[Result]) -> str:
 
 def junit_xml(results: list[Result], path, suite: str = "ssct-check") -> Path:
     """A JUnit XML file: one testcase per (frame, metric, mask), a failure where it fails."""
-    from .files import write_text_atomic
+    from ..base.files import write_text_atomic
     failed = sum(not r.passed for r in results)
     out = ['<?xml version="1.0" encoding="utf-8"?>',
            f'<testsuites><testsuite name={quoteattr(suite)} tests="{len(results)}" failures="{failed}" errors="0">']

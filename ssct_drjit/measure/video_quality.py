@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import SSCTError
+from ..base.errors import SSCTError
 
 INSTALL = "pip install 'ssct-eval[video]' (ColorVideoVDP; it pulls PyTorch)"
 

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import SSCTError
+from ..base.errors import SSCTError
 
 RELMSE_EPS = 1e-2          # relMSE = mean((t - r)^2 / (r^2 + eps)), eps in radiance^2 units
 SMAPE_EPS = 1e-3           # SMAPE = mean(|t - r| / (|t| + |r| + eps))

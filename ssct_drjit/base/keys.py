@@ -14,7 +14,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parent
+PACKAGE = Path(__file__).resolve().parents[1]      # ssct_drjit/
 
 
 def digest(payload, length: int | None = None) -> str:
@@ -53,12 +53,12 @@ CACHED: dict[str, Cached] = {c.name: c for c in [
     # the glossy reference: its integrator, batches and storage, lobes, GBuffer rays and camera
     Cached("reference", "", ("reference.json", "reference.exr"), True,
            ("reference/params.py", "reference/batches.py", "reference/render.py", "reference/storage.py",
-            "reference/integrator.py", "lobes.py", "gbuffer/buffer.py", "gbuffer/render.py",
-            "gbuffer/camera.py", "exr.py")),
+            "reference/integrator.py", "optics/lobes.py", "gbuffer/buffer.py", "gbuffer/render.py",
+            "gbuffer/camera.py", "base/exr.py")),
     # the reflection probe: rendered with the reference's integrator (`probe.bake.render_probe`)
     Cached("probe", "probes", ("{key}.exr",), False,
-           ("probe/bake.py", "probe/equirect.py", "reference/integrator.py", "lobes.py", "gbuffer/camera.py",
-            "exr.py")),
+           ("probe/bake.py", "probe/equirect.py", "reference/integrator.py", "optics/lobes.py", "gbuffer/camera.py",
+            "base/exr.py")),
 ]}
 
 

@@ -1,4 +1,4 @@
-"""brdf_table's A and B (16 alphas x 16 cosines), written by `python -m ssct_drjit.brdf_table`
+"""brdf_table's A and B (16 alphas x 16 cosines), written by `python -m ssct_drjit.optics.brdf_table`
 under LLVM target host (znver3, width 8)."""
 A = (
     (0.9971273805567762, 0.9999995231628418, 0.9999998807907104, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,),

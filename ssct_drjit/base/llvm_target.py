@@ -131,7 +131,7 @@ def describe() -> str:
 
 
 # --------------------------------------------------------------------------- probing a target
-PROBE_MODULE = "ssct_drjit.target_probe"   # the workload a probe runs (`python -m`, a fresh process)
+PROBE_MODULE = "ssct_drjit.base.target_probe"   # the workload a probe runs (`python -m`, a fresh process)
 PROBE_TIMEOUT_S = 600
 _PROBED: dict[tuple, str | None] = {}      # (name, command) -> None (it runs) or why not, per process
 _REPORTED: set[str] = set()                # targets whose skip was reported in this process
@@ -192,6 +192,6 @@ def usable(names=None, report=None, skipped: dict | None = None) -> list[str]:
     return out
 
 
-if __name__ == "__main__":   # python -m ssct_drjit.llvm_target [NAME ...]: the usable ones on stdout, skips on stderr
+if __name__ == "__main__":   # python -m ssct_drjit.base.llvm_target [NAME ...]: the usable ones on stdout, skips on stderr
     import sys
     print(*usable(sys.argv[1:] or None, report=lambda line: print(line, file=sys.stderr)))

@@ -1,0 +1,3 @@
+"""The plumbing every stage stands on: errors, files and EXR I/O, content keys, the Dr.Jit
+variant, precision and array types, the LLVM target and its probe, CPU-independent vector math.
+Imports nothing at load time."""
