@@ -16,19 +16,16 @@ from ..trace.methods import DEFAULT as DEFAULT_METHOD
 from ..trace.methods import get as get_method
 from ..trace.methods import method_settings
 from ..trace.params import TraceParams
+from . import axes as A
+from .axes import GRID_KEYS, LEGACY, axis_values, frame_pairs
 
 
 
 CONFIG_VERSION = 1
 
 
-GRID_KEYS = ("scenes", "roughness", "frames", "filters", "cone_mappings", "res")
-# `frames`: a list of {scene, roughness} tables, in place of scenes x roughness (e.g. the standard
-# set, exchange.STANDARD: pairs, not a product)
-
-
 # [quality] keys: every TraceParams field that is not a [grid] axis (declared once, in TraceParams)
-QUALITY_KEYS = tuple(k for k in TraceParams.field_names() if k not in ("filter", "cone_mapping"))
+QUALITY_KEYS = tuple(k for k in TraceParams.field_names() if k not in A.trace_fields())
 
 
 @dataclass(frozen=True)
@@ -41,6 +38,11 @@ class Config:
     cone_mapping: str
     quality: tuple[tuple[str, object], ...]
     path: tuple[tuple[str, object], ...] = ()     # PathParams items of a path sweep, () for frames
+    extra: tuple[tuple[str, object], ...] = ()    # (field, value) of the axes beyond the named fields (`axes.AXES`)
+
+    def axis_values(self) -> dict:
+        """field -> value of every [grid] axis (`axes.AXES`)."""
+        return {**{f: getattr(self, f) for f in LEGACY}, **dict(self.extra)}
 
     @property
     def group(self) -> tuple:
@@ -50,7 +52,9 @@ class Config:
     def config_id(self) -> str:
         from ..base.keys import digest
         key = [self.scene, self.roughness, list(self.res), self.filter, self.cone_mapping, list(self.quality)]
-        return digest(key + [list(self.path)] if self.path else key, 16)
+        key += [list(self.path)] if self.path else []
+        key += [[list(x) for x in self.extra]] if self.extra else []     # (absent from older configurations' keys)
+        return digest(key, 16)
 
 
 @dataclass
@@ -64,13 +68,6 @@ class Sweep:
     reference: dict = field(default_factory=dict)
     probe: dict = field(default_factory=dict)
     camera_path: dict = field(default_factory=dict)     # the [path] section
-
-
-def _parse_res(text, where):
-    try:
-        return parse_res(text)
-    except ValueError as e:
-        raise SSCTError(f"{where}: [grid] res '{text}': {e}") from None
 
 
 TOP_LEVEL = ("version", "name", "metrics", "masks", "grid", "quality", "gbuffer", "reference", "probe", "path")
@@ -100,9 +97,7 @@ def _path_grid(path: Path, section: dict) -> list[tuple]:
 def load_config(path: str | Path) -> Sweep:
     """Parse and validate a sweep TOML (see bench/configs/*.toml for the format)."""
     from ..measure.metrics import METRICS
-    from ..prefilter import PREFILTERS
-    from ..scenes import BUILTIN, assets_missing
-    from ..trace import CONE_MAPPINGS
+    from ..scenes import BUILTIN
     path = Path(path)
     cfg = read_toml(path, "no such sweep config")
     if cfg.get("version") != CONFIG_VERSION:
@@ -113,45 +108,12 @@ def load_config(path: str | Path) -> Sweep:
             raise SSCTError(f"{path}: unknown {what} (known: {', '.join(TOP_LEVEL)})")
     grid = cfg.get("grid", {})
     for k in grid:
-        if k not in GRID_KEYS:
-            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(GRID_KEYS)})")
-    if "frames" in grid and ("scenes" in grid or "roughness" in grid):
-        raise SSCTError(f"{path}: [grid] 'frames' names (scene, roughness) pairs: it replaces 'scenes' and 'roughness'")
-    for key in ("frames" if "frames" in grid else "scenes", "filters"):
-        if not grid.get(key):
-            raise SSCTError(f"{path}: [grid] needs a non-empty '{key}' list")
-    if "frames" in grid:
-        pairs = []
-        for i, fr in enumerate(grid["frames"]):
-            if not isinstance(fr, dict) or set(fr) != {"scene", "roughness"}:
-                raise SSCTError(f"{path}: [grid] frames[{i}] must be a table {{scene = ..., roughness = ...}}, got {fr!r}")
-            pairs.append((fr["scene"], fr["roughness"]))
-    else:
-        pairs = list(itertools.product(grid["scenes"], grid.get("roughness", ["scene"])))
-    kept = {}
-    for s in dict.fromkeys(s for s, _ in pairs):
-        if s in BUILTIN and assets_missing(s):
-            print(f"ssct: {assets_missing(s)}", file=sys.stderr)
-        elif s in BUILTIN:
-            kept[s] = s
-        else:
-            p = (path.parent / s).resolve()
-            if not p.is_file():
-                raise SSCTError(f"{path}: scene '{s}' is neither built-in nor a file ({p})")
-            kept[s] = str(p)
-    roughness = [None if (isinstance(r, str) and r == "scene") else float(r) for _, r in pairs]
-    for r in roughness:
-        if r is not None and not (0.0 <= r <= 1.0):
-            raise SSCTError(f"{path}: [grid] roughness must lie in [0, 1] (a GGX alpha) or be 'scene', got {r}")
-    frames = [(kept[s], r) for (s, _), r in zip(pairs, roughness) if s in kept]
-    for f in grid["filters"]:
-        if f not in PREFILTERS:
-            raise SSCTError(f"{path}: unknown filter '{f}' (choose from {', '.join(PREFILTERS)})")
-    cones = grid.get("cone_mappings", ["ggx-energy"])
-    for c in cones:
-        if c not in CONE_MAPPINGS:
-            raise SSCTError(f"{path}: unknown cone mapping '{c}' (choose from {', '.join(CONE_MAPPINGS)})")
-    res = [_parse_res(r, path) for r in grid.get("res", ["64x64"])]
+        if k not in A.grid_keys():
+            raise SSCTError(f"{path}: unknown [grid] key '{k}' (known: {', '.join(A.grid_keys())})")
+    frames = frame_pairs(path, grid)
+    others = [a for a in A.AXES if a.field not in ("scene", "roughness")]
+    grid_values = {a.field: axis_values(path, grid, a) for a in others}
+    res = grid_values["res"]
     quality = cfg.get("quality", {})
     for k in quality:
         if k not in QUALITY_KEYS:
@@ -182,10 +144,15 @@ def load_config(path: str | Path) -> Sweep:
     configs, seen = [], set()
     defaults = TraceParams()
     paths = _path_grid(path, cfg.get("path", {}))
-    for (scene, r), wh, pth, flt, cone, *qv in itertools.product(
-            frames, res, paths, grid["filters"], cones, *[q_lists[k] for k in q_keys]):
+    frame_axes = [a for a in others if a.target == "frame"]
+    trace_axes = [a for a in others if a.target == "trace"]
+    nf, nt = len(frame_axes), len(trace_axes)
+    for (scene, r), *rest in itertools.product(
+            frames, *[grid_values[a.field] for a in frame_axes], paths, *[grid_values[a.field] for a in trace_axes],
+            *[q_lists[k] for k in q_keys]):
         if scene in BUILTIN and not BUILTIN[scene].has_roughness_axis:
             r = None              # e.g. roughness-map: its own roughness, one configuration (`seen`)
+        fv, pth, tv, qv = rest[:nf], rest[nf], rest[nf + 1:nf + 1 + nt], rest[nf + 1 + nt:]
         q = dict(zip(q_keys, qv))
         # keys that do not act on this configuration take their default (e.g. rays for
         # method 'ssct'), so the product grid holds each distinct configuration once
@@ -193,16 +160,19 @@ def load_config(path: str | Path) -> Sweep:
             if k in q:
                 q[k] = getattr(defaults, k)
         if not get_method(q.get("method", DEFAULT_METHOD)).reads_cones:   # level 0 of any filter, no cone
-            flt, cone = grid["filters"][0], cones[0]
+            tv = [grid_values[a.field][0] if a.cones_only else v for a, v in zip(trace_axes, tv)]
+        v = {"scene": scene, "roughness": r, **{a.field: x for a, x in zip(frame_axes, fv)},
+             **{a.field: x for a, x in zip(trace_axes, tv)}}
         q = tuple(q.items())
-        if (scene, r, wh, pth, flt, cone, q) in seen:
+        ident = (tuple(v.items()), pth, q)
+        if ident in seen:
             continue
-        seen.add((scene, r, wh, pth, flt, cone, q))
+        seen.add(ident)
         try:
-            TraceParams(filter=flt, cone_mapping=cone, **dict(q)).validate()
+            TraceParams(**{f: v[f] for f in A.trace_fields()}, **dict(q)).validate()
         except SSCTError as e:
             raise SSCTError(f"{path}: [quality] {e}") from None
-        configs.append(Config(scene, r, wh, flt, cone, q, pth))
+        configs.append(Config(*(v[f] for f in LEGACY), q, pth, tuple((f, x) for f, x in v.items() if f not in LEGACY)))
     if "at" in cfg.get("probe", {}):
         cfg["probe"]["at"] = tuple(cfg["probe"]["at"])
     try:
@@ -213,7 +183,7 @@ def load_config(path: str | Path) -> Sweep:
         replace(RUN_GBUFFER, **cfg.get("gbuffer", {})).validate()
     except (SSCTError, TypeError) as e:
         raise SSCTError(f"{path}: [gbuffer] {e}") from None
-    _check_memory(path, res, grid["filters"], q_lists, cfg.get("reference", {}), paths)
+    _check_memory(path, res, grid_values["filter"], q_lists, cfg.get("reference", {}), paths)
     return Sweep(name=cfg.get("name", path.stem), path=path, configs=configs, metrics=metrics,
                  masks=masks, gbuffer=cfg.get("gbuffer", {}), reference=cfg.get("reference", {}),
                  probe=cfg.get("probe", {}), camera_path=cfg.get("path", {}))

@@ -9,6 +9,7 @@ from ..reference import status as reference_status
 from ..base.errors import SSCTError
 from ..base.files import write_table_atomic, write_text_atomic
 
+from .axes import sort_columns
 from .config import Config, QUALITY_KEYS, Sweep
 
 
@@ -79,8 +80,7 @@ def build_table(outdir: str | Path, sweep: Sweep | None = None):
     if sweep is not None and not df.empty:   # only this config's configurations
         df = df[df["config_id"].isin({c.config_id for c in sweep.configs})]
     if not df.empty:
-        order = [k for k in ("scene", "roughness", "width", "height", "filter", "cone_mapping",
-                             *QUALITY_KEYS, "metric", "mask") if k in df]
+        order = [k for k in (*sort_columns(), *QUALITY_KEYS, "metric", "mask") if k in df]
         df = df.sort_values(order, kind="stable", na_position="first").reset_index(drop=True)
     return write_table_atomic(df, out / "results.parquet", out / "results.csv")
 

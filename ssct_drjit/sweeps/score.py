@@ -14,6 +14,7 @@ import numpy as np
 from ..preflight import cpu_model
 from ..reference import status as reference_status
 
+from .axes import row_columns
 from .config import Config, QUALITY_KEYS
 from .rows import _json_default
 from .units import config_params
@@ -29,15 +30,10 @@ def config_rows(sweep_name: str, c: Config, frame, s, version: str, charge_frame
 
 def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: bool) -> dict:
     """The columns every row of a configuration shares (config_rows)."""
-    from ..scenes import content_class
     params, result, warm, first = s.params, s.result, s.warm, s.first
     ref = frame.reference
     return {
-        "sweep": sweep_name, "config_id": c.config_id,
-        "scene": Path(c.scene).stem if os.sep in c.scene else c.scene,
-        "content": content_class(c.scene),
-        "roughness": float("nan") if c.roughness is None else c.roughness,
-        "width": c.res[0], "height": c.res[1], "filter": c.filter, "cone_mapping": c.cone_mapping,
+        "sweep": sweep_name, "config_id": c.config_id, **row_columns(c.axis_values()),
         **{k: v for k, v in asdict(params).items() if k in QUALITY_KEYS},
         "levels_built": result.levels, "traced_pixels": int(result.traced.sum()),
         "hit_pixels": int(result.hit.sum()),

@@ -9,6 +9,7 @@ from ..pipeline import RUN_GBUFFER, SWEEP_REFERENCE, FrameSpec
 from ..probe import ProbeParams
 from ..trace.params import TraceParams
 
+from . import axes as A
 from .config import Config, Sweep
 
 
@@ -31,9 +32,9 @@ def frame_spec(sweep: Sweep, c: Config):
     gb = dict(sweep.gbuffer)
     if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
         gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
-    spec = FrameSpec(scene=c.scene, roughness=c.roughness, res=c.res,
-                     gbuffer=replace(RUN_GBUFFER, **gb), reference=replace(SWEEP_REFERENCE, **sweep.reference),
-                     probe=ProbeParams(**sweep.probe))
+    frame = {f: v for f, v in c.axis_values().items() if A.by_field(f).target == "frame"}
+    spec = FrameSpec(**frame, gbuffer=replace(RUN_GBUFFER, **gb),
+                     reference=replace(SWEEP_REFERENCE, **sweep.reference), probe=ProbeParams(**sweep.probe))
     if not c.path:
         return spec
     from ..paths import PathParams, PathSpec
@@ -57,5 +58,7 @@ def prepare_group(sweep: Sweep, spec, cache_dir=None, variant: str | None = None
 
 
 def config_params(c: Config) -> TraceParams:
-    """The TraceParams a configuration traces with: its filter, cone mapping and [quality] values."""
-    return TraceParams(filter=c.filter, cone_mapping=c.cone_mapping, **dict(c.quality))
+    """The TraceParams a configuration traces with: its trace axes' values (filter, cone mapping,
+    `axes.AXES`) and [quality] values."""
+    v = c.axis_values()
+    return TraceParams(**{f: v[f] for f in A.trace_fields()}, **dict(c.quality))
