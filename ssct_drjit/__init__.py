@@ -8,9 +8,22 @@ from .base import _llvm
 _llvm.configure()
 
 from .base.errors import SSCTError  # noqa: E402
-from .base.variant import use_variant, choose_variant  # noqa: E402
+from .base import variant as _variant  # noqa: E402
+from .base.variant import choose_variant  # noqa: E402
 
-__version__ = "0.1.0"
+PLUGINS = ("gbuffer.integrator", "reference.integrator")    # the Mitsuba integrators the stages define
+
+
+def use_variant(requested: str | None = None):
+    """Set the Mitsuba variant (once per process; `base.variant.use_variant`) and register the
+    package's integrators with Mitsuba (`ssct_gbuffer`, `ssct_glossy`: a scene file may name
+    them); returns `mi`."""
+    mi = _variant.use_variant(requested)
+    for name in PLUGINS:
+        _variant.plugin_module(f"{__name__}.{name}")
+    return mi
+
+from .base.version import __version__  # noqa: E402
 
 
 def load_gbuffer(path):
@@ -32,11 +45,11 @@ _LAZY = {"load_scene": "scenes", "render_gbuffer": "gbuffer", "TraceParams": "tr
 # The root modules' old import paths (`ssct_drjit.metrics`, ...) before the package was grouped by
 # role: importing one gives the module at its new place (the same module object).
 MOVED = {m: f"{g}.{m}" for g, ms in {
-    "base": ("_llvm", "llvm_target", "target_probe", "variant", "jit_types", "precision", "keys",
+    "base": ("_llvm", "llvm_target", "variant", "jit_types", "precision", "keys",
              "files", "exr", "errors", "exact"),
     "optics": ("brdf_table", "brdf_table_data", "lobes"),
     "measure": ("metrics", "budget", "temporal", "discontinuity", "video_quality", "frame_bench"),
-    "ci": ("golden", "thresholds", "case_inputs", "render_check"),
+    "ci": ("golden", "thresholds", "case_inputs", "render_check", "target_probe"),
     "outside": ("exchange", "gate")}.items() for m in ms}
 
 

@@ -137,3 +137,37 @@ def test_the_layout_file_names_every_module_and_no_other():
     files = {str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")}
     assert not files - named, f"ssct_drjit/README.md does not name: {sorted(files - named)}"
     assert not named - files, f"ssct_drjit/README.md names files that do not exist: {sorted(named - files)}"
+
+
+# The stages in data-flow order: a module imports only from its own unit and the units before it.
+STAGES = ("base", "optics", "scenes", "gbuffer", "probe", "prefilter", "trace", "reference", "testing",
+          "measure", "preflight", "pipeline", "paths", "outside", "sweeps", "report", "ci", "runpage",
+          "cli", "__init__")
+
+
+def _unit(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def upward(graph: dict[str, set[str]]) -> list[str]:
+    """'a -> b' for every import from a unit later in STAGES (at module level or in a function)."""
+    rank = {u: i for i, u in enumerate(STAGES)}
+    return sorted(f"{a} -> {b}" for a, bs in graph.items() for b in bs
+                  if rank[_unit(b)] > rank[_unit(a)])
+
+
+def test_imports_run_down_the_stages():
+    graph = import_graph(modules())
+    assert {_unit(m) for m in graph} <= set(STAGES), sorted({_unit(m) for m in graph} - set(STAGES))
+    assert not upward(graph), "imports that run up the stages: " + "; ".join(upward(graph))
+
+
+def test_the_stage_check_finds_an_upward_import():
+    assert upward({"ssct_drjit.base.x": {"ssct_drjit.trace.y"}, "ssct_drjit.trace.y": set()}) == [
+        "ssct_drjit.base.x -> ssct_drjit.trace.y"]
+
+
+def test_at_most_eight_modules_at_the_package_root():
+    root = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
+    assert len(root) <= 8, root

@@ -21,7 +21,7 @@ import ssct_drjit
 ssct_drjit.use_variant()
 import drjit as dr
 dr.set_flag(dr.JitFlag.PrintIR, True)
-from ssct_drjit.base.target_probe import run
+from ssct_drjit.ci.target_probe import run
 run()
 """
 
@@ -73,7 +73,7 @@ def test_each_kind_of_case_is_bitwise_the_same_under_every_target():
     import ssct_drjit
     from ssct_drjit.ci import golden
     from ssct_drjit.base import llvm_target
-    from ssct_drjit.base.target_probe import PROBE_CASES
+    from ssct_drjit.ci.target_probe import PROBE_CASES
     ssct_drjit.use_variant()
     chosen = [c for c in golden.cases() if c.id in PROBE_CASES]
     here = {c.id: golden.trace_case(c) for c in chosen}

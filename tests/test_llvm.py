@@ -133,6 +133,6 @@ def test_the_probe_runs_every_kind_of_kernel_under_this_cpus_target():
     import sys
     from ssct_drjit.base import llvm_target
     assert llvm_target.probe(llvm_target.requested()) is None
-    r = subprocess.run([sys.executable, "-m", "ssct_drjit.base.target_probe"], capture_output=True, text=True)
-    from ssct_drjit.base.target_probe import PROBE_CASES
+    r = subprocess.run([sys.executable, "-m", "ssct_drjit.ci.target_probe"], capture_output=True, text=True)
+    from ssct_drjit.ci.target_probe import PROBE_CASES
     assert r.returncode == 0 and r.stdout.startswith(f"{len(PROBE_CASES)} cases under "), r.stderr[-2000:]

@@ -53,7 +53,7 @@ def jit_types(precision: str = "float32") -> SimpleNamespace:
     if fast is not None:                # the per-call path: the variant is set, the types made
         return fast
     check_precision(precision)
-    from .. import use_variant
+    from .variant import use_variant
     mi = use_variant()
     key = (mi.variant(), precision)
     if key not in _CACHE:

@@ -131,7 +131,7 @@ def describe() -> str:
 
 
 # --------------------------------------------------------------------------- probing a target
-PROBE_MODULE = "ssct_drjit.base.target_probe"   # the workload a probe runs (`python -m`, a fresh process)
+PROBE_MODULE = "ssct_drjit.ci.target_probe"   # the workload a probe runs (`python -m`, a fresh process)
 PROBE_TIMEOUT_S = 600
 _PROBED: dict[tuple, str | None] = {}      # (name, command) -> None (it runs) or why not, per process
 _REPORTED: set[str] = set()                # targets whose skip was reported in this process

@@ -22,7 +22,8 @@ def choose_variant(requested: str | None = None) -> str:
 
 
 def use_variant(requested: str | None = None):
-    """Set the Mitsuba variant (once per process), register the package's plugins, return `mi`."""
+    """Set the Mitsuba variant (once per process) and return `mi`; the stages register their
+    plugins on use (`plugin_module`)."""
     global _active
     name = choose_variant(requested)
     if _active == name:                 # the per-call path (every stage asks): no file checks
@@ -47,16 +48,29 @@ def use_variant(requested: str | None = None):
             llvm_target.apply()          # $SSCT_LLVM_TARGET, before any kernel of ours
         # CompressLoops breaks evaluated @dr.syntax loops (measured): keep it off.
         dr.set_flag(dr.JitFlag.CompressLoops, False)
-        import importlib
-        from ..gbuffer import integrator as gbuffer_integrator
-        from ..reference import integrator as reference_integrator
-        for module in (gbuffer_integrator, reference_integrator):
-            if _active is not None:
-                # its classes subclass the previous variant's mi.SamplingIntegrator
-                module = importlib.reload(module)
-            module.register()
         _active = name
     return mi
+
+
+_PLUGINS: dict[str, str] = {}       # plugin module name -> the variant it was registered under
+
+
+def plugin_module(name: str):
+    """A stage's Mitsuba plugin module (e.g. 'ssct_drjit.gbuffer.integrator'), imported for the
+    active variant and its `register()` called once per variant: reloaded after a variant change,
+    since its classes subclass the variant's `mi.SamplingIntegrator`. Each stage asks for its own
+    plugin where it uses it, so this module imports no stage."""
+    import importlib
+    import sys
+    if _active is None:
+        use_variant()
+    if _PLUGINS.get(name) == _active:
+        return sys.modules[name]
+    module = sys.modules.get(name)
+    module = importlib.reload(module) if module is not None and name in _PLUGINS else importlib.import_module(name)
+    module.register()
+    _PLUGINS[name] = _active
+    return module
 
 
 def active_variant() -> str | None:

@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(
         prog="ssct", description="Screen Space Cone Tracing for glossy reflections, "
         "on Dr.Jit, measured against Mitsuba path tracing.")
-    from .. import __version__
+    from ..base.version import __version__
     p.add_argument("--version", action="version", version=f"ssct-eval {__version__}")
     p.add_argument("--variant", default=None,
                    help="Mitsuba variant: llvm_ad_rgb (default) or cuda_ad_rgb on a GPU")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base.errors import SSCTError
+from ..base.variant import plugin_module
 from .buffer import LAYERS, RGB, XYZ, GBuffer, Layer1
 from .camera import Camera
 from .settings import DEFAULT_GBUFFER, DEPTH_LAYERS
@@ -145,6 +146,7 @@ def render_gbuffer(loaded, width: int, height: int, direct_spp: int = DEFAULT_GB
         raise SSCTError(f"--layers: must be 1 or 2, got {layers}")
     camera = scene_camera(loaded, width, height)
     sensor = pixel_centre_sensor(camera)
+    plugin_module(f"{__package__}.integrator")     # `ssct_gbuffer`, registered for this variant
     integrator = mi.load_dict({
         "type": "aov", "aovs": GEOMETRY_AOVS,
         "ssct": {"type": "ssct_gbuffer", "direct_samples": int(direct_spp),

@@ -141,7 +141,7 @@ def camera_record(camera) -> dict:
 
 def export_frame(spec, out_dir, cache_dir=None, progress=None) -> Path:
     """Render (or take from the cache) one frame and write its export folder; returns it."""
-    from .. import __version__
+    from ..base.version import __version__
     from ..reference import status as reference_status
     from ..base.files import write_text_atomic
     from ..gbuffer import save_gbuffer

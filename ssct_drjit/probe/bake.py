@@ -78,7 +78,8 @@ def render_probe(loaded, params: ProbeParams | None = None, position=None) -> Pr
     import drjit as dr
     import mitsuba as mi
     from ..gbuffer import scene_camera
-    from ..reference.integrator import SSCTGlossyIntegrator
+    from ..base.variant import plugin_module
+    SSCTGlossyIntegrator = plugin_module("ssct_drjit.reference.integrator").SSCTGlossyIntegrator
     params = (params or ProbeParams()).validate()
     if position is None:
         position = params.at if params.at is not None else scene_camera(loaded, 1, 1).origin

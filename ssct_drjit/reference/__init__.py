@@ -2,7 +2,7 @@
 their integrator, sample batches, files and cache, and whether each reached its target
 (`status`).
 
-`integrator` is not imported here: it needs a Mitsuba variant (`variant.use_variant` loads it).
+`integrator` is not imported here: it needs a Mitsuba variant (`base.variant.plugin_module` loads it where it is used).
 """
 from .params import REFERENCE_VERSION, REL_ERROR_EPS, SAMPLERS, Reference, ReferenceParams, noise_level
 from .render import render_fixed_spp, render_full, render_reference

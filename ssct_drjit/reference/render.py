@@ -14,6 +14,7 @@ from dataclasses import asdict
 
 import numpy as np
 
+from ..base.variant import plugin_module
 from ..gbuffer import GBuffer, path_sensor, pixel_centre_rays
 from .batches import LAUNCH_SAMPLES_MAX, _Moments, _neighbour_mean, batch_sampler, plan_batches
 from .params import REFERENCE_VERSION, REL_ERROR_EPS, Reference, ReferenceParams, noise_level
@@ -30,7 +31,7 @@ def render_reference(loaded, gbuffer: GBuffer, params: ReferenceParams | None = 
     estimates from its own batches, whatever their number."""
     import drjit as dr
     import mitsuba as mi
-    from .integrator import SSCTGlossyIntegrator
+    SSCTGlossyIntegrator = plugin_module(f"{__package__}.integrator").SSCTGlossyIntegrator
     params = (params or ReferenceParams()).validate()
     cam = gbuffer.camera
     H, W = gbuffer.height, gbuffer.width
@@ -144,7 +145,7 @@ def render_fixed_spp(loaded, gbuffer: GBuffer, spp: int, seed: int = 0) -> np.nd
     pixel (the equal-time baseline of bench/): HxWx3, evaluated (dr.eval) before returning."""
     import drjit as dr
     import mitsuba as mi
-    from .integrator import SSCTGlossyIntegrator
+    SSCTGlossyIntegrator = plugin_module(f"{__package__}.integrator").SSCTGlossyIntegrator
     H, W = gbuffer.height, gbuffer.width
     pixels = np.flatnonzero(gbuffer.glossy_mask.ravel())
     out = np.zeros((H * W, 3), np.float32)

@@ -15,7 +15,7 @@ from .config import Config, Sweep
 
 def code_version() -> str:
     """git describe of the package's checkout, else the package version."""
-    from .. import __version__
+    from ..base.version import __version__
     try:
         out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
                              text=True, cwd=Path(__file__).parent, timeout=5)

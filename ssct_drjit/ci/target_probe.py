@@ -3,7 +3,7 @@ kind (`PROBE_CASES`: every method, the three pre-filters, both marches, the prob
 convolution, two layers) traced on the committed golden inputs, so a target whose kernels LLVM
 cannot compile fails here, in its own process, and not inside a measurement.
 
-    SSCT_LLVM_TARGET=NAME python -m ssct_drjit.base.target_probe
+    SSCT_LLVM_TARGET=NAME python -m ssct_drjit.ci.target_probe
 
 Without the committed inputs (an installed package, no repository) one small kernel is run.
 """
@@ -16,10 +16,10 @@ PROBE_CASES = ("mirror-wall-medium-mip", "mirror-wall-medium-gaussian-hiz", "mir
 
 def run() -> str:
     """Trace the probe cases (or one kernel); returns what ran, under which target."""
-    from . import llvm_target
-    from .variant import use_variant
+    from ..base import llvm_target
+    from ..base.variant import use_variant
     mi = use_variant()
-    from ..ci.golden import cases, inputs_file, trace_case
+    from .golden import cases, inputs_file, trace_case
     if not inputs_file().is_file():
         import drjit as dr
         x = dr.arange(mi.Float, 1000)
