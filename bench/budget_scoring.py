@@ -9,26 +9,18 @@ Writes <out>/budget_scoring.md with the machine and its load.
 """
 from __future__ import annotations
 
-import argparse
-import os
-import statistics
 import sys
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from _common import RESULTS, header, parser, write
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, repeats=3, output=RESULTS, output_type=Path)
     ap.add_argument("--res", default="320x180")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results")
     a = ap.parse_args(argv)
     import numpy as np
-    from reference_cost import cpu_name
+    from ssct_drjit.base.timing import interleaved, load_1min, median, timed
     from ssct_drjit.measure import budget as B
     W, H = (int(x) for x in a.res.split("x"))
     rng = np.random.default_rng(0)
@@ -41,33 +33,28 @@ def main(argv=None) -> int:
     glossy = rng.random((H, W)) < 0.6
     masks = B.screen_masks(glossy, rungs["reference"], rungs["screen"])
 
-    def frame(memo: bool, threads: int | None) -> float:
+    def frame(memo: bool, threads: int | None):
         B.SCORING_THREADS = threads
         B._SCORED.clear()
-        t0 = time.perf_counter()
-        for f in filters:
-            if not memo:
-                B._SCORED.clear()
-            B.split({**rungs, **f}, masks, base)
-        return time.perf_counter() - t0
-    load0 = os.getloadavg()[0]
+
+        def run():
+            for f in filters:
+                if not memo:
+                    B._SCORED.clear()
+                B.split({**rungs, **f}, masks, base)
+        return timed(run, kernels=False, sync=False)          # host work (numpy, FLIP)
+    load0 = load_1min()
     cases = {"before: serial, every pair": (False, 1), "memo: shared pairs once, serial": (True, 1),
              "memo + a thread per core (today's)": (True, None)}
-    times = {k: [] for k in cases}
-    for _ in range(a.repeats):                      # interleaved rounds: the load moves them alike
-        for k, (memo, threads) in cases.items():
-            times[k].append(frame(memo, threads))
-    med = {k: statistics.median(v) for k, v in times.items()}
+    # interleaved rounds: the load moves them alike
+    _, times = interleaved({k: (lambda m=m, t=t: frame(m, t)) for k, (m, t) in cases.items()}, a.repeats, first=False)
+    med = {k: median(v) for k, v in times.items()}
     first = next(iter(med.values()))
-    shown = " ".join(sys.argv[1:] if argv is None else argv)
-    lines = [f"`python bench/budget_scoring.py{' ' + shown if shown else ''}`: {cpu_name()}, {os.cpu_count()} cores; "
-             f"load average before {load0:.2f}, after {os.getloadavg()[0]:.2f} (1 min). Scoring one frame's budget "
+    lines = [header("budget_scoring", argv, load0, load_1min()) + ". Scoring one frame's budget "
              f"for 3 pre-filters at {a.res} (relMSE and HDR-FLIP, 3 masks), median of {a.repeats} interleaved rounds:",
              "", "| scoring | seconds | speed-up |", "|---|---|---|"]
     lines += [f"| {k} | {v:.2f} | {first / v:.2f}x |" for k, v in med.items()]
-    a.output.mkdir(parents=True, exist_ok=True)
-    (a.output / "budget_scoring.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write(a.output, "budget_scoring.md", "\n".join(lines) + "\n")
     return 0
 
 

@@ -13,17 +13,10 @@ default).
 """
 from __future__ import annotations
 
-import argparse
 import statistics
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit import use_variant                        # noqa: E402
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
-from ssct_drjit.cli.args import add_res                   # noqa: E402
+from _common import emit, parser
+from ssct_drjit import use_variant
 
 VARIANTS = [("ssct", {}), ("ssct-bilateral", {}), ("ssct-coverage", {}),
             *[(f"ssct-subcones-{k}", {"method": "ssct-subcones", "sub_cones": k}) for k in (2, 4, 8)],
@@ -66,12 +59,9 @@ def table(rows) -> str:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, res=(512, 384), repeats=5, output=None)
     ap.add_argument("--scenes", nargs="+", default=["spheres", "mirror-wall", "corridor"])
     ap.add_argument("--alpha", type=float, default=0.2)
-    add_res(ap, (512, 384))
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     use_variant()
     text = table(measure(args.scenes, args.alpha, args.res, args.repeats))

@@ -13,16 +13,12 @@ scenes it halves the distance at some alpha in 0.05-0.3.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit import use_variant  # noqa: E402
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+from _common import BENCH, emit, parser
+from ssct_drjit import use_variant
 
 
 def measure(config: str) -> list[dict]:
@@ -96,9 +92,8 @@ def table(rows) -> str:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=str(Path(__file__).parent / "configs" / "cone-variants.toml"))
-    ap.add_argument("-o", "--output", default=None)
+    ap = parser(__doc__, output=None)
+    ap.add_argument("--config", default=str(BENCH / "configs" / "cone-variants.toml"))
     args = ap.parse_args(argv)
     use_variant()
     text = table(measure(args.config))

@@ -13,7 +13,6 @@ the sweep's rows; costs: `ssct bench` / bench/run_time_vs_error.py.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pandas as pd
 
@@ -76,6 +75,5 @@ def tables(df: pd.DataFrame, mask: str = "glossy") -> str:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from sweep_tables import main
     sys.exit(main("cone_variants", __doc__, tables, ("mask", "glossy")))

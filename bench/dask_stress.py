@@ -11,11 +11,9 @@ every GBuffer and reference, and free each frame once its configurations are sco
 """
 from __future__ import annotations
 
-import argparse
 import json
 import multiprocessing
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -23,7 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import RESULTS, ROOT, command, cpu, parser
+
 CLEAN = "Dask: 0 task errors, 0 re-runs, 0 memory pauses, 0 workers lost, 0 stalls"
 
 
@@ -73,28 +72,22 @@ def stress(runs: int, hogs: int, config: Path, workers: int, timeout: float, say
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from ssct_drjit.base.timing import load_1min, load_phrase
+    ap = parser(__doc__, paragraph=True)
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--hogs", type=int, default=2)
     ap.add_argument("--config", type=Path, default=ROOT / "bench" / "configs" / "tiny.toml")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=300.0)
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results")
+    ap.add_argument("-o", "--output", type=Path, default=RESULTS)       # last: the JSON's "args" keep their order
     a = ap.parse_args(argv)
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     t0 = time.time()
     results = stress(a.runs, a.hogs, a.config, a.workers, a.timeout)
     ok = sum(r["ok"] for r in results)
     walls = sorted(r["wall_s"] for r in results)
-    cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                   if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    args = " ".join(argv if argv is not None else sys.argv[1:])
-    md = [f"`python bench/dask_stress.py {args}`".replace("`python bench/dask_stress.py `", "`python bench/dask_stress.py`"),
-          f"on {cpu}, {os.cpu_count()} cores; load average before {load0:.2f} (1 min), beside {a.hogs} "
+    md = [f"`{command('dask_stress', argv)}`",
+          f"on {cpu()}, {os.cpu_count()} cores; {load_phrase(load0)}, beside {a.hogs} "
           f"spinning processes; {time.time() - t0:.0f} s in all.", "",
           f"**{ok} of {len(results)} runs clean** (exit 0, every row file, `{CLEAN}`); "
           f"wall per run: median {walls[len(walls) // 2]:.0f} s, max {walls[-1]:.0f} s (limit {a.timeout:.0f} s).", "",

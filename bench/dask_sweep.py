@@ -16,28 +16,21 @@ Writes <out>/dask_sweep.md and dask_sweep.json.
 """
 from __future__ import annotations
 
-import argparse
 import heapq
 import json
 import os
 import platform
-import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import pandas as pd
 
-import pandas as pd                                                       # noqa: E402
-
-from ssct_drjit.cli.args import add_res                                   # noqa: E402
-from ssct_drjit.sweeps.cluster import distributed_sweep, local_threads       # noqa: E402
-from ssct_drjit.sweeps import run_sweep                                    # noqa: E402
-from ssct_drjit.sweeps import build_table, load_config               # noqa: E402
-from ssct_drjit.base.variant import use_variant                                 # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
+from _common import RESULTS, ROOT, parser
+from ssct_drjit.base.timing import timed
+from ssct_drjit.base.variant import use_variant
+from ssct_drjit.sweeps import build_table, load_config, run_sweep
+from ssct_drjit.sweeps.cluster import distributed_sweep, local_threads
 
 
 def subset(sweep, res, frames: int):
@@ -77,12 +70,10 @@ def schedule(frame_s: list[float], score_s: list[list[float]], workers: int) -> 
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = parser(__doc__, paragraph=True, res=(128, 96), output=str(RESULTS))
     ap.add_argument("--config", default=str(ROOT / "bench" / "configs" / "filters.toml"))
-    add_res(ap, (128, 96))
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     w, h = args.res
     use_variant()
@@ -95,9 +86,8 @@ def main(argv=None):
     # warm Dr.Jit's on-disk kernel cache for both runs (kernels do not depend on the size)
     warm, _, _ = subset(sweep, (16, 12), args.frames)
     run_sweep(warm, work / "warm", cache_dir=work / "cache-warm", progress=False)
-    t0 = time.perf_counter()
-    run_sweep(sweep, work / "local", cache_dir=work / "cache-local", progress=False)
-    local_wall = time.perf_counter() - t0
+    local_wall = timed(lambda: run_sweep(sweep, work / "local", cache_dir=work / "cache-local", progress=False),
+                       kernels=False, sync=False).wall_s
     local = pd.read_parquet(work / "local" / "results.parquet")
     per_cfg = local.groupby("config_id").first()
     local_ref = float((per_cfg.gbuffer_s + per_cfg.reference_s).sum())
@@ -108,11 +98,9 @@ def main(argv=None):
                            dashboard_address=None, silence_logs=40)
     client = Client(cluster)
     client.wait_for_workers(args.workers)
-    t0 = time.perf_counter()
     with get_task_stream(client) as ts:
-        distributed_sweep(sweep, work / "dask", cache_dir=work / "cache-dask", progress=False,
-                          client=client, threads=threads)
-    dask_wall = time.perf_counter() - t0
+        dask_wall = timed(lambda: distributed_sweep(sweep, work / "dask", cache_dir=work / "cache-dask", progress=False,
+                                                    client=client, threads=threads), kernels=False, sync=False).wall_s
     stream = ts.data
     client.close()
     cluster.close()

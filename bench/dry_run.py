@@ -9,23 +9,16 @@ are wall seconds on this machine, in this one run.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from ssct_drjit import use_variant  # noqa: E402
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+from _common import ROOT, emit, parser
+from ssct_drjit import use_variant
+from ssct_drjit.base.timing import timed
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--output", default=None)
+    ap = parser(__doc__, output=None)
     args = ap.parse_args(argv)
     use_variant()
     from ssct_drjit.sweeps import run_sweep
@@ -33,16 +26,14 @@ def main(argv=None):
     lines = ["| config | dry run (s) | its estimate |", "|---|---|---|"]
     with tempfile.TemporaryDirectory() as tmp:
         for cfg in sorted((ROOT / "bench" / "configs").glob("*.toml")):
-            t0 = time.perf_counter()
-            text = dry_run(load_config(cfg), Path(tmp) / cfg.stem)
-            est = text.splitlines()[-1].split("total ")[-1].split(" in this process")[0]
-            lines.append(f"| {cfg.name} | {time.perf_counter() - t0:.1f} | {est} |")
+            t = timed(lambda: dry_run(load_config(cfg), Path(tmp) / cfg.stem), kernels=False, sync=False)
+            est = t.result.splitlines()[-1].split("total ")[-1].split(" in this process")[0]
+            lines.append(f"| {cfg.name} | {t.wall_s:.1f} | {est} |")
         sweep = load_config(ROOT / "bench" / "configs" / "tiny.toml")
         text = dry_run(sweep, Path(tmp) / "tiny-run", cache_dir=Path(tmp) / "cal")
         est = text.splitlines()[-1].split("total ")[-1].split(" in this process")[0]
-        t0 = time.perf_counter()
-        run_sweep(sweep, Path(tmp) / "tiny-run", cache_dir=Path(tmp) / "cache", progress=False)
-        run_s = time.perf_counter() - t0
+        run_s = timed(lambda: run_sweep(sweep, Path(tmp) / "tiny-run", cache_dir=Path(tmp) / "cache", progress=False),
+                      kernels=False, sync=False).wall_s
     value, unit = est.split()
     est_s = float(value) * {"s": 1, "min": 60, "h": 3600}[unit]
     lines += ["", f"tiny.toml: estimated {est_s:.1f} s, measured {run_s:.1f} s in this process "

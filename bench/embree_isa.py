@@ -16,8 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import RESULTS, parser, write
+
 SHIM = r'''
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -55,10 +55,9 @@ def child(out: str, scene: str, bucket: str) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=str(RESULTS))
     ap.add_argument("--scene", default="corridor")
     ap.add_argument("--bucket", default="sharp")
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -105,10 +104,7 @@ def main() -> int:
         lines.append(f"| {name} | {dz.max():.2e} | {(dz > 1e-4).sum()} | {np.degrees(np.arccos(cos)).max():.2e} | "
                      f"{(np.abs(o['direct'] - base['direct']) / sc).max():.2e} | {int((base['hit'] != o['hit']).sum())} | "
                      f"{rel.max() if rel.size else 0:.2e} | {ratio:.5f} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    Path(args.output).mkdir(parents=True, exist_ok=True)
-    (Path(args.output) / "embree_isa.md").write_text(text)
+    write(args.output, "embree_isa.md", "\n".join(lines) + "\n")
     return 0
 
 

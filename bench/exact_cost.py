@@ -11,19 +11,13 @@ with the sweeps' GBuffer samples (bench/configs/filters.toml).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit import use_variant  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+from _common import emit, parser
+from ssct_drjit import use_variant
 
 SCENES = ("spheres", "cbox-glossy", "corridor", "mirror-wall", "occluders", "gallery")
 ALPHAS = (0.05, 0.2)
@@ -102,10 +96,9 @@ def table(rows, res, load) -> str:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=None)
     ap.add_argument("--res", default="256x192")
     ap.add_argument("--scenes", default=",".join(SCENES))
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     res = tuple(int(v) for v in args.res.lower().split("x"))
     use_variant()

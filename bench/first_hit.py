@@ -14,18 +14,15 @@ Writes <out>/first_hit.csv and first_hit.md; all from one run on this machine.
 """
 from __future__ import annotations
 
-import argparse
-import statistics
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit import use_variant  # noqa: E402
-from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
-from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
+from _common import RESULTS, parser
+from ssct_drjit import use_variant
+from ssct_drjit.base.timing import median_timings
+from ssct_drjit.cli.args import res_type
+from ssct_drjit.gbuffer.settings import GBufferSettings
 
 TIMING_GBUFFER = GBufferSettings(direct_spp=1, albedo_spp=1)   # the timed frames: geometry and masks matter, not noise
 MARCHES = {"growing as written": {"first_hit": False}, "growing (first hit)": {}, "hiz": {"march": "hiz"}}
@@ -45,12 +42,9 @@ def bilinear(img, u, v):
 
 def main(argv=None):
     import pandas as pd
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    add_res(ap, (160, 120))
+    ap = parser(__doc__, paragraph=True, res=(160, 120), repeats=5, output=str(RESULTS))
     ap.add_argument("--time-res", type=res_type, default=(512, 384), metavar="WxH",
                     help="resolution of the timed frames (512x384)")
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     mi = use_variant()
     from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame
@@ -78,13 +72,12 @@ def main(argv=None):
                 relmse = float(np.mean((got - want) ** 2 / (want ** 2 + 0.01))) if m.any() else float("nan")
                 pt = TraceParams(filter=flt, **kw)
                 trace(gt, pt)
-                ts = [trace(gt, pt).timings for _ in range(args.repeats)]
+                warm = median_timings([trace(gt, pt).timings for _ in range(args.repeats)])
                 rows.append({"scene": scene, "march": name, "filter": flt, "checkable": st["checkable"],
                              "within_1px": st["share_within"], "far": st["share_far"],
                              "missed": 1 - (st["hit"] / st["checkable"] if st["checkable"] else float("nan")),
                              "relmse_exact": relmse,
-                             "frame_ms": 1e3 * statistics.median(t["wall_s"] for t in ts),
-                             "kernel_ms": 1e3 * statistics.median(t["kernel_exec_s"] for t in ts)})
+                             "frame_ms": 1e3 * warm["wall_s"], "kernel_ms": 1e3 * warm["kernel_exec_s"]})
                 print(rows[-1], flush=True)
     df = pd.DataFrame(rows)
     out = Path(args.output)

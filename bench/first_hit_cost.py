@@ -4,17 +4,15 @@ kernels; the outputs go to OUT.npz so two versions of the code can be compared b
 
     python bench/first_hit_cost.py OUT.npz
 """
-import statistics
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import ssct_drjit  # noqa: E402
+import _common  # noqa: F401  (the repository on sys.path)
+import ssct_drjit
 
 ssct_drjit.use_variant()
+from ssct_drjit.base.timing import median_timings  # noqa: E402
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
@@ -24,11 +22,8 @@ out = {}
 for name, p in (("first-hit", TraceParams()), ("written", TraceParams(first_hit=False))):
     trace(g, p)
     trace(g, p)
-    ts = []
-    for _ in range(5):
-        r = trace(g, p)
-        ts.append((r.timings["wall_s"], r.timings["kernel_exec_s"]))
-    out[name] = r
-    print(f"{name}: wall {1e3 * statistics.median(t[0] for t in ts):.1f} ms, "
-          f"kernels {1e3 * statistics.median(t[1] for t in ts):.1f} ms", flush=True)
+    runs = [trace(g, p) for _ in range(5)]
+    out[name] = runs[-1]
+    m = median_timings([r.timings for r in runs])
+    print(f"{name}: wall {1e3 * m['wall_s']:.1f} ms, kernels {1e3 * m['kernel_exec_s']:.1f} ms", flush=True)
 np.savez(sys.argv[1], **{f"{k}_{c}": getattr(v, c) for k, v in out.items() for c in ("reflection", "hit", "steps")})

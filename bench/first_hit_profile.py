@@ -11,10 +11,8 @@ Markdown table; all from one run on this machine, its load average before and af
 """
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import inspect
-import os
 import statistics
 import sys
 import tempfile
@@ -23,10 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import ssct_drjit  # noqa: E402
-from ssct_drjit.cli.args import res_type  # noqa: E402
+from _common import header, parser
+import ssct_drjit
+from ssct_drjit.base.timing import interleaved, load_1min
 
 COUNTERS = ("iterations", "cells", "flagged", "checks", "found")
 PATCHES = (   # (anchor in march_first_hit's source, what to add after it)
@@ -68,13 +65,11 @@ def instrumented(march_module, rounds: list):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--res", type=res_type, default=(512, 384))
+    ap = parser(__doc__, res=(512, 384), repeats=7)
     ap.add_argument("--scene", default="spheres")
     ap.add_argument("--alpha", type=float, default=0.1)
-    ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args(argv)
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     ssct_drjit.use_variant()
     from ssct_drjit.base.llvm_target import current
     from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame
@@ -83,12 +78,8 @@ def main(argv=None) -> int:
     g = prepare_frame(FrameSpec(a.scene, a.alpha, a.res, gbuffer=RUN_GBUFFER), with_reference=False,
                       with_probe=False).gbuffer
     runs = {"first hit": TraceParams(), "as written": TraceParams(first_hit=False)}
-    times = {k: [] for k in runs}
-    for p in runs.values():
-        trace(g, p, profile=True)
-    for _ in range(a.repeats):
-        for k, p in runs.items():
-            times[k].append(trace(g, p, profile=True).timings["march_kernel_s"])
+    _, profiled = interleaved({k: (lambda p=p: trace(g, p, profile=True)) for k, p in runs.items()}, a.repeats)
+    times = {k: [r.timings["march_kernel_s"] for r in rs] for k, rs in profiled.items()}
     rounds: list = []
     plain = M.march_first_hit
     M.march_first_hit = instrumented(M, rounds)
@@ -97,12 +88,11 @@ def main(argv=None) -> int:
         trace(g, runs["first hit"])
     finally:
         M.march_first_hit = plain
-    load1 = os.getloadavg()[0]
-    cpu, _, width = current()
+    load1 = load_1min()
+    width = current()[2]
     w, h = a.res
-    print(f"`python bench/first_hit_profile.py --res {w}x{h} --scene {a.scene} --alpha {a.alpha} "
-          f"--repeats {a.repeats}`; {cpu}, {width} lanes per SIMD packet, {os.cpu_count()} cores; "
-          f"load average before {load0:.2f}, after {load1:.2f} (1 min)\n")
+    cmd = f"python bench/first_hit_profile.py --res {w}x{h} --scene {a.scene} --alpha {a.alpha} --repeats {a.repeats}"
+    print(header("first_hit_profile", argv, load0, load1, simd=True, cmd=cmd) + "\n")
     print("| march | march kernels, median (ms) | minimum |\n|---|---|---|")
     for k, ts in times.items():
         print(f"| {k} | {1e3 * statistics.median(ts):.1f} | {1e3 * min(ts):.1f} |")

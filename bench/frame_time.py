@@ -10,11 +10,9 @@ ssct_drjit/measure/frame_bench.py for what each column measures.
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit.cli import main  # noqa: E402
+import _common  # noqa: F401  (the repository on sys.path)
+from ssct_drjit.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -12,7 +12,6 @@ numbers are kept here: all come from the sweep's rows. Their costs: `ssct bench`
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pandas as pd
 
@@ -75,6 +74,5 @@ def tables(df: pd.DataFrame, metric: str = "relmse") -> str:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from sweep_tables import main
     sys.exit(main("gaussian_pyramid", __doc__, tables, ("metric", "relmse")))

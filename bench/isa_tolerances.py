@@ -16,12 +16,11 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+from _common import RESULTS, ROOT, parser, write
+
+sys.path.insert(0, str(ROOT / "tests"))         # test_trace_scenes
 
 
 def child(out: Path) -> None:
@@ -59,8 +58,8 @@ def child(out: Path) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
+    from ssct_drjit.base.timing import timed
+    ap = parser(__doc__, output=str(RESULTS))
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -77,13 +76,13 @@ def main(argv=None) -> int:
     runs, times, skipped = {}, {}, {}
     for t in llvm_target.usable(skipped=skipped):
         f = out / f".isa_{t}.tmp.json"
-        t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, __file__, "--child", str(f)],
-                           env={**os.environ, "SSCT_LLVM_TARGET": t}, text=True, capture_output=True)
-        if r.returncode != 0:
-            print(r.stderr[-3000:], file=sys.stderr)
+        run = timed(lambda: subprocess.run([sys.executable, __file__, "--child", str(f)], text=True,
+                                           env={**os.environ, "SSCT_LLVM_TARGET": t}, capture_output=True),
+                    kernels=False, sync=False)
+        if run.result.returncode != 0:
+            print(run.result.stderr[-3000:], file=sys.stderr)
             return 1
-        runs[t], times[t] = json.loads(f.read_text()), time.perf_counter() - t0
+        runs[t], times[t] = json.loads(f.read_text()), run.wall_s
         f.unlink()
         print(f"  {t}: {runs[t]['target']} ({times[t]:.0f} s)", file=sys.stderr)
     host = runs[llvm_target.HOST]
@@ -123,10 +122,8 @@ def main(argv=None) -> int:
         lines += ["", f"Not on this CPU (its instruction set is missing): {', '.join(absent)}."]
     lines += ["", f"Smallest threshold headroom over the host's CI value: relMSE {margin['relmse']:.2%}, "
               f"HDR-FLIP {margin['flip-hdr']:.2%} (tests/thresholds.toml)."]
-    text = "\n".join(lines) + "\n"
-    (out / "isa_tolerances.md").write_text(text)
+    write(out, "isa_tolerances.md", "\n".join(lines) + "\n")
     (out / "isa_tolerances.json").write_text(json.dumps({"rows": rows, "headroom": margin}, indent=1))
-    print(text)
     return 0
 
 

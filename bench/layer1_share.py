@@ -10,18 +10,16 @@ Writes nothing; prints a Markdown table.
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import parser
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--config", default="bench/configs/layers.toml")
     ap.add_argument("--scenes", nargs="*", default=None)
     a = ap.parse_args(argv)

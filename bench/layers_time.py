@@ -15,16 +15,13 @@ machine's, from this one run.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import statistics
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit.cli.args import add_res  # noqa: E402
+from _common import parser, write
+from ssct_drjit.base.timing import interleaved, median_timings
 
 CONFIGS = ((1, "plain"), (1, "edge"), (2, "plain"), (2, "edge"))
 STAGES = ("upload_s", "mask_s", "prefilter_s", "trace_s", "readback_s", "host_other_s")
@@ -45,14 +42,10 @@ def measure(scenes, res, repeats: int, progress=print) -> dict:
                          "direct_spp": settings.direct_spp})
         for flt in PREFILTERS:
             params = {c: TraceParams(filter=flt, layers=c[0], depth_filter=c[1]) for c in CONFIGS}
-            first = {c: trace(g, p).timings for c, p in params.items()}
-            warm = {c: [] for c in CONFIGS}
-            for _ in range(repeats):
-                for c, p in params.items():
-                    warm[c].append(trace(g, p).timings)
+            first, warm = interleaved({c: (lambda p=p: trace(g, p).timings) for c, p in params.items()}, repeats)
             for c in CONFIGS:
-                med = {k: statistics.median(t[k] for t in warm[c]) for k in
-                       ("wall_s", "kernel_exec_s", *STAGES)}
+                m = median_timings(warm[c])
+                med = {k: m[k] for k in ("wall_s", "kernel_exec_s", *STAGES)}
                 rows.append({"scene": scene, "filter": flt, "layers": c[0], "depth_filter": c[1],
                              "traced_pixels": first[c]["traced_pixels"],
                              "first_wall_s": first[c]["wall_s"], "first_compile_s": first[c]["compile_s"],
@@ -86,19 +79,12 @@ def table(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, res=(512, 384), repeats=7, output="bench/results/layers")
     ap.add_argument("--scenes", nargs="+", default=["spheres", "cbox-glossy", "veach-plates", "mirror-wall"])
-    add_res(ap, (512, 384))
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("-o", "--output", default="bench/results/layers")
     a = ap.parse_args(argv)
     res = measure(a.scenes, a.res, a.repeats)
-    out = Path(a.output)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "time.json").write_text(json.dumps(res, indent=1))
-    md = table(res)
-    (out / "time.md").write_text(md)
-    print(md)
+    write(a.output, "time.md", table(res))
+    (Path(a.output) / "time.json").write_text(json.dumps(res, indent=1))
     return 0
 
 

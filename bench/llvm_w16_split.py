@@ -19,11 +19,10 @@ import re
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-OUT = ROOT / "bench" / "results" / "llvm_w16_split"
+from _common import RESULTS, ROOT
+
+OUT = RESULTS / "llvm_w16_split"
 
 CHILD = """
 import numpy as np

@@ -7,22 +7,15 @@ Where LLVM has no fast gather for the CPU (AMD Zen), it scalarises masked gather
 then follows the active lanes, and a branch that no lane of a SIMD packet takes costs ~nothing
 (both shown here). Prints a Markdown table with the CPU and the load average.
 """
-import os
-import statistics
-import sys
-import time
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import ssct_drjit  # noqa: E402
+from _common import header
+import ssct_drjit
 
 ssct_drjit.use_variant()
 import drjit as dr  # noqa: E402
 
-from ssct_drjit.base.llvm_target import current  # noqa: E402
+from ssct_drjit.base.timing import load_1min, median, warm  # noqa: E402
 
 Float, UInt32, Bool = dr.llvm.Float, dr.llvm.UInt32, dr.llvm.Bool
 N, M = 1 << 21, 1 << 20
@@ -39,15 +32,8 @@ def gathers(mask):
 
 
 def timed(fn, mask) -> float:
-    dr.eval(fn(mask))
-    dr.sync_thread()
-    ts = []
-    for _ in range(5):
-        t = time.perf_counter()
-        dr.eval(fn(mask))
-        dr.sync_thread()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+    """Median wall seconds of 5 evaluations after a first (compiling) one."""
+    return median(warm(lambda: dr.eval(fn(mask)), 5, kernels=False)[1])
 
 
 @dr.syntax
@@ -58,15 +44,13 @@ def branch(mask):
     return acc
 
 
-load0 = os.getloadavg()[0]
+load0 = load_1min()
 rows = []
 for share in (1.0, 0.5, 0.1, 0.0):
     mask = Bool(rng.random(N) < share)
     dr.eval(mask)
     rows.append((share, timed(gathers, mask), timed(branch, mask)))
-cpu, _, width = current()
-print(f"`python bench/masked_gather.py`; {cpu}, {width} lanes per SIMD packet, {os.cpu_count()} cores; "
-      f"load average before {load0:.2f}, after {os.getloadavg()[0]:.2f} (1 min)\n")
+print(header("masked_gather", [], load0, load_1min(), simd=True) + "\n")
 print("| active lanes | 8 masked gathers (ms) | the same under a branch (ms) |\n|---|---|---|")
 for share, g, b in rows:
     print(f"| {share:.0%} | {1e3 * g:.1f} | {1e3 * b:.1f} |")

@@ -14,7 +14,6 @@ Writes <out>/mutants.md and mutants.json.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -26,7 +25,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import RESULTS, ROOT, parser
+from ssct_drjit.base.timing import timed
+
 SCREEN = "ssct_drjit/trace/screen.py"
 SSCT = "ssct_drjit/trace/ssct.py"
 MARCH = "ssct_drjit/trace/march.py"
@@ -152,10 +153,10 @@ def apply(dest: Path, m: Mutant) -> None:
 
 def pytest(dest: Path, env: dict, args: list[str], timeout: int = 1800) -> tuple[list[str], float, str]:
     """(failed test ids, wall seconds, last line) of one pytest run in `dest`."""
-    t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rf", *args],
-                       cwd=dest, env=env, capture_output=True, text=True, timeout=timeout)
-    wall = time.perf_counter() - t0
+    run = timed(lambda: subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rf", *args],
+                                       cwd=dest, env=env, capture_output=True, text=True, timeout=timeout),
+                kernels=False, sync=False)
+    r, wall = run.result, run.wall_s
     failed = re.findall(r"^FAILED (\S+)", r.stdout, re.M) + re.findall(r"^ERROR (\S+)", r.stdout, re.M)
     last = (r.stdout.strip().splitlines() or [""])[-1]
     return failed, wall, last
@@ -218,10 +219,9 @@ def table(rows, n_golden: int, n_thresholds: int, quick: bool) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = parser(__doc__, paragraph=True, output=str(RESULTS))
     ap.add_argument("--only", nargs="+", default=None, help="mutant names (substrings) to run")
     ap.add_argument("--quick", action="store_true", help="golden and threshold checks only")
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     mutants = [m for m in MUTANTS if not args.only or any(s in m.name for s in args.only)]
     # the tests' own reference cache (its keys hold the reference code, which no mutant touches)
@@ -229,7 +229,6 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     print(f"{len(mutants)} mutants (+ the unmutated code); references cached in {cache}", file=sys.stderr)
     rows = run(mutants, args.quick, cache, progress=lambda s: print(s, file=sys.stderr, flush=True))
-    sys.path.insert(0, str(ROOT))
     from ssct_drjit.ci import golden, thresholds as th
     n_golden = len(golden.cases())
     n_th = len(th.load(ROOT / th.REPO_FILE)[1])

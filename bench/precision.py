@@ -18,15 +18,13 @@ GBuffers: direct and albedo `--spp` samples (the differences measured do not dep
 """
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
+from _common import ROOT, parser
 import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
-from ssct_drjit.cli.args import add_res  # noqa: E402
 from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.base.precision import REL_FLOOR, compare  # noqa: E402
@@ -34,7 +32,7 @@ from ssct_drjit.prefilter import PREFILTERS  # noqa: E402
 from ssct_drjit.scenes import BUILTIN  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(ROOT / "tests"))         # tests/synthetic.py
 from synthetic import depth_range  # noqa: E402
 
 ROUGHNESS = 0.1
@@ -46,8 +44,7 @@ def row(label, flt, c):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_res(ap, (128, 96))
+    ap = parser(__doc__, res=(128, 96))
     ap.add_argument("--spp", type=int, default=8, help="direct and albedo samples of the GBuffers")
     a = ap.parse_args(argv)
     W, H = a.res

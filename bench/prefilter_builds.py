@@ -9,7 +9,6 @@ Per frame (spheres, every pre-filter, the default march): the warm pre-filter st
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -17,7 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import RESULTS, ROOT, parser, write
+
 FILTERS = ("mip", "gaussian", "gaussian-pyramid")
 
 
@@ -32,16 +32,15 @@ def run_bench(res: list[str], repeats: int, freeze: bool) -> tuple[dict, str]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from ssct_drjit.base.timing import load_1min
+    ap = parser(__doc__, paragraph=True, repeats=5, output=str(RESULTS))
     ap.add_argument("--res", nargs="+", default=["160x120", "256x192", "512x384"])
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     args = ap.parse_args(argv)
     runs = {}
     for freeze in (False, True):
-        load0 = os.getloadavg()[0]
+        load0 = load_1min()
         frames, head = run_bench(args.res, args.repeats, freeze)
-        runs[freeze] = (frames, head, load0, os.getloadavg()[0])
+        runs[freeze] = (frames, head, load0, load_1min())
     lines = [f"`python bench/prefilter_builds.py --res {' '.join(args.res)} --repeats {args.repeats}`", "",
              "Each run is `ssct bench` in a fresh process: " + runs[True][1] + ".", "",
              f"Load average (1 min) before / after: traced {runs[False][2]:.2f} / {runs[False][3]:.2f}, "
@@ -64,10 +63,7 @@ def main(argv=None):
             for i in range(4):
                 row += [cells[False][i], cells[True][i]]
             lines.append("| " + " | ".join(row) + " |")
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "prefilter_builds.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write(args.output, "prefilter_builds.md", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -10,16 +10,12 @@ quadrature). Writes <out>/reference_bias.md and .json, with the machine and its 
 """
 from __future__ import annotations
 
-import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
+from _common import RESULTS, header, parser, write
 
 RUNS = [("direct", "ldsampler", 3), ("direct", "ldsampler", 7), ("direct", "ldsampler", 8),
         ("direct", "independent", 5), ("direct", "independent", 6),
@@ -27,23 +23,22 @@ RUNS = [("direct", "ldsampler", 3), ("direct", "ldsampler", 7), ("direct", "ldsa
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=RESULTS, output_type=Path)
     ap.add_argument("--scene", default="veach-plates")
     ap.add_argument("--alpha", type=float, default=0.5)
     ap.add_argument("--res", default="64x48")
     ap.add_argument("--spp", type=int, default=2048)
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results")
     a = ap.parse_args(argv)
     import numpy as np
     import ssct_drjit
     ssct_drjit.use_variant()
-    from reference_cost import cpu_name
+    from ssct_drjit.base.timing import load_1min
     from ssct_drjit.gbuffer import render_gbuffer
     from ssct_drjit.reference import ReferenceParams
     from ssct_drjit.reference.render import render_reference
     from ssct_drjit.scenes import load_scene
     res = tuple(int(x) for x in a.res.split("x"))
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     t0 = time.time()
     loaded = load_scene(a.scene, {}, a.alpha)
     g = render_gbuffer(loaded, *res, direct_spp=1, albedo_spp=16)
@@ -61,20 +56,17 @@ def main(argv=None) -> int:
     mean_se = float(np.sqrt(sum(r["se"] ** 2 for r in split)) / len(split))
     for r in rows:
         r["z"] = (r["sum"] - mean) / float(np.hypot(r["se"], mean_se))
-    cmd = "python bench/reference_bias.py" + ("" if not (argv or sys.argv[1:]) else " " + " ".join(argv or sys.argv[1:]))
-    md = [f"`{cmd}`: {cpu_name()}, {os.cpu_count()} cores; load average before {load0:.2f}, after "
-          f"{os.getloadavg()[0]:.2f} (1 min); {time.time() - t0:.0f} s. {a.scene} at alpha {a.alpha}, {a.res}, "
+    md = [header("reference_bias", argv or sys.argv[1:], load0, load_1min())
+          + f"; {time.time() - t0:.0f} s. {a.scene} at alpha {a.alpha}, {a.res}, "
           f"{a.spp} spp per glossy pixel ({int(g.glossy_mask.sum())} px); 'direct' with 2 calls per lobe sample "
           "(the old default), 'split' with 1.", "",
           "| estimator | sampler | seed | glossy radiance sum (mean of R, G, B) | standard error | z against the 'split' mean |",
           "|---|---|---|---|---|---|"]
     md += [f"| {r['estimator']} | {r['sampler']} | {r['seed']} | {r['sum']:.4f} | {r['se']:.4f} | {r['z']:+.1f} |" for r in rows]
-    a.output.mkdir(parents=True, exist_ok=True)
-    (a.output / "reference_bias.md").write_text("\n".join(md) + "\n")
+    write(a.output, "reference_bias.md", "\n".join(md) + "\n")
     (a.output / "reference_bias.json").write_text(json.dumps({"rows": rows, "load_before": load0,
                                                                "args": {k: str(v) for k, v in vars(a).items() if k != "output"}},
                                                               indent=1) + "\n")
-    print("\n".join(md))
     return 0
 
 

@@ -19,24 +19,15 @@ Writes <out>/reference_cost.md and .json, with the machine and its load.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import RESULTS, ROOT, cpu, header, parser, write
 
-
-def cpu_name() -> str:
-    try:
-        return next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                    if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
+cpu_name = cpu          # its old name here
 
 
 class TimeLimit(Exception):
@@ -46,6 +37,7 @@ class TimeLimit(Exception):
 def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_spp: int,
             time_limit: float | None = None) -> dict:
     import numpy as np
+    from ssct_drjit.base.timing import timed
     from ssct_drjit.gbuffer import render_gbuffer
     from ssct_drjit.pipeline import REFERENCE_GBUFFER, SWEEP_REFERENCE
     from ssct_drjit.reference import ReferenceParams
@@ -81,9 +73,8 @@ def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_sp
         p = ReferenceParams(target_rel_error=1e-9, spp_max=fixed_spp, spp_batch=64, min_batches=2,
                             adaptive=False, full_spp=0, direct_samples=k, estimator=est)
         render_reference(loaded, g, replace(p, spp_max=128))       # compile
-        t0 = time.perf_counter()
-        r = render_reference(loaded, g, p)
-        s = time.perf_counter() - t0
+        t = timed(lambda: render_reference(loaded, g, p), kernels=False)
+        r, s = t.result, t.wall_s
         n = r.info["noise_level"]
         fixed.append({"estimator": est, "direct_samples": k, "noise": n, "s": s, "to_target_s": s * (n / target) ** 2})
     direct = [f for f in fixed if f["estimator"] == "direct"]
@@ -95,7 +86,7 @@ def measure(scene: str, alpha: float, res, target: float, spp_max: int, fixed_sp
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=RESULTS, output_type=Path)
     ap.add_argument("--scenes", nargs="+", default=["spheres", "veach-plates"],
                     help="built-in names or Mitsuba .xml files (these at their own roughness)")
     ap.add_argument("--alpha", type=float, default=0.5)
@@ -105,17 +96,16 @@ def main(argv=None) -> int:
     ap.add_argument("--fixed-spp", type=int, default=256)
     ap.add_argument("--time-limit", type=float, default=None,
                     help="stop a to-the-target render after this many seconds (reported as not converged)")
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results")
     a = ap.parse_args(argv)
     import ssct_drjit
     ssct_drjit.use_variant()
     import drjit as dr
+    from ssct_drjit.base.timing import load_1min
     res = tuple(int(x) for x in a.res.split("x"))
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     rows = [measure(s, a.alpha, res, a.target, a.spp_max, a.fixed_spp, a.time_limit) for s in a.scenes]
-    cmd = "python bench/reference_cost.py" + ("" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:]))
-    md = [f"`{cmd}`: {cpu_name()}, {os.cpu_count()} cores, {dr.thread_count()} Dr.Jit threads; load average "
-          f"before {load0:.2f}, after {os.getloadavg()[0]:.2f} (1 min). Today's estimator: one lobe sample, "
+    md = [header("reference_cost", argv or sys.argv[1:], load0, load_1min(), cores=f", {dr.thread_count()} Dr.Jit threads")
+          + ". Today's estimator: one lobe sample, "
           "then `direct_samples` calls of Mitsuba's `direct` at the surface it hits.", "",
           f"**To the target** ({a.target} noise, adaptive, the sweep's settings, cap {a.spp_max} spp, no context image); "
           "'direct': today's before this bench (2 calls of Mitsuba's `direct` per lobe sample), 'split': every "
@@ -140,11 +130,9 @@ def main(argv=None) -> int:
            + "; ".join(f"{r['scene']}: lobe {r['fit']['lobe_var']:.2e}, light {r['fit']['light_var']:.2e} (the light's "
                        f"{r['fit']['light_var'] / 2 / max(r['fit']['lobe_var'] + r['fit']['light_var'] / 2, 1e-30):.0%} of "
                        "the noise^2 at direct_samples 2)" for r in rows) + "."]
-    a.output.mkdir(parents=True, exist_ok=True)
     md[0] = md[0].replace(str(ROOT.parent) + os.sep, "../")         # no path of this machine on the page
-    (a.output / "reference_cost.md").write_text("\n".join(md) + "\n")
+    write(a.output, "reference_cost.md", "\n".join(md) + "\n")
     (a.output / "reference_cost.json").write_text(json.dumps({"rows": rows, "load_before": load0}, indent=1) + "\n")
-    print("\n".join(md))
     return 0
 
 

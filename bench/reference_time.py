@@ -18,18 +18,15 @@ launches: outputs evaluated together, an opaque seed, the first batches in one l
 """
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import json
 import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import RESULTS, ROOT, parser
 
 OLD_COMMIT = "2deaf6d"
 VARIANTS = {"old": {}, "new": {}, "new-uniform": {"adaptive": False},
@@ -61,27 +58,20 @@ def old_reference_module():
 
 def timed(fn):
     """(result, wall s, kernel execution s, JIT compile s) of fn()."""
-    import drjit as dr
-    from ssct_drjit.trace.timing import kernel_stats
-    with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
-        dr.kernel_history_clear()
-        t = time.perf_counter()
-        out = fn()
-        dr.sync_thread()
-        wall = time.perf_counter() - t
-        k = kernel_stats(dr.kernel_history())
-    return out, wall, k["kernel_exec_s"], k["jit_compile_s"] + k["jit_codegen_s"]
+    from ssct_drjit.base.timing import timed as harness
+    t = harness(fn)
+    return t.result, t.wall_s, t.kernel_s, t.compile_s
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--res", default="128x96")
     ap.add_argument("--target", type=float, default=0.03)
     ap.add_argument("--spp-max", type=int, default=4096)
     ap.add_argument("--spp-batch", type=int, default=64)
     ap.add_argument("--scenes", nargs="*", default=None)
     ap.add_argument("--variants", nargs="*", default=["old", "new"], choices=list(VARIANTS))
-    ap.add_argument("-o", "--out", default=str(ROOT / "bench" / "results"))
+    ap.add_argument("-o", "--out", default=str(RESULTS))
     ap.add_argument("--name", default="reference_time")
     args = ap.parse_args(argv)
     import ssct_drjit
@@ -98,7 +88,7 @@ def main(argv=None):
     for v in args.variants:
         mod = old if v == "old" else new
         mod.render_reference(warm, gw, mod.ReferenceParams(**{**common, "target_rel_error": 1.0}, **VARIANTS[v]))
-    load0 = os.getloadavg()
+    load0 = os.getloadavg()          # all three averages: the JSON keeps them
     rows = []
     for k, name in enumerate(args.scenes or list(BUILTIN)):
         rough = 0.1 if BUILTIN[name].has_roughness_axis else None

@@ -18,8 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import RESULTS, parser, write
 
 
 def _measure(entries, planted: bool) -> dict:
@@ -64,9 +63,8 @@ def _measure(entries, planted: bool) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=str(RESULTS))
     ap.add_argument("--entries", nargs="+", default=None, help="golden entries (default: all)")
-    ap.add_argument("-o", "--output", default=str(ROOT / "bench" / "results"))
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # child: JSON of this target
     args = ap.parse_args()
     if args.one:
@@ -78,9 +76,10 @@ def main() -> int:
     from ssct_drjit.ci import render_check as rc
     from ssct_drjit.ci import golden
     from ssct_drjit.base import llvm_target
+    from ssct_drjit.base.timing import load_1min
     meta, store = ci.load(golden.inputs_file())
     entries = args.entries or sorted(store)
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     t0 = time.time()
     results = {"host": _measure(entries, planted=True)}
     for t in llvm_target.usable():
@@ -117,11 +116,7 @@ def main() -> int:
             {k: v for k, v in e.items() if k.split(".")[0] in rc.GBUFFER_LIMITS})})
         lines.append(f"| {name} | " + " | ".join(f"{worst[s]:.4g}" for s in stats)
                      + f" | {l1[0]:.4g} / {l1[1]:.4g} | {zcell} | {len(fails)} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "renderer_tolerances.md").write_text(text)
+    out = write(args.output, "renderer_tolerances.md", "\n".join(lines) + "\n").parent
     (out / "renderer_tolerances.json").write_text(json.dumps({"meta": {"cpu": ci.cpu_model(), "inputs_cpu": meta["cpu"]},
                                                               "results": results}, indent=1))
     return 0

@@ -7,13 +7,9 @@ the seed's march and the ggx-energy mapping, the configurations both have).
 """
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+from _common import ROOT, emit, parser
 
 
 def ratios(path: Path):
@@ -30,16 +26,16 @@ def ratios(path: Path):
         lambda v: None if v.isna().any() else bool(v.all()))}
     for col in ("budget_cone_relmse", "value"):
         p = d.pivot_table(index=["scene", "roughness"], columns="filter", values=col, aggfunc="mean")
-        out[col] = p.gaussian / p.mip
+        base, cand = question()
+        out[col] = p[cand] / p[base]
     res = f"{int(d.width.iloc[0])}x{int(d.height.iloc[0])}"
     return out, res
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=None)
     ap.add_argument("--low", default=str(ROOT / "reports" / "filters"))
     ap.add_argument("--high", default=str(ROOT / "reports" / "filters-512"))
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     (lo, rlo), (hi, rhi) = ratios(Path(args.low)), ratios(Path(args.high))
     lines = [f"| scene | alpha | cone part G/M {rlo} | {rhi} | total G/M {rlo} | {rhi} | same side of 1 | "

@@ -10,45 +10,39 @@ Each run gets an empty reference cache (its reference is rendered, not read). Wr
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
+from _common import RESULTS, ROOT, header, parser, write
+
 RUNS = {"before ('direct', 2 calls)": ["--estimator", "direct", "--direct-samples", "2"], "after (defaults)": []}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from ssct_drjit.base.timing import load_1min, timed
+    ap = parser(__doc__, output=RESULTS / "elevator-room", output_type=Path)
     ap.add_argument("--scene", default=str(ROOT.parent / "shared/scenes/real/elevator-room/elevator_room.xml"))
     ap.add_argument("--res", default="320x180")
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "bench" / "results" / "elevator-room")
     a = ap.parse_args(argv)
-    from reference_cost import cpu_name
     if a.scene.endswith(".xml") and not Path(a.scene).is_file():
         sys.exit(f"run_stages: {a.scene}: no such scene file (../shared beside the repository?)")
-    load0 = os.getloadavg()[0]
+    load0 = load_1min()
     rev = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     out = {}
     for label, extra in RUNS.items():
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, "-m", "ssct_drjit.cli", "run", a.scene, "--res", a.res, "-o", f"{tmp}/run", *extra]
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, env={**os.environ, "SSCT_CACHE_DIR": f"{tmp}/cache", "CI": "1"})
-            wall = time.perf_counter() - t0
+            wall = timed(lambda: subprocess.run(cmd, check=True, env={**os.environ, "SSCT_CACHE_DIR": f"{tmp}/cache", "CI": "1"}),
+                         kernels=False, sync=False).wall_s
             s = json.loads(Path(f"{tmp}/run/summary.json").read_text())
-        out[label] = {"wall_s": wall, "timings": s["timings"], "reference": s["reference"], "load": os.getloadavg()[0]}
+        out[label] = {"wall_s": wall, "timings": s["timings"], "reference": s["reference"], "load": load_1min()}
     stages = list(dict.fromkeys(k for r in out.values() for k in r["timings"]))
-    shown = " ".join(sys.argv[1:] if argv is None else argv)
-    lines = [f"`python bench/run_stages.py{' ' + shown if shown else ''}`: {cpu_name()}, {os.cpu_count()} cores; "
-             f"load average before {load0:.2f}, after each run "
-             + ", ".join(f"{r['load']:.2f}" for r in out.values()) + f" (1 min); code {rev or '?'}. `ssct run` at {a.res}, an empty "
+    after = "each run " + ", ".join(f"{r['load']:.2f}" for r in out.values())
+    lines = [header("run_stages", argv, load0, after) + f"; code {rev or '?'}. `ssct run` at {a.res}, an empty "
              "reference cache each time.", "",
              "| stage (s) | " + " | ".join(out) + " |", "|---|" + "---|" * len(out)]
     for k in stages:
@@ -58,11 +52,8 @@ def main(argv=None) -> int:
         f"{r['reference']['noise_level']:.3f} / {r['reference']['target']:g}" for r in out.values()) + " |")
     lines.append("| reference: mean / max spp (cap) | " + " | ".join(
         f"{r['reference']['spp_mean']:.0f} / {r['reference']['spp']} ({r['reference']['spp_cap']})" for r in out.values()) + " |")
-    text = "\n".join(lines).replace(str(ROOT.parent) + os.sep, "../") + "\n"
-    a.output.mkdir(parents=True, exist_ok=True)
-    (a.output / "run_stages.md").write_text(text)
+    write(a.output, "run_stages.md", "\n".join(lines).replace(str(ROOT.parent) + os.sep, "../") + "\n")
     (a.output / "run_stages.json").write_text(json.dumps(out, indent=1, default=str).replace(str(ROOT.parent) + os.sep, "../") + "\n")
-    print(text)
     return 0
 
 

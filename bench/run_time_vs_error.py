@@ -16,25 +16,21 @@ Writes <out>/pareto.csv, one <scene>-a<alpha>.png Pareto plot per scene and roug
 """
 from __future__ import annotations
 
-import argparse
 import itertools
 import os
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ssct_drjit import use_variant                        # noqa: E402
-from ssct_drjit.cli.args import add_res                   # noqa: E402
-from ssct_drjit.measure.metrics import HEADLINE_METRICS, metric    # noqa: E402
-from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score  # noqa: E402
-from ssct_drjit.reference import ReferenceParams, render_fixed_spp  # noqa: E402
-from ssct_drjit.report.docs import WITHIN_SLACK             # noqa: E402
-from ssct_drjit.trace import TraceParams                   # noqa: E402
+from _common import RESULTS, command, parser, simd_cpu
+from ssct_drjit import use_variant
+from ssct_drjit.base.timing import load_1min, median, warm
+from ssct_drjit.measure.metrics import HEADLINE_METRICS, metric
+from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score
+from ssct_drjit.reference import ReferenceParams, render_fixed_spp
+from ssct_drjit.report.docs import WITHIN_SLACK
+from ssct_drjit.trace import TraceParams
 
 SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
     {"method": "sssr", "rays": n, "resolve": r, "fallback": fb}
@@ -66,14 +62,10 @@ def lanes(p) -> int:
 
 
 def timed(fn, repeats):
-    """(median warm seconds, last result, first call's result)."""
-    first = fn()                          # compile (Dr.Jit caches the kernel)
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out, first
+    """(median warm wall seconds, last result, first call's result): the first call compiles
+    (Dr.Jit caches the kernel)."""
+    first, runs = warm(fn, repeats, kernels=False)
+    return median(runs), runs[-1].result if runs else None, first.result
 
 
 def errors(test, ref, mask, mask_name, variance, base):
@@ -216,7 +208,7 @@ def summary(df, metric="relmse", mask="glossy") -> str:
 def write_summary(df, out: Path, argv=None) -> None:
     args = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--replot"]
     text = ["# Run time against error (written by bench/run_time_vs_error.py)", "",
-            f"Command: `python bench/run_time_vs_error.py {' '.join(args)}`", ""]
+            f"Command: `{command('run_time_vs_error', args)}`", ""]
     if "load_1min" in df:          # tables written before the column carry no load
         load = df.drop_duplicates(["scene", "roughness"]).load_1min
         text += [f"Machine: {df.machine.iloc[0]}; load average (1 min) at each frame's start "
@@ -230,16 +222,13 @@ def write_summary(df, out: Path, argv=None) -> None:
 
 def main(argv=None):
     import pandas as pd
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = parser(__doc__, paragraph=True, res=(320, 240), repeats=5, output=str(RESULTS))
     ap.add_argument("--scenes", nargs="+", default=["spheres", "mirror-wall", "corridor"])
     ap.add_argument("--roughness", nargs="+", type=float, default=[0.05, 0.2])
-    add_res(ap, (320, 240))
-    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--target-rel-error", type=float, default=0.02)
     ap.add_argument("--config", default=None,
                     help="take scenes, roughness, resolution and every SSCT configuration from this "
                          "sweep TOML (e.g. bench/configs/filters.toml) instead of the built-in grid")
-    ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--replot", action="store_true",
                     help="only redraw the plots and summary.md from <output>/pareto.csv (no measuring)")
     args = ap.parse_args(argv)
@@ -272,13 +261,11 @@ def main(argv=None):
         grid = SSCT_GRID
         for name, a in itertools.product(args.scenes, args.roughness):
             groups[FrameSpec(name, a, args.res, gbuffer=RUN_GBUFFER, reference=reference)] = grid
-    from ssct_drjit.base.llvm_target import current
-    cpu, _, width = current()
-    machine = f"{cpu}, {width} lanes per SIMD packet, {os.cpu_count()} cores"
+    machine = f"{simd_cpu()}, {os.cpu_count()} cores"
     rows = []
     for spec, configs in groups.items():
         frame = prepare_frame(spec)
-        load = os.getloadavg()[0]          # per frame: what else ran shows in the summary's range
+        load = load_1min()                 # per frame: what else ran shows in the summary's range
         scene, alpha = Path(spec.scene).stem if spec.scene.endswith(".xml") else spec.scene, spec.roughness
         ref, base = frame.reference, frame.base
         for cfg in configs:

@@ -12,35 +12,21 @@ also computes one HDR-FLIP map of the frame pair (`paths.score_path`), shown for
 """
 from __future__ import annotations
 
-import argparse
-import statistics
-import sys
-import time
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from sweep_tables import emit  # noqa: E402
+from _common import BENCH, emit, parser
+from ssct_drjit.base.timing import median, repeat
 
 
 def _median_s(fn, runs: int) -> float:
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    """Median wall seconds of `runs` calls of host work (numpy, FLIP's C++)."""
+    return median(repeat(fn, runs, kernels=False, sync=False))
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=str(ROOT / "bench" / "configs" / "temporal.toml"))
+    ap = parser(__doc__, output=None)
+    ap.add_argument("--config", default=str(BENCH / "configs" / "temporal.toml"))
     ap.add_argument("--scene", default="spheres")
     ap.add_argument("--alpha", type=float, default=0.2)
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     from ssct_drjit import use_variant
     use_variant()

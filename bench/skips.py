@@ -19,22 +19,21 @@ times and the median is reported.
 """
 from __future__ import annotations
 
-import argparse
-import statistics
 import sys
 import tempfile
-import time
 from dataclasses import replace
 
 import numpy as np
 
+from _common import parser
 import ssct_drjit
 
 mi = ssct_drjit.use_variant()
 
 from ssct_drjit import prefilter as pf  # noqa: E402
+from ssct_drjit.base.timing import interleaved, median, median_timings, repeat, timed  # noqa: E402
 from ssct_drjit.gbuffer.camera import Camera  # noqa: E402
-from ssct_drjit.cli.args import add_res, res_type  # noqa: E402
+from ssct_drjit.cli.args import res_type  # noqa: E402
 from ssct_drjit.gbuffer import GBuffer  # noqa: E402
 from ssct_drjit.gbuffer.settings import GBufferSettings  # noqa: E402
 from ssct_drjit.pipeline import FrameSpec, prepare_frame  # noqa: E402
@@ -88,23 +87,15 @@ def trace_all_surfaces(g):
     return replace(g, glossy_albedo=ga.astype(np.float32))
 
 
-def timed(fn, variants, reps):
+def timed_variants(fn, variants, reps):
     """Warm every variant once (JIT compile), then alternate them `reps` times.
     Returns name -> dict(median kernel/wall seconds, compile seconds of the warm-up, last result)."""
+    first, runs = interleaved({name: (lambda a=arg: fn(a)) for name, arg in variants.items()}, reps)
     out = {}
-    for name, arg in variants.items():
-        r = fn(arg)
-        out[name] = dict(compile=r.timings["jit_compile_s"] + r.timings["jit_codegen_s"],
-                         kernel=[], wall=[], result=r)
-    for _ in range(reps):
-        for name, arg in variants.items():
-            r = fn(arg)
-            out[name]["kernel"].append(r.timings["kernel_exec_s"])
-            out[name]["wall"].append(r.timings["trace_s"])
-            out[name]["result"] = r
-    for v in out.values():
-        v["kernel"] = statistics.median(v["kernel"])
-        v["wall"] = statistics.median(v["wall"])
+    for name, r0 in first.items():
+        m = median_timings([r.timings for r in runs[name]])
+        out[name] = dict(compile=r0.timings["jit_compile_s"] + r0.timings["jit_codegen_s"],
+                         kernel=m["kernel_exec_s"], wall=m["trace_s"], result=runs[name][-1])
     return out
 
 
@@ -123,7 +114,7 @@ def section_pixels(args, W, H):
     frames = {"room 100%": (base, np.ones(base.depth.shape, bool))}
     for share in (0.05, 0.25):
         frames[f"room {share:.0%}"] = with_share(base, share)
-    t = timed(lambda g: trace(g, p), {k: v[0] for k, v in frames.items()}, args.reps)
+    t = timed_variants(lambda g: trace(g, p), {k: v[0] for k, v in frames.items()}, args.reps)
     ref = t["room 100%"]
     rows = []
     for name, (g, keep) in frames.items():
@@ -139,7 +130,7 @@ def section_pixels(args, W, H):
     for scene in args.scenes:
         rough = 0.1 if BUILTIN[scene].has_roughness_axis else None
         g = scene_frame(scene, rough, W, H).gbuffer
-        t = timed(lambda x: trace(x, p), {"skip": g, "all": trace_all_surfaces(g)}, args.reps)
+        t = timed_variants(lambda x: trace(x, p), {"skip": g, "all": trace_all_surfaces(g)}, args.reps)
         a, b = t["skip"], t["all"]
         share = a["result"].traced.sum() / b["result"].traced.sum()
         kr, wr = a["kernel"] / b["kernel"], a["wall"] / b["wall"]
@@ -165,7 +156,7 @@ def section_cutoffs(args, W, H):
              ("roughness-map", rm, "max_roughness=0.25", TraceParams(max_roughness=0.25))]
     for name, gb, label, on in cases:
         off = TraceParams()
-        t = timed(lambda pp: trace(gb, pp), {"off": off, "on": on}, args.reps)
+        t = timed_variants(lambda pp: trace(gb, pp), {"off": off, "on": on}, args.reps)
         a, b = t["on"]["result"], t["off"]["result"]
         d = identical(a, b, a.traced)
         print(f"| {name} | {label} | {b.traced.sum()} -> {a.traced.sum()} ({a.traced.sum() / b.traced.sum():.3f}) "
@@ -186,14 +177,13 @@ def section_levels(args, W, H):
             builds = {"needed": [], "full": []}
             for _ in range(max(3, args.reps // 2)):
                 for k, lv in (("needed", n), ("full", None)):
-                    t0 = time.perf_counter()
-                    pref = pf.build_prefilter(g, method, lv, channels=TRACE_CHANNELS)
-                    builds[k].append(time.perf_counter() - t0)
+                    b = timed(lambda: pf.build_prefilter(g, method, lv, channels=TRACE_CHANNELS), kernels=False, sync=False)
+                    builds[k].append(b)
                     if k == "full":
-                        full_pref = pref
+                        full_pref = b.result
             a, b = trace(g, p), trace(g, p, prefiltered=full_pref)
             d = identical(a, b, np.ones(a.traced.shape, bool))
-            bn, bf = statistics.median(builds["needed"]), statistics.median(builds["full"])
+            bn, bf = median(builds["needed"]), median(builds["full"])
             print(f"| {fname} | {method} | {n} / {full_pref.levels} | {bn * 1e3:.1f} ms | {bf * 1e3:.1f} ms "
                   f"| {bn / bf:.3f} | {d:.1e} |")
 
@@ -213,10 +203,10 @@ def section_references(args, rm_unused=None):
     refs = {}
     for _ in range(max(2, args.reps // 2)):
         for k, gb in (("glossy", g), ("all", g_all)):
-            t0 = time.perf_counter()
-            refs[k] = render_reference(loaded, gb, rp)
-            ts[k].append(time.perf_counter() - t0)
-    tg, ta = statistics.median(ts["glossy"]), statistics.median(ts["all"])
+            t = timed(lambda: render_reference(loaded, gb, rp), kernels=False, sync=False)
+            refs[k] = t.result
+            ts[k].append(t)
+    tg, ta = median(ts["glossy"]), median(ts["all"])
     share = g.glossy_mask.sum() / g.surface_mask.sum()
     sel = g.glossy_mask
     z = np.abs(refs["glossy"].radiance[sel] - refs["all"].radiance[sel]) / np.sqrt(
@@ -228,12 +218,9 @@ def section_references(args, rm_unused=None):
     print(f"(glossy pixels: the two estimates differ by < 3 sigma on {np.mean(z < 3):.3f} of them; "
           "different sample streams, so not bitwise)")
     with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        r1, c1 = get_reference(loaded, g, rp, cache_dir=d)
-        t_render = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        r2, c2 = get_reference(loaded, g, rp, cache_dir=d)
-        t_cached = time.perf_counter() - t0
+        first, again = repeat(lambda: get_reference(loaded, g, rp, cache_dir=d), 2, kernels=False, sync=False)
+        (r1, c1), t_render = first.result, first.wall_s
+        (r2, c2), t_cached = again.result, again.wall_s
     same = np.array_equal(r1.radiance, r2.radiance) and np.array_equal(r1.variance, r2.variance)
     print(f"| get_reference, not cached (render + save) | | {t_render:.2f} s | 1 |")
     print(f"| get_reference, cached (load) | | {t_cached:.3f} s | {t_cached / t_render:.4f} (identical: {same}, "
@@ -241,8 +228,7 @@ def section_references(args, rm_unused=None):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    add_res(ap, (256, 192))
+    ap = parser(__doc__, res=(256, 192))
     ap.add_argument("--ref-res", type=res_type, default=(64, 48), metavar="WxH",
                     help="resolution of the reference frames (64x48)")
     ap.add_argument("--ref-spp", type=int, default=64, help="reference samples per pixel (4 batches)")

@@ -12,14 +12,9 @@ not reach its target noise (counted apart).
 """
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+from _common import ROOT, emit, parser
 
 MARK = {"Gaussian": "G", "MIP": "M", "equal": "=", "within the noise": "~", "-": "-"}
 
@@ -55,9 +50,8 @@ def matrix(df, mask: str) -> str:
 
 def main(argv=None):
     import pandas as pd
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=None)
     ap.add_argument("--report", default=str(ROOT / "reports" / "temporal"))
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     df = pd.read_parquet(Path(args.report) / "results.parquet")
     text = ("SSCT's Gaussian / MIP temporal error per scene and alpha; G: the Gaussian changes closer to the "

@@ -14,28 +14,22 @@ floor.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+from _common import ROOT, emit, parser
+from ssct_drjit import use_variant
 
-from ssct_drjit import use_variant  # noqa: E402
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_tables import emit  # noqa: E402
+sys.path.insert(0, str(ROOT / "tests"))         # tests/synthetic.py
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=None)
     ap.add_argument("--rough", type=float, nargs="+", default=[0.1, 0.3])
     ap.add_argument("--frames", type=int, default=24)
     ap.add_argument("--runs", type=int, default=8)
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     use_variant()
     import synthetic

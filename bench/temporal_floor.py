@@ -15,10 +15,8 @@ folder (`--cache-dir` to keep them).
 """
 from __future__ import annotations
 
-import argparse
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -26,12 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from ssct_drjit import use_variant  # noqa: E402
-from sweep_tables import emit  # noqa: E402
+from _common import emit, parser
+from ssct_drjit import use_variant
 
 
 def pair_rows(prepared) -> list[dict]:
@@ -57,7 +51,7 @@ def pair_rows(prepared) -> list[dict]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, output=None)
     ap.add_argument("--scenes", nargs="+", default=["spheres", "cbox-glossy"])
     ap.add_argument("--steps", type=float, nargs="+", default=[0.01, 0.0001])
     ap.add_argument("--motion", default="drift")
@@ -65,7 +59,6 @@ def main(argv=None):
     ap.add_argument("--res", default="64x48")
     ap.add_argument("--seed", type=int, default=0, help="the path's reference seed")
     ap.add_argument("--cache-dir", default=None)
-    ap.add_argument("-o", "--output", default=None)
     args = ap.parse_args(argv)
     use_variant()
     from ssct_drjit import paths

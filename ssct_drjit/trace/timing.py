@@ -1,5 +1,5 @@
-"""Timing a trace: wall time and Dr.Jit kernel history per stage, warm-frame medians, and the
-one-line summary the CLI prints."""
+"""Timing a trace: wall time and Dr.Jit kernel history per stage, and the one-line summary the
+CLI prints (kernel statistics and warm-frame medians: the harness, `base.timing`)."""
 from __future__ import annotations
 
 import contextlib
@@ -8,21 +8,7 @@ import time
 
 import drjit as dr
 
-
-def kernel_stats(history) -> dict:
-    """Kernels launched, their execution time and the JIT's compile and codegen time (seconds)."""
-    kernels = compiled = 0
-    exec_ms = compile_ms = codegen_ms = 0.0
-    jit = dr.KernelType.JIT
-    for h in history:               # one pass: a small frame has ~300 entries (memsets included)
-        exec_ms += h.get("execution_time", 0.0)
-        if h.get("type") == jit:
-            kernels += 1
-            compile_ms += h.get("backend_time", 0.0)
-            codegen_ms += h.get("codegen_time", 0.0)
-            compiled += not h.get("cache_hit", 0)
-    return {"kernels": kernels, "kernel_exec_s": exec_ms / 1e3, "jit_compile_s": compile_ms / 1e3,
-            "jit_codegen_s": codegen_ms / 1e3, "kernels_compiled": compiled}
+from ..base.timing import kernel_stats  # noqa: F401  (its old home; the harness: base/timing.py)
 
 
 class StageClock:
