@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from cli_helpers import assert_one_line_error, run_cli
+from sweep_configs import write_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "bench" / "configs" / "tiny.toml"
@@ -31,8 +32,7 @@ def test_an_output_that_is_a_file_is_refused_before_any_work(tmp_path):
 def test_a_scene_mitsuba_cannot_load_fails_before_any_bar(tmp_path):
     (tmp_path / "broken.xml").write_text('<scene version="3.0.0"><shape type="spherez"/></scene>')
     (tmp_path / "cut.xml").write_text('<scene version="3.0.0"><shape type="sphere">')
-    (tmp_path / "sweep.toml").write_text('version = 1\nname = "b"\n[grid]\nscenes = ["broken.xml"]\n'
-                                         'roughness = [0.1]\nfilters = ["mip"]\nres = ["16x12"]\n')
+    write_sweep(tmp_path, filename="sweep.toml", name="b", grid={"scenes": ["broken.xml"], "roughness": [0.1], "res": ["16x12"]})
     cases = [(["run", "broken.xml", "-o", "out"], 'plugin of type "spherez"'),
              (["run", "cut.xml", "-o", "out"], "not valid XML"),
              (["run", "spheres", "--set", "nosuch.key=1", "-o", "out"], "unknown parameter 'nosuch.key'"),

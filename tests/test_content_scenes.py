@@ -11,6 +11,7 @@ from ssct_drjit.scenes import BUILTIN, CONTENT_SCENES, MARCH_SCENES, content_cla
 from ssct_drjit.scenes import content as C
 
 from conftest import skip_without_assets
+from sweep_configs import write_sweep
 
 
 def test_every_scene_has_a_known_content_class_and_the_content_library_covers_them():
@@ -124,9 +125,7 @@ def test_asset_scenes_without_the_assets_fail_in_one_line_and_sweeps_skip_them(m
     assert "assets-tiles: skipped" in assets_missing("assets-tiles") and assets_missing("gallery") is None
     with pytest.raises(SSCTError, match=r"^floor_tiles.jpg: missing from ../shared/scenes/assets"):
         C.scene_assets_tiles(None)
-    cfg = tmp_path / "c.toml"
-    cfg.write_text('version = 1\n[grid]\nscenes = ["gallery", "assets-tiles"]\nroughness = [0.1]\n'
-                   'filters = ["mip"]\nres = ["16x12"]\n')
+    cfg = write_sweep(tmp_path, grid={"scenes": ["gallery", "assets-tiles"], "roughness": [0.1], "res": ["16x12"]})
     sweep = load_config(cfg)
     assert {c.scene for c in sweep.configs} == {"gallery"}
     assert "ssct: scene assets-tiles: skipped" in capsys.readouterr().err

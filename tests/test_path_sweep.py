@@ -13,6 +13,7 @@ import pytest
 from ssct_drjit import SSCTError
 from ssct_drjit.sweeps import run_sweep
 from ssct_drjit.sweeps import Config, load_config
+from sweep_configs import write_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH_TINY = ROOT / "bench" / "configs" / "path-tiny.toml"
@@ -32,17 +33,15 @@ def test_a_path_section_makes_paths_and_leaves_frame_ids_alone():
     assert Config(*c.__dict__.values()).config_id != sweep.configs[0].config_id
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[path]\nmotion = 'wobble'\n", r"\[path\] motion: unknown motion 'wobble'"),
-    ("[path]\nframes = 1\n", r"\[path\] frames: must be an integer"),
-    ("[path]\nspeed = 2\n", r"unknown \[path\] key 'speed'"),
-    ("[path]\nfloor = 'guess'\n", r"\[path\] floor: unknown floor 'guess'"),
+@pytest.mark.parametrize("section, match", [
+    ({"motion": "wobble"}, r"\[path\] motion: unknown motion 'wobble'"),
+    ({"frames": 1}, r"\[path\] frames: must be an integer"),
+    ({"speed": 2}, r"unknown \[path\] key 'speed'"),
+    ({"floor": "guess"}, r"\[path\] floor: unknown floor 'guess'"),
 ])
-def test_bad_path_sections_are_named(tmp_path, text, match):
-    p = tmp_path / "c.toml"
-    p.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\n" + text)
+def test_bad_path_sections_are_named(tmp_path, section, match):
     with pytest.raises(SSCTError, match=match):
-        load_config(p)
+        load_config(write_sweep(tmp_path, path=section))
 
 
 def _check_rows(df, sweep):
@@ -110,9 +109,7 @@ def test_a_path_sweeps_dry_run_counts_its_frames(tmp_path):
 
 
 def test_a_path_that_cannot_fit_is_refused_before_it_runs(tmp_path):
-    p = tmp_path / "big.toml"
-    p.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\nres = ['2048x1536']\n"
-                 "[path]\nframes = 1000\n")
+    p = write_sweep(tmp_path, grid={"res": ["2048x1536"]}, path={"frames": 1000})
     with pytest.raises(SSCTError, match=r"res 2048x1536 with \[path\] frames: ~\d+ GiB for .* a camera path's other frames"):
         load_config(p)
     from cli_helpers import assert_one_line_error, run_cli

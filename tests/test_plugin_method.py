@@ -12,6 +12,7 @@ import ssct_drjit
 mi = ssct_drjit.use_variant()
 
 import cli_helpers  # noqa: E402
+from sweep_configs import write_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGIN = ROOT / "tests" / "plugins" / "mirror_hit.py"
@@ -64,10 +65,10 @@ def test_the_plugin_runs_through_trace_run_sweep_and_report(tmp_path):
             "--spp-max", "256", "--method", "mirror-hit", "-o", str(tmp_path / "run"))
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["params"]["method"] == "mirror-hit" and [r["filter"] for r in summary["runs"]] == ["mip", "gaussian", "gaussian-pyramid"]
-    cfg = tmp_path / "plugin.toml"
-    cfg.write_text((ROOT / "bench" / "configs" / "tiny.toml").read_text()
-                   .replace('name = "tiny"', 'name = "plugin"').replace('scenes = ["mirror-wall", "spheres"]', 'scenes = ["spheres"]')
-                   .replace("[quality]\n", '[quality]\nmethod = ["ssct", "mirror-hit"]\n'))
+    import tomllib
+    tiny = tomllib.loads((ROOT / "bench" / "configs" / "tiny.toml").read_text())      # tiny.toml on one scene, both methods
+    cfg = write_sweep(tmp_path, filename="plugin.toml", **{**tiny, "name": "plugin", "grid": {**tiny["grid"], "scenes": ["spheres"]},
+                                                          "quality": {"method": ["ssct", "mirror-hit"], **tiny["quality"]}})
     cli("sweep", str(cfg), "-o", str(tmp_path / "res"))
     import pandas as pd
     df = pd.read_parquet(tmp_path / "res" / "results.parquet")

@@ -15,6 +15,7 @@ mi = use_variant()
 
 from ssct_drjit import preflight  # noqa: E402
 from ssct_drjit.sweeps import dry_run, load_config  # noqa: E402
+from sweep_configs import GRID, write_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,8 +55,7 @@ def test_an_unknown_scene_fails_before_any_progress_bar(tmp_path):
 
 
 def test_a_misspelled_sweep_section_is_named(tmp_path):
-    cfg = tmp_path / "s.toml"
-    cfg.write_text("version = 1\n[gridd]\nscenes = ['spheres']\nfilters = ['mip']\n")
+    cfg = write_sweep(tmp_path, grid=None, gridd=GRID)
     with pytest.raises(SSCTError, match=r"unknown section \[gridd\] \(known: version, name"):
         load_config(cfg)
     _one_line_error(_ssct("sweep", str(cfg), "-o", str(tmp_path / "o")), "unknown section [gridd]")
@@ -63,15 +63,13 @@ def test_a_misspelled_sweep_section_is_named(tmp_path):
 
 
 def test_an_unknown_mask_is_named_not_dropped(tmp_path):
-    cfg = tmp_path / "s.toml"
-    cfg.write_text("version = 1\nmasks = ['glossy', 'glosy']\n[grid]\nscenes = ['spheres']\nfilters = ['mip']\n")
+    cfg = write_sweep(tmp_path, masks=["glossy", "glosy"])
     with pytest.raises(SSCTError, match=r"unknown mask 'glosy' \(choose from all, glossy, onscreen, offscreen, discontinuity\)"):
         load_config(cfg)
 
 
 def test_a_sweep_whose_frame_does_not_fit_is_refused_at_load(tmp_path):
-    cfg = tmp_path / "s.toml"
-    cfg.write_text("version = 1\n[grid]\nscenes = ['spheres']\nfilters = ['gaussian']\nres = ['16000x16000']\n")
+    cfg = write_sweep(tmp_path, grid={"filters": ["gaussian"], "res": ["16000x16000"]})
     with pytest.raises(SSCTError, match=r"\[grid\] res 16000x16000: ~\d+ GiB for the Gaussian stack"):
         load_config(cfg)
 

@@ -130,24 +130,11 @@ def test_gate_results_on_an_unconverged_reference_say_so(tmp_path):
     assert gate.reference_warnings(exports) == [f"f1: {LINE}"]
 
 
-SWEEP = """version = 1
-metrics = ["relmse"]
-masks = ["onscreen", "offscreen"]
-[grid]
-scenes = ["spheres"]
-roughness = [0.1]
-filters = ["mip", "gaussian"]
-res = ["16x12"]
-[gbuffer]
-direct_spp = 2
-albedo_spp = 4
-[reference]
-target_rel_error = 0.0001
-spp_max = 8
-spp_batch = 4
-min_batches = 2
-full_spp = 0
-"""
+SWEEP = dict(        # tests/sweep_configs.py's keywords
+    metrics=["relmse"], masks=["onscreen", "offscreen"],
+    grid={"roughness": [0.1], "filters": ["mip", "gaussian"], "res": ["16x12"]},
+    gbuffer={"direct_spp": 2, "albedo_spp": 4},
+    reference={"target_rel_error": 0.0001, "spp_max": 8, "spp_batch": 4, "min_batches": 2, "full_spp": 0})
 
 
 def test_path_rows_and_verdicts_read_every_reference_of_the_path():
@@ -171,9 +158,8 @@ def test_sweep_rows_carry_the_reference_columns_and_resume(tmp_path, mi):
     from ssct_drjit.report.tables import filter_answer_md
     from ssct_drjit.sweeps import run_sweep
     from ssct_drjit.sweeps import load_config
-    cfg = tmp_path / "s.toml"
-    cfg.write_text(SWEEP)
-    sweep = load_config(cfg)
+    from sweep_configs import write_sweep
+    sweep = load_config(write_sweep(tmp_path, **SWEEP))
     out = tmp_path / "r"
     df = pd.read_parquet(run_sweep(sweep, out, cache_dir=tmp_path / "cache", progress=False, limit=1))
     assert len(df) and (df.reference_converged == False).all() and (df.reference_noise > 0.0001).all()  # noqa: E712

@@ -168,28 +168,12 @@ def test_sweep_shares_one_prefilter_per_filter(tmp_path):
     import pandas as pd
     from ssct_drjit.sweeps import run_sweep
     from ssct_drjit.sweeps import load_config
-    cfg = tmp_path / "share.toml"
-    cfg.write_text("""version = 1
-name = "share"
-metrics = ["rmse"]
-masks = ["glossy"]
-[grid]
-scenes = ["spheres"]
-roughness = [0.1]
-filters = ["mip", "gaussian"]
-cone_mappings = ["ggx-energy", "roughness"]
-res = ["16x12"]
-[quality]
-max_steps = [50, 100]
-[gbuffer]
-direct_spp = 2
-albedo_spp = 4
-[reference]
-target_rel_error = 0.5
-spp_max = 16
-spp_batch = 4
-full_spp = 0
-""")
+    from sweep_configs import write_sweep
+    cfg = write_sweep(tmp_path, filename="share.toml", name="share", metrics=["rmse"], masks=["glossy"],
+                      grid={"roughness": [0.1], "filters": ["mip", "gaussian"], "cone_mappings": ["ggx-energy", "roughness"],
+                            "res": ["16x12"]},
+                      quality={"max_steps": [50, 100]}, gbuffer={"direct_spp": 2, "albedo_spp": 4},
+                      reference={"target_rel_error": 0.5, "spp_max": 16, "spp_batch": 4, "full_spp": 0})
     sweep = load_config(cfg)
     df = pd.read_parquet(run_sweep(sweep, tmp_path / "out", cache_dir=tmp_path / "cache", progress=False))
     assert len(df) == 8

@@ -92,9 +92,8 @@ def test_the_numpy_twin_refuses_the_method():
 
 def test_sub_cones_is_a_sweep_axis_of_its_method_only(tmp_path):
     from ssct_drjit.sweeps import load_config
-    cfg = tmp_path / "s.toml"
-    cfg.write_text("version = 1\n[grid]\nscenes = ['spheres']\nroughness = [0.2]\nfilters = ['mip']\n"
-                   "[quality]\nmethod = ['ssct', 'ssct-subcones']\nsub_cones = [2, 4]\n")
+    from sweep_configs import write_sweep
+    cfg = write_sweep(tmp_path, grid={"roughness": [0.2]}, quality={"method": ["ssct", "ssct-subcones"], "sub_cones": [2, 4]})
     configs = load_config(cfg).configs
     got = sorted((dict(c.quality)["method"], dict(c.quality)["sub_cones"]) for c in configs)
     assert got == [("ssct", 4), ("ssct-subcones", 2), ("ssct-subcones", 4)]

@@ -10,6 +10,7 @@ mi = use_variant()
 from ssct_drjit.pipeline import CI_GBUFFER, FrameSpec, prepare_frame  # noqa: E402
 from ssct_drjit.reference import ReferenceParams  # noqa: E402
 from ssct_drjit.sweeps import load_config  # noqa: E402
+from sweep_configs import write_sweep  # noqa: E402
 from ssct_drjit.trace import TraceParams, trace  # noqa: E402
 
 
@@ -123,22 +124,9 @@ def test_bad_method_parameters_name_the_parameter(kw, match):
 
 
 def test_a_sweep_grid_over_methods_holds_each_distinct_configuration_once(tmp_path):
-    cfg = tmp_path / "m.toml"
-    cfg.write_text("""version = 1
-[grid]
-scenes = ["spheres"]
-roughness = [0.1]
-filters = ["mip", "gaussian"]
-res = ["16x12"]
-[quality]
-method = ["ssct", "sssr"]
-rays = [1, 4]
-fallback = ["none", "probe"]
-probe_parallax = [true, false]
-[probe]
-res = 16
-""")
-    configs = load_config(cfg).configs
+    grid = {"roughness": [0.1], "filters": ["mip", "gaussian"], "res": ["16x12"]}
+    quality = {"method": ["ssct", "sssr"], "rays": [1, 4], "fallback": ["none", "probe"], "probe_parallax": [True, False]}
+    configs = load_config(write_sweep(tmp_path, grid=grid, quality=quality, probe={"res": 16})).configs
     keys = [(c.filter, dict(c.quality)["method"], dict(c.quality)["rays"], dict(c.quality)["fallback"],
              dict(c.quality)["probe_parallax"]) for c in configs]
     assert len(keys) == len(set(keys))
@@ -146,8 +134,7 @@ res = 16
     assert len(configs) == 12
     assert {k[0] for k in keys if k[1] == "sssr"} == {"mip"}
     assert {k[2] for k in keys if k[1] == "ssct"} == {1}
-    bad = tmp_path / "bad.toml"
-    bad.write_text(cfg.read_text().replace("res = 16", "res = 2"))
+    bad = write_sweep(tmp_path, filename="bad.toml", grid=grid, quality=quality, probe={"res": 2})
     with pytest.raises(SSCTError, match=r"bad.toml: \[probe\] probe res: must be >= 4"):
         load_config(bad)
 

@@ -11,6 +11,7 @@ from ssct_drjit.base.errors import SSCTError
 from ssct_drjit.sweeps import load_config
 from ssct_drjit.sweeps.units import frame_spec
 from ssct_drjit.trace.methods import registry
+from sweep_configs import write_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "bench" / "configs" / "standard.toml"
@@ -31,28 +32,27 @@ def test_the_standard_config_runs_every_built_in_method():
     assert builtin <= {dict(c.quality).get("method", "ssct") for c in sweep.configs}
 
 
-def _write(tmp_path, grid: str) -> Path:
-    p = tmp_path / "s.toml"
-    p.write_text("version = 1\n[grid]\n" + grid + "filters = ['mip']\nres = ['32x24']\n")
-    return p
+def _write(tmp_path, **grid) -> Path:
+    """A [grid] of these keys (`frames` in place of the default scenes), filter mip, at 32x24."""
+    return write_sweep(tmp_path, grid={**grid, "res": ["32x24"]})
 
 
 def test_grid_frames_are_pairs_not_a_product(tmp_path):
-    sweep = load_config(_write(tmp_path, "frames = [{scene = 'spheres', roughness = 0.1}, "
-                                         "{scene = 'corridor', roughness = 0.2}]\n"))
+    sweep = load_config(_write(tmp_path, frames=[{"scene": "spheres", "roughness": 0.1},
+                                                 {"scene": "corridor", "roughness": 0.2}]))
     assert [(c.scene, c.roughness) for c in sweep.configs] == [("spheres", 0.1), ("corridor", 0.2)]
 
 
 @pytest.mark.parametrize("grid, says", [
-    ("frames = [{scene = 'spheres', roughness = 0.1}]\nscenes = ['spheres']\n", "replaces"),
-    ("frames = [{scene = 'spheres'}]\n", "frames[0]"),
-    ("frames = []\n", "non-empty 'frames'"),
-    ("frames = [{scene = 'spheres', roughness = 2.0}]\n", "[0, 1]"),
-    ("frames = [{scene = 'nowhere.xml', roughness = 0.1}]\n", "nowhere.xml"),
+    ({"frames": [{"scene": "spheres", "roughness": 0.1}], "scenes": ["spheres"]}, "replaces"),
+    ({"frames": [{"scene": "spheres"}]}, "frames[0]"),
+    ({"frames": []}, "non-empty 'frames'"),
+    ({"frames": [{"scene": "spheres", "roughness": 2.0}]}, "[0, 1]"),
+    ({"frames": [{"scene": "nowhere.xml", "roughness": 0.1}]}, "nowhere.xml"),
 ])
 def test_grid_frames_errors_name_the_key(tmp_path, grid, says):
     with pytest.raises(SSCTError, match=None) as e:
-        load_config(_write(tmp_path, grid))
+        load_config(_write(tmp_path, **grid))
     assert says in str(e.value) and "\n" not in str(e.value)
 
 

@@ -14,6 +14,7 @@ from ssct_drjit import SSCTError
 from ssct_drjit.trace import TraceParams
 from ssct_drjit.sweeps import run_sweep
 from ssct_drjit.sweeps import load_config
+from sweep_configs import write_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "bench" / "configs" / "tiny.toml"
@@ -48,32 +49,34 @@ def test_layers_config_gives_every_frame_two_layers(tmp_path):
     assert {(dict(c.quality)["layers"], dict(c.quality)["depth_filter"]) for c in sw.configs} == {
         (1, "plain"), (1, "edge"), (2, "plain"), (2, "edge")}
     assert {frame_spec(sw, c).gbuffer.layers for c in sw.configs} == {2}
-    p = tmp_path / "c.toml"
-    p.write_text("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nlayers=[1, 2]\n")
-    sw = load_config(p)
+    sw = load_config(write_sweep(tmp_path, quality={"layers": [1, 2]}))
     specs = {frame_spec(sw, c) for c in sw.configs}
     assert len(specs) == 1 and specs.pop().gbuffer.layers == 2
-    p.write_text("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n")
+    p = write_sweep(tmp_path)
     assert frame_spec(load_config(p), load_config(p).configs[0]).gbuffer.layers == 1
 
 
-@pytest.mark.parametrize("text,match", [
-    ("version = 2\n[grid]\nscenes=['spheres']\nfilters=['mip']\n", "'version' must be 1"),
-    ("version = 1\n[grid]\nscenes=['nope']\nfilters=['mip']\n", "scene 'nope'"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['box']\n", "unknown filter 'box'"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\ngrowth=0.5\n", "growth"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[reference]\nspp=4\n", "unknown \\[reference\\] key 'spp'"),
-    ("version = 1\n[grid\n", "not valid TOML"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughnes=[0.1]\n", "unknown \\[grid\\] key 'roughnes'"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nmarch='linear'\n", "march"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\nroughness=[1.5]\n", "roughness must lie in"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\nlayers=3\n", "layers: must be 1 or 2"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[quality]\ndepth_filter='bilateral'\n", "depth_filter"),
-    ("version = 1\n[grid]\nscenes=['spheres']\nfilters=['mip']\n[gbuffer]\nlayers=3\n", "layers must be 1 or 2"),
+@pytest.mark.parametrize("config,match", [
+    (dict(version=2), "'version' must be 1"),
+    (dict(grid={"scenes": ["nope"]}), "scene 'nope'"),
+    (dict(grid={"filters": ["box"]}), "unknown filter 'box'"),
+    (dict(quality={"growth": 0.5}), "growth"),
+    (dict(reference={"spp": 4}), "unknown \\[reference\\] key 'spp'"),
+    ("version = 1\n[grid\n", "not valid TOML"),         # TOML that does not parse: no builder writes it
+    (dict(grid={"roughnes": [0.1]}), "unknown \\[grid\\] key 'roughnes'"),
+    (dict(quality={"march": "linear"}), "march"),
+    (dict(grid={"roughness": [1.5]}), r"roughness \(or 'scene'\): must lie in"),
+    (dict(quality={"layers": 3}), "layers: must be 1 or 2"),
+    (dict(quality={"depth_filter": "bilateral"}), "depth_filter"),
+    (dict(gbuffer={"layers": 3}), "layers must be 1 or 2"),
 ])
-def test_bad_configs(tmp_path, text, match):
-    p = tmp_path / "c.toml"
-    p.write_text(text)
+def test_bad_configs(tmp_path, config, match):
+    """`config`: the builder's keywords (tests/sweep_configs.py), or the text itself."""
+    p = tmp_path / "s.toml"
+    if isinstance(config, str):
+        p.write_text(config)
+    else:
+        write_sweep(tmp_path, **config)
     with pytest.raises(SSCTError, match=match):
         load_config(p)
 
