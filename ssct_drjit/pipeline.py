@@ -210,12 +210,12 @@ def shared_prefilter(frame: Frame, params) -> tuple[object, float, bool]:
     precision: every level down to 1x1 (or `params.levels`), so that any cone mapping or
     quality setting can share it, in any order, on any worker. Results equal a trace that
     builds its own pre-filter (`trace`'s contract, tested)."""
-    from .prefilter import max_levels
+    from .prefilter import PrefilterKey, max_levels
     from .trace import prefilter_gbuffer
     g = frame.gbuffer
     full = max_levels(g.height, g.width)
     n = full if params.levels is None else min(int(params.levels), full)
-    key = (g.content_key(), params.filter, n, params.precision, params.depth_filter, params.layers)
+    key = (g.content_key(), *PrefilterKey.of(params, n).astuple())
     if key in _PREFILTERS:
         _PREFILTERS.move_to_end(key)
         return _PREFILTERS[key][0], 0.0, True
@@ -232,10 +232,10 @@ MASK_NAMES = ("all", "glossy", "onscreen", "offscreen", "discontinuity")   # wha
 
 def frame_discontinuity(frame: Frame) -> np.ndarray:
     """The frame's discontinuity mask (`discontinuity`): glossy pixels whose footprint at the hit
-    of SSCT with the seed's defaults (MIP; one tracer for every configuration of the frame, so
+    of SSCT with the poster's defaults (MIP; one tracer for every configuration of the frame, so
     that the mask is the frame's) straddles a depth discontinuity."""
-    from .measure.discontinuity import seed_mask
-    return seed_mask(frame.gbuffer, frame.masks["glossy"])
+    from .measure.discontinuity import poster_mask
+    return poster_mask(frame.gbuffer, frame.masks["glossy"])
 
 
 def evaluate_result(frame: Frame, result, metrics=DEFAULT_METRICS, masks=DEFAULT_MASKS) -> list:

@@ -69,14 +69,9 @@ def _levels(w: int, h: int) -> int:
 
 
 def prefilter_texels(method: str, w: int, h: int) -> float:
-    """Texels of one channel's atlas, all levels (level 0 = w h)."""
-    from .prefilter import PYRAMID_FULL_SLICES
-    n = w * h
-    if method == "gaussian":
-        return n * _levels(w, h)
-    if method == "gaussian-pyramid":
-        return n * (min(PYRAMID_FULL_SLICES, _levels(w, h)) + 1.0 / 3.0)
-    return n * 4.0 / 3.0
+    """Texels of one channel's atlas, all levels (level 0 = w h): the filter record's estimate."""
+    from .prefilter import PREFILTERS
+    return PREFILTERS[method].texels(w, h, _levels(w, h))
 
 
 def memory_estimate(res, filters=("mip",), layers: int = 1, spp_batch: int = 64, lanes: int = 1,

@@ -62,7 +62,7 @@ def test_the_cone_mapping_default_comes_from_trace_params():
 
 
 @pytest.mark.parametrize("grid, says", [
-    ("roughness = ['rough']\n", "roughness must lie in [0, 1]"),
+    ("roughness = ['rough']\n", "[grid] roughness (or 'scene'): must lie in [0, 1]"),
     ("res = ['big']\n", "res 'big'"),
     ("cone_mappings = ['x']\n", "unknown cone mapping 'x'"),
 ])

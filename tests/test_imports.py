@@ -171,3 +171,19 @@ def test_the_stage_check_finds_an_upward_import():
 def test_at_most_eight_modules_at_the_package_root():
     root = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
     assert len(root) <= 8, root
+
+
+def test_no_filter_name_is_compared_as_a_string_outside_the_pre_filter_stage():
+    """Code outside prefilter/ (where each filter declares its record) and the numpy twins in
+    testing/ asks the filter records (`prefilter.question`, a record's rank or label), not names."""
+    from ssct_drjit.prefilter import PREFILTERS
+    names = set(PREFILTERS)
+    assert {"mip", "gaussian"} <= names
+    own = {PACKAGE / "prefilter", PACKAGE / "testing"}
+    bad = []
+    for name, path in modules().items():
+        if path.parent in own:
+            continue
+        for line, flt in string_comparisons(ast.parse(path.read_text()), names):
+            bad.append(f"{path.relative_to(PACKAGE.parent)}:{line} compares '{flt}'")
+    assert not bad, "filter names compared as strings: " + "; ".join(bad)

@@ -75,7 +75,7 @@ def test_odd_sizes_build(method, shape):
     elif method == "gaussian":
         assert all(s == shape for s in p.sizes)
     else:                       # the pyramid: full size to slice 2, then MIP level k - 2's
-        mip = pf.level_sizes("mip", *shape, p.levels)
+        mip = pf.level_sizes(pf.mip_texel_size, *shape, p.levels)
         assert p.sizes == tuple(shape if k < 3 else mip[k - 2] for k in range(p.levels))
         assert p.texel_sizes == tuple(1.0 if k < 3 else 2.0 ** (k - 2) for k in range(p.levels))
     for name in arrays:
@@ -218,7 +218,7 @@ def test_device_build_equals_its_host_twin(shape, precision, tol, method):
     """The device levels are the host float64 twin's (the Gaussian: build_gaussian_cascade)."""
     arrays = random_arrays(*shape, seed=12)
     dev = pf.build_prefilter(arrays, method, precision=precision)
-    assert dev.sizes == pf.level_sizes(method, *shape, dev.levels)
+    assert dev.sizes == pf.level_sizes(pf.PREFILTERS[method].texel_size, *shape, dev.levels)
     if method == "gaussian":
         assert hp.HOST_BUILDS[method].twin is hp.build_gaussian_cascade
         assert dev.sizes == (shape,) * dev.levels

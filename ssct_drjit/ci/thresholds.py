@@ -33,6 +33,7 @@ import numpy as np
 from ..base.errors import SSCTError
 from ..base.files import read_toml, write_text_atomic
 from ..measure.metrics import HEADLINE_METRICS
+from ..prefilter.registry import question
 
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
@@ -74,7 +75,8 @@ CASE_VARIANTS = {"ssct": {}, "probe": {"fallback": "probe"},
                  "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"},
                  "edge": {"depth_filter": "edge"}, "layers2": {"layers": 2}}
 BASE_VARIANT = next(iter(CASE_VARIANTS))          # default TraceParams: its case ids carry no suffix
-METHOD_FILTERS = {"edge": ("mip", "gaussian")}    # variants cased with both pre-filters (else MIP only)
+BASELINE_FILTER, CANDIDATE_FILTER = question()      # MIP and the Gaussian (`prefilter.question`)
+METHOD_FILTERS = {"edge": (BASELINE_FILTER, CANDIDATE_FILTER)}    # variants cased with both pre-filters (else MIP only)
 METHOD_BUCKET = "medium"
 PROBE_SCENES = ("dome",)          # scenes with probe cases only
 
@@ -132,12 +134,12 @@ def cases(scenes=None, filters=None, roughness_values: dict[str, float] | None =
                     out.append(Case(s, b, None if a is None else float(a), f, m))
     for s in scenes + ([p for p in PROBE_SCENES if p not in scenes] if every_scene else []):
         bk = [(SCENE_BUCKET, None)] if not BUILTIN[s].has_roughness_axis else [(METHOD_BUCKET, buckets[METHOD_BUCKET])]
-        if "mip" not in filters or "growing" not in marches or METHOD_BUCKET not in buckets:
+        if BASELINE_FILTER not in filters or "growing" not in marches or METHOD_BUCKET not in buckets:
             continue
         for b, a in bk:
             for method in CASE_VARIANTS:
                 if method != BASE_VARIANT and (method == "probe" or s not in PROBE_SCENES):
-                    for f in METHOD_FILTERS.get(method, ("mip",)):
+                    for f in METHOD_FILTERS.get(method, (BASELINE_FILTER,)):
                         if f in filters:
                             out.append(Case(s, b, None if a is None else float(a), f, "growing", method))
     return out

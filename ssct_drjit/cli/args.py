@@ -144,9 +144,8 @@ def reference_params(args):
 def frame_spec(args, gbuffer=None, reference=None, layers: int | None = None):
     """pipeline.FrameSpec from the scene, --set, --roughness and --res flags."""
     from ..pipeline import FrameSpec
-    from ..scenes import parse_overrides
-    if args.roughness is not None and not (0.0 <= args.roughness <= 1.0):
-        raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {args.roughness}")
+    from ..scenes import check_roughness, parse_overrides
+    check_roughness(args.roughness)
     from ..preflight import check_scene
     check_scene(args.scene)
     return FrameSpec(scene=args.scene, roughness=args.roughness, res=tuple(args.res),

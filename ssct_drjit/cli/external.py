@@ -22,6 +22,7 @@ def cmd_export(args) -> int:
     from ..outside.exchange import export_frame, frame_id
     from ..preflight import check_spec
     from ..base.variant import use_variant
+    from ..scenes import check_roughness
     use_variant(args.variant)
     if args.standard and (args.config or args.scene):
         raise SSCTError("ssct export: --standard writes the standard set; give no scene or --config with it")
@@ -38,8 +39,7 @@ def cmd_export(args) -> int:
                             "makes one frame per alpha)")
         rough = args.roughness_values or [args.roughness]
         for a in rough:
-            if a is not None and not 0.0 <= a <= 1.0:
-                raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {a}")
+            check_roughness(a, "--roughness-values" if args.roughness_values else "--roughness")
         args.roughness = None
         base = A.frame_spec(args)
         specs = [replace(base, roughness=a) for a in rough]

@@ -1,5 +1,5 @@
 """The discontinuity mask: glossy pixels whose cone footprint at the hit
-straddles a depth discontinuity of the GBuffer (the seed's "geometric discontinuities").
+straddles a depth discontinuity of the GBuffer (the poster's "geometric discontinuities").
 
 For a traced pixel with a hit: the hit's view point Q (the GBuffer's depth at the hit pixel),
 the ray length t = |Q - P| from the pixel's point P, the cone's half-angle from its roughness
@@ -11,8 +11,6 @@ the smallest by more than DISCONTINUITY_RATIO of it, or sky meets a surface. Hos
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 DISCONTINUITY_RATIO = 0.1      # max z / min z - 1 over the footprint above this: a discontinuity
@@ -20,13 +18,9 @@ DISCONTINUITY_RATIO = 0.1      # max z / min z - 1 over the footprint above this
 
 def cone_half_angle(alpha, mapping: str = "ggx-energy", max_angle: float | None = None) -> np.ndarray:
     """`trace.cones` in numpy: the cone's half-angle (radians) for GGX alpha."""
-    from ..trace.params import GGX_ENERGY_SHARE, MAX_CONE_ANGLE
-    a = np.asarray(alpha, np.float64)
-    top = MAX_CONE_ANGLE if max_angle is None else max_angle
-    if mapping == "roughness":
-        return np.clip(a, 0.0, top)
-    p = GGX_ENERGY_SHARE
-    return np.clip(2.0 * np.arctan(a * math.sqrt(p / (1.0 - p))), 0.0, top)
+    from ..trace.cones import host_cone_angle
+    from ..trace.params import MAX_CONE_ANGLE
+    return host_cone_angle(mapping, alpha, MAX_CONE_ANGLE if max_angle is None else max_angle)
 
 
 def depth_pyramid(depth) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -95,9 +89,9 @@ def discontinuity_mask(gbuffer, result, cone_mapping: str = "ggx-energy", max_co
     return hit & np.isfinite(z_hit) & straddles(depth, u, v, radius)
 
 
-def seed_mask(gbuffer, glossy, result=None):
+def poster_mask(gbuffer, glossy, result=None):
     """A frame's discontinuity mask: `glossy` pixels whose footprint at the hit of SSCT with the
-    seed's defaults (MIP; one tracer for every configuration, so the mask is the frame's)
+    poster's defaults (MIP; one tracer for every configuration, so the mask is the frame's)
     straddles a discontinuity. `result`: that trace when the caller has it (else traced here)."""
     from ..trace import TraceParams, trace
     p = TraceParams()

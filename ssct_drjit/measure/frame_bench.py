@@ -5,7 +5,7 @@ returns one row per (resolution, filter): the first call (recording + compile) a
 frames' median per stage (upload, sanitise/mask, pre-filter, march + refine + shade,
 readback), wall against kernel time, and the march / refine / shade kernel split from one
 profiled (unfrozen, phase-by-phase evaluated) frame. Beside them, on the same camera and in
-the same run (default parameters, and the seed's march as written, `first_hit=False`):
+the same run (default parameters, and the growing march as written, `first_hit=False`):
 Mitsuba's `path` integrator (max_depth 3) at 1 and 4 spp, the package's own
 1-spp glossy estimate (`reference.render_fixed_spp`) and the numpy twin; and the first call
 of a fresh process with an empty kernel cache (`cold_first_calls`). Used by
@@ -13,29 +13,17 @@ of a fresh process with an empty kernel cache (`cold_first_calls`). Used by
 """
 from __future__ import annotations
 
-import statistics
-import time
+from ..base.timing import median, median_timings, timed, warm
 
 
 def _median_timings(runs) -> dict:
-    return {k: statistics.median(r.timings[k] for r in runs) for k, v in runs[0].timings.items()
-            if isinstance(v, float)}
+    return median_timings([r.timings for r in runs])
 
 
 def _time(fn, repeats: int) -> tuple[float, float]:
-    """(first call, median of `repeats` warm calls), seconds."""
-    import drjit as dr
-    t0 = time.perf_counter()
-    fn()
-    dr.sync_thread()
-    first = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        dr.sync_thread()
-        ts.append(time.perf_counter() - t0)
-    return first, statistics.median(ts)
+    """(first call, median of `repeats` warm calls), wall seconds after a device sync."""
+    first, runs = warm(fn, repeats, kernels=False)
+    return first.wall_s, median(runs)
 
 
 def mitsuba_path(loaded, camera, spp: int, max_depth: int = 3):
@@ -134,9 +122,8 @@ def frame_anatomy(scene: str = "spheres", resolutions=((256, 192), (512, 384), (
                           "first_s": first_s, "warm_s": warm_s})
         if (w, h) == tuple(numpy_res):
             say(f"numpy twin {w}x{h}")
-            t0 = time.perf_counter()
-            np_trace(g, TraceParams(filter="mip"))
-            numpy_row = {"width": w, "height": h, "filter": "mip", "wall_s": time.perf_counter() - t0}
+            t = timed(lambda: np_trace(g, TraceParams(filter="mip")), kernels=False, sync=False)
+            numpy_row = {"width": w, "height": h, "filter": "mip", "wall_s": t.wall_s}
     import mitsuba as mi
     say("cold first calls (empty kernel cache, fresh process)")
     cold = cold_first_calls(scene, resolutions[min(1, len(resolutions) - 1)], mi.variant())
@@ -169,6 +156,8 @@ def anatomy_table(res: dict) -> str:
     for b in res["baselines"]:
         out.append(f"| {b['width']}x{b['height']} {b['what']} | {ms(b['first_s'])} | {ms(b['warm_s'])} |")
     out += ["", "| ratio | value |", "|---|---|"]
+    from ..prefilter import question
+    B = question()[0]
     by = {(f["width"], f["height"], f["filter"]): f for f in res["frames"]}
     path1 = {(b["width"], b["height"]): b["warm_s"] for b in res["baselines"] if b["what"].endswith(" 1 spp")
              and b["what"].startswith("Mitsuba")}
@@ -177,11 +166,11 @@ def anatomy_table(res: dict) -> str:
         if (w, h) in path1:
             out.append(f"| {w}x{h} {flt}: warm frame / Mitsuba path 1 spp | {f['warm_wall_s'] / path1[(w, h)]:.2f} |")
         name, sep, variant = flt.partition(", ")          # e.g. 'gaussian, march as written'
-        base = (w, h, "mip" + sep + variant if name != "mip" else None)
+        base = (w, h, B + sep + variant if name != B else None)          # against the baseline filter, MIP
         if base in by:
             m = by[base]
-            out.append(f"| {w}x{h}: {flt} frame / mip frame | {f['warm_wall_s'] / m['warm_wall_s']:.2f} |")
-            out.append(f"| {w}x{h}: {flt} pre-filter / mip pre-filter | "
+            out.append(f"| {w}x{h}: {flt} frame / {B} frame | {f['warm_wall_s'] / m['warm_wall_s']:.2f} |")
+            out.append(f"| {w}x{h}: {flt} pre-filter / {B} pre-filter | "
                        f"{f['warm_prefilter_s'] / max(m['warm_prefilter_s'], 1e-12):.2f} |")
     n = res.get("numpy")
     if n and (n["width"], n["height"], n["filter"]) in by:

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from ..base.errors import SSCTError
+from ..base.srgb import srgb_encode
 
 RELMSE_EPS = 1e-2          # relMSE = mean((t - r)^2 / (r^2 + eps)), eps in radiance^2 units
 SMAPE_EPS = 1e-3           # SMAPE = mean(|t - r| / (|t| + |r| + eps))
@@ -46,8 +47,7 @@ class MetricRow:
 
 def tonemap(rgb: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     """Linear RGB -> display sRGB in [0,1]: scale by 2^exposure, clip, sRGB OETF."""
-    x = np.clip(np.asarray(rgb, dtype=np.float64) * 2.0 ** exposure, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return srgb_encode(np.clip(np.asarray(rgb, dtype=np.float64) * 2.0 ** exposure, 0.0, 1.0))
 
 
 def _check(test, ref, mask, name):

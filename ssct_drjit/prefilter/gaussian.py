@@ -48,7 +48,8 @@ import numpy as np
 
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
 from .levels import (PYRAMID_FULL_SLICES, divmod_opaque, level_offsets, level_sizes, opaque, opaque_size,
-                     run_steps, scatter_planes)
+                     pyramid_texel_size, run_steps, scatter_planes)
+from .record import CANDIDATE, FilterMethod
 
 GAUSS_TAPS_FIRST = 3        # tap radius of slice 1 (sigma 1, spacing 1: +-3 sigma)
 GAUSS_TAPS = 5              # tap radius of slices k >= 2 (residual sigma sqrt(3) taps: +-2.9 sigma)
@@ -173,14 +174,14 @@ def _cascade(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_
 
 def _pyramid(arrs: list, h: int, w: int, levels: int, T, blur_x: Callable, blur_y: Callable):
     """Gaussian-pyramid atlas (T.Float) of C flat planes: slice 0 = the planes, slice k >= 1
-    (sizes `level_sizes("gaussian-pyramid", ...)`) = slice k - 1 passed along x, then y, with
+    (sizes `level_sizes(pyramid_texel_size, ...)`) = slice k - 1 passed along x, then y, with
     `pyramid_step(k)`'s taps, each pass clamping to the edge of its input. The x pass writes
     h_{k-1} x w_k scratch planes, the y pass slice k; blur_x / blur_y as in `_cascade`, with
     `centre` the tap(s) at the output texel's centre. Sizes and weights are opaque: the
     slices above the full-size ones share two kernels."""
     import drjit as dr
     C = len(arrs)
-    sizes = level_sizes("gaussian-pyramid", h, w, levels)
+    sizes = level_sizes(pyramid_texel_size, h, w, levels)
     offsets = level_offsets(sizes)
     atlas = dr.empty(T.Float, C * (offsets[-1] + sizes[-1][0] * sizes[-1][1]))
     scatter_planes(atlas, arrs, T)
@@ -296,3 +297,15 @@ def pyramid_device(arrs: list, h: int, w: int, levels: int, T):
 def pyramid_edge_device(arrs: list, h: int, w: int, levels: int, T):
     """`pyramid_edge_steps`, run."""
     return run_steps(pyramid_edge_steps(arrs, h, w, levels, T))
+
+
+RECORDS = (
+    FilterMethod("gaussian", "Gaussian", 1, lambda k: 1.0, gaussian_sigma,
+                 texels=lambda w, h, levels: w * h * levels,
+                 device=gaussian_device, edge_device=gaussian_edge_device, steps=gaussian_steps,
+                 edge_steps=gaussian_edge_steps, role=CANDIDATE),
+    FilterMethod("gaussian-pyramid", "Gaussian pyramid", 2, pyramid_texel_size, gaussian_sigma,
+                 texels=lambda w, h, levels: w * h * (min(PYRAMID_FULL_SLICES, levels) + 1.0 / 3.0),
+                 device=pyramid_device, edge_device=pyramid_edge_device, steps=pyramid_steps,
+                 edge_steps=pyramid_edge_steps),
+)

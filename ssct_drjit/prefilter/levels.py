@@ -2,7 +2,7 @@
 
 An atlas holds every level of one channel in one flat Dr.Jit array, level after level,
 row-major, the C components of a texel interleaved; sizes are (rows, columns) in texels and
-offsets count texels from the atlas start. A pyramid (`level_sizes("mip", ...)`) halves each
+offsets count texels from the atlas start. A pyramid (`level_sizes(mip_texel_size, ...)`) halves each
 level, rounded up, down to 1x1 (`max_levels`): texel (i, j) of level k covers level-0 pixels
 [j 2^k, (j + 1) 2^k) x [i 2^k, (i + 1) 2^k). The Gaussian stack keeps every slice at full size;
 the Gaussian pyramid keeps slices 0 .. PYRAMID_FULL_SLICES - 1 at full size and slice k above
@@ -34,21 +34,17 @@ def pyramid_texel_size(k: int) -> float:
     return 1.0 if k < PYRAMID_FULL_SLICES else float(2 ** (k - 2))
 
 
-# level k -> its texels' width in level-0 pixels, per pre-filter (`registry.PREFILTERS` reads
-# these): the one declaration of each method's grid, from which `level_sizes` follows
-TEXEL_SIZES: dict[str, Callable[[int], float]] = {
-    "mip": lambda k: float(2 ** k),
-    "gaussian": lambda k: 1.0,
-    "gaussian-pyramid": pyramid_texel_size,
-}
+def mip_texel_size(k: int) -> float:
+    """Texel width (level-0 pixels) of MIP level k: 2^k."""
+    return float(2 ** k)
 
 
-def level_sizes(method: str, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
-    """(h_k, w_k) of each level: the image in texels of `TEXEL_SIZES[method](k)` pixels, rounded
-    up (the MIP's halving, rounded up at each level, is the same: ceil(ceil(n / 2) / 2) =
-    ceil(n / 4)); full size for the Gaussian stack, MIP level k - 2's for pyramid slice k >= 3."""
-    texel = TEXEL_SIZES[method]
-    return tuple((-(-height // int(texel(k))), -(-width // int(texel(k)))) for k in range(levels))
+def level_sizes(texel_size, height: int, width: int, levels: int) -> tuple[tuple[int, int], ...]:
+    """(h_k, w_k) of each level: the image in texels of `texel_size(k)` level-0 pixels (a
+    pre-filter record's `texel_size`), rounded up (the MIP's halving,
+    rounded up at each level, is the same: ceil(ceil(n / 2) / 2) = ceil(n / 4)); full size for
+    the Gaussian stack, MIP level k - 2's for pyramid slice k >= 3."""
+    return tuple((-(-height // int(texel_size(k))), -(-width // int(texel_size(k)))) for k in range(levels))
 
 
 def level_offsets(sizes) -> tuple[int, ...]:
@@ -181,7 +177,7 @@ def reduce_levels_steps(planes: list, height: int, width: int, levels: int, redu
     """A pyramid atlas (T.Float, `T` a `jit_types` namespace) from C <= 3 level-0 planes.
 
     `planes`: C flat arrays of height * width texels (row-major), of the type the reduction
-    computes in. Level 0 is the planes; each level k+1 (sizes `level_sizes("mip", ...)`) is
+    computes in. Level 0 is the planes; each level k+1 (sizes `level_sizes(mip_texel_size, ...)`) is
     `reduce_2x2(taps, my, mx)`, one lane per texel: taps[c] lists plane c's four children
     at (2i, 2j), (2i + 1, 2j), (2i, 2j + 1), (2i + 1, 2j + 1) of level k (a child outside the
     level reads 0), my / mx (Bool) say whether the block has its second row / column; it
@@ -191,7 +187,7 @@ def reduce_levels_steps(planes: list, height: int, width: int, levels: int, redu
     import drjit as dr
     F = jit_types("float64")
     C = len(planes)
-    sizes = level_sizes("mip", height, width, levels)
+    sizes = level_sizes(mip_texel_size, height, width, levels)
     offsets = level_offsets(sizes)
     total = offsets[-1] + sizes[-1][0] * sizes[-1][1]
     atlas = dr.empty(T.Float, C * total)

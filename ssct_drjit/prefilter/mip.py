@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from ..base.jit_types import jit_types
 from .cluster import DrOps, check_depth_planes, nearest_cluster, tap_depth
-from .levels import reduce_levels_steps, run_steps
+from .levels import mip_texel_size, reduce_levels_steps, run_steps
+from .record import BASELINE, FilterMethod
 
 
 def _in_bounds(my, mx):
@@ -71,3 +72,10 @@ def mip_device(arrs: list, h: int, w: int, levels: int, T):
 def mip_edge_device(arrs: list, h: int, w: int, levels: int, T):
     """`mip_edge_steps`, run."""
     return run_steps(mip_edge_steps(arrs, h, w, levels, T))
+
+
+RECORDS = (FilterMethod(
+    "mip", "MIP", 0, mip_texel_size, lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
+    texels=lambda w, h, levels: w * h * 4.0 / 3.0,
+    device=mip_device, edge_device=mip_edge_device, steps=mip_steps, edge_steps=mip_edge_steps,
+    role=BASELINE),)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Callable
@@ -21,37 +22,30 @@ import numpy as np
 from ..base.errors import SSCTError
 from ..base.jit_types import check_precision, jit_types, upload
 from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
-from .gaussian import (gaussian_device, gaussian_edge_device, gaussian_edge_steps, gaussian_sigma, gaussian_steps,
-                       pyramid_device, pyramid_edge_device, pyramid_edge_steps, pyramid_steps)
-from .levels import TEXEL_SIZES, frozen_build, level_offsets, level_sizes, max_levels, run_together
-from .mip import mip_device, mip_edge_device, mip_edge_steps, mip_steps
+from .levels import frozen_build, level_offsets, level_sizes, max_levels, run_together
+from .record import BASELINE, CANDIDATE, FilterMethod, PrefilterKey
 
 
-@dataclass(frozen=True)
-class FilterMethod:
-    """A pre-filter: how wide a level's texels are, its nominal blur, and its device builds
-    ((planes, h, w, levels, types) -> atlas of types.Float; `edge_device` for a depth
-    channel's (pre, cov) planes with depth_filter 'edge')."""
-    name: str
-    texel_size: Callable[[int], float]      # level k -> texel width in level-0 pixels (`levels.TEXEL_SIZES`)
-    sigma: Callable[[int], float]           # level k -> nominal blur (level-0 pixels), documentation
-    device: Callable
-    edge_device: Callable
-    steps: Callable                         # the same builds as steps (`levels.run_together`)
-    edge_steps: Callable
+def _records() -> dict[str, FilterMethod]:
+    """Every pre-filter record: the `RECORDS` of this package's modules, by rank (a new pre-filter
+    is its own file here, plus its numpy twin in `ssct_drjit.testing`)."""
+    import importlib
+    import pkgutil
+    found = []
+    for info in pkgutil.iter_modules([str(Path(__file__).parent)]):
+        if info.name == "registry":
+            continue
+        mod = importlib.import_module(f"{__package__}.{info.name}")
+        found += list(getattr(mod, "RECORDS", ()))
+    return {r.name: r for r in sorted(found, key=lambda r: r.rank)}
 
 
-PREFILTERS: dict[str, FilterMethod] = {
-    "mip": FilterMethod("mip", TEXEL_SIZES["mip"], lambda k: 0.0 if k == 0 else 2.0 ** (k - 1),
-                        device=mip_device, edge_device=mip_edge_device, steps=mip_steps,
-                        edge_steps=mip_edge_steps),
-    "gaussian": FilterMethod("gaussian", TEXEL_SIZES["gaussian"], gaussian_sigma,
-                             device=gaussian_device, edge_device=gaussian_edge_device,
-                             steps=gaussian_steps, edge_steps=gaussian_edge_steps),
-    "gaussian-pyramid": FilterMethod("gaussian-pyramid", TEXEL_SIZES["gaussian-pyramid"], gaussian_sigma,
-                                     device=pyramid_device, edge_device=pyramid_edge_device,
-                                     steps=pyramid_steps, edge_steps=pyramid_edge_steps),
-}
+
+def question() -> tuple[str, str]:
+    """(baseline, candidate): the names of the poster's question, MIP against Gaussian, from the
+    records' roles."""
+    role = {r.role: r.name for r in PREFILTERS.values() if r.role}
+    return role[BASELINE], role[CANDIDATE]
 
 
 @dataclass
@@ -106,6 +100,12 @@ class Prefiltered:
                    sigmas=tuple(filter_method.sigma(k) for k in range(levels)), offsets=offsets,
                    components=components, atlas=atlas, tables=tables, build_s=build_s,
                    precision=precision, depth_filter=depth_filter)
+
+    @property
+    def key(self) -> PrefilterKey:
+        """Its identity (`record.PrefilterKey`): method, levels, precision, depth filter, layers."""
+        return PrefilterKey(self.method, self.levels, self.precision, self.depth_filter,
+                            2 if "depth1" in self.channels else 1)
 
     @property
     def types(self):
@@ -314,5 +314,8 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
             gc.enable()
     dr.eval(*atlas.values())
     dr.sync_thread()
-    return Prefiltered.from_atlas(method, level_sizes(method, h, w, levels), atlas, comps, precision,
+    return Prefiltered.from_atlas(method, level_sizes(PREFILTERS[method].texel_size, h, w, levels), atlas, comps, precision,
                                   depth_filter, build_s=time.perf_counter() - t0)
+
+
+PREFILTERS: dict[str, FilterMethod] = _records()     # name -> record, by rank ('mip', 'gaussian', 'gaussian-pyramid')

@@ -31,9 +31,9 @@ def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
     import pandas as pd
 
     from .stats import UNDECIDED, paired_verdict
-    from .tables import _verdict, budget_table, filter_pairs
+    from .tables import _verdict, budget_table, filter_pairs, labels
     out = []
-    names = ("Gaussian", "MIP")
+    names = labels()[::-1]          # (candidate, baseline): ('Gaussian', 'MIP')
     for scene, a, m, g, floor in filter_pairs(budget_table(df, cone, mask)):
         has_se = _se(g, "budget_cone_relmse_se") == _se(g, "budget_cone_relmse_se")
         verdicts = {}
@@ -44,7 +44,7 @@ def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
             else:
                 v = _verdict(m[col], g[col], floor)
                 verdicts[part] = UNDECIDED if v == "within the noise" else v
-        out.append({"scene": scene, "roughness": a, "gaussian": g.budget_cone_relmse, "mip": m.budget_cone_relmse,
+        out.append({"scene": scene, "roughness": a, "cand": g.budget_cone_relmse, "base": m.budget_cone_relmse,
                     "ratio": g.budget_cone_relmse / m.budget_cone_relmse if m.budget_cone_relmse else float("nan"),
                     "converged": bool(g.reference_converged_all and m.reference_converged_all),
                     "paired_se": has_se, **verdicts})
@@ -52,8 +52,9 @@ def filter_verdicts(df, cone: str = "ggx-energy", mask: str = "glossy"):
 
 
 def _counts(verdicts) -> str:
-    n = {k: int((verdicts == k).sum()) for k in ("Gaussian", "MIP", "undecided")}
-    return f"{n['Gaussian']} / {n['MIP']} / {n['undecided']}"
+    """'candidate / baseline / undecided' counts of per-frame verdicts."""
+    from .tables import labels
+    return " / ".join(str(int((verdicts == k).sum())) for k in (*labels()[::-1], "undecided"))
 
 
 def answer(root: Path) -> str:
@@ -61,6 +62,7 @@ def answer(root: Path) -> str:
     converged (median ratio, its bootstrap interval, Wilcoxon p, per-frame paired verdicts;
     reports/filters) and the best estimator with its ties (reports/methods)."""
     from .stats import across
+    from .tables import labels
     df = _rows(root, "filters")
     v = filter_verdicts(df)
     v = v[v.roughness == v.roughness]          # the roughness axis (roughness-map has its own)
@@ -80,7 +82,7 @@ def answer(root: Path) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for a, h in v.groupby("roughness"):
         k = h[h.converged]
-        st = across(k.gaussian, k.mip, ("Gaussian", "MIP"))
+        st = across(k.cand, k.base, labels()[::-1])
         lines.append(f"| {a:g} | {len(k)} | {len(h) - len(k)} | {st.interval()} | {st.p_text()} | {st.answer} | "
                      f"{_counts(k.cone)} | {_counts(k.total)} |")
     lines += ["", *_methods_answer(root)]
@@ -135,16 +137,18 @@ def content(root: Path) -> str:
     """README's per-content answer (reports/content): per class, the Gaussian / MIP ratio of the
     cone's distance to R2 over its converged frames, median with its bootstrap interval, and
     how many scenes and frames stand behind it."""
+    from ..prefilter import question
     from .stats import across
-    from .tables import budget_rows
+    from .tables import budget_rows, labels
+    B, C = question()
     df = _rows(root, "content")
     d = budget_rows(df)
     conv = d.reference_converged.fillna(False).astype(bool)
     d = d.assign(_conv=conv)
     g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False).agg(
         value=("budget_cone_vs_exact_relmse", "mean"), conv=("_conv", "all")).unstack("filter")
-    g = g[g["value"]["mip"].notna() & g["value"]["gaussian"].notna()]
-    ok = g["conv"]["mip"].astype(bool) & g["conv"]["gaussian"].astype(bool)
+    g = g[g["value"][B].notna() & g["value"][C].notna()]
+    ok = g["conv"][B].astype(bool) & g["conv"][C].astype(bool)
     lines = ["Per content ([reports/content](reports/content/README.md), code " + code_versions(df)
              + "): the Gaussian / MIP ratio of the cone's distance to R2 (relMSE of R3 against R2), median over a "
              "class's frames whose reference reached its target, its bootstrap 95% interval and Wilcoxon p; "
@@ -153,7 +157,7 @@ def content(root: Path) -> str:
              "|---|---|---|---|---|---|---|"]
     for c, h in g.groupby(level="content"):
         k = h[ok.loc[h.index]]
-        st = across(k["value"]["gaussian"], k["value"]["mip"], ("Gaussian", "MIP"))
+        st = across(k["value"][C], k["value"][B], labels()[::-1])
         scenes = k.index.get_level_values("scene").nunique()
         lines.append(f"| {c} | {scenes} | {len(k)} | {len(h) - len(k)} | {st.interval()} | {st.p_text()} | "
                      f"{st.answer}{'' if scenes >= 3 else ' (fewer than 3 scenes)'} |")
@@ -187,7 +191,7 @@ def findings_filters(root: Path) -> str:
     is largest (the Gaussian's and MIP's budgets, default mapping and march) and where each
     filter wins the cone part (paired verdicts), on the frames whose references converged; every
     statement names its counter-examples."""
-    from .tables import BUDGET_PARTS, budget_table
+    from .tables import BUDGET_PARTS, budget_table, labels
     df = _rows(root, "filters")
     t = budget_table(df)
     v = filter_verdicts(df)
@@ -205,16 +209,17 @@ def findings_filters(root: Path) -> str:
         (largest if top == "cone" else other).append((scene, a, f, top))
     glossy = kept[(kept.roughness != kept.roughness) | (kept.roughness > 0)]
     zero = kept[kept.roughness == 0]
-    same0 = int((zero.gaussian == zero.mip).sum())
+    same0 = int((zero.cand == zero.base).sum())
+    LB, LC = labels()
     lines = [f"On the {len(kept)} frames of reports/filters whose references reached their target "
              f"({out_n} left out), default mapping and march:", "",
              f"- The cone part (R2 -> R3) is the largest part of the budget on {len(largest)} of "
              f"{len(largest) + len(other)} glossy frame-filter budgets (alpha > 0); on the others the largest is: "
              + _others(other) + ".",
-             f"- On the cone part the Gaussian is lower on {int((glossy.cone == 'Gaussian').sum())} of {len(glossy)} "
-             f"glossy frames ({_frames(zip(glossy.scene[glossy.cone == 'Gaussian'], glossy.roughness[glossy.cone == 'Gaussian']))}), "
-             f"MIP on {int((glossy.cone == 'MIP').sum())} "
-             f"({_frames(zip(glossy.scene[glossy.cone == 'MIP'], glossy.roughness[glossy.cone == 'MIP']))}), "
+             f"- On the cone part the {LC} is lower on {int((glossy.cone == LC).sum())} of {len(glossy)} "
+             f"glossy frames ({_frames(zip(glossy.scene[glossy.cone == LC], glossy.roughness[glossy.cone == LC]))}), "
+             f"{LB} on {int((glossy.cone == LB).sum())} "
+             f"({_frames(zip(glossy.scene[glossy.cone == LB], glossy.roughness[glossy.cone == LB]))}), "
              f"undecided on {int((glossy.cone == 'undecided').sum())} "
              f"({_frames(zip(glossy.scene[glossy.cone == 'undecided'], glossy.roughness[glossy.cone == 'undecided']))}).",
              f"- At alpha 0 the two filters give the same cone part on {same0} of {len(zero)} frames.", ""]
@@ -225,8 +230,11 @@ def findings_content(root: Path) -> str:
     """docs/findings.md's content paragraph from reports/content's rows: per class, on the
     frames whose references converged, where the Gaussian's and MIP's cone is closer to R2
     (paired verdict on R2's standard errors; without them, the larger R2 noise floor)."""
+    from ..prefilter import question
     from .stats import UNDECIDED, paired_verdict
-    from .tables import _verdict, budget_rows
+    from .tables import _verdict, budget_rows, labels
+    B, C = question()
+    LB, LC = labels()
     d = budget_rows(_rows(root, "content"))
     d = d.assign(_conv=d.reference_converged.fillna(False).astype(bool))
     col = "budget_cone_vs_exact_relmse"
@@ -235,18 +243,18 @@ def findings_content(root: Path) -> str:
         d = d.assign(**{se_col: float("nan")})
     lines, left = [], 0
     for c, h in d.groupby("content"):
-        frames = {"Gaussian": [], "MIP": [], UNDECIDED: []}
+        frames = {LC: [], LB: [], UNDECIDED: []}
         for (scene, a), f in h.groupby(["scene", "roughness"], dropna=False):
             f = f.groupby("filter").agg(v=(col, "mean"), se=(se_col, "mean"), floor=("budget_exact_noise_floor", "max"),
                                         conv=("_conv", "all"))
-            if not {"mip", "gaussian"} <= set(f.index):
+            if not {B, C} <= set(f.index):
                 continue
-            if not (f.loc["mip", "conv"] and f.loc["gaussian", "conv"]):
+            if not (f.loc[B, "conv"] and f.loc[C, "conv"]):
                 left += 1
                 continue
-            g, m = f.loc["gaussian"], f.loc["mip"]
+            g, m = f.loc[C], f.loc[B]
             if g.se == g.se and m.se == m.se:
-                v = paired_verdict(g.v, g.se, m.v, m.se, ("Gaussian", "MIP"))
+                v = paired_verdict(g.v, g.se, m.v, m.se, (LC, LB))
             else:
                 v = _verdict(m.v, g.v, max(g.floor, m.floor))
                 v = UNDECIDED if v == "within the noise" else v
@@ -254,9 +262,9 @@ def findings_content(root: Path) -> str:
                 frames[v].append((scene, a))
         n = sum(map(len, frames.values()))
         scenes = len({s for v in frames.values() for s, _ in v})
-        lines.append(f"- {c} ({scenes} scene{'s' if scenes != 1 else ''}, {n} frames): the Gaussian closer on "
-                     f"{len(frames['Gaussian'])} ({_frames(frames['Gaussian'])}), MIP on {len(frames['MIP'])} "
-                     f"({_frames(frames['MIP'])}), undecided on {len(frames[UNDECIDED])}.")
+        lines.append(f"- {c} ({scenes} scene{'s' if scenes != 1 else ''}, {n} frames): the {LC} closer on "
+                     f"{len(frames[LC])} ({_frames(frames[LC])}), {LB} on {len(frames[LB])} "
+                     f"({_frames(frames[LB])}), undecided on {len(frames[UNDECIDED])}.")
     return (f"Frames whose references reached their target ({left} frames left out):\n\n" + "\n".join(lines) + "\n")
 
 
@@ -264,6 +272,7 @@ def findings_methods(root: Path) -> str:
     """docs/findings.md's methods paragraph from reports/methods' rows (glossy relMSE, converged
     references): where the probe fallback lowers SSCT's error, and where the best stochastic SSR
     with the ratio resolve is lower than the best SSCT with the probe (paired verdicts)."""
+    from ..prefilter import PREFILTERS
     from .stats import UNDECIDED, paired_verdict
     from .tables import config_label
     m = _rows(root, "methods")
@@ -280,7 +289,7 @@ def findings_methods(root: Path) -> str:
             continue
         c = f.groupby("config").agg(v=("value", "mean"), se=("se", "mean"), floor=("noise_floor", "max"))
         se = c.se.fillna(0.0)
-        for filt in ("mip", "gaussian"):
+        for filt in PREFILTERS:               # every pre-filter, by its record's rank
             a_, b_ = f"SSCT {filt} + probe", f"SSCT {filt}"
             if a_ in c.index and b_ in c.index:
                 v = paired_verdict(c.v[a_], se[a_], c.v[b_], se[b_], ("lower", "higher"))

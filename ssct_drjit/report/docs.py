@@ -149,11 +149,11 @@ WITHIN_SLACK = 1.1     # "within its time" of bench/run_time_vs_error.py's summa
 
 def _method_kind(name: str) -> str:
     """A Pareto row's method as its record (`trace.methods`) declares it: 'rays' (reads no cone:
-    SSSR), 'seed' (the default method), 'variant' (another cone method), or 'other' (Mitsuba's
+    SSSR), 'default' (the default method), 'variant' (another cone method), or 'other' (Mitsuba's
     Monte Carlo, not a tracing method)."""
     from ..trace.methods import DEFAULT, registry
     m = registry().get(name)
-    return "other" if m is None else "rays" if not m.reads_cones else "seed" if m.name == DEFAULT else "variant"
+    return "other" if m is None else "rays" if not m.reads_cones else "default" if m.name == DEFAULT else "variant"
 
 
 def cone_pareto_counts(root: Path) -> str:

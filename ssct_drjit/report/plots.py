@@ -12,7 +12,7 @@ from ..measure.budget import SCREEN_MASKS
 from ..measure.metrics import HIGHER_IS_BETTER
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
 from ..trace.methods import get as get_method
-from .tables import BUDGET_PARTS, Settings, budget_table, config_label, swept_keys
+from .tables import BUDGET_PARTS, Settings, budget_table, config_label, labels, swept_keys
 
 
 def _direction(metric: str) -> str:
@@ -100,7 +100,7 @@ def error_vs_roughness(df, scene: str, metric: str, out: Path) -> Path | None:
             flt, cone, *vals = key
             g = g.groupby("roughness", as_index=False).agg(value=("value", "mean"), floor=("noise_floor", "mean"))
             ax.plot(g.roughness, g.value, label=_label(flt, cone, keys, vals), alpha=0.85,
-                    linestyle="--" if flt == "gaussian" else "-",
+                    linestyle=_style(flt, ("-", "--", ":", "-.")),
                     marker="o" if cone == "ggx-energy" else "^", markersize=4)
         _roughness_axis(ax, dm, scene, mask, metric, first=ax is axes[0][0])
     axes[0][-1].legend(fontsize=7)
@@ -143,6 +143,13 @@ def _methods_vs_roughness(d, scene, metric, masks, out: Path) -> Path:
     return path
 
 
+def _style(flt: str, choices: tuple):
+    """A pre-filter's line style or colour: by its record's rank (MIP first, the Gaussian second)."""
+    from ..prefilter import PREFILTERS
+    rank = PREFILTERS[flt].rank if flt in PREFILTERS else len(choices) - 1
+    return choices[rank % len(choices)]
+
+
 def _bars(d, scene, metric, keys, out: Path) -> Path:
     """A scene without an alpha axis: one bar per (filter, cone mapping, swept keys) and mask."""
     plt = _plt()
@@ -151,7 +158,7 @@ def _bars(d, scene, metric, keys, out: Path) -> Path:
     for ax, mask in zip(axes[0], masks):
         g = d[d["mask"] == mask].groupby(["filter", "cone_mapping", *keys]).value.mean()
         labels = [_label(k[0], k[1], keys, k[2:]) for k in g.index]
-        ax.bar(range(len(g)), g.values, color=["#4477aa" if k[0] == "mip" else "#ee6677" for k in g.index])
+        ax.bar(range(len(g)), g.values, color=[_style(k[0], ("#4477aa", "#ee6677", "#228833", "#ccbb44")) for k in g.index])
         ax.set_xticks(range(len(g)), labels, rotation=60, ha="right", fontsize=7)
         ax.set_title(f"{scene}: {mask} (its own roughness)")
         if ax is axes[0][0]:
@@ -167,28 +174,31 @@ def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glos
     """Gaussian / MIP of each relMSE part and the total against roughness (median over scenes,
     the band: the smallest and largest scene; grey: the noise of the ratio, R2's and the
     reference's floors over MIP's part, median over scenes), one panel per part."""
+    from ..prefilter import question
     t = budget_table(df, cone, mask)
     if t is None:
         return None
+    B, C = question()
+    LB, LC = labels()
     plt = _plt()
     parts = (*BUDGET_PARTS[2:], "total")
     fig, axes = plt.subplots(1, len(parts), figsize=(4.2 * len(parts), 3.2), squeeze=False)
     for ax, p in zip(axes[0], parts):
         col = f"budget_{p}_relmse"
         r = t[col].unstack("filter")
-        if not {"mip", "gaussian"} <= set(r.columns):
+        if not {B, C} <= set(r.columns):
             continue
-        ratio = (r["gaussian"] / r["mip"]).replace([np.inf, -np.inf], np.nan).dropna()
+        ratio = (r[C] / r[B]).replace([np.inf, -np.inf], np.nan).dropna()
         by = ratio.groupby(level="roughness")
         a = np.array(sorted(k for k in by.groups if k == k and k > 0))
-        ax.set_title(f"{p}: Gaussian / MIP relMSE")
+        ax.set_title(f"{p}: {LC} / {LB} relMSE")
         if not len(a):
             continue
         ax.fill_between(a, by.min().reindex(a), by.max().reindex(a), alpha=0.25, label="scenes' range")
         ax.plot(a, by.median().reindex(a), "o-", label="median over scenes")
         # the noise of a ratio near 1: the two floors (R2's, the reference's) over MIP's part
-        floor = (t["budget_exact_noise_floor"] + t["noise_floor"]).unstack("filter")["mip"]
-        rel = (floor / r["mip"].abs()).replace([np.inf, -np.inf], np.nan).groupby(level="roughness").median()
+        floor = (t["budget_exact_noise_floor"] + t["noise_floor"]).unstack("filter")[B]
+        rel = (floor / r[B].abs()).replace([np.inf, -np.inf], np.nan).groupby(level="roughness").median()
         rel = rel.reindex(a).fillna(0.0).clip(upper=1.0)
         ax.fill_between(a, 1.0 - rel, 1.0 + rel, color="0.6", alpha=0.5, label="noise (median over scenes)")
         ax.axhline(1.0, color="k", lw=0.8)

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base.srgb import srgb_encode
+
 SHEET_ROUGHNESS = 0.1
 COLUMNS = 4
 
@@ -21,7 +23,7 @@ def tonemap(rgb: np.ndarray, exposure: float = 1.0) -> np.ndarray:
     x = np.maximum(np.asarray(rgb, np.float64) * exposure, 0.0)
     lum = x @ np.array([0.2126, 0.7152, 0.0722])
     x = x / (1.0 + lum[..., None])
-    x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(np.maximum(x, 0.0031308), 1 / 2.4) - 0.055)
+    x = srgb_encode(x)
     return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 

@@ -37,12 +37,21 @@ def winners(metric_rows: list[dict]) -> dict[tuple, str]:
     return out
 
 
-def _verdict(mip, gauss, floor) -> str:
-    if not (mip == mip and gauss == gauss):
+def _verdict(base, cand, floor) -> str:
+    """The candidate filter's (the Gaussian's) verdict against the baseline's (MIP's) on the
+    noise floor: its label, the baseline's, 'within the noise' or '-'."""
+    if not (base == base and cand == cand):
         return "-"
-    if floor == floor and abs(mip - gauss) <= floor:
+    if floor == floor and abs(base - cand) <= floor:
         return "within the noise"
-    return "Gaussian" if gauss < mip else "MIP"
+    lb, lc = labels()
+    return lc if cand < base else lb
+
+
+def labels() -> tuple[str, str]:
+    """The report labels of the poster's two filters (`prefilter.question`): ('MIP', 'Gaussian')."""
+    from ..prefilter import PREFILTERS, question
+    return tuple(PREFILTERS[n].label for n in question())
 
 
 def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> str:
@@ -50,6 +59,9 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
     roughness (median over scenes, share of scenes the Gaussian wins) and per scene, on- and
     off-screen, with the reference noise floor; differences within the larger noise floor of the
     two are marked "within the noise"."""
+    from ..prefilter import question
+    B, C = question()
+    LB, LC = labels()
     keys = swept_keys(df)
     d = df[(df.metric == metric) & (df.cone_mapping == cone) & df["mask"].isin(["onscreen", "offscreen"])]
     lines = []
@@ -59,33 +71,34 @@ def filter_answer_md(df, metric: str = "relmse", cone: str = "ggx-energy") -> st
         title = ", ".join(f"{k} = {v}" for k, v in zip(keys, gkey)) or "all configurations"
         piv = g.pivot_table(index=["scene", "roughness", "mask"], columns="filter", values="value", aggfunc="mean")
         fl = g.groupby(["scene", "roughness", "mask"]).noise_floor.max()
-        if not {"mip", "gaussian"} <= set(piv.columns):
+        if not {B, C} <= set(piv.columns):
             continue
+        piv = piv.rename(columns={B: "base", C: "cand"})
         unc = g.assign(_u=unconverged(g)).groupby(["scene", "roughness", "mask"])._u.any()
         piv = piv.assign(floor=fl, unconverged=unc)
         se = (g.pivot_table(index=["scene", "roughness", "mask"], columns="filter", values="se", aggfunc="mean")
               if "se" in g and g["se"].notna().any() else None)
-        if se is not None and {"mip", "gaussian"} <= set(se.columns):
+        if se is not None and {B, C} <= set(se.columns):
             from .stats import paired_verdict
-            piv = piv.assign(se_m=se["mip"], se_g=se["gaussian"])
-            piv["verdict"] = [mark(paired_verdict(r.gaussian, r.se_g, r.mip, r.se_m, ("Gaussian", "MIP"))
+            piv = piv.assign(se_b=se[B], se_c=se[C])
+            piv["verdict"] = [mark(paired_verdict(r.cand, r.se_c, r.base, r.se_b, (LC, LB))
                                    .replace("undecided", "within the noise"), r.unconverged) for r in piv.itertuples()]
         else:
-            piv["verdict"] = [mark(_verdict(r.mip, r.gaussian, r.floor), r.unconverged) for r in piv.itertuples()]
+            piv["verdict"] = [mark(_verdict(r.base, r.cand, r.floor), r.unconverged) for r in piv.itertuples()]
         extra = bool(piv.unconverged.any())      # verdicts on unconverged references: counted apart
         lines += [f"### {title}", "", f"{metric}, cone mapping {cone}; per roughness, median over scenes:", "",
-                  "| alpha | mask | MIP | Gaussian | Gaussian better | within the noise | "
+                  f"| alpha | mask | {LB} | {LC} | {LC} better | within the noise | "
                   + ("on an unconverged reference | " if extra else "") + "scenes |",
                   "|---|---|---|---|---|---|---|" + ("---|" if extra else "")]
         for (a, mask), h in piv.groupby(level=["roughness", "mask"]):
             n = len(h)
-            lines.append(f"| {a if a == a else 'scene'} | {mask} | {h.mip.median():.4g} | {h.gaussian.median():.4g} | "
-                         f"{(h.verdict == 'Gaussian').sum()} | {(h.verdict == 'within the noise').sum()} | "
+            lines.append(f"| {a if a == a else 'scene'} | {mask} | {h.base.median():.4g} | {h.cand.median():.4g} | "
+                         f"{(h.verdict == LC).sum()} | {(h.verdict == 'within the noise').sum()} | "
                          + (f"{int(h.unconverged.sum())} | " if extra else "") + f"{n} |")
-        lines += ["", "Per scene:", "", "| scene | alpha | mask | MIP | Gaussian | noise floor | better |",
+        lines += ["", "Per scene:", "", f"| scene | alpha | mask | {LB} | {LC} | noise floor | better |",
                   "|---|---|---|---|---|---|---|"]
         for (scene, a, mask), r in piv.iterrows():
-            lines.append(f"| {scene} | {a if a == a else 'scene'} | {mask} | {r.mip:.4g} | {r.gaussian:.4g} | "
+            lines.append(f"| {scene} | {a if a == a else 'scene'} | {mask} | {r.base:.4g} | {r.cand:.4g} | "
                          f"{r.floor:.2g} | {r.verdict} |")
         lines.append("")
     return "\n".join(lines)
@@ -132,7 +145,7 @@ def part_verdict(m, g, part: str, floor: float) -> str:
     col = f"budget_{part}_relmse"
     se_g, se_m = g.get(col + "_se", float("nan")), m.get(col + "_se", float("nan"))
     if se_g == se_g and se_m == se_m:
-        return paired_verdict(g[col], se_g, m[col], se_m, ("Gaussian", "MIP"))
+        return paired_verdict(g[col], se_g, m[col], se_m, labels()[::-1])
     return _verdict(m[col], g[col], floor)
 
 
@@ -148,10 +161,11 @@ def filter_pairs(t):
     `budget_table` with both filters. R2 is the frame's, shared by both filters: it cancels in the
     difference of their cone parts (R3_G - R2) - (R3_M - R2), which only the reference's noise
     can blur, so the floor is the larger of the two rows' reference noise floors."""
+    from ..prefilter import question
     for (scene, a), h in t.groupby(level=["scene", "roughness"], dropna=False):
         h = h.droplevel([0, 1])
-        if {"mip", "gaussian"} <= set(h.index):
-            m, g = h.loc["mip"], h.loc["gaussian"]
+        if set(question()) <= set(h.index):
+            m, g = (h.loc[n] for n in question())
             yield scene, a, m, g, max(m.noise_floor, g.noise_floor)
 
 
@@ -180,7 +194,8 @@ def budget_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str:
               "from the reference's noise ('within the noise' on tables older than those: less than its noise "
               "floor); R2 is the frame's, the same for both filters: it cancels in their difference, not in their "
               "ratio:", "",
-              "| scene | alpha | cone part MIP | Gaussian | Gaussian / MIP | distance to R2: Gaussian / MIP | on the cone part | on the total |",
+              "| scene | alpha | cone part {b} | {c} | {c} / {b} | distance to R2: {c} / {b} | on the cone part | on the total |"
+              .format(b=labels()[0], c=labels()[1]),
               "|---|---|---|---|---|---|---|---|"]
     for scene, a, m, g, floor in filter_pairs(t):
         unc = bool(m.reference_unconverged > 0 or g.reference_unconverged > 0)
@@ -207,28 +222,31 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
     d = d.assign(_conv=d["reference_converged"].fillna(False).astype(bool) if "reference_converged" in d else False)
     g = d.groupby(["content", "scene", "roughness", "filter"], dropna=False).agg(
         {**{c: "mean" for c in cols}, "_conv": "all"})
-    filters = [f for f in sorted(d["filter"].unique()) if f != "mip"]
-    if not filters or "mip" not in set(d["filter"]):
+    from ..prefilter import question
+    B, C = question()
+    LB, LC = labels()
+    filters = [f for f in sorted(d["filter"].unique()) if f != B]
+    if not filters or B not in set(d["filter"]):
         return ""
     rows = []
     for (content, scene, a), h in g.groupby(level=["content", "scene", "roughness"], dropna=False):
         h = h.droplevel([0, 1, 2])
-        if "mip" not in h.index:
+        if B not in h.index:
             continue
         for f in filters:
             if f in h.index:
-                rows.append((content, a, f, scene, *(h.loc[f, c] / h.loc["mip", c] if h.loc["mip", c] else np.nan
-                                                     for c in cols), bool(h.loc[f, "_conv"] and h.loc["mip", "_conv"])))
+                rows.append((content, a, f, scene, *(h.loc[f, c] / h.loc[B, c] if h.loc[B, c] else np.nan
+                                                     for c in cols), bool(h.loc[f, "_conv"] and h.loc[B, "_conv"])))
     if not rows:
         return ""
     import pandas as pd
     r = pd.DataFrame(rows, columns=["content", "roughness", "filter", "scene", "part", "distance", "total", "converged"])
     lines = [f"## The filter answer per content ({mask} pixels)", "",
-             "Median over each class's scenes of the pre-filter's value over MIP's (below 1: better than MIP): "
+             f"Median over each class's scenes of the pre-filter's value over {LB}'s (below 1: better than {LB}): "
              "the cone part (R2-R3 of the budget), the cone's distance to the exact screen-space integral "
              "(relMSE of R3 against R2: the part is a difference of two totals, this is the distance itself) "
              "and the total (R4 against R0).", "",
-             "| content | alpha | filter | scenes | cone part / MIP | distance / MIP | total / MIP |",
+             f"| content | alpha | filter | scenes | cone part / {LB} | distance / {LB} | total / {LB} |",
              "|---|---|---|---|---|---|---|"]
     med = r.groupby(["content", "roughness", "filter"], dropna=False).agg(
         scenes=("scene", "nunique"), part=("part", "median"), distance=("distance", "median"),
@@ -236,12 +254,12 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
     for (content, a, f), m in med.iterrows():
         lines.append(f"| {content} | {a if a == a else 'scene'} | {f} | {int(m.scenes)} | {m.part:.3f} | "
                      f"{m.distance:.3f} | {m.total:.3f} |")
-    gauss = r[(r["filter"] == "gaussian") & r.converged]
+    gauss = r[(r["filter"] == C) & r.converged]
     if not gauss.empty:
         from .stats import across
-        st = {c: across(h.distance, np.ones(len(h)), ("Gaussian", "MIP")) for c, h in gauss.groupby("content")}
-        lines += ["", "Gaussian / MIP on the distance per class, over its frames whose references converged "
-                  f"({int((~r[r['filter'] == 'gaussian'].converged).sum())} left out): median [bootstrap 95% interval], "
+        st = {c: across(h.distance, np.ones(len(h)), (LC, LB)) for c, h in gauss.groupby("content")}
+        lines += ["", f"{LC} / {LB} on the distance per class, over its frames whose references converged "
+                  f"({int((~r[r['filter'] == C].converged).sum())} left out): median [bootstrap 95% interval], "
                   "answer: " + "; ".join(f"{c} {a.interval()} {a.answer}" for c, a in st.items()) + "."]
         apart = [(a, b) for a in st for b in st if a < b and st[a].n >= 3 and st[b].n >= 3
                  and (st[a].high < st[b].low or st[b].high < st[a].low)]
@@ -302,7 +320,8 @@ def methods_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
         best = row.min()
         cells = [(f"**{v:.3g}**" if v == best else f"{v:.3g}") if v == v else "-" for v in row]
         lines.append(f"| {scene} | {a if a == a else 'scene'} | " + " | ".join(cells) + " |")
-    for flt in ("mip", "gaussian"):
+    from ..prefilter import PREFILTERS
+    for flt in PREFILTERS:               # every pre-filter, by its record's rank
         a_, b_ = f"SSCT {flt}", f"SSCT {flt} + probe"
         if a_ in piv and b_ in piv:
             ratio = piv[b_] / piv[a_]
@@ -320,7 +339,7 @@ def _layer_label(layers, depth_filter) -> str:
 
 
 def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
-    """The seed's future work (Markdown): per filter, `metric` over `mask` of 1 and 2 depth
+    """The poster's future work (Markdown): per filter, `metric` over `mask` of 1 and 2 depth
     layers with the plain and the edge-aware depth filter, per scene and roughness (best in
     bold), then the two effects as ratios: 2 layers / 1 (plain depth) and edge / plain (1 layer),
     with their medians and the counts of frames each lowers or raises by more than 1%."""
@@ -335,7 +354,8 @@ def layers_answer_md(df, metric: str = "relmse", mask: str = "glossy") -> str:
     order = [_layer_label(*c) for c in _LAYER_CONFIGS if _layer_label(*c) in set(d.config)]
     alpha = lambda a: "scene" if a < 0 else a        # noqa: E731
     lines = [f"### {metric} over {mask} pixels", ""]
-    for flt in sorted(d["filter"].unique(), key=lambda f: f != "mip"):
+    from ..prefilter import question
+    for flt in sorted(d["filter"].unique(), key=lambda f: f != question()[0]):     # the baseline first
         piv = d[d["filter"] == flt].pivot_table(index=["scene", "roughness"], columns="config",
                                                 values="value", aggfunc="mean")
         cols = [c for c in order if c in piv]

@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from ..base.files import write_text_atomic
+from ..prefilter import question
 from ..reference.status import base_verdict, mark, unconverged
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
+from .tables import labels
 
 VIDEO_CHOICES = ("all", DEFAULT_METHOD, "none")   # a report's path videos: every configuration's, the default method's, none
 CURVES = (("relmse", "relMSE per frame (still)"), ("temporal-relmse", "temporal error per frame pair"))
@@ -75,7 +77,8 @@ def filter_verdict(mip, gauss, floor, mip2=float("nan"), gauss2=float("nan")) ->
         return "within the noise"
     if abs(d) <= EQUAL_SHARE * max(mip - floor, gauss - floor):
         return "equal"
-    return "Gaussian" if d < 0 else "MIP"
+    lb, lc = labels()
+    return lc if d < 0 else lb
 
 
 def ssct_filter_pairs(df, mask: str = "glossy") -> list[dict]:
@@ -91,8 +94,8 @@ def ssct_filter_pairs(df, mask: str = "glossy") -> list[dict]:
         by = g.groupby("config").value.mean()
         by2 = g.groupby("config")["value_second_ref"].mean() if "value_second_ref" in g else {}
         floor = float(g.noise_floor.max())
-        mip, gauss = float(by.get("mip", float("nan"))), float(by.get("gaussian", float("nan")))
-        mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in ("mip", "gaussian"))
+        mip, gauss = (float(by.get(f, float("nan"))) for f in question())
+        mip2, gauss2 = (float(by2.get(f, float("nan"))) for f in question())
         unc = bool(unconverged(g).any())
         out.append({"scene": scene, "roughness": r, "motion": motion, "by": by, "floor": floor, "mip": mip,
                     "gauss": gauss, "mip2": mip2, "gauss2": gauss2, "unconverged": unc,
@@ -101,7 +104,7 @@ def ssct_filter_pairs(df, mask: str = "glossy") -> list[dict]:
 
 
 def temporal_answer_md(df, mask: str = "glossy") -> str:
-    """The seed's temporal claim per scene and roughness (Markdown): each configuration's mean
+    """The poster's temporal claim per scene and roughness (Markdown): each configuration's mean
     temporal error over the path (`temporal-relmse`; one column per filter and method), its noise
     floor, SSCT's Gaussian / MIP ratio, the same ratio of what lies above the floor (the
     references' noise adds about the floor to every method's error, so the part above it is the
@@ -115,10 +118,11 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
     fl = fl[fl.get("method", DEFAULT_METHOD) == DEFAULT_METHOD] if "method" in fl else fl
     flick = fl.groupby(["scene", "roughness", "path_motion", "filter"], dropna=False).value.mean()
-    names = sorted(d.config.unique(), key=lambda n: (n not in ("mip", "gaussian"), n))
+    names = sorted(d.config.unique(), key=lambda n: (n not in question(), n))
+    lb, lc = labels()
     lines = [f"### Temporal error over {mask} pixels (lower is better; floor: the references' own change noise)", "",
              "| scene | alpha | motion | " + " | ".join(names)
-             + " | floor | Gaussian / MIP | the same against the second reference | above the floor: Gaussian / MIP"
+             + f" | floor | {lc} / {lb} | the same against the second reference | above the floor: {lc} / {lb}"
              " | closer to the truth |",
              "|---|---|---|" + "---|" * (len(names) + 5)]
     ratios, fratios, verdicts = {}, {}, {}
@@ -127,7 +131,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         mip, gauss, mip2, gauss2 = p["mip"], p["gauss"], p["mip2"], p["gauss2"]
         alpha = "scene" if r != r else f"{r:g}"
         ratios.setdefault(alpha, []).append(gauss / mip if mip > 0 else float("nan"))
-        fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in ("mip", "gaussian"))
+        fm, fg = (float(flick.get((scene, r, motion, f), float("nan"))) for f in question())
         fratios.setdefault(alpha, []).append(fg / fm if fm > 0 else float("nan"))
         verdicts.setdefault(alpha, []).append(verdict)
         cells = " | ".join(f"{by[n]:.3g}" if n in by else "-" for n in names)
@@ -135,8 +139,8 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
         lines.append(f"| {scene} | {alpha} | {motion} | {cells} | {floor:.2g} | {_ratio(gauss, mip)} | "
                      f"{_ratio(gauss2, mip2)} | {excess} | {verdict} |")
     extra = any(p["unconverged"] for p in pairs)     # verdicts on unconverged references: counted apart
-    lines += ["", "| alpha | median Gaussian / MIP temporal error (SSCT) | median Gaussian / MIP flicker | scenes "
-              "| closer to the truth: Gaussian / MIP / equal / within the noise |"
+    lines += ["", f"| alpha | median {lc} / {lb} temporal error (SSCT) | median {lc} / {lb} flicker | scenes "
+              f"| closer to the truth: {lc} / {lb} / equal / within the noise |"
               + (" on an unconverged reference |" if extra else ""), "|---|---|---|---|---|" + ("---|" if extra else "")]
 
     def med(v):
@@ -145,7 +149,7 @@ def temporal_answer_md(df, mask: str = "glossy") -> str:
     for alpha in sorted(ratios, key=_alpha_key):
         (t, n), (f, _) = med(ratios[alpha]), med(fratios[alpha])
         v = verdicts[alpha]
-        lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count('Gaussian')} / {v.count('MIP')} / "
+        lines.append(f"| {alpha} | {t} | {f} | {n} | {v.count(lc)} / {v.count(lb)} / "
                      f"{v.count('equal')} / {v.count('within the noise')} |"
                      + (f" {sum(x != base_verdict(x) for x in v)} |" if extra else ""))
     return "\n".join(lines) + "\n" + _methods_md(df, d, mask, names, med)
@@ -159,7 +163,8 @@ def _methods_md(df, d, mask: str, names: list, med) -> str:
     """Every configuration against SSCT with MIP, per roughness (Markdown): the median over scenes
     of its temporal error above the floor over MIP's (where MIP's lies above it), and of its
     flicker over MIP's."""
-    if "mip" not in names or len(names) < 2:
+    B = question()[0]
+    if B not in names or len(names) < 2:
         return ""
     fl = df[(df.metric == "flicker") & (df["mask"] == mask)]
     fl = fl.assign(config=[_config_name(r) for _, r in fl.iterrows()])
@@ -167,11 +172,11 @@ def _methods_md(df, d, mask: str, names: list, med) -> str:
     err = d.groupby(keys + ["config"], dropna=False).value.mean()
     floor = d.groupby(keys, dropna=False).noise_floor.max()
     flick = fl.groupby(keys + ["config"], dropna=False).value.mean()
-    others = [n for n in names if n != "mip"]
+    others = [n for n in names if n != B]
     table = {}
     for key, f in floor.items():
         alpha = "scene" if key[1] != key[1] else f"{key[1]:g}"
-        m, fm = err.get((*key, "mip"), float("nan")), flick.get((*key, "mip"), float("nan"))
+        m, fm = err.get((*key, B), float("nan")), flick.get((*key, B), float("nan"))
         for n in others:
             e, fk = err.get((*key, n), float("nan")), flick.get((*key, n), float("nan"))
             t = table.setdefault(alpha, {}).setdefault(n, ([], []))
@@ -221,11 +226,12 @@ def path_table_md(summary: dict, jods: dict | None = None, reference_unconverged
 def path_verdicts(summary: dict, reference_unconverged: bool = False) -> dict:
     """mask -> `filter_verdict` of MIP against the Gaussian on one path (`PathResult.summary()`),
     marked where a reference of the path did not converge; empty without both filters."""
-    if not {"mip", "gaussian"} <= set(summary):
+    B, C = question()
+    if not {B, C} <= set(summary):
         return {}
     out = {}
-    for mk in summary["mip"]:
-        m, g = summary["mip"][mk]["temporal-relmse"], summary["gaussian"][mk]["temporal-relmse"]
+    for mk in summary[B]:
+        m, g = summary[B][mk]["temporal-relmse"], summary[C][mk]["temporal-relmse"]
         v = filter_verdict(m["mean"], g["mean"], max(m["noise_floor"], g["noise_floor"]),
                            m.get("second_ref", float("nan")), g.get("second_ref", float("nan")))
         out[mk] = mark(v, reference_unconverged)

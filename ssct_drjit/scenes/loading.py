@@ -233,14 +233,26 @@ def check_source(source: str) -> str:
     return source
 
 
+def check_roughness(value, where: str = "--roughness") -> float | None:
+    """`value` as a float (None stays None) if it is a GGX alpha in [0, 1], else SSCTError naming `where`."""
+    if value is None:
+        return None
+    try:
+        alpha = float(value)
+    except (TypeError, ValueError):
+        alpha = math.nan
+    if not 0.0 <= alpha <= 1.0:
+        raise SSCTError(f"{where}: must lie in [0, 1] (a GGX alpha), got {value}")
+    return alpha
+
+
 def load_scene(source: str, overrides: dict[str, str] | None = None,
                roughness: float | None = None, variant: str | None = None) -> LoadedScene:
     """Load a built-in scene by name or a Mitsuba XML file, then apply overrides.
 
     `roughness` sets every roughness key of the scene (GGX alpha) before `overrides`.
     """
-    if roughness is not None and not (0.0 <= float(roughness) <= 1.0):
-        raise SSCTError(f"--roughness: must lie in [0, 1] (a GGX alpha), got {roughness}")
+    check_roughness(roughness)
     from ..base.variant import use_variant
     mi = use_variant(variant)
     overrides = dict(overrides or {})

@@ -6,7 +6,6 @@ is one record here (its values travel in `Config.extra`)."""
 from __future__ import annotations
 
 import itertools
-import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,15 +48,10 @@ def _scene(path: Path, s):
 
 
 def _roughness(path: Path, r):
+    from ..scenes import check_roughness
     if isinstance(r, str) and r == "scene":
         return None
-    try:
-        r = float(r)
-    except (TypeError, ValueError):
-        r = math.nan
-    if not (0.0 <= r <= 1.0):
-        raise SSCTError(f"{path}: [grid] roughness must lie in [0, 1] (a GGX alpha) or be 'scene', got {r}")
-    return r
+    return check_roughness(r, f"{path}: [grid] roughness (or 'scene')")
 
 
 def _choice(key: str, what: str, choices: Callable[[], object]):

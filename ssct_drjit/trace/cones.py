@@ -1,9 +1,12 @@
-"""Cone mappings: GGX alpha -> cone half-angle `cone_angle` (radians), on Dr.Jit Floats."""
+"""Cone mappings: GGX alpha -> cone half-angle `cone_angle` (radians), one record per mapping
+in two forms: on Dr.Jit Floats (`CONE_MAPPINGS`, the tracer's) and in numpy float64
+(`HOST_CONE_MAPPINGS`, host-side measures)."""
 from __future__ import annotations
 
 import math
 
 import drjit as dr
+import numpy as np
 
 from .params import CONE_MAPPING_NAMES, GGX_ENERGY_SHARE, MAX_CONE_ANGLE
 
@@ -26,8 +29,33 @@ def cone_ggx_energy(alpha, max_angle=MAX_CONE_ANGLE):
     return dr.clip(2.0 * theta_h, 0.0, max_angle)
 
 
+def host_cone_roughness(alpha, max_angle=MAX_CONE_ANGLE) -> np.ndarray:
+    """`cone_roughness` in numpy float64."""
+    return np.clip(np.asarray(alpha, np.float64), 0.0, max_angle)
+
+
+def host_cone_ggx_energy(alpha, max_angle=MAX_CONE_ANGLE) -> np.ndarray:
+    """`cone_ggx_energy` in numpy float64."""
+    p = GGX_ENERGY_SHARE
+    return np.clip(2.0 * np.arctan(np.asarray(alpha, np.float64) * math.sqrt(p / (1.0 - p))), 0.0, max_angle)
+
+
 CONE_MAPPINGS = {
     "ggx-energy": cone_ggx_energy,
     "roughness": cone_roughness,
 }
-assert tuple(CONE_MAPPINGS) == CONE_MAPPING_NAMES
+HOST_CONE_MAPPINGS = {
+    "ggx-energy": host_cone_ggx_energy,
+    "roughness": host_cone_roughness,
+}
+assert tuple(CONE_MAPPINGS) == tuple(HOST_CONE_MAPPINGS) == CONE_MAPPING_NAMES
+
+
+def cone_angle(mapping: str, alpha, max_angle=MAX_CONE_ANGLE):
+    """The cone half-angle (radians) of GGX alpha under `mapping` (Dr.Jit Float)."""
+    return CONE_MAPPINGS[mapping](alpha, max_angle)
+
+
+def host_cone_angle(mapping: str, alpha, max_angle=MAX_CONE_ANGLE) -> np.ndarray:
+    """`cone_angle` in numpy float64."""
+    return HOST_CONE_MAPPINGS[mapping](alpha, max_angle)

@@ -28,7 +28,8 @@ from .params import MISS_UV, MODES, TraceParams, TraceResult
 from .prefiltered import check_shared, prefilter_frame
 from .screen import KernelFrame, KernelShape, make_opaque_params, make_screen
 from .skips import frame_mask, level_bound
-from .timing import StageClock, kernel_stats, no_gc
+from ..base.timing import kernel_stats, median_timings
+from .timing import StageClock, no_gc
 from .upload import upload
 
 
@@ -73,6 +74,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         raise SSCTError(f"gbuffer: camera size {cam.width}x{cam.height} differs from depth {W}x{H}")
     max_t = float(params.max_distance) if params.max_distance is not None else float(cam.far_clip)
     pprobe = resolve_probe(probe, params.precision) if params.fallback == "probe" else None
+    T = jit_types(params.precision)          # the trace's Dr.Jit types, derived once
 
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory):
         clock = StageClock()
@@ -90,7 +92,7 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
         dr.eval(mask)
         # a method without cones (sssr's rays) reads level 0 only
         reads_cones = get_method(params.method).reads_cones
-        reach = level_bound(f, replace(params, levels=None), mask, cam) if reads_cones else 1
+        reach = level_bound(f, replace(params, levels=None), mask, cam, T) if reads_cones else 1
         levels = reach if params.levels is None else min(reach, int(params.levels))
         clock.lap("mask")
 
@@ -99,18 +101,18 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
             check_shared(prefiltered, params, f, levels, cap_binds=levels < reach)
             pref = prefiltered
         else:
-            pref = prefilter_frame(f, params.filter, levels, params.precision, params.depth_filter)
+            pref = prefilter_frame(f, pf.PrefilterKey.of(params, levels), T)
             dr.eval(pref.atlas)
         clock.lap("prefilter")
 
         # 4. method
         idx = dr.compress(mask)             # only the traced pixels are traced
         n = dr.width(idx)
-        full = _run_method(idx, f, pref, params, cam, max_t, pprobe, mode, clock if profile else None) if n else None
+        full = _run_method(idx, f, pref, params, T, cam, max_t, pprobe, mode, clock if profile else None) if n else None
         clock.lap("trace")
 
         # 5. outputs
-        arrays = _read_back(full, mask, H, W, jit_types(params.precision).numpy)
+        arrays = _read_back(full, mask, H, W, T.numpy)
         clock.lap("readback")
 
     stats = kernel_stats(clock.history)
@@ -139,12 +141,11 @@ def trace(gbuffer, params: TraceParams | None = None, mode: str = "symbolic",
     return result
 
 
-def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mode: str, clock) -> tuple:
-    """The method's kernel over the traced pixels `idx`; its per-pixel outputs scattered to
-    full-frame arrays (reflection, confidence, hit_u, hit_v, steps, refine_iterations).
-    `clock`: profile the kernel's phases (unfrozen)."""
+def _run_method(idx, f, pref, params: TraceParams, T, cam, max_t: float, pprobe, mode: str, clock) -> tuple:
+    """The method's kernel over the traced pixels `idx` in the types `T` (`jit_types`); its
+    per-pixel outputs scattered to full-frame arrays (reflection, confidence, hit_u, hit_v,
+    steps, refine_iterations). `clock`: profile the kernel's phases (unfrozen)."""
     import mitsuba as mi
-    T = jit_types(params.precision)
     method = get_method(params.method)
     screen = make_screen(T, cam, max_t)
     opaque = make_opaque_params(T, params)
@@ -157,7 +158,7 @@ def _run_method(idx, f, pref, params: TraceParams, cam, max_t: float, pprobe, mo
                         resolve=params.resolve == "ratio",      # validate: only a method that reads it
                         layers=int(params.layers), depth_filter=params.depth_filter)
     need_pyramid = params.first_hit or params.march == "hiz"
-    pyramid = hiz.min_pyramid(f.depth, f.height, f.width, params.precision) if need_pyramid else None
+    pyramid = hiz.min_pyramid(f.depth, f.height, f.width, T) if need_pyramid else None
     lanes, extra = method.prepare(idx, params, T)
     frame = KernelFrame(lanes, f.depth, f.normal, f.glossy_albedo, f.roughness, pref.atlas, pref.tables,
                         pyramid, probe_view(pprobe, cam, T) if pprobe is not None else None)
@@ -209,6 +210,4 @@ def timed_frames(gbuffer, params: TraceParams | None = None, mode: str = "symbol
     runs = [trace(gbuffer, params, mode, prefiltered, probe=probe) for _ in range(max(0, int(warm)))]
     if not runs:
         return first, first.timings, None
-    med = {k: float(np.median([r.timings[k] for r in runs])) for k, v in runs[0].timings.items()
-           if isinstance(v, float)}
-    return runs[-1], first.timings, med
+    return runs[-1], first.timings, median_timings([r.timings for r in runs])

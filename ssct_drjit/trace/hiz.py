@@ -56,14 +56,16 @@ def _min_atlas(depth, height: int, width: int, levels: int, T):
     return pf.reduce_levels([depth], height, width, levels, _min_2x2, T)
 
 
-def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> MinPyramid:
-    """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1.
+def min_pyramid(depth, height: int, width: int, T=None) -> MinPyramid:
+    """Min-depth pyramid of a sanitised depth buffer (flat H*W, +inf = sky), down to 1x1, in
+    the types `T` (`jit_types(precision)`; None: float32).
     The build is `dr.freeze`d per size and precision and replayed, as the pre-filter's
     (`prefilter.registry.FREEZE_BUILDS` off: traced every call); its level tables are made once."""
     import mitsuba as mi
     from ..prefilter import registry
     from .timing import no_gc
-    T = jit_types(precision)
+    T = jit_types() if T is None else T
+    precision = T.precision
     levels = pf.max_levels(height, width)
     if registry.FREEZE_BUILDS:
         build = pf.frozen_build(_FROZEN, (height, width, levels, precision),
@@ -75,7 +77,7 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
         atlas = build(T.Float(depth))
     tkey = (mi.variant(), height, width, precision)
     if tkey not in _TABLES:
-        sizes = pf.level_sizes("mip", height, width, levels)
+        sizes = pf.level_sizes(pf.mip_texel_size, height, width, levels)   # the Hi-Z pyramid: MIP sizes
         _TABLES[tkey] = (T.UInt32(list(pf.level_offsets(sizes))), dr.opaque(T.UInt32, levels - 1),
                          dr.opaque(T.UInt32, width), dr.opaque(T.UInt32, height))
         dr.eval(*_TABLES[tkey])
@@ -85,7 +87,7 @@ def min_pyramid(depth, height: int, width: int, precision: str = "float32") -> M
 def slab(pref, u, v, mip_level, active, thickness, layers: int = 1, guide=None):
     """The surface slab at a cone lookup: (z_front, z_back, z_layer1). z_front: the filtered
     layer-0 depth; z_back: layer 1's filtered depth where it closes the slab (`layers` 2, a
-    finite `depth1` behind z_front), else z_front (1 + thickness), the seed's rule; z_layer1:
+    finite `depth1` behind z_front), else z_front (1 + thickness), the poster's rule; z_layer1:
     that layer-1 depth, +inf where the thickness rule applies (None with one layer).
     `guide`: the ray's depth where its step starts (an edge-aware depth reads the first surface
     of the footprint at or behind it: `prefilter.cluster.nearest_cluster`)."""

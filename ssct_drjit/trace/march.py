@@ -1,4 +1,4 @@
-"""Finding a lane's hit: the seed's march (x growth steps, with the first-hit walk of steps that
+"""Finding a lane's hit: the growing march (x growth steps, with the first-hit walk of steps that
 may hold an occluder), or the Hi-Z walk (`hiz.first_texel`); then the binary search and the
 accept rule, and a rejected candidate's resumed march (`find_hit`).
 
@@ -35,7 +35,7 @@ def march(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen,
 
 @dr.syntax
 def march_written(P, R, t_start, step_start, steps_start, tan_cone, valid, pref, screen, opaque, mode, layers=1):
-    """The seed's march over all lanes: x growth steps until the ray passes behind the depth
+    """The growing march over all lanes: x growth steps until the ray passes behind the depth
     buffer (`hiz.slab`), leaves the screen or takes max_steps.
     `layers` 2: the slab behind a surface ends at layer 1 where layer 1 closes it (`hiz.slab`):
     a ray passing behind it goes on, a ray entering it from behind is a candidate too."""

@@ -30,7 +30,7 @@ from ..base.errors import SSCTError
 
 ENV_VAR = "SSCT_METHODS"
 ENTRY_POINTS = "ssct_eval.methods"
-DEFAULT = "ssct"                     # TraceParams.method's default: the seed
+DEFAULT = "ssct"                     # TraceParams.method's default: the poster's
 BUILTIN = ("ssct", "sssr", "ssct_bilateral", "ssct_subcones", "ssct_coverage")   # modules of this package
 REQUIRED = ("NAME", "HELP", "label", "lanes", "prepare", "kernel", "finish")
 KERNEL_INTERFACE = ("prepare", "kernel", "frozen", "finish")     # what `Method` hands on from its module

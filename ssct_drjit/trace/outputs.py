@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import prefilter as pf
+from ..base.srgb import srgb_encode
 from .params import TraceResult
 
 
@@ -24,8 +25,7 @@ def composite(gbuffer, result: TraceResult) -> np.ndarray:
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
     """Linear HxWx3 -> 8-bit sRGB (clipped to [0, 1], sRGB transfer curve)."""
     x = np.clip(np.nan_to_num(rgb, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
-    return np.round(s * 255.0).astype(np.uint8)
+    return np.round(srgb_encode(x) * 255.0).astype(np.uint8)
 
 
 def write_png(path: Path, rgb: np.ndarray) -> Path:

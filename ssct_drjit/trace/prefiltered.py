@@ -19,16 +19,12 @@ def check_shared(pref, params: TraceParams, f, needed: int, cap_binds: bool) -> 
     H, W = f.height, f.width
     if not isinstance(pref, pf.Prefiltered):
         raise SSCTError(f"prefiltered: expected a prefilter.Prefiltered, got {type(pref).__name__}")
-    if pref.method != params.filter:
-        raise SSCTError(f"prefiltered: built with filter '{pref.method}', the trace uses '{params.filter}'")
-    if pref.precision != params.precision:
-        raise SSCTError(f"prefiltered: built in precision '{pref.precision}', "
-                        f"the trace uses '{params.precision}'")
+    have, want = pref.key, pf.PrefilterKey.of(params, needed)
+    for field, what in (("method", "with filter"), ("precision", "in precision"), ("depth_filter", "with depth_filter")):
+        if getattr(have, field) != getattr(want, field):
+            raise SSCTError(f"prefiltered: built {what} '{getattr(have, field)}', the trace uses '{getattr(want, field)}'")
     if (pref.height, pref.width) != (H, W):
         raise SSCTError(f"prefiltered: size {pref.width}x{pref.height} differs from the GBuffer's {W}x{H}")
-    if getattr(pref, "depth_filter", "plain") != params.depth_filter:
-        raise SSCTError(f"prefiltered: built with depth_filter '{getattr(pref, 'depth_filter', 'plain')}', "
-                        f"the trace uses '{params.depth_filter}'")
     want = TRACE_CHANNELS + (LAYER1_CHANNELS if params.layers == 2 else ())
     missing = [c for c in want if c not in pref.channels]
     if missing:
@@ -47,23 +43,24 @@ def check_shared(pref, params: TraceParams, f, needed: int, cap_binds: bool) -> 
         raise SSCTError("prefiltered: its depth differs from this GBuffer's (built for another frame?)")
 
 
-def prefilter_frame(f, method: str, levels: int, precision: str = "float32",
-                    depth_filter: str = "plain") -> "pf.Prefiltered":
+def prefilter_frame(f, key: "pf.PrefilterKey", T=None) -> "pf.Prefiltered":
     """Pre-filter the traced channels of an uploaded frame (`upload.upload`) on the device
-    (with a second layer also its slab back `depth1` and colour `direct1`)."""
-    T = jit_types(precision)
+    (with a second layer also its slab back `depth1` and colour `direct1`): the pre-filter `key`
+    names (method, levels, precision, depth filter), in the types `T` (None: `jit_types` of the
+    key's precision)."""
+    T = jit_types(key.precision) if T is None else T
     planes = {"depth": [T.Float(f.depth)],
               "normal": [T.Float(f.normal[c]) for c in range(3)],
               "direct": [T.Float(f.direct[c]) for c in range(3)]}
     if f.depth1 is not None:
         planes["depth1"] = [T.Float(f.depth1)]
         planes["direct1"] = [T.Float(f.direct1[c]) for c in range(3)]
-    return pf.prefilter_device(planes, f.height, f.width, method, levels, precision,
-                               depth_filter=depth_filter)
+    return pf.prefilter_device(planes, f.height, f.width, key.method, key.levels, T.precision,
+                               depth_filter=key.depth_filter)
 
 
 def prefilter_gbuffer(gbuffer, params: TraceParams, levels: int) -> "pf.Prefiltered":
     """The pre-filter `trace(gbuffer, params)` would build, with `levels` levels: to share
     between the configurations of a sweep (`trace(..., prefiltered=)`)."""
     f = upload(gbuffer, layers=params.layers)
-    return prefilter_frame(f, params.filter, levels, params.precision, params.depth_filter)
+    return prefilter_frame(f, pf.PrefilterKey.of(params, levels))

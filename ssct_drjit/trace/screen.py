@@ -214,7 +214,7 @@ def edge_fade(s, width):
 
 
 def confidence(u, v, ok, screen: Screen, opaque: OpaqueParams, shape: KernelShape, T):
-    """The seed's edge fade: fade(u / W) fade(v / H) on accepted hits, 0 elsewhere."""
+    """The poster's edge fade: fade(u / W) fade(v / H) on accepted hits, 0 elsewhere."""
     fade = (edge_fade(u / screen.width, opaque.edge_fade) * edge_fade(v / screen.height, opaque.edge_fade)
             if shape.fade else T.Float(1.0))
     return dr.select(ok, fade, 0.0)

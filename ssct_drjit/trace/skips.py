@@ -14,7 +14,7 @@ import numpy as np
 
 from ..base.jit_types import jit_types, upload as upload_array
 from .. import prefilter as pf
-from .cones import CONE_MAPPINGS
+from .cones import cone_angle
 from .params import MIN_NORMAL_LENGTH, TraceParams
 from .screen import exit_parameter
 from .upload import DeviceFrame, upload
@@ -47,8 +47,9 @@ def frame_mask(f: DeviceFrame, params: TraceParams):
 
 
 
-def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
-    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`).
+def level_bound(f: DeviceFrame, params: TraceParams, mask, camera, T) -> int:
+    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`);
+    `T`: the trace's types (`jit_types(params.precision)`).
 
     The footprint radius r(t) = t tan(cone) focal_px / z(t), z(t) = P.z + t R.z, grows
     monotonically with t for P.z > 0, so its maximum over a ray's march is at the ray's exit
@@ -58,7 +59,6 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     no lookup of `trace` can then tell the truncated pyramid from the full one. A frame of
     rays (every cone angle 0) needs 1 level.
     """
-    T = jit_types(params.precision)
     D = jit_types("float64")
     H, W = f.height, f.width
     full = pf.max_levels(H, W)
@@ -72,8 +72,8 @@ def level_bound(f: DeviceFrame, params: TraceParams, mask, camera) -> int:
     o = lambda x: dr.opaque(D.Float, float(x))   # noqa: E731
     tx, ty, near, far, focal, max_t = (o(x) for x in (tx, ty, near, far, focal, max_t))
     Wf, Hf = o(W), o(H)
-    tan_cone = D.Float(dr.tan(CONE_MAPPINGS[params.cone_mapping](T.Float(f.roughness),
-                                                                dr.opaque(T.Float, params.max_cone_angle))))
+    tan_cone = D.Float(dr.tan(cone_angle(params.cone_mapping, T.Float(f.roughness),
+                                         dr.opaque(T.Float, params.max_cone_angle))))
     iy, ix = pf.divmod_opaque(dr.arange(D.UInt32, H * W), dr.opaque(D.UInt32, W), o(1.0 / W))
     ix, iy = D.Float(ix) + 0.5, D.Float(iy) + 0.5
     z = D.Float(dr.select(mask, f.depth, 1.0))
@@ -130,4 +130,4 @@ def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray |
     params = (params or TraceParams()).validate()
     f = upload(gbuffer, need_f0=params.min_f0 > 0)
     m = frame_mask(f, params) if mask is None else upload_array(mi.Bool, np.asarray(mask, bool))
-    return level_bound(f, params, m, gbuffer.camera)
+    return level_bound(f, params, m, gbuffer.camera, jit_types(params.precision))

@@ -1,7 +1,7 @@
 """Screen Space Cone Tracing (Hermanns & Franke): one cone per pixel.
 
 Per traced pixel: the mirror direction R = V - 2 dot(V, N) N; the cone's half-angle
-`cone_angle` from the pixel's GGX alpha (`cones.CONE_MAPPINGS`); the march from the first step
+`cones.cone_angle` from the pixel's GGX alpha; the march from the first step
 (moving the projection by `initial_step_px`) with lookups at the cone's footprint; at the
 accepted hit, the pre-filtered colour at the footprint's `mip_level`, faded toward the screen
 edge, times the pixel's glossy albedo; the probe where the fade leaves confidence below 1.
@@ -11,14 +11,14 @@ from __future__ import annotations
 import drjit as dr
 
 from ..base.jit_types import jit_types
-from .cones import CONE_MAPPINGS
+from .cones import cone_angle
 from .fallback import probe_radiance
 from .march import find_hit
 from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence, footprint, hit_colour,
                      initial_step, lane_outputs, prefiltered_view, surface)
 
 NAME = "ssct"
-HELP = "one cone per pixel (the seed)"
+HELP = "one cone per pixel (the poster's)"
 SETTINGS: tuple[str, ...] = ()     # TraceParams fields only this method reads
 READS_CONES = True                 # its lookups pick pre-filter levels by the cone's footprint
 MAX_LAYERS = 2
@@ -48,14 +48,13 @@ def kernel(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: Kern
 
 
 def axis_cone(frame: KernelFrame, screen: Screen, opaque: OpaqueParams, shape: KernelShape) -> tuple:
-    """The seed's cone of each lane: (types, pre-filter view, surface, mirror direction R,
+    """The poster's cone of each lane: (types, pre-filter view, surface, mirror direction R,
     tan(cone_angle), the first step step_0, valid lanes)."""
     T = jit_types(shape.precision)
     pref = prefiltered_view(frame, shape)
     s = surface(frame, screen, T)
     R = s.V - 2.0 * dr.dot(s.V, s.N) * s.N
-    cone_angle = CONE_MAPPINGS[shape.cone_mapping](s.alpha, opaque.max_cone_angle)
-    tan_cone = dr.tan(cone_angle)
+    tan_cone = dr.tan(cone_angle(shape.cone_mapping, s.alpha, opaque.max_cone_angle))
     step_0 = initial_step(s.P, R, screen, opaque, T)
     valid = (s.P.z < screen.far) & dr.isfinite(step_0)
     return T, pref, s, R, tan_cone, step_0, valid

@@ -1,6 +1,6 @@
 """SSCT that accumulates the cone's coverage front to back: 'ssct-coverage'.
 
-The seed's march along the cone's axis (steps x growth from the first step), but no single
+The growing march along the cone's axis (steps x growth from the first step), but no single
 hit. At each step the cone's footprint (radius t tan(cone_angle) focal_px / z pixels, at
 least half a pixel) is probed at the 12 points of a 4 x 4 grid inside its disc, each on one
 texel of the level COVERAGE_FINER finer than the footprint's level (so that a silhouette

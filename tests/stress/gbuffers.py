@@ -95,10 +95,10 @@ def assert_mirrored(g: GBuffer, res, res_m):
 
 def mirror_params(params, W: int):
     """`params` with `levels` capped so that the pre-filter is mirror-symmetric (see above):
-    the levels whose texels (`levels.TEXEL_SIZES`) tile W exactly or span it in one (a level
+    the levels whose texels (the filter record's `texel_size`) tile W exactly or span it in one (a level
     is built from the ones below it, so the first that does neither ends the symmetric ones)."""
-    from ssct_drjit.prefilter.levels import TEXEL_SIZES
-    texel = TEXEL_SIZES[params.filter]
+    from ssct_drjit.prefilter import PREFILTERS
+    texel = PREFILTERS[params.filter].texel_size
     even_levels = next((k for k in range(64) if W % int(texel(k)) and texel(k) < W), None)
     if even_levels is None:
         return params
