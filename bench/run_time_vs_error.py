@@ -29,7 +29,7 @@ from ssct_drjit.base.timing import load_1min, median, warm
 from ssct_drjit.measure.metrics import HEADLINE_METRICS, metric
 from ssct_drjit.pipeline import RUN_GBUFFER, FrameSpec, prepare_frame, score
 from ssct_drjit.reference import ReferenceParams, render_fixed_spp
-from ssct_drjit.report.docs import WITHIN_SLACK
+from ssct_drjit.report.docs import WITHIN_SLACK, _method_kind
 from ssct_drjit.trace import TraceParams
 
 SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
@@ -38,6 +38,7 @@ SSCT_GRID = [{"filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb i
     {"method": "ssct-subcones", "sub_cones": k, "filter": f, "fallback": fb}
     for k in (2, 4, 8) for f in ("mip", "gaussian") for fb in ("none", "probe")] + [
     {"method": "ssct-coverage", "filter": f, "fallback": fb} for f in ("mip", "gaussian") for fb in ("none", "probe")]
+VARIANT_SERIES = {"ssct-subcones": "sub-cones", "ssct-coverage": "coverage"}   # a cone variant's name in the plots
 MC_SPP = [1, 2, 4, 8, 16, 32, 64]
 MASKS = ("glossy", "onscreen")
 METRICS = HEADLINE_METRICS                                # relMSE and HDR-FLIP: the rows of each plot
@@ -47,18 +48,19 @@ def series(p) -> str:
     """The plot series of a configuration: method, filter or resolve, fallback, and 'as written'
     where the march skips the first-hit walk."""
     fb = (" + probe" if p.fallback == "probe" else "") + ("" if getattr(p, "first_hit", True) in (True, 1.0) else " as written")
-    if p.method == "sssr":
+    kind = _method_kind(p.method)
+    if kind == "rays":
         return f"SSSR{' ratio' if p.resolve == 'ratio' else ''}{fb}"
-    if p.method == "ssct-subcones":
-        return f"SSCT sub-cones {p.filter}{fb}"
-    if p.method == "ssct-coverage":
-        return f"SSCT coverage {p.filter}{fb}"
+    if kind == "variant":
+        return f"SSCT {VARIANT_SERIES.get(p.method, p.method)} {p.filter}{fb}"
     return f"SSCT {p.filter}{fb}"
 
 
 def lanes(p) -> int:
-    """Lanes per pixel: SSSR's rays, the sub-cones of ssct-subcones, 1 for SSCT."""
-    return {"sssr": int(p.rays), "ssct-subcones": int(p.sub_cones)}.get(p.method, 1)
+    """Lanes per pixel, as the method's record counts them: SSSR's rays, the sub-cones of
+    ssct-subcones, 1 for SSCT."""
+    from ssct_drjit.trace.methods import get
+    return get(p.method).lanes(p)
 
 
 def timed(fn, repeats):
@@ -172,8 +174,8 @@ def summary(df, metric="relmse", mask="glossy") -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     d = df[(df["mask"] == mask) & df[metric].notna()]
     for (scene, alpha), g in d.groupby(["scene", "roughness"], dropna=False):
-        ss, sr = g[g.method == "ssct"], g[g.method == "sssr"]
-        sc = g[g.method.isin(["ssct-subcones", "ssct-coverage"])]
+        kind = g.method.map(_method_kind)
+        ss, sr, sc = g[kind == "default"], g[kind == "rays"], g[kind == "variant"]
         mc = g[g.method == "mitsuba-mc"].sort_values("spp")
         if not len(ss) or not len(sr) or not len(mc):
             continue
@@ -191,8 +193,8 @@ def summary(df, metric="relmse", mask="glossy") -> str:
                     else f"> 64 spp ({mc.iloc[-1][metric]:.3f} at 64)")
 
         def lab(r):
-            return r.series + (f", {int(r.lanes)} {'rays' if r.method == 'sssr' else 'sub-cones'}"
-                               if r.method in ("sssr", "ssct-subcones") else "")
+            return r.series + (f", {int(r.lanes)} {'rays' if _method_kind(r.method) == 'rays' else 'sub-cones'}"
+                               if r.lanes > 1 or _method_kind(r.method) == "rays" else "")
 
         def cell(r, none="none that fast"):
             return f"{r[metric]:.3f} {lab(r)}, {_fmt_t(r.time_s)}" if r is not None else none

@@ -217,7 +217,7 @@ def test_refinement_stops_below_the_depth_buffer_resolution(monkeypatch):
     """The bisection stops once its bracket moves the projection by < REFINE_MIN_PX pixels:
     far fewer iterations, and the hits differ from a full 30-step search by less than that."""
     from ssct_drjit.testing import numpy_tracer
-    from ssct_drjit.trace import params as trace_params
+    from ssct_drjit.trace import constants as trace_params     # what the kernels read
     assert numpy_tracer.REFINE_MIN_PX == trace_params.REFINE_MIN_PX
     assert numpy_tracer.REFINE_MIN_DEPTH == trace_params.REFINE_MIN_DEPTH
     g = box_scene(64, 48)

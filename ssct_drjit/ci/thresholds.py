@@ -34,6 +34,7 @@ from ..base.errors import SSCTError
 from ..base.files import read_toml, write_text_atomic
 from ..measure.metrics import HEADLINE_METRICS
 from ..prefilter.registry import question
+from ..trace.sssr import NAME as SSSR
 
 BUCKETS: dict[str, float] = {"sharp": 0.02, "medium": 0.1, "rough": 0.3}   # name -> GGX alpha
 SCENE_BUCKET = "scene"            # bucket of scenes without roughness keys (their own roughness)
@@ -72,7 +73,7 @@ def gbuffer_settings():
 # resolve, probe), each at the medium bucket (or the scene's own), MIP, the growing march; the
 # probe case also on `dome`, whose reflections are all off screen
 CASE_VARIANTS = {"ssct": {}, "probe": {"fallback": "probe"},
-                 "sssr": {"method": "sssr", "rays": 2, "resolve": "ratio", "fallback": "probe"},
+                 "sssr": {"method": SSSR, "rays": 2, "resolve": "ratio", "fallback": "probe"},
                  "edge": {"depth_filter": "edge"}, "layers2": {"layers": 2}}
 BASE_VARIANT = next(iter(CASE_VARIANTS))          # default TraceParams: its case ids carry no suffix
 BASELINE_FILTER, CANDIDATE_FILTER = question()      # MIP and the Gaussian (`prefilter.question`)

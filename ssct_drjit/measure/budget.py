@@ -103,7 +103,8 @@ def exact_params(params, rays: int = EXACT_RAYS, sampling: str = EXACT_SAMPLING)
     """The SSSR parameters of R2 for a configuration: its march, thickness, epsilon, layers and
     step settings; no edge fade, resolve or fallback; level-0 lookups (filter-independent);
     `rays` directions per run drawn by `sampling` (TraceParams.ray_sampling)."""
-    return replace(params, method="sssr", rays=int(rays), resolve="none", fallback="none", edge_fade=0.0,
+    from ..trace import sssr
+    return replace(params, method=sssr.NAME, rays=int(rays), resolve="none", fallback="none", edge_fade=0.0,
                    filter="mip", depth_filter="plain", levels=None, cone_mapping="ggx-energy",
                    min_f0=0.0, max_roughness=None, ray_seed=0, ray_sampling=sampling).validate()
 

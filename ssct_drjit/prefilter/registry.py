@@ -21,7 +21,8 @@ import numpy as np
 
 from ..base.errors import SSCTError
 from ..base.jit_types import check_precision, jit_types, upload
-from .channels import DEFAULT_CHANNELS, check_depth_filter, is_depth, sanitize_channel
+from ..base.settings import setting
+from .channels import DEFAULT_CHANNELS, DEPTH_FILTERS, check_depth_filter, is_depth, sanitize_channel
 from .levels import frozen_build, level_offsets, level_sizes, max_levels, run_together
 from .record import BASELINE, CANDIDATE, FilterMethod, PrefilterKey
 
@@ -319,3 +320,21 @@ def prefilter_device(planes: dict[str, list], height: int, width: int, method: s
 
 
 PREFILTERS: dict[str, FilterMethod] = _records()     # name -> record, by rank ('mip', 'gaussian', 'gaussian-pyramid')
+
+
+@dataclass
+class Settings:
+    """The pre-filter's settings (TraceParams fields): which filter, how many levels, and how
+    depth-like channels are averaged."""
+    filter: str = setting("mip", "pre-filter of depth, normals and colour", tuple(PREFILTERS), place=10)
+    levels: int | None = setting(None, "pre-filter levels to build (None = down to 1x1)", place=12)
+    depth_filter: str = setting("plain", "depth pre-filter: 'plain' (averaged as the filter says, as the poster) or 'edge' (a footprint's depth is the mean of its nearest surface: no average across a depth discontinuity)", DEPTH_FILTERS, place=27)
+
+    def check(self) -> None:
+        if self.filter not in PREFILTERS:
+            raise SSCTError(f"filter: unknown pre-filter '{self.filter}', choose one of {', '.join(PREFILTERS)}")
+        if self.levels is not None and int(self.levels) < 1:
+            raise SSCTError(f"levels: must be >= 1, got {self.levels}")
+        if self.depth_filter not in DEPTH_FILTERS:
+            raise SSCTError(f"depth_filter: unknown depth filter '{self.depth_filter}', "
+                            f"choose one of {', '.join(DEPTH_FILTERS)}")

@@ -185,7 +185,24 @@ def cone_pareto_counts(root: Path) -> str:
     return "\n".join(out) + "\n"
 
 
-BLOCKS = {"answer": answer, "content": content, "findings-filters": findings_filters,
+def method_settings(root: Path) -> str:
+    """docs/methods.md's table of the methods and the settings each declares as its own (its
+    file's `Settings`), from the method records and TraceParams' fields."""
+    import dataclasses
+
+    from ..trace import TraceParams
+    from ..trace.methods import registry
+    docs = {f.name: f for f in dataclasses.fields(TraceParams)}
+    out = ["| method | what it does | its own settings (default): meaning |", "|---|---|---|"]
+    for m in registry().values():
+        if m.source != "built-in":
+            continue
+        own = "; ".join(f"`{k}` ({docs[k].default!r}): {docs[k].metadata.get('help', '')}" for k in m.settings) or "none"
+        out.append(f"| `{m.name}` | {m.help} | {own} |".replace("\n", " "))
+    return "\n".join(out) + "\n"
+
+
+BLOCKS = {"answer": answer, "method-settings": method_settings, "content": content, "findings-filters": findings_filters,
           "findings-content": findings_content, "findings-methods": findings_methods, "cone-pareto-counts": cone_pareto_counts,
           "methods-frame-times": methods_frame_times, "methods-counts": methods_counts,
           "methods-equal-time-relmse": methods_equal_time("relmse"),

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..base.errors import SSCTError
 from ..trace.hiz import BASE_OFFSET, PROBE_PX
+from ..trace import methods as _methods
 from ..trace.params import (GGX_ENERGY_SHARE, MAX_SUB_STEPS, MIN_NORMAL_LENGTH, MISS_UV, REFINE_MIN_DEPTH,
                             REFINE_MIN_PX, TraceParams, TraceResult)
 from .numpy_twin_prefilter import F32, NpPrefiltered, np_footprint_level, np_num_levels, np_sanitize
@@ -33,10 +34,11 @@ FOLLOWED = ("max_steps", "growth", "refine_steps", "thickness", "epsilon", "edge
             "min_f0", "max_roughness", "precision", "first_hit", "march")   # any valid value, as `trace` does
 ONLY = {"method": "ssct", "rays": 1, "resolve": "none", "fallback": "none",   # this value only; any
         "depth_filter": "plain", "layers": 1}                                 # other raises SSCTError
-UNUSED = {"ray_seed": "method 'sssr'",               # not read: `trace` reads it only with this setting,
-          "ray_sampling": "method 'sssr'",
-          "sub_cones": "method 'ssct-subcones'",
-          "probe_parallax": "fallback 'probe'"}      # which the twin refuses
+# not read: `trace` reads it only with this setting, which the twin refuses: the fallback's
+# parallax, and every other method's own settings (read from the method records)
+UNUSED = {"probe_parallax": "fallback 'probe'",
+          **{k: f"method '{m.name}'" for m in _methods.registry().values() if m.name != _methods.DEFAULT
+             for k in m.settings if k not in ONLY}}
 
 
 def check_followed(p: TraceParams) -> TraceParams:

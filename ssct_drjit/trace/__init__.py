@@ -12,12 +12,12 @@ import sys
 
 from .cones import CONE_MAPPINGS, cone_ggx_energy, cone_roughness
 from .fallback import prefiltered_probe
-from .frame import timed_frames, trace
+from .frame import levels_needed, timed_frames, trace
 from .outputs import composite, composite_base, to_srgb8, write_png, write_trace_outputs
 from .params import (CONE_MAPPING_NAMES, FILTERS, GGX_ENERGY_SHARE, MAX_CONE_ANGLE, MAX_RAYS, MIN_NORMAL_LENGTH,
                      MISS_UV, MODES, TraceParams, TraceResult)
 from .prefiltered import prefilter_frame, prefilter_gbuffer
-from .skips import LEVEL_MARGIN, levels_needed, skipped_pixels, traced_mask
+from .skips import LEVEL_MARGIN, skipped_pixels, traced_mask
 from .timing import timing_line
 from .upload import LAYER1_CHANNELS, TRACE_CHANNELS, upload
 

@@ -4,11 +4,28 @@ in two forms: on Dr.Jit Floats (`CONE_MAPPINGS`, the tracer's) and in numpy floa
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
 
-from .params import CONE_MAPPING_NAMES, GGX_ENERGY_SHARE, MAX_CONE_ANGLE
+from ..base.errors import SSCTError
+from ..base.settings import setting
+from .constants import CONE_MAPPING_NAMES, GGX_ENERGY_SHARE, MAX_CONE_ANGLE
+
+
+@dataclass
+class Settings:
+    """The cone's settings (TraceParams fields): roughness -> half-angle, and its clamp (radians)."""
+    cone_mapping: str = setting("ggx-energy", "roughness -> cone half-angle", CONE_MAPPING_NAMES, place=7)
+    max_cone_angle: float = setting(MAX_CONE_ANGLE, "clamp of the cone half-angle (radians)", place=11)
+
+    def check(self) -> None:
+        if self.cone_mapping not in CONE_MAPPING_NAMES:
+            raise SSCTError(f"cone_mapping: unknown mapping '{self.cone_mapping}', "
+                            f"choose one of {', '.join(CONE_MAPPING_NAMES)}")
+        if not (0 <= self.max_cone_angle < math.pi / 2):
+            raise SSCTError(f"max_cone_angle: must lie in [0, pi/2), got {self.max_cone_angle}")
 
 
 def cone_roughness(alpha, max_angle=MAX_CONE_ANGLE):

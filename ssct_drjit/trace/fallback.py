@@ -3,8 +3,24 @@ radiance blended in where the screen-space hit's confidence is below 1."""
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 from ..base.errors import SSCTError
+from ..base.settings import choice, setting
+
+FALLBACKS = ("none", "probe")               # Settings.fallback
+
+
+@dataclass
+class Settings:
+    """The fallback's settings (TraceParams fields): what misses reflect."""
+    fallback: str = setting("none", "what misses reflect: 'none' (black, as the poster) or 'probe' (the pre-filtered reflection probe, blended by 1 - confidence)", FALLBACKS, place=25)
+    probe_parallax: bool = setting(True, "probe: correct lookup directions by the probe's distances (off: an infinitely distant probe)", place=26)
+
+    def check(self) -> None:
+        choice("fallback", self.fallback, FALLBACKS)
+        if not isinstance(self.probe_parallax, bool):
+            raise SSCTError(f"probe_parallax: must be true or false, got {self.probe_parallax!r}")
 
 _PROBES: dict = {}
 _PROBE_FILES: dict = {}

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import prefilter as pf
 from ..base.errors import SSCTError
-from ..base.jit_types import jit_types
+from ..base.jit_types import jit_types, upload as upload_array
 from ..probe import probe_view
 from . import hiz
 from .fallback import resolve_probe
@@ -211,3 +211,13 @@ def timed_frames(gbuffer, params: TraceParams | None = None, mode: str = "symbol
     if not runs:
         return first, first.timings, None
     return runs[-1], first.timings, median_timings([r.timings for r in runs])
+
+
+def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray | None = None) -> int:
+    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`);
+    `mask` (HxW bool) replaces what `trace` traces (default). See `level_bound`."""
+    import mitsuba as mi
+    params = (params or TraceParams()).validate()
+    f = upload(gbuffer, need_f0=params.min_f0 > 0)
+    m = frame_mask(f, params) if mask is None else upload_array(mi.Bool, np.asarray(mask, bool))
+    return level_bound(f, params, m, gbuffer.camera, jit_types(params.precision))

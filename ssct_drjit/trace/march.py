@@ -10,13 +10,57 @@ read the pre-filter at the cone's footprint (`screen.footprint`); a ray is a con
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import drjit as dr
 
 from .. import prefilter as pf
+from ..base.errors import SSCTError
+from ..base.settings import choice, setting
 from . import hiz
 from .screen import KernelShape, OpaqueParams, Screen, exit_parameter, footprint, px_per_unit
+
+MARCHES = ("growing", "hiz")                # Settings.march
+MARCH_ALIASES = {"seed": "growing"}         # names configs and rows may carry: read as their march
+
+
+@dataclass
+class Settings:
+    """The march's settings (TraceParams fields; defaults from the poster: 100 steps, growth 1.5,
+    30 refinements). Distances in view units, screen steps in level-0 pixels."""
+    max_steps: int = setting(100, "march steps per ray", place=1)
+    growth: float = setting(1.5, "step length factor per march step", place=2)
+    refine_steps: int = setting(30, "binary-search iterations after a crossing (at most)", place=3)
+    thickness: float = setting(0.1, "surface thickness, relative to the sampled depth", place=4)
+    epsilon: float = setting(0.01, "accept |z_ray - z_scene| < epsilon * z_scene at the refined hit", place=5)
+    max_distance: float | None = setting(None, "bound on the ray parameter t (view units); None = camera far clip", place=8)
+    initial_step_px: float = setting(1.0, "the first march step moves the projection by this many pixels", place=9)
+    max_rejections: int = setting(4, "rejected candidates after which a ray stops (0 = first candidate ends it)", place=13)
+    first_hit: bool = setting(True, "growing march: re-march steps that may jump over an occluder (False: as written)", place=17)
+    march: str = setting("growing", "'growing': the poster's march, steps growing x growth, then bisection ('seed' is read as it); 'hiz': cell-by-cell min-depth pyramid walk", MARCHES, MARCH_ALIASES, place=18)
+
+    def check(self) -> None:
+        """SSCTError naming the first bad setting."""
+        if int(self.max_steps) < 1:
+            raise SSCTError(f"max_steps: must be >= 1, got {self.max_steps}")
+        if not (self.growth >= 1.0 and math.isfinite(self.growth)):
+            raise SSCTError(f"growth: must be a finite number >= 1, got {self.growth}")
+        if int(self.refine_steps) < 0:
+            raise SSCTError(f"refine_steps: must be >= 0, got {self.refine_steps}")
+        if not (self.thickness >= 0 and math.isfinite(self.thickness)):
+            raise SSCTError(f"thickness: must be a finite number >= 0, got {self.thickness}")
+        if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
+            raise SSCTError(f"epsilon: must be a finite number > 0, got {self.epsilon}")
+        if self.max_distance is not None and not (self.max_distance > 0):
+            raise SSCTError(f"max_distance: must be > 0, got {self.max_distance}")
+        if not (self.initial_step_px > 0 and math.isfinite(self.initial_step_px)):
+            raise SSCTError(f"initial_step_px: must be a finite number > 0, got {self.initial_step_px}")
+        if int(self.max_rejections) < 0:
+            raise SSCTError(f"max_rejections: must be >= 0, got {self.max_rejections}")
+        if not isinstance(self.first_hit, bool):
+            raise SSCTError(f"first_hit: must be true or false, got {self.first_hit!r}")
+        choice("march", self.march, MARCHES)
 
 
 def _depth_at(pref, u, v, mip_level, active, guide=None):

@@ -1,9 +1,13 @@
 """The tracing methods (TraceParams.method): one record per method, read from the method's own
 file, which declares everything about itself:
 
-- `NAME` (str), `HELP` (one line), `SETTINGS` (the TraceParams fields only it reads: the other
-  methods' configurations ignore them, and sweeps hold such keys at their defaults),
-  `EXCLUSIVE` (those of SETTINGS another method must leave at their default; optional),
+- `NAME` (str), `HELP` (one line), `Settings` (a dataclass of the settings only it reads, each
+  a `base.settings.setting` with its help and bound, and `check()`: built-in methods' settings
+  become TraceParams fields, so the CLI flags, sweep keys, row columns and docs list them; the
+  other methods' configurations ignore them, and sweeps hold such keys at their defaults; a
+  plug-in's `Settings` or `SETTINGS` tuple may only name existing TraceParams fields),
+  `EXCLUSIVE` (those of its settings another method must leave at their default; optional),
+  `RANK` (its place in the registry's order; optional),
   `READS_CONES` (False: level 0 only, so the filter and cone mapping do not act; default True),
   `MAX_LAYERS` (1 or 2; default 2), `label(s, short=False)` (its name in reports, from a
   configuration's settings `s`, attributes as in TraceParams);
@@ -13,25 +17,60 @@ file, which declares everything about itself:
   key=repr(shape); made here when absent), and `finish(out, idx, lanes, extra, f, screen, T,
   params, mode)` (per-lane outputs -> per-pixel ones).
 
-Built-in methods are the modules below; others are plug-ins, loaded on first use from
+Built-in methods are the modules of this package that declare a `NAME` (`builtin_modules`: a new
+method is one file); others are plug-ins, loaded on first use from
 $SSCT_METHODS (comma-separated module names or .py files; `ssct --methods FILE` sets it) and from
 the Python entry point group `ssct_eval.methods`, and then run through `trace`, `ssct run`,
 `ssct trace`, sweeps and reports like the built-in ones.
 """
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.util
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from ..base.errors import SSCTError
+from ..base.settings import setting
 
 ENV_VAR = "SSCT_METHODS"
 ENTRY_POINTS = "ssct_eval.methods"
 DEFAULT = "ssct"                     # TraceParams.method's default: the poster's
-BUILTIN = ("ssct", "sssr", "ssct_bilateral", "ssct_subcones", "ssct_coverage")   # modules of this package
+
+
+def builtin_modules() -> tuple[str, ...]:
+    """The modules of this package that declare a method (a top-level string `NAME`), by their
+    `RANK` (read from the source: nothing is imported)."""
+    found = []
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        top = {t.id: n.value for n in tree.body if isinstance(n, ast.Assign) for t in n.targets
+               if isinstance(t, ast.Name)}
+        if isinstance(top.get("NAME"), ast.Constant) and isinstance(top["NAME"].value, str):
+            rank = top["RANK"].value if isinstance(top.get("RANK"), ast.Constant) else 100
+            found.append((rank, path.stem))
+    return tuple(name for _, name in sorted(found))
+
+
+BUILTIN = builtin_modules()          # ('ssct', 'sssr', 'ssct_bilateral', 'ssct_subcones', 'ssct_coverage')
+
+
+@dataclass
+class Settings:
+    """Which method traces (a TraceParams field)."""
+    method: str = setting(DEFAULT, "tracing method: a name of the method registry (`ssct methods` lists them with their help; plug-ins: $SSCT_METHODS)", place=19)
+
+    def check(self) -> None:
+        get(self.method)                  # one line naming the known methods when unknown
+
+
+def own_settings(mod) -> tuple[str, ...]:
+    """The settings a method module declares as its own: its `Settings` dataclass's fields, else
+    its `SETTINGS` tuple (plug-ins written before `Settings`)."""
+    cls = getattr(mod, "Settings", None)
+    return tuple(f.name for f in fields(cls)) if cls is not None else tuple(getattr(mod, "SETTINGS", ()))
 REQUIRED = ("NAME", "HELP", "label", "lanes", "prepare", "kernel", "finish")
 KERNEL_INTERFACE = ("prepare", "kernel", "frozen", "finish")     # what `Method` hands on from its module
 
@@ -66,10 +105,10 @@ def from_module(mod, source: str) -> Method:
     missing = [a for a in REQUIRED if not hasattr(mod, a)]
     if missing:
         raise SSCTError(f"method module {source}: lacks {', '.join(missing)} (see ssct_drjit/trace/methods.py)")
-    settings = tuple(getattr(mod, "SETTINGS", ()))
+    settings = own_settings(mod)
     exclusive = tuple(getattr(mod, "EXCLUSIVE", ()))
-    if not set(exclusive) <= set(settings):      # (that SETTINGS are TraceParams fields: TraceParams.validate)
-        raise SSCTError(f"method module {source}: EXCLUSIVE names fields not in SETTINGS: "
+    if not set(exclusive) <= set(settings):      # (that they are TraceParams fields: TraceParams.validate)
+        raise SSCTError(f"method module {source}: EXCLUSIVE names fields not in its settings: "
                         f"{', '.join(sorted(set(exclusive) - set(settings)))}")
     max_layers = int(getattr(mod, "MAX_LAYERS", 2))
     if max_layers not in (1, 2):

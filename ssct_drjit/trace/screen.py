@@ -16,10 +16,22 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .. import prefilter as pf
+from ..base.errors import SSCTError
 from ..base.jit_types import jit_types
-from . import params as trace_params
-from .params import MISS_UV
+from ..base.settings import setting
+from . import constants
+from .constants import MISS_UV
 from ..base import exact
+
+
+@dataclass
+class Settings:
+    """The screen's edge fade (a TraceParams field)."""
+    edge_fade: float = setting(0.1, "fade-out border width, fraction of the screen width/height", place=6)
+
+    def check(self) -> None:
+        if not (0 <= self.edge_fade <= 0.5):
+            raise SSCTError(f"edge_fade: must lie in [0, 0.5], got {self.edge_fade}")
 
 
 @dataclass
@@ -123,8 +135,8 @@ def make_opaque_params(T, p) -> OpaqueParams:
         return dr.opaque(T.Float, float(x))
     return OpaqueParams(dr.opaque(T.UInt32, int(p.max_steps)), opaque(p.growth), dr.opaque(T.UInt32, int(p.refine_steps)),
                         opaque(p.thickness), opaque(p.epsilon), opaque(p.edge_fade), opaque(p.initial_step_px),
-                        opaque(p.max_cone_angle), opaque(trace_params.REFINE_MIN_PX),
-                        opaque(trace_params.REFINE_MIN_DEPTH * p.epsilon), opaque(trace_params.MAX_SUB_STEPS))
+                        opaque(p.max_cone_angle), opaque(constants.REFINE_MIN_PX),
+                        opaque(constants.REFINE_MIN_DEPTH * p.epsilon), opaque(constants.MAX_SUB_STEPS))
 
 
 def prefiltered_view(frame: KernelFrame, shape: KernelShape) -> PrefView:

@@ -8,17 +8,33 @@ bound (`level_bound`, a device reduction) and, through `dr.compress`, the traced
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
 
+from ..base.errors import SSCTError
 from ..base.jit_types import jit_types, upload as upload_array
+from ..base.settings import setting
 from .. import prefilter as pf
 from .cones import cone_angle
-from .params import MIN_NORMAL_LENGTH, TraceParams
+from .constants import MIN_NORMAL_LENGTH
 from .screen import exit_parameter
 from .upload import DeviceFrame, upload
 from ..base import exact
+
+
+@dataclass
+class Settings:
+    """The skips (TraceParams fields): pixels left untraced by their f0 or roughness."""
+    min_f0: float = setting(0.0, "skip: pixels with max(f0) <= min_f0 are not traced (0 = off)", place=14)
+    max_roughness: float | None = setting(None, "skip: pixels with roughness > max_roughness are not traced (None = off)", place=15)
+
+    def check(self) -> None:
+        if not (math.isfinite(self.min_f0) and self.min_f0 >= 0):
+            raise SSCTError(f"min_f0: must be a finite number >= 0, got {self.min_f0}")
+        if self.max_roughness is not None and not (self.max_roughness >= 0):
+            raise SSCTError(f"max_roughness: must be >= 0 or None, got {self.max_roughness}")
 
 LEVEL_MARGIN = 0.01       # log2 margin on the level bound (covers float32 vs float64 footprints)
 
@@ -121,13 +137,3 @@ def skipped_pixels(gbuffer, params: TraceParams) -> np.ndarray:
     params = params.validate()
     f = upload(gbuffer, need_f0=params.min_f0 > 0)
     return np.array(skipped_device(f, params), dtype=bool).reshape(f.height, f.width)
-
-
-def levels_needed(gbuffer, params: TraceParams | None = None, mask: np.ndarray | None = None) -> int:
-    """Pre-filter levels the widest cone of the frame can reach (at most `params.levels`);
-    `mask` (HxW bool) replaces what `trace` traces (default). See `level_bound`."""
-    import mitsuba as mi
-    params = (params or TraceParams()).validate()
-    f = upload(gbuffer, need_f0=params.min_f0 > 0)
-    m = frame_mask(f, params) if mask is None else upload_array(mi.Bool, np.asarray(mask, bool))
-    return level_bound(f, params, m, gbuffer.camera, jit_types(params.precision))

@@ -18,8 +18,8 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
                      initial_step, lane_outputs, prefiltered_view, surface)
 
 NAME = "ssct"
+RANK = 0                     # its place in the registry (`ssct methods`)
 HELP = "one cone per pixel (the poster's)"
-SETTINGS: tuple[str, ...] = ()     # TraceParams fields only this method reads
 READS_CONES = True                 # its lookups pick pre-filter levels by the cone's footprint
 MAX_LAYERS = 2
 

@@ -14,8 +14,8 @@ from .. import prefilter as pf
 from .ssct import cone, finish, lanes, prepare  # noqa: F401  (the method's interface)
 
 NAME = "ssct-bilateral"
+RANK = 2                     # its place in the registry (`ssct methods`)
 HELP = "SSCT whose hit colour keeps to the texels at the hit's depth"
-SETTINGS: tuple[str, ...] = ()
 READS_CONES = True
 MAX_LAYERS = 2
 

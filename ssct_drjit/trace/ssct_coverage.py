@@ -32,8 +32,8 @@ from .screen import KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, l
 from .ssct import axis_cone, finish, lanes, prepare  # noqa: F401  (one lane per pixel, as SSCT)
 
 NAME = "ssct-coverage"
+RANK = 4                     # its place in the registry (`ssct methods`)
 HELP = "the cone's occupancy accumulated front to back along its axis (no single hit)"
-SETTINGS: tuple[str, ...] = ()
 READS_CONES = True
 MAX_LAYERS = 1                     # reads one depth layer
 

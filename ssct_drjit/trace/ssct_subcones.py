@@ -21,7 +21,9 @@ from dataclasses import dataclass
 
 import drjit as dr
 
+from ..base.errors import SSCTError
 from ..base.jit_types import jit_types
+from ..base.settings import setting
 from .fallback import probe_radiance
 from .ggx import albedo_table, reflect_visible_normal
 from .march import find_hit
@@ -31,8 +33,21 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0      # 1 / golden ratio: the spiral's angle step (turns)
 
 NAME = "ssct-subcones"
+RANK = 3                     # its place in the registry (`ssct methods`)
 HELP = "the lobe split into `sub_cones` narrower cones along a GGX quadrature"
-SETTINGS = ("sub_cones",)
+MAX_SUB_CONES = 16                          # Settings.sub_cones: at most this many sub-cones per pixel
+
+
+@dataclass
+class Settings:
+    """The setting only this method reads (a TraceParams field)."""
+    sub_cones: int = setting(4, "ssct-subcones: sub-cones per pixel (GGX quadrature directions, each a cone of its share of the lobe)", place=21)
+
+    def check(self) -> None:
+        if isinstance(self.sub_cones, bool) or not (1 <= int(self.sub_cones) <= MAX_SUB_CONES) \
+                or int(self.sub_cones) != self.sub_cones:
+            raise SSCTError(f"sub_cones: must be an integer in [1, {MAX_SUB_CONES}], got {self.sub_cones!r}")
+
 READS_CONES = True
 MAX_LAYERS = 2
 

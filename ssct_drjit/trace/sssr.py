@@ -8,9 +8,13 @@ are averaged (`average_rays`), or resolved over 3x3 pixels with the ratio estima
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 
+from ..base.errors import SSCTError
 from ..base.jit_types import jit_types
+from ..base.settings import choice, setting
 from .fallback import probe_radiance
 from .ggx import Stochastic, albedo_table, sample_reflection, strata
 from .march import find_hit
@@ -19,9 +23,31 @@ from .screen import (KernelFrame, KernelShape, OpaqueParams, Screen, confidence,
                      hit_colour, initial_step, lane_outputs, prefiltered_view, surface)
 
 NAME = "sssr"
+RANK = 1                     # its place in the registry (`ssct methods`)
 HELP = "stochastic SSR: `rays` GGX directions per pixel (distribution of visible normals), level-0 lookups"
-SETTINGS = ("rays", "ray_seed", "ray_sampling", "resolve")    # TraceParams fields only this method reads
-EXCLUSIVE = ("rays", "ray_sampling", "resolve")               # ... and which other methods must leave at their default
+MAX_RAYS = 64                               # Settings.rays: at most this many directions per pixel
+RAY_SAMPLINGS = ("random", "stratified")    # Settings.ray_sampling
+RESOLVES = ("none", "ratio")                # Settings.resolve
+
+
+@dataclass
+class Settings:
+    """The settings only this method reads (TraceParams fields)."""
+    rays: int = setting(1, "sssr: directions per pixel, sampled from the GGX distribution of visible normals", place=20)
+    ray_seed: int = setting(0, "sssr: seed of the sampled directions", place=22)
+    ray_sampling: str = setting("random", "sssr: 'random' (each ray's two numbers independent) or 'stratified' (a pixel's rays jittered over a grid of equal strata of the lobe's sample square: the same mean, less noise)", RAY_SAMPLINGS, place=23)
+    resolve: str = setting("none", "sssr: 'ratio' = Stachowiak's ratio-estimator spatial resolve over the 3x3 neighbours' rays", RESOLVES, place=24)
+
+    def check(self) -> None:
+        if isinstance(self.rays, bool) or not (1 <= int(self.rays) <= MAX_RAYS) or int(self.rays) != self.rays:
+            raise SSCTError(f"rays: must be an integer in [1, {MAX_RAYS}], got {self.rays!r}")
+        choice("resolve", self.resolve, RESOLVES)
+        choice("ray_sampling", self.ray_sampling, RAY_SAMPLINGS, "sampling")
+        if int(self.ray_seed) < 0:
+            raise SSCTError(f"ray_seed: must be >= 0, got {self.ray_seed}")
+
+
+EXCLUSIVE = ("rays", "ray_sampling", "resolve")               # of Settings: other methods must leave them at their default
 READS_CONES = False                           # rays, no cone: level 0 of any filter, no cone mapping
 MAX_LAYERS = 2
 

@@ -12,9 +12,21 @@ import numpy as np
 
 from ..base.errors import SSCTError
 from ..base.jit_types import upload as upload_array
+from ..base.settings import setting
+from ..gbuffer.settings import DEPTH_LAYERS as LAYERS
 
 TRACE_CHANNELS = ("depth", "normal", "direct")   # what the march (depth) and the shading read
 LAYER1_CHANNELS = ("depth1", "direct1")           # ... and with layers 2: layer 1's slab back and colour
+
+
+@dataclass
+class Settings:
+    """The depth layers the march reads (a TraceParams field)."""
+    layers: int = setting(1, "depth layers the march reads: 1 (as the poster: `thickness` behind every surface) or 2 (layer 1 closes layer 0's slab where it is a back face; needs a GBuffer with layer1.* channels)", place=28)
+
+    def check(self) -> None:
+        if isinstance(self.layers, bool) or self.layers not in LAYERS:
+            raise SSCTError(f"layers: must be 1 or 2, got {self.layers!r}")
 
 
 @dataclass
