@@ -183,7 +183,8 @@ def frame_exact(gbuffer, params, mask=None, **kw) -> Exact:
     otherwise), so it depends on nothing but the frame and `exact_params(params)`. `kw`:
     `exact_integral`'s sampling settings (bench/exact_cost.py)."""
     from ..trace.params import FILTERS
-    base = replace(exact_params(params), method="ssct", rays=1, ray_sampling="random")
+    from ..trace.methods import DEFAULT as DEFAULT_METHOD
+    base = replace(exact_params(params), method=DEFAULT_METHOD, rays=1, ray_sampling="random")
     cones = [cone_rung(gbuffer, replace(base, filter=f)) for f in FILTERS]
     return exact_integral(gbuffer, params, cones=cones, mask=mask, **kw)
 

@@ -205,6 +205,31 @@ HEADLINE_METRICS = tuple(m.name for m in METRIC_RECORDS if m.headline)
 DEFAULT_METRICS = tuple(m.name for m in sorted((m for m in METRIC_RECORDS if m.default is not None),
                                                key=lambda m: m.default))
 
+
+
+@dataclass(frozen=True)
+class TemporalMetric:
+    """One temporal metric of a camera path, declared once: its `name`, the key of a frame
+    pair's row (`paths.PathScore.temporal`) that holds its value and its noise floor's (None:
+    none), the extra columns its path row carries ((column, pair key) pairs, means over the
+    pairs), which way is better, and `help`. Computed per pair by `measure.temporal`."""
+    name: str
+    value: str
+    floor: str | None = None
+    extra: tuple[tuple[str, str], ...] = ()
+    higher_is_better: bool = False
+    help: str = ""
+
+
+TEMPORAL_METRIC_RECORDS = (
+    TemporalMetric("temporal-relmse", "error", "floor", (("value_second_ref", "error_second"),),
+                   help="relMSE of the method's change between frames against the reference's change"),
+    TemporalMetric("temporal-flip", "flip", "flip_floor", help="HDR-FLIP of the method's change against the reference's"),
+    TemporalMetric("flicker", "flicker", None, (("ref_change", "ref_change"),),
+                   help="the method's own change at the reference's scale (its instability)"),
+)
+TEMPORAL_METRICS = tuple(m.name for m in TEMPORAL_METRIC_RECORDS)
+
 rmse, relmse, smape, psnr, ssim = (PIXEL_METRICS[n] for n in ("rmse", "relmse", "smape", "psnr", "ssim"))
 flip_hdr, flip_ldr, ciede2000 = (PIXEL_METRICS[n] for n in ("flip-hdr", "flip-ldr", "ciede2000"))
 

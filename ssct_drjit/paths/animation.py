@@ -48,6 +48,18 @@ def webp_bytes(images: list, ms_per_frame: int = 125, quality: int = 80) -> byte
     return buf.getvalue()
 
 
+def _curves() -> list[tuple[str, str]]:
+    """(curve name, pair key) of every temporal metric (`metrics.TEMPORAL_METRIC_RECORDS`): its
+    value, and the first metric's noise floor as '<name> floor'."""
+    from ..measure.metrics import TEMPORAL_METRIC_RECORDS
+    out = []
+    for i, t in enumerate(TEMPORAL_METRIC_RECORDS):
+        out.append((t.name, t.value))
+        if i == 0 and t.floor:
+            out.append((f"{t.name} floor", t.floor))
+    return out
+
+
 def series(score: PathScore) -> dict:
     """The per-frame curves of a PathScore: mask -> metric -> [value per frame] (temporal ones
     from frame 1, NaN at frame 0), with the temporal floors."""
@@ -57,7 +69,6 @@ def series(score: PathScore) -> dict:
         out.setdefault(r["mask"], {}).setdefault(r["metric"], [float("nan")] * n)[r["frame"]] = r["value"]
     for r in score.temporal:
         d = out.setdefault(r["mask"], {})
-        for name, key in (("temporal-relmse", "error"), ("temporal-relmse floor", "floor"),
-                          ("temporal-flip", "flip"), ("flicker", "flicker")):
+        for name, key in _curves():
             d.setdefault(name, [float("nan")] * n)[r["frame"]] = r[key]
     return out

@@ -8,7 +8,7 @@ import numpy as np
 
 from .spec import PathParams, PathSpec, PreparedPath, prepare_path
 
-TEMPORAL_METRICS = ("temporal-relmse", "temporal-flip", "flicker")
+from ..measure.metrics import TEMPORAL_METRIC_RECORDS, TEMPORAL_METRICS  # noqa: F401  (the records)
 
 
 @dataclass
@@ -42,14 +42,12 @@ class PathScore:
         for mk in dict.fromkeys(r["mask"] for r in self.temporal):
             rs = [r for r in self.temporal if r["mask"] == mk]
             px = _nanmean([r["pixels"] for r in rs])
-            for m, v, f in (("temporal-relmse", "error", "floor"), ("temporal-flip", "flip", "flip_floor"),
-                            ("flicker", "flicker", None)):
-                s = path_summary([r[v] for r in rs])
-                row = _row(m, mk, s["mean"], s, None if f is None else _nanmean([r[f] for r in rs]), px, False)
-                if m == "flicker":
-                    row["ref_change"] = _nanmean([r["ref_change"] for r in rs])
-                if m == "temporal-relmse":     # the same against the second reference (floor 'seeds'; else NaN)
-                    row["value_second_ref"] = _nanmean([r.get("error_second") for r in rs])
+            for t in TEMPORAL_METRIC_RECORDS:
+                s = path_summary([r[t.value] for r in rs])
+                floor = None if t.floor is None else _nanmean([r[t.floor] for r in rs])
+                row = _row(t.name, mk, s["mean"], s, floor, px, t.higher_is_better)
+                for col, key in t.extra:       # e.g. against the second reference (floor 'seeds'; else NaN)
+                    row[col] = _nanmean([r.get(key) for r in rs])
                 out.append(row)
         return out
 

@@ -112,7 +112,8 @@ def budget_rows(df, cone: str = "ggx-energy", mask: str = "glossy"):
     depth filter (the configuration the budget answers are about)."""
     d = df[(df.metric == "relmse") & (df["mask"] == mask) & (df.cone_mapping == cone)
            & df["budget_cone_relmse"].notna()]
-    for k, v in (("method", "ssct"), ("march", "growing"), ("fallback", "none"), ("layers", 1),
+    from ..trace.methods import DEFAULT as DEFAULT_METHOD
+    for k, v in (("method", DEFAULT_METHOD), ("march", "growing"), ("fallback", "none"), ("layers", 1),
                  ("depth_filter", "plain")):
         if k in d:
             d = d[d[k] == v]
