@@ -226,7 +226,7 @@ def test_report_regenerates_from_a_committed_results_table(tmp_path):
 # --------------------------------------------------------------------------- Dask
 
 
-TIMING_COLUMNS = {"reference_cached", "prefilter_shared", "code_version"}
+TIMING_COLUMNS = {"reference_cached", "prefilter_shared", "code_version", "load_1m"}   # load_1m: the machine's, when scored
 
 
 def _same_rows(a: pd.DataFrame, b: pd.DataFrame) -> None:

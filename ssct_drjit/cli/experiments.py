@@ -243,17 +243,17 @@ def cmd_bench(args) -> int:
     mi = use_variant(args.variant)
     if args.repeats < 1:
         raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
-    load0 = os.getloadavg()
+    from ..base.timing import load_1min, load_phrase
+    load0 = load_1min()
     res = frame_anatomy(args.scene, [tuple(r) for r in args.res], repeats=args.repeats,
                         numpy_res=args.res[0],
                         progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
-    load1 = os.getloadavg()
-    from ..ci.case_inputs import cpu_model
+    load1 = load_1min()
+    from ..preflight import cpu_model
     cpu = cpu_model()
     head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
             f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}"
-            f"{' (' + cpu + ')' if cpu else ''}, {os.cpu_count()} cores; load average before "
-            f"{load0[0]:.2f}, after {load1[0]:.2f} (1 min); times in ms")
+            f"{' (' + cpu + ')' if cpu else ''}, {os.cpu_count()} cores; {load_phrase(load0, load1)}; times in ms")
     table = head + "\n\n" + anatomy_table(res)
     print(table)
     if args.output:
