@@ -31,17 +31,30 @@ def _spin():
         pass
 
 
-def one_run(config: Path, work: Path, workers: int, timeout: float) -> dict:
-    """One sweep in a fresh folder and cache: exit code, wall seconds, rows, its Dask lines."""
-    env = {**os.environ, "SSCT_CACHE_DIR": str(work / "cache"), "CI": "1"}
+def one_run(config: Path, work: Path, workers: int, timeout: float, dump: Path | None = None) -> dict:
+    """One sweep in a fresh folder and cache: exit code, wall seconds, rows, its Dask lines; a
+    stalled run's stderr, with every process's stacks, goes to `dump`."""
+    env = {**os.environ, "SSCT_CACHE_DIR": str(work / "cache"), "CI": "1", "SSCT_STACKS_ON_SIGUSR1": "1"}
     cmd = [sys.executable, "-m", "ssct_drjit.cli", "sweep", str(config), "-o", str(work / "out"),
            "--workers", str(workers)]
     t0 = time.perf_counter()
+    # its own process group: a stalled run's Dask workers are asked for their stacks, then
+    # killed with it, and leave no load behind for the next run
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                         start_new_session=True)
     try:
-        r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-        rc, err = r.returncode, r.stderr
-    except subprocess.TimeoutExpired as e:
-        rc, err = "stalled", (e.stderr or b"").decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
+        _, err = p.communicate(timeout=timeout)
+        rc = p.returncode
+    except subprocess.TimeoutExpired:
+        import signal
+        os.killpg(p.pid, signal.SIGUSR1)          # every process of the run prints its threads' stacks
+        time.sleep(3)
+        os.killpg(p.pid, signal.SIGKILL)
+        _, err = p.communicate()
+        rc = "stalled"
+        if dump:
+            dump.parent.mkdir(parents=True, exist_ok=True)
+            dump.write_text(err or "")
     wall = time.perf_counter() - t0
     lines = [ln for ln in err.splitlines() if ln.startswith("ssct: Dask:")]
     rows = len(list((work / "out" / "rows").glob("*.json")))
@@ -52,8 +65,10 @@ def one_run(config: Path, work: Path, workers: int, timeout: float) -> dict:
             "ok": rc == 0 and summary == CLEAN, "stderr_tail": tail if rc != 0 else []}
 
 
-def stress(runs: int, hogs: int, config: Path, workers: int, timeout: float, say=print) -> list[dict]:
-    """`runs` sweeps beside `hogs` spinning processes; one dict per run (`one_run`)."""
+def stress(runs: int, hogs: int, config: Path, workers: int, timeout: float, say=print,
+           dump_dir: Path | None = None) -> list[dict]:
+    """`runs` sweeps beside `hogs` spinning processes; one dict per run (`one_run`; a stalled
+    run's stacks in `dump_dir`/stall-run<i>.txt)."""
     spinners = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(hogs)]
     for p in spinners:
         p.start()
@@ -61,7 +76,8 @@ def stress(runs: int, hogs: int, config: Path, workers: int, timeout: float, say
     try:
         with tempfile.TemporaryDirectory(prefix="dask-stress-") as tmp:
             for i in range(runs):
-                r = one_run(config, Path(tmp) / f"run{i}", workers, timeout)
+                r = one_run(config, Path(tmp) / f"run{i}", workers, timeout,
+                            dump=None if dump_dir is None else Path(dump_dir) / f"stall-run{i + 1}.txt")
                 say(f"run {i + 1}/{runs}: rc {r['rc']}, {r['wall_s']} s, {r['rows']} row files, "
                     f"{r['summary']}" + "".join(f"\n  {ln}" for ln in r["incidents"] + r["stderr_tail"]))
                 out.append(r)

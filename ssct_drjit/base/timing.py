@@ -118,3 +118,16 @@ def load_header(command: str, cpu: str, before: float, after: float | str | None
     """A results file's first line: '`COMMAND`: CPU, N cores; load average before B, after A
     (1 min)'; `cores` is added after the core count (', 2 Dr.Jit threads')."""
     return f"`{command}`{sep} {cpu}, {os.cpu_count()} cores{cores}; {load_phrase(before, after)}"
+
+
+STACKS_ENV = "SSCT_STACKS_ON_SIGUSR1"     # set: SIGUSR1 makes a process print every thread's stack
+
+
+def stacks_on_signal() -> None:
+    """With $SSCT_STACKS_ON_SIGUSR1 set, SIGUSR1 prints every thread's Python stack to stderr
+    (faulthandler) instead of ending the process: how a stalled sweep and its Dask workers say
+    where they wait (bench/dask_stress.py sends it before it kills a stalled run)."""
+    import faulthandler
+    import signal
+    if os.environ.get(STACKS_ENV) and hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, all_threads=True)

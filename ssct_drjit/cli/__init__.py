@@ -73,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     import os
+    from ..base.timing import stacks_on_signal
+    stacks_on_signal()
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.methods:                  # before any method lookup; Dask workers and subprocesses inherit it

@@ -48,8 +48,10 @@ def _worker_setup(variant: str | None, threads: int | None) -> None:
     import gc
     from ..prefilter import registry
     from ..base.variant import use_variant
+    from ..base.timing import stacks_on_signal
     registry.FREEZE_BUILDS = False
     gc.disable()
+    stacks_on_signal()
     use_variant(variant)
     if threads:
         import drjit as dr
