@@ -165,6 +165,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
             + f"<p{' class=warn' if counts(df)[1] else ''}>References: {html.escape(counts_line(df))}</p>"
             + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
+            + (md_html(standard_md(df)) if is_standard(df) else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen" if (df["mask"] == "onscreen").any() or "discontinuity" not in set(df["mask"])
                                   else "discontinuity")
             + _budget_html(df, out, plots)
