@@ -146,7 +146,11 @@ def test_bad_test_images_are_one_line_errors(exported, tmp_path):
     write_test_exr(tmp_path / "neg.exr", r - 1.0)
     from ssct_drjit.base.exr import write_exr
     write_exr(tmp_path / "y.exr", {"Y": r[..., 0]})
+    (tmp_path / "empty.exr").write_bytes(b"")
+    (tmp_path / "text.exr").write_text("R G B\n0 0 0\n")
     cases = {tiff: "a TIFF file, not OpenEXR", small: f"is {e.gbuffer.width}x{e.gbuffer.height}",
+             tmp_path / "empty.exr": "empty.exr: an empty file (0 bytes), not OpenEXR",
+             tmp_path / "text.exr": "text.exr: not an OpenEXR file (its first bytes",
              tmp_path / "nan.exr": "channel 'G' has 1 NaN/Inf", tmp_path / "neg.exr": "negative pixel",
              tmp_path / "y.exr": "channel 'R' is missing", tmp_path / "none.exr": "no such file"}
     for path, want in cases.items():
@@ -261,15 +265,24 @@ def test_malformed_manifests_exit_2_with_one_line(exported, tmp_path, manifest, 
 def test_an_exr_of_the_wrong_size_is_refused_from_its_header(exported, tmp_path):
     """A 4000x3000 image for a 48x36 frame: refused by the header's size, before its pixels are
     read; a truncated EXR is one line, without OpenEXR's own messages."""
-    import time
     d, exports = exported
     e = exports[0]
     big = tmp_path / "big.exr"
     write_test_exr(big, np.zeros((3000, 4000, 3), np.float32))
-    t0 = time.perf_counter()
-    with pytest.raises(ssctError(), match=r"4000x3000 \(from its header\), the frame is 48x36"):
-        exchange.read_test_image(big, e)
-    assert time.perf_counter() - t0 < 0.5 * _read_all_s(big)
+    import OpenEXR
+    opened = []
+    real = OpenEXR.File
+
+    def spy(*args, **kwargs):
+        opened.append(kwargs)
+        return real(*args, **kwargs)
+    OpenEXR.File = spy
+    try:
+        with pytest.raises(ssctError(), match=r"4000x3000 \(from its header\), the frame is 48x36"):
+            exchange.read_test_image(big, e)
+    finally:
+        OpenEXR.File = real
+    assert opened == [{"header_only": True}], opened     # the pixels were never read
     good = d / "engine" / f"{e.frame}.exr"
     cut = tmp_path / "cut.exr"
     cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
@@ -282,13 +295,6 @@ def ssctError():
     from ssct_drjit.base.errors import SSCTError
     return SSCTError
 
-
-def _read_all_s(path):
-    import time
-    from ssct_drjit.base.exr import read_exr
-    t0 = time.perf_counter()
-    read_exr(path)
-    return time.perf_counter() - t0
 
 
 def test_a_subset_of_a_multi_frame_gate_is_checked_with_frame(exported, tmp_path):

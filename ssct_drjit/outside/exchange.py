@@ -257,12 +257,15 @@ _MAGIC = ((b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"), (b"\x89PNG", "PNG"), (b"\x
 
 
 def _sniff(path: Path) -> str | None:
-    """What a file that is not OpenEXR is, from its first bytes (None: OpenEXR's magic number)."""
+    """What a file that is not OpenEXR is, from its first bytes: None for OpenEXR's magic number,
+    "empty" for no bytes, "unknown" for none of `_MAGIC`."""
     with open(path, "rb") as f:
         head = f.read(16)
     if head[:4] == b"\x76\x2f\x31\x01":
         return None
-    return next((name for magic, name in _MAGIC if head.startswith(magic)), "non-OpenEXR")
+    if not head:
+        return "empty"
+    return next((name for magic, name in _MAGIC if head.startswith(magic)), "unknown")
 
 
 def read_test_image(path, export: Export) -> np.ndarray:
@@ -273,6 +276,11 @@ def read_test_image(path, export: Export) -> np.ndarray:
     if not path.is_file():
         raise SSCTError(f"{path}: no such file")
     kind = _sniff(path)
+    if kind == "empty":
+        raise SSCTError(f"{path}: an empty file (0 bytes), not OpenEXR")
+    if kind == "unknown":
+        raise SSCTError(f"{path}: not an OpenEXR file (its first bytes are not OpenEXR's magic number; "
+                        "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md)")
     if kind is not None:
         raise SSCTError(f"{path}: a {kind} file, not OpenEXR (imageio may write TIFF under an .exr name; "
                         "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md)")
