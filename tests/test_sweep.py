@@ -201,6 +201,21 @@ def test_report_keeps_swept_keys_apart(tmp_path):
     assert (tmp_path / "out" / "plots" / "spheres-relmse.png").is_file()
 
 
+def test_a_report_of_a_resumed_sweep_names_every_code_version(tmp_path):
+    """Rows of a sweep resumed under newer code: the README's rows line and the page name every
+    code version, not the first row's."""
+    import pandas as pd
+    from ssct_drjit.report import sweep_report
+    df = pd.read_csv(ROOT / "tests" / "data" / "report_rows.csv")
+    df.loc[df.scene == "occluders", "code_version"] = "0.1.0+abc1234"
+    (tmp_path / "res").mkdir()
+    df.to_csv(tmp_path / "res" / "results.csv", index=False)
+    sweep_report(tmp_path / "res", tmp_path / "out", plots=False)
+    md = (tmp_path / "out" / "README.md").read_text()
+    assert "rows at 128x96; code 0.1.0+65e870f-dirty, 0.1.0+abc1234. " in md, md[:600]
+    assert "code 0.1.0+65e870f-dirty, 0.1.0+abc1234" in (tmp_path / "out" / "index.html").read_text()
+
+
 def test_report_regenerates_from_a_committed_results_table(tmp_path):
     """A small real results table (tests/data/report_rows.csv: 3 scenes, 2 marches) gives the
     full report: README.md with per-roughness and per-scene tables per march and noise-floor

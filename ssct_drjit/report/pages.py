@@ -155,8 +155,9 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
         if "below_noise" in d and d.below_noise.any():
             note = f"<p class=warn>{int(d.below_noise.sum())} rows are below the reference's noise floor.</p>"
         sections.append(f"<h2>{html.escape(scene)}</h2>{note}{''.join(imgs)}")
-    meta = df.iloc[0] if len(df) else {}
-    info = {k: str(meta[k]) for k in ("sweep", "code_version", "mitsuba", "variant") if k in meta}
+    # every value a column takes across the rows (a sweep resumed under newer code has several)
+    info = {k: ", ".join(sorted(df[k].dropna().astype(str).unique())) for k in
+            ("sweep", "code_version", "mitsuba", "variant") if k in df and len(df)}
     page = (_HEAD.format(title=html.escape(f"ssct sweep {info.get('sweep', '')}"))
             + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
             + md_html(regeneration(df))
