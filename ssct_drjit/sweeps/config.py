@@ -9,7 +9,7 @@ from pathlib import Path
 from ..base.errors import SSCTError
 from ..base.files import read_toml
 from ..gbuffer.settings import GBufferSettings
-from ..pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE, parse_res
+from ..pipeline import DEFAULT_MASKS, DEFAULT_METRICS, RUN_GBUFFER, SWEEP_REFERENCE
 from ..probe import ProbeParams
 from ..reference import ReferenceParams
 from ..trace.methods import DEFAULT as DEFAULT_METHOD
@@ -38,15 +38,21 @@ class Config:
     cone_mapping: str
     quality: tuple[tuple[str, object], ...]
     path: tuple[tuple[str, object], ...] = ()     # PathParams items of a path sweep, () for frames
-    extra: tuple[tuple[str, object], ...] = ()    # (field, value) of the axes beyond the named fields (`axes.AXES`)
+    # (field, value) of the axes beyond the named fields (`axes.AXES`) that the config names: an
+    # axis added later leaves the ids of configurations that do not name it as they were
+    extra: tuple[tuple[str, object], ...] = ()
 
     def axis_values(self) -> dict:
-        """field -> value of every [grid] axis (`axes.AXES`)."""
-        return {**{f: getattr(self, f) for f in LEGACY}, **dict(self.extra)}
+        """field -> value of every [grid] axis (`axes.AXES`): an axis the config did not name
+        takes its default."""
+        named = dict(self.extra)
+        return {**{f: getattr(self, f) for f in LEGACY},
+                **{a.field: named.get(a.field, a.default()[0]) for a in A.AXES if a.field not in LEGACY}}
 
     @property
     def group(self) -> tuple:
-        return (self.scene, self.roughness, self.res, self.path)
+        """The configuration's frame: its frame axes' values and its path."""
+        return (*(v for f, v in self.axis_values().items() if A.by_field(f).target == "frame"), self.path)
 
     @property
     def config_id(self) -> str:
@@ -172,7 +178,8 @@ def load_config(path: str | Path) -> Sweep:
             TraceParams(**{f: v[f] for f in A.trace_fields()}, **dict(q)).validate()
         except SSCTError as e:
             raise SSCTError(f"{path}: [quality] {e}") from None
-        configs.append(Config(*(v[f] for f in LEGACY), q, pth, tuple((f, x) for f, x in v.items() if f not in LEGACY)))
+        configs.append(Config(*(v[f] for f in LEGACY), q, pth,
+                              tuple((f, x) for f, x in v.items() if f not in LEGACY and A.by_field(f).key in grid)))
     if "at" in cfg.get("probe", {}):
         cfg["probe"]["at"] = tuple(cfg["probe"]["at"])
     try:
