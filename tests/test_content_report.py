@@ -43,6 +43,8 @@ def test_the_content_answer_moves_only_when_class_intervals_part_and_leaves_unco
     rows[-1]["reference_converged"] = False                      # one textured frame's reference missed
     md = content_answer_md(pd.DataFrame(rows))
     assert "(1 left out)" in md
+    # the table's medians too: textured over its 5 converged scenes, the pair left out is counted
+    assert "| textured | 0.1 | gaussian | 5 |" in md and "(1 (frame, filter) pair left out)" in md
     same = [r for r in rows if r["content"] == "flat"] + [dict(r, content="textured", scene=r["scene"] + "x")
                                                            for r in rows if r["content"] == "flat"]
     assert "cannot tell whether the answer moves" in content_answer_md(pd.DataFrame(same))

@@ -242,14 +242,16 @@ def content_answer_md(df, cone: str = "ggx-energy", mask: str = "glossy") -> str
         return ""
     import pandas as pd
     r = pd.DataFrame(rows, columns=["content", "roughness", "filter", "scene", "part", "distance", "total", "converged"])
+    out = int((~r.converged).sum())
     lines = [f"## The filter answer per content ({mask} pixels)", "",
              f"Median over each class's scenes of the pre-filter's value over {LB}'s (below 1: better than {LB}): "
              "the cone part (R2-R3 of the budget), the cone's distance to the exact screen-space integral "
              "(relMSE of R3 against R2: the part is a difference of two totals, this is the distance itself) "
-             "and the total (R4 against R0).", "",
+             f"and the total (R4 against R0); over the frames whose references converged ({out} "
+             f"(frame, filter) pair{'' if out == 1 else 's'} left out).", "",
              f"| content | alpha | filter | scenes | cone part / {LB} | distance / {LB} | total / {LB} |",
              "|---|---|---|---|---|---|---|"]
-    med = r.groupby(["content", "roughness", "filter"], dropna=False).agg(
+    med = r[r.converged].groupby(["content", "roughness", "filter"], dropna=False).agg(
         scenes=("scene", "nunique"), part=("part", "median"), distance=("distance", "median"),
         total=("total", "median"))
     for (content, a, f), m in med.iterrows():
