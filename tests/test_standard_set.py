@@ -71,3 +71,18 @@ def test_the_standard_report_section_names_every_frame():
     md = standard_md(df)
     for spec in exchange.STANDARD.specs():
         assert f"| {exchange.frame_id(spec)} |" in md          # the folder names `ssct export --standard` writes
+
+
+def test_a_median_cell_states_its_own_n_where_frames_lack_its_mask():
+    """One frame (veach-plates) has no onscreen value: the onscreen median is over 12 frames,
+    and says so, while the row's n counts 13."""
+    import pandas as pd
+
+    from ssct_drjit.report.standard import standard_md
+    df = pd.read_parquet(ROOT / "reports" / "standard" / "results.parquet")
+    on = df[(df.metric == "relmse") & (df["mask"] == "onscreen")]
+    assert set(on[on.value.isna()].scene) == {"veach-plates"}          # the frame without onscreen pixels
+    row = next(ln for ln in standard_md(df).splitlines() if ln.startswith("| SSCT mip |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "13"
+    assert cells[3].endswith("(n 12)") and "(n " not in cells[2]

@@ -158,6 +158,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     # every value a column takes across the rows (a sweep resumed under newer code has several)
     info = {k: ", ".join(sorted(df[k].dropna().astype(str).unique())) for k in
             ("sweep", "code_version", "mitsuba", "variant") if k in df and len(df)}
+    standard = standard_md(df) if is_standard(df) else ""        # its medians are bootstrapped: once
     page = (_HEAD.format(title=html.escape(f"ssct sweep {info.get('sweep', '')}"))
             + f"<h1>Sweep {html.escape(info.get('sweep', ''))}</h1>"
             + md_html(regeneration(df))
@@ -166,7 +167,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
             + f"<p{' class=warn' if counts(df)[1] else ''}>References: {html.escape(counts_line(df))}</p>"
             + (f"<p>Swept besides filter and cone mapping (kept apart in every table and plot): "
                f"{html.escape(', '.join(swept_keys(df)))}</p>" if swept_keys(df) else "")
-            + (md_html(standard_md(df)) if is_standard(df) else "")
+            + (md_html(standard) if standard else "")
             + "<h2>Summary</h2>" + summary_table(df) + summary_table(df, mask="onscreen" if (df["mask"] == "onscreen").any() or "discontinuity" not in set(df["mask"])
                                   else "discontinuity")
             + _budget_html(df, out, plots)
@@ -181,15 +182,15 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     answer = ("## Temporal stability on camera paths\n\n"
               + "\n".join(temporal_answer_md(df, mk) for mk in ("glossy", "discontinuity")) + "\n") if paths else ""
     tail = "\n## MIP against Gaussian (SSCT)" + (", still metrics (mean over each path's frames)" if paths else "") + "\n\n"
-    if methods and not is_standard(df):
+    if methods and not standard:
         answer += ("## Methods" + (" (still metrics, mean over each path's frames)" if paths else "") + "\n\n"
                    + "\n".join(methods_answer_md(df, m, mk) for m in metrics for mk in SCREEN_MASKS))
     if layers:
         answer += ("## Depth layers and the edge-aware depth filter\n\n"
                    + "\n".join(layers_answer_md(df, m, mk) for m in metrics
                                for mk in SCREEN_MASKS))
-    if is_standard(df):
-        answer += standard_md(df) + "\n"
+    if standard:
+        answer += standard + "\n"
     budget = budget_answer_md(df)
     content = content_answer_md(df) if "content" in df and df["content"].nunique() > 1 else ""
     still = (budget + "\n" if budget else "") + (content + "\n" if content else "") + filter_answer_md(df)
@@ -200,7 +201,7 @@ def sweep_report(results_dir: str | Path, out_dir: str | Path, metrics=HEADLINE_
     others = (set(df["method"].unique()) if "method" in df else set()) - {DEFAULT_METHOD}
     known = registry()
     cone_variants = others and all(m in known and known[m].reads_cones for m in others)
-    title = ("every built-in method on the standard frame set" if is_standard(df) else
+    title = ("every built-in method on the standard frame set" if standard else
              "temporal stability on camera paths" if "path_motion" in df else
              "SSCT and its cone variants" if cone_variants else
              "SSCT, its probe fallback and stochastic SSR" if methods else

@@ -86,18 +86,18 @@ def standard_md(df) -> str:
         lines.append(f"| {fr} | {f.content.iloc[0]} | " + " | ".join(cells) + " |")
     lines += ["", "### Each method across the frames", "",
               "Median over the frames whose reference converged, with its bootstrap 95% interval "
-              "(`stats.median_interval`); n frames. Frame time: the warm frame's wall clock (kernels "
+              "(`stats.median_interval`); n frames (a cell's own n where some frames have no pixels of its mask). Frame time: the warm frame's wall clock (kernels "
               "and host work, after the first call's recording and compile), median over the frames "
               "[fastest, slowest], in ms.", "",
               "| method | n | " + " | ".join(f"{m} {mk}" for m, mk in SCORED) + " | frame ms | kernels ms |",
               "|---|---|" + "---|" * (len(SCORED) + 2)]
     for c in order:
-        cells, n = [], 0
+        cells, n = [], d[(d.config == c) & d.ok].frame.nunique()
         for m, mk in SCORED:
             s = d[(d.config == c) & (d.metric == m) & (d["mask"] == mk) & d.ok]
             k, med, lo, hi = median_interval(s.value)
-            n = max(n, k)
-            cells.append(_interval(k, med, lo, hi))
+            # a frame without pixels of a mask has no value there: that cell's own n
+            cells.append(_interval(k, med, lo, hi) + (f" (n {k})" if k != n else ""))
         one = d[(d.config == c)].drop_duplicates("config_id")
         wall, kern = one.wall_s * 1e3, one.kernel_exec_s * 1e3
         t = (f"{wall.median():.0f} [{wall.min():.0f}, {wall.max():.0f}]", f"{kern.median():.0f}")
