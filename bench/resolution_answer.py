@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from _common import ROOT, emit, parser
+from ssct_drjit.prefilter import question
 
 
 def ratios(path: Path):

@@ -236,7 +236,8 @@ def _scored_all(pairs, masks, metrics: tuple, base) -> list[list]:
     from concurrent.futures import ThreadPoolExecutor
 
     from .metrics import evaluate
-    digests = {id(a): _digest(a) for pair in pairs for a in pair}        # each rung hashed once
+    rungs = {id(a): a for pair in pairs for a in pair}
+    digests = {k: _digest(a) for k, a in rungs.items()}                 # each rung hashed once
     mkey = tuple((k, _digest(m)) for k, m in masks.items())
     bkey = _digest(base)
     keys = [(digests[id(t)], digests[id(r)], mkey, bkey, metrics) for t, r in pairs]

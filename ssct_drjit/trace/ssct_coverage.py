@@ -27,7 +27,7 @@ import drjit as dr
 
 from .. import prefilter as pf
 from .fallback import probe_radiance
-from .params import MISS_UV
+from .constants import MISS_UV
 from .screen import KernelFrame, KernelShape, OpaqueParams, Screen, edge_fade, lane_outputs
 from .ssct import axis_cone, finish, lanes, prepare  # noqa: F401  (one lane per pixel, as SSCT)
 

@@ -8,7 +8,6 @@ import time
 
 import drjit as dr
 
-from ..base.timing import kernel_stats  # noqa: F401  (its old home; the harness: base/timing.py)
 
 
 class StageClock:
