@@ -33,11 +33,12 @@ SSCT = "ssct_drjit/trace/ssct.py"
 MARCH = "ssct_drjit/trace/march.py"
 GGX = "ssct_drjit/trace/ggx.py"
 RESOLVE = "ssct_drjit/trace/resolve.py"
-PARAMS = "ssct_drjit/trace/params.py"
+CONSTANTS = "ssct_drjit/trace/constants.py"
+FALLBACK = "ssct_drjit/trace/fallback.py"
 LOOKUP = "ssct_drjit/prefilter/lookup.py"
 CLUSTER = "ssct_drjit/prefilter/cluster.py"
 GAUSSIAN = "ssct_drjit/prefilter/gaussian.py"
-PROBE = "ssct_drjit/probe.py"
+PROBE = "ssct_drjit/probe/lookup.py"
 HIZ = "ssct_drjit/trace/hiz.py"
 
 
@@ -52,14 +53,16 @@ class Mutant:
 
 
 def _default(field_name: str, old: str, new: str, pct: str) -> Mutant:
-    return Mutant(f"default {field_name} {old} -> {new} ({pct})", "parameter default", PARAMS,
-                  f"{field_name}: {_TYPES[field_name]} = field(default={old},",
-                  f"{field_name}: {_TYPES[field_name]} = field(default={new},")
+    kind, path = _SETTINGS[field_name]
+    return Mutant(f"default {field_name} {old} -> {new} ({pct})", "parameter default", path,
+                  f"{field_name}: {kind} = setting({old},", f"{field_name}: {kind} = setting({new},")
 
 
-_TYPES = {"max_steps": "int", "growth": "float", "refine_steps": "int", "thickness": "float",
-          "epsilon": "float", "edge_fade": "float", "initial_step_px": "float",
-          "max_cone_angle": "float", "max_rejections": "int"}
+# each setting's type and the part that declares it (base.settings.setting beside its code)
+_SETTINGS = {"max_steps": ("int", MARCH), "growth": ("float", MARCH), "refine_steps": ("int", MARCH),
+             "thickness": ("float", MARCH), "epsilon": ("float", MARCH), "edge_fade": ("float", SCREEN),
+             "initial_step_px": ("float", MARCH), "max_cone_angle": ("float", "ssct_drjit/trace/cones.py"),
+             "max_rejections": ("int", MARCH)}
 
 _SHADE = "return (finite3(reflection, T),"
 _LEVEL = "return dr.clip(dr.log2(dr.maximum(2.0 * radius_px, 1.0)), 0.0, top)"
@@ -85,7 +88,7 @@ MUTANTS = [
     _default("max_cone_angle", "MAX_CONE_ANGLE", "MAX_CONE_ANGLE * 1.25", "+25%"),
     _default("max_rejections", "4", "3", "-25%"),
     _level_bias("1"), _level_bias("0.25"),
-    Mutant("GGX_ENERGY_SHARE 0.5 -> 0.625", "cone mapping", PARAMS,
+    Mutant("GGX_ENERGY_SHARE 0.5 -> 0.625", "cone mapping", CONSTANTS,
            "GGX_ENERGY_SHARE = 0.5 ", "GGX_ENERGY_SHARE = 0.625 "),
     Mutant("cone radius x 1.25 at the hit's lookup", "cone mapping", SSCT,
            "footprint(s.P, R, hit.t, tan_cone, pref, screen)",
@@ -102,8 +105,8 @@ MUTANTS = [
     Mutant("probe: level from alpha, not sqrt(alpha)", "probe", PROBE,
            "lvl = dr.clip(dr.sqrt(dr.maximum(alpha, 0.0)) * (pv.levels - 1.0)",
            "lvl = dr.clip(dr.maximum(alpha, 0.0) * (pv.levels - 1.0)"),
-    Mutant("default probe_parallax True -> False", "probe", PARAMS,
-           "probe_parallax: bool = field(default=True,", "probe_parallax: bool = field(default=False,"),
+    Mutant("default probe_parallax True -> False", "probe", FALLBACK,
+           "probe_parallax: bool = setting(True,", "probe_parallax: bool = setting(False,"),
     Mutant("probe: blend by confidence, not 1 - confidence", "probe", SSCT,
            "radiance += (1.0 - conf) * probe_radiance(", "radiance += conf * probe_radiance("),
     Mutant("sssr: weight without G1(l)", "sssr", GGX,
