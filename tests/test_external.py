@@ -288,7 +288,11 @@ def test_an_exr_of_the_wrong_size_is_refused_from_its_header(exported, tmp_path)
     cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     code, out, err = run_cli(["budget", str(cut), "--run", str(e.path)])
     assert code == 2 and err.strip().splitlines() == [err.strip()] and "not a readable OpenEXR file" in err, err
-    assert "0 parts" not in err and "Warning" not in err
+    assert "0 parts" not in err and "Warning" not in err and "Warning" not in out    # OpenEXR warns on stdout too
+    # every reader says what a file is (here `ssct metrics`, which docs/own-ssr.md uses), not only the gate's
+    (tmp_path / "empty.exr").write_bytes(b"")
+    code, out, err = run_cli(["metrics", str(tmp_path / "empty.exr"), str(good), "--metric", "relmse"])
+    assert code == 2 and err.strip() == f"ssct: error: {tmp_path / 'empty.exr'}: an empty file (0 bytes), not OpenEXR", err
 
 
 def ssctError():

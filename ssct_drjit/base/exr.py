@@ -86,6 +86,7 @@ def read_exr(path: str | os.PathLike, size: tuple[int, int] | None = None
     path = Path(path)
     if not path.is_file():
         raise SSCTError(f"{path}: no such file")
+    not_exr(path)
     try:
         with _quiet_stderr():
             if size is not None:
@@ -107,6 +108,27 @@ def read_exr(path: str | os.PathLike, size: tuple[int, int] | None = None
     return channels, header
 
 
+_MAGIC = ((b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"), (b"\x89PNG", "PNG"), (b"\xff\xd8\xff", "JPEG"),
+          (b"#?RADIANCE", "Radiance HDR"), (b"#?RGBE", "Radiance HDR"), (b"\x93NUMPY", "NumPy .npy"),
+          (b"PK\x03\x04", "zip or .npz"))
+_HOW = "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md"
+
+
+def not_exr(path: Path) -> None:
+    """SSCTError saying what a file that is not OpenEXR is, from its first bytes (OpenEXR's magic
+    number passes): empty, a known other format, or unknown."""
+    with open(path, "rb") as f:
+        head = f.read(16)
+    if head[:4] == b"\x76\x2f\x31\x01":
+        return
+    if not head:
+        raise SSCTError(f"{path}: an empty file (0 bytes), not OpenEXR")
+    kind = next((name for magic, name in _MAGIC if head.startswith(magic)), None)
+    if kind is None:
+        raise SSCTError(f"{path}: not an OpenEXR file (its first bytes are not OpenEXR's magic number; {_HOW})")
+    raise SSCTError(f"{path}: a {kind} file, not OpenEXR (imageio may write TIFF under an .exr name; {_HOW})")
+
+
 def _size(header: dict) -> tuple[int, int] | None:
     """(W, H) of an EXR header's data window, None where it has none."""
     box = header.get("dataWindow")
@@ -117,21 +139,24 @@ def _size(header: dict) -> tuple[int, int] | None:
 
 
 class _quiet_stderr:
-    """Hold file descriptor 2 on a temporary file while the C++ library runs (its messages and
-    "Warning:" lines would precede our one-line error), then restore it."""
+    """Hold file descriptors 1 and 2 on a temporary file while the C++ library runs (its messages
+    and "Warning:" lines, some on stdout, would precede our one-line error), then restore them."""
 
     def __enter__(self):
         import sys
         import tempfile
+        sys.stdout.flush()
         sys.stderr.flush()
-        self.saved = os.dup(2)
+        self.saved = (os.dup(1), os.dup(2))
         self.sink = tempfile.TemporaryFile()
+        os.dup2(self.sink.fileno(), 1)
         os.dup2(self.sink.fileno(), 2)
         return self
 
     def __exit__(self, *exc):
-        os.dup2(self.saved, 2)
-        os.close(self.saved)
+        for fd, saved in zip((1, 2), self.saved):
+            os.dup2(saved, fd)
+            os.close(saved)
         self.sink.close()
 
 

@@ -251,23 +251,6 @@ def find_exports(path) -> list[Export]:
     return out
 
 
-_MAGIC = ((b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"), (b"\x89PNG", "PNG"), (b"\xff\xd8\xff", "JPEG"),
-          (b"#?RADIANCE", "Radiance HDR"), (b"#?RGBE", "Radiance HDR"), (b"\x93NUMPY", "NumPy .npy"),
-          (b"PK\x03\x04", "zip or .npz"))
-
-
-def _sniff(path: Path) -> str | None:
-    """What a file that is not OpenEXR is, from its first bytes: None for OpenEXR's magic number,
-    "empty" for no bytes, "unknown" for none of `_MAGIC`."""
-    with open(path, "rb") as f:
-        head = f.read(16)
-    if head[:4] == b"\x76\x2f\x31\x01":
-        return None
-    if not head:
-        return "empty"
-    return next((name for magic, name in _MAGIC if head.startswith(magic)), "unknown")
-
-
 def read_test_image(path, export: Export) -> np.ndarray:
     """A test image as HxWx3 float64: an OpenEXR file with R, G, B of the export's size, finite
     and non-negative; one-line errors naming the file and the channel."""
@@ -275,15 +258,6 @@ def read_test_image(path, export: Export) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise SSCTError(f"{path}: no such file")
-    kind = _sniff(path)
-    if kind == "empty":
-        raise SSCTError(f"{path}: an empty file (0 bytes), not OpenEXR")
-    if kind == "unknown":
-        raise SSCTError(f"{path}: not an OpenEXR file (its first bytes are not OpenEXR's magic number; "
-                        "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md)")
-    if kind is not None:
-        raise SSCTError(f"{path}: a {kind} file, not OpenEXR (imageio may write TIFF under an .exr name; "
-                        "write it with OpenEXR.File(header, channels).write(path): docs/exchange.md)")
     ch, _ = read_exr(path, size=(export.gbuffer.width, export.gbuffer.height))
     for c in "RGB":
         if c not in ch:
