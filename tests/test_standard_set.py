@@ -43,10 +43,16 @@ def test_grid_frames_are_pairs_not_a_product(tmp_path):
     assert [(c.scene, c.roughness) for c in sweep.configs] == [("spheres", 0.1), ("corridor", 0.2)]
 
 
+def test_a_single_grid_value_reads_as_a_list_of_one(tmp_path):
+    sweep = load_config(_write(tmp_path, scenes="spheres", roughness=0.1))
+    assert [(c.scene, c.roughness) for c in sweep.configs] == [("spheres", 0.1)]
+
+
 @pytest.mark.parametrize("grid, says", [
     ({"frames": [{"scene": "spheres", "roughness": 0.1}], "scenes": ["spheres"]}, "replaces"),
     ({"frames": [{"scene": "spheres"}]}, "frames[0]"),
     ({"frames": []}, "non-empty 'frames'"),
+    ({"frames": 5}, "non-empty 'frames'"),
     ({"frames": [{"scene": "spheres", "roughness": 2.0}]}, "[0, 1]"),
     ({"frames": [{"scene": "nowhere.xml", "roughness": 0.1}]}, "nowhere.xml"),
 ])

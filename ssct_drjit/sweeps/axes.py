@@ -135,8 +135,8 @@ def trace_fields() -> tuple[str, ...]:
 GRID_KEYS = grid_keys()
 
 
-def axis_values(path: Path, grid: dict, axis: GridAxis) -> list:
-    """An axis's checked values (its default without the key; a required one must be given)."""
+def _listed(path: Path, grid: dict, axis: GridAxis) -> list:
+    """An axis's raw values: its list, a single value as one, its default without the key."""
     if axis.key in grid:
         values = grid[axis.key] if isinstance(grid[axis.key], list) else [grid[axis.key]]
     elif axis.default is not None:
@@ -145,7 +145,12 @@ def axis_values(path: Path, grid: dict, axis: GridAxis) -> list:
         values = []
     if not values:
         raise SSCTError(f"{path}: [grid] needs a non-empty '{axis.key}' list")
-    return [axis.parse(path, v) for v in values]
+    return values
+
+
+def axis_values(path: Path, grid: dict, axis: GridAxis) -> list:
+    """An axis's checked values (its default without the key; a required one must be given)."""
+    return [axis.parse(path, v) for v in _listed(path, grid, axis)]
 
 
 def frame_pairs(path: Path, grid: dict) -> list[tuple]:
@@ -155,8 +160,8 @@ def frame_pairs(path: Path, grid: dict) -> list[tuple]:
     if PAIRS in grid:
         if any(k in grid for k in PAIRED):
             raise SSCTError(f"{path}: [grid] 'frames' names (scene, roughness) pairs: it replaces 'scenes' and 'roughness'")
-        if not grid[PAIRS]:
-            raise SSCTError(f"{path}: [grid] needs a non-empty 'frames' list")
+        if not isinstance(grid[PAIRS], list) or not grid[PAIRS]:
+            raise SSCTError(f"{path}: [grid] needs a non-empty 'frames' list of {{scene = ..., roughness = ...}} tables")
         raw = []
         for i, fr in enumerate(grid[PAIRS]):
             if not isinstance(fr, dict) or set(fr) != {"scene", "roughness"}:
@@ -165,7 +170,7 @@ def frame_pairs(path: Path, grid: dict) -> list[tuple]:
     else:
         if not grid.get("scenes"):
             raise SSCTError(f"{path}: [grid] needs a non-empty 'scenes' list")
-        raw = list(itertools.product(grid["scenes"], grid.get("roughness", list(rough.default()))))
+        raw = list(itertools.product(*(_listed(path, grid, a) for a in (scene, rough))))
     scenes = {s: scene.parse(path, s) for s in dict.fromkeys(s for s, _ in raw)}
     pairs = [(scenes[s], rough.parse(path, r)) for s, r in raw]
     return [(s, r) for s, r in pairs if s is not None]
