@@ -92,3 +92,17 @@ def test_the_methods_counts_follow_the_pareto_table(tmp_path):
     df.to_csv(csv, index=False)
     row = next(line for line in docs.methods_counts(root).splitlines() if "SSCT mip + probe beats Mitsuba" in line)
     assert f"| {n - 1} of 20" in row and f"{scene} {alpha:g}" in row.split("|")[2]
+
+
+def test_every_repository_path_the_docs_name_exists():
+    """A path in backticks (`ssct_drjit/...`, `bench/...`, `tests/...`) in README.md, docs/,
+    ssct_drjit/README.md or bench/README.md names a file or folder of the repository (moves
+    left three stale ones behind)."""
+    root = ROOT
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md")), root / "ssct_drjit" / "README.md",
+             root / "bench" / "README.md"]
+    named = [(f.name, m.group(1)) for f in pages
+             for m in re.finditer(r"`((?:ssct_drjit|bench|tests)/[\w./-]*[\w/])`", f.read_text())]
+    assert len(named) > 50
+    missing = [(page, p) for page, p in named if not any(c in p for c in "*<>{") and not (root / p).exists()]
+    assert not missing, missing

@@ -114,7 +114,7 @@ def add_commands(sub) -> None:
                     help="export every still frame of a sweep config (scene x roughness x res, its [gbuffer] "
                          "and [reference]) instead of one scene")
     ex.add_argument("--standard", action="store_true",
-                    help="export the standard frame set (exchange.STANDARD: versioned, two frames of each "
+                    help="export the standard frame set (exchange.STANDARD: versioned, two or three frames of each "
                          "content class, 256x192) with its standard.json index")
     ex.add_argument("--roughness-values", type=float, nargs="+", default=None, metavar="ALPHA",
                     help="one frame per GGX alpha (instead of --roughness)")

@@ -91,7 +91,7 @@ class StandardSet:
                 for sc, a in self.frames]
 
 
-# two frames of each content class (scenes.content.CONTENT_CLASSES); a new list is a new version
+# two or three frames of each content class (scenes.content.CONTENT_CLASSES); a new list is a new version
 STANDARD = StandardSet("ssct-standard", 1, (256, 192), (
     ("spheres", 0.1), ("corridor", 0.05), ("veach-plates", 0.2),          # flat
     ("gallery", 0.1), ("market", 0.2),                                    # textured
