@@ -5,6 +5,8 @@ kernels; the outputs go to OUT.npz so two versions of the code can be compared b
     python bench/first_hit_cost.py OUT.npz
 """
 import sys
+if len(sys.argv) != 2 or sys.argv[1].startswith("-") or not sys.argv[1].endswith(".npz"):
+    sys.exit(__doc__.strip() if len(sys.argv) > 1 and sys.argv[1] in ("-h", "--help") else "usage: first_hit_cost.py OUT.npz")
 
 import numpy as np
 

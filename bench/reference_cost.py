@@ -27,7 +27,6 @@ from pathlib import Path
 
 from _common import RESULTS, ROOT, cpu, header, parser, write
 
-cpu_name = cpu          # its old name here
 
 
 class TimeLimit(Exception):

@@ -5,6 +5,8 @@ compare the files to show a refactor renders identical pixels.
     PYTHONPATH=. python bench/same_pixels.py OUT.npz
 """
 import sys
+if len(sys.argv) != 2 or sys.argv[1].startswith("-") or not sys.argv[1].endswith(".npz"):
+    sys.exit(__doc__.strip() if len(sys.argv) > 1 and sys.argv[1] in ("-h", "--help") else "usage: same_pixels.py OUT.npz")
 import numpy as np
 import ssct_drjit
 ssct_drjit.use_variant()

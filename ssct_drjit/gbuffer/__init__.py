@@ -1,7 +1,8 @@
 """The GBuffer stage: the camera, the sampling settings, the `ssct_gbuffer` integrator, the
 GBuffer dataclass with its EXR files, and its rendering with Mitsuba.
 
-`integrator` is not imported here: it needs a Mitsuba variant (`variant.use_variant` loads it).
+`integrator` is not imported here: it needs a Mitsuba variant (`base.variant.plugin_module` loads it
+where the stage renders).
 """
 from .buffer import (LAYER1, LAYER1_PREFIX, LAYERS, NORMAL_TOLERANCE, RGB, XYZ, GBuffer, Layer1,
                      channel_names, load_gbuffer, save_gbuffer, table_glossy_albedo)

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..base.timing import load_1min
 from ..preflight import cpu_model
 from ..reference import status as reference_status
 
@@ -52,7 +52,7 @@ def _base_row(sweep_name: str, c: Config, frame, s, version: str, charge_frame: 
         **reference_status.row_columns(reference_status.status(ref.info)),   # a path's: all its frames' (score_path_config)
         "code_version": version, "mitsuba": ref.info.get("mitsuba"), "variant": ref.info.get("variant"),
         # the machine the timings are of: its CPU and 1-minute load average when scored
-        "cpu": cpu_model(), "load_1m": os.getloadavg()[0],
+        "cpu": cpu_model(), "load_1m": load_1min(),
     }
 
 

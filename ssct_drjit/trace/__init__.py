@@ -2,7 +2,7 @@
 Tracing (Hermanns & Franke) or stochastic SSR.
 
 `from ssct_drjit.trace import trace, TraceParams` is the API. The stage's files, in the order
-a frame passes them (`frame.trace`): params (TraceParams, no Dr.Jit), upload, skips,
+a frame passes them (`frame.trace`): params (TraceParams, composed of its parts' settings), upload, skips,
 prefiltered, methods (ssct, sssr over screen, march, hiz, ggx, resolve, fallback), outputs;
 cones maps roughness to cone angles, timing times the stages.
 """

@@ -2,12 +2,13 @@
 file, which declares everything about itself:
 
 - `NAME` (str), `HELP` (one line), `Settings` (a dataclass of the settings only it reads, each
-  a `base.settings.setting` with its help and bound, and `check()`: built-in methods' settings
+  a `base.settings.setting` with its help and choices, and `check()` for its bounds: built-in methods' settings
   become TraceParams fields, so the CLI flags, sweep keys, row columns and docs list them; the
   other methods' configurations ignore them, and sweeps hold such keys at their defaults; a
   plug-in's `Settings` or `SETTINGS` tuple may only name existing TraceParams fields),
   `EXCLUSIVE` (those of its settings another method must leave at their default; optional),
-  `RANK` (its place in the registry's order; optional),
+  `RANK` (a built-in's place in the registry's order; plug-ins follow in the order they are
+  named; optional),
   `READS_CONES` (False: level 0 only, so the filter and cone mapping do not act; default True),
   `MAX_LAYERS` (1 or 2; default 2), `label(s, short=False)` (its name in reports, from a
   configuration's settings `s`, attributes as in TraceParams);

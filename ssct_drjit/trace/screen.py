@@ -69,8 +69,8 @@ class OpaqueParams:
     edge_fade: object
     initial_step_px: object
     max_cone_angle: object
-    refine_min_px: object   # params.REFINE_MIN_PX
-    refine_min_dz: object   # params.REFINE_MIN_DEPTH * epsilon
+    refine_min_px: object   # constants.REFINE_MIN_PX
+    refine_min_dz: object   # constants.REFINE_MIN_DEPTH * epsilon
     max_sub: object         # params.MAX_SUB_STEPS: cells a flagged step's walk may visit
 
 
@@ -130,7 +130,7 @@ def make_screen(T, camera, max_t: float) -> Screen:
 
 
 def make_opaque_params(T, p) -> OpaqueParams:
-    """`p`'s numbers and the march's constants (read from `params` at each call)."""
+    """`p`'s numbers and the march's constants (read from `trace.constants` at each call)."""
     def opaque(x):
         return dr.opaque(T.Float, float(x))
     return OpaqueParams(dr.opaque(T.UInt32, int(p.max_steps)), opaque(p.growth), dr.opaque(T.UInt32, int(p.refine_steps)),
