@@ -331,10 +331,7 @@ class Settings:
     depth_filter: str = setting("plain", "depth pre-filter: 'plain' (averaged as the filter says, as the poster) or 'edge' (a footprint's depth is the mean of its nearest surface: no average across a depth discontinuity)", DEPTH_FILTERS, place=27)
 
     def check(self) -> None:
-        if self.filter not in PREFILTERS:
-            raise SSCTError(f"filter: unknown pre-filter '{self.filter}', choose one of {', '.join(PREFILTERS)}")
+        check_method(self.filter)
         if self.levels is not None and int(self.levels) < 1:
             raise SSCTError(f"levels: must be >= 1, got {self.levels}")
-        if self.depth_filter not in DEPTH_FILTERS:
-            raise SSCTError(f"depth_filter: unknown depth filter '{self.depth_filter}', "
-                            f"choose one of {', '.join(DEPTH_FILTERS)}")
+        check_depth_filter(self.depth_filter)

@@ -10,7 +10,7 @@ import drjit as dr
 import numpy as np
 
 from ..base.errors import SSCTError
-from ..base.settings import setting
+from ..base.settings import choice, setting
 from .constants import CONE_MAPPING_NAMES, GGX_ENERGY_SHARE, MAX_CONE_ANGLE
 
 
@@ -21,9 +21,7 @@ class Settings:
     max_cone_angle: float = setting(MAX_CONE_ANGLE, "clamp of the cone half-angle (radians)", place=11)
 
     def check(self) -> None:
-        if self.cone_mapping not in CONE_MAPPING_NAMES:
-            raise SSCTError(f"cone_mapping: unknown mapping '{self.cone_mapping}', "
-                            f"choose one of {', '.join(CONE_MAPPING_NAMES)}")
+        choice("cone_mapping", self.cone_mapping, CONE_MAPPING_NAMES, "mapping")
         if not (0 <= self.max_cone_angle < math.pi / 2):
             raise SSCTError(f"max_cone_angle: must lie in [0, pi/2), got {self.max_cone_angle}")
 

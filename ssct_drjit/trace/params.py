@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ..base.errors import SSCTError
-from ..base.jit_types import PRECISIONS
+from ..base.jit_types import PRECISIONS, check_precision
 from ..base.settings import compose, part_of, setting
 from ..prefilter.channels import DEPTH_FILTERS  # noqa: F401  (TraceParams.depth_filter's choices)
 from ..prefilter.registry import PREFILTERS
@@ -43,8 +43,7 @@ class FrameSettings:
     precision: str = setting("float32", "Dr.Jit arithmetic of the march and pre-filter", PRECISIONS, place=16)
 
     def check(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise SSCTError(f"precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        check_precision(self.precision)
 
 
 def _method_parts() -> tuple:
