@@ -55,17 +55,9 @@ def across(a, b, names=("A", "B")) -> Across:
     a, b = np.asarray(a, float), np.asarray(b, float)
     keep = np.isfinite(a) & np.isfinite(b) & (b > 0)
     a, b = a[keep], b[keep]
-    r = a / b
-    n = len(r)
+    n, med, lo, hi = median_interval(a / b)
     if n == 0:
         return Across(0, float("nan"), float("nan"), float("nan"), float("nan"), UNDECIDED)
-    med = float(np.median(r))
-    if n < 3 or np.ptp(r) == 0:
-        lo = hi = float("nan") if n < 3 else med
-    else:
-        ci = stats.bootstrap((r,), np.median, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
-                             method="percentile", random_state=np.random.default_rng(SEED)).confidence_interval
-        lo, hi = float(ci.low), float(ci.high)
     d = a - b
     p = float(stats.wilcoxon(d).pvalue) if n >= 2 and np.any(d != 0) else float("nan")
     sure = lo == lo and p == p and p < 1 - CONFIDENCE
