@@ -243,7 +243,7 @@ def cmd_bench(args) -> int:
     mi = use_variant(args.variant)
     if args.repeats < 1:
         raise SSCTError(f"--repeats: must be >= 1, got {args.repeats}")
-    from ..base.timing import load_1min, load_phrase
+    from ..base.timing import load_1min, load_header
     load0 = load_1min()
     res = frame_anatomy(args.scene, [tuple(r) for r in args.res], repeats=args.repeats,
                         numpy_res=args.res[0],
@@ -251,9 +251,9 @@ def cmd_bench(args) -> int:
     load1 = load_1min()
     from ..preflight import cpu_model
     cpu = cpu_model()
-    head = (f"`ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} "
-            f"--repeats {args.repeats}`, variant {mi.variant()}, {platform.machine()}"
-            f"{' (' + cpu + ')' if cpu else ''}, {os.cpu_count()} cores; {load_phrase(load0, load1)}; times in ms")
+    cmd = f"ssct bench --scene {args.scene} --res {' '.join(f'{w}x{h}' for w, h in args.res)} --repeats {args.repeats}"
+    head = load_header(cmd, f"variant {mi.variant()}, {platform.machine()}{' (' + cpu + ')' if cpu else ''}",
+                       load0, load1, sep=",") + "; times in ms"
     table = head + "\n\n" + anatomy_table(res)
     print(table)
     if args.output:
