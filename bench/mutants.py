@@ -98,7 +98,9 @@ MUTANTS = [
            "good = inside & dr.isfinite(z_scene)", 2),      # layer 0's and layer 1's acceptance
     Mutant("accept: no back-facing normal test", "dropped validation", MARCH,
            "return good & (dr.dot(n_hit, R) <= 0)", "return good"),     # the one-layer accept
-    Mutant("march: no thickness test", "dropped validation", MARCH,
+    Mutant("first-hit march (the default): no thickness test", "dropped validation", MARCH,
+           "crosses = (Q.z > z_scene) & (dr.minimum(z_a, Q.z) < z_back)", "crosses = (Q.z > z_scene)"),
+    Mutant("growing march without first hit: no thickness test", "dropped validation", MARCH,
            "hit = on_screen & (Q.z > z_scene) & (dr.minimum(z_prev, Q.z) < z_back)",
            "hit = on_screen & (Q.z > z_scene)"),
     # the probe fallback and stochastic SSR (issue 14)

@@ -24,4 +24,4 @@ def test_every_mutant_finds_the_code_it_changes():
     stop at once, and the table of what CI catches would no longer be re-measurable."""
     import mutants
     mutants.check_applies(mutants.MUTANTS)
-    assert len(mutants.MUTANTS) >= 30
+    assert len(mutants.MUTANTS) >= 31
