@@ -25,8 +25,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from _common import RESULTS, ROOT, parser
-from ssct_drjit.base.timing import timed
+from _common import RESULTS, ROOT, header, parser
+from ssct_drjit.base.timing import load_1min, timed
 
 SCREEN = "ssct_drjit/trace/screen.py"
 SSCT = "ssct_drjit/trace/ssct.py"
@@ -231,7 +231,7 @@ def main(argv=None) -> int:
     mutants = [m for m in MUTANTS if not args.only or any(s in m.name for s in args.only)]
     # the tests' own reference cache (its keys hold the reference code, which no mutant touches)
     cache = Path(os.environ.get("SSCT_TEST_CACHE_DIR") or ROOT / ".cache" / "test-references")
-    t0 = time.perf_counter()
+    t0, before = time.perf_counter(), load_1min()
     print(f"{len(mutants)} mutants (+ the unmutated code); references cached in {cache}", file=sys.stderr)
     rows = run(mutants, args.quick, cache, progress=lambda s: print(s, file=sys.stderr, flush=True))
     from ssct_drjit.ci import golden, thresholds as th
@@ -240,15 +240,18 @@ def main(argv=None) -> int:
     cmd = "python bench/mutants.py" + (" --quick" if args.quick else "") + \
         (" --only " + " ".join(repr(s) for s in args.only) if args.only else "")
     base = rows[0]
-    text = (f"`{cmd}` ({time.perf_counter() - t0:.0f} s in all, {os.cpu_count()} cores). Unmutated code: golden "
+    wall = time.perf_counter() - t0
+    text = (header("mutants", None, before, load_1min(), cmd=cmd) + f"\n\n{wall:.0f} s in all. Unmutated code: golden "
             f"check {base['golden_s']:.0f} s, thresholds {base['thresholds_s']:.0f} s"
             + ("" if args.quick else f", the rest of the default run {base['rest_s']:.0f} s") + ".\n\n"
-            + table(rows, n_golden, n_th, args.quick) + "\n")
+            + table(rows, n_golden, n_th, args.quick) + "\n"
+            + ("\n--quick: the golden and threshold checks only; a mutant they miss (NOTHING) may fail another "
+               "test of the default run, which the run without --quick names.\n" if args.quick else ""))
     print(text)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     (out / "mutants.md").write_text(text)
-    (out / "mutants.json").write_text(json.dumps({"command": cmd, "rows": rows}, indent=1))
+    (out / "mutants.json").write_text(json.dumps({"command": cmd, "load_1m_before": before, "rows": rows}, indent=1))
     return 0
 
 
