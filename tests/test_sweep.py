@@ -201,6 +201,22 @@ def test_report_keeps_swept_keys_apart(tmp_path):
     assert (tmp_path / "out" / "plots" / "spheres-relmse.png").is_file()
 
 
+def test_the_summary_leaves_out_rows_on_unconverged_references():
+    """The Summary's means leave out a frame whose reference missed its target and count it."""
+    import pandas as pd
+    from ssct_drjit.report import summary_table
+    rows = [{"scene": "spheres", "roughness": a, "filter": flt, "cone_mapping": "ggx-energy",
+             "metric": "relmse", "mask": "glossy", "value": v, "reference_converged": a != 0.5,
+             "config_id": f"{flt}{a}"}
+            for a, vals in ((0.1, (0.2, 0.1)), (0.5, (50.0, 90.0))) for flt, v in zip(("mip", "gaussian"), vals)]
+    table = summary_table(pd.DataFrame(rows), metrics=("relmse",))
+    assert "<td>mip</td><td>ggx-energy</td><td>0.2</td>" in table, table
+    assert "<td>gaussian</td><td>ggx-energy</td><td><b>0.1</b></td>" in table, table
+    assert "missed its target, left out: 2<" in table, table
+    every = summary_table(pd.DataFrame(rows).assign(reference_converged=False), metrics=("relmse",))
+    assert "every one of 4 rows" in every, every
+
+
 def test_a_report_of_a_resumed_sweep_names_every_code_version(tmp_path):
     """Rows of a sweep resumed under newer code: the README's rows line and the page name every
     code version, not the first row's."""

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..measure.budget import SCREEN_MASKS
 from ..base.files import write_table_atomic, write_text_atomic
-from ..reference.status import counts, counts_line, mark
+from ..reference.status import counts, counts_line, mark, unconverged
 from ..measure.metrics import HEADLINE_METRICS, HIGHER_IS_BETTER
 from .plots import budget_ratio_plot, error_vs_roughness
 from .standard import is_standard, standard_md
@@ -25,12 +25,15 @@ HIGHER_BETTER = "&uarr; higher is better"
 
 
 def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> str:
-    """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness,
+    """HTML table: mean metric per (filter, cone mapping, swept keys) over scenes and roughness
+    whose reference converged (the rows on one that missed its target are left out and counted),
     best in bold; a swept key that does not act on a row's configuration shows '-'."""
     from ..sweeps import irrelevant_keys
     d = df[(df["mask"] == mask) & df.metric.isin(metrics)]
+    bad = unconverged(d)
+    left_out, d = int(bad.sum()), d[~bad]
     if d.empty:
-        return "<p>(no rows)</p>"
+        return "<p>(no rows)</p>" if not left_out else f"<p>(every one of {left_out} rows rests on an unconverged reference)</p>"
     keys = swept_keys(df)
     piv = d.pivot_table(index=["filter", "cone_mapping", *keys], columns="metric", values="value", aggfunc="mean")
     head = "".join(f"<th>{html.escape(m)}<br><small>{HIGHER_BETTER if m in HIGHER_IS_BETTER else LOWER_BETTER}</small></th>"
@@ -52,7 +55,8 @@ def summary_table(df, metrics=("relmse", "flip-hdr", "ssim"), mask="glossy") -> 
         body.append(f"<tr>{names}{''.join(cells)}</tr>")
     key_heads = "".join(f"<th>{html.escape(k)}</th>" for k in keys)
     return (f"<table><tr><th>filter</th><th>cone mapping</th>{key_heads}{head}</tr>{''.join(body)}</table>"
-            f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'</small></p>")
+            f"<p><small>mean over scenes and roughness values, mask '{html.escape(mask)}'; "
+            f"rows on a reference that missed its target, left out: {left_out}</small></p>")
 
 
 def methods_html(df) -> str:
