@@ -49,10 +49,14 @@ class Config:
         return {**{f: getattr(self, f) for f in LEGACY},
                 **{a.field: named.get(a.field, a.default()[0]) for a in A.AXES if a.field not in LEGACY}}
 
+    def frame_values(self) -> dict:
+        """field -> value of the [grid] axes that set the frame (scene, roughness, res)."""
+        return {f: v for f, v in self.axis_values().items() if A.by_field(f).target == "frame"}
+
     @property
     def group(self) -> tuple:
         """The configuration's frame: its frame axes' values and its path."""
-        return (*(v for f, v in self.axis_values().items() if A.by_field(f).target == "frame"), self.path)
+        return (*self.frame_values().values(), self.path)
 
     @property
     def config_id(self) -> str:

@@ -32,8 +32,7 @@ def frame_spec(sweep: Sweep, c: Config):
     gb = dict(sweep.gbuffer)
     if "layers" not in gb and any(dict(x.quality).get("layers", 1) == 2 for x in sweep.configs):
         gb["layers"] = 2      # 1- and 2-layer configurations share the frame, its reference and masks
-    frame = {f: v for f, v in c.axis_values().items() if A.by_field(f).target == "frame"}
-    spec = FrameSpec(**frame, gbuffer=replace(RUN_GBUFFER, **gb),
+    spec = FrameSpec(**c.frame_values(), gbuffer=replace(RUN_GBUFFER, **gb),
                      reference=replace(SWEEP_REFERENCE, **sweep.reference), probe=ProbeParams(**sweep.probe))
     if not c.path:
         return spec

@@ -9,7 +9,6 @@ import time
 import drjit as dr
 
 
-
 class StageClock:
     """Wall time and kernel history per stage; each stage ends with a device sync (`lap`)."""
 
