@@ -28,7 +28,6 @@ from pathlib import Path
 from _common import RESULTS, ROOT, cpu, header, parser, write
 
 
-
 class TimeLimit(Exception):
     """A to-the-target render ran past --time-limit."""
 

@@ -4,7 +4,7 @@ compare the files to show a refactor renders identical pixels.
 
     PYTHONPATH=. python bench/same_pixels.py OUT.npz
 """
-import sys
+import sys  # no _common: it would put this checkout ahead of $PYTHONPATH's
 if len(sys.argv) != 2 or sys.argv[1].startswith("-") or not sys.argv[1].endswith(".npz"):
     sys.exit(__doc__.strip() if len(sys.argv) > 1 and sys.argv[1] in ("-h", "--help") else "usage: same_pixels.py OUT.npz")
 import numpy as np

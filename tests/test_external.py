@@ -300,7 +300,6 @@ def ssctError():
     return SSCTError
 
 
-
 def test_a_subset_of_a_multi_frame_gate_is_checked_with_frame(exported, tmp_path):
     """Issue 50: one image (or some frames) against a gate of several frames: --frame names them;
     an image in the folder that matches no export is said; '.EXR' counts."""
