@@ -1,4 +1,4 @@
-# Two commands for a fresh machine:  `make run`  (set up, then the main job)  and  `make test`.
+# Two commands for a fresh machine:  `make run`  (set up, then the main job)  and  `make test-all`  (what CI runs; `make test`: the everyday loop).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
