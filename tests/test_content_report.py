@@ -58,3 +58,32 @@ def test_contact_sheet_tiles_each_scene_with_its_label(mi, tmp_path):
     assert sheet[:, :64].std() > 10 and sheet[:, 64:].max() == 0      # two tiles, the rest blank
     md = library_md("scenes.png", (32, 24), [])
     assert "| gallery | textured | content |" in md and "CC0" in md and "/work" not in md
+
+
+def test_the_budget_plot_leaves_out_frames_on_unconverged_references(tmp_path):
+    """The budget figure's medians over scenes are those of the converged frames alone (as if the
+    others were not swept), and the figure says how many it left out (reports/content: 2)."""
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ssct_drjit.reference.status import unconverged
+    from ssct_drjit.report.plots import budget_ratio_plot
+    df = pd.read_parquet(Path(__file__).resolve().parents[1] / "reports" / "content" / "results.parquet")
+    bad = unconverged(df)
+    assert bad.any()
+    frames = set(map(tuple, df[bad][["scene", "roughness"]].drop_duplicates().values))
+
+    def drawn(rows, name):
+        plt.close("all")
+        budget_ratio_plot(rows, tmp_path / name)
+        fig = plt.figure(plt.get_fignums()[-1])
+        lines = [ln.get_ydata() for ax in fig.axes for ln in ax.lines if ln.get_label() == "median over scenes"]
+        return lines, [t.get_text() for t in fig.texts]
+
+    with_bad, said = drawn(df, "a")
+    without, none = drawn(df[~df.set_index(["scene", "roughness"]).index.isin(frames)], "b")
+    assert len(with_bad) == 3 and all(np.array_equal(a, b, equal_nan=True) for a, b in zip(with_bad, without))
+    assert said == [f"{len(frames)} frames (scene, alpha) on a reference that missed its target left out"] and none == []

@@ -173,11 +173,15 @@ def _bars(d, scene, metric, keys, out: Path) -> Path:
 def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glossy") -> Path | None:
     """Gaussian / MIP of each relMSE part and the total against roughness (median over scenes,
     the band: the smallest and largest scene; grey: the noise of the ratio, R2's and the
-    reference's floors over MIP's part, median over scenes), one panel per part."""
+    reference's floors over MIP's part, median over scenes), one panel per part; frames whose
+    reference missed its target are left out, and the figure says how many."""
     from ..prefilter import question
     t = budget_table(df, cone, mask)
     if t is None:
         return None
+    bad = t.reference_unconverged > 0
+    left_out = bad.groupby(level=["scene", "roughness"], dropna=False).any().sum()
+    t = t[~bad]
     B, C = question()
     LB, LC = labels()
     plt = _plt()
@@ -208,4 +212,7 @@ def budget_ratio_plot(df, out: Path, cone: str = "ggx-energy", mask: str = "glos
         ax.minorticks_off()
         ax.set_xlabel("GGX alpha")
         ax.legend(fontsize=7)
+    if left_out:
+        fig.text(0.5, -0.07, f"{left_out} frame{'' if left_out == 1 else 's'} (scene, alpha) on a reference "
+                 "that missed its target left out", ha="center", va="top", fontsize=7)
     return _savefig(fig, out / "budget_ratio.png")
