@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _make_llvm(tmp_path, **env):
+def _make_llvm(tmp_path, *args, **env):
     fake = tmp_path / "bin"
     fake.mkdir(exist_ok=True)
     calls = tmp_path / "apt-calls"
@@ -21,7 +21,7 @@ def _make_llvm(tmp_path, **env):
     (fake / "apt-get").chmod(0o755)
     full = {k: v for k, v in os.environ.items() if k != "DRJIT_LIBLLVM_PATH"}
     full.update(PATH=f"{fake}:{os.environ['PATH']}", **env)
-    r = subprocess.run(["make", "-s", "-C", str(ROOT), "llvm"], env=full, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(["make", "-s", "-C", str(ROOT), "llvm", *args], env=full, capture_output=True, text=True, timeout=60)
     return r, calls.read_text() if calls.exists() else ""
 
 
@@ -47,3 +47,15 @@ def test_drjit_libllvm_path_counts_as_installed(tmp_path):
     lib.write_bytes(b"")
     r, calls = _make_llvm(tmp_path, DRJIT_LIBLLVM_PATH=str(lib))
     assert r.returncode == 0 and f"found: {lib}" in r.stdout and calls == ""
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="no `make` on this machine")
+def test_without_a_libllvm_root_installs_libllvm19_and_others_are_told_how(tmp_path):
+    """No libLLVM 16+ (the globs point nowhere): as root, apt-get installs libllvm19 (the fake
+    records it); otherwise `make llvm` fails saying what to install."""
+    r, calls = _make_llvm(tmp_path, f"LLVM_GLOBS={tmp_path}/none/libLLVM*.so")
+    if os.geteuid() == 0:
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert calls.splitlines() == ["update -qq", "install -y -qq libllvm19"], calls
+    else:
+        assert r.returncode != 0 and "sudo apt-get install -y libllvm19" in r.stdout + r.stderr and calls == ""
